@@ -1,0 +1,95 @@
+# handeyed: top-level Makefile.
+#
+# Plain make, generated dependency files (-MMD -MP), warnings as errors.
+# Every generated file goes below $(B) (default build/). Each module adds its
+# own rules in its module.mk; sources are picked up by wildcard so that adding
+# a file needs no Makefile edit.
+#
+#   make deps     install the Debian 12 packages (idempotent, needs root)
+#   make          libraries, build/bin/{handeye,handeyed,handeyectl}, LCM jar
+#   make test     every Check suite (fork mode) and end-to-end test, one summary
+#   make bench    benchmarks, printed as tables
+#   make asan     the same tests under ASan+UBSan (build in build/asan)
+#   make fuzz     libFuzzer targets of the device parsers (clang)
+#   make demo     simulate a session, run the daemon, calibrate now, print result
+#   make install  DESTDIR-aware install
+
+B        ?= build
+SAN      ?=
+PREFIX   ?= /usr/local
+DESTDIR  ?=
+
+CC       ?= cc
+CXX      ?= c++
+OPT      ?= -O2
+WARN      = -Wall -Wextra -Werror -Wno-unused-parameter
+CPPFLAGS += -I. -Isolver -Idrivers -Idaemon -I$(B)/gen -I$(B)/gen/lcm -I/usr/include/eigen3 \
+	    -I/usr/include/opencv4 -D_GNU_SOURCE -DEIGEN_MPL2_ONLY
+CFLAGS   += -std=gnu11 $(OPT) -g $(WARN) -MMD -MP -pthread
+CXXFLAGS += -std=gnu++17 $(OPT) -g $(WARN) -Wno-sign-compare -MMD -MP -pthread
+LDFLAGS  += -pthread
+
+ifeq ($(SAN),1)
+SANFLAGS  = -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
+CFLAGS   += $(SANFLAGS)
+CXXFLAGS += $(SANFLAGS)
+LDFLAGS  += $(SANFLAGS)
+endif
+
+OPENCV_LIBS = -lopencv_calib3d -lopencv_features2d -lopencv_flann -lopencv_video \
+	      -lopencv_imgcodecs -lopencv_imgproc -lopencv_core
+CERES_LIBS  = -lceres -lglog -lgflags
+EXT_LIBS    = $(CERES_LIBS) $(OPENCV_LIBS) -llcm -lglib-2.0 -lusb-1.0 -lhidapi-libusb \
+	      -lsystemd -linih -lpcap -lturbojpeg -lstdc++ -lm
+CHECK_LIBS  = -lcheck_pic -lsubunit -lrt -lm
+
+# Libraries, in link order (a library may use those after it).
+LIB_SIM     = $(B)/lib/libhesim.a
+LIB_SOLVER  = $(B)/lib/libhesolver.a
+LIB_DRIVERS = $(B)/lib/libhedrivers.a
+LIB_DAEMON  = $(B)/lib/libhedaemon.a
+ALL_LIBS    = $(LIB_DAEMON) $(LIB_SIM) $(LIB_SOLVER) $(LIB_DRIVERS)
+LINK_LIBS   = -Wl,--start-group $(ALL_LIBS) -Wl,--end-group
+
+BINS =
+
+.PHONY: all deps test bench bench-peers asan fuzz demo install clean format check-format
+all:
+
+# $(call objs,SOURCES) -> object paths below $(B)/obj
+objs = $(patsubst %,$(B)/obj/%.o,$(basename $(1)))
+
+$(B)/obj/%.o: %.c
+	@mkdir -p $(@D)
+	$(CC) $(CPPFLAGS) $(CFLAGS) -c $< -o $@
+
+$(B)/obj/%.o: %.cc
+	@mkdir -p $(@D)
+	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -c $< -o $@
+
+include solver/module.mk
+include drivers/module.mk
+include proto/module.mk
+include daemon/module.mk
+include tools/module.mk
+include tests/module.mk
+include systemd/module.mk
+
+all: $(BINS)
+
+deps:
+	bash tools/deps.sh
+
+asan:
+	$(MAKE) B=build/asan SAN=1 OPT=-O1 test
+
+format:
+	clang-format -i $(shell git ls-files '*.c' '*.h' '*.cc' '*.hh')
+
+check-format:
+	clang-format --dry-run -Werror $(shell git ls-files '*.c' '*.h' '*.cc' '*.hh')
+
+clean:
+	rm -rf $(B)
+
+-include $(shell find $(B)/obj -name '*.d' 2>/dev/null)

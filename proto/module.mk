@@ -1,0 +1,1 @@
+# proto/: LCM message sources. Generated C and Java go below $(B)/gen.

@@ -1,0 +1,249 @@
+/*
+ * handeye.h: the solver library's C API (extended hand-eye calibration after
+ * Schmidt, Vogt, Niemann 2005, the standard methods, data selection, time
+ * offset, uncertainty, residuals, and structure-from-motion).
+ *
+ * Conventions (read these once, they hold for every function below):
+ *  - Units are metres, seconds and radians. Quaternions are Hamilton, unit
+ *    norm, stored [w, x, y, z].
+ *  - T_a_b maps a point from frame b into frame a. A he_pose of the hand
+ *    stream is T_tracker_marker(t); of the eye stream T_world_camera(t), in an
+ *    arbitrary world frame and unit of length. The result is T_marker_camera,
+ *    with T_tracker_marker(t + d) T_marker_camera = S T_world_camera(t), S an
+ *    unknown similarity, metres = scale_m_per_eye_unit * eye units and
+ *    d = time_offset_s (a camera timestamp t is the tracker's t + d).
+ *  - Return values: 0 on success, a negative errno value on failure (-EINVAL
+ *    bad input, -ENOMEM, -EIO, -ENOENT, -ENODATA too little data). Outputs are
+ *    named ret_* and are left untouched on failure. A human-readable message
+ *    for the last failure is written to the caller's err buffer (where the
+ *    function takes one) or kept in the handle (he_*_errmsg).
+ *  - Ownership: the caller owns every input and may free it as soon as the
+ *    call returns; the library copies what it keeps. Objects made by
+ *    he_*_new are freed by the matching he_*_free, which accepts NULL.
+ *    Arrays the library allocates for the caller are freed with he_free().
+ *  - No C++ exception ever crosses this API; no function aborts the process
+ *    on bad input. Functions are thread-safe on distinct handles.
+ */
+#ifndef HANDEYE_H
+#define HANDEYE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---------------------------------------------------------------- poses */
+
+/* One timestamped rigid pose T_frame_body: p is the translation, q=[w,x,y,z]. */
+typedef struct he_pose {
+	double t;    /* timestamp, seconds, in the stream's own clock */
+	double p[3]; /* translation */
+	double q[4]; /* rotation, Hamilton unit quaternion [w, x, y, z] */
+} he_pose;
+
+/* Frees memory the library allocated for the caller (NULL is fine). */
+void he_free(void *ptr);
+
+/*
+ * Reads a TUM trajectory file ("timestamp tx ty tz qx qy qz qw", '#'
+ * comments). Lines whose timestamp does not increase are dropped and counted
+ * in *ret_dropped. A line that does not parse, a non-finite value or a
+ * quaternion far from unit norm is an error "PATH:LINE: what" in err.
+ * Quaternions are normalised. On success *ret_poses (free with he_free) holds
+ * *ret_n poses. An empty file (no pose) is -ENODATA.
+ */
+int he_tum_read(const char *path, he_pose **ret_poses, size_t *ret_n,
+		size_t *ret_dropped, char *err, size_t errlen);
+
+/* Writes poses as a TUM file (w >= 0 printed as qx qy qz qw). */
+int he_tum_write(const char *path, const he_pose *poses, size_t n,
+		 const char *comment, char *err, size_t errlen);
+
+/*
+ * Interpolates a trajectory (timestamps increasing) at time t: linear in
+ * position, SLERP in rotation. Refused (-ERANGE) outside the trajectory, and
+ * (-EAGAIN) when the two neighbouring samples are more than max_gap_s apart.
+ */
+int he_interp_pose(const he_pose *traj, size_t n, double t, double max_gap_s,
+		   he_pose *ret_pose);
+
+/* ---------------------------------------------------------------- solve */
+
+/* Data selection of relative movements. */
+enum he_select {
+	HE_SELECT_VQ = 0,  /* vector-quantization selection (Schmidt et al. VMV 2004) */
+	HE_SELECT_ALL = 1, /* consecutive pairs of all associated poses */
+};
+
+/* Outcome of a calibration. */
+enum he_status {
+	HE_STATUS_OK = 0,       /* passed the quality gate: publishable */
+	HE_STATUS_REJECTED = 1, /* computed, but the quality gate refused it (reason says why) */
+	HE_STATUS_FAILED = 2,   /* could not be computed (reason says why) */
+};
+
+/* Options of he_solve. Initialise with he_solve_options_init(). */
+typedef struct he_solve_options {
+	const char *method;         /* a name of he_method_names(), NULL = the best method */
+	int time_offset_auto;       /* 1: estimate the offset; 0: use time_offset_s as given */
+	double time_offset_s;       /* the fixed offset (auto = 0), the prior centre (auto = 1) */
+	double time_offset_range_s; /* auto: search |d - time_offset_s| <= range; default 0.5 */
+	int scale_estimate;         /* 1: estimate scale; 0: fixed at scale_fixed */
+	double scale_fixed;         /* metres per eye unit when not estimated; default 1 */
+	int select;                 /* enum he_select, default HE_SELECT_VQ */
+	int max_pairs;              /* cap on relative movements used; default 200 */
+	double max_gap_s;           /* refuse hand interpolation across larger gaps; default 0.1 */
+	unsigned seed;              /* seeds every random choice (selection, residual sampling) */
+	/* quality gate (defaults from he_solve_options_init, derived in the README) */
+	int gate_min_pairs;             /* fewer pairs: rejected; default 20 */
+	double gate_min_rot_deg;        /* required rotation of the movements; default 10 */
+	double gate_min_axis_angle_deg; /* required spread between rotation axes; default 15 */
+	double gate_max_residual_rot_deg;
+	double gate_max_residual_trans_rel;
+	double gate_max_sigma_rot_deg;
+	double gate_max_sigma_trans_mm;
+} he_solve_options;
+
+/* Fills o with the defaults documented above. */
+void he_solve_options_init(he_solve_options *o);
+
+/* A calibration result: the fields of the result JSON of INTERFACES.md. */
+typedef struct he_result {
+	int status;                  /* enum he_status */
+	char reason[256];            /* empty when ok; else what to do about it */
+	char method[32];             /* method name */
+	double T_marker_camera[4][4];/* row-major homogeneous transform */
+	double q_marker_camera[4];   /* [w, x, y, z], w >= 0 */
+	double t_marker_camera_m[3]; /* metres */
+	double scale_m_per_eye_unit;
+	double time_offset_s;
+	double residual_rot_deg;     /* Sect. 5 error measure: mean rotation error */
+	double residual_trans_rel;   /* Sect. 5: mean relative translation error */
+	double sigma_rot_deg;        /* sqrt(trace(cov of rotation vector)), degrees */
+	double sigma_trans_mm;       /* sqrt(trace(cov of translation)), mm */
+	double sigma_scale_rel;      /* relative standard deviation of the scale, 0 if fixed */
+	double sigma_time_offset_s;  /* standard deviation of the offset, 0 if fixed */
+	int pairs_used;              /* relative movements (or absolute pairs) used */
+	int outliers;                /* eye poses/movements rejected as outliers */
+	double elapsed_ms;           /* wall time of the solve */
+	double t_first, t_last;      /* hardware (eye-clock) timestamps of the window used */
+} he_result;
+
+/* The method names he_solve accepts, NULL-terminated; the first is the best method. */
+const char *const *he_method_names(void);
+
+/* Opaque solver handle: holds options, workspace and the last error message. */
+typedef struct he_solver he_solver;
+
+/* Makes a solver with a copy of *opt (NULL = defaults). NULL on ENOMEM or bad options. */
+he_solver *he_solver_new(const he_solve_options *opt);
+
+/* Frees a solver (NULL is fine). */
+void he_solver_free(he_solver *s);
+
+/* The message of the solver's last failure ("" if none). Owned by the solver. */
+const char *he_solver_errmsg(const he_solver *s);
+
+/*
+ * Calibrates from a hand stream (T_tracker_marker, tracker clock) and an eye
+ * stream (T_world_camera, camera clock). Streams need not be synchronous;
+ * timestamps must increase. Returns 0 and fills *ret whenever a result object
+ * can be produced (its status may be rejected or failed, with a reason);
+ * -EINVAL for malformed input (NaN, unsorted, bad quaternion).
+ */
+int he_solve(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye,
+	     size_t n_eye, he_result *ret);
+
+/*
+ * Runs every method of he_method_names() on the same associated data; fills
+ * up to cap results (in that order) and *ret_n. The time offset and the
+ * selection are shared, found once.
+ */
+int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye,
+		 size_t n_eye, he_result *ret_results, size_t cap, size_t *ret_n);
+
+/*
+ * Writes r as the result JSON of INTERFACES.md into buf (NUL-terminated).
+ * With all != NULL and n_all > 0 the object also holds "all": [...].
+ * Returns the length written, or -ENOSPC if buf is too small.
+ */
+int he_result_to_json(const he_result *r, const he_result *all, size_t n_all, char *buf,
+		      size_t len);
+
+/* ------------------------------------------------------------------ sfm */
+
+/* Pinhole camera with OpenCV's distortion model. */
+typedef struct he_camera {
+	int width, height;       /* pixels */
+	double fx, fy, cx, cy;   /* pixels; (0,0) is the centre of the first pixel */
+	double dist[8];          /* k1 k2 p1 p2 k3 k4 k5 k6 (OpenCV order) */
+	int n_dist;              /* how many of dist are used (0, 4, 5 or 8) */
+} he_camera;
+
+/*
+ * Reads an OpenCV FileStorage camera.yaml (image_width, image_height,
+ * camera_matrix, distortion_coefficients). Errors name the file in err.
+ */
+int he_camera_read(const char *path, he_camera *ret_cam, char *err, size_t errlen);
+
+/* One 8-bit grayscale frame. The library copies what it keeps. */
+typedef struct he_image {
+	double t;              /* camera timestamp, seconds */
+	int width, height;     /* pixels */
+	int stride;            /* bytes per row */
+	const uint8_t *data;
+} he_image;
+
+/* Options of the structure-from-motion pipeline. Initialise with he_sfm_options_init(). */
+typedef struct he_sfm_options {
+	int max_features;      /* corners tracked at once; default 400 */
+	int max_frames;        /* capacity of frames added; default 1200 */
+	unsigned seed;
+	int threads;           /* worker threads for bundle adjustment; default 2 */
+} he_sfm_options;
+
+void he_sfm_options_init(he_sfm_options *o);
+
+/* Summary of a reconstruction (the JSON of `handeye sfm`). */
+typedef struct he_sfm_summary {
+	int frames_in;
+	int frames_registered;
+	int tracks;              /* feature tracks made */
+	int points;              /* 3-D points in the final reconstruction */
+	double reproj_rms_px;    /* final bundle adjustment RMS reprojection error */
+	int intrinsics_known;    /* 1: from camera.yaml; 0: estimated */
+	double fx_estimated;     /* focal length used/estimated, pixels */
+	double elapsed_ms;
+	char message[256];       /* which frames were not registered and why, or a failure */
+} he_sfm_summary;
+
+typedef struct he_sfm he_sfm;
+
+/* Makes a reconstruction context; cam may be NULL (intrinsics then estimated). */
+he_sfm *he_sfm_new(const he_sfm_options *opt, const he_camera *cam);
+void he_sfm_free(he_sfm *s);
+const char *he_sfm_errmsg(const he_sfm *s);
+
+/*
+ * Adds the next frame (timestamps increasing, all frames the same size):
+ * features are tracked incrementally here, so a live caller spreads the cost.
+ * -EINVAL for a frame of the wrong size or time, -ENOSPC past max_frames.
+ */
+int he_sfm_add_frame(he_sfm *s, const he_image *img);
+
+/*
+ * Reconstructs the camera trajectory from the frames added so far. Fills up
+ * to cap poses T_world_camera (one per registered frame, in time order),
+ * *ret_n, and *ret_summary (may be NULL). -ENODATA if nothing could be
+ * reconstructed (summary.message says why).
+ */
+int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret_n,
+	       he_sfm_summary *ret_summary);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* HANDEYE_H */

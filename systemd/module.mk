@@ -1,0 +1,1 @@
+# systemd/: unit, udev rules, sysusers and tmpfiles snippets (install rules).
