@@ -59,21 +59,23 @@ all:
 # $(call objs,SOURCES) -> object paths below $(B)/obj
 objs = $(patsubst %,$(B)/obj/%.o,$(basename $(1)))
 
+# Objects are written to a temporary name and renamed, so that two makes
+# sharing one build directory never see a half-written object.
 $(B)/obj/%.o: %.c
 	@mkdir -p $(@D)
-	$(CC) $(CPPFLAGS) $(CFLAGS) -c $< -o $@
+	$(CC) $(CPPFLAGS) $(CFLAGS) -MF $(@:.o=.d) -MT $@ -c $< -o $@.$$$$.tmp && mv -f $@.$$$$.tmp $@
 
 $(B)/obj/%.o: %.cc
 	@mkdir -p $(@D)
-	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -c $< -o $@
+	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -MF $(@:.o=.d) -MT $@ -c $< -o $@.$$$$.tmp && mv -f $@.$$$$.tmp $@
 
-include solver/module.mk
-include drivers/module.mk
-include proto/module.mk
-include daemon/module.mk
-include tools/module.mk
-include tests/module.mk
-include systemd/module.mk
+# $(call archive) : rebuild $@ from $^ atomically.
+archive = @mkdir -p $(@D); rm -f $@.$$$$.tmp && $(AR) rcs $@.$$$$.tmp $^ && mv -f $@.$$$$.tmp $@
+
+# Every module's fragments: DIR/module.mk first, then any other DIR/*.mk
+# (a fragment of its own for a part of a module, e.g. drivers/fuzz.mk).
+include $(wildcard */module.mk)
+include $(filter-out $(wildcard */module.mk),$(wildcard */*.mk))
 
 all: $(BINS)
 

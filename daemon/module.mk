@@ -4,5 +4,4 @@ DAEMON_MAINS := daemon/handeyed.c daemon/handeyectl.c
 DAEMON_SRCS  := $(filter-out $(DAEMON_MAINS),$(wildcard daemon/*.c))
 
 $(LIB_DAEMON): $(call objs,$(DAEMON_SRCS))
-	@mkdir -p $(@D)
-	rm -f $@ && $(AR) rcs $@ $^
+	$(archive)

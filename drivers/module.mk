@@ -3,5 +3,4 @@
 DRIVERS_SRCS := $(wildcard drivers/*.c drivers/*.cc)
 
 $(LIB_DRIVERS): $(call objs,$(DRIVERS_SRCS))
-	@mkdir -p $(@D)
-	rm -f $@ && $(AR) rcs $@ $^
+	$(archive)

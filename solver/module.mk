@@ -5,9 +5,7 @@ SOLVER_SRCS := $(wildcard solver/*.cc solver/sfm/*.cc)
 SIM_SRCS    := $(wildcard solver/sim/*.cc solver/sim/*.c)
 
 $(LIB_SOLVER): $(call objs,$(SOLVER_SRCS))
-	@mkdir -p $(@D)
-	rm -f $@ && $(AR) rcs $@ $^
+	$(archive)
 
 $(LIB_SIM): $(call objs,$(SIM_SRCS))
-	@mkdir -p $(@D)
-	rm -f $@ && $(AR) rcs $@ $^
+	$(archive)
