@@ -1,0 +1,125 @@
+/*
+ * camera.h: camera drivers. Each backend is an ops table (gpsd/chrony
+ * style); cam_open() picks one by the prefix of a spec string:
+ *
+ *   v4l2:/dev/video0            a V4L2 capture device, mmap streaming
+ *   v4l2-fake:RECORDING         the same V4L2 driver code, over the fake V4L2
+ *                               device (drivers/v4l2_fake.h) replaying a
+ *                               recording (tests/data/v4l2_*.rec)
+ *   replay:SESSION_DIR          a session directory's rgb.txt + rgb/*.png on the
+ *                               recorded timeline (real time, timerfd)
+ *
+ * A driver only turns the device into timestamped gray frames; no pairing,
+ * no policy.
+ *
+ * Conventions: functions return 0 or a negative errno; outputs (ret_*) are
+ * untouched on failure. Nothing is allocated per frame: the gray pixels of a
+ * frame stay valid until the next cam_read() or cam_close() on the same cam.
+ * A cam is used from one thread.
+ */
+#ifndef HE_CAMERA_H
+#define HE_CAMERA_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+struct cam;
+
+/* Where the frame timestamp was taken (V4L2_BUF_FLAG_TSTAMP_SRC_*). */
+enum cam_ts_source {
+	CAM_TS_EOF = 0, /* end of frame: last pixel read out (V4L2's default) */
+	CAM_TS_SOE = 1, /* start of exposure */
+	CAM_TS_UNKNOWN = 2, /* replay, or a device that does not say */
+};
+
+struct cam_frame {
+	int64_t mono_ns;      /* CLOCK_MONOTONIC of the frame: the V4L2 buffer's
+				 monotonic timestamp; the time of the read if the
+				 device's timestamps are not monotonic; for replay:
+				 replay start + (t - t0) */
+	double cam_ts;        /* seconds in the camera's own clock: the V4L2 buffer
+				 time; for replay the rgb.txt timestamp */
+	uint32_t sequence;    /* device sequence number (replay: rgb.txt index) */
+	int width, height;    /* pixels */
+	int stride;           /* bytes from one row of gray to the next */
+	const uint8_t *gray;  /* 8-bit luma, valid until the next cam_read() */
+	enum cam_ts_source ts_source;
+	uint32_t fourcc;      /* pixel format it was decoded from (V4L2 fourcc) */
+};
+
+struct cam_config {
+	uint32_t fourcc;  /* wanted V4L2 pixel format (GREY, YUYV or MJPG), or 0:
+			     the first of GREY, YUYV, MJPG that the device lists */
+	int width;        /* wanted size; 0 keeps the device's current size */
+	int height;
+	int fps;          /* wanted frame rate (VIDIOC_S_PARM), 0: device's */
+	int n_buffers;    /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
+	int reopen_ms;    /* retry interval after the device went away,
+			     0: CAM_DEFAULT_REOPEN_MS */
+	char *err;        /* if not NULL, cam_open() writes a one-line reason for
+			     a failure here (err_len bytes, NUL-terminated) */
+	size_t err_len;
+};
+
+#define CAM_DEFAULT_BUFFERS 4
+#define CAM_MAX_BUFFERS 16
+#define CAM_DEFAULT_REOPEN_MS 500
+#define CAM_MAX_SIDE 8192 /* largest width or height accepted from a device or file */
+
+struct cam_stats {
+	uint64_t frames;   /* frames returned by cam_read() */
+	uint64_t drops;    /* frames missing from gaps in the sequence numbers */
+	uint64_t errors;   /* V4L2_BUF_FLAG_ERROR buffers requeued; replay: frames
+			      whose PNG is missing, corrupt or of the wrong size */
+	uint64_t bad;      /* buffers requeued for an impossible bytesused or a
+			      payload that does not decode */
+	uint64_t lost;     /* times the device went away (ENODEV) */
+	uint64_t reopens;  /* successful reopens after that */
+};
+
+/*
+ * Opens the camera named by spec ("v4l2:/dev/video0", "v4l2-fake:FILE",
+ * "replay:DIR"; see above), negotiates the format and starts streaming.
+ * cfg may be NULL for defaults. Returns 0 and *ret, or -EINVAL for an unknown
+ * or malformed spec, -ENOENT, -ENODEV, -ENOTSUP (no usable pixel format),
+ * -ENOMEM, or what the device answered; with cfg->err set, a reason.
+ */
+int cam_open(const char *spec, const struct cam_config *cfg, struct cam **ret);
+
+/*
+ * A file descriptor for the caller's poll loop: POLLIN means cam_read() may
+ * have a frame (or needs to run: a reopen is due). It stays the same for the
+ * life of the cam, across reopens after an unplug.
+ */
+int cam_fd(const struct cam *c);
+
+/*
+ * Non-blocking read of the next frame. Returns 1 and *ret filled, 0 if no
+ * frame is ready (error buffers and bad buffers were requeued and counted,
+ * or the device is gone and is being reopened), -ENODATA at the end of a
+ * replay, or another negative errno for an error that stops the camera.
+ * The previous frame's pixels become invalid.
+ */
+int cam_read(struct cam *c, struct cam_frame *ret);
+
+/* Counters since cam_open(). */
+void cam_stats(const struct cam *c, struct cam_stats *ret);
+
+/* The most recent counted problem, in words ("" if none), for a log line. */
+const char *cam_last_error(const struct cam *c);
+
+/* The backend's name ("v4l2", "v4l2-fake", "replay"). */
+const char *cam_backend(const struct cam *c);
+
+/* Stops streaming and frees everything; NULL is fine. */
+void cam_close(struct cam *c);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
