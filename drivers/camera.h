@@ -5,8 +5,8 @@
  *   v4l2:/dev/video0            a V4L2 capture device, mmap streaming
  *   v4l2-fake:RECORDING         the same V4L2 driver code, over the fake V4L2
  *                               device (drivers/v4l2_fake.h) replaying a
- *                               recording (tests/data/v4l2_*.rec)
- *   replay:SESSION_DIR          a session directory's rgb.txt + rgb/*.png on the
+ *                               recording (tests/data/v4l2_NAME.rec)
+ *   replay:SESSION_DIR          a session directory's rgb.txt + rgb/NNN.png on the
  *                               recorded timeline (real time, timerfd)
  *
  * A driver only turns the device into timestamped gray frames; no pairing,
