@@ -1,0 +1,102 @@
+/*
+ * config.h: handeyed's configuration (an INI file read with libinih).
+ *
+ * Every key, its default and its range is in the table of config.c and in
+ * the README (section daemon). An unknown section or key, a duplicate key,
+ * a value that does not parse or is out of range is an error naming the file
+ * and line ("handeyed.conf:12: [tracker] rate_hz: 'fast' is not a number").
+ *
+ * Conventions: 0 or a negative errno; ret_* untouched on failure.
+ */
+#ifndef HE_DAEMON_CONFIG_H
+#define HE_DAEMON_CONFIG_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define CFG_STR_MAX 256 /* longest string value, with its NUL */
+
+/* A USB vendor:product pair; vid = pid = 0 means "none configured". */
+struct cfg_usbid {
+	uint16_t vid;
+	uint16_t pid;
+};
+
+struct cfg {
+	/* [camera] */
+	char camera_source[CFG_STR_MAX]; /* cam_open() spec: v4l2:/dev/video0, replay:DIR */
+	char camera_yaml[CFG_STR_MAX];   /* intrinsics (OpenCV FileStorage), "" = estimate */
+	char camera_format[8];           /* "auto", "GREY", "YUYV", "MJPG" */
+	int camera_width;                /* wanted and largest accepted frame size */
+	int camera_height;
+	double camera_fps;               /* expected frame rate */
+	double keep_fps;                 /* frames kept per second for SfM */
+
+	/* [tracker] */
+	char tracker_source[CFG_STR_MAX]; /* trk_open() spec */
+	int tracker_body;                 /* tracked body id (0-based, as on the wire) */
+	double tracker_rate_hz;           /* expected (largest) pose rate */
+	double min_quality;               /* poses below are not used */
+	double max_gap_s;                 /* no interpolation across larger gaps */
+
+	/* [console] */
+	char footswitch[CFG_STR_MAX];     /* con_switch_open() spec: "hidapi:VVVV:PPPP",
+					     "replay:FILE", or "" / "none" */
+	int footswitch_byte;              /* report byte of the button */
+	int footswitch_bit;               /* bit 0..7 of the button in that byte */
+	int footswitch_active_low;        /* 1: the bit reads 0 while pressed */
+	struct cfg_usbid camera_head;     /* camera head whose re-mount invalidates, 0:0 = none */
+
+	/* [lcm] */
+	char lcm_url[CFG_STR_MAX];
+	char command_channel[64];
+	char result_channel[64];
+	char status_channel[64];
+	double status_hz;                 /* HANDEYE_STATUS rate, >= 1 */
+	double command_rate;              /* commands accepted per second (token bucket) */
+	double command_burst;             /* bucket depth */
+
+	/* [calibration] */
+	double window_s;                  /* default window of "calibrate now" */
+	double min_window_s;              /* shortest window a command may ask for */
+	double max_window_s;              /* longest; sizes the rings */
+	char method[32];                  /* solver method, "" = the best */
+	char state_dir[CFG_STR_MAX];      /* where the valid calibration is persisted */
+	unsigned seed;                    /* solver and SfM seed */
+	int sfm_threads;                  /* bundle adjustment threads */
+	double min_tracked_fraction;      /* frames of the window that need a pose */
+
+	/* [daemon] */
+	double stream_timeout_s;          /* no sample for this long: stream stalled */
+	double solve_margin_s;            /* extra ring room for capture during a solve */
+};
+
+/* Fills c with the defaults (the values of daemon/handeyed.conf). */
+void cfg_defaults(struct cfg *c);
+
+/*
+ * Reads an INI file over the defaults into *ret. On failure returns -EINVAL
+ * (bad content) or -errno (unreadable file) and writes "PATH:LINE: what"
+ * (or "PATH: why") to err.
+ */
+int cfg_load(const char *path, struct cfg *ret, char *err, size_t errlen);
+
+/* As cfg_load(), from a string; name is used in messages. */
+int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *err,
+		    size_t errlen);
+
+/* Capacity in frames of the frame ring for c (max window + margin, keep_fps). */
+size_t cfg_frame_capacity(const struct cfg *c);
+
+/* Capacity in poses of the pose ring for c (max window + margin, tracker rate). */
+size_t cfg_pose_capacity(const struct cfg *c);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

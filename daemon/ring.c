@@ -1,0 +1,148 @@
+/*
+ * ring.c: preallocated single-producer rings with a reader pin (ring.h).
+ */
+#include <errno.h>
+#include <stdatomic.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "daemon/ring.h"
+
+struct ring {
+	size_t elem_size;
+	size_t capacity;
+	_Atomic uint64_t head;  /* release-stored by the producer at commit */
+	_Atomic uint64_t pin;   /* RING_NO_PIN or the oldest index the reader needs */
+	_Atomic uint64_t dropped;
+	unsigned char *data;    /* capacity * elem_size bytes */
+};
+
+struct ring *ring_new(size_t elem_size, size_t capacity)
+{
+	struct ring *r = NULL;
+
+	if (elem_size == 0 || capacity == 0 || capacity > SIZE_MAX / elem_size) {
+		return NULL;
+	}
+	r = calloc(1, sizeof(*r));
+	if (!r) {
+		goto fail;
+	}
+	r->elem_size = elem_size;
+	r->capacity = capacity;
+	atomic_init(&r->head, 0);
+	atomic_init(&r->pin, RING_NO_PIN);
+	atomic_init(&r->dropped, 0);
+	/* calloc touches nothing yet; memset makes the memory resident now,
+	 * so that steady-state capture neither faults nor allocates. */
+	r->data = malloc(capacity * elem_size);
+	if (!r->data) {
+		goto fail;
+	}
+	memset(r->data, 0, capacity * elem_size);
+	return r;
+fail:
+	ring_free(r);
+	return NULL;
+}
+
+void ring_free(struct ring *r)
+{
+	if (!r) {
+		return;
+	}
+	free(r->data);
+	free(r);
+}
+
+size_t ring_capacity(const struct ring *r)
+{
+	return r->capacity;
+}
+
+uint64_t ring_head(const struct ring *r)
+{
+	return atomic_load_explicit(&r->head, memory_order_acquire);
+}
+
+uint64_t ring_tail(const struct ring *r)
+{
+	uint64_t h = ring_head(r);
+	return h > r->capacity ? h - r->capacity : 0;
+}
+
+void *ring_reserve(struct ring *r)
+{
+	uint64_t h = atomic_load_explicit(&r->head, memory_order_relaxed);
+	uint64_t pin = atomic_load_explicit(&r->pin, memory_order_acquire);
+
+	if (pin != RING_NO_PIN && h >= pin + r->capacity) {
+		atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);
+		return NULL;
+	}
+	return r->data + (size_t)(h % r->capacity) * r->elem_size;
+}
+
+void ring_commit(struct ring *r)
+{
+	uint64_t h = atomic_load_explicit(&r->head, memory_order_relaxed);
+	atomic_store_explicit(&r->head, h + 1, memory_order_release);
+}
+
+void *ring_get(const struct ring *r, uint64_t i)
+{
+	uint64_t h = ring_head(r);
+	uint64_t tail = h > r->capacity ? h - r->capacity : 0;
+
+	if (i < tail || i >= h) {
+		return NULL;
+	}
+	return r->data + (size_t)(i % r->capacity) * r->elem_size;
+}
+
+int ring_pin(struct ring *r, uint64_t i)
+{
+	if (i == RING_NO_PIN) {
+		atomic_store_explicit(&r->pin, RING_NO_PIN, memory_order_release);
+		return 0;
+	}
+	/* The producer may be writing record head (slot head % capacity)
+	 * right now: pin first, then verify that i is above that slot's
+	 * previous record, and undo if it was too late. */
+	uint64_t old = atomic_exchange_explicit(&r->pin, i, memory_order_acq_rel);
+	if (i + r->capacity <= ring_head(r) && (old == RING_NO_PIN || old > i)) {
+		atomic_store_explicit(&r->pin, old, memory_order_release);
+		return -ERANGE;
+	}
+	return 0;
+}
+
+uint64_t ring_pinned(const struct ring *r)
+{
+	return atomic_load_explicit(&r->pin, memory_order_acquire);
+}
+
+uint64_t ring_dropped(const struct ring *r)
+{
+	return atomic_load_explicit(&r->dropped, memory_order_relaxed);
+}
+
+uint64_t ring_lower_bound(const struct ring *r, uint64_t lo, uint64_t hi, size_t key_off,
+			  int64_t key)
+{
+	while (lo < hi) {
+		uint64_t mid = lo + (hi - lo) / 2;
+		const unsigned char *rec = ring_get(r, mid);
+		int64_t k;
+		if (!rec) {
+			return hi;
+		}
+		memcpy(&k, rec + key_off, sizeof(k));
+		if (k < key) {
+			lo = mid + 1;
+		} else {
+			hi = mid;
+		}
+	}
+	return lo;
+}
