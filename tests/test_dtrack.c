@@ -1,0 +1,382 @@
+/*
+ * test_dtrack.c: the DTrack ASCII parser and formatter against the manual's
+ * example (shared/data/dtrack/EXAMPLES.md), malformed lines, bounds, a
+ * format/parse round trip and random mutations of valid datagrams.
+ */
+#include <check.h>
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "drivers/dtrack.h"
+
+#define DEG (M_PI / 180.0)
+/* The example prints b0..b8 with 6 decimals and the angles with 4. */
+#define PRINT_TOL_MATRIX 1e-6
+#define PRINT_TOL_DEG 1e-4
+
+static const char manual_6d[] =
+	"6d 1 [0 1.000][326.848 -187.216 109.503 -160.4704 -3.6963 -7.0913]"
+	"[-0.940508 -0.339238 -0.019025 0.333599 -0.932599 0.137735 -0.064467 0.123194 "
+	"0.990286]";
+
+static int parse_str(const char *s, struct dtrack_frame *f)
+{
+	return dtrack_parse(s, strlen(s), f);
+}
+
+static void mat_mul(const double A[9], const double B[9], double C[9])
+{
+	for (int i = 0; i < 3; i++) {
+		for (int j = 0; j < 3; j++) {
+			C[i * 3 + j] = 0;
+			for (int k = 0; k < 3; k++) {
+				C[i * 3 + j] += A[i * 3 + k] * B[k * 3 + j];
+			}
+		}
+	}
+}
+
+/* Rx(phi) Ry(theta) Rz(eta), row-major, angles in degrees. */
+static void euler_xyz(double eta, double theta, double phi, double R[9])
+{
+	double cx = cos(phi * DEG), sx = sin(phi * DEG), cy = cos(theta * DEG),
+	       sy = sin(theta * DEG), cz = cos(eta * DEG), sz = sin(eta * DEG);
+	double Rx[9] = {1, 0, 0, 0, cx, -sx, 0, sx, cx};
+	double Ry[9] = {cy, 0, sy, 0, 1, 0, -sy, 0, cy};
+	double Rz[9] = {cz, -sz, 0, sz, cz, 0, 0, 0, 1};
+	double T[9];
+
+	mat_mul(Ry, Rz, T);
+	mat_mul(Rx, T, R);
+}
+
+START_TEST(manual_example_column_wise)
+{
+	struct dtrack_frame f;
+	double E[9], ang[3], RT[9], angT[3];
+
+	ck_assert_int_eq(parse_str(manual_6d, &f), 0);
+	ck_assert_int_eq(f.n_bodies, 1);
+	ck_assert_int_eq(f.bodies[0].id, 0);
+	ck_assert_double_eq_tol(f.bodies[0].quality, 1.0, 1e-12);
+	ck_assert_double_eq_tol(f.bodies[0].pos_mm[0], 326.848, 1e-9);
+	ck_assert_double_eq_tol(f.bodies[0].pos_mm[2], 109.503, 1e-9);
+	/* R = [[b0 b3 b6], [b1 b4 b7], [b2 b5 b8]] */
+	ck_assert_double_eq_tol(f.bodies[0].R[1], 0.333599, 1e-12);
+	ck_assert_double_eq_tol(f.bodies[0].R[3], -0.339238, 1e-12);
+	ck_assert_double_eq_tol(f.bodies[0].R[2], -0.064467, 1e-12);
+	euler_xyz(-160.4704, -3.6963, -7.0913, E);
+	for (int i = 0; i < 9; i++) {
+		/* 6-decimal matrix vs 4-decimal angles (1e-4 deg = 1.7e-6 rad) */
+		ck_assert_double_eq_tol(f.bodies[0].R[i], E[i], 1e-5);
+	}
+	dtrack_angles_from_R(f.bodies[0].R, ang);
+	ck_assert_double_eq_tol(ang[0], -160.4704, 1e-3);
+	ck_assert_double_eq_tol(ang[1], -3.6963, 1e-3);
+	ck_assert_double_eq_tol(ang[2], -7.0913, 1e-3);
+	/* the classic mistake: read row by row, the angles do not come back */
+	for (int i = 0; i < 3; i++) {
+		for (int j = 0; j < 3; j++) {
+			RT[i * 3 + j] = f.bodies[0].R[j * 3 + i];
+		}
+	}
+	dtrack_angles_from_R(RT, angT);
+	ck_assert(fabs(angT[1] - -3.6963) > 1.0 || fabs(angT[2] - -7.0913) > 1.0);
+}
+END_TEST
+
+START_TEST(full_frame_all_line_types)
+{
+	const char *s = "fr 21753\r\nts 39596.024831\r\nts2 1765497596 24831 1500\r\n6dcal 3\r\n"
+			"6d 2 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] "
+			"[2 0.500][-10 20.5 -30 0 0 90][0 1 0 -1 0 0 0 0 1]\r\n"
+			"6di 1 [1 2 0.125][4 5 6][1 0 0 0 1 0 0 0 1]\r\n"
+			"3d 2 [1 1.000][1 2 3] [2 1.000][4 5 6]\r\n"
+			"6df2 1 1 [0 1.000 2 10][1 2 3][1 0 0 0 1 0 0 0 1][0 0 0 0 0 0 0 0]\r\n"
+			"gl 0\r\n";
+	struct dtrack_frame f;
+
+	ck_assert_int_eq(parse_str(s, &f), 0);
+	ck_assert(f.has_fr);
+	ck_assert_uint_eq(f.frame, 21753);
+	ck_assert(f.has_ts);
+	ck_assert_double_eq_tol(f.ts, 39596.024831, 1e-9);
+	ck_assert(f.has_ts2);
+	ck_assert_int_eq(f.ts2_sec, 1765497596);
+	ck_assert_int_eq(f.ts2_usec, 24831);
+	ck_assert_int_eq(f.ts2_latency_usec, 1500);
+	ck_assert_int_eq(f.n_cal, 3);
+	ck_assert_int_eq(f.n_bodies, 2);
+	ck_assert_int_eq(f.bodies[1].id, 2);
+	/* b = [0 1 0 | -1 0 0 | 0 0 1] column-wise: R = [[0 -1 0], [1 0 0], [0 0 1]] */
+	ck_assert_double_eq(f.bodies[1].R[1], -1.0);
+	ck_assert_double_eq(f.bodies[1].R[3], 1.0);
+	ck_assert_int_eq(f.n_inertial, 1);
+	ck_assert_int_eq(f.inertial[0].state, 2);
+	ck_assert_double_eq_tol(f.inertial[0].error_deg, 0.125, 1e-12);
+	ck_assert_int_eq(f.n_markers, 2);
+	ck_assert_double_eq(f.markers[1].pos_mm[2], 6.0);
+	ck_assert_int_eq(f.unknown_lines, 2);
+	ck_assert_ptr_eq(dtrack_find_body(&f, 2), &f.bodies[1]);
+	ck_assert_ptr_null(dtrack_find_body(&f, 1));
+}
+END_TEST
+
+START_TEST(line_ends_lf_cr_and_blank_lines)
+{
+	const char *v[] = {"fr 5\nts 1.5\n6d 0\n", "fr 5\rts 1.5\r6d 0\r", "\r\n\r\nfr 5\r\n\r\nts 1.5\r\n6d 0",
+			   "  fr 5  \r\n\tts\t1.5\r\n6d 0\r\n"};
+	for (size_t i = 0; i < sizeof(v) / sizeof(v[0]); i++) {
+		struct dtrack_frame f;
+		ck_assert_int_eq(parse_str(v[i], &f), 0);
+		ck_assert_uint_eq(f.frame, 5);
+		ck_assert_double_eq(f.ts, 1.5);
+		ck_assert(f.has_6d);
+		ck_assert_int_eq(f.n_bodies, 0);
+	}
+}
+END_TEST
+
+/* Each of these must drop the whole frame. */
+static const char *const malformed[] = {
+	"",                                  /* nothing at all */
+	"hello world\r\n",                   /* no known line */
+	"fr\r\n",                            /* missing value */
+	"fr 12x\r\n",                        /* junk in a number */
+	"fr -1\r\n",                         /* out of range */
+	"fr 4294967296\r\n",                 /* does not fit uint32 */
+	"fr 1 2\r\n",                        /* trailing token */
+	"fr 1\r\nfr 2\r\n",                  /* duplicate line */
+	"fr 1\r\nts nan\r\n",                /* not finite */
+	"fr 1\r\nts inf\r\n",                /* not finite */
+	"fr 1\r\nts 1e999\r\n",              /* overflows */
+	"fr 1\r\nts -3\r\n",                 /* before midnight */
+	"fr 1\r\nts 90000\r\n",              /* beyond a day */
+	"fr 1\r\nts2 1 1000000 0\r\n",       /* usec out of range */
+	"fr 1\r\n6d 1\r\n",                  /* count without block */
+	"fr 1\r\n6d 2 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* count > blocks */
+	"fr 1\r\n6d 0 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* blocks > count */
+	"fr 1\r\n6d 33\r\n",                 /* more than DTRACK_MAX_BODIES */
+	"fr 1\r\n6d 1 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0]\r\n",   /* 8 matrix elements */
+	"fr 1\r\n6d 1 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1 0]\r\n", /* 10 */
+	"fr 1\r\n6d 1 [0 1.000][1 2 3 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* 5 coordinates */
+	"fr 1\r\n6d 1 [0 1.000 [1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* unclosed */
+	"fr 1\r\n6d 1 [0 1.5][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* quality > 1 */
+	"fr 1\r\n6d 1 [0 -0.5][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",  /* quality < 0, not -1 */
+	"fr 1\r\n6d 1 [0.5 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* fractional id */
+	"fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 -1]\r\n",    /* det -1 */
+	"fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][1 0 0 0 0.5 0 0 0 1]\r\n",   /* not orthonormal */
+	"fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][2 0 0 0 1 0 0 0 1]\r\n",     /* element > 1 */
+	"fr 1\r\n6d 1 [0 1][1e8 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* 100 km */
+	"fr 1\r\n6d 2 [3 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] [3 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 "
+	"1]\r\n",                            /* duplicate id */
+	"fr 1\r\n6di 1 [0 4 0][1 2 3][1 0 0 0 1 0 0 0 1]\r\n",        /* bad 6di state */
+	"fr 1\r\n3d 1 [1 1.000][1 2]\r\n",   /* 2 coordinates */
+	"fr 1\r\n3d 2 [1 1.000][1 2 3]\r\n", /* count > blocks */
+	"fr 1\r\n6dcal -2\r\n",              /* negative */
+	"fr 1\r\nts 0x10\r\n",               /* hex */
+	"fr 1\r\nts 1.0000000000000000000000000000000000000000000001\r\n", /* overlong token */
+};
+
+START_TEST(malformed_known_line_drops_frame)
+{
+	const char *s = malformed[_i];
+	struct dtrack_frame f, before;
+
+	memset(&f, 0x5a, sizeof(f));
+	before = f;
+	ck_assert_msg(parse_str(s, &f) == -EBADMSG, "accepted: %s", s);
+	ck_assert_msg(memcmp(&f, &before, sizeof(f)) == 0, "ret touched on failure: %s", s);
+}
+END_TEST
+
+START_TEST(untracked_body_and_nul_bytes)
+{
+	/* quality -1: the matrix of an untracked body is not checked (may be zeros) */
+	const char s[] = "fr 1\r\n6d 1 [4 -1.000][0 0 0 0 0 0][0 0 0 0 0 0 0 0 0]\r\n";
+	const char z[] = "fr 1\r\nts 1\0 2\r\n";
+	struct dtrack_frame f;
+
+	ck_assert_int_eq(parse_str(s, &f), 0);
+	ck_assert_double_eq(f.bodies[0].quality, -1.0);
+	ck_assert_int_eq(dtrack_parse(z, sizeof(z) - 1, &f), -EBADMSG);
+	ck_assert_int_eq(dtrack_parse(z, 0, &f), -EBADMSG);
+}
+END_TEST
+
+START_TEST(markers_beyond_limit_counted_only)
+{
+	char buf[8192];
+	size_t off = (size_t)snprintf(buf, sizeof(buf), "fr 9\r\n3d 100");
+	struct dtrack_frame f;
+
+	for (int i = 0; i < 100; i++) {
+		off += (size_t)snprintf(buf + off, sizeof(buf) - off, " [%d 1.000][%d 0 0]", i + 1, i);
+	}
+	ck_assert_int_eq(dtrack_parse(buf, off, &f), 0);
+	ck_assert_int_eq(f.n_markers, 100);
+	ck_assert_int_eq(f.markers[DTRACK_MAX_MARKERS - 1].id, DTRACK_MAX_MARKERS);
+}
+END_TEST
+
+START_TEST(oversized_datagram_refused)
+{
+	char *buf = malloc(DTRACK_MAX_DATAGRAM + 1);
+	struct dtrack_frame f;
+
+	memset(buf, ' ', DTRACK_MAX_DATAGRAM + 1);
+	memcpy(buf, "fr 1\r\n", 6);
+	ck_assert_int_eq(dtrack_parse(buf, DTRACK_MAX_DATAGRAM, &f), 0);
+	ck_assert_int_eq(dtrack_parse(buf, DTRACK_MAX_DATAGRAM + 1, &f), -EBADMSG);
+	free(buf);
+}
+END_TEST
+
+/* A random rotation from a random unit quaternion (row-major). */
+static void random_rotation(unsigned *seed, double R[9])
+{
+	double q[4], n = 0;
+	for (int i = 0; i < 4; i++) {
+		q[i] = rand_r(seed) / (double)RAND_MAX - 0.5;
+		n += q[i] * q[i];
+	}
+	n = sqrt(n);
+	double w = q[0] / n, x = q[1] / n, y = q[2] / n, z = q[3] / n;
+	double M[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - w * z),     2 * (x * z + w * y),
+		       2 * (x * y + w * z),     1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+		       2 * (x * z - w * y),     2 * (y * z + w * x),     1 - 2 * (x * x + y * y)};
+	memcpy(R, M, sizeof(M));
+}
+
+static void random_frame(unsigned *seed, struct dtrack_frame *f)
+{
+	dtrack_frame_init(f);
+	f->frame = (uint32_t)rand_r(seed);
+	f->has_ts = 1;
+	f->ts = (rand_r(seed) % 86400000) / 1000.0;
+	f->n_cal = rand_r(seed) % 8;
+	f->n_bodies = rand_r(seed) % (DTRACK_MAX_BODIES + 1);
+	for (int i = 0; i < f->n_bodies; i++) {
+		struct dtrack_body *b = &f->bodies[i];
+		b->id = i * 3 + rand_r(seed) % 3;
+		b->quality = (rand_r(seed) % 1001) / 1000.0;
+		for (int k = 0; k < 3; k++) {
+			b->pos_mm[k] = (rand_r(seed) % 4000000) / 1000.0 - 2000.0;
+		}
+		random_rotation(seed, b->R);
+		dtrack_angles_from_R(b->R, b->angles_deg);
+	}
+}
+
+START_TEST(format_parse_round_trip)
+{
+	unsigned seed = 20261212;
+	static char buf[DTRACK_MAX_DATAGRAM];
+
+	for (int it = 0; it < 300; it++) {
+		struct dtrack_frame a, b;
+		random_frame(&seed, &a);
+		int n = dtrack_format(&a, buf, sizeof(buf));
+		ck_assert_int_gt(n, 0);
+		ck_assert_int_eq(dtrack_parse(buf, (size_t)n, &b), 0);
+		ck_assert_uint_eq(a.frame, b.frame);
+		ck_assert_double_eq_tol(a.ts, b.ts, 1e-6);
+		ck_assert_int_eq(a.n_cal, b.n_cal);
+		ck_assert_int_eq(a.n_bodies, b.n_bodies);
+		for (int i = 0; i < a.n_bodies; i++) {
+			ck_assert_int_eq(a.bodies[i].id, b.bodies[i].id);
+			for (int k = 0; k < 9; k++) {
+				ck_assert_double_eq_tol(a.bodies[i].R[k], b.bodies[i].R[k],
+							PRINT_TOL_MATRIX);
+			}
+			for (int k = 0; k < 3; k++) {
+				ck_assert_double_eq_tol(a.bodies[i].pos_mm[k], b.bodies[i].pos_mm[k],
+							1e-3);
+				ck_assert_double_eq_tol(a.bodies[i].angles_deg[k],
+							b.bodies[i].angles_deg[k], PRINT_TOL_DEG);
+			}
+		}
+	}
+}
+END_TEST
+
+START_TEST(format_no_space)
+{
+	struct dtrack_frame f;
+	char buf[16];
+
+	ck_assert_int_eq(parse_str(manual_6d, &f), 0);
+	ck_assert_int_eq(dtrack_format(&f, buf, sizeof(buf)), -ENOSPC);
+	f.n_bodies = DTRACK_MAX_BODIES + 1;
+	ck_assert_int_eq(dtrack_format(&f, buf, sizeof(buf)), -EINVAL);
+}
+END_TEST
+
+/* Random byte flips, truncations and insertions never crash the parser. */
+START_TEST(random_mutations_never_crash)
+{
+	unsigned seed = 4242;
+	char base[2048], buf[2100];
+	struct dtrack_frame f;
+	int n = snprintf(base, sizeof(base), "fr 77\r\nts 86399.990000\r\n%s\r\n3d 1 [1 1][1 2 3]\r\n",
+			 manual_6d);
+	int ok = 0, bad = 0;
+
+	for (int it = 0; it < 20000; it++) {
+		int len = n;
+		memcpy(buf, base, (size_t)n);
+		for (int m = 0; m < 1 + rand_r(&seed) % 4; m++) {
+			int pos = rand_r(&seed) % len;
+			switch (rand_r(&seed) % 3) {
+			case 0:
+				buf[pos] = (char)(rand_r(&seed) & 0xff);
+				break;
+			case 1:
+				len = pos;
+				break;
+			default:
+				buf[pos] = "[] \r\n-.e0"[rand_r(&seed) % 10];
+			}
+			if (len == 0) {
+				break;
+			}
+		}
+		int r = dtrack_parse(buf, (size_t)len, &f);
+		ck_assert(r == 0 || r == -EBADMSG);
+		ok += r == 0;
+		bad += r != 0;
+	}
+	ck_assert_int_gt(ok, 0);
+	ck_assert_int_gt(bad, 0);
+}
+END_TEST
+
+int main(void)
+{
+	Suite *s = suite_create("dtrack");
+	TCase *tc = tcase_create("parse");
+	int nf;
+
+	tcase_add_test(tc, manual_example_column_wise);
+	tcase_add_test(tc, full_frame_all_line_types);
+	tcase_add_test(tc, line_ends_lf_cr_and_blank_lines);
+	tcase_add_loop_test(tc, malformed_known_line_drops_frame, 0,
+			    (int)(sizeof(malformed) / sizeof(malformed[0])));
+	tcase_add_test(tc, untracked_body_and_nul_bytes);
+	tcase_add_test(tc, markers_beyond_limit_counted_only);
+	tcase_add_test(tc, oversized_datagram_refused);
+	tcase_add_test(tc, format_parse_round_trip);
+	tcase_add_test(tc, format_no_space);
+	tcase_add_test(tc, random_mutations_never_crash);
+	tcase_set_timeout(tc, 30);
+	suite_add_tcase(s, tc);
+	SRunner *sr = srunner_create(s);
+	srunner_set_fork_status(sr, CK_FORK);
+	srunner_run_all(sr, CK_NORMAL);
+	nf = srunner_ntests_failed(sr);
+	srunner_free(sr);
+	return nf == 0 ? 0 : 1;
+}

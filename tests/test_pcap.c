@@ -1,0 +1,302 @@
+/*
+ * test_pcap.c: the capture-file writer and reader (drivers/pcapfile.c).
+ * Round trip, tcpdump's own checksum verdict as a second opinion, and
+ * hand-built captures with other link types, non-UDP traffic, VLAN tags,
+ * fragments, truncation and corrupt headers.
+ */
+#include <check.h>
+#include <errno.h>
+#include <pcap/pcap.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "drivers/pcapfile.h"
+
+#define IP(a, b, c, d) ((uint32_t)(a) << 24 | (uint32_t)(b) << 16 | (uint32_t)(c) << 8 | (d))
+
+static char path[64];
+
+static void setup(void)
+{
+	snprintf(path, sizeof(path), "/tmp/test_pcap.%d.pcap", (int)getpid());
+}
+
+static void teardown(void)
+{
+	unlink(path);
+}
+
+START_TEST(round_trip)
+{
+	char err[256];
+	pcapw *w = pcapw_open(path, err, sizeof(err));
+	static char big[60000];
+
+	ck_assert_ptr_nonnull(w);
+	for (size_t i = 0; i < sizeof(big); i++) {
+		big[i] = (char)('a' + i % 26);
+	}
+	for (int i = 0; i < 100; i++) {
+		char msg[64];
+		struct timespec ts = {1765497600 + i, 123456789};
+		int n = snprintf(msg, sizeof(msg), "fr %d\r\n", i);
+		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(192, 168, 0, 1), 40000, IP(239, 1, 2, 3),
+						 5000, msg, (size_t)n),
+				 0);
+	}
+	struct timespec t0 = {5, 0};
+	ck_assert_int_eq(pcapw_write_udp(w, &t0, 1, 2, 3, 4, big, sizeof(big)), 0);
+	ck_assert_int_eq(pcapw_write_udp(w, &t0, 1, 2, 3, 4, "", 0), 0);
+	ck_assert_int_eq(pcapw_write_udp(w, &t0, 1, 2, 3, 4, big, 65508), -EMSGSIZE);
+	ck_assert_int_eq(pcapw_close(w), 0);
+
+	pcapr *r = pcapr_open(path, err, sizeof(err));
+	struct pcap_udp u;
+	ck_assert_ptr_nonnull(r);
+	for (int i = 0; i < 100; i++) {
+		char msg[64];
+		int n = snprintf(msg, sizeof(msg), "fr %d\r\n", i);
+		ck_assert_int_eq(pcapr_next_udp(r, &u), 1);
+		ck_assert_int_eq(u.ts.tv_sec, 1765497600 + i);
+		ck_assert_int_eq(u.ts.tv_nsec, 123456000); /* microseconds, as tcpdump -w */
+		ck_assert_uint_eq(u.src_ip, IP(192, 168, 0, 1));
+		ck_assert_uint_eq(u.dst_ip, IP(239, 1, 2, 3));
+		ck_assert_uint_eq(u.sport, 40000);
+		ck_assert_uint_eq(u.dport, 5000);
+		ck_assert_uint_eq(u.len, (size_t)n);
+		ck_assert(memcmp(u.payload, msg, (size_t)n) == 0);
+	}
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 1);
+	ck_assert_uint_eq(u.len, sizeof(big));
+	ck_assert(memcmp(u.payload, big, sizeof(big)) == 0);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 1);
+	ck_assert_uint_eq(u.len, 0);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 0);
+	ck_assert_uint_eq(pcapr_skipped(r), 0);
+	pcapr_close(r);
+}
+END_TEST
+
+/* tcpdump -vv verifies the IP and UDP checksums we computed. */
+START_TEST(tcpdump_agrees)
+{
+	char err[256], cmd[256], line[512];
+	pcapw *w = pcapw_open(path, err, sizeof(err));
+	int good = 0, n = 0;
+
+	ck_assert_ptr_nonnull(w);
+	for (int i = 0; i < 20; i++) {
+		char msg[32];
+		struct timespec ts = {1000 + i, 0};
+		int len = snprintf(msg, sizeof(msg), "fr %d\r\nts %d.5\r\n", i, i);
+		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(10, 0, 0, 7), 5001, IP(10, 0, 0, 9),
+						 5000, msg, (size_t)len - (size_t)(i % 2)),
+				 0);
+	}
+	ck_assert_int_eq(pcapw_close(w), 0);
+	snprintf(cmd, sizeof(cmd), "tcpdump -nn -vv -r %s 2>/dev/null", path);
+	FILE *p = popen(cmd, "r");
+	ck_assert_ptr_nonnull(p);
+	while (fgets(line, sizeof(line), p)) {
+		n += strstr(line, "10.0.0.7.5001 > 10.0.0.9.5000") != NULL;
+		good += strstr(line, "[udp sum ok]") != NULL;
+		ck_assert_msg(strstr(line, "bad") == NULL, "tcpdump: %s", line);
+	}
+	ck_assert_int_eq(pclose(p), 0);
+	ck_assert_int_eq(n, 20);
+	ck_assert_int_eq(good, 20);
+}
+END_TEST
+
+/* Writes raw link-layer frames with a given DLT. */
+static void write_raw(int dlt, const uint8_t *const *pk, const size_t *len, int n)
+{
+	pcap_t *d = pcap_open_dead(dlt, 65535);
+	pcap_dumper_t *dump = pcap_dump_open(d, path);
+	ck_assert_ptr_nonnull(dump);
+	for (int i = 0; i < n; i++) {
+		struct pcap_pkthdr h = {{i, 0}, (bpf_u_int32)len[i], (bpf_u_int32)len[i]};
+		pcap_dump((u_char *)dump, &h, pk[i]);
+	}
+	pcap_dump_close(dump);
+	pcap_close(d);
+}
+
+static uint16_t csum(const uint8_t *p, size_t n)
+{
+	uint32_t s = 0;
+	for (size_t i = 0; i + 1 < n; i += 2) {
+		s += (uint32_t)(p[i] << 8 | p[i + 1]);
+	}
+	while (s >> 16) {
+		s = (s & 0xffff) + (s >> 16);
+	}
+	return (uint16_t)~s;
+}
+
+/* An IPv4 header at ip for proto, total length tot, fragment field frag. */
+static void ipv4(uint8_t *ip, int proto, int tot, int id, int frag)
+{
+	memset(ip, 0, 20);
+	ip[0] = 0x45;
+	ip[2] = (uint8_t)(tot >> 8);
+	ip[3] = (uint8_t)tot;
+	ip[4] = (uint8_t)(id >> 8);
+	ip[5] = (uint8_t)id;
+	ip[6] = (uint8_t)(frag >> 8);
+	ip[7] = (uint8_t)frag;
+	ip[8] = 64;
+	ip[9] = (uint8_t)proto;
+	ip[12] = 10, ip[15] = 1, ip[16] = 10, ip[19] = 2;
+	uint16_t c = csum(ip, 20);
+	ip[10] = (uint8_t)(c >> 8);
+	ip[11] = (uint8_t)c;
+}
+
+static void udp(uint8_t *u, int len)
+{
+	memset(u, 0, 8);
+	u[0] = 0x13, u[1] = 0x88, u[2] = 0x13, u[3] = 0x89;
+	u[4] = (uint8_t)((8 + len) >> 8);
+	u[5] = (uint8_t)(8 + len);
+}
+
+START_TEST(ethernet_mixed_traffic)
+{
+	static uint8_t arp[42], tcp[54], vlan[18 + 28 + 4], good[14 + 28 + 5], trunc[14 + 28 + 5],
+		badsum[14 + 28 + 5], f1[14 + 20 + 16], f2[14 + 20 + 8];
+	const uint8_t eth_ip[14] = {[12] = 0x08, [13] = 0x00};
+	char err[256];
+	struct pcap_udp u;
+
+	memcpy(arp, eth_ip, 14);
+	arp[12] = 0x08, arp[13] = 0x06;
+	memcpy(tcp, eth_ip, 14);
+	ipv4(tcp + 14, 6, 40, 1, 0);
+	memcpy(vlan, eth_ip, 14);
+	vlan[12] = 0x81, vlan[13] = 0x00, vlan[16] = 0x08, vlan[17] = 0x00;
+	ipv4(vlan + 18, 17, 32, 2, 0x4000);
+	udp(vlan + 38, 4);
+	memcpy(vlan + 46, "vlan", 4);
+	memcpy(good, eth_ip, 14);
+	ipv4(good + 14, 17, 33, 3, 0);
+	udp(good + 34, 5);
+	memcpy(good + 42, "hello", 5);
+	memcpy(trunc, good, sizeof(good));
+	ipv4(trunc + 14, 17, 60, 4, 0); /* says 60 bytes, 33 captured */
+	memcpy(badsum, good, sizeof(good));
+	badsum[14 + 10] ^= 0xff;
+	/* "fragmented" UDP datagram of 16 payload bytes: 16 + 8 in two pieces */
+	memcpy(f1, eth_ip, 14);
+	ipv4(f1 + 14, 17, 36, 9, 0x2000);
+	udp(f1 + 34, 16);
+	memcpy(f1 + 42, "ABCDEFGH", 8);
+	memcpy(f2, eth_ip, 14);
+	ipv4(f2 + 14, 17, 28, 9, 2); /* offset 2 units = 16 bytes */
+	memcpy(f2 + 34, "IJKLMNOP", 8);
+	const uint8_t *pk[] = {arp, tcp, vlan, good, trunc, badsum, f2, f1};
+	const size_t len[] = {sizeof(arp),   sizeof(tcp),    sizeof(vlan), sizeof(good),
+			      sizeof(trunc), sizeof(badsum), sizeof(f2),   sizeof(f1)};
+	write_raw(DLT_EN10MB, pk, len, 8);
+
+	pcapr *r = pcapr_open(path, err, sizeof(err));
+	ck_assert_ptr_nonnull(r);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 1); /* ARP, TCP skipped */
+	ck_assert_uint_eq(pcapr_skipped(r), 2);
+	ck_assert_uint_eq(u.len, 4);
+	ck_assert(memcmp(u.payload, "vlan", 4) == 0);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 1);
+	ck_assert(memcmp(u.payload, "hello", 5) == 0);
+	ck_assert_uint_eq(u.sport, 5000);
+	ck_assert_uint_eq(u.dport, 5001);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), -EBADMSG); /* truncated */
+	ck_assert_int_eq(pcapr_next_udp(r, &u), -EBADMSG); /* bad IP checksum */
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 1);        /* fragments, last one first */
+	ck_assert_uint_eq(u.len, 16);
+	ck_assert(memcmp(u.payload, "ABCDEFGHIJKLMNOP", 16) == 0);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 0);
+	ck_assert_uint_eq(pcapr_skipped(r), 4);
+	pcapr_close(r);
+}
+END_TEST
+
+START_TEST(linux_cooked_and_raw)
+{
+	static uint8_t sll[16 + 28 + 2], sll2[20 + 28 + 2], raw[28 + 2];
+	const int dlt[] = {DLT_LINUX_SLL, 276 /* LINUX_SLL2 */, DLT_RAW};
+	uint8_t *pk[] = {sll, sll2, raw};
+	const size_t len[] = {sizeof(sll), sizeof(sll2), sizeof(raw)};
+	const size_t hl[] = {16, 20, 0};
+	char err[256];
+
+	sll[14] = 0x08;
+	sll2[0] = 0x08;
+	for (int i = 0; i < 3; i++) {
+		struct pcap_udp u;
+		ipv4(pk[i] + hl[i], 17, 30, 1, 0);
+		udp(pk[i] + hl[i] + 20, 2);
+		memcpy(pk[i] + hl[i] + 28, "ok", 2);
+		write_raw(dlt[i], (const uint8_t *const *)&pk[i], &len[i], 1);
+		pcapr *r = pcapr_open(path, err, sizeof(err));
+		ck_assert_ptr_nonnull(r);
+		ck_assert_int_eq(pcapr_next_udp(r, &u), 1);
+		ck_assert(memcmp(u.payload, "ok", 2) == 0);
+		ck_assert_int_eq(pcapr_next_udp(r, &u), 0);
+		pcapr_close(r);
+	}
+}
+END_TEST
+
+START_TEST(broken_files)
+{
+	char err[256] = "";
+	FILE *f;
+
+	ck_assert_ptr_null(pcapr_open("/nonexistent/x.pcap", err, sizeof(err)));
+	ck_assert(strlen(err) > 0);
+	f = fopen(path, "w");
+	fputs("this is not a capture file at all, no magic number\n", f);
+	fclose(f);
+	ck_assert_ptr_null(pcapr_open(path, err, sizeof(err)));
+	ck_assert_ptr_null(pcapw_open("/nonexistent/dir/x.pcap", err, sizeof(err)));
+
+	/* a record cut in the middle: the reader says -EIO, not a crash */
+	pcapw *w = pcapw_open(path, err, sizeof(err));
+	struct timespec ts = {1, 0};
+	ck_assert_int_eq(pcapw_write_udp(w, &ts, 1, 2, 3, 4, "abcdefgh", 8), 0);
+	ck_assert_int_eq(pcapw_write_udp(w, &ts, 1, 2, 3, 4, "abcdefgh", 8), 0);
+	ck_assert_int_eq(pcapw_close(w), 0);
+	ck_assert_int_eq(truncate(path, 24 + 16 + 50 + 16 + 20), 0);
+	pcapr *r = pcapr_open(path, err, sizeof(err));
+	struct pcap_udp u;
+	ck_assert_ptr_nonnull(r);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), 1);
+	ck_assert_int_eq(pcapr_next_udp(r, &u), -EIO);
+	pcapr_close(r);
+	pcapr_close(NULL);
+	ck_assert_int_eq(pcapw_close(NULL), 0);
+}
+END_TEST
+
+int main(void)
+{
+	Suite *s = suite_create("pcap");
+	TCase *tc = tcase_create("pcapfile");
+	int nf;
+
+	tcase_add_checked_fixture(tc, setup, teardown);
+	tcase_add_test(tc, round_trip);
+	tcase_add_test(tc, tcpdump_agrees);
+	tcase_add_test(tc, ethernet_mixed_traffic);
+	tcase_add_test(tc, linux_cooked_and_raw);
+	tcase_add_test(tc, broken_files);
+	suite_add_tcase(s, tc);
+	SRunner *sr = srunner_create(s);
+	srunner_set_fork_status(sr, CK_FORK);
+	srunner_run_all(sr, CK_NORMAL);
+	nf = srunner_ntests_failed(sr);
+	srunner_free(sr);
+	return nf == 0 ? 0 : 1;
+}
