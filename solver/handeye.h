@@ -129,6 +129,14 @@ typedef struct he_result {
 	int outliers;                /* eye poses/movements rejected as outliers */
 	double elapsed_ms;           /* wall time of the solve */
 	double t_first, t_last;      /* hardware (eye-clock) timestamps of the window used */
+	/* extensions (solver pipeline): what the data offered, how the residual was taken */
+	double motion_rot_deg;       /* median hand rotation of the movements used, degrees */
+	double motion_axis_spread_deg; /* spread of their rotation axes, 2 atan sqrt(l2/l1), deg */
+	double motion_info_min;      /* smallest eigenvalue of mean (I - R_A)^T (I - R_A) */
+	int residual_pairs;          /* random relative movements in the residual means */
+	int residual_excluded;       /* gross outlier movements left out of them */
+	int hand_refused;            /* eye poses without a hand pose (gap, outside) */
+	double time_offset_peak;     /* auto: angular-speed correlation at the offset, else 0 */
 } he_result;
 
 /* The method names he_solve accepts, NULL-terminated; the first is the best method. */
@@ -217,6 +225,11 @@ typedef struct he_sfm_summary {
 	double fx_estimated;     /* focal length used/estimated, pixels */
 	double elapsed_ms;
 	char message[256];       /* which frames were not registered and why, or a failure */
+	/* extensions (sfm engineer) */
+	double k1_estimated, k2_estimated; /* radial distortion estimated without camera.yaml */
+	double track_ms;         /* feature tracking time spent in he_sfm_add_frame */
+	int init_frames[2];      /* the initial keyframe pair */
+	int observations;        /* 2-D observations used by the final bundle adjustment */
 } he_sfm_summary;
 
 typedef struct he_sfm he_sfm;
@@ -241,6 +254,13 @@ int he_sfm_add_frame(he_sfm *s, const he_image *img);
  */
 int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret_n,
 	       he_sfm_summary *ret_summary);
+
+/*
+ * After he_sfm_run: "" if frame i (0-based, in the order added) was
+ * registered, else why not. NULL if i is out of range. Owned by s, valid
+ * until the next he_sfm_run or he_sfm_free.
+ */
+const char *he_sfm_frame_note(const he_sfm *s, size_t i);
 
 #ifdef __cplusplus
 }

@@ -1,0 +1,500 @@
+// recon.cc: incremental reconstruction of a track set (see sfm.hh).
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numeric>
+
+#include "sfm/sfm.hh"
+
+namespace he {
+namespace sfm {
+
+namespace {
+
+const double CHI2_2DOF_99 = 9.21;      // 99% quantile of chi-square, 2 dof
+const double RAYLEIGH_MEDIAN = 1.1774; // median of |e| / sigma for 2-D normal e
+const double SIGMA_MIN_PX = 0.1;       // the residual-based noise estimate's floor
+const int MIN_TRACK_VIEWS = 2;
+const int INIT_MIN_FLOW_PX = 8;        // median flow before a pair is tried at all
+const int INIT_MAX_START = 5;          // first frames tried as the pair's first view
+const int INIT_START_STEP = 10;        // frames between them
+const int FINAL_BA_ITERS = 50;
+const int GLOBAL_BA_ITERS = 20;
+const int LOCAL_BA_ITERS = 8;
+const int MIN_FRAMES_INTRINSICS = 8;   // registered frames before f, k1, k2 are freed
+
+// Incremental reconstruction over the frames [lo, hi] of a track set.
+class Builder {
+public:
+	Builder(const TrackSet &ts, const ReconOptions &o, const Intrinsics &in, Recon &r)
+		: ts_(ts), o_(o), r_(r)
+	{
+		size_t nf = ts.frame_tracks.size(), nt = ts.tracks.size();
+		r_.intr = in;
+		r_.cams.assign(nf, Cam());
+		r_.registered.assign(nf, 0);
+		r_.why_not.assign(nf, "");
+		r_.points.clear();
+		r_.track_point.assign(nt, -1);
+		bad_.resize(nt);
+		retired_.assign(nt, 0);
+		for (size_t i = 0; i < nt; i++) {
+			bad_[i].assign(ts.tracks[i].px.size(), 0);
+		}
+		sigma_px_ = o.noise_px;
+		normalize_all();
+	}
+
+	bool find_pair(int lo, int hi, int &ret_a, int &ret_b, std::string &why);
+	bool start(int a, int b);
+	void extend(int lo, int hi, bool refine_intr);
+	void finish(bool refine_intr);
+
+private:
+	void normalize_all();
+	double thresh_px() const
+	{
+		return std::sqrt(CHI2_2DOF_99) * std::max(sigma_px_, o_.noise_px);
+	}
+	double thresh_n() const
+	{
+		return thresh_px() / r_.intr.focal();
+	}
+	bool register_frame(int k, int nb);
+	void triangulate_frame(int k);
+	void collect(const std::vector<char> &cam_used, BAProblem &p);
+	void adjust(const std::vector<int> &free_cams, int iters, bool refine_intr);
+	void filter_outliers(const BAProblem &p);
+	Eigen::Vector2d n_of(int tr, int frame) const
+	{
+		const cv::Point2d &q = nrm_[tr][frame - ts_.tracks[tr].first];
+		return Eigen::Vector2d(q.x, q.y);
+	}
+
+	const TrackSet &ts_;
+	const ReconOptions &o_;
+	Recon &r_;
+	std::vector<std::vector<cv::Point2d>> nrm_; // per track, normalised observations
+	std::vector<std::vector<char>> bad_;        // per track observation: outlier
+	std::vector<char> retired_;                 // per track: point dropped, not retried
+	std::vector<int> order_;                    // frames in registration order
+	int since_local_ = 0;
+	int last_global_ = 0;
+	double sigma_px_;
+	int gauge_ = -1;
+};
+
+void Builder::normalize_all()
+{
+	nrm_.resize(ts_.tracks.size());
+	for (size_t i = 0; i < ts_.tracks.size(); i++) {
+		r_.intr.normalize(ts_.tracks[i].px, nrm_[i]);
+	}
+}
+
+// The first frame a (of a few candidates) and the first b after it whose
+// common tracks show enough flow and whose essential matrix gives enough
+// parallax with enough inliers.
+bool Builder::find_pair(int lo, int hi, int &ret_a, int &ret_b, std::string &why)
+{
+	why = "too little camera motion: no two frames with " +
+	      std::to_string((int)o_.min_init_angle_deg) + " degrees of parallax";
+	bool any_flow = false;
+	for (int s = 0; s < INIT_MAX_START; s++) {
+		int a = lo + s * INIT_START_STEP;
+		if (a >= hi) {
+			break;
+		}
+		for (int b = a + 1; b <= hi; b++) {
+			std::vector<Eigen::Vector2d> xa, xb;
+			std::vector<double> flow;
+			for (int tr : ts_.frame_tracks[b]) {
+				if (!ts_.tracks[tr].in(a)) {
+					continue;
+				}
+				xa.push_back(n_of(tr, a));
+				xb.push_back(n_of(tr, b));
+				flow.push_back((xa.back() - xb.back()).norm() * r_.intr.focal());
+			}
+			if ((int)xa.size() < o_.min_init_inliers) {
+				if (!any_flow) {
+					why = "too few tracked features (" + std::to_string(xa.size()) +
+					      " between frames " + std::to_string(a) + " and " +
+					      std::to_string(b) + "): too little texture?";
+				}
+				break;
+			}
+			std::nth_element(flow.begin(), flow.begin() + flow.size() / 2, flow.end());
+			if (flow[flow.size() / 2] < INIT_MIN_FLOW_PX) {
+				continue;
+			}
+			any_flow = true;
+			TwoView tv = two_view(xa, xb, thresh_n(), o_.min_init_angle_deg, o_.seed);
+			if (tv.ok && (int)tv.inliers.size() >= o_.min_init_inliers) {
+				ret_a = a;
+				ret_b = b;
+				return true;
+			}
+		}
+	}
+	return false;
+}
+
+// Two-view start: cameras a (identity) and b, their common points, BA.
+bool Builder::start(int a, int b)
+{
+	std::vector<Eigen::Vector2d> xa, xb;
+	std::vector<int> ids;
+	for (int tr : ts_.frame_tracks[b]) {
+		if (ts_.tracks[tr].in(a)) {
+			xa.push_back(n_of(tr, a));
+			xb.push_back(n_of(tr, b));
+			ids.push_back(tr);
+		}
+	}
+	TwoView tv = two_view(xa, xb, thresh_n(), o_.min_init_angle_deg, o_.seed);
+	if (!tv.ok) {
+		r_.message = "initial pair failed: " + tv.why;
+		return false;
+	}
+	r_.cams[a] = Cam();
+	r_.cams[b] = tv.b;
+	r_.registered[a] = r_.registered[b] = 1;
+	order_ = {a, b};
+	gauge_ = a;
+	r_.init_a = a;
+	r_.init_b = b;
+	for (size_t i = 0; i < tv.inliers.size(); i++) {
+		r_.track_point[ids[tv.inliers[i]]] = (int)r_.points.size();
+		r_.points.push_back(tv.X[i]);
+	}
+	adjust({b}, GLOBAL_BA_ITERS, false);
+	last_global_ = 2;
+	return true;
+}
+
+// Resects frame k from the points it sees, starting at frame nb's pose.
+bool Builder::register_frame(int k, int nb)
+{
+	std::vector<Eigen::Vector3d> X;
+	std::vector<Eigen::Vector2d> x;
+	for (int tr : ts_.frame_tracks[k]) {
+		int p = r_.track_point[tr];
+		if (p < 0 || bad_[tr][k - ts_.tracks[tr].first]) {
+			continue;
+		}
+		X.push_back(r_.points[p]);
+		x.push_back(n_of(tr, k));
+	}
+	Resect rs = resect(X, x, r_.cams[nb], thresh_n(), o_.min_resect_inliers, o_.seed + k);
+	if (!rs.ok) {
+		r_.why_not[k] = rs.why;
+		return false;
+	}
+	r_.cams[k] = rs.cam;
+	r_.registered[k] = 1;
+	order_.push_back(k);
+	for (int tr : ts_.frame_tracks[k]) {
+		int p = r_.track_point[tr];
+		if (p < 0) {
+			continue;
+		}
+		Eigen::Vector2d q;
+		bool front = project(rs.cam, r_.points[p], q);
+		if (!front || (q - n_of(tr, k)).norm() > thresh_n()) {
+			bad_[tr][k - ts_.tracks[tr].first] = 1;
+		}
+	}
+	return true;
+}
+
+// Triangulates the tracks of frame k that have no point yet, from k and the
+// registered frame of the track furthest from it, if their rays meet at
+// min_tri_angle_deg or more; every registered view must agree with it.
+void Builder::triangulate_frame(int k)
+{
+	double min_angle = o_.min_tri_angle_deg * M_PI / 180;
+	for (int tr : ts_.frame_tracks[k]) {
+		if (r_.track_point[tr] >= 0 || retired_[tr]) {
+			continue;
+		}
+		const Track &t = ts_.tracks[tr];
+		int far = -1;
+		for (int f = t.first; f <= t.last(); f++) {
+			if (r_.registered[f] && f != k &&
+			    (far < 0 || std::abs(f - k) > std::abs(far - k))) {
+				far = f;
+			}
+		}
+		if (far < 0) {
+			continue;
+		}
+		Eigen::Vector3d X;
+		if (!triangulate({r_.cams[far], r_.cams[k]}, {n_of(tr, far), n_of(tr, k)}, X)) {
+			continue;
+		}
+		if (ray_angle(r_.cams[far], r_.cams[k], X) < min_angle) {
+			continue;
+		}
+		int good = 0;
+		for (int f = t.first; f <= t.last(); f++) {
+			if (!r_.registered[f]) {
+				continue;
+			}
+			Eigen::Vector2d q;
+			bool ok = project(r_.cams[f], X, q) && (q - n_of(tr, f)).norm() < thresh_n();
+			bad_[tr][f - t.first] = !ok;
+			good += ok;
+		}
+		if (good >= MIN_TRACK_VIEWS && !bad_[tr][k - t.first] && !bad_[tr][far - t.first]) {
+			r_.track_point[tr] = (int)r_.points.size();
+			r_.points.push_back(X);
+		} else {
+			std::fill(bad_[tr].begin(), bad_[tr].end(), 0);
+		}
+	}
+}
+
+// Every good observation of every point in the cameras marked used.
+void Builder::collect(const std::vector<char> &cam_used, BAProblem &p)
+{
+	double cx = r_.intr.known ? r_.intr.cam.cx : r_.intr.cx;
+	double cy = r_.intr.known ? r_.intr.cam.cy : r_.intr.cy;
+	for (size_t tr = 0; tr < ts_.tracks.size(); tr++) {
+		int pt = r_.track_point[tr];
+		if (pt < 0) {
+			continue;
+		}
+		const Track &t = ts_.tracks[tr];
+		for (int f = t.first; f <= t.last(); f++) {
+			int i = f - t.first;
+			if (!r_.registered[f] || !cam_used[f] || bad_[tr][i]) {
+				continue;
+			}
+			BAObs o;
+			o.cam = f;
+			o.point = pt;
+			o.n[0] = nrm_[tr][i].x;
+			o.n[1] = nrm_[tr][i].y;
+			o.px[0] = t.px[i].x - cx;
+			o.px[1] = t.px[i].y - cy;
+			p.obs.push_back(o);
+		}
+	}
+}
+
+// Marks observations beyond the chi-square bound of the noise estimated from
+// this adjustment's residuals; drops points left with too few views.
+void Builder::filter_outliers(const BAProblem &p)
+{
+	std::vector<double> err(p.obs.size());
+	for (size_t i = 0; i < p.obs.size(); i++) {
+		const BAObs &o = p.obs[i];
+		err[i] = reproj_px(r_.cams[o.cam], r_.points[o.point], o, r_.intr);
+	}
+	if (err.empty()) {
+		return;
+	}
+	std::vector<double> e = err;
+	std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
+	sigma_px_ = std::max(SIGMA_MIN_PX, e[e.size() / 2] / RAYLEIGH_MEDIAN);
+	double lim = thresh_px();
+	std::vector<int> point_track(r_.points.size(), -1);
+	for (size_t tr = 0; tr < r_.track_point.size(); tr++) {
+		if (r_.track_point[tr] >= 0) {
+			point_track[r_.track_point[tr]] = (int)tr;
+		}
+	}
+	for (size_t i = 0; i < p.obs.size(); i++) {
+		if (!(err[i] <= lim)) {
+			int tr = point_track[p.obs[i].point];
+			bad_[tr][p.obs[i].cam - ts_.tracks[tr].first] = 1;
+		}
+	}
+	for (size_t tr = 0; tr < r_.track_point.size(); tr++) {
+		if (r_.track_point[tr] < 0) {
+			continue;
+		}
+		const Track &t = ts_.tracks[tr];
+		int good = 0;
+		for (int f = t.first; f <= t.last(); f++) {
+			good += r_.registered[f] && !bad_[tr][f - t.first];
+		}
+		if (good < MIN_TRACK_VIEWS) {
+			r_.track_point[tr] = -1;
+			retired_[tr] = 1;
+		}
+	}
+}
+
+// Bundle adjustment with free_cams free and every other registered camera
+// that sees their points held; then outliers are marked.
+void Builder::adjust(const std::vector<int> &free_cams, int iters, bool refine_intr)
+{
+	std::vector<char> is_free(r_.cams.size(), 0), used(r_.cams.size(), 0);
+	for (int c : free_cams) {
+		is_free[c] = 1;
+	}
+	std::vector<char> point_seen(r_.points.size(), 0);
+	for (size_t tr = 0; tr < ts_.tracks.size(); tr++) {
+		int pt = r_.track_point[tr];
+		if (pt < 0) {
+			continue;
+		}
+		const Track &t = ts_.tracks[tr];
+		for (int f = t.first; f <= t.last() && !point_seen[pt]; f++) {
+			point_seen[pt] = is_free[f];
+		}
+		if (point_seen[pt]) {
+			for (int f = t.first; f <= t.last(); f++) {
+				used[f] = r_.registered[f];
+			}
+		}
+	}
+	BAProblem p;
+	p.cams = &r_.cams;
+	p.points = &r_.points;
+	p.intr = &r_.intr;
+	p.cam_used = used;
+	p.cam_fixed.assign(r_.cams.size(), 0);
+	for (size_t c = 0; c < used.size(); c++) {
+		p.cam_fixed[c] = used[c] && !is_free[c];
+	}
+	p.gauge_cam = gauge_;
+	p.refine_intrinsics = refine_intr;
+	p.huber_px = thresh_px();
+	p.max_iterations = iters;
+	p.threads = o_.threads;
+	collect(used, p);
+	BAStats st = bundle_adjust(p);
+	r_.rms_px = st.rms_px;
+	r_.observations = (int)p.obs.size();
+	if (refine_intr) {
+		normalize_all();
+	}
+	filter_outliers(p);
+	if (o_.verbose) {
+		fprintf(stderr, "ba: %zu free, %zu obs, %d it, rms %.3f px, f %.1f\n",
+			free_cams.size(), p.obs.size(), st.iterations, st.rms_px, r_.intr.focal());
+	}
+}
+
+// Registers the frames b+1..hi forward and a-1..lo backward of the initial
+// pair (and those between it), each from its neighbour; windowed and
+// global adjustments as the reconstruction grows.
+void Builder::extend(int lo, int hi, bool refine_intr)
+{
+	std::vector<std::pair<int, int>> plan; // (frame, neighbour direction)
+	for (int k = r_.init_a + 1; k <= hi; k++) {
+		if (k != r_.init_b) {
+			plan.push_back({k, -1});
+		}
+	}
+	for (int k = r_.init_a - 1; k >= lo; k--) {
+		plan.push_back({k, +1});
+	}
+	for (auto [k, dir] : plan) {
+		int nb = k + dir;
+		while (nb >= lo && nb <= hi && !r_.registered[nb]) {
+			nb += dir;
+		}
+		if (nb < lo || nb > hi) {
+			nb = order_.back();
+		}
+		if (!register_frame(k, nb)) {
+			continue;
+		}
+		triangulate_frame(k);
+		int n = (int)order_.size();
+		if (n >= o_.global_growth * last_global_) {
+			std::vector<int> all(order_.begin(), order_.end());
+			adjust(all, GLOBAL_BA_ITERS, refine_intr && n >= MIN_FRAMES_INTRINSICS);
+			last_global_ = n;
+			since_local_ = 0;
+		} else if (++since_local_ >= o_.local_every) {
+			int w = std::min(n, o_.local_window);
+			std::vector<int> win(order_.end() - w, order_.end());
+			adjust(win, LOCAL_BA_ITERS, false);
+			since_local_ = 0;
+		}
+	}
+}
+
+void Builder::finish(bool refine_intr)
+{
+	std::vector<int> all(order_.begin(), order_.end());
+	adjust(all, FINAL_BA_ITERS, refine_intr);
+	adjust(all, FINAL_BA_ITERS, false);
+	r_.n_registered = (int)order_.size();
+}
+
+// Focal lengths tried without camera.yaml, as multiples of the image width
+// (horizontal fields of view of about 150 down to 40 degrees).
+const double F_SCAN_MIN = 0.15, F_SCAN_MAX = 1.4;
+const int F_SCAN_STEPS = 10;
+const double F_GUESS = 0.5; // x width: a wide endoscope-like lens (90 degrees)
+
+// Reconstructs the initial window with each candidate focal length held and
+// keeps the one with the lowest reprojection error.
+double scan_focal(const TrackSet &ts, const ReconOptions &o, int a, int b, int hi)
+{
+	double best_f = F_GUESS * ts.width, best = INFINITY;
+	int end = std::min(hi, b + (b - a));
+	for (int i = 0; i < F_SCAN_STEPS; i++) {
+		double x = F_SCAN_MIN * std::pow(F_SCAN_MAX / F_SCAN_MIN, i / (F_SCAN_STEPS - 1.0));
+		Recon r;
+		Builder bl(ts, o, intrinsics_estimated(ts.width, ts.height, x * ts.width), r);
+		if (!bl.start(a, b)) {
+			continue;
+		}
+		bl.extend(a, end, false);
+		bl.finish(false);
+		double score = r.rms_px;
+		if (o.verbose) {
+			fprintf(stderr, "f scan: %.1f px rms %.3f (%d frames)\n", x * ts.width, score,
+				r.n_registered);
+		}
+		if (r.n_registered == end - a + 1 && score < best) {
+			best = score;
+			best_f = x * ts.width;
+		}
+	}
+	return best_f;
+}
+
+}  // namespace
+
+bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions &o, Recon &ret)
+{
+	int nf = (int)ts.frame_tracks.size();
+	if (nf < 2) {
+		ret.message = "fewer than two frames";
+		return false;
+	}
+	Intrinsics in = known ? intrinsics_known(*known)
+			      : intrinsics_estimated(ts.width, ts.height, F_GUESS * ts.width);
+	int a = -1, b = -1;
+	std::string why;
+	{
+		Recon probe;
+		Builder bl(ts, o, in, probe);
+		if (!bl.find_pair(0, nf - 1, a, b, why)) {
+			ret = probe;
+			ret.message = why;
+			return false;
+		}
+	}
+	if (!known) {
+		in = intrinsics_estimated(ts.width, ts.height, scan_focal(ts, o, a, b, nf - 1));
+	}
+	Builder bl(ts, o, in, ret);
+	if (!bl.start(a, b)) {
+		return false;
+	}
+	bl.extend(0, nf - 1, !known);
+	bl.finish(!known);
+	return true;
+}
+
+}  // namespace sfm
+}  // namespace he

@@ -1,0 +1,244 @@
+// sfm.hh: structure-from-motion internals (C++ API of solver/sfm/, behind
+// the he_sfm_* part of handeye.h; used directly by tests/test_sfm.cc).
+//
+// Pipeline (the paper's Sect. 3, with a two-view start instead of the
+// paraperspective factorization):
+//   Tracker      Shi-Tomasi corners tracked by pyramidal KLT on CLAHE-
+//                normalised images, forward-backward check, saturated
+//                (specular) pixels masked, re-detection as tracks die.
+//   two_view     a keyframe pair with enough parallax, essential matrix.
+//   Recon        incremental: resection of each new frame initialised from
+//                its neighbour (PnP-RANSAC as fallback), triangulation of
+//                new tracks, windowed and global bundle adjustment (Ceres,
+//                Huber loss); intrinsics estimated when no camera.yaml.
+//
+// Conventions: a camera is world->camera, X_c = R(aa) X_w + t (angle-axis
+// aa, the layout Ceres' rotation helpers use). Pixels: OpenCV's, (0,0) is
+// the centre of the first pixel. "Normalised" points are undistorted image
+// coordinates on the z = 1 plane.
+#ifndef HE_SFM_HH
+#define HE_SFM_HH
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "handeye.h"
+
+namespace he {
+namespace sfm {
+
+// ------------------------------------------------------------ intrinsics
+
+// The camera model the reconstruction uses: either known (camera.yaml, any
+// OpenCV distortion, undistorted with cv::undistortPoints) or estimated
+// (one focal length, principal point at the image centre, radial k1 k2).
+struct Intrinsics {
+	bool known = false;
+	he_camera cam{};       // known: as read; estimated: f, centre, k1 k2
+	double f = 0;          // estimated model: focal length, pixels
+	double k1 = 0, k2 = 0; // estimated model: radial distortion
+	double cx = 0, cy = 0; // estimated model: image centre
+
+	// Pixels -> normalised, undistorted coordinates (in place size).
+	void normalize(const std::vector<cv::Point2f> &px, std::vector<cv::Point2d> &out) const;
+	// Typical focal length in pixels (scales thresholds from px to normalised).
+	double focal() const;
+};
+
+// Builds the estimated model for an image size and focal length.
+Intrinsics intrinsics_estimated(int width, int height, double f);
+
+// Builds the known model from a camera.
+Intrinsics intrinsics_known(const he_camera &cam);
+
+// ------------------------------------------------------------ tracking
+
+// One feature track: consecutive observations from frame `first` on.
+struct Track {
+	int first = 0;
+	std::vector<cv::Point2f> px; // px[k] observed in frame first + k
+	int last() const
+	{
+		return first + (int)px.size() - 1;
+	}
+	bool in(int frame) const
+	{
+		return frame >= first && frame <= last();
+	}
+};
+
+// Tracks and, per frame, which tracks it observes.
+struct TrackSet {
+	std::vector<Track> tracks;
+	std::vector<std::vector<int>> frame_tracks; // frame -> track ids
+	std::vector<double> stamps;                 // frame -> timestamp
+	int width = 0, height = 0;
+	int corners_rejected_weak = 0; // corners refused as below the noise floor
+	double noise_sigma = 0;        // estimated sensor noise of frame 0, grey levels
+};
+
+struct TrackerOptions {
+	int max_features = 400;
+	int min_distance_px = 10;     // between corners
+	int win = 21;                 // KLT window, pixels
+	int levels = 3;               // pyramid levels above the base
+	double fb_max_px = 0.7;       // forward-backward disagreement allowed
+	double redetect_frac = 0.8;   // re-detect when fewer tracks than this x max
+	int saturated_level = 250;    // grey level counted as specular saturation
+	int saturated_margin_px = 6;  // dilation of the saturation mask
+	double clahe_clip = 2.0;      // CLAHE clip limit (illumination normalisation)
+};
+
+// Incremental KLT tracker: add frames one by one.
+class Tracker {
+public:
+	explicit Tracker(const TrackerOptions &o);
+	// Tracks the features of the previous frame into img, re-detects.
+	void add(const cv::Mat &gray, double t);
+	const TrackSet &set() const
+	{
+		return ts_;
+	}
+	TrackSet &set()
+	{
+		return ts_;
+	}
+
+private:
+	void detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mask);
+	double corner_floor(const cv::Mat &raw);
+	TrackerOptions o_;
+	TrackSet ts_;
+	cv::Ptr<cv::CLAHE> clahe_;
+	std::vector<cv::Mat> prev_pyr_;
+	std::vector<int> live_; // tracks alive in the previous frame
+	double eig_floor_ = -1; // min-eigenvalue floor from the noise model
+};
+
+// ------------------------------------------------------------ geometry
+
+struct Cam {
+	double aa[3] = {0, 0, 0}; // world->camera rotation, angle-axis
+	double t[3] = {0, 0, 0};  // world->camera translation
+};
+
+Eigen::Matrix3d cam_R(const Cam &c);
+Eigen::Vector3d cam_center(const Cam &c);
+Cam cam_from_Rt(const Eigen::Matrix3d &R, const Eigen::Vector3d &t);
+// Normalised projection of X_w (false if behind the camera).
+bool project(const Cam &c, const Eigen::Vector3d &X, Eigen::Vector2d &ret);
+
+// Linear (DLT) triangulation from n >= 2 normalised views, then checks.
+bool triangulate(const std::vector<Cam> &cams, const std::vector<Eigen::Vector2d> &obs,
+		 Eigen::Vector3d &ret_X);
+
+// Angle in radians between the rays from two camera centres to X.
+double ray_angle(const Cam &a, const Cam &b, const Eigen::Vector3d &X);
+
+// Result of two_view.
+struct TwoView {
+	bool ok = false;
+	std::string why;
+	Cam b;                         // second camera (first is identity)
+	std::vector<int> inliers;      // indices into the input correspondences
+	std::vector<Eigen::Vector3d> X; // per inlier, in the first camera's frame
+	double median_angle_deg = 0;   // triangulation angle of the inliers
+};
+
+// Relative pose of two views from normalised correspondences (essential
+// matrix, RANSAC at thresh_n in normalised units), scene points triangulated.
+TwoView two_view(const std::vector<Eigen::Vector2d> &a, const std::vector<Eigen::Vector2d> &b,
+		 double thresh_n, double min_angle_deg, unsigned seed);
+
+// Result of resection.
+struct Resect {
+	bool ok = false;
+	std::string why;
+	Cam cam;
+	int inliers = 0;
+	bool used_pnp = false; // the neighbour's pose was not a good start
+};
+
+// Pose of one camera from 2-D/3-D correspondences (normalised), starting
+// at init (the neighbouring frame's pose); PnP-RANSAC when that fails.
+Resect resect(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
+	      const Cam &init, double thresh_n, int min_inliers, unsigned seed);
+
+// ------------------------------------------------------------ bundle adjustment
+
+// One observation of a point in a camera, for bundle_adjust.
+struct BAObs {
+	int cam, point;
+	double n[2];  // normalised (known intrinsics)
+	double px[2]; // pixels relative to the image centre (estimated intrinsics)
+};
+
+struct BAProblem {
+	std::vector<Cam> *cams = nullptr;
+	std::vector<Eigen::Vector3d> *points = nullptr;
+	std::vector<BAObs> obs;
+	std::vector<char> cam_fixed; // per camera: held constant
+	std::vector<char> cam_used;  // per camera: takes part
+	Intrinsics *intr = nullptr;
+	bool refine_intrinsics = false; // estimated model: f, k1, k2 free
+	double huber_px = 1.5;          // robust loss scale, pixels
+	int max_iterations = 30;
+	int threads = 2;
+	int gauge_cam = -1;             // its pose is held (fixes the gauge) if >= 0
+};
+
+struct BAStats {
+	bool ok = false;
+	double rms_px = 0; // over the observations after the solve
+	int iterations = 0;
+};
+
+BAStats bundle_adjust(BAProblem &p);
+
+// Reprojection error in pixels of one observation with the current model.
+double reproj_px(const Cam &c, const Eigen::Vector3d &X, const BAObs &o, const Intrinsics &in);
+
+// ------------------------------------------------------------ reconstruction
+
+struct ReconOptions {
+	double noise_px = 0.5;        // prior observation noise (KLT), refined from residuals
+	double min_init_angle_deg = 3; // parallax of the initial pair
+	int min_init_inliers = 40;
+	double min_tri_angle_deg = 1.5; // a point is triangulated above this parallax
+	int min_resect_inliers = 15;
+	int local_window = 8;          // frames in the windowed bundle adjustment
+	int local_every = 4;           // windowed adjustment every so many new frames
+	double global_growth = 1.5;    // global adjustment when registered frames grow so
+	int threads = 2;
+	unsigned seed = 1;
+	bool verbose = false;
+};
+
+// A reconstruction of a track set.
+struct Recon {
+	std::vector<Cam> cams;
+	std::vector<char> registered;
+	std::vector<std::string> why_not; // per frame: why it was not registered
+	std::vector<Eigen::Vector3d> points;
+	std::vector<int> track_point;   // track -> point index or -1
+	Intrinsics intr;
+	double rms_px = 0;
+	int observations = 0;           // in the last bundle adjustment
+	int n_registered = 0;
+	int init_a = -1, init_b = -1;
+	std::string message;            // failure or the note on unregistered frames
+};
+
+// Runs the incremental reconstruction. intr_known == nullptr: estimated.
+// Returns false (message set) if no initial pair could be found.
+bool reconstruct(const TrackSet &ts, const he_camera *intr_known, const ReconOptions &o,
+		 Recon &ret);
+
+}  // namespace sfm
+}  // namespace he
+
+#endif

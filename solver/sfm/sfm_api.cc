@@ -1,0 +1,421 @@
+// sfm_api.cc: the he_sfm_* and he_camera_read part of handeye.h over the
+// C++ pipeline of sfm.hh. No exception crosses this API.
+#include <Eigen/Geometry>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <map>
+#include <new>
+#include <opencv2/core.hpp>
+
+#include "handeye.h"
+#include "sfm/sfm.hh"
+
+namespace {
+
+const int SFM_DEFAULT_FEATURES = 400;
+const int SFM_DEFAULT_FRAMES = 1200;
+const int SFM_DEFAULT_THREADS = 2;
+const int SFM_MIN_SIDE = 64;     // pixels: smaller frames cannot hold the KLT pyramid
+const int SFM_MAX_SIDE = 8192;   // pixels: larger is not a camera frame
+const int SFM_MAX_FEATURES = 5000;
+const int SFM_MAX_FRAMES = 100000;
+const int SFM_MAX_THREADS = 64;
+
+double now_ms()
+{
+	using namespace std::chrono;
+	return duration<double, std::milli>(steady_clock::now().time_since_epoch()).count();
+}
+
+void set_err(char *err, size_t len, const char *fmt, const char *a, const char *b)
+{
+	if (err && len) {
+		snprintf(err, len, fmt, a, b);
+	}
+}
+
+// Reads a numeric matrix node into v (any shape); false if absent or empty.
+bool read_mat(const cv::FileStorage &fs, const char *key, cv::Mat &ret)
+{
+	cv::FileNode n = fs[key];
+	if (n.empty()) {
+		return false;
+	}
+	cv::Mat m;
+	n >> m;
+	if (m.empty()) {
+		return false;
+	}
+	m.convertTo(ret, CV_64F);
+	return true;
+}
+
+// Fills cam from an opened FileStorage; returns the problem or NULL.
+const char *camera_from(const cv::FileStorage &fs, he_camera &cam)
+{
+	cam = he_camera{};
+	cv::FileNode w = fs["image_width"], h = fs["image_height"];
+	if (w.empty() || h.empty() || !w.isInt() || !h.isInt()) {
+		return "missing or non-integer image_width/image_height";
+	}
+	cam.width = (int)w;
+	cam.height = (int)h;
+	if (cam.width < SFM_MIN_SIDE || cam.height < SFM_MIN_SIDE || cam.width > SFM_MAX_SIDE ||
+	    cam.height > SFM_MAX_SIDE) {
+		return "image size out of range";
+	}
+	cv::Mat K, D;
+	if (!read_mat(fs, "camera_matrix", K) || K.total() != 9) {
+		return "missing or malformed camera_matrix (3x3)";
+	}
+	K = K.reshape(1, 3);
+	cam.fx = K.at<double>(0, 0);
+	cam.fy = K.at<double>(1, 1);
+	cam.cx = K.at<double>(0, 2);
+	cam.cy = K.at<double>(1, 2);
+	bool finite = std::isfinite(cam.fx) && std::isfinite(cam.fy) && std::isfinite(cam.cx) &&
+		      std::isfinite(cam.cy);
+	if (!finite || cam.fx <= 0 || cam.fy <= 0) {
+		return "camera_matrix has a non-positive or non-finite focal length";
+	}
+	if (read_mat(fs, "distortion_coefficients", D)) {
+		size_t n = D.total();
+		if (n != 4 && n != 5 && n != 8) {
+			return "distortion_coefficients must have 4, 5 or 8 entries";
+		}
+		D = D.reshape(1, 1);
+		for (size_t i = 0; i < n; i++) {
+			cam.dist[i] = D.at<double>(0, (int)i);
+			if (!std::isfinite(cam.dist[i])) {
+				return "distortion_coefficients not finite";
+			}
+		}
+		cam.n_dist = (int)n;
+	}
+	return nullptr;
+}
+
+}  // namespace
+
+extern "C" int he_camera_read(const char *path, he_camera *ret_cam, char *err, size_t errlen)
+{
+	if (!path || !ret_cam) {
+		return -EINVAL;
+	}
+	try {
+		cv::FileStorage fs;
+		if (!fs.open(path, cv::FileStorage::READ)) {
+			set_err(err, errlen, "%s: cannot open%s", path, "");
+			return -ENOENT;
+		}
+		he_camera cam;
+		const char *why = camera_from(fs, cam);
+		if (why) {
+			set_err(err, errlen, "%s: %s", path, why);
+			return -EINVAL;
+		}
+		*ret_cam = cam;
+		return 0;
+	} catch (const cv::Exception &e) {
+		set_err(err, errlen, "%s: not an OpenCV FileStorage file (%s)", path,
+			e.err.c_str());
+	} catch (const std::exception &e) {
+		set_err(err, errlen, "%s: %s", path, e.what());
+	} catch (...) {
+		set_err(err, errlen, "%s: unreadable%s", path, "");
+	}
+	return -EINVAL;
+}
+
+struct he_sfm {
+	he_sfm_options opt;
+	bool has_cam = false;
+	he_camera cam{};
+	he::sfm::Tracker *tracker = nullptr;
+	std::string err;
+	std::vector<std::string> notes;
+	int width = 0, height = 0;
+	double last_t = -INFINITY;
+	double track_ms = 0;
+};
+
+extern "C" void he_sfm_options_init(he_sfm_options *o)
+{
+	if (!o) {
+		return;
+	}
+	memset(o, 0, sizeof(*o));
+	o->max_features = SFM_DEFAULT_FEATURES;
+	o->max_frames = SFM_DEFAULT_FRAMES;
+	o->seed = 1;
+	o->threads = SFM_DEFAULT_THREADS;
+}
+
+extern "C" he_sfm *he_sfm_new(const he_sfm_options *opt, const he_camera *cam)
+{
+	he_sfm_options o;
+	he_sfm_options_init(&o);
+	if (opt) {
+		o = *opt;
+	}
+	bool sane = o.max_features >= 8 && o.max_features <= SFM_MAX_FEATURES &&
+		    o.max_frames >= 2 && o.max_frames <= SFM_MAX_FRAMES && o.threads >= 1 &&
+		    o.threads <= SFM_MAX_THREADS;
+	if (!sane) {
+		return nullptr;
+	}
+	if (cam && (cam->width < SFM_MIN_SIDE || cam->height < SFM_MIN_SIDE || !(cam->fx > 0) ||
+		    !(cam->fy > 0) || cam->n_dist < 0 || cam->n_dist > 8)) {
+		return nullptr;
+	}
+	he_sfm *s = nullptr;
+	try {
+		s = new he_sfm;
+		s->opt = o;
+		if (cam) {
+			s->has_cam = true;
+			s->cam = *cam;
+		}
+		he::sfm::TrackerOptions to;
+		to.max_features = o.max_features;
+		s->tracker = new he::sfm::Tracker(to);
+		return s;
+	} catch (...) {
+		if (s) {
+			delete s->tracker;
+		}
+		delete s;
+		return nullptr;
+	}
+}
+
+extern "C" void he_sfm_free(he_sfm *s)
+{
+	if (!s) {
+		return;
+	}
+	delete s->tracker;
+	delete s;
+}
+
+extern "C" const char *he_sfm_errmsg(const he_sfm *s)
+{
+	return s ? s->err.c_str() : "no sfm handle";
+}
+
+namespace {
+
+// Checks a frame against the handle's size, time and capacity.
+int check_frame(he_sfm *s, const he_image *img)
+{
+	char b[160];
+	if (!img || !img->data || img->width < SFM_MIN_SIDE || img->height < SFM_MIN_SIDE ||
+	    img->width > SFM_MAX_SIDE || img->height > SFM_MAX_SIDE || img->stride < img->width) {
+		s->err = "frame malformed (no data, size out of range or stride below width)";
+		return -EINVAL;
+	}
+	int want_w = s->width, want_h = s->height;
+	if (!want_w && s->has_cam) {
+		want_w = s->cam.width;
+		want_h = s->cam.height;
+	}
+	if (want_w && (img->width != want_w || img->height != want_h)) {
+		snprintf(b, sizeof(b), "frame is %dx%d, expected %dx%d", img->width, img->height,
+			 want_w, want_h);
+		s->err = b;
+		return -EINVAL;
+	}
+	if (!std::isfinite(img->t) || img->t <= s->last_t) {
+		snprintf(b, sizeof(b), "frame time %.6f does not increase (last %.6f)", img->t,
+			 s->last_t);
+		s->err = b;
+		return -EINVAL;
+	}
+	if ((int)s->tracker->set().frame_tracks.size() >= s->opt.max_frames) {
+		s->err = "more frames than max_frames";
+		return -ENOSPC;
+	}
+	return 0;
+}
+
+}  // namespace
+
+extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
+{
+	if (!s) {
+		return -EINVAL;
+	}
+	int rc = check_frame(s, img);
+	if (rc < 0) {
+		return rc;
+	}
+	try {
+		double t0 = now_ms();
+		cv::Mat view(img->height, img->width, CV_8UC1, const_cast<uint8_t *>(img->data),
+			     (size_t)img->stride);
+		s->tracker->add(view, img->t);
+		s->width = img->width;
+		s->height = img->height;
+		s->last_t = img->t;
+		s->track_ms += now_ms() - t0;
+		return 0;
+	} catch (const std::bad_alloc &) {
+		s->err = "out of memory";
+		return -ENOMEM;
+	} catch (const std::exception &e) {
+		s->err = std::string("tracking failed: ") + e.what();
+	} catch (...) {
+		s->err = "tracking failed";
+	}
+	return -EIO;
+}
+
+namespace {
+
+// "frames 3-5: why; frame 9: why" for the unregistered frames, within cap.
+std::string note_summary(const std::vector<std::string> &why, const std::vector<char> &reg)
+{
+	std::string out;
+	size_t n = why.size();
+	for (size_t i = 0; i < n;) {
+		if (reg[i]) {
+			i++;
+			continue;
+		}
+		size_t j = i;
+		while (j + 1 < n && !reg[j + 1] && why[j + 1] == why[i]) {
+			j++;
+		}
+		char b[64];
+		if (j > i) {
+			snprintf(b, sizeof(b), "frames %zu-%zu: ", i, j);
+		} else {
+			snprintf(b, sizeof(b), "frame %zu: ", i);
+		}
+		out += (out.empty() ? "" : "; ") + std::string(b) + why[i];
+		i = j + 1;
+	}
+	return out.empty() ? "all frames registered" : "not registered: " + out;
+}
+
+// T_world_camera of a world->camera camera, as a he_pose.
+he_pose pose_of(const he::sfm::Cam &c, double t)
+{
+	Eigen::Matrix3d R = he::sfm::cam_R(c).transpose();
+	Eigen::Vector3d p = he::sfm::cam_center(c);
+	Eigen::Quaterniond q(R);
+	q.normalize();
+	if (q.w() < 0) {
+		q.coeffs() *= -1;
+	}
+	he_pose o;
+	o.t = t;
+	o.p[0] = p.x();
+	o.p[1] = p.y();
+	o.p[2] = p.z();
+	o.q[0] = q.w();
+	o.q[1] = q.x();
+	o.q[2] = q.y();
+	o.q[3] = q.z();
+	return o;
+}
+
+void fill_summary(const he_sfm *s, const he::sfm::Recon &r, double ms, he_sfm_summary &sum)
+{
+	const he::sfm::TrackSet &ts = s->tracker->set();
+	sum = he_sfm_summary{};
+	sum.frames_in = (int)ts.frame_tracks.size();
+	sum.frames_registered = r.n_registered;
+	int tracks = 0;
+	for (const he::sfm::Track &t : ts.tracks) {
+		tracks += t.px.size() >= 2;
+	}
+	sum.tracks = tracks;
+	for (int p : r.track_point) {
+		sum.points += p >= 0;
+	}
+	sum.reproj_rms_px = r.rms_px;
+	sum.intrinsics_known = s->has_cam;
+	sum.fx_estimated = r.intr.focal();
+	sum.k1_estimated = s->has_cam ? 0 : r.intr.k1;
+	sum.k2_estimated = s->has_cam ? 0 : r.intr.k2;
+	sum.track_ms = s->track_ms;
+	sum.elapsed_ms = s->track_ms + ms;
+	sum.init_frames[0] = r.init_a;
+	sum.init_frames[1] = r.init_b;
+	sum.observations = r.observations;
+	snprintf(sum.message, sizeof(sum.message), "%s", r.message.c_str());
+}
+
+}  // namespace
+
+extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret_n,
+			  he_sfm_summary *ret_summary)
+{
+	if (!s || !ret_n || (cap && !ret_poses)) {
+		return -EINVAL;
+	}
+	try {
+		double t0 = now_ms();
+		const he::sfm::TrackSet &ts = s->tracker->set();
+		he::sfm::ReconOptions ro;
+		ro.threads = s->opt.threads;
+		ro.seed = s->opt.seed;
+		ro.verbose = getenv("HE_SFM_VERBOSE") != nullptr;
+		he::sfm::Recon r;
+		bool ok = he::sfm::reconstruct(ts, s->has_cam ? &s->cam : nullptr, ro, r);
+		size_t nf = ts.frame_tracks.size();
+		s->notes.assign(nf, "");
+		r.registered.resize(nf, 0);
+		r.why_not.resize(nf, "not reached");
+		for (size_t i = 0; i < nf; i++) {
+			if (!r.registered[i]) {
+				s->notes[i] = r.why_not[i].empty() ? "not reached" : r.why_not[i];
+			}
+		}
+		if (ok) {
+			r.message = note_summary(s->notes, r.registered);
+		}
+		he_sfm_summary sum;
+		fill_summary(s, r, now_ms() - t0, sum);
+		if (ret_summary) {
+			*ret_summary = sum;
+		}
+		if (!ok || r.n_registered == 0) {
+			s->err = r.message;
+			return -ENODATA;
+		}
+		if ((size_t)r.n_registered > cap) {
+			s->err = "more registered frames than the pose buffer holds";
+			return -ENOSPC;
+		}
+		size_t n = 0;
+		for (size_t i = 0; i < nf; i++) {
+			if (r.registered[i]) {
+				ret_poses[n++] = pose_of(r.cams[i], ts.stamps[i]);
+			}
+		}
+		*ret_n = n;
+		return 0;
+	} catch (const std::bad_alloc &) {
+		s->err = "out of memory";
+		return -ENOMEM;
+	} catch (const std::exception &e) {
+		s->err = std::string("reconstruction failed: ") + e.what();
+	} catch (...) {
+		s->err = "reconstruction failed";
+	}
+	return -EIO;
+}
+
+extern "C" const char *he_sfm_frame_note(const he_sfm *s, size_t i)
+{
+	if (!s || i >= s->notes.size()) {
+		return nullptr;
+	}
+	return s->notes[i].c_str();
+}

@@ -1,0 +1,163 @@
+// track.cc: incremental Shi-Tomasi/KLT feature tracking (see sfm.hh).
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
+
+#include "sfm/sfm.hh"
+
+namespace he {
+namespace sfm {
+
+namespace {
+
+const int CLAHE_TILES = 8;           // tiles per image side for CLAHE
+const double GFTT_QUALITY = 0.01;    // relative Shi-Tomasi quality level
+const int GFTT_BLOCK = 5;            // structure tensor window
+const int KLT_MAX_ITERS = 30;        // per level
+const double KLT_EPS = 0.01;         // pixels
+const double NOISE_FLOOR_PCTL = 0.999; // corners must beat pure noise at this quantile
+const double NOISE_SIGMA_MIN = 0.5;  // grey levels (8-bit quantisation)
+const unsigned NOISE_SEED = 12345;   // the synthetic noise image is fixed
+const int BORDER_PX = 4;             // tracks closer to the border are dropped
+const double MAD_TO_SIGMA = 1.4826;  // normal distribution
+
+// Robust sensor noise estimate (Immerkaer 1996, with a median instead of the
+// mean so that texture does not inflate it): the 3x3 second-difference
+// kernel cancels smooth shading; its output has 6 sigma for white noise.
+double estimate_noise(const cv::Mat &raw)
+{
+	cv::Mat k = (cv::Mat_<float>(3, 3) << 1, -2, 1, -2, 4, -2, 1, -2, 1);
+	cv::Mat conv;
+	cv::filter2D(raw, conv, CV_32F, k);
+	cv::Mat a = cv::abs(conv(cv::Rect(1, 1, raw.cols - 2, raw.rows - 2)));
+	std::vector<float> v(a.begin<float>(), a.end<float>());
+	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+	double med = v[v.size() / 2];
+	return std::max(NOISE_SIGMA_MIN, MAD_TO_SIGMA * med / 6.0);
+}
+
+}  // namespace
+
+Tracker::Tracker(const TrackerOptions &o) : o_(o)
+{
+	clahe_ = cv::createCLAHE(o.clahe_clip, cv::Size(CLAHE_TILES, CLAHE_TILES));
+}
+
+// The Shi-Tomasi score that corners must exceed: the NOISE_FLOOR_PCTL
+// quantile of the score on an untextured image carrying only the estimated
+// sensor noise. A corner below it is noise, not texture.
+double Tracker::corner_floor(const cv::Mat &raw)
+{
+	double sigma = estimate_noise(raw);
+	ts_.noise_sigma = sigma;
+	cv::Mat noise(raw.size(), CV_32F);
+	cv::RNG rng(NOISE_SEED);
+	rng.fill(noise, cv::RNG::NORMAL, 128.0, sigma);
+	cv::Mat eig;
+	cv::cornerMinEigenVal(noise, eig, GFTT_BLOCK, 3);
+	std::vector<float> v(eig.begin<float>(), eig.end<float>());
+	size_t k = (size_t)(NOISE_FLOOR_PCTL * (v.size() - 1));
+	std::nth_element(v.begin(), v.begin() + k, v.end());
+	return v[k];
+}
+
+// Finds new corners away from live tracks and saturated pixels; keeps those
+// whose Shi-Tomasi score on the raw image beats the noise floor.
+void Tracker::detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mask_in)
+{
+	int want = o_.max_features - (int)live_.size();
+	if (want <= 0) {
+		return;
+	}
+	cv::Mat mask = mask_in.clone();
+	int frame = (int)ts_.frame_tracks.size() - 1;
+	for (int id : live_) {
+		const Track &tr = ts_.tracks[id];
+		cv::circle(mask, tr.px.back(), o_.min_distance_px, cv::Scalar(0), -1);
+	}
+	std::vector<cv::Point2f> corners;
+	cv::goodFeaturesToTrack(norm, corners, want, GFTT_QUALITY, o_.min_distance_px, mask,
+				GFTT_BLOCK);
+	if (corners.empty()) {
+		return;
+	}
+	cv::Mat rawf, eig;
+	raw.convertTo(rawf, CV_32F);
+	cv::cornerMinEigenVal(rawf, eig, GFTT_BLOCK, 3);
+	for (const cv::Point2f &c : corners) {
+		if (eig.at<float>(cvRound(c.y), cvRound(c.x)) < eig_floor_) {
+			ts_.corners_rejected_weak++;
+			continue;
+		}
+		Track tr;
+		tr.first = frame;
+		tr.px.push_back(c);
+		ts_.tracks.push_back(tr);
+		int id = (int)ts_.tracks.size() - 1;
+		live_.push_back(id);
+		ts_.frame_tracks[frame].push_back(id);
+	}
+}
+
+// Tracks the live features into the new frame (forward, then backward from
+// the new positions: a feature survives if it comes back to within
+// fb_max_px, stays inside the image and off saturated pixels), then tops
+// the set up with new corners.
+void Tracker::add(const cv::Mat &raw, double t)
+{
+	cv::Mat norm;
+	clahe_->apply(raw, norm);
+	cv::Mat sat = raw >= o_.saturated_level;
+	cv::Size kd(2 * o_.saturated_margin_px + 1, 2 * o_.saturated_margin_px + 1);
+	cv::dilate(sat, sat, cv::getStructuringElement(cv::MORPH_ELLIPSE, kd));
+	cv::Mat mask = sat == 0;
+	cv::Size win(o_.win, o_.win);
+	std::vector<cv::Mat> pyr;
+	cv::buildOpticalFlowPyramid(norm, pyr, win, o_.levels);
+	if (ts_.frame_tracks.empty()) {
+		ts_.width = raw.cols;
+		ts_.height = raw.rows;
+		eig_floor_ = corner_floor(raw);
+	}
+	int frame = (int)ts_.frame_tracks.size();
+	ts_.frame_tracks.emplace_back();
+	ts_.stamps.push_back(t);
+	if (!live_.empty()) {
+		std::vector<cv::Point2f> p0, p1, pb;
+		for (int id : live_) {
+			p0.push_back(ts_.tracks[id].px.back());
+		}
+		std::vector<uchar> st1, st2;
+		std::vector<float> e1, e2;
+		cv::TermCriteria tc(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, KLT_MAX_ITERS,
+				    KLT_EPS);
+		cv::calcOpticalFlowPyrLK(prev_pyr_, pyr, p0, p1, st1, e1, win, o_.levels, tc);
+		pb = p0;
+		cv::calcOpticalFlowPyrLK(pyr, prev_pyr_, p1, pb, st2, e2, win, o_.levels, tc,
+					 cv::OPTFLOW_USE_INITIAL_FLOW);
+		std::vector<int> keep;
+		for (size_t i = 0; i < p0.size(); i++) {
+			const cv::Point2f &q = p1[i];
+			bool inside = q.x >= BORDER_PX && q.y >= BORDER_PX &&
+				      q.x < raw.cols - 1 - BORDER_PX && q.y < raw.rows - 1 - BORDER_PX;
+			if (!st1[i] || !st2[i] || !inside || cv::norm(pb[i] - p0[i]) > o_.fb_max_px) {
+				continue;
+			}
+			if (!mask.at<uchar>(cvRound(q.y), cvRound(q.x))) {
+				continue;
+			}
+			ts_.tracks[live_[i]].px.push_back(q);
+			ts_.frame_tracks[frame].push_back(live_[i]);
+			keep.push_back(live_[i]);
+		}
+		live_.swap(keep);
+	}
+	if (live_.size() < o_.redetect_frac * o_.max_features) {
+		detect(raw, norm, mask);
+	}
+	prev_pyr_ = pyr;
+}
+
+}  // namespace sfm
+}  // namespace he
