@@ -1,0 +1,123 @@
+/*
+ * tracker.h: optical trackers as timestamped pose samples (prefix trk_).
+ *
+ * One ops table per backend (drivers/trk_private.h, gpsd/chrony style),
+ * chosen by name from a spec string "NAME[:ARG]":
+ *
+ *   dtrack            ART DTrack ASCII over UDP (cfg->port, cfg->mcast_group)
+ *   pcap:PATH         a recorded tracker.pcap served on its recorded timeline
+ *                     through a loopback UDP socket, read by the same code as
+ *                     dtrack, so the caller cannot tell it from the device
+ *   ndi:TTY           NDI Combined API (Polaris/Aurora) over a serial port
+ *
+ * The driver only stamps and decodes: no pairing, no interpolation. Each
+ * sample carries the receive time (CLOCK_MONOTONIC, from SO_TIMESTAMPNS where
+ * the socket provides it), the device's own time (unwrapped across midnight)
+ * and that device time mapped to CLOCK_MONOTONIC by a robust running fit
+ * (timemap.h). Untracked bodies produce no sample.
+ *
+ * Conventions: functions return 0 or a negative errno; outputs named ret_*
+ * are untouched on failure. Memory is allocated in trk_open only. Not
+ * thread-safe: one caller (the daemon's poll loop) per handle.
+ */
+#ifndef HE_TRACKER_H
+#define HE_TRACKER_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define TRK_DEFAULT_PORT 5000    /* DTrack's usual output port */
+#define TRK_DEFAULT_NDI_BAUD 115200
+#define TRK_DEFAULT_NDI_HZ 60.0  /* Polaris Spectra/Vega frame rate */
+#define TRK_ANY_BODY (-1)
+
+struct trk_config {
+	int port;                /* dtrack: UDP port; 0 selects TRK_DEFAULT_PORT */
+	const char *mcast_group; /* dtrack: IPv4 multicast group to join, or NULL */
+	const char *bind_addr;   /* dtrack: local address (NULL: any) */
+	int body;                /* body id to report, TRK_ANY_BODY for all */
+	int ndi_baud;            /* ndi: rate to switch to after reset; 0: default */
+	double ndi_frame_hz;     /* ndi: frame rate, for frame number -> seconds; 0: default */
+	const char *ndi_record;  /* ndi: write the serial conversation here (tracker.ndi), or NULL */
+	double replay_speed;     /* pcap: 1 = recorded timing; 0 selects 1 */
+};
+
+/* One pose of one body. */
+struct trk_sample {
+	int64_t mono_ns;        /* CLOCK_MONOTONIC at receipt of the frame */
+	double tracker_ts;      /* device time, s (DTrack ts unwrapped; NDI frame / rate) */
+	int64_t mapped_mono_ns; /* tracker_ts mapped to CLOCK_MONOTONIC (time map) */
+	uint32_t frame;         /* device frame counter */
+	int body;               /* body id (DTrack id; NDI port handle) */
+	double quality;         /* 0..1 (DTrack quality; NDI: 1 / (1 + rms error mm)) */
+	double p[3];            /* position, metres, tracker frame */
+	double q[4];            /* orientation w, x, y, z (Hamilton, w >= 0): T_tracker_marker */
+};
+
+struct trk_stats {
+	uint64_t datagrams;     /* datagrams or replies received */
+	uint64_t frames;        /* frames accepted */
+	uint64_t bad;           /* malformed datagrams/replies dropped (whole frame) */
+	uint64_t unknown_lines; /* lines of unknown type skipped */
+	uint64_t no_body;       /* frames without the configured body (cfg->body >= 0) */
+	uint64_t duplicates;    /* frames whose counter repeated or went back a little: dropped */
+	uint64_t samples;       /* samples delivered */
+	uint64_t no_ts;         /* frames without a device time (mapped from receipt) */
+	uint64_t map_resets;    /* time map resets (device clock stepped or restarted) */
+	uint64_t device_resets; /* ndi: device resets or reconnects recovered */
+	double offset_s;        /* time map: receive - device * (1 + drift) */
+	double drift_ppm;       /* time map: device clock rate error */
+	int eof;                /* pcap: the recording has been served completely */
+};
+
+struct trk;
+
+/*
+ * Opens a tracker from spec (see above) and cfg (NULL: defaults). Returns 0
+ * and *ret, -EINVAL for an unknown backend or bad arguments, or the errno of
+ * the failing socket/file/serial call.
+ */
+int trk_open(const char *spec, const struct trk_config *cfg, struct trk **ret);
+
+/* The descriptor to poll for POLLIN; trk_read when it is readable. */
+int trk_fd(const struct trk *t);
+
+/*
+ * Reads what has arrived, without blocking, into out[0..cap): *ret_n samples
+ * (0 if nothing is pending). Samples of a frame that do not fit wait for the
+ * next call. Returns 0, or a negative errno if the device failed in a way the
+ * driver could not recover from (-ENODEV); bad input is counted, not returned.
+ */
+int trk_read(struct trk *t, struct trk_sample *out, size_t cap, size_t *ret_n);
+
+/* Copies the counters. */
+void trk_stats(const struct trk *t, struct trk_stats *ret);
+
+/* Closes (NULL is fine). */
+void trk_close(struct trk *t);
+
+/* Names of the backends, NULL-terminated (for help texts). */
+const char *const *trk_backend_names(void);
+
+/*
+ * Sends the UDP payloads of the capture file path to the connected datagram
+ * socket fd with their recorded spacing divided by speed (> 0), until the end
+ * or until *stop becomes non-zero (checked at least every 50 ms). Returns the
+ * number of datagrams sent in *ret_sent; 0, or -EIO / the errno of send.
+ * Used by the pcap backend and `handeye replay`.
+ */
+int trk_replay(const char *path, int fd, double speed, const volatile int *stop,
+	       unsigned long *ret_sent);
+
+/* Rotation matrix (row-major) to a unit quaternion w, x, y, z with w >= 0. */
+void trk_quat_from_R(const double R[9], double ret_q[4]);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
