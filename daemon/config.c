@@ -53,6 +53,9 @@ static const struct cfg_key cfg_keys[] = {
 	KD("camera", "fps", camera_fps, 1.0, 240.0),
 	KD("camera", "keep_fps", keep_fps, 1.0, 240.0),
 	KS("tracker", "source", tracker_source),
+	KI("tracker", "port", tracker_port, 1, 65535),
+	KS("tracker", "multicast_group", tracker_group),
+	KS("tracker", "bind", tracker_bind),
 	KI("tracker", "body", tracker_body, 0, CFG_MAX_BODY),
 	KD("tracker", "rate_hz", tracker_rate_hz, 1.0, CFG_MAX_RATE_HZ),
 	KD("tracker", "min_quality", min_quality, 0.0, 1.0),
@@ -77,6 +80,8 @@ static const struct cfg_key cfg_keys[] = {
 	KI("calibration", "seed", seed, 0, 2147483647),
 	KI("calibration", "sfm_threads", sfm_threads, 1, 16),
 	KD("calibration", "min_tracked_fraction", min_tracked_fraction, 0.0, 1.0),
+	KD("calibration", "time_offset_prior_s", time_offset_prior_s, -5.0, 5.0),
+	KD("calibration", "time_offset_range_s", time_offset_range_s, 0.01, 5.0),
 	KD("daemon", "stream_timeout_s", stream_timeout_s, 0.1, 3600.0),
 	KD("daemon", "solve_margin_s", solve_margin_s, 0.0, 120.0),
 };
@@ -92,7 +97,8 @@ void cfg_defaults(struct cfg *c)
 	c->camera_height = 480;
 	c->camera_fps = 30.0;
 	c->keep_fps = 10.0;
-	snprintf(c->tracker_source, sizeof(c->tracker_source), "dtrack:5000");
+	snprintf(c->tracker_source, sizeof(c->tracker_source), "dtrack");
+	c->tracker_port = 5000;
 	c->tracker_body = 0;
 	c->tracker_rate_hz = 60.0;
 	c->min_quality = 0.5;
@@ -114,6 +120,8 @@ void cfg_defaults(struct cfg *c)
 	c->seed = 1;
 	c->sfm_threads = 1;
 	c->min_tracked_fraction = 0.5;
+	c->time_offset_prior_s = 0.0;
+	c->time_offset_range_s = 0.5;
 	c->stream_timeout_s = 5.0;
 	c->solve_margin_s = 20.0;
 }

@@ -37,7 +37,10 @@ struct cfg {
 	double keep_fps;                 /* frames kept per second for SfM */
 
 	/* [tracker] */
-	char tracker_source[CFG_STR_MAX]; /* trk_open() spec */
+	char tracker_source[CFG_STR_MAX]; /* trk_open() spec: dtrack, pcap:FILE, ndi:TTY */
+	int tracker_port;                 /* dtrack: UDP port */
+	char tracker_group[64];           /* dtrack: multicast group to join, "" = none */
+	char tracker_bind[64];            /* dtrack: local address, "" = any */
 	int tracker_body;                 /* tracked body id (0-based, as on the wire) */
 	double tracker_rate_hz;           /* expected (largest) pose rate */
 	double min_quality;               /* poses below are not used */
@@ -69,6 +72,8 @@ struct cfg {
 	unsigned seed;                    /* solver and SfM seed */
 	int sfm_threads;                  /* bundle adjustment threads */
 	double min_tracked_fraction;      /* frames of the window that need a pose */
+	double time_offset_prior_s;       /* centre of the offset search, host clock */
+	double time_offset_range_s;       /* half width of the offset search */
 
 	/* [daemon] */
 	double stream_timeout_s;          /* no sample for this long: stream stalled */

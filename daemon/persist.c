@@ -78,11 +78,11 @@ int persist_format(const struct st_calib *c, char *buf, size_t len)
 	}
 	rc |= persist_put(buf, len, &off,
 			  "q = %.17g %.17g %.17g %.17g\nt = %.17g %.17g %.17g\nscale = %.17g\n"
-			  "time_offset_s = %.17g\nresidual = %.17g %.17g\nsigma = %.17g %.17g %.17g %.17g\n"
+			  "time_offset_s = %.17g %.17g\nresidual = %.17g %.17g\nsigma = %.17g %.17g %.17g %.17g\n"
 			  "pairs_used = %d\noutliers = %d\nelapsed_ms = %.17g\nt_window = %.17g %.17g\n",
 			  r->q_marker_camera[0], r->q_marker_camera[1], r->q_marker_camera[2],
 			  r->q_marker_camera[3], r->t_marker_camera_m[0], r->t_marker_camera_m[1],
-			  r->t_marker_camera_m[2], r->scale_m_per_eye_unit, r->time_offset_s,
+			  r->t_marker_camera_m[2], r->scale_m_per_eye_unit, r->time_offset_s, c->time_offset_host_s,
 			  r->residual_rot_deg, r->residual_trans_rel, r->sigma_rot_deg,
 			  r->sigma_trans_mm, r->sigma_scale_rel, r->sigma_time_offset_s, r->pairs_used,
 			  r->outliers, r->elapsed_ms, r->t_first, r->t_last);
@@ -251,7 +251,12 @@ static int persist_store_numbers(struct st_calib *c, int k, const char *v)
 	case PK_SCALE:
 		return persist_doubles(v, &r->scale_m_per_eye_unit, 1);
 	case PK_OFFSET:
-		return persist_doubles(v, &r->time_offset_s, 1);
+		if (persist_doubles(v, d, 2) < 0) {
+			return -1;
+		}
+		r->time_offset_s = d[0];
+		c->time_offset_host_s = d[1];
+		return 0;
 	case PK_RESIDUAL:
 		if (persist_doubles(v, d, 2) < 0) {
 			return -1;

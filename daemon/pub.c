@@ -300,6 +300,7 @@ void pub_fill_result(handeye_result_t *m, const struct st_calib *c, const char *
 	m->status = (char *)status;
 	m->reason = (char *)(reason ? reason : "");
 	m->method = (char *)"";
+	m->note = (char *)"";
 	for (int i = 0; i < 4; i++) {
 		m->T_marker_camera[i][i] = 1.0;
 	}
@@ -314,6 +315,7 @@ void pub_fill_result(handeye_result_t *m, const struct st_calib *c, const char *
 	memcpy(m->t_marker_camera_m, r->t_marker_camera_m, sizeof(m->t_marker_camera_m));
 	m->scale_m_per_eye_unit = r->scale_m_per_eye_unit;
 	m->time_offset_s = r->time_offset_s;
+	m->time_offset_host_s = c->time_offset_host_s;
 	m->residual_rot_deg = r->residual_rot_deg;
 	m->residual_trans_rel = r->residual_trans_rel;
 	m->sigma_rot_deg = r->sigma_rot_deg;
@@ -432,6 +434,10 @@ int pub_result_json(const handeye_result_t *m, char *buf, size_t len)
 	off--;
 	pub_put(buf, len, &off, &ovf, ", \"kind\": ");
 	pub_put_string(buf, len, &off, &ovf, m->kind);
+	pub_put(buf, len, &off, &ovf, ", \"note\": ");
+	pub_put_string(buf, len, &off, &ovf, m->note);
+	pub_put(buf, len, &off, &ovf, ", \"time_offset_host_s\": ");
+	pub_put_num(buf, len, &off, &ovf, m->time_offset_host_s);
 	pub_put(buf, len, &off, &ovf, ", \"command_seq\": %lld, \"command_sender\": ",
 		(long long)m->command_seq);
 	pub_put_string(buf, len, &off, &ovf, m->command_sender);

@@ -53,7 +53,9 @@ enum st_offer_outcome {
 
 /* A calibration with where it came from (what is persisted and published). */
 struct st_calib {
-	he_result r;                  /* the solver's result */
+	he_result r;                  /* the solver's result; r.time_offset_s is in the
+					 devices' clocks (see time_offset_host_s) */
+	double time_offset_host_s;    /* the offset as estimated on the host clock */
 	int64_t utime;                /* CLOCK_REALTIME when made, microseconds */
 	int64_t command_seq;          /* the command it answered (0: foot switch) */
 	char command_sender[ST_SENDER_MAX];

@@ -1,0 +1,82 @@
+/*
+ * work.h: the solver's worker thread (prefix work_).
+ *
+ * The main thread (the rings' producer) fills the worker's hand buffer with
+ * the window's tracker poses, pins the first frame of the window in the
+ * frame ring and submits; the worker feeds the frames to he_sfm (releasing
+ * each from the pin as it goes, so capture keeps the ring), reconstructs,
+ * runs he_solve, and signals completion on an eventfd that the main loop
+ * polls. The worker runs at a lower priority (nice +WORK_NICE) so that
+ * capture on the main thread is never starved. One job at a time.
+ *
+ * Conventions: 0 or a negative errno; ret_* untouched on failure.
+ */
+#ifndef HE_DAEMON_WORK_H
+#define HE_DAEMON_WORK_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "daemon/ring.h"
+#include "solver/handeye.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define WORK_NICE 10
+
+/* What a job needs besides the hand poses. */
+struct work_job {
+	struct ring *frames;  /* the frame ring (records: struct pair_frame + pixels) */
+	uint64_t first, end;  /* frames [first, end), first pinned by the caller */
+	int64_t base_ns;      /* time base of the hand poses and of the eye poses made */
+	he_solve_options solve;
+	he_sfm_options sfm;
+	he_camera camera;     /* intrinsics, if have_camera */
+	int have_camera;
+};
+
+/* What a job produced. */
+struct work_out {
+	he_result result;      /* status ok / rejected / failed, with reason */
+	he_sfm_summary sfm;
+	int frames_fed;        /* frames given to he_sfm_add_frame and accepted */
+	int frames_refused;    /* frames he_sfm_add_frame refused (size, time) */
+	double elapsed_ms;     /* SfM + hand-eye wall time */
+};
+
+struct work;
+
+/*
+ * Starts the worker thread with room for hand_cap hand poses and eye_cap
+ * eye poses (allocated now). NULL on ENOMEM or if the thread cannot start.
+ */
+struct work *work_new(size_t hand_cap, size_t eye_cap);
+
+/* Stops the thread (cancelling a job between frames) and frees; NULL is fine. */
+void work_free(struct work *w);
+
+/* The buffer for the next job's hand poses (capacity in *ret_cap). Idle only. */
+he_pose *work_hand_buffer(struct work *w, size_t *ret_cap);
+
+/* Submits a job over the first n_hand poses of the hand buffer; -EBUSY if one runs. */
+int work_submit(struct work *w, const struct work_job *job, size_t n_hand);
+
+/* The eventfd, readable when a job finished. */
+int work_fd(const struct work *w);
+
+/* 1 if a job is submitted and not yet collected. */
+int work_busy(const struct work *w);
+
+/*
+ * After the eventfd fired: 1 and *ret for the finished job (the worker is
+ * idle again, the frame ring unpinned), 0 if it is still running.
+ */
+int work_collect(struct work *w, struct work_out *ret);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
