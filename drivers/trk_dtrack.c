@@ -183,6 +183,10 @@ int trk_dtrack_socket(const char *bind_addr, int port, const char *group, int *r
 		return -EINVAL;
 	}
 	sa.sin_addr.s_addr = htonl(INADDR_ANY);
+	if (group != NULL && (inet_pton(AF_INET, group, &sa.sin_addr) != 1 ||
+			      !IN_MULTICAST(ntohl(sa.sin_addr.s_addr)))) {
+		return -EINVAL;
+	}
 	/* with a group, bind the group address so that only its datagrams arrive */
 	const char *local = group != NULL ? group : bind_addr;
 	if (local != NULL && inet_pton(AF_INET, local, &sa.sin_addr) != 1) {

@@ -10,7 +10,15 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
 #include "drivers/dtrack.h"
+#include "drivers/tracker.h"
 
 #define DEG (M_PI / 180.0)
 /* The example prints b0..b8 with 6 decimals and the angles with 4. */
@@ -354,6 +362,172 @@ START_TEST(random_mutations_never_crash)
 }
 END_TEST
 
+/* A free UDP port on loopback (bound and released). */
+static int free_port(void)
+{
+	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	socklen_t sl = sizeof(sa);
+	int fd = socket(AF_INET, SOCK_DGRAM, 0);
+
+	ck_assert_int_ge(fd, 0);
+	ck_assert_int_eq(bind(fd, (struct sockaddr *)&sa, sizeof(sa)), 0);
+	ck_assert_int_eq(getsockname(fd, (struct sockaddr *)&sa, &sl), 0);
+	close(fd);
+	return ntohs(sa.sin_port);
+}
+
+static int sender_to(int port)
+{
+	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+				 .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	int fd = socket(AF_INET, SOCK_DGRAM, 0);
+
+	ck_assert_int_eq(connect(fd, (struct sockaddr *)&sa, sizeof(sa)), 0);
+	return fd;
+}
+
+static int64_t mono_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+/* Reads until n samples arrived or 2 s passed. */
+static size_t collect(struct trk *t, struct trk_sample *out, size_t n)
+{
+	size_t got = 0;
+	int64_t end = mono_ns() + 2000000000LL;
+
+	while (got < n && mono_ns() < end) {
+		struct pollfd pfd = {trk_fd(t), POLLIN, 0};
+		size_t k = 0;
+		poll(&pfd, 1, 50);
+		ck_assert_int_eq(trk_read(t, out + got, n - got, &k), 0);
+		got += k;
+	}
+	return got;
+}
+
+START_TEST(udp_backend_samples)
+{
+	int port = free_port();
+	struct trk_config cfg = {.port = port, .body = 0};
+	struct trk *t = NULL;
+	struct trk_sample s[8];
+	struct trk_stats st;
+	char dg[1024];
+	int fd;
+
+	ck_assert_int_eq(trk_open("dtrack", &cfg, &t), 0);
+	fd = sender_to(port);
+	int64_t before = mono_ns();
+	for (int i = 0; i < 4; i++) {
+		int n = snprintf(dg, sizeof(dg), "fr %d\r\nts %.6f\r\n%s\r\n", 100 + i, 86399.99 + i * 0.005,
+				 manual_6d);
+		ck_assert_int_eq(send(fd, dg, (size_t)n, 0), n);
+	}
+	const char *extra[] = {
+		"fr 101\r\nts 1\r\n6d 0\r\n",              /* duplicate counter */
+		"fr 104\r\nts 0.1\r\n6d 1 [0 1][1 2]\r\n",  /* malformed */
+		"fr 105\r\nts 0.02\r\n6d 0\r\nxx 1\r\n", /* no body 0, an unknown line */
+	};
+	for (int i = 0; i < 3; i++) {
+		ck_assert_int_eq(send(fd, extra[i], strlen(extra[i]), 0), (ssize_t)strlen(extra[i]));
+	}
+	ck_assert_uint_eq(collect(t, s, 8), 4);
+	usleep(100000);
+	size_t k = 9;
+	ck_assert_int_eq(trk_read(t, s + 4, 4, &k), 0);
+	ck_assert_uint_eq(k, 0);
+	trk_stats(t, &st);
+	ck_assert_uint_eq(st.datagrams, 7);
+	ck_assert_uint_eq(st.frames, 5);
+	ck_assert_uint_eq(st.bad, 1);
+	ck_assert_uint_eq(st.duplicates, 1);
+	ck_assert_uint_eq(st.no_body, 1);
+	ck_assert_uint_eq(st.unknown_lines, 1);
+	ck_assert_uint_eq(st.samples, 4);
+	ck_assert_uint_eq(st.map_resets, 0);
+	for (int i = 0; i < 4; i++) {
+		ck_assert_uint_eq(s[i].frame, 100 + i);
+		ck_assert_int_ge(s[i].mono_ns, before);
+		ck_assert_int_le(s[i].mono_ns, mono_ns());
+		/* unwrapped across midnight */
+		ck_assert_double_eq_tol(s[i].tracker_ts, 86399.99 + i * 0.005, 1e-9);
+		ck_assert_double_eq_tol(s[i].p[0], 0.326848, 1e-12);
+		ck_assert_double_eq_tol(s[i].p[1], -0.187216, 1e-12);
+		ck_assert_int_ge(s[i].q[0], 0.0);
+		ck_assert_double_eq_tol(s[i].q[0] * s[i].q[0] + s[i].q[1] * s[i].q[1] +
+						s[i].q[2] * s[i].q[2] + s[i].q[3] * s[i].q[3],
+					1.0, 1e-12);
+		/* mapped time within the loopback delay of receipt */
+		ck_assert_int_le(llabs(s[i].mapped_mono_ns - s[i].mono_ns), 50000000);
+	}
+	/* the quaternion reproduces the matrix: R[0][1] = b3 = 0.333599 */
+	double w = s[0].q[0], x = s[0].q[1], y = s[0].q[2], z = s[0].q[3];
+	ck_assert_double_eq_tol(2 * (x * y - w * z), 0.333599, 1e-6);
+	ck_assert_double_eq_tol(2 * (x * z + w * y), -0.064467, 1e-6);
+	close(fd);
+	trk_close(t);
+}
+END_TEST
+
+START_TEST(udp_backend_all_bodies_and_bad_specs)
+{
+	int port = free_port();
+	struct trk_config cfg = {.port = port, .body = TRK_ANY_BODY};
+	struct trk *t = NULL;
+	struct trk_sample s[4];
+	char spec[32];
+
+	ck_assert_int_eq(trk_open("nosuch", &cfg, &t), -EINVAL);
+	ck_assert_int_eq(trk_open("dtrack:99999", &cfg, &t), -EINVAL);
+	cfg.mcast_group = "10.0.0.1"; /* not a group */
+	ck_assert_int_eq(trk_open("dtrack", &cfg, &t), -EINVAL);
+	cfg.mcast_group = NULL;
+	snprintf(spec, sizeof(spec), "dtrack:%d", port);
+	ck_assert_int_eq(trk_open(spec, &cfg, &t), 0);
+	int fd = sender_to(port);
+	const char *dg = "fr 1\r\nts 5.0\r\n6d 3 [0 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] "
+			 "[1 -1][0 0 0 0 0 0][0 0 0 0 0 0 0 0 0] [7 0.5][4 5 6 0 0 0][1 0 0 0 1 0 0 0 1]\r\n";
+	ck_assert_int_eq(send(fd, dg, strlen(dg), 0), (ssize_t)strlen(dg));
+	ck_assert_uint_eq(collect(t, s, 2), 2);
+	ck_assert_int_eq(s[0].body, 0);
+	ck_assert_int_eq(s[1].body, 7);
+	ck_assert_double_eq(s[1].quality, 0.5);
+	close(fd);
+	trk_close(t);
+	trk_close(NULL);
+}
+END_TEST
+
+/* Multicast on the loopback interface: join, send to the group, receive. */
+START_TEST(udp_backend_multicast)
+{
+	int port = free_port();
+	struct trk_config cfg = {.port = port, .body = 0, .mcast_group = "239.255.42.99",
+				 .bind_addr = "127.0.0.1"};
+	struct trk *t = NULL;
+	struct trk_sample s[1];
+	struct in_addr lo = {htonl(INADDR_LOOPBACK)};
+	struct sockaddr_in to = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port)};
+	int fd = socket(AF_INET, SOCK_DGRAM, 0), one = 1;
+
+	ck_assert_int_eq(trk_open("dtrack", &cfg, &t), 0);
+	inet_pton(AF_INET, cfg.mcast_group, &to.sin_addr);
+	ck_assert_int_eq(setsockopt(fd, IPPROTO_IP, IP_MULTICAST_IF, &lo, sizeof(lo)), 0);
+	ck_assert_int_eq(setsockopt(fd, IPPROTO_IP, IP_MULTICAST_LOOP, &one, sizeof(one)), 0);
+	ck_assert_int_gt(sendto(fd, manual_6d, strlen(manual_6d), 0, (struct sockaddr *)&to,
+				sizeof(to)),
+			 0);
+	ck_assert_uint_eq(collect(t, s, 1), 1);
+	ck_assert_double_eq_tol(s[0].p[2], 0.109503, 1e-12);
+	close(fd);
+	trk_close(t);
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("dtrack");
@@ -373,6 +547,11 @@ int main(void)
 	tcase_add_test(tc, random_mutations_never_crash);
 	tcase_set_timeout(tc, 30);
 	suite_add_tcase(s, tc);
+	TCase *tu = tcase_create("udp");
+	tcase_add_test(tu, udp_backend_samples);
+	tcase_add_test(tu, udp_backend_all_bodies_and_bad_specs);
+	tcase_add_test(tu, udp_backend_multicast);
+	suite_add_tcase(s, tu);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);
 	srunner_run_all(sr, CK_NORMAL);

@@ -12,7 +12,16 @@
 #include <string.h>
 #include <unistd.h>
 
+#include <arpa/inet.h>
+#include <math.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <time.h>
+
+#include "drivers/dtrack.h"
 #include "drivers/pcapfile.h"
+#include "drivers/tracker.h"
 
 #define IP(a, b, c, d) ((uint32_t)(a) << 24 | (uint32_t)(b) << 16 | (uint32_t)(c) << 8 | (d))
 
@@ -280,6 +289,127 @@ START_TEST(broken_files)
 }
 END_TEST
 
+#define STREAM_HZ 300
+#define STREAM_N 300
+
+static int64_t mono_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+/* A 1 s, 300 Hz recording crossing midnight, one body moving along x. */
+static void write_stream(void)
+{
+	char err[256], dg[2048];
+	pcapw *w = pcapw_open(path, err, sizeof(err));
+	struct dtrack_frame f;
+
+	ck_assert_ptr_nonnull(w);
+	for (int i = 0; i < STREAM_N; i++) {
+		dtrack_frame_init(&f);
+		f.has_fr = 1;
+		f.frame = 5000 + (uint32_t)i;
+		f.has_ts = 1;
+		f.ts = fmod(86399.5 + (double)i / STREAM_HZ, 86400.0);
+		f.n_bodies = 1;
+		f.bodies[0].quality = 1.0;
+		f.bodies[0].pos_mm[0] = i;
+		f.bodies[0].R[0] = f.bodies[0].R[4] = f.bodies[0].R[8] = 1.0;
+		int n = dtrack_format(&f, dg, sizeof(dg));
+		ck_assert_int_gt(n, 0);
+		/* capture times: 1 ms behind the tracker clock plus jitter */
+		int64_t ns = 1765583999500000000LL + (int64_t)i * 1000000000LL / STREAM_HZ + 1000000 +
+			     (i % 7) * 100000;
+		struct timespec ts = {ns / 1000000000LL, ns % 1000000000LL};
+		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(192, 168, 1, 2), 50105, IP(192, 168, 1, 9),
+						 5000, dg, (size_t)n),
+				 0);
+	}
+	ck_assert_int_eq(pcapw_close(w), 0);
+}
+
+START_TEST(pcap_backend_recorded_timeline)
+{
+	struct trk_config cfg = {.body = 0};
+	struct trk *t = NULL;
+	static struct trk_sample s[STREAM_N + 1];
+	struct trk_stats st;
+	char spec[96];
+	size_t got = 0;
+
+	write_stream();
+	snprintf(spec, sizeof(spec), "pcap:%s", path);
+	ck_assert_int_eq(trk_open("pcap:/nonexistent.pcap", &cfg, &t), -ENOENT);
+	int64_t start = mono_ns();
+	ck_assert_int_eq(trk_open(spec, &cfg, &t), 0);
+	for (;;) {
+		struct pollfd pfd = {trk_fd(t), POLLIN, 0};
+		size_t k = 0;
+		poll(&pfd, 1, 20);
+		ck_assert_int_eq(trk_read(t, s + got, STREAM_N + 1 - got, &k), 0);
+		got += k;
+		trk_stats(t, &st);
+		if (st.eof || mono_ns() - start > 5000000000LL) {
+			break;
+		}
+	}
+	int64_t elapsed = mono_ns() - start;
+	ck_assert(st.eof);
+	ck_assert_uint_eq(got, STREAM_N);
+	ck_assert_uint_eq(st.bad, 0);
+	ck_assert_uint_eq(st.map_resets, 0);
+	/* the recording spans (N-1)/300 s; served at that pace (scheduling slack 0.3 s) */
+	ck_assert_int_ge(elapsed, (STREAM_N - 1) * 1000000000LL / STREAM_HZ);
+	ck_assert_int_le(elapsed, (STREAM_N - 1) * 1000000000LL / STREAM_HZ + 300000000LL);
+	for (size_t i = 0; i < got; i++) {
+		ck_assert_uint_eq(s[i].frame, 5000 + i);
+		ck_assert_double_eq_tol(s[i].tracker_ts, 86399.5 + (double)i / STREAM_HZ, 1e-6);
+		ck_assert_double_eq_tol(s[i].p[0], i / 1000.0, 1e-12);
+		ck_assert_int_le(s[i].mapped_mono_ns, s[i].mono_ns + 1000);
+	}
+	/* receive spacing follows the recording: first to last within 0.1 s of 1 s */
+	double span = (s[got - 1].mono_ns - s[0].mono_ns) / 1e9;
+	ck_assert_double_eq_tol(span, (STREAM_N - 1.0) / STREAM_HZ, 0.1);
+	trk_close(t);
+}
+END_TEST
+
+START_TEST(replay_speed_and_stop)
+{
+	int sv[2];
+	unsigned long sent = 0;
+	volatile int stop = 0;
+	char buf[4096];
+
+	write_stream();
+	/* loopback UDP (a full AF_UNIX queue would block the sender) */
+	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(0x7f000001)};
+	socklen_t sl = sizeof(sa);
+	sv[1] = socket(AF_INET, SOCK_DGRAM, 0);
+	ck_assert_int_eq(bind(sv[1], (struct sockaddr *)&sa, sizeof(sa)), 0);
+	ck_assert_int_eq(getsockname(sv[1], (struct sockaddr *)&sa, &sl), 0);
+	sv[0] = socket(AF_INET, SOCK_DGRAM, 0);
+	ck_assert_int_eq(connect(sv[0], (struct sockaddr *)&sa, sizeof(sa)), 0);
+	int64_t t0 = mono_ns();
+	ck_assert_int_eq(trk_replay(path, sv[0], 4.0, &stop, &sent), 0);
+	int64_t dt = mono_ns() - t0;
+	ck_assert_uint_eq(sent, STREAM_N);
+	ck_assert_int_ge(dt, (STREAM_N - 1) * 1000000000LL / STREAM_HZ / 4);
+	ck_assert_int_le(dt, (STREAM_N - 1) * 1000000000LL / STREAM_HZ / 4 + 200000000LL);
+	ssize_t n = recv(sv[1], buf, sizeof(buf), MSG_DONTWAIT);
+	ck_assert_int_gt(n, 0);
+	ck_assert(strncmp(buf, "fr 5000\r\n", 9) == 0);
+	stop = 1;
+	ck_assert_int_eq(trk_replay(path, sv[0], 1.0, &stop, &sent), 0);
+	ck_assert_uint_eq(sent, 0);
+	ck_assert_int_eq(trk_replay("/nonexistent", sv[0], 1.0, NULL, &sent), -EIO);
+	close(sv[0]);
+	close(sv[1]);
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("pcap");
@@ -292,6 +422,8 @@ int main(void)
 	tcase_add_test(tc, ethernet_mixed_traffic);
 	tcase_add_test(tc, linux_cooked_and_raw);
 	tcase_add_test(tc, broken_files);
+	tcase_add_test(tc, pcap_backend_recorded_timeline);
+	tcase_add_test(tc, replay_speed_and_stop);
 	suite_add_tcase(s, tc);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);
