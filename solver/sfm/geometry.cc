@@ -27,6 +27,7 @@ const double MAX_COND_DEPTH = 1e4;     // points further than this x baseline ar
 const double RESECT_HUBER_SCALE = 1.0; // in units of the inlier threshold
 const int RESECT_MAX_ITERS = 20;
 const double RESECT_MIN_INLIER_FRAC = 0.6; // neighbour start accepted above this
+const size_t MIN_REFINE_POINTS = 6;    // a pose refinement needs more than 3 points
 
 }  // namespace
 
@@ -181,6 +182,47 @@ bool triangulate(const std::vector<Cam> &cams, const std::vector<Eigen::Vector2d
 
 // ------------------------------------------------------------ two views
 
+// Bundle adjustment of the RANSAC inliers (first camera fixed, residuals in
+// normalised units), then the baseline rescaled to unit length.
+static void refine_two_view(const std::vector<Eigen::Vector2d> &a,
+			    const std::vector<Eigen::Vector2d> &b, const cv::Mat &inl,
+			    double thresh_n, Cam &cb)
+{
+	std::vector<Cam> cams = {Cam(), cb};
+	std::vector<Eigen::Vector3d> pts;
+	he_camera unit{};
+	unit.fx = unit.fy = 1;
+	Intrinsics in = intrinsics_known(unit);
+	BAProblem p;
+	for (size_t i = 0; i < a.size(); i++) {
+		Eigen::Vector3d X;
+		if (!inl.at<uchar>((int)i) || !triangulate(cams, {a[i], b[i]}, X)) {
+			continue;
+		}
+		pts.push_back(X);
+		for (int k = 0; k < 2; k++) {
+			const Eigen::Vector2d &q = k ? b[i] : a[i];
+			BAObs o{k, (int)pts.size() - 1, {q.x(), q.y()}, {0, 0}};
+			p.obs.push_back(o);
+		}
+	}
+	p.cams = &cams;
+	p.points = &pts;
+	p.intr = &in;
+	p.cam_used = {1, 1};
+	p.cam_fixed = {1, 0};
+	p.huber_px = thresh_n;
+	p.threads = 1;
+	if (bundle_adjust(p).ok) {
+		Eigen::Vector3d t(cams[1].t[0], cams[1].t[1], cams[1].t[2]);
+		t.normalize();
+		cb = cams[1];
+		for (int k = 0; k < 3; k++) {
+			cb.t[k] = t[k];
+		}
+	}
+}
+
 TwoView two_view(const std::vector<Eigen::Vector2d> &a, const std::vector<Eigen::Vector2d> &b,
 		 double thresh_n, double min_angle_deg, unsigned seed)
 {
@@ -211,6 +253,7 @@ TwoView two_view(const std::vector<Eigen::Vector2d> &a, const std::vector<Eigen:
 	cv::cv2eigen(t, te);
 	Cam c0;
 	r.b = cam_from_Rt(Re, te);
+	refine_two_view(a, b, inl, thresh_n, r.b);
 	std::vector<Cam> two = {c0, r.b};
 	std::vector<double> angles;
 	for (size_t i = 0; i < a.size(); i++) {
@@ -301,6 +344,26 @@ int count_inliers(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen
 	return n;
 }
 
+// Huber refinement on everything, then again on the inliers alone (so that
+// gross outliers, which Huber only down-weights, leave no bias).
+void refine_inliers(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
+		    double thresh_n, Cam &c)
+{
+	refine_pose(X, x, thresh_n, c);
+	std::vector<Eigen::Vector3d> Xi;
+	std::vector<Eigen::Vector2d> xi;
+	for (size_t i = 0; i < X.size(); i++) {
+		Eigen::Vector2d p;
+		if (project(c, X[i], p) && (p - x[i]).norm() < thresh_n) {
+			Xi.push_back(X[i]);
+			xi.push_back(x[i]);
+		}
+	}
+	if (Xi.size() >= MIN_REFINE_POINTS) {
+		refine_pose(Xi, xi, thresh_n, c);
+	}
+}
+
 // PnP-RANSAC (EPnP minimal sets) on normalised points: the fallback start.
 bool pnp_start(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
 	       double thresh_n, unsigned seed, Cam &ret)
@@ -337,12 +400,12 @@ Resect resect(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Ve
 		return r;
 	}
 	Cam c = init;
-	refine_pose(X, x, thresh_n, c);
+	refine_inliers(X, x, thresh_n, c);
 	int n = count_inliers(X, x, c, thresh_n);
 	if (n < RESECT_MIN_INLIER_FRAC * X.size() || n < min_inliers) {
 		Cam p;
 		if (pnp_start(X, x, thresh_n, seed, p)) {
-			refine_pose(X, x, thresh_n, p);
+			refine_inliers(X, x, thresh_n, p);
 			int np = count_inliers(X, x, p, thresh_n);
 			if (np > n) {
 				c = p;

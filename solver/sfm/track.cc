@@ -16,7 +16,7 @@ const double GFTT_QUALITY = 0.01;    // relative Shi-Tomasi quality level
 const int GFTT_BLOCK = 5;            // structure tensor window
 const int KLT_MAX_ITERS = 30;        // per level
 const double KLT_EPS = 0.01;         // pixels
-const double NOISE_FLOOR_PCTL = 0.999; // corners must beat pure noise at this quantile
+const double NOISE_FLOOR_MARGIN = 1.25; // corners must beat the best pure-noise corner so
 const double NOISE_SIGMA_MIN = 0.5;  // grey levels (8-bit quantisation)
 const unsigned NOISE_SEED = 12345;   // the synthetic noise image is fixed
 const int BORDER_PX = 4;             // tracks closer to the border are dropped
@@ -44,9 +44,10 @@ Tracker::Tracker(const TrackerOptions &o) : o_(o)
 	clahe_ = cv::createCLAHE(o.clahe_clip, cv::Size(CLAHE_TILES, CLAHE_TILES));
 }
 
-// The Shi-Tomasi score that corners must exceed: the NOISE_FLOOR_PCTL
-// quantile of the score on an untextured image carrying only the estimated
-// sensor noise. A corner below it is noise, not texture.
+// The Shi-Tomasi score that corners must exceed: NOISE_FLOOR_MARGIN times
+// the best score on an untextured image of the same size carrying only the
+// estimated sensor noise (corners are local maxima, so the maximum, not a
+// quantile, is what noise alone would offer). Below it a corner is noise.
 double Tracker::corner_floor(const cv::Mat &raw)
 {
 	double sigma = estimate_noise(raw);
@@ -56,10 +57,9 @@ double Tracker::corner_floor(const cv::Mat &raw)
 	rng.fill(noise, cv::RNG::NORMAL, 128.0, sigma);
 	cv::Mat eig;
 	cv::cornerMinEigenVal(noise, eig, GFTT_BLOCK, 3);
-	std::vector<float> v(eig.begin<float>(), eig.end<float>());
-	size_t k = (size_t)(NOISE_FLOOR_PCTL * (v.size() - 1));
-	std::nth_element(v.begin(), v.begin() + k, v.end());
-	return v[k];
+	double mx = 0;
+	cv::minMaxLoc(eig, nullptr, &mx);
+	return NOISE_FLOOR_MARGIN * mx;
 }
 
 // Finds new corners away from live tracks and saturated pixels; keeps those

@@ -1,0 +1,673 @@
+// test_sfm.cc: Check suite of solver/sfm/: tracking, two-view geometry,
+// resection, bundle adjustment and the whole reconstruction, each against
+// ground truth generated here (known scene, cameras and noise), plus the C
+// API's input checks.
+//
+// Tolerances are derived from the noise put in: with pixel noise sigma and
+// focal length f, one observation constrains directions to sigma/f rad; n
+// observations of a pose to about sigma/(f sqrt(n)). Each bound below is
+// that figure times a safety factor (named), never a value read off a run.
+#include <Eigen/Geometry>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <opencv2/imgproc.hpp>
+#include <random>
+#include <unistd.h>
+
+#include "handeye.h"
+#include "sfm/sfm.hh"
+
+#include <check.h> // last: it defines macros (fail) that clash with the C++ library
+
+using namespace he::sfm;
+
+namespace {
+
+const double SIGMA_PX = 0.3;   // synthetic observation noise
+const double F_PX = 320;       // synthetic focal length (640x480, 90 degrees)
+const int W = 640, H = 480;
+const double SAFETY = 6;       // tolerance = SAFETY x the noise-implied error
+const unsigned SEED = 7;
+
+// ------------------------------------------------------------ synthetic scene
+
+struct Scene {
+	std::vector<Eigen::Vector3d> X;
+	std::vector<Cam> cams; // truth, world->camera
+	he_camera cam{};
+};
+
+// centred: the model of estimated intrinsics (principal point at the image
+// centre, square pixels, radial distortion only); else a typical calibrated
+// camera with an off-centre principal point and tangential terms.
+he_camera make_camera(bool distorted, bool centred = false)
+{
+	he_camera c{};
+	c.width = W;
+	c.height = H;
+	c.fx = F_PX;
+	c.fy = centred ? F_PX : F_PX * 1.01;
+	c.cx = centred ? 0.5 * (W - 1) : 322.5;
+	c.cy = centred ? 0.5 * (H - 1) : 237.0;
+	if (distorted) {
+		c.dist[0] = -0.28;
+		c.dist[1] = 0.09;
+		c.dist[2] = centred ? 0 : 0.001;
+		c.dist[3] = centred ? 0 : -0.0005;
+		c.n_dist = 5;
+	}
+	return c;
+}
+
+// Pixel of X in camera c with the full OpenCV model.
+bool pixel(const he_camera &k, const Cam &c, const Eigen::Vector3d &X, cv::Point2f &ret)
+{
+	Eigen::Vector2d n;
+	if (!project(c, X, n)) {
+		return false;
+	}
+	double x = n.x(), y = n.y(), r2 = x * x + y * y;
+	double rad = 1 + k.dist[0] * r2 + k.dist[1] * r2 * r2 + k.dist[4] * r2 * r2 * r2;
+	double xd = x * rad + 2 * k.dist[2] * x * y + k.dist[3] * (r2 + 2 * x * x);
+	double yd = y * rad + k.dist[2] * (r2 + 2 * y * y) + 2 * k.dist[3] * x * y;
+	if (r2 > 1.2) { // outside the model's valid field
+		return false;
+	}
+	ret = cv::Point2f((float)(k.fx * xd + k.cx), (float)(k.fy * yd + k.cy));
+	return ret.x >= 0 && ret.y >= 0 && ret.x <= W - 1 && ret.y <= H - 1;
+}
+
+// A bumpy surface about 1 unit in front of the start, seen by a camera that
+// moves over it and rotates about all three axes (a hand-held sweep).
+Scene make_scene(int n_frames, int n_points, bool distorted, unsigned seed, bool centred = false)
+{
+	std::mt19937 rng(seed);
+	std::uniform_real_distribution<double> u(-1, 1);
+	Scene s;
+	s.cam = make_camera(distorted, centred);
+	for (int i = 0; i < n_points; i++) {
+		double x = 1.6 * u(rng), y = 1.2 * u(rng);
+		double z = 1.2 + 0.15 * std::sin(3 * x) * std::cos(2 * y) + 0.05 * u(rng);
+		s.X.push_back(Eigen::Vector3d(x, y, z));
+	}
+	for (int k = 0; k < n_frames; k++) {
+		double a = 2 * M_PI * k / n_frames;
+		Eigen::Vector3d C(0.25 * std::sin(a), 0.18 * std::sin(2 * a), 0.1 * (1 - std::cos(a)));
+		Eigen::Vector3d rv(0.15 * std::sin(a + 0.5), 0.2 * std::sin(a), 0.25 * std::sin(0.5 * a));
+		Eigen::Matrix3d Rwc = Eigen::AngleAxisd(rv.norm(), rv.normalized()).toRotationMatrix();
+		Eigen::Matrix3d Rcw = Rwc.transpose();
+		s.cams.push_back(cam_from_Rt(Rcw, -Rcw * C));
+	}
+	return s;
+}
+
+// Tracks of the scene's points, noisy, broken at random (a track dies with
+// probability p_die a frame and its point is picked up again later).
+TrackSet make_tracks(const Scene &s, double sigma, double p_die, unsigned seed)
+{
+	std::mt19937 rng(seed);
+	std::normal_distribution<double> g(0, sigma);
+	std::uniform_real_distribution<double> u(0, 1);
+	TrackSet ts;
+	ts.width = W;
+	ts.height = H;
+	int nf = (int)s.cams.size();
+	ts.frame_tracks.resize(nf);
+	for (int k = 0; k < nf; k++) {
+		ts.stamps.push_back(k / 30.0);
+	}
+	for (const Eigen::Vector3d &X : s.X) {
+		int cur = -1;
+		for (int k = 0; k < nf; k++) {
+			cv::Point2f p;
+			bool vis = pixel(s.cam, s.cams[k], X, p);
+			if (!vis || (cur >= 0 && u(rng) < p_die)) {
+				cur = -1;
+				continue;
+			}
+			if (cur < 0) {
+				Track t;
+				t.first = k;
+				ts.tracks.push_back(t);
+				cur = (int)ts.tracks.size() - 1;
+			}
+			p.x += (float)g(rng);
+			p.y += (float)g(rng);
+			ts.tracks[cur].px.push_back(p);
+			ts.frame_tracks[k].push_back(cur);
+		}
+	}
+	return ts;
+}
+
+double rot_err_deg(const Eigen::Matrix3d &A, const Eigen::Matrix3d &B)
+{
+	return Eigen::AngleAxisd(A.transpose() * B).angle() * 180 / M_PI;
+}
+
+// Sim(3) alignment (Umeyama) of the estimated camera centres onto the truth;
+// ATE RMS as a fraction of the path length, mean rotation error (deg).
+void align_errors(const Scene &s, const Recon &r, double &ate_rel, double &rot_deg, int &n)
+{
+	std::vector<int> idx;
+	for (size_t k = 0; k < s.cams.size(); k++) {
+		if (r.registered[k]) {
+			idx.push_back((int)k);
+		}
+	}
+	n = (int)idx.size();
+	Eigen::Matrix3Xd A(3, n), B(3, n);
+	for (int i = 0; i < n; i++) {
+		A.col(i) = cam_center(r.cams[idx[i]]);
+		B.col(i) = cam_center(s.cams[idx[i]]);
+	}
+	Eigen::Matrix4d T = Eigen::umeyama(A, B, true);
+	double sc = T.block<3, 3>(0, 0).col(0).norm();
+	Eigen::Matrix3d Ra = T.block<3, 3>(0, 0) / sc;
+	double ss = 0, path = 0, re = 0;
+	for (int i = 0; i < n; i++) {
+		Eigen::Vector3d p = T.block<3, 3>(0, 0) * A.col(i) + T.block<3, 1>(0, 3);
+		ss += (p - B.col(i)).squaredNorm();
+		if (i) {
+			path += (B.col(i) - B.col(i - 1)).norm();
+		}
+		Eigen::Matrix3d Rw_est = Ra * cam_R(r.cams[idx[i]]).transpose();
+		re += rot_err_deg(Rw_est, cam_R(s.cams[idx[i]]).transpose());
+	}
+	ate_rel = std::sqrt(ss / n) / path;
+	rot_deg = re / n;
+}
+
+// A smooth random texture with vessel-like dark lines (like the simulator's).
+cv::Mat make_texture(int w, int h, unsigned seed)
+{
+	cv::Mat img(h, w, CV_32F);
+	cv::RNG rng(seed);
+	rng.fill(img, cv::RNG::NORMAL, 0, 1);
+	cv::GaussianBlur(img, img, cv::Size(0, 0), 3);
+	cv::normalize(img, img, 60, 190, cv::NORM_MINMAX);
+	for (int i = 0; i < 40; i++) {
+		cv::Point a(rng.uniform(0, w), rng.uniform(0, h)), b(rng.uniform(0, w), rng.uniform(0, h));
+		cv::line(img, a, b, cv::Scalar(40), 2, cv::LINE_AA);
+	}
+	cv::GaussianBlur(img, img, cv::Size(0, 0), 1.0);
+	return img;
+}
+
+// The texture shifted by (dx, dy), times gain, plus noise, as 8-bit.
+cv::Mat shifted(const cv::Mat &tex, double dx, double dy, double gain, double noise, cv::RNG &rng)
+{
+	cv::Mat M = (cv::Mat_<double>(2, 3) << 1, 0, dx, 0, 1, dy), out;
+	cv::warpAffine(tex, out, M, tex.size(), cv::INTER_CUBIC, cv::BORDER_REFLECT);
+	out *= gain;
+	cv::Mat n(out.size(), CV_32F);
+	rng.fill(n, cv::RNG::NORMAL, 0, noise);
+	out += n;
+	cv::Mat u8;
+	out.convertTo(u8, CV_8U);
+	return u8;
+}
+
+}  // namespace
+
+// ------------------------------------------------------------ tracking
+
+// Subpixel shifts with a 2 %/frame brightness ramp (the endoscope light):
+// the tracks must follow the known shift to the KLT's noise level. For
+// image noise s_n on a texture of mean gradient g over a w x w window the
+// KLT's error is about s_n / (g w); here 2 grey levels, g ~ 3, w = 21 give
+// 0.03 px, and we allow 0.15 px median (SAFETY-fold less tight is not needed).
+START_TEST(test_track_shift_illumination)
+{
+	cv::Mat tex = make_texture(W, H, SEED);
+	cv::RNG rng(SEED);
+	TrackerOptions to;
+	Tracker tk(to);
+	const int N = 30;
+	const double DX = 1.37, DY = -0.61, GAIN_STEP = 0.02, NOISE = 2.0;
+	for (int k = 0; k < N; k++) {
+		tk.add(shifted(tex, DX * k, DY * k, 1 + GAIN_STEP * k, NOISE, rng), k / 30.0);
+	}
+	const TrackSet &ts = tk.set();
+	ck_assert_int_eq((int)ts.frame_tracks.size(), N);
+	std::vector<double> err;
+	int long_tracks = 0;
+	for (const Track &t : ts.tracks) {
+		if (t.first != 0 || t.px.size() < 2) {
+			continue;
+		}
+		long_tracks += t.last() == N - 1;
+		for (size_t i = 1; i < t.px.size(); i++) {
+			double ex = t.px[i].x - (t.px[0].x + DX * i), ey = t.px[i].y - (t.px[0].y + DY * i);
+			err.push_back(std::hypot(ex, ey));
+		}
+	}
+	std::nth_element(err.begin(), err.begin() + err.size() / 2, err.end());
+	double med = err[err.size() / 2];
+	// Most first-frame tracks survive the 30 frames (only those leaving the image may die).
+	ck_assert_msg(long_tracks > 0.7 * to.max_features, "only %d tracks survived", long_tracks);
+	ck_assert_msg(med < 0.15, "median tracking error %.3f px", med);
+}
+END_TEST
+
+// A saturated specular blob: no feature may sit on or next to it.
+START_TEST(test_track_specular_masked)
+{
+	cv::Mat tex = make_texture(W, H, SEED + 1);
+	cv::RNG rng(SEED);
+	TrackerOptions to;
+	Tracker tk(to);
+	const cv::Point2f C(320, 240);
+	const float R = 40;
+	for (int k = 0; k < 5; k++) {
+		cv::Mat f = shifted(tex, 0.5 * k, 0, 1, 1.0, rng);
+		cv::circle(f, cv::Point((int)C.x + 3 * k, (int)C.y), (int)R, cv::Scalar(255), -1);
+		tk.add(f, k);
+	}
+	const TrackSet &ts = tk.set();
+	for (int k = 0; k < 5; k++) {
+		for (int id : ts.frame_tracks[k]) {
+			const Track &t = ts.tracks[id];
+			cv::Point2f p = t.px[k - t.first];
+			double d = cv::norm(p - cv::Point2f(C.x + 3 * k, C.y));
+			ck_assert_msg(d > R, "feature at %.1f px from the highlight centre", d);
+		}
+	}
+}
+END_TEST
+
+// An untextured (flat, noisy, shaded) image: corners are noise and must be
+// refused by the noise floor, leaving nothing to reconstruct.
+START_TEST(test_track_no_texture)
+{
+	cv::RNG rng(SEED);
+	TrackerOptions to;
+	Tracker tk(to);
+	cv::Mat flat(H, W, CV_32F);
+	for (int y = 0; y < H; y++) {
+		for (int x = 0; x < W; x++) {
+			flat.at<float>(y, x) = 120 + 40 * std::exp(-((x - 320.0) * (x - 320.0) +
+								      (y - 240.0) * (y - 240.0)) /
+							    (2 * 200.0 * 200.0));
+		}
+	}
+	for (int k = 0; k < 3; k++) {
+		tk.add(shifted(flat, k, 0, 1, 2.0, rng), k);
+	}
+	const TrackSet &ts = tk.set();
+	ck_assert_msg(ts.tracks.size() < 20, "%zu tracks on a textureless image", ts.tracks.size());
+	ck_assert_msg(ts.noise_sigma > 1.0 && ts.noise_sigma < 3.0, "noise estimate %.2f (true 2)",
+		      ts.noise_sigma);
+}
+END_TEST
+
+// ------------------------------------------------------------ geometry
+
+// Two views of the scene: the relative rotation to SAFETY x sigma/(f sqrt n)
+// times depth / depth spread (the bas-relief ambiguity: a rotation is told
+// from a translation only through the depth variation of the scene), the
+// baseline direction to twice that over the parallax angle.
+START_TEST(test_two_view)
+{
+	Scene s = make_scene(60, 400, false, SEED);
+	const int A = 0, B = 12;
+	std::mt19937 rng(SEED);
+	std::normal_distribution<double> g(0, SIGMA_PX / F_PX);
+	std::vector<Eigen::Vector2d> xa, xb;
+	for (const Eigen::Vector3d &X : s.X) {
+		Eigen::Vector2d a, b;
+		if (project(s.cams[A], X, a) && project(s.cams[B], X, b) && a.norm() < 0.9 &&
+		    b.norm() < 0.9) {
+			xa.push_back(a + Eigen::Vector2d(g(rng), g(rng)));
+			xb.push_back(b + Eigen::Vector2d(g(rng), g(rng)));
+		}
+	}
+	xa.push_back(Eigen::Vector2d(0.1, 0.1)); // two gross outliers
+	xb.push_back(Eigen::Vector2d(-0.3, 0.2));
+	xa.push_back(Eigen::Vector2d(-0.2, 0.0));
+	xb.push_back(Eigen::Vector2d(0.4, -0.1));
+	TwoView tv = two_view(xa, xb, 3 * SIGMA_PX / F_PX, 1.0, SEED);
+	ck_assert_msg(tv.ok, "two_view: %s", tv.why.c_str());
+	Eigen::Matrix3d Rrel = cam_R(s.cams[B]) * cam_R(s.cams[A]).transpose();
+	double n = xa.size();
+	double dm = 0, d2 = 0;
+	for (const Eigen::Vector3d &X : s.X) {
+		double d = (X - cam_center(s.cams[A])).norm();
+		dm += d / s.X.size();
+		d2 += d * d / s.X.size();
+	}
+	double relief = dm / std::sqrt(d2 - dm * dm);
+	double rot_tol = SAFETY * SIGMA_PX / (F_PX * std::sqrt(n)) * relief * 180 / M_PI;
+	double er = rot_err_deg(cam_R(tv.b), Rrel);
+	ck_assert_msg(er < rot_tol, "rotation error %.4f deg > %.4f", er, rot_tol);
+	Eigen::Vector3d tt = Eigen::Vector3d(s.cams[B].t[0], s.cams[B].t[1], s.cams[B].t[2]) -
+			     Rrel * Eigen::Vector3d(s.cams[A].t[0], s.cams[A].t[1], s.cams[A].t[2]);
+	Eigen::Vector3d te(tv.b.t[0], tv.b.t[1], tv.b.t[2]);
+	double et = std::acos(std::min(1.0, tt.normalized().dot(te.normalized()))) * 180 / M_PI;
+	double par = tv.median_angle_deg * M_PI / 180;
+	ck_assert_msg(et < rot_tol / par * 2, "baseline direction error %.3f deg", et);
+	ck_assert_int_ge((int)tv.inliers.size(), (int)n - 2 - (int)(0.05 * n));
+}
+END_TEST
+
+// Too little parallax (pure rotation) must be refused, not reconstructed.
+START_TEST(test_two_view_rotation_only)
+{
+	std::mt19937 rng(SEED);
+	std::uniform_real_distribution<double> u(-0.8, 0.8);
+	Eigen::Matrix3d R = Eigen::AngleAxisd(0.1, Eigen::Vector3d(0.3, 1, 0.2).normalized())
+				    .toRotationMatrix();
+	std::vector<Eigen::Vector2d> xa, xb;
+	for (int i = 0; i < 200; i++) {
+		Eigen::Vector3d d(u(rng), u(rng), 1);
+		Eigen::Vector3d e = R * d;
+		xa.push_back(d.head<2>());
+		xb.push_back(e.head<2>() / e.z());
+	}
+	TwoView tv = two_view(xa, xb, 3 * SIGMA_PX / F_PX, 1.0, SEED);
+	ck_assert(!tv.ok);
+}
+END_TEST
+
+// Resection from the neighbour's pose and, when that start is far off,
+// by PnP-RANSAC; 20 % gross outliers.
+START_TEST(test_resect)
+{
+	Scene s = make_scene(60, 300, false, SEED);
+	std::mt19937 rng(SEED);
+	std::normal_distribution<double> g(0, SIGMA_PX / F_PX);
+	std::uniform_real_distribution<double> u(-0.5, 0.5);
+	const int K = 20;
+	std::vector<Eigen::Vector3d> X;
+	std::vector<Eigen::Vector2d> x;
+	for (size_t i = 0; i < s.X.size(); i++) {
+		Eigen::Vector2d p;
+		if (!project(s.cams[K], s.X[i], p) || p.norm() > 1) {
+			continue;
+		}
+		X.push_back(s.X[i]);
+		x.push_back(i % 5 == 0 ? Eigen::Vector2d(u(rng), u(rng))
+				       : p + Eigen::Vector2d(g(rng), g(rng)));
+	}
+	double n = 0.8 * X.size();
+	double tol = SAFETY * SIGMA_PX / (F_PX * std::sqrt(n)) * 180 / M_PI;
+	for (int start : {K - 1, K + 25}) {
+		Resect r = resect(X, x, s.cams[start], 3 * SIGMA_PX / F_PX, 15, SEED);
+		ck_assert_msg(r.ok, "resect: %s", r.why.c_str());
+		double er = rot_err_deg(cam_R(r.cam), cam_R(s.cams[K]));
+		double ec = (cam_center(r.cam) - cam_center(s.cams[K])).norm();
+		ck_assert_msg(er < tol, "start %d: rotation error %.4f deg > %.4f", start, er, tol);
+		// the centre: angular error times the scene distance (about 1.2)
+		ck_assert_msg(ec < 2 * tol * M_PI / 180 * 1.2 * 4, "centre error %.5f", ec);
+		ck_assert_int_ge(r.inliers, (int)(0.95 * n));
+	}
+}
+END_TEST
+
+// Triangulation from several views to sigma / f x depth / parallax.
+START_TEST(test_triangulate)
+{
+	Scene s = make_scene(60, 50, false, SEED);
+	std::mt19937 rng(SEED);
+	std::normal_distribution<double> g(0, SIGMA_PX / F_PX);
+	int done = 0;
+	for (const Eigen::Vector3d &X : s.X) {
+		std::vector<Cam> cams;
+		std::vector<Eigen::Vector2d> obs;
+		for (int k = 0; k < 20; k += 4) {
+			Eigen::Vector2d p;
+			if (project(s.cams[k], X, p)) {
+				cams.push_back(s.cams[k]);
+				obs.push_back(p + Eigen::Vector2d(g(rng), g(rng)));
+			}
+		}
+		Eigen::Vector3d Y;
+		if (cams.size() < 3 || !triangulate(cams, obs, Y)) {
+			continue;
+		}
+		double depth = (X - cam_center(cams[0])).norm();
+		double par = ray_angle(cams.front(), cams.back(), X);
+		double tol = SAFETY * SIGMA_PX / F_PX * depth / par;
+		ck_assert_msg((Y - X).norm() < tol, "point error %.5f > %.5f", (Y - X).norm(), tol);
+		done++;
+	}
+	ck_assert_int_gt(done, 30);
+}
+END_TEST
+
+// Bundle adjustment from perturbed cameras and points: the RMS comes down to
+// the noise (sigma sqrt(2) per 2-D residual, less the fitted parameters) and
+// the cameras to the noise-implied accuracy.
+START_TEST(test_bundle_adjust)
+{
+	Scene s = make_scene(30, 300, false, SEED);
+	Intrinsics in = intrinsics_known(s.cam);
+	std::mt19937 rng(SEED);
+	std::normal_distribution<double> g(0, 1);
+	std::vector<Cam> cams = s.cams;
+	std::vector<Eigen::Vector3d> pts = s.X;
+	BAProblem p;
+	p.cams = &cams;
+	p.points = &pts;
+	p.intr = &in;
+	p.cam_used.assign(cams.size(), 1);
+	p.cam_fixed.assign(cams.size(), 0);
+	p.gauge_cam = 0;
+	p.cam_fixed[1] = 1; // second camera held too: fixes the scale
+	for (size_t k = 2; k < cams.size(); k++) {
+		for (int j = 0; j < 3; j++) {
+			cams[k].aa[j] += 0.01 * g(rng);
+			cams[k].t[j] += 0.01 * g(rng);
+		}
+	}
+	for (size_t i = 0; i < pts.size(); i++) {
+		pts[i] += 0.02 * Eigen::Vector3d(g(rng), g(rng), g(rng));
+		for (size_t k = 0; k < cams.size(); k++) {
+			Eigen::Vector2d q;
+			if (!project(s.cams[k], s.X[i], q) || q.norm() > 1) {
+				continue;
+			}
+			BAObs o;
+			o.cam = (int)k;
+			o.point = (int)i;
+			o.n[0] = q.x() + SIGMA_PX / s.cam.fx * g(rng);
+			o.n[1] = q.y() + SIGMA_PX / s.cam.fy * g(rng);
+			p.obs.push_back(o);
+		}
+	}
+	p.max_iterations = 50;
+	BAStats st = bundle_adjust(p);
+	ck_assert(st.ok);
+	ck_assert_msg(st.rms_px < 1.2 * SIGMA_PX * std::sqrt(2.0) && st.rms_px > 0.5 * SIGMA_PX,
+		      "rms %.3f px", st.rms_px);
+	double tol = SAFETY * SIGMA_PX / (F_PX * std::sqrt(100.0)) * 180 / M_PI * 3;
+	for (size_t k = 2; k < cams.size(); k++) {
+		double er = rot_err_deg(cam_R(cams[k]), cam_R(s.cams[k]));
+		ck_assert_msg(er < tol, "camera %zu rotation error %.4f deg", k, er);
+	}
+}
+END_TEST
+
+// ------------------------------------------------------------ reconstruction
+
+// The whole incremental reconstruction on broken, noisy tracks of a
+// distorted camera with camera.yaml: every frame registered, trajectory and
+// rotations to the noise-implied accuracy.
+START_TEST(test_reconstruct_known)
+{
+	Scene s = make_scene(120, 1500, true, SEED);
+	TrackSet ts = make_tracks(s, SIGMA_PX, 0.02, SEED);
+	ReconOptions o;
+	Recon r;
+	ck_assert_msg(reconstruct(ts, &s.cam, o, r), "%s", r.message.c_str());
+	double ate, rot;
+	int n;
+	align_errors(s, r, ate, rot, n);
+	fprintf(stderr, "known: %d frames, ATE %.4f %% of path, rot %.4f deg, rms %.3f px\n", n,
+		100 * ate, rot, r.rms_px);
+	ck_assert_int_eq(n, 120);
+	ck_assert_msg(ate < 0.005, "ATE %.4f %% of the path", 100 * ate);
+	ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg", rot);
+	ck_assert_msg(r.rms_px < 1.5 * SIGMA_PX * std::sqrt(2.0), "rms %.3f px", r.rms_px);
+}
+END_TEST
+
+// Without camera.yaml: focal length and radial distortion estimated (a
+// camera of the estimated model: centred principal point, k1 = -0.28,
+// k2 = 0.09, k3 = 0 which our k1 k2 model holds). The bounds are those of
+// the known case times 4: f is a free parameter correlated with depth.
+START_TEST(test_reconstruct_estimated)
+{
+	Scene s = make_scene(120, 1500, true, SEED, true);
+	TrackSet ts = make_tracks(s, SIGMA_PX, 0.02, SEED);
+	ReconOptions o;
+	Recon r;
+	ck_assert_msg(reconstruct(ts, nullptr, o, r), "%s", r.message.c_str());
+	double ate, rot;
+	int n;
+	align_errors(s, r, ate, rot, n);
+	fprintf(stderr, "estimated: %d frames, f %.1f (true %.1f) k1 %.3f, ATE %.4f %%, rot %.4f\n",
+		n, r.intr.f, F_PX, r.intr.k1, 100 * ate, rot);
+	ck_assert_int_ge(n, 115);
+	ck_assert_msg(std::fabs(r.intr.f / F_PX - 1) < 0.01, "f %.1f", r.intr.f);
+	ck_assert_msg(std::fabs(r.intr.k1 - s.cam.dist[0]) < 0.02, "k1 %.3f", r.intr.k1);
+	ck_assert_msg(ate < 0.02, "ATE %.4f %% of the path", 100 * ate);
+	ck_assert_msg(rot < 0.4, "mean rotation error %.4f deg", rot);
+}
+END_TEST
+
+// A still camera: refused with a reason that says so.
+START_TEST(test_reconstruct_still)
+{
+	Scene s = make_scene(1, 800, true, SEED);
+	s.cams.assign(40, s.cams[0]);
+	TrackSet ts = make_tracks(s, SIGMA_PX, 0.0, SEED);
+	ReconOptions o;
+	Recon r;
+	ck_assert(!reconstruct(ts, &s.cam, o, r));
+	ck_assert_msg(strstr(r.message.c_str(), "motion"), "message: %s", r.message.c_str());
+}
+END_TEST
+
+// ------------------------------------------------------------ C API
+
+START_TEST(test_api_frames)
+{
+	he_camera cam = make_camera(true);
+	he_sfm *s = he_sfm_new(nullptr, &cam);
+	ck_assert_ptr_nonnull(s);
+	std::vector<uint8_t> buf(W * H, 100), small(320 * 240, 100);
+	he_image im = {1.0, W, H, W, buf.data()};
+	ck_assert_int_eq(he_sfm_add_frame(s, &im), 0);
+	ck_assert_int_eq(he_sfm_add_frame(s, &im), -EINVAL); // time does not increase
+	ck_assert_ptr_nonnull(strstr(he_sfm_errmsg(s), "increase"));
+	he_image bad = {2.0, 320, 240, 320, small.data()};
+	ck_assert_int_eq(he_sfm_add_frame(s, &bad), -EINVAL); // wrong size
+	ck_assert_ptr_nonnull(strstr(he_sfm_errmsg(s), "expected 640x480"));
+	he_image nan = {NAN, W, H, W, buf.data()};
+	ck_assert_int_eq(he_sfm_add_frame(s, &nan), -EINVAL);
+	he_image nodata = {3.0, W, H, W, nullptr};
+	ck_assert_int_eq(he_sfm_add_frame(s, &nodata), -EINVAL);
+	he_image stride = {3.0, W, H, W - 1, buf.data()};
+	ck_assert_int_eq(he_sfm_add_frame(s, &stride), -EINVAL);
+	he_pose poses[4];
+	size_t n = 99;
+	he_sfm_summary sum;
+	ck_assert_int_eq(he_sfm_run(s, poses, 4, &n, &sum), -ENODATA);
+	ck_assert_int_eq((int)n, 99); // untouched
+	ck_assert_int_eq(sum.frames_in, 1);
+	he_sfm_free(s);
+	he_sfm_free(nullptr);
+	he_sfm_options o;
+	he_sfm_options_init(&o);
+	o.max_frames = 2;
+	s = he_sfm_new(&o, nullptr);
+	for (int k = 0; k < 2; k++) {
+		im.t = k;
+		ck_assert_int_eq(he_sfm_add_frame(s, &im), 0);
+	}
+	im.t = 5;
+	ck_assert_int_eq(he_sfm_add_frame(s, &im), -ENOSPC);
+	he_sfm_free(s);
+	o.max_features = 0;
+	ck_assert_ptr_null(he_sfm_new(&o, nullptr));
+}
+END_TEST
+
+START_TEST(test_api_camera_read)
+{
+	char dir[] = "/tmp/test_sfm_XXXXXX";
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	std::string good = std::string(dir) + "/camera.yaml", bad = std::string(dir) + "/bad.yaml";
+	FILE *f = fopen(good.c_str(), "w");
+	fprintf(f, "%%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n"
+		   "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+		   "   data: [ 300., 0., 320.5, 0., 301., 239.5, 0., 0., 1. ]\n"
+		   "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+		   "   data: [ -0.3, 0.1, 0.001, 0.002, -0.01 ]\n");
+	fclose(f);
+	f = fopen(bad.c_str(), "w");
+	fprintf(f, "%%YAML:1.0\n---\nimage_width: 640\ncamera_matrix: [1, 2\n");
+	fclose(f);
+	he_camera c;
+	char err[256] = "";
+	ck_assert_int_eq(he_camera_read(good.c_str(), &c, err, sizeof(err)), 0);
+	ck_assert_int_eq(c.width, 640);
+	ck_assert(c.fx == 300 && c.fy == 301 && c.cx == 320.5 && c.cy == 239.5);
+	ck_assert_int_eq(c.n_dist, 5);
+	ck_assert(c.dist[0] == -0.3 && c.dist[4] == -0.01);
+	he_camera untouched = c;
+	ck_assert_int_lt(he_camera_read(bad.c_str(), &c, err, sizeof(err)), 0);
+	ck_assert_ptr_nonnull(strstr(err, "bad.yaml"));
+	ck_assert(memcmp(&c, &untouched, sizeof(c)) == 0);
+	ck_assert_int_eq(he_camera_read("/nonexistent/camera.yaml", &c, err, sizeof(err)),
+			 -ENOENT);
+	ck_assert_ptr_nonnull(strstr(err, "/nonexistent/camera.yaml"));
+	unlink(good.c_str());
+	unlink(bad.c_str());
+	rmdir(dir);
+}
+END_TEST
+
+static Suite *sfm_suite(void)
+{
+	Suite *s = suite_create("sfm");
+	TCase *t = tcase_create("tracking");
+	tcase_set_timeout(t, 60);
+	tcase_add_test(t, test_track_shift_illumination);
+	tcase_add_test(t, test_track_specular_masked);
+	tcase_add_test(t, test_track_no_texture);
+	suite_add_tcase(s, t);
+	t = tcase_create("geometry");
+	tcase_set_timeout(t, 60);
+	tcase_add_test(t, test_two_view);
+	tcase_add_test(t, test_two_view_rotation_only);
+	tcase_add_test(t, test_resect);
+	tcase_add_test(t, test_triangulate);
+	tcase_add_test(t, test_bundle_adjust);
+	suite_add_tcase(s, t);
+	t = tcase_create("reconstruction");
+	tcase_set_timeout(t, 120);
+	tcase_add_test(t, test_reconstruct_known);
+	tcase_add_test(t, test_reconstruct_estimated);
+	tcase_add_test(t, test_reconstruct_still);
+	suite_add_tcase(s, t);
+	t = tcase_create("api");
+	tcase_add_test(t, test_api_frames);
+	tcase_add_test(t, test_api_camera_read);
+	suite_add_tcase(s, t);
+	return s;
+}
+
+int main(void)
+{
+	SRunner *sr = srunner_create(sfm_suite());
+	srunner_set_fork_status(sr, CK_FORK);
+	srunner_run_all(sr, CK_NORMAL);
+	int failed = srunner_ntests_failed(sr);
+	srunner_free(sr);
+	return failed ? EXIT_FAILURE : EXIT_SUCCESS;
+}
