@@ -13,13 +13,13 @@
 
 int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, int64_t base_ns,
 		       double min_quality, he_pose *out, size_t cap, size_t *ret_n,
-		       double *ret_ts_first, double *ret_ts_last)
+		       double *ret_ts_first, double *ret_ts_last, double *ret_clock_s)
 {
 	uint64_t head = ring_head(poses);
 	uint64_t i = ring_lower_bound(poses, ring_tail(poses), head,
 				      offsetof(struct pair_pose, mono_ns), t0_ns);
 	size_t n = 0;
-	double first = 0, last = 0;
+	double first = 0, last = 0, clock_sum = 0;
 
 	if (t1_ns < t0_ns) {
 		return -EINVAL;
@@ -43,6 +43,7 @@ int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, i
 			first = p->tracker_ts;
 		}
 		last = p->tracker_ts;
+		clock_sum += o->t - (p->tracker_ts - first);
 		n++;
 	}
 	*ret_n = n;
@@ -51,6 +52,9 @@ int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, i
 	}
 	if (n > 0 && ret_ts_last) {
 		*ret_ts_last = last;
+	}
+	if (n > 0 && ret_clock_s) {
+		*ret_clock_s = clock_sum / (double)n;
 	}
 	return 0;
 }

@@ -51,12 +51,15 @@ static inline const uint8_t *pair_frame_pixels(const struct pair_frame *f)
  * Copies the poses of the pose ring with mono_ns in [t0_ns, t1_ns] and
  * quality >= min_quality into out (cap entries) as he_pose with
  * t = (mono_ns - base_ns) * 1e-9. Fills *ret_n and, if any, the tracker
- * clock times of the first and last copied pose. Called by the ring's
- * producer thread (the records cannot change under it).
+ * clock times of the first and last copied pose, and (ret_clock_s) the
+ * mean of (mono - base) - (tracker_ts - first tracker_ts) in seconds, which
+ * relates the tracker's clock to the host's over the window. Called by the
+ * ring's producer thread (the records cannot change under it). Any of the
+ * ret_ts / ret_clock pointers may be NULL.
  */
 int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, int64_t base_ns,
 		       double min_quality, he_pose *out, size_t cap, size_t *ret_n,
-		       double *ret_ts_first, double *ret_ts_last);
+		       double *ret_ts_first, double *ret_ts_last, double *ret_clock_s);
 
 /*
  * Counts the frames with mono_ns in [t0_ns, t1_ns] that pair with a pose:

@@ -1,0 +1,733 @@
+/*
+ * hed.c: handeyed's poll loop, devices, rings, signals, status timer and
+ * sd_notify (hed.h). Commands and calibrations are in hed_calib.c.
+ */
+#include <errno.h>
+#include <math.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/signalfd.h>
+#include <sys/stat.h>
+#include <sys/timerfd.h>
+#include <syslog.h>
+#include <systemd/sd-daemon.h>
+#include <unistd.h>
+
+#include "daemon/hed_private.h"
+
+#define HED_FIXED_FDS 7 /* signal, timer, worker, lcm, camera, tracker, foot switch */
+#define HED_MAX_FDS (HED_FIXED_FDS + CON_MAX_POLLFDS)
+#define HED_FRAME_ALIGN 64
+#define HED_KEEP_SLACK 0.9 /* keep a frame once 90% of the keep period passed */
+
+void hed_log(int prio, const char *fmt, ...)
+{
+	va_list ap;
+	static int journal = -1;
+	if (journal < 0) {
+		journal = getenv("JOURNAL_STREAM") != NULL;
+	}
+	if (journal) {
+		fprintf(stderr, "<%d>", prio);
+	} else {
+		fprintf(stderr, "handeyed: ");
+	}
+	va_start(ap, fmt);
+	vfprintf(stderr, fmt, ap);
+	va_end(ap);
+	fputc('\n', stderr);
+}
+
+void hed_log_once(struct hed *h, enum hed_once kind, const char *fmt, ...)
+{
+	char msg[512];
+	va_list ap;
+	if (h->once[kind]) {
+		return;
+	}
+	h->once[kind] = 1;
+	va_start(ap, fmt);
+	vsnprintf(msg, sizeof(msg), fmt, ap);
+	va_end(ap);
+	hed_log(LOG_WARNING, "%s (further ones are counted in HANDEYE_STATUS, not logged)", msg);
+}
+
+void hed_st_config(const struct cfg *c, struct st_config *ret)
+{
+	he_solve_options o;
+	he_solve_options_init(&o);
+	ret->command_rate = c->command_rate;
+	ret->command_burst = c->command_burst;
+	ret->window_s = c->window_s;
+	ret->min_window_s = c->min_window_s;
+	ret->max_window_s = c->max_window_s;
+	ret->sigma_rot_limit_deg = o.gate_max_sigma_rot_deg;
+	ret->sigma_trans_limit_mm = o.gate_max_sigma_trans_mm;
+}
+
+/* ------------------------------------------------------------ devices */
+
+/* Maps the configured pixel format to a V4L2 fourcc (0: auto). */
+static uint32_t hed_fourcc(const char *name)
+{
+	if (!strcmp(name, "auto")) {
+		return 0;
+	}
+	return (uint32_t)name[0] | (uint32_t)name[1] << 8 | (uint32_t)name[2] << 16 |
+	       (uint32_t)name[3] << 24;
+}
+
+/* Opens the camera; -EINVAL (bad spec) is fatal, other failures are retried. */
+static int hed_open_camera(struct hed *h)
+{
+	char err[256] = "";
+	struct cam_config cc = {
+		.fourcc = hed_fourcc(h->cfg.camera_format),
+		.width = h->cfg.camera_width,
+		.height = h->cfg.camera_height,
+		.fps = (int)lround(h->cfg.camera_fps),
+		.err = err,
+		.err_len = sizeof(err),
+	};
+	int rc = cam_open(h->cfg.camera_source, &cc, &h->cam);
+	if (rc == -EINVAL) {
+		hed_log(LOG_ERR, "camera '%s': %s", h->cfg.camera_source, err);
+		return rc;
+	}
+	if (rc < 0) {
+		hed_log(LOG_WARNING, "camera '%s': %s (%s), retrying every %.0f s",
+			h->cfg.camera_source, err, strerror(-rc), HED_REOPEN_S);
+		h->cam = NULL;
+		h->s[HED_CAM].dead = 1;
+		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+		return 0;
+	}
+	h->s[HED_CAM].dead = 0;
+	h->s[HED_CAM].eof = 0;
+	hed_log(LOG_INFO, "camera '%s' open (%s)", h->cfg.camera_source, cam_backend(h->cam));
+	return 0;
+}
+
+/* Opens the tracker; as hed_open_camera. */
+static int hed_open_tracker(struct hed *h)
+{
+	struct trk_config tc = {
+		.port = h->cfg.tracker_port,
+		.mcast_group = h->cfg.tracker_group[0] ? h->cfg.tracker_group : NULL,
+		.bind_addr = h->cfg.tracker_bind[0] ? h->cfg.tracker_bind : NULL,
+		.body = h->cfg.tracker_body,
+	};
+	int rc = trk_open(h->cfg.tracker_source, &tc, &h->trk);
+	if (rc == -EINVAL) {
+		hed_log(LOG_ERR, "tracker '%s': bad source or arguments", h->cfg.tracker_source);
+		return rc;
+	}
+	if (rc < 0) {
+		hed_log(LOG_WARNING, "tracker '%s': %s, retrying every %.0f s", h->cfg.tracker_source,
+			strerror(-rc), HED_REOPEN_S);
+		h->trk = NULL;
+		h->s[HED_TRK].dead = 1;
+		h->s[HED_TRK].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+		return 0;
+	}
+	h->s[HED_TRK].dead = 0;
+	hed_log(LOG_INFO, "tracker '%s' open (body %d)", h->cfg.tracker_source, h->cfg.tracker_body);
+	return 0;
+}
+
+/* Opens the foot switch and the camera-head watcher if configured. */
+static void hed_open_console(struct hed *h)
+{
+	char err[256] = "";
+	const char *fs = h->cfg.footswitch;
+	if (fs[0] && strcmp(fs, "none")) {
+		struct con_switch_config sc = {
+			.report_byte = h->cfg.footswitch_byte,
+			.report_bit = h->cfg.footswitch_bit,
+			.active_low = h->cfg.footswitch_active_low,
+			.err = err,
+			.err_len = sizeof(err),
+		};
+		int rc = con_switch_open(fs, &sc, &h->fsw);
+		if (rc < 0) {
+			h->fsw = NULL;
+			hed_log(LOG_WARNING, "foot switch '%s': %s (%s), ignoring it", fs, err,
+				strerror(-rc));
+		}
+	}
+	if (h->cfg.camera_head.vid || h->cfg.camera_head.pid) {
+		int rc = con_hotplug_open(h->cfg.camera_head.vid, h->cfg.camera_head.pid, &h->hotplug);
+		if (rc < 0) {
+			h->hotplug = NULL;
+			hed_log(LOG_WARNING, "camera head %04x:%04x: hotplug watch unavailable (%s), "
+					     "re-mounts will not be detected",
+				h->cfg.camera_head.vid, h->cfg.camera_head.pid, strerror(-rc));
+		}
+	}
+}
+
+/* Allocates the rings and buffers for the configuration (all memory, now). */
+static int hed_alloc_rings(struct hed *h)
+{
+	size_t px = (size_t)h->cfg.camera_width * (size_t)h->cfg.camera_height;
+	size_t rec = (sizeof(struct pair_frame) + px + HED_FRAME_ALIGN - 1) / HED_FRAME_ALIGN *
+		     HED_FRAME_ALIGN;
+	size_t pcap = cfg_pose_capacity(&h->cfg);
+
+	h->frame_bytes = px;
+	h->frames = ring_new(rec, cfg_frame_capacity(&h->cfg));
+	h->poses = ring_new(sizeof(struct pair_pose), pcap);
+	h->work = work_new(pcap, cfg_frame_capacity(&h->cfg));
+	h->status_poses = calloc(pcap, sizeof(*h->status_poses));
+	h->status_cap = pcap;
+	if (!h->frames || !h->poses || !h->work || !h->status_poses) {
+		return -ENOMEM;
+	}
+	return 0;
+}
+
+/* Frees the rings and the worker (after it stopped). */
+static void hed_free_rings(struct hed *h)
+{
+	work_free(h->work);
+	h->work = NULL;
+	ring_free(h->frames);
+	h->frames = NULL;
+	ring_free(h->poses);
+	h->poses = NULL;
+	free(h->status_poses);
+	h->status_poses = NULL;
+}
+
+/* Opens LCM, the state directory, the intrinsics. Failures are fatal. */
+static int hed_open_services(struct hed *h, char *err, size_t errlen)
+{
+	struct pub_channels ch = {
+		.command = h->cfg.command_channel,
+		.result = h->cfg.result_channel,
+		.status = h->cfg.status_channel,
+	};
+	int rc = pub_open(h->cfg.lcm_url, &ch, 0, &h->pub, err, errlen);
+	if (rc < 0) {
+		h->pub = NULL;
+		return rc;
+	}
+	if (mkdir(h->cfg.state_dir, 0750) < 0 && errno != EEXIST) {
+		rc = -errno;
+		snprintf(err, errlen, "state_dir %s: %s", h->cfg.state_dir, strerror(errno));
+		return rc;
+	}
+	if (access(h->cfg.state_dir, W_OK) < 0) {
+		rc = -errno;
+		snprintf(err, errlen, "state_dir %s: not writable: %s", h->cfg.state_dir,
+			 strerror(errno));
+		return rc;
+	}
+	h->have_intrinsics = 0;
+	if (h->cfg.camera_yaml[0]) {
+		rc = he_camera_read(h->cfg.camera_yaml, &h->intrinsics, err, errlen);
+		if (rc < 0) {
+			return rc;
+		}
+		h->have_intrinsics = 1;
+	}
+	return 0;
+}
+
+/* Closes devices and LCM (not the rings, the worker or the state). */
+static void hed_close_io(struct hed *h)
+{
+	cam_close(h->cam);
+	h->cam = NULL;
+	trk_close(h->trk);
+	h->trk = NULL;
+	con_switch_close(h->fsw);
+	h->fsw = NULL;
+	con_hotplug_close(h->hotplug);
+	h->hotplug = NULL;
+	pub_close(h->pub);
+	h->pub = NULL;
+}
+
+/* Opens everything the configuration names. */
+static int hed_open_io(struct hed *h, char *err, size_t errlen)
+{
+	int rc = hed_open_services(h, err, errlen);
+	if (rc < 0) {
+		return rc;
+	}
+	rc = hed_open_camera(h);
+	if (rc < 0) {
+		snprintf(err, errlen, "camera source '%s' is not valid", h->cfg.camera_source);
+		return rc;
+	}
+	rc = hed_open_tracker(h);
+	if (rc < 0) {
+		snprintf(err, errlen, "tracker source '%s' is not valid", h->cfg.tracker_source);
+		return rc;
+	}
+	hed_open_console(h);
+	return 0;
+}
+
+/* Starts the status timer at status_hz. */
+static int hed_arm_timer(struct hed *h)
+{
+	int64_t period = (int64_t)(NS_PER_S / h->cfg.status_hz);
+	struct itimerspec its = {
+		.it_interval = {period / NS_PER_S, period % NS_PER_S},
+		.it_value = {period / NS_PER_S, period % NS_PER_S},
+	};
+	return timerfd_settime(h->tfd, 0, &its, NULL) < 0 ? -errno : 0;
+}
+
+/* Blocks the signals we read from the signalfd (before any thread starts). */
+static int hed_signals(struct hed *h)
+{
+	sigset_t set;
+	sigemptyset(&set);
+	sigaddset(&set, SIGTERM);
+	sigaddset(&set, SIGINT);
+	sigaddset(&set, SIGHUP);
+	if (pthread_sigmask(SIG_BLOCK, &set, NULL) != 0) {
+		return -EINVAL;
+	}
+	signal(SIGPIPE, SIG_IGN);
+	h->sfd = signalfd(-1, &set, SFD_NONBLOCK | SFD_CLOEXEC);
+	h->tfd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
+	return h->sfd < 0 || h->tfd < 0 ? -errno : 0;
+}
+
+int hed_new(const char *config_path, struct hed **ret, char *err, size_t errlen)
+{
+	struct hed *h = calloc(1, sizeof(*h));
+	int rc = -ENOMEM;
+	if (!h) {
+		snprintf(err, errlen, "out of memory");
+		return rc;
+	}
+	h->sfd = h->tfd = -1;
+	snprintf(h->config_path, sizeof(h->config_path), "%s", config_path);
+	rc = cfg_load(config_path, &h->cfg, err, errlen);
+	if (rc < 0) {
+		goto fail;
+	}
+	h->start_ns = h->loop_ns = pub_mono_ns();
+	rc = hed_signals(h);
+	if (rc < 0) {
+		snprintf(err, errlen, "signalfd/timerfd: %s", strerror(-rc));
+		goto fail;
+	}
+	struct st_config sc;
+	hed_st_config(&h->cfg, &sc);
+	h->st = st_new(&sc);
+	rc = h->st ? hed_alloc_rings(h) : -ENOMEM;
+	if (rc < 0) {
+		snprintf(err, errlen, "out of memory for rings of %.0f s (max_window_s + solve_margin_s)",
+			 h->cfg.max_window_s + h->cfg.solve_margin_s);
+		goto fail;
+	}
+	rc = hed_open_io(h, err, errlen);
+	if (rc < 0) {
+		goto fail;
+	}
+	rc = hed_arm_timer(h);
+	if (rc < 0) {
+		snprintf(err, errlen, "timerfd: %s", strerror(-rc));
+		goto fail;
+	}
+	hed_restore(h);
+	*ret = h;
+	return 0;
+fail:
+	hed_free(h);
+	return rc;
+}
+
+void hed_free(struct hed *h)
+{
+	if (!h) {
+		return;
+	}
+	hed_free_rings(h); /* stops the worker first: it reads the frame ring */
+	hed_close_io(h);
+	st_free(h->st);
+	if (h->sfd >= 0) {
+		close(h->sfd);
+	}
+	if (h->tfd >= 0) {
+		close(h->tfd);
+	}
+	free(h);
+}
+
+/* ------------------------------------------------------------- streams */
+
+/* Copies one frame into the frame ring (or counts why not). */
+static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
+{
+	struct hed_stream *s = &h->s[HED_CAM];
+	size_t px = (size_t)f->width * (size_t)f->height;
+
+	if (f->width <= 0 || f->height <= 0 || px > h->frame_bytes || f->stride < f->width) {
+		s->bad++;
+		hed_log_once(h, HED_ONCE_CAM_SIZE, "camera frame %dx%d larger than the configured %dx%d, dropped",
+			     f->width, f->height, h->cfg.camera_width, h->cfg.camera_height);
+		return;
+	}
+	if (s->samples > 0 && f->mono_ns <= s->last_mono_ns) {
+		s->bad++;
+		hed_log_once(h, HED_ONCE_CAM_ORDER, "camera timestamp went backwards, frame dropped");
+		return;
+	}
+	if (f->mono_ns < h->next_keep_ns) {
+		return; /* decimated to keep_fps: not a drop */
+	}
+	struct pair_frame *rec = ring_reserve(h->frames);
+	if (!rec) {
+		s->drops++;
+		hed_log_once(h, HED_ONCE_RING_FULL, "frame ring full while a solve holds it, frame dropped "
+						    "(raise solve_margin_s)");
+		return;
+	}
+	rec->mono_ns = f->mono_ns;
+	rec->cam_ts = f->cam_ts;
+	rec->sequence = f->sequence;
+	rec->width = f->width;
+	rec->height = f->height;
+	uint8_t *dst = (uint8_t *)(rec + 1);
+	for (int y = 0; y < f->height; y++) {
+		memcpy(dst + (size_t)y * (size_t)f->width, f->gray + (size_t)y * (size_t)f->stride,
+		       (size_t)f->width);
+	}
+	ring_commit(h->frames);
+	s->samples++;
+	s->last_mono_ns = f->mono_ns;
+	s->last_rx_ns = h->loop_ns;
+	s->last_hw_ts = f->cam_ts;
+	h->next_keep_ns = f->mono_ns + (int64_t)(HED_KEEP_SLACK * NS_PER_S / h->cfg.keep_fps);
+}
+
+/* Marks a stream's driver failed; it is reopened from the status timer. */
+static void hed_stream_failed(struct hed *h, int which, int rc)
+{
+	hed_log(LOG_ERR, "%s failed: %s; reopening in %.0f s", which == HED_CAM ? "camera" : "tracker",
+		strerror(-rc), HED_REOPEN_S);
+	if (which == HED_CAM) {
+		cam_close(h->cam);
+		h->cam = NULL;
+	} else {
+		trk_close(h->trk);
+		h->trk = NULL;
+	}
+	h->s[which].dead = 1;
+	h->s[which].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+}
+
+/* The camera's fd is readable: take what is there. */
+static void hed_on_camera(struct hed *h)
+{
+	struct cam_frame f;
+	for (int i = 0; i < HED_CAM_BATCH && h->cam; i++) {
+		int rc = cam_read(h->cam, &f);
+		if (rc == 0) {
+			return;
+		}
+		if (rc == -ENODATA) {
+			hed_log(LOG_INFO, "camera replay ended");
+			h->s[HED_CAM].eof = 1;
+			cam_close(h->cam);
+			h->cam = NULL;
+			return;
+		}
+		if (rc < 0) {
+			hed_stream_failed(h, HED_CAM, rc);
+			return;
+		}
+		hed_keep_frame(h, &f);
+	}
+}
+
+/* 1 if a tracker sample is usable (finite, unit quaternion, in order). */
+static int hed_pose_ok(struct hed *h, const struct trk_sample *t)
+{
+	struct hed_stream *s = &h->s[HED_TRK];
+	double qn = t->q[0] * t->q[0] + t->q[1] * t->q[1] + t->q[2] * t->q[2] + t->q[3] * t->q[3];
+	if (!isfinite(t->p[0]) || !isfinite(t->p[1]) || !isfinite(t->p[2]) || !isfinite(qn) ||
+	    fabs(qn - 1.0) > 1e-3 || !isfinite(t->tracker_ts) || !isfinite(t->quality)) {
+		s->bad++;
+		hed_log_once(h, HED_ONCE_TRK_NAN, "tracker pose not finite or not a rotation, dropped");
+		return 0;
+	}
+	if (s->samples > 0 && t->mapped_mono_ns <= s->last_mono_ns) {
+		s->bad++;
+		hed_log_once(h, HED_ONCE_TRK_ORDER, "tracker time went backwards (clock reset?), pose dropped");
+		return 0;
+	}
+	return 1;
+}
+
+/* Appends one tracker sample to the pose ring. */
+static void hed_keep_pose(struct hed *h, const struct trk_sample *t)
+{
+	struct hed_stream *s = &h->s[HED_TRK];
+	struct pair_pose *p = ring_reserve(h->poses);
+	if (!p) {
+		s->drops++;
+		return;
+	}
+	p->mono_ns = t->mapped_mono_ns;
+	p->rx_mono_ns = t->mono_ns;
+	p->tracker_ts = t->tracker_ts;
+	p->quality = t->quality;
+	memcpy(p->p, t->p, sizeof(p->p));
+	memcpy(p->q, t->q, sizeof(p->q));
+	ring_commit(h->poses);
+	s->samples++;
+	s->last_mono_ns = t->mapped_mono_ns;
+	s->last_rx_ns = h->loop_ns;
+	s->last_hw_ts = t->tracker_ts;
+}
+
+/* The tracker's fd is readable. */
+static void hed_on_tracker(struct hed *h)
+{
+	size_t n = 0;
+	int rc;
+	do {
+		rc = trk_read(h->trk, h->trk_buf, HED_TRK_BATCH, &n);
+		if (rc < 0) {
+			hed_stream_failed(h, HED_TRK, rc);
+			return;
+		}
+		for (size_t i = 0; i < n; i++) {
+			if (h->trk_buf[i].body == h->cfg.tracker_body && hed_pose_ok(h, &h->trk_buf[i])) {
+				hed_keep_pose(h, &h->trk_buf[i]);
+			}
+		}
+	} while (n == HED_TRK_BATCH);
+}
+
+/* LCM's fd is readable: handle, then act on the queued commands. */
+static void hed_on_lcm(struct hed *h)
+{
+	struct pub_command c;
+	if (pub_handle(h->pub, 0) < 0) {
+		hed_log_once(h, HED_ONCE_PUBLISH, "LCM receive failed");
+	}
+	while (pub_next_command(h->pub, &c) == 1) {
+		hed_on_command(h, &c);
+	}
+}
+
+/* The foot switch's eventfd is readable. */
+static void hed_on_switch(struct hed *h)
+{
+	struct con_event e;
+	while (con_switch_read(h->fsw, &e) == 1) {
+		if (e.pressed) {
+			hed_on_footswitch(h, e.mono_ns);
+		}
+	}
+}
+
+/* libusb's descriptors (or the timer): process hotplug events. */
+static void hed_on_usb(struct hed *h)
+{
+	struct con_usb_event e;
+	if (!h->hotplug) {
+		return;
+	}
+	con_hotplug_handle(h->hotplug);
+	while (con_hotplug_read(h->hotplug, &e) == 1) {
+		hed_on_usb_event(h, &e);
+	}
+}
+
+/* ---------------------------------------------------- status and timer */
+
+/* 1 if a stream delivered within stream_timeout_s (or we only just started). */
+static int hed_stream_alive(const struct hed *h, int which)
+{
+	int64_t timeout = (int64_t)(h->cfg.stream_timeout_s * NS_PER_S);
+	const struct hed_stream *s = &h->s[which];
+	if (s->samples == 0) {
+		return h->loop_ns - h->start_ns < timeout;
+	}
+	return h->loop_ns - s->last_rx_ns < timeout;
+}
+
+/* Retries failed devices whose time has come. */
+static void hed_reopen_due(struct hed *h)
+{
+	if (h->s[HED_CAM].dead && h->loop_ns >= h->s[HED_CAM].reopen_ns) {
+		hed_open_camera(h);
+	}
+	if (h->s[HED_TRK].dead && h->loop_ns >= h->s[HED_TRK].reopen_ns) {
+		hed_open_tracker(h);
+	}
+}
+
+/* Status period: rates, HANDEYE_STATUS, sd_notify STATUS and WATCHDOG. */
+static void hed_on_timer(struct hed *h)
+{
+	uint64_t expirations;
+	double period = 1.0 / h->cfg.status_hz;
+	if (read(h->tfd, &expirations, sizeof(expirations)) != sizeof(expirations)) {
+		return;
+	}
+	for (int i = 0; i < 2; i++) {
+		struct hed_stream *s = &h->s[i];
+		s->rate_hz = (double)(s->samples - s->period_samples) / (period * (double)expirations);
+		s->period_samples = s->samples;
+	}
+	hed_reopen_due(h);
+	hed_on_usb(h);
+	hed_publish_status(h, 0, "", "");
+	int cam_ok = hed_stream_alive(h, HED_CAM), trk_ok = hed_stream_alive(h, HED_TRK);
+	char msg[256];
+	const struct st_calib *cur = st_current(h->st);
+	snprintf(msg, sizeof(msg), "STATUS=camera %.1f fps%s, tracker %.1f Hz%s, %s%s",
+		 h->s[HED_CAM].rate_hz, cam_ok ? "" : " (stalled)", h->s[HED_TRK].rate_hz,
+		 trk_ok ? "" : " (stalled)", st_solving(h->st) >= 0 ? "solving, " : "",
+		 cur ? "calibration valid" : "no valid calibration");
+	sd_notify(0, msg);
+	if (cam_ok && trk_ok) {
+		sd_notify(0, "WATCHDOG=1");
+	}
+}
+
+/* Re-reads the configuration (SIGHUP); a bad file keeps the old one. */
+void hed_reload(struct hed *h)
+{
+	char err[512];
+	struct cfg nc;
+	h->reload_pending = 0;
+	if (cfg_load(h->config_path, &nc, err, sizeof(err)) < 0) {
+		hed_log(LOG_ERR, "reload: %s; keeping the running configuration", err);
+		return;
+	}
+	sd_notify(0, "RELOADING=1");
+	int resize = cfg_frame_capacity(&nc) != cfg_frame_capacity(&h->cfg) ||
+		     cfg_pose_capacity(&nc) != cfg_pose_capacity(&h->cfg) ||
+		     nc.camera_width != h->cfg.camera_width || nc.camera_height != h->cfg.camera_height;
+	hed_close_io(h);
+	h->cfg = nc;
+	if (resize) {
+		hed_free_rings(h);
+		memset(h->s, 0, sizeof(h->s));
+		if (hed_alloc_rings(h) < 0) {
+			hed_log(LOG_CRIT, "reload: out of memory for the rings");
+			h->stop = -ENOMEM;
+			return;
+		}
+	}
+	struct st_config sc;
+	hed_st_config(&h->cfg, &sc);
+	st_reconfigure(h->st, &sc);
+	if (hed_open_io(h, err, sizeof(err)) < 0 || hed_arm_timer(h) < 0) {
+		hed_log(LOG_CRIT, "reload: %s", err);
+		h->stop = -EINVAL;
+		return;
+	}
+	hed_log(LOG_INFO, "configuration reloaded from %s", h->config_path);
+	sd_notify(0, "READY=1");
+}
+
+/* The signalfd is readable. */
+static void hed_on_signal(struct hed *h)
+{
+	struct signalfd_siginfo si;
+	while (read(h->sfd, &si, sizeof(si)) == sizeof(si)) {
+		if (si.ssi_signo == SIGHUP) {
+			if (work_busy(h->work)) {
+				h->reload_pending = 1; /* after the solve: it reads the rings */
+			} else {
+				hed_reload(h);
+			}
+		} else {
+			hed_log(LOG_INFO, "signal %d: stopping", (int)si.ssi_signo);
+			h->stop = 1;
+		}
+	}
+}
+
+/* ------------------------------------------------------------- the loop */
+
+/* Fills the pollfd set; fixed slots first, then libusb's. Returns the count. */
+static int hed_pollset(struct hed *h, struct pollfd *fds)
+{
+	int fixed[HED_FIXED_FDS] = {
+		h->sfd, h->tfd, work_fd(h->work), h->pub ? pub_fd(h->pub) : -1,
+		h->cam ? cam_fd(h->cam) : -1, h->trk ? trk_fd(h->trk) : -1,
+		h->fsw ? con_switch_fd(h->fsw) : -1,
+	};
+	for (int i = 0; i < HED_FIXED_FDS; i++) {
+		fds[i].fd = fixed[i];
+		fds[i].events = POLLIN;
+		fds[i].revents = 0;
+	}
+	int n = HED_FIXED_FDS;
+	if (h->hotplug) {
+		n += con_hotplug_pollfds(h->hotplug, fds + n, CON_MAX_POLLFDS);
+	}
+	return n;
+}
+
+/* Dispatches one poll() result; the slot order is hed_pollset()'s. */
+static void hed_dispatch(struct hed *h, const struct pollfd *fds, int n)
+{
+	if (fds[4].revents) {
+		hed_on_camera(h);
+	}
+	if (fds[5].revents && h->trk) {
+		hed_on_tracker(h);
+	}
+	if (fds[2].revents) {
+		hed_on_work_done(h);
+	}
+	if (fds[3].revents && h->pub) {
+		hed_on_lcm(h);
+	}
+	if (fds[6].revents && h->fsw) {
+		hed_on_switch(h);
+	}
+	for (int i = HED_FIXED_FDS; i < n; i++) {
+		if (fds[i].revents) {
+			hed_on_usb(h);
+			break;
+		}
+	}
+	if (fds[1].revents) {
+		hed_on_timer(h);
+	}
+	if (fds[0].revents) {
+		hed_on_signal(h);
+	}
+}
+
+int hed_run(struct hed *h)
+{
+	struct pollfd fds[HED_MAX_FDS];
+	sd_notify(0, "READY=1\nSTATUS=started");
+	hed_log(LOG_INFO, "running: LCM %s, commands on %s", h->cfg.lcm_url, h->cfg.command_channel);
+	while (!h->stop) {
+		int n = hed_pollset(h, fds);
+		int rc = poll(fds, (nfds_t)n, -1);
+		h->loop_ns = pub_mono_ns(); /* right after the wake-up */
+		if (rc < 0 && errno == EINTR) {
+			continue;
+		}
+		if (rc < 0) {
+			hed_log(LOG_CRIT, "poll: %s", strerror(errno));
+			return -errno;
+		}
+		hed_dispatch(h, fds, n);
+	}
+	sd_notify(0, "STOPPING=1");
+	return h->stop < 0 ? h->stop : 0;
+}

@@ -1,0 +1,424 @@
+/*
+ * hed_calib.c: commands, "calibrate now", results, persistence, camera-head
+ * hotplug and the status message (the policy half of the daemon; the loop
+ * is in hed.c).
+ */
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+#include <syslog.h>
+
+#include "daemon/hed_private.h"
+#include "daemon/persist.h"
+
+#define HED_FILL_SLACK 0.9       /* a window counts as recorded when 90% is in the ring */
+#define HED_MIN_HAND_POSES 10
+#define NS_TO_S 1e-9
+
+/* Publishes a result message built from c (or none) with the given kind. */
+static void hed_publish_result(struct hed *h, const struct st_calib *c, const char *kind,
+			       const char *status, const char *reason, const char *note,
+			       int64_t seq, const char *sender)
+{
+	handeye_result_t m;
+	const struct st_calib *cur = st_current(h->st);
+	pub_fill_result(&m, c, kind, status, reason, seq, sender);
+	m.note = (char *)(note ? note : "");
+	m.current = cur != NULL && c != NULL && cur->utime == c->utime;
+	m.current_utime = cur ? cur->utime : 0;
+	int rc = pub_result(h->pub, &m);
+	if (rc < 0) {
+		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s", h->cfg.result_channel,
+			     strerror(-rc));
+	}
+}
+
+/* Answers a calibrate command that will not be carried out. */
+static void hed_refuse(struct hed *h, int64_t seq, const char *sender, const char *reason)
+{
+	hed_log(LOG_INFO, "calibrate (command %lld from %s) refused: %s", (long long)seq,
+		sender[0] ? sender : "?", reason);
+	hed_publish_result(h, NULL, "refused", "rejected", reason, "", seq, sender);
+}
+
+/* Mean of (mono - base) - (cam_ts - first cam_ts) over frames [first, end), seconds. */
+static double hed_camera_clock(const struct hed *h, uint64_t first, uint64_t end, int64_t base_ns,
+			       double *ret_ts_first, double *ret_ts_last)
+{
+	const struct pair_frame *f0 = ring_get(h->frames, first);
+	const struct pair_frame *f1 = ring_get(h->frames, end - 1);
+	double sum = 0;
+	for (uint64_t i = first; i < end; i++) {
+		const struct pair_frame *f = ring_get(h->frames, i);
+		sum += (double)(f->mono_ns - base_ns) * NS_TO_S - (f->cam_ts - f0->cam_ts);
+	}
+	*ret_ts_first = f0->cam_ts;
+	*ret_ts_last = f1->cam_ts;
+	return sum / (double)(end - first);
+}
+
+/* The solver's options from the configuration. */
+static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_frames)
+{
+	he_solve_options_init(&job->solve);
+	job->solve.method = h->cfg.method[0] ? h->cfg.method : NULL;
+	job->solve.time_offset_auto = 1;
+	job->solve.time_offset_s = h->cfg.time_offset_prior_s;
+	job->solve.time_offset_range_s = h->cfg.time_offset_range_s;
+	job->solve.scale_estimate = 1;
+	job->solve.max_gap_s = h->cfg.max_gap_s;
+	job->solve.seed = h->cfg.seed;
+	he_sfm_options_init(&job->sfm);
+	job->sfm.seed = h->cfg.seed;
+	job->sfm.threads = h->cfg.sfm_threads;
+	if ((size_t)job->sfm.max_frames < n_frames) {
+		job->sfm.max_frames = (int)n_frames;
+	}
+	job->camera = h->intrinsics;
+	job->have_camera = h->have_intrinsics;
+}
+
+/*
+ * Takes the last window_s of the rings, checks there is enough to work on,
+ * and submits the job. 0, or -1 with why in reason.
+ */
+static int hed_start(struct hed *h, int64_t seq, const char *sender, double window_s,
+		     char *reason, size_t len)
+{
+	const struct hed_stream *cs = &h->s[HED_CAM];
+	int64_t t1 = cs->last_mono_ns, t0 = t1 - (int64_t)(window_s * NS_PER_S);
+	int64_t margin = (int64_t)(HED_POSE_MARGIN_S * NS_PER_S);
+	size_t cap, n_hand = 0, paired = 0, in_window = 0;
+	he_pose *hand = work_hand_buffer(h->work, &cap);
+	struct st_calib *m = &h->job_meta;
+	uint64_t first, end;
+
+	if (cs->samples == 0) {
+		snprintf(reason, len, "no video from the camera (%.120s): check the camera head and its cable",
+			 h->cfg.camera_source);
+		return -1;
+	}
+	const struct pair_frame *oldest = ring_get(h->frames, ring_tail(h->frames));
+	if ((double)(t1 - oldest->mono_ns) * NS_TO_S < HED_FILL_SLACK * window_s) {
+		snprintf(reason, len, "only %.1f s of video recorded so far: keep moving the scope and "
+				      "calibrate again in %.0f s",
+			 (double)(t1 - oldest->mono_ns) * NS_TO_S,
+			 ceil(window_s - (double)(t1 - oldest->mono_ns) * NS_TO_S));
+		return -1;
+	}
+	memset(m, 0, sizeof(*m));
+	pair_collect_poses(h->poses, t0 - margin, t1 + margin, t0, h->cfg.min_quality, hand, cap,
+			   &n_hand, &m->tracker_ts_first, &m->tracker_ts_last, &h->job_clock_trk_s);
+	if (n_hand < HED_MIN_HAND_POSES) {
+		snprintf(reason, len, "no tracked poses of body %d in the last %.0f s: make sure the "
+				      "tracker sees the endoscope's marker",
+			 h->cfg.tracker_body, window_s);
+		return -1;
+	}
+	pair_frames(h->frames, t0, t1, t0, hand, n_hand, h->cfg.max_gap_s, &first, &end, &paired,
+		    &in_window);
+	if (paired < HED_MIN_FRAMES || (double)paired < h->cfg.min_tracked_fraction * (double)in_window) {
+		snprintf(reason, len, "the tracker saw the endoscope's marker in only %zu of %zu frames: "
+				      "keep the marker in the tracker's view while moving the scope",
+			 paired, in_window);
+		return -1;
+	}
+	h->job_clock_cam_s = hed_camera_clock(h, first, end, t0, &m->camera_ts_first, &m->camera_ts_last);
+	const struct pair_frame *ff = ring_get(h->frames, first), *fl = ring_get(h->frames, end - 1);
+	m->mono_first_ns = ff->mono_ns;
+	m->mono_last_ns = fl->mono_ns;
+	m->frames_used = (int)(end - first);
+	m->poses_used = (int)n_hand;
+
+	struct work_job job = {.frames = h->frames, .first = first, .end = end, .base_ns = t0};
+	hed_job_options(h, &job, end - first);
+	if (ring_pin(h->frames, first) < 0 || work_submit(h->work, &job, n_hand) < 0) {
+		ring_pin(h->frames, RING_NO_PIN);
+		snprintf(reason, len, "the solver is busy");
+		return -1;
+	}
+	st_solve_begin(h->st, seq, sender);
+	h->job_seq = seq;
+	snprintf(h->job_sender, sizeof(h->job_sender), "%s", sender);
+	h->job_submit_ns = h->loop_ns;
+	h->job_cam_drops0 = h->s[HED_CAM].drops + h->cam_drv_drops;
+	hed_log(LOG_INFO, "calibrate (command %lld from %s): %.1f s window, %zu frames (%zu paired), "
+			  "%zu poses, solving",
+		(long long)seq, sender, window_s, (size_t)(end - first), paired, n_hand);
+	return 0;
+}
+
+/* Starts a calibration or answers why not. */
+static void hed_calibrate(struct hed *h, int64_t seq, const char *sender, double window_s)
+{
+	char reason[ST_NOTE_MAX];
+	if (hed_start(h, seq, sender, window_s, reason, sizeof(reason)) < 0) {
+		hed_refuse(h, seq, sender, reason);
+		return;
+	}
+	hed_publish_status(h, 0, "", ""); /* shows the accepted command at once */
+}
+
+void hed_on_command(struct hed *h, const struct pub_command *c)
+{
+	char reason[ST_NOTE_MAX];
+	double window_s = 0;
+	const char *sender = c->sender_ok ? c->sender : NULL;
+	enum st_verdict v = st_command(h->st, c->action, c->seq, sender, c->window_s, c->rx_mono_ns,
+				       &window_s, reason, sizeof(reason));
+	if (v == ST_IGNORE) {
+		hed_log_once(h, HED_ONCE_CMD_BAD, "duplicate command %lld from %s ignored",
+			     (long long)c->seq, c->sender);
+		return;
+	}
+	int is_status = c->action == ST_STATUS || c->action == ST_RESET;
+	if (v == ST_REFUSE) {
+		if (is_status) {
+			snprintf(h->status_outcome, sizeof(h->status_outcome), "refused: %s", reason);
+			hed_publish_status(h, c->seq, c->sender, h->status_outcome);
+		} else {
+			hed_refuse(h, c->seq, c->sender, reason);
+		}
+		return;
+	}
+	if (c->action == ST_CALIBRATE) {
+		hed_calibrate(h, c->seq, c->sender, window_s);
+		return;
+	}
+	if (c->action == ST_RESET) {
+		char err[512];
+		st_reset(h->st);
+		if (persist_remove(h->cfg.state_dir, err, sizeof(err)) < 0) {
+			hed_log(LOG_ERR, "reset: %s", err);
+		}
+		hed_log(LOG_INFO, "calibration reset (command %lld from %s)", (long long)c->seq, c->sender);
+		hed_publish_result(h, NULL, "reset", "failed", "calibration reset by command",
+				   "the previous calibration must no longer be used", 0, "");
+	}
+	hed_publish_status(h, c->seq, c->sender, "done");
+}
+
+void hed_on_footswitch(struct hed *h, int64_t press_ns)
+{
+	char reason[ST_NOTE_MAX];
+	double window_s = 0;
+	int64_t seq = ++h->footswitch_seq;
+	enum st_verdict v = st_command(h->st, ST_CALIBRATE, seq, "footswitch", 0.0, press_ns,
+				       &window_s, reason, sizeof(reason));
+	hed_log(LOG_INFO, "foot switch pressed");
+	if (v == ST_REFUSE) {
+		hed_refuse(h, seq, "footswitch", reason);
+		return;
+	}
+	if (v == ST_ACCEPT) {
+		hed_calibrate(h, seq, "footswitch", window_s);
+	}
+}
+
+/* Fills the calibration record of the finished job. */
+static void hed_job_calib(struct hed *h, const struct work_out *o, struct st_calib *c)
+{
+	*c = h->job_meta;
+	c->r = o->result;
+	c->utime = pub_utime_now();
+	c->command_seq = h->job_seq;
+	snprintf(c->command_sender, sizeof(c->command_sender), "%s", h->job_sender);
+	c->frames_registered = o->sfm.frames_registered;
+	c->head_known = h->head_known;
+	c->head_bus = h->head_bus;
+	c->head_address = h->head_address;
+	c->r.elapsed_ms = o->elapsed_ms;
+	c->r.t_first = c->camera_ts_first;
+	c->r.t_last = c->camera_ts_last;
+	/* The solver worked on the host clock: frame time vs mapped tracker
+	 * time. Convert to the devices' clocks (INTERFACES.md): a camera time
+	 * y sits at base + (y - cam0) + E on the host, a tracker time x at
+	 * base + (x - trk0) + D, so d_device = trk0 - cam0 + E - D + d_host. */
+	c->time_offset_host_s = o->result.time_offset_s;
+	c->r.time_offset_s = c->tracker_ts_first - c->camera_ts_first + h->job_clock_cam_s -
+			     h->job_clock_trk_s + o->result.time_offset_s;
+}
+
+static const char *const hed_status_names[] = {"ok", "rejected", "failed"};
+
+/* Name of a he_status, "failed" for anything unexpected. */
+static const char *hed_status_name(int status)
+{
+	return status >= 0 && status <= HE_STATUS_FAILED ? hed_status_names[status] : "failed";
+}
+
+void hed_on_work_done(struct hed *h)
+{
+	struct work_out o;
+	struct st_calib c;
+	char note[ST_NOTE_MAX], err[512];
+
+	if (work_collect(h->work, &o) != 1) {
+		return;
+	}
+	hed_job_calib(h, &o, &c);
+	enum st_offer_outcome oc = st_offer(h->st, &c, note, sizeof(note));
+	if (oc == ST_ADOPTED && persist_save(h->cfg.state_dir, &c, err, sizeof(err)) < 0) {
+		hed_log(LOG_ERR, "%s; the calibration is in use but will not survive a restart", err);
+	}
+	if (oc == ST_NOT_VALID && st_current(h->st)) {
+		snprintf(note, sizeof(note), "the current calibration stays in use");
+	}
+	uint64_t drops = h->s[HED_CAM].drops + h->cam_drv_drops - h->job_cam_drops0;
+	hed_log(LOG_INFO, "calibration (command %lld): %s%s%s, %.0f ms, capture drops during the "
+			  "solve %llu%s%s",
+		(long long)c.command_seq, hed_status_name(c.r.status), c.r.reason[0] ? ": " : "",
+		c.r.reason, (double)(h->loop_ns - h->job_submit_ns) * 1e-6, (unsigned long long)drops,
+		note[0] ? "; " : "", note);
+	hed_publish_result(h, &c, "calibration", hed_status_name(c.r.status), c.r.reason, note,
+			   c.command_seq, c.command_sender);
+	hed_publish_status(h, 0, "", "");
+	if (h->reload_pending) {
+		hed_reload(h);
+	}
+}
+
+void hed_on_usb_event(struct hed *h, const struct con_usb_event *e)
+{
+	const struct st_calib *cur = st_current(h->st);
+	char why[ST_NOTE_MAX];
+	if (e->kind == CON_USB_LEFT) {
+		h->head_known = 0;
+		snprintf(why, sizeof(why), "camera head removed (USB %u-%u): calibrate again once it is "
+					   "mounted", e->bus, e->address);
+	} else {
+		int changed = cur && cur->head_known &&
+			      (cur->head_bus != e->bus || cur->head_address != e->address);
+		h->head_known = 1;
+		h->head_bus = e->bus;
+		h->head_address = e->address;
+		if (!changed) {
+			h->head_enumerated = 1;
+			return;
+		}
+		snprintf(why, sizeof(why), "camera head re-mounted%s (USB %u-%u): calibrate again",
+			 h->head_enumerated ? "" : " while handeyed was stopped", e->bus, e->address);
+	}
+	h->head_enumerated = 1;
+	if (!cur) {
+		return;
+	}
+	hed_log(LOG_WARNING, "%s; the calibration is now invalid", why);
+	st_invalidate(h->st, why);
+	hed_publish_result(h, NULL, "invalidated", "failed", why, "the previous calibration must no "
+								  "longer be used", 0, "");
+}
+
+void hed_restore(struct hed *h)
+{
+	struct st_calib c;
+	char err[512];
+	int rc = persist_load(h->cfg.state_dir, &c, err, sizeof(err));
+	if (rc == -ENOENT) {
+		return;
+	}
+	if (rc < 0) {
+		hed_log(LOG_WARNING, "%s; starting without a calibration", err);
+		return;
+	}
+	st_restore(h->st, &c);
+	hed_log(LOG_INFO, "calibration of %lld reloaded from %s", (long long)c.utime, h->cfg.state_dir);
+	hed_publish_result(h, &c, "reloaded", hed_status_name(c.r.status), c.r.reason,
+			   "reloaded from the state directory at start", 0, "");
+}
+
+/* Motion coverage and tracked fraction of the last window, for the status. */
+static void hed_status_motion(struct hed *h, handeye_status_t *m)
+{
+	int64_t t1 = h->s[HED_TRK].last_mono_ns;
+	int64_t t0 = t1 - (int64_t)(h->cfg.window_s * NS_PER_S);
+	size_t n = 0, paired = 0, in_window = 0;
+	uint64_t first, end;
+	struct pair_motion mo = {0, 0, 0};
+
+	if (h->s[HED_TRK].samples > 0) {
+		pair_collect_poses(h->poses, t0, t1, t0, h->cfg.min_quality, h->status_poses,
+				   h->status_cap, &n, NULL, NULL, NULL);
+	}
+	if (n > 1) {
+		pair_motion(h->status_poses, n, HED_MOTION_STEP_S, &mo);
+		pair_frames(h->frames, t0, t1, t0, h->status_poses, n, h->cfg.max_gap_s, &first, &end,
+			    &paired, &in_window);
+	}
+	m->motion_rot_deg = mo.rot_deg;
+	m->motion_axis_spread_deg = mo.axis_spread_deg;
+	m->motion_trans_mm = mo.trans_mm;
+	m->tracked_fraction = in_window ? (double)paired / (double)in_window : 0.0;
+}
+
+/* Span of a ring's contents in seconds (sort keys at byte offset 0). */
+static double hed_fill_s(const struct ring *r)
+{
+	uint64_t head = ring_head(r);
+	if (head < 2) {
+		return 0;
+	}
+	const int64_t *a = ring_get(r, ring_tail(r)), *b = ring_get(r, head - 1);
+	return (double)(*b - *a) * NS_TO_S;
+}
+
+/* Per-stream counters, including what the drivers counted. */
+static void hed_status_streams(struct hed *h, handeye_status_t *m)
+{
+	struct cam_stats cs;
+	struct trk_stats ts;
+	if (h->cam) {
+		cam_stats(h->cam, &cs);
+		h->cam_drv_drops = cs.drops;
+		h->cam_drv_bad = cs.errors + cs.bad;
+	}
+	memset(&ts, 0, sizeof(ts));
+	if (h->trk) {
+		trk_stats(h->trk, &ts);
+	}
+	for (int i = 0; i < 2; i++) {
+		m->rate_hz[i] = h->s[i].rate_hz;
+		m->samples[i] = (int64_t)h->s[i].samples;
+		m->last_mono_ns[i] = h->s[i].last_mono_ns;
+		m->last_hw_ts[i] = h->s[i].last_hw_ts;
+	}
+	m->drops[HED_CAM] = (int64_t)(h->s[HED_CAM].drops + h->cam_drv_drops);
+	m->drops[HED_TRK] = (int64_t)h->s[HED_TRK].drops;
+	m->bad[HED_CAM] = (int64_t)(h->s[HED_CAM].bad + h->cam_drv_bad);
+	m->bad[HED_TRK] = (int64_t)(h->s[HED_TRK].bad + ts.bad);
+	m->fill_s[HED_CAM] = hed_fill_s(h->frames);
+	m->fill_s[HED_TRK] = hed_fill_s(h->poses);
+}
+
+void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const char *outcome)
+{
+	handeye_status_t m;
+	const struct st_calib *cur = st_current(h->st);
+	const char *accepted_sender = "";
+	int64_t solving = st_solving(h->st);
+	int flowing = h->s[HED_CAM].samples > 0 && h->s[HED_TRK].samples > 0 &&
+		      !h->s[HED_CAM].dead && !h->s[HED_TRK].dead && !h->s[HED_CAM].eof;
+
+	memset(&m, 0, sizeof(m));
+	m.utime = pub_utime_now();
+	m.command_seq = seq;
+	m.command_sender = (char *)sender;
+	m.command_outcome = (char *)outcome;
+	m.state = (char *)(solving >= 0 ? "solving" : flowing ? "capturing" : "waiting");
+	m.solving_seq = solving >= 0 ? solving : 0;
+	m.last_accepted_seq = st_last_accepted(h->st, &accepted_sender);
+	m.last_accepted_sender = (char *)accepted_sender;
+	hed_status_streams(h, &m);
+	m.commands_bad = (int64_t)(st_commands_bad(h->st) + pub_bad(h->pub) + pub_overflow(h->pub));
+	hed_status_motion(h, &m);
+	m.calibration_valid = cur != NULL;
+	m.calibration_age_s = cur ? (double)(m.utime - cur->utime) * 1e-6 : -1.0;
+	m.calibration_method = (char *)(cur ? cur->r.method : "");
+	m.calibration_note = (char *)st_note(h->st);
+	int rc = pub_status(h->pub, &m);
+	if (rc < 0) {
+		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s", h->cfg.status_channel,
+			     strerror(-rc));
+	}
+}

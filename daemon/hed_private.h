@@ -1,0 +1,132 @@
+/*
+ * hed_private.h: the daemon's state shared by hed.c (loop, streams,
+ * signals, status) and hed_calib.c (commands, calibrations, publication).
+ */
+#ifndef HE_DAEMON_HED_PRIVATE_H
+#define HE_DAEMON_HED_PRIVATE_H
+
+#include <stdint.h>
+
+#include "daemon/config.h"
+#include "daemon/hed.h"
+#include "daemon/pair.h"
+#include "daemon/pub.h"
+#include "daemon/ring.h"
+#include "daemon/state.h"
+#include "daemon/work.h"
+#include "drivers/camera.h"
+#include "drivers/console.h"
+#include "drivers/tracker.h"
+
+#define HED_CAM 0
+#define HED_TRK 1
+#define HED_TRK_BATCH 64          /* tracker samples read per trk_read() */
+#define HED_CAM_BATCH 8           /* frames read per wake-up at most */
+#define HED_POSE_MARGIN_S 1.0     /* poses kept around the window for the offset search */
+#define HED_MIN_FRAMES 20         /* fewer paired frames: nothing to reconstruct */
+#define HED_REOPEN_S 2.0          /* retry interval for a camera/tracker that failed */
+#define HED_MOTION_STEP_S 0.5     /* movement length for the status's axis spread */
+#define NS_PER_S 1000000000LL
+
+/* Counters of one stream, and what the last status period saw. */
+struct hed_stream {
+	uint64_t samples;       /* accepted into the ring */
+	uint64_t drops;         /* lost by the daemon (ring full under a pin) */
+	uint64_t bad;           /* refused by the daemon (size, time order, NaN) */
+	uint64_t period_samples;/* samples at the previous status */
+	int64_t last_mono_ns;   /* newest sample's ring time */
+	int64_t last_rx_ns;     /* when it was received */
+	double last_hw_ts;      /* its device time */
+	double rate_hz;
+	int dead;               /* the driver failed: reopen pending */
+	int64_t reopen_ns;      /* when to try again */
+	int eof;                /* a replay ended */
+};
+
+/* "Log once": the first occurrence of each kind of problem is logged. */
+enum hed_once {
+	HED_ONCE_CAM_SIZE, HED_ONCE_CAM_ORDER, HED_ONCE_TRK_ORDER, HED_ONCE_TRK_NAN,
+	HED_ONCE_RING_FULL, HED_ONCE_CMD_BAD, HED_ONCE_PUBLISH, HED_ONCE_COUNT
+};
+
+struct hed {
+	char config_path[4096];
+	struct cfg cfg;
+	int64_t start_ns;
+
+	/* devices and services */
+	struct cam *cam;
+	struct trk *trk;
+	struct con_switch *fsw;
+	struct con_hotplug *hotplug;
+	struct pub *pub;
+	struct work *work;
+	struct st *st;
+	he_camera intrinsics;
+	int have_intrinsics;
+
+	/* rings */
+	struct ring *frames;
+	struct ring *poses;
+	size_t frame_bytes;       /* pixels per frame slot */
+	int64_t next_keep_ns;     /* decimation to keep_fps */
+	struct trk_sample trk_buf[HED_TRK_BATCH];
+	he_pose *status_poses;    /* for the status's motion coverage */
+	size_t status_cap;
+
+	/* loop */
+	int sfd, tfd;             /* signalfd, status timerfd */
+	int stop, reload_pending;
+	int64_t loop_ns;          /* CLOCK_MONOTONIC right after the last wake-up */
+	struct hed_stream s[2];
+	uint64_t cam_drv_drops, cam_drv_bad; /* from cam_stats, at the last status */
+	int once[HED_ONCE_COUNT];
+
+	/* the calibration in flight */
+	int64_t job_seq;
+	char job_sender[ST_SENDER_MAX];
+	struct st_calib job_meta; /* window timestamps, counts */
+	double job_clock_cam_s;   /* mean(mono - cam_ts) over the window's frames */
+	double job_clock_trk_s;   /* mean(mapped - tracker_ts) over the window's poses */
+	int64_t job_submit_ns;
+	uint64_t job_cam_drops0;  /* camera drops when the job started */
+	int64_t footswitch_seq;
+
+	/* camera head (USB hotplug) */
+	int head_known, head_enumerated;
+	uint8_t head_bus, head_address;
+
+	/* last status message strings */
+	char status_outcome[ST_NOTE_MAX + 16];
+};
+
+/* Logging: "<prio>handeyed: message" for journald, plain text otherwise. */
+void hed_log(int prio, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+/* Logs a problem of a kind the first time only, with a note that more are counted. */
+void hed_log_once(struct hed *h, enum hed_once kind, const char *fmt, ...)
+	__attribute__((format(printf, 3, 4)));
+
+/* hed_calib.c: commands from LCM and the foot switch. */
+void hed_on_command(struct hed *h, const struct pub_command *c);
+void hed_on_footswitch(struct hed *h, int64_t press_ns);
+
+/* hed_calib.c: the worker finished. */
+void hed_on_work_done(struct hed *h);
+
+/* hed_calib.c: camera-head hotplug events. */
+void hed_on_usb_event(struct hed *h, const struct con_usb_event *e);
+
+/* hed_calib.c: reload and republish the persisted calibration at start. */
+void hed_restore(struct hed *h);
+
+/* hed_calib.c: publishes the status (answering command seq, 0 if periodic). */
+void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const char *outcome);
+
+/* hed.c: re-reads the configuration (SIGHUP, or after a solve). */
+void hed_reload(struct hed *h);
+
+/* hed.c: builds the st_config of the current configuration. */
+void hed_st_config(const struct cfg *c, struct st_config *ret);
+
+#endif
