@@ -605,8 +605,12 @@ static int do_querycap(struct v4l2_fake *f, struct v4l2_capability *cap)
 
 static int do_enum_fmt(struct v4l2_fake *f, struct v4l2_fmtdesc *d)
 {
-	if (d->type != V4L2_BUF_TYPE_VIDEO_CAPTURE || d->index != 0) {
+	if (d->type != V4L2_BUF_TYPE_VIDEO_CAPTURE) {
 		return fail(f, EINVAL);
+	}
+	if (d->index != 0) {
+		errno = EINVAL; /* the end of the list, not a misuse */
+		return -1;
 	}
 	uint32_t index = d->index;
 	memset(d, 0, sizeof(*d));

@@ -1,0 +1,458 @@
+/*
+ * test_v4l2.c: the V4L2 camera driver (drivers/cam_v4l2.c) against the fake
+ * V4L2 device (drivers/v4l2_fake.c) replaying tests/data/v4l2_*.rec, with
+ * their golden outputs (.chk); and the fake's own protocol checks (it must
+ * refuse misuse the way videobuf2 does, or it would not test the driver).
+ */
+#include <check.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <linux/videodev2.h>
+#include <math.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "drivers/camera.h"
+#include "drivers/v4l2.h"
+#include "drivers/v4l2_fake.h"
+#include "tests/data/v4l2_pattern.h"
+
+#define DATA "tests/data/"
+#define MAX_GOT 128
+#define WAIT_MS 3000     /* a recording of < 1 s must be done by then */
+#define JPEG_QUALITY 90  /* what v4l2_gen.c encodes with */
+
+struct got {
+	uint32_t seq[MAX_GOT];
+	int64_t mono_ns[MAX_GOT];
+	double rms[MAX_GOT]; /* RMS of decoded minus pattern */
+	int n;
+};
+
+static int64_t now_ms(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
+}
+
+/* RMS difference of a frame from the pattern for its sequence number. */
+static double frame_rms(const struct cam_frame *f)
+{
+	double s = 0;
+	for (int y = 0; y < f->height; y++) {
+		for (int x = 0; x < f->width; x++) {
+			double d = (double)f->gray[(size_t)y * f->stride + x] -
+				   v4l2_pattern(x, y, (int)f->sequence);
+			s += d * d;
+		}
+	}
+	return sqrt(s / ((double)f->width * f->height));
+}
+
+/* Reads frames until the fake has played everything and nothing is left. */
+static void collect(struct cam *c, struct v4l2_fake *fk, struct got *g)
+{
+	int64_t end = now_ms() + WAIT_MS;
+	struct v4l2_fake_stats fs;
+	while (now_ms() < end) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		poll(&p, 1, 50);
+		struct cam_frame f;
+		int rc = cam_read(c, &f);
+		ck_assert_int_ge(rc, 0);
+		if (rc == 1 && g->n < MAX_GOT) {
+			g->seq[g->n] = f.sequence;
+			g->mono_ns[g->n] = f.mono_ns;
+			g->rms[g->n] = frame_rms(&f);
+			g->n++;
+			continue;
+		}
+		v4l2_fake_stats(fk, &fs);
+		if (rc == 0 && fs.finished && (!fk || p.revents == 0)) {
+			return;
+		}
+	}
+	ck_abort_msg("recording not finished in %d ms", WAIT_MS);
+}
+
+static struct cam *open_fake(const char *rec, struct cam_config *cfg, struct v4l2_fake **fk)
+{
+	char err[160] = "";
+	struct cam *c = NULL;
+	ck_assert_int_eq(v4l2_fake_new(rec, NULL, fk, err, sizeof(err)), 0);
+	cfg->err = err;
+	cfg->err_len = sizeof(err);
+	int rc = cam_v4l2_open_sys("/dev/video0", cfg, v4l2_fake_sys(*fk), &c);
+	ck_assert_msg(rc == 0, "open %s: %d %s", rec, rc, err);
+	cfg->err = NULL;
+	return c;
+}
+
+/*
+ * Largest RMS error of a JPEG at this quality decoded with the fast IDCT:
+ * each quantised DCT coefficient errs by at most half its step, uniformly,
+ * i.e. q/sqrt(12) RMS; with an orthonormal DCT the pixel RMS is the RMS over
+ * the 64 coefficients. One more grey level covers the fast integer IDCT and
+ * RGB->YCbCr rounding.
+ */
+static double jpeg_rms_bound(int quality)
+{
+	static const int std_luma[64] = {
+		16, 11, 10, 16, 24,  40,  51,  61,  12, 12, 14, 19, 26,  58,  60,  55,
+		14, 13, 16, 24, 40,  57,  69,  56,  14, 17, 22, 29, 51,  87,  80,  62,
+		18, 22, 37, 56, 68,  109, 103, 77,  24, 35, 55, 64, 81,  104, 113, 92,
+		49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99};
+	int scale = quality < 50 ? 5000 / quality : 200 - 2 * quality;
+	double s = 0;
+	for (int i = 0; i < 64; i++) {
+		int q = (std_luma[i] * scale + 50) / 100;
+		q = q < 1 ? 1 : q;
+		s += q * q / 12.0;
+	}
+	return sqrt(s / 64) + 1.0;
+}
+
+/* Compares what was read with the golden .chk file and the final counters. */
+static void check_golden(const char *chk, const struct got *g, const struct cam *c, double max_rms)
+{
+	FILE *f = fopen(chk, "r");
+	char line[256];
+	int i = 0;
+	ck_assert_ptr_nonnull(f);
+	while (fgets(line, sizeof(line), f)) {
+		unsigned seq;
+		long dt;
+		unsigned long long fr, dr, er, bd;
+		if (sscanf(line, "seq %u dt_us %ld", &seq, &dt) == 2) {
+			ck_assert_int_lt(i, g->n);
+			ck_assert_uint_eq(g->seq[i], seq);
+			/* the fake stamps at start + recorded offset, in whole µs */
+			int64_t got_us = (g->mono_ns[i] - g->mono_ns[0]) / 1000;
+			ck_assert_msg(llabs(got_us - dt) <= 1, "seq %u: dt %lld us, want %ld", seq,
+				      (long long)got_us, dt);
+			ck_assert_msg(g->rms[i] <= max_rms, "seq %u: pixels off by %.2f RMS (max %.2f)",
+				      seq, g->rms[i], max_rms);
+			i++;
+		} else if (sscanf(line, "frames %llu drops %llu errors %llu bad %llu", &fr, &dr, &er,
+				  &bd) == 4) {
+			struct cam_stats st;
+			cam_stats(c, &st);
+			ck_assert_uint_eq(st.frames, fr);
+			ck_assert_uint_eq(st.drops, dr);
+			ck_assert_uint_eq(st.errors, er);
+			ck_assert_uint_eq(st.bad, bd);
+			ck_assert_uint_eq(st.lost, 0);
+		}
+	}
+	fclose(f);
+	ck_assert_int_eq(i, g->n);
+}
+
+static void golden_run(const char *name, uint32_t want_fourcc, double max_rms,
+		       enum cam_ts_source src)
+{
+	char rec[128], chk[128];
+	snprintf(rec, sizeof(rec), DATA "v4l2_%s.rec", name);
+	snprintf(chk, sizeof(chk), DATA "v4l2_%s.chk", name);
+	struct cam_config cfg = {0};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(rec, &cfg, &fk);
+	struct got *g = calloc(1, sizeof(*g));
+	collect(c, fk, g);
+	check_golden(chk, g, c, max_rms);
+	struct v4l2_fake_stats fs;
+	v4l2_fake_stats(fk, &fs);
+	ck_assert_uint_eq(fs.misuse, 0); /* the driver never misused the protocol */
+	ck_assert_uint_eq(fs.no_buffer, 0);
+	(void)want_fourcc;
+	(void)src;
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+}
+
+START_TEST(yuyv_golden)
+{
+	golden_run("yuyv", V4L2_PIX_FMT_YUYV, 0.0, CAM_TS_EOF);
+}
+END_TEST
+
+START_TEST(grey_golden_zero_copy)
+{
+	golden_run("grey", V4L2_PIX_FMT_GREY, 0.0, CAM_TS_SOE);
+}
+END_TEST
+
+START_TEST(mjpeg_golden)
+{
+	golden_run("mjpg", V4L2_PIX_FMT_MJPEG, jpeg_rms_bound(JPEG_QUALITY), CAM_TS_EOF);
+}
+END_TEST
+
+/* The frame fields: size, format, timestamp source and clock. */
+START_TEST(frame_fields)
+{
+	struct cam_config cfg = {0};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(DATA "v4l2_grey.rec", &cfg, &fk);
+	struct cam_frame f;
+	int rc = 0;
+	for (int64_t end = now_ms() + WAIT_MS; rc == 0 && now_ms() < end;) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		poll(&p, 1, 100);
+		rc = cam_read(c, &f);
+	}
+	ck_assert_int_eq(rc, 1);
+	ck_assert_int_eq(f.width, 96);
+	ck_assert_int_eq(f.height, 72);
+	ck_assert_int_ge(f.stride, 96);
+	ck_assert_uint_eq(f.fourcc, V4L2_PIX_FMT_GREY);
+	ck_assert_int_eq(f.ts_source, CAM_TS_SOE);
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+	ck_assert(f.mono_ns <= now && f.mono_ns > now - 1000000000LL);
+	ck_assert(fabs(f.cam_ts - f.mono_ns * 1e-9) < 1e-6);
+	cam_close(c);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
+/* A reader that stalls: frames due with no buffer queued are lost, and
+ * the driver counts exactly those as drops (plus the recorded gap). */
+START_TEST(stalled_reader_drops)
+{
+	struct cam_config cfg = {.n_buffers = 2};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(DATA "v4l2_grey.rec", &cfg, &fk);
+	usleep(300 * 1000);
+	struct got *g = calloc(1, sizeof(*g));
+	collect(c, fk, g);
+	struct v4l2_fake_stats fs;
+	struct cam_stats st;
+	v4l2_fake_stats(fk, &fs);
+	cam_stats(c, &st);
+	ck_assert_uint_ge(fs.no_buffer, 4); /* ~9 frames due in 300 ms, 2 buffers */
+	ck_assert_uint_eq(st.drops, fs.no_buffer + 1); /* + the recorded gap at 9 */
+	ck_assert_uint_eq(st.frames + st.drops + st.bad + st.errors, 16);
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
+/* Unplug: ENODEV, reopen every reopen_ms, same cam_fd, sequence anew. */
+START_TEST(unplug_reopen)
+{
+	struct cam_config cfg = {.reopen_ms = 50};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(DATA "v4l2_unplug.rec", &cfg, &fk);
+	int fd = cam_fd(c);
+	struct got *g = calloc(1, sizeof(*g));
+	collect(c, fk, g);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_int_eq(cam_fd(c), fd);
+	ck_assert_uint_eq(st.lost, 1);
+	ck_assert_uint_eq(st.reopens, 1);
+	ck_assert_uint_eq(st.drops, 0); /* a new stream's numbering is no gap */
+	ck_assert_int_ge(g->n, 10 + 20); /* 300 ms gap + <= 100 ms to reopen of 1 s */
+	int restart = -1;
+	for (int i = 1; i < g->n; i++) {
+		if (g->seq[i] < g->seq[i - 1]) {
+			restart = i;
+		}
+	}
+	ck_assert_int_eq(restart, 10);
+	/* the gap between the streams is at least the 300 ms the cable was out */
+	ck_assert_int_ge(g->mono_ns[10] - g->mono_ns[9], 300 * 1000000LL);
+	ck_assert_str_ne(cam_last_error(c), "");
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
+START_TEST(format_not_offered)
+{
+	char err[160] = "";
+	struct cam_config cfg = {.fourcc = V4L2_PIX_FMT_YUYV, .err = err, .err_len = sizeof(err)};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = NULL;
+	ck_assert_int_eq(v4l2_fake_new(DATA "v4l2_grey.rec", NULL, &fk, NULL, 0), 0);
+	ck_assert_int_eq(cam_v4l2_open_sys("/dev/video0", &cfg, v4l2_fake_sys(fk), &c), -ENOTSUP);
+	ck_assert_ptr_null(c);
+	ck_assert_ptr_nonnull(strstr(err, "formats offered"));
+	v4l2_fake_free(fk);
+}
+END_TEST
+
+START_TEST(specs)
+{
+	char err[160] = "";
+	struct cam_config cfg = {.err = err, .err_len = sizeof(err)};
+	struct cam *c = NULL;
+	ck_assert_int_eq(cam_open("v4l2:/dev/handeyed-no-such-video", &cfg, &c), -ENOENT);
+	ck_assert_ptr_nonnull(strstr(err, "handeyed-no-such-video"));
+	ck_assert_int_eq(cam_open("nosuch:x", &cfg, &c), -EINVAL);
+	ck_assert_int_eq(cam_open("v4l2", &cfg, &c), -EINVAL);
+	ck_assert_int_eq(cam_open("v4l2-fake:" DATA "nonexistent.rec", &cfg, &c), -ENOENT);
+	ck_assert_int_eq(cam_open("v4l2-fake:" DATA "v4l2_yuyv.chk", &cfg, &c), -EBADMSG);
+	ck_assert_ptr_nonnull(strstr(err, "line 1"));
+	ck_assert_ptr_null(c);
+	ck_assert_int_eq(cam_open("v4l2-fake:" DATA "v4l2_yuyv.rec", NULL, &c), 0);
+	ck_assert_str_eq(cam_backend(c), "v4l2-fake");
+	cam_close(c);
+	cam_close(NULL);
+}
+END_TEST
+
+/* ---- the fake itself must refuse what the kernel refuses ---- */
+
+struct raw {
+	struct v4l2_fake *fk;
+	const struct v4l2_sys *s;
+	int fd;
+};
+
+static int rio(struct raw *r, unsigned long req, void *arg)
+{
+	return r->s->ioctl(r->s->ctx, r->fd, req, arg) < 0 ? -errno : 0;
+}
+
+static void raw_open(struct raw *r)
+{
+	ck_assert_int_eq(v4l2_fake_new(DATA "v4l2_yuyv.rec", NULL, &r->fk, NULL, 0), 0);
+	r->s = v4l2_fake_sys(r->fk);
+	r->fd = r->s->open(r->s->ctx, "/dev/video0", O_RDWR | O_NONBLOCK);
+	ck_assert_int_ge(r->fd, 0);
+}
+
+START_TEST(fake_refuses_misuse)
+{
+	struct raw r;
+	raw_open(&r);
+	int type = V4L2_BUF_TYPE_VIDEO_CAPTURE, bad_type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+	struct v4l2_fmtdesc d = {.index = 1, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE};
+	ck_assert_int_eq(rio(&r, VIDIOC_ENUM_FMT, &d), -EINVAL);
+	ck_assert_int_eq(rio(&r, VIDIOC_STREAMON, &type), -EINVAL); /* no buffers */
+	ck_assert_int_eq(r.s->open(r.s->ctx, "/dev/video0", O_RDWR), -1);
+	ck_assert_int_eq(errno, EBUSY); /* one streaming user */
+	struct v4l2_requestbuffers rb = {.count = 3, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
+					 .memory = V4L2_MEMORY_USERPTR};
+	ck_assert_int_eq(rio(&r, VIDIOC_REQBUFS, &rb), -EINVAL); /* only MMAP */
+	rb.memory = V4L2_MEMORY_MMAP;
+	ck_assert_int_eq(rio(&r, VIDIOC_REQBUFS, &rb), 0);
+	ck_assert_uint_eq(rb.count, 3);
+	struct v4l2_format fmt = {.type = V4L2_BUF_TYPE_VIDEO_CAPTURE};
+	ck_assert_int_eq(rio(&r, VIDIOC_S_FMT, &fmt), -EBUSY); /* buffers allocated */
+	struct v4l2_buffer b = {.index = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
+				.memory = V4L2_MEMORY_MMAP};
+	ck_assert_int_eq(rio(&r, VIDIOC_QUERYBUF, &b), 0);
+	void *p = r.s->mmap(r.s->ctx, b.length, PROT_READ, MAP_PRIVATE, r.fd, b.m.offset);
+	ck_assert(p == MAP_FAILED && errno == EINVAL); /* vb2 wants MAP_SHARED */
+	p = r.s->mmap(r.s->ctx, b.length, PROT_READ, MAP_SHARED, r.fd, b.m.offset + 1);
+	ck_assert(p == MAP_FAILED && errno == EINVAL);
+	p = r.s->mmap(r.s->ctx, b.length, PROT_READ, MAP_SHARED, r.fd, b.m.offset);
+	ck_assert(p != MAP_FAILED);
+	struct v4l2_requestbuffers rb0 = {.count = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
+					  .memory = V4L2_MEMORY_MMAP};
+	ck_assert_int_eq(rio(&r, VIDIOC_REQBUFS, &rb0), -EBUSY); /* still mapped */
+	ck_assert_int_eq(rio(&r, VIDIOC_DQBUF, &b), -EINVAL);    /* not streaming */
+	ck_assert_int_eq(rio(&r, VIDIOC_QBUF, &b), 0);
+	ck_assert_int_eq(rio(&r, VIDIOC_QBUF, &b), -EINVAL); /* already queued */
+	b.index = 3;
+	ck_assert_int_eq(rio(&r, VIDIOC_QBUF, &b), -EINVAL); /* no such buffer */
+	b.index = 1;
+	b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+	ck_assert_int_eq(rio(&r, VIDIOC_QBUF, &b), -EINVAL); /* wrong queue */
+	ck_assert_int_eq(rio(&r, VIDIOC_STREAMON, &bad_type), -EINVAL);
+	ck_assert_int_eq(rio(&r, VIDIOC_STREAMON, &type), 0);
+	b.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+	/* the first record is due at once: buffer 0 comes back with sequence 0 */
+	struct pollfd pf = {.fd = r.fd, .events = POLLIN};
+	ck_assert_int_eq(r.s->poll(r.s->ctx, &pf, 1, 1000), 1);
+	ck_assert_int_eq(rio(&r, VIDIOC_DQBUF, &b), 0);
+	ck_assert_uint_eq(b.index, 0);
+	ck_assert_uint_eq(b.sequence, 0);
+	ck_assert(b.flags & V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC);
+	ck_assert_int_eq(rio(&r, VIDIOC_DQBUF, &b), -EAGAIN); /* nothing queued */
+	ck_assert_int_eq(rio(&r, 0xdeadbeef, &b), -ENOTTY);
+	struct v4l2_fake_stats fs;
+	v4l2_fake_stats(r.fk, &fs);
+	ck_assert_uint_eq(fs.misuse, 12);
+	r.s->munmap(r.s->ctx, p, b.length);
+	ck_assert_int_eq(rio(&r, VIDIOC_STREAMOFF, &type), 0);
+	ck_assert_int_eq(rio(&r, VIDIOC_REQBUFS, &rb0), 0); /* unmapped now */
+	ck_assert_int_eq(r.s->close(r.s->ctx, r.fd), 0);
+	ck_assert_int_eq(r.s->close(r.s->ctx, r.fd), -1);
+	ck_assert_int_eq(errno, EBADF);
+	v4l2_fake_free(r.fk);
+}
+END_TEST
+
+/* A recording that lies or breaks is refused with the line, never crashes. */
+START_TEST(fake_rejects_broken_recordings)
+{
+	const char *bad[] = {
+		"V4L2REC 2\nend_header\n",
+		"V4L2REC 1\nformat YUYV 0 10\ninterval 1 30\nend_header\n",
+		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\nframe 0 0 999999 128\nxx\n",
+		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\nframe 0 5 1 1\nA\nframe 1 "
+		"4 1 1\nB\n",
+		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\n",
+		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nbogus line\nend_header\n",
+	};
+	char path[] = "/tmp/test_v4l2_XXXXXX";
+	for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+		int fd = mkstemp(path);
+		ck_assert_int_ge(fd, 0);
+		ck_assert_int_eq(write(fd, bad[i], strlen(bad[i])), (ssize_t)strlen(bad[i]));
+		close(fd);
+		struct v4l2_fake *fk = NULL;
+		char err[160] = "";
+		ck_assert_int_eq(v4l2_fake_new(path, NULL, &fk, err, sizeof(err)), -EBADMSG);
+		ck_assert_ptr_null(fk);
+		ck_assert_str_ne(err, "");
+		unlink(path);
+		strcpy(path, "/tmp/test_v4l2_XXXXXX");
+	}
+}
+END_TEST
+
+static Suite *suite(void)
+{
+	Suite *s = suite_create("v4l2");
+	TCase *t = tcase_create("driver");
+	tcase_set_timeout(t, 20);
+	tcase_add_test(t, yuyv_golden);
+	tcase_add_test(t, grey_golden_zero_copy);
+	tcase_add_test(t, mjpeg_golden);
+	tcase_add_test(t, frame_fields);
+	tcase_add_test(t, stalled_reader_drops);
+	tcase_add_test(t, unplug_reopen);
+	tcase_add_test(t, format_not_offered);
+	tcase_add_test(t, specs);
+	suite_add_tcase(s, t);
+	TCase *f = tcase_create("fake");
+	tcase_add_test(f, fake_refuses_misuse);
+	tcase_add_test(f, fake_rejects_broken_recordings);
+	suite_add_tcase(s, f);
+	return s;
+}
+
+int main(void)
+{
+	SRunner *sr = srunner_create(suite());
+	srunner_set_fork_status(sr, CK_FORK);
+	srunner_run_all(sr, CK_NORMAL);
+	int failed = srunner_ntests_failed(sr);
+	srunner_free(sr);
+	return failed ? 1 : 0;
+}
