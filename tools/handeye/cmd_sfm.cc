@@ -1,0 +1,580 @@
+// cmd_sfm.cc: `handeye sfm` (a session's frames to the camera trajectory,
+// TUM, JSON summary) and `handeye calibrate` (the whole offline pipeline:
+// tracker recording -> hand poses, frames -> SfM, then he_solve).
+//
+// Exit status (INTERFACES.md): 0 ok; 1 reconstruction/calibration failed or
+// rejected (JSON still printed); 2 bad usage or unreadable input, with one
+// line on stderr naming the file (and the line of rgb.txt).
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <sstream>
+#include <string>
+#include <sys/stat.h>
+#include <vector>
+
+#include "drivers/dtrack.h"
+#include "drivers/pcapfile.h"
+#include "drivers/tracker.h"
+#include "handeye.h"
+#include "tools/handeye/cmd.h"
+
+namespace {
+
+const size_t ERR_BYTES = 512;
+const size_t JSON_BYTES = 256 * 1024;
+const double SECONDS_PER_DAY = 86400;
+const double MM_PER_M = 1000;
+const int MAX_THREADS = 64;
+
+bool exists(const std::string &p)
+{
+	struct stat st;
+	return stat(p.c_str(), &st) == 0;
+}
+
+// Prints s as a JSON string.
+void json_str(FILE *f, const char *s)
+{
+	fputc('"', f);
+	for (; *s; s++) {
+		unsigned char c = (unsigned char)*s;
+		if (c == '"' || c == '\\') {
+			fprintf(f, "\\%c", c);
+		} else if (c < 0x20) {
+			fprintf(f, "\\u%04x", c);
+		} else {
+			fputc(c, f);
+		}
+	}
+	fputc('"', f);
+}
+
+// ------------------------------------------------------------ frames
+
+struct SfmRun {
+	std::string session;
+	bool use_camera = true;  // read camera.yaml if present
+	int features = 0;        // 0: default
+	int threads = 0;         // 0: default
+	he_camera cam{};
+	bool has_cam = false;
+	std::vector<he_pose> poses;
+	he_sfm_summary sum{};
+	int frames_dropped = 0;  // rgb.txt lines whose time did not increase
+	std::vector<std::pair<double, std::string>> unregistered; // (t, why)
+	std::vector<double> stamps;
+	std::string error;       // unreadable input (exit 2)
+	std::string failure;     // reconstruction failed (exit 1)
+};
+
+// Reads rgb.txt ("timestamp path", '#' comments) into (line, t, path).
+struct FrameRef {
+	int line;
+	double t;
+	std::string path;
+};
+
+bool read_rgb_txt(SfmRun &r, std::vector<FrameRef> &out)
+{
+	std::string list = r.session + "/rgb.txt";
+	std::ifstream in(list);
+	if (!in) {
+		r.error = list + ": cannot open";
+		return false;
+	}
+	std::string line;
+	int no = 0;
+	double last = -INFINITY;
+	while (std::getline(in, line)) {
+		no++;
+		size_t b = line.find_first_not_of(" \t\r");
+		if (b == std::string::npos || line[b] == '#') {
+			continue;
+		}
+		std::istringstream ls(line);
+		FrameRef f{no, 0, ""};
+		if (!(ls >> f.t >> f.path) || !std::isfinite(f.t)) {
+			r.error = list + ":" + std::to_string(no) + ": expected 'timestamp path'";
+			return false;
+		}
+		if (f.t <= last) {
+			r.frames_dropped++;
+			continue;
+		}
+		last = f.t;
+		out.push_back(f);
+	}
+	if (out.empty()) {
+		r.error = list + ": no frames";
+		return false;
+	}
+	return true;
+}
+
+// Loads the camera (unless told not to), then every frame into a he_sfm.
+bool feed_frames(SfmRun &r, he_sfm *s, const std::vector<FrameRef> &frames)
+{
+	std::string list = r.session + "/rgb.txt";
+	for (const FrameRef &f : frames) {
+		std::string path = f.path[0] == '/' ? f.path : r.session + "/" + f.path;
+		std::string where = list + ":" + std::to_string(f.line) + ": " + f.path + ": ";
+		if (!exists(path)) {
+			r.error = where + "missing";
+			return false;
+		}
+		cv::Mat img = cv::imread(path, cv::IMREAD_GRAYSCALE);
+		if (img.empty()) {
+			r.error = where + "not a decodable image";
+			return false;
+		}
+		he_image im = {f.t, img.cols, img.rows, (int)img.step[0], img.data};
+		int rc = he_sfm_add_frame(s, &im);
+		if (rc < 0) {
+			r.error = where + he_sfm_errmsg(s);
+			return false;
+		}
+		r.stamps.push_back(f.t);
+	}
+	return true;
+}
+
+bool load_camera(SfmRun &r)
+{
+	std::string yaml = r.session + "/camera.yaml";
+	if (!r.use_camera || !exists(yaml)) {
+		return true;
+	}
+	char err[ERR_BYTES];
+	if (he_camera_read(yaml.c_str(), &r.cam, err, sizeof(err)) < 0) {
+		r.error = err;
+		return false;
+	}
+	r.has_cam = true;
+	return true;
+}
+
+// Runs SfM on a session. false with r.error for unreadable input; true
+// otherwise (r.failure set if nothing could be reconstructed).
+bool run_sfm(SfmRun &r)
+{
+	std::vector<FrameRef> frames;
+	if (!load_camera(r) || !read_rgb_txt(r, frames)) {
+		return false;
+	}
+	he_sfm_options o;
+	he_sfm_options_init(&o);
+	o.max_frames = std::max((int)frames.size(), 2);
+	if (r.features > 0) {
+		o.max_features = r.features;
+	}
+	if (r.threads > 0) {
+		o.threads = r.threads;
+	}
+	he_sfm *s = he_sfm_new(&o, r.has_cam ? &r.cam : nullptr);
+	if (!s) {
+		r.error = r.session + ": cannot set up the reconstruction (options or camera.yaml)";
+		return false;
+	}
+	bool ok = feed_frames(r, s, frames);
+	if (ok) {
+		r.poses.resize(frames.size());
+		size_t n = 0;
+		int rc = he_sfm_run(s, r.poses.data(), r.poses.size(), &n, &r.sum);
+		r.poses.resize(rc == 0 ? n : 0);
+		if (rc < 0) {
+			r.failure = he_sfm_errmsg(s);
+		}
+		for (size_t i = 0; i < r.stamps.size(); i++) {
+			const char *why = he_sfm_frame_note(s, i);
+			if (why && *why) {
+				r.unregistered.push_back({r.stamps[i], why});
+			}
+		}
+	}
+	he_sfm_free(s);
+	return ok;
+}
+
+// The JSON members of an SfM run (without braces).
+void print_sfm_members(FILE *f, const SfmRun &r)
+{
+	const he_sfm_summary &s = r.sum;
+	fprintf(f, "\"frames_in\": %d, \"frames_registered\": %d, \"frames_dropped\": %d, ",
+		s.frames_in, s.frames_registered, r.frames_dropped);
+	fprintf(f, "\"tracks\": %d, \"points\": %d, \"observations\": %d, ", s.tracks, s.points,
+		s.observations);
+	fprintf(f, "\"reproj_rms_px\": %.4f, \"intrinsics\": \"%s\", \"fx_px\": %.3f, ",
+		s.reproj_rms_px, s.intrinsics_known ? "camera.yaml" : "estimated", s.fx_estimated);
+	fprintf(f, "\"k1\": %.5f, \"k2\": %.5f, \"init_frames\": [%d, %d], ", s.k1_estimated,
+		s.k2_estimated, s.init_frames[0], s.init_frames[1]);
+	fprintf(f, "\"track_ms\": %.1f, \"elapsed_ms\": %.1f, \"message\": ", s.track_ms,
+		s.elapsed_ms);
+	json_str(f, s.message);
+	fprintf(f, ", \"unregistered\": [");
+	for (size_t i = 0; i < r.unregistered.size(); i++) {
+		fprintf(f, "%s{\"t\": %.6f, \"why\": ", i ? ", " : "", r.unregistered[i].first);
+		json_str(f, r.unregistered[i].second.c_str());
+		fputc('}', f);
+	}
+	fputc(']', f);
+}
+
+// Parses "--threads N"-style integers in [lo, hi].
+bool parse_int(const char *s, int lo, int hi, int &ret)
+{
+	char *end = nullptr;
+	errno = 0;
+	long v = strtol(s, &end, 10);
+	if (end == s || *end || errno || v < lo || v > hi) {
+		return false;
+	}
+	ret = (int)v;
+	return true;
+}
+
+// Common options of sfm and calibrate; returns the index of the first
+// positional argument's value in *session, or false on bad usage.
+bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char *usage)
+{
+	for (int i = 1; i < argc; i++) {
+		std::string a = argv[i];
+		bool has = i + 1 < argc;
+		if (a == "-o" && out && has) {
+			*out = argv[++i];
+		} else if (a == "--no-camera") {
+			r.use_camera = false;
+		} else if (a == "--features" && has && parse_int(argv[i + 1], 8, 5000, r.features)) {
+			i++;
+		} else if (a == "--threads" && has &&
+			   parse_int(argv[i + 1], 1, MAX_THREADS, r.threads)) {
+			i++;
+		} else if (a == "-h" || a == "--help") {
+			fputs(usage, stdout);
+			exit(HANDEYE_EXIT_OK);
+		} else if (a[0] != '-' && r.session.empty()) {
+			r.session = a;
+		} else {
+			fprintf(stderr, "handeye %s: bad argument '%s'\n%s", argv[0], a.c_str(), usage);
+			return false;
+		}
+	}
+	if (r.session.empty()) {
+		fprintf(stderr, "%s", usage);
+		return false;
+	}
+	return true;
+}
+
+const char *SFM_USAGE =
+	"usage: handeye sfm SESSION [-o EYE.tum] [--no-camera] [--features N] [--threads N]\n"
+	"  reconstructs the camera trajectory of SESSION/rgb.txt (TUM, default SESSION/eye.tum)\n"
+	"  --no-camera  ignore camera.yaml: estimate focal length and radial distortion\n";
+
+}  // namespace
+
+HANDEYE_COMMAND(sfm, "structure-from-motion: a session's frames to the eye trajectory (TUM)")
+{
+	SfmRun r;
+	std::string out;
+	if (!parse_common(argc, argv, r, &out, SFM_USAGE)) {
+		return HANDEYE_EXIT_USAGE;
+	}
+	if (out.empty()) {
+		out = r.session + "/eye.tum";
+	}
+	if (!run_sfm(r)) {
+		fprintf(stderr, "handeye sfm: %s\n", r.error.c_str());
+		return HANDEYE_EXIT_USAGE;
+	}
+	if (r.failure.empty()) {
+		char err[ERR_BYTES];
+		std::string note = "handeye sfm of " + r.session;
+		if (he_tum_write(out.c_str(), r.poses.data(), r.poses.size(), note.c_str(), err,
+				 sizeof(err)) < 0) {
+			fprintf(stderr, "handeye sfm: %s\n", err);
+			return HANDEYE_EXIT_USAGE;
+		}
+	}
+	bool ok = r.failure.empty();
+	printf("{\"status\": \"%s\", \"reason\": ", ok ? "ok" : "failed");
+	json_str(stdout, r.failure.c_str());
+	printf(", \"session\": ");
+	json_str(stdout, r.session.c_str());
+	printf(", \"output\": ");
+	json_str(stdout, ok ? out.c_str() : "");
+	printf(", ");
+	print_sfm_members(stdout, r);
+	printf("}\n");
+	return ok ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
+}
+
+namespace {
+
+// ------------------------------------------------------------ hand poses
+
+struct Hand {
+	std::vector<he_pose> poses;
+	std::string source;       // "tracker.pcap" or "hand.tum"
+	int body = -1;
+	unsigned long datagrams = 0, bad = 0, without_body = 0, dropped = 0;
+	std::vector<double> ts_minus_capture; // per datagram: tracker ts - capture time
+	std::string error;
+};
+
+// The body id tracked in the most frames (lowest on a tie).
+int busiest_body(const std::vector<dtrack_frame> &frames)
+{
+	std::vector<std::pair<int, int>> count; // (id, frames)
+	for (const dtrack_frame &f : frames) {
+		for (int i = 0; i < f.n_bodies; i++) {
+			if (f.bodies[i].quality < 0) {
+				continue;
+			}
+			auto it = std::find_if(count.begin(), count.end(),
+					       [&](auto &c) { return c.first == f.bodies[i].id; });
+			if (it == count.end()) {
+				count.push_back({f.bodies[i].id, 1});
+			} else {
+				it->second++;
+			}
+		}
+	}
+	int best = -1, n = 0;
+	for (auto &c : count) {
+		if (c.second > n || (c.second == n && c.first < best)) {
+			best = c.first;
+			n = c.second;
+		}
+	}
+	return best;
+}
+
+// Appends the body's pose of frame f at unwrapped time t (metres, quaternion).
+void add_pose(Hand &h, const dtrack_frame &f, double t)
+{
+	for (int i = 0; i < f.n_bodies; i++) {
+		const dtrack_body &b = f.bodies[i];
+		if (b.id != h.body) {
+			continue;
+		}
+		if (b.quality < 0) {
+			break;
+		}
+		he_pose p;
+		p.t = t;
+		for (int k = 0; k < 3; k++) {
+			p.p[k] = b.pos_mm[k] / MM_PER_M;
+		}
+		trk_quat_from_R(b.R, p.q);
+		if (!h.poses.empty() && t <= h.poses.back().t) {
+			h.dropped++;
+			return;
+		}
+		h.poses.push_back(p);
+		return;
+	}
+	h.without_body++;
+}
+
+// Decodes tracker.pcap: DTrack datagrams (dtrack_parse over pcapr), ts
+// unwrapped across midnight, repeated frame counters and untracked bodies
+// dropped and counted.
+bool read_pcap(const std::string &path, Hand &h)
+{
+	char err[ERR_BYTES];
+	pcapr *r = pcapr_open(path.c_str(), err, sizeof(err));
+	if (!r) {
+		h.error = err;
+		return false;
+	}
+	std::vector<dtrack_frame> frames;
+	std::vector<double> capture;
+	struct pcap_udp u;
+	int rc;
+	bool have_last = false;
+	uint32_t last_fr = 0;
+	while ((rc = pcapr_next_udp(r, &u)) != 0) {
+		if (rc == -EBADMSG) {
+			continue;
+		}
+		if (rc < 0) {
+			h.error = path + ": broken capture file";
+			pcapr_close(r);
+			return false;
+		}
+		h.datagrams++;
+		dtrack_frame f;
+		if (dtrack_parse((const char *)u.payload, u.len, &f) < 0 || !f.has_ts) {
+			h.bad++;
+			continue;
+		}
+		if (have_last && f.frame == last_fr) {
+			h.dropped++;
+			continue;
+		}
+		have_last = true;
+		last_fr = f.frame;
+		frames.push_back(f);
+		capture.push_back(u.ts.tv_sec + 1e-9 * u.ts.tv_nsec);
+	}
+	pcapr_close(r);
+	h.body = busiest_body(frames);
+	double day = 0, prev = -INFINITY;
+	for (size_t i = 0; i < frames.size(); i++) {
+		double ts = frames[i].ts + day;
+		if (ts < prev - SECONDS_PER_DAY / 2) { // wrapped at midnight
+			day += SECONDS_PER_DAY;
+			ts += SECONDS_PER_DAY;
+		}
+		prev = ts;
+		h.ts_minus_capture.push_back(ts - capture[i]);
+		add_pose(h, frames[i], ts);
+	}
+	h.source = "tracker.pcap";
+	if (h.poses.empty()) {
+		h.error = path + ": no tracked poses of any body";
+		return false;
+	}
+	return true;
+}
+
+bool read_hand(const std::string &session, Hand &h)
+{
+	std::string pcap = session + "/tracker.pcap", tum = session + "/hand.tum";
+	if (exists(pcap)) {
+		return read_pcap(pcap, h);
+	}
+	if (!exists(tum)) {
+		h.error = session + ": neither tracker.pcap nor hand.tum";
+		return false;
+	}
+	char err[ERR_BYTES];
+	he_pose *p = nullptr;
+	size_t n = 0, dropped = 0;
+	if (he_tum_read(tum.c_str(), &p, &n, &dropped, err, sizeof(err)) < 0) {
+		h.error = err;
+		return false;
+	}
+	h.poses.assign(p, p + n);
+	h.dropped = dropped;
+	he_free(p);
+	h.source = "hand.tum";
+	return true;
+}
+
+// ------------------------------------------------------------ time prior
+
+double median(std::vector<double> v)
+{
+	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+	return v[v.size() / 2];
+}
+
+// The centre of the solver's offset search, d0 with camera t ~ tracker
+// t + d0. Three cases, from the recordings' own stamps:
+//  - the camera and tracker spans overlap: the clocks are comparable, 0;
+//  - the camera stamps overlap the pcap capture times (a camera stamped in
+//    CLOCK_REALTIME): the tracker's lead over the capture clock, median of
+//    ts - capture time over the datagrams (network latency included);
+//  - otherwise (e.g. a monotonic camera clock against seconds since
+//    midnight): the spans' midpoints aligned, as both recordings start and
+//    stop together.
+double time_prior(const Hand &h, const std::vector<he_pose> &eye, const char **ret_how)
+{
+	double e0 = eye.front().t, e1 = eye.back().t;
+	double h0 = h.poses.front().t, h1 = h.poses.back().t;
+	if (e0 < h1 && h0 < e1) {
+		*ret_how = "clocks overlap";
+		return 0;
+	}
+	if (!h.ts_minus_capture.empty()) {
+		double lead = median(h.ts_minus_capture);
+		double c0 = h0 - lead, c1 = h1 - lead;
+		if (e0 < c1 && c0 < e1) {
+			*ret_how = "camera in capture clock";
+			return lead;
+		}
+	}
+	*ret_how = "span midpoints";
+	return 0.5 * (h0 + h1) - 0.5 * (e0 + e1);
+}
+
+const char *CAL_USAGE =
+	"usage: handeye calibrate SESSION [--no-camera] [--features N] [--threads N]\n"
+	"  tracker.pcap (else hand.tum) -> hand poses; rgb.txt frames -> SfM; he_solve with\n"
+	"  the time offset searched around a prior from the recordings' stamps and the scale\n"
+	"  estimated. Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n";
+
+// Prints the result JSON with the pipeline's own members appended.
+void print_result(const he_result &res, const SfmRun &r, const Hand &h, double prior,
+		  const char *how)
+{
+	std::vector<char> buf(JSON_BYTES);
+	int n = he_result_to_json(&res, nullptr, 0, buf.data(), buf.size());
+	std::string js = n > 0 ? std::string(buf.data(), n) : std::string("{}");
+	size_t close = js.rfind('}');
+	fwrite(js.data(), 1, close, stdout);
+	printf(", \"hand\": {\"source\": \"%s\", \"poses\": %zu, \"body\": %d, ", h.source.c_str(),
+	       h.poses.size(), h.body);
+	printf("\"datagrams\": %lu, \"bad\": %lu, \"without_body\": %lu, \"dropped\": %lu}, ",
+	       h.datagrams, h.bad, h.without_body, h.dropped);
+	printf("\"time_offset_prior_s\": %.6f, \"time_offset_prior\": \"%s\", \"sfm\": {", prior,
+	       how);
+	print_sfm_members(stdout, r);
+	printf("}}\n");
+}
+
+}  // namespace
+
+HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + SfM + hand-eye")
+{
+	SfmRun r;
+	if (!parse_common(argc, argv, r, nullptr, CAL_USAGE)) {
+		return HANDEYE_EXIT_USAGE;
+	}
+	Hand h;
+	if (!read_hand(r.session, h)) {
+		fprintf(stderr, "handeye calibrate: %s\n", h.error.c_str());
+		return HANDEYE_EXIT_USAGE;
+	}
+	if (!run_sfm(r)) {
+		fprintf(stderr, "handeye calibrate: %s\n", r.error.c_str());
+		return HANDEYE_EXIT_USAGE;
+	}
+	he_result res{};
+	double prior = 0;
+	const char *how = "";
+	if (!r.failure.empty()) {
+		res.status = HE_STATUS_FAILED;
+		snprintf(res.reason, sizeof(res.reason), "structure-from-motion failed: %s",
+			 r.failure.c_str());
+		print_result(res, r, h, prior, how);
+		return HANDEYE_EXIT_REJECTED;
+	}
+	prior = time_prior(h, r.poses, &how);
+	he_solve_options o;
+	he_solve_options_init(&o);
+	o.time_offset_auto = 1;
+	o.time_offset_s = prior;
+	o.scale_estimate = 1;
+	he_solver *s = he_solver_new(&o);
+	if (!s) {
+		fprintf(stderr, "handeye calibrate: cannot make a solver\n");
+		return HANDEYE_EXIT_USAGE;
+	}
+	int rc = he_solve(s, h.poses.data(), h.poses.size(), r.poses.data(), r.poses.size(), &res);
+	if (rc < 0) {
+		res = he_result{};
+		res.status = HE_STATUS_FAILED;
+		snprintf(res.reason, sizeof(res.reason), "%s", he_solver_errmsg(s));
+	}
+	he_solver_free(s);
+	print_result(res, r, h, prior, how);
+	return res.status == HE_STATUS_OK ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
+}
