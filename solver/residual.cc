@@ -1,0 +1,94 @@
+// residual.cc: the paper's error measure (Schmidt, Vogt, Niemann 2005,
+// Sect. 5). The computed X and scale turn the hand data into predicted eye
+// movements B' = X^-1 A X (translation divided by the scale); over randomly
+// chosen relative movements the mean rotation error angle(B'^-1 B) in degrees
+// and the mean relative translation error |t_B' - t_B| / |t_B| are reported.
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include "pipeline.hh"
+
+namespace {
+
+// Random relative movements averaged (the standard error of a mean of 500 is
+// under 5 % of the spread).
+const int RES_PAIRS = 500;
+const int RES_TRIES_PER_PAIR = 8;
+// Movements with an eye translation under this many metres are not drawn: a
+// relative error of a near-zero translation measures only its noise (at the
+// noise model's 0.1 mm hand and 0.3 deg x 0.3 m lever arm the error of a
+// movement is about 1.5 mm, i.e. 30 % of 5 mm).
+const double RES_MIN_TRANS_M = 0.005;
+// A movement whose rotation error exceeds median + 8 robust sigmas and the
+// floor is a gross outlier (an SfM failure, a tracking glitch): it is counted
+// and left out of the means, so that one bad pose does not decide the gate.
+const double RES_GROSS_SIGMAS = 8;
+const double RES_GROSS_FLOOR_DEG = 2;
+const double MAD_TO_SIGMA = 1.4826;
+
+double median_of(std::vector<double> v)
+{
+	if (v.empty()) {
+		return 0;
+	}
+	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+	return v[v.size() / 2];
+}
+
+}  // namespace
+
+namespace he {
+
+Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned seed)
+{
+	Residual r;
+	int n = static_cast<int>(as.hand.size());
+	if (n < 2 || !(scale > 0)) {
+		return r;
+	}
+	std::mt19937 rng(seed ^ 0x5ec7105u);
+	std::uniform_int_distribution<int> pick(0, n - 1);
+	std::vector<double> rot, rel;
+	for (int tries = 0; tries < RES_PAIRS * RES_TRIES_PER_PAIR && (int)rot.size() < RES_PAIRS;
+	     tries++) {
+		int i = pick(rng), j = pick(rng);
+		if (i == j) {
+			continue;
+		}
+		Movement m = assoc_movement(as, i, j);
+		if (scale * m.B.t.norm() < RES_MIN_TRANS_M) {
+			continue;
+		}
+		Eigen::Matrix3d Rp = X.R.transpose() * m.A.R * X.R;
+		Eigen::Vector3d tp = X.R.transpose() * (m.A.R * X.t + m.A.t - X.t) / scale;
+		rot.push_back(rotation_angle(Rp.transpose() * m.B.R) * 180 / M_PI);
+		rel.push_back((tp - m.B.t).norm() / m.B.t.norm());
+	}
+	if (rot.empty()) {
+		return r;
+	}
+	std::vector<double> dev;
+	double med = median_of(rot);
+	for (double v : rot) {
+		dev.push_back(std::fabs(v - med));
+	}
+	double lim = std::max(RES_GROSS_FLOOR_DEG, med + RES_GROSS_SIGMAS * MAD_TO_SIGMA * median_of(dev));
+	double sr = 0, st = 0;
+	for (size_t k = 0; k < rot.size(); k++) {
+		if (rot[k] > lim) {
+			r.excluded++;
+			continue;
+		}
+		sr += rot[k];
+		st += rel[k];
+		r.pairs++;
+	}
+	if (r.pairs > 0) {
+		r.rot_deg = sr / r.pairs;
+		r.trans_rel = st / r.pairs;
+	}
+	return r;
+}
+
+}  // namespace he

@@ -1,0 +1,232 @@
+// timeoffset.cc: the coarse time offset between the hand and eye streams from
+// the normalised cross-correlation of their angular speeds.
+//
+// The angular speed over an interval is the rotation angle between the poses
+// at its ends divided by its length. A rotation angle is the same in both
+// streams (R_A = R_X R_B R_X^T) whatever the frames and the eye's scale, so the
+// measure is scale-free and needs no hand-eye estimate. Each eye interval
+// [t_k, t_j] (t_j - t_k >= OFS_BASELINE_S) is compared with the hand interval
+// [t_k + d, t_j + d]; the hand is interpolated exactly there, so the
+// correlation is a continuous function of d: a coarse grid finds the peak,
+// golden-section search refines it below the grid step, and a leave-one-block-
+// out jackknife gives its standard deviation.
+#include <algorithm>
+#include <cmath>
+
+#include "pipeline.hh"
+
+namespace {
+
+// Interval length over which speeds are measured: long enough that the eye's
+// rotation noise (0.3 deg at 25 Hz would be 15 deg/s frame to frame) is
+// averaged down, short against hand-held motion (bandwidth about 2 Hz).
+const double OFS_BASELINE_S = 0.12;
+// Coarse grid step of d. The correlation peak of speeds measured over
+// OFS_BASELINE_S is several steps wide, so the grid cannot step over it.
+const double OFS_GRID_STEP_S = 0.01;
+// Golden-section iterations: the bracket shrinks to 2 * step * 0.618^30 (< 1 us).
+const int OFS_GOLDEN_ITERS = 30;
+// Blocks of the jackknife estimate of sigma.
+const int OFS_JACKKNIFE_BLOCKS = 8;
+// Fewest intervals (and smallest share of all) that must overlap the hand.
+const int OFS_MIN_INTERVALS = 20;
+const double OFS_MIN_OVERLAP = 0.3;
+// A correlation below this is no evidence of a common motion.
+const double OFS_MIN_PEAK = 0.2;
+// Eye speeds above median + this many robust sigmas are clipped (a gross
+// outlier pose makes two spikes that would dominate the correlation).
+const double OFS_CLIP_SIGMAS = 6;
+const double MAD_TO_SIGMA = 1.4826;
+
+struct Interval {
+	double t0, t1; // eye clock
+	double speed;  // eye angular speed, rad/s
+	int block;     // jackknife block
+};
+
+// Eye intervals of at least OFS_BASELINE_S without a gap over max_gap_s.
+std::vector<Interval> eye_intervals(const std::vector<he_pose> &eye, double max_gap_s)
+{
+	std::vector<Interval> iv;
+	size_t n = eye.size();
+	for (size_t k = 0; k + 1 < n; k++) {
+		size_t j = k + 1;
+		bool gap = false;
+		while (j < n && !gap) {
+			gap = eye[j].t - eye[j - 1].t > max_gap_s;
+			if (gap || eye[j].t - eye[k].t >= OFS_BASELINE_S) {
+				break;
+			}
+			j++;
+		}
+		if (gap || j >= n) {
+			continue;
+		}
+		double ang = he::pose_quat(eye[k]).angularDistance(he::pose_quat(eye[j]));
+		iv.push_back({eye[k].t, eye[j].t, ang / (eye[j].t - eye[k].t), 0});
+	}
+	for (size_t i = 0; i < iv.size(); i++) {
+		iv[i].block = static_cast<int>(i * OFS_JACKKNIFE_BLOCKS / iv.size());
+	}
+	return iv;
+}
+
+double median_of(std::vector<double> v)
+{
+	if (v.empty()) {
+		return 0;
+	}
+	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+	return v[v.size() / 2];
+}
+
+// Clips gross spikes of the eye speeds (robust median + k sigma).
+void clip_speeds(std::vector<Interval> &iv)
+{
+	std::vector<double> s, dev;
+	for (const Interval &x : iv) {
+		s.push_back(x.speed);
+	}
+	double med = median_of(s);
+	for (double v : s) {
+		dev.push_back(std::fabs(v - med));
+	}
+	double lim = med + OFS_CLIP_SIGMAS * MAD_TO_SIGMA * median_of(dev);
+	for (Interval &x : iv) {
+		x.speed = std::min(x.speed, lim);
+	}
+}
+
+struct Corr {
+	double ncc = -2;
+	int n = 0;
+};
+
+// Normalised cross-correlation of eye and hand speeds at offset d, over the
+// intervals not in block skip (-1: none).
+Corr correlate(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double d,
+	       double max_gap_s, int skip)
+{
+	double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+	int n = 0;
+	for (const Interval &x : iv) {
+		he_pose a, b;
+		if (x.block == skip ||
+		    he_interp_pose(hand.data(), hand.size(), x.t0 + d, max_gap_s, &a) != 0 ||
+		    he_interp_pose(hand.data(), hand.size(), x.t1 + d, max_gap_s, &b) != 0) {
+			continue;
+		}
+		double y = he::pose_quat(a).angularDistance(he::pose_quat(b)) / (x.t1 - x.t0);
+		sx += x.speed;
+		sy += y;
+		sxx += x.speed * x.speed;
+		syy += y * y;
+		sxy += x.speed * y;
+		n++;
+	}
+	Corr c;
+	c.n = n;
+	if (n < OFS_MIN_INTERVALS) {
+		return c;
+	}
+	double vx = sxx - sx * sx / n, vy = syy - sy * sy / n;
+	if (vx <= 0 || vy <= 0) {
+		return c;
+	}
+	c.ncc = (sxy - sx * sy / n) / std::sqrt(vx * vy);
+	return c;
+}
+
+// Golden-section maximisation of the correlation on [lo, hi].
+double golden_max(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double lo,
+		  double hi, double max_gap_s, int skip)
+{
+	const double g = (std::sqrt(5.0) - 1) / 2;
+	double a = lo, b = hi;
+	double c = b - g * (b - a), e = a + g * (b - a);
+	double fc = correlate(hand, iv, c, max_gap_s, skip).ncc;
+	double fe = correlate(hand, iv, e, max_gap_s, skip).ncc;
+	for (int it = 0; it < OFS_GOLDEN_ITERS; it++) {
+		if (fc >= fe) {
+			b = e;
+			e = c;
+			fe = fc;
+			c = b - g * (b - a);
+			fc = correlate(hand, iv, c, max_gap_s, skip).ncc;
+		} else {
+			a = c;
+			c = e;
+			fc = fe;
+			e = a + g * (b - a);
+			fe = correlate(hand, iv, e, max_gap_s, skip).ncc;
+		}
+	}
+	return (a + b) / 2;
+}
+
+// Jackknife standard deviation of the refined peak, leaving out one block.
+double jackknife_sigma(const std::vector<he_pose> &hand, const std::vector<Interval> &iv,
+		       double d, double max_gap_s)
+{
+	std::vector<double> ds;
+	for (int k = 0; k < OFS_JACKKNIFE_BLOCKS; k++) {
+		ds.push_back(golden_max(hand, iv, d - OFS_GRID_STEP_S, d + OFS_GRID_STEP_S,
+					max_gap_s, k));
+	}
+	double mean = 0, ss = 0;
+	for (double x : ds) {
+		mean += x / ds.size();
+	}
+	for (double x : ds) {
+		ss += (x - mean) * (x - mean);
+	}
+	double K = OFS_JACKKNIFE_BLOCKS;
+	return std::sqrt((K - 1) / K * ss);
+}
+
+}  // namespace
+
+namespace he {
+
+OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
+			     const OffsetOptions &opt)
+{
+	OffsetResult r;
+	std::vector<Interval> iv = eye_intervals(eye, opt.max_gap_s);
+	if (static_cast<int>(iv.size()) < OFS_MIN_INTERVALS) {
+		r.why = "too few gap-free eye intervals to find the time offset";
+		return r;
+	}
+	clip_speeds(iv);
+	int steps = static_cast<int>(std::ceil(opt.range / OFS_GRID_STEP_S));
+	int need = std::max(OFS_MIN_INTERVALS, static_cast<int>(OFS_MIN_OVERLAP * iv.size()));
+	int best = 0;
+	double best_ncc = -2;
+	for (int s = -steps; s <= steps; s++) {
+		Corr c = correlate(hand, iv, opt.centre + s * OFS_GRID_STEP_S, opt.max_gap_s, -1);
+		if (c.n >= need && c.ncc > best_ncc) {
+			best_ncc = c.ncc;
+			best = s;
+		}
+	}
+	if (best_ncc < OFS_MIN_PEAK) {
+		r.why = "the angular speeds of hand and eye do not correlate (is it the same "
+			"motion? move the scope with changing speed)";
+		return r;
+	}
+	double d0 = opt.centre + best * OFS_GRID_STEP_S;
+	double d = golden_max(hand, iv, d0 - OFS_GRID_STEP_S, d0 + OFS_GRID_STEP_S, opt.max_gap_s,
+			      -1);
+	if (std::fabs(d - opt.centre) > opt.range) {
+		d = opt.centre + (d > opt.centre ? opt.range : -opt.range);
+	}
+	Corr c = correlate(hand, iv, d, opt.max_gap_s, -1);
+	r.ok = true;
+	r.d = d;
+	r.peak = c.ncc;
+	r.intervals = c.n;
+	r.sigma = jackknife_sigma(hand, iv, d, opt.max_gap_s);
+	return r;
+}
+
+}  // namespace he

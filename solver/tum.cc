@@ -1,0 +1,327 @@
+// tum.cc: TUM trajectory files, pose interpolation and pose helpers of the
+// solve pipeline (he_tum_read, he_tum_write, he_interp_pose).
+#include <cerrno>
+#include <cmath>
+#include <cstdarg>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <exception>
+#include <new>
+
+#include "pipeline.hh"
+
+namespace {
+
+// A file quaternion whose norm is further than this from 1 is an error ("far
+// from unit norm"); closer ones are normalised. Files print 6-17 digits, so
+// honest rounding stays below 1e-5.
+const double TUM_QUAT_NORM_TOL = 1e-3;
+// Fields of a TUM line: timestamp tx ty tz qx qy qz qw.
+const int TUM_FIELDS = 8;
+const size_t TUM_INITIAL_CAP = 1024;
+
+void set_err(char *err, size_t errlen, const char *fmt, ...)
+{
+	if (!err || errlen == 0) {
+		return;
+	}
+	va_list ap;
+	va_start(ap, fmt);
+	vsnprintf(err, errlen, fmt, ap);
+	va_end(ap);
+}
+
+// Parses one non-comment line into 8 numbers. Returns "" or what is wrong.
+const char *parse_line(char *line, double v[TUM_FIELDS])
+{
+	char *p = line;
+	int n = 0;
+	for (;;) {
+		while (*p == ' ' || *p == '\t' || *p == ',') {
+			p++;
+		}
+		if (*p == '\0' || *p == '\n' || *p == '\r' || *p == '#') {
+			break;
+		}
+		if (n == TUM_FIELDS) {
+			return "more than 8 fields";
+		}
+		char *end = nullptr;
+		errno = 0;
+		v[n] = strtod(p, &end);
+		if (end == p || (*end && !strchr(" \t,\r\n#", *end))) {
+			return "not a number";
+		}
+		if (errno == ERANGE || !std::isfinite(v[n])) {
+			return "value out of range or not finite";
+		}
+		n++;
+		p = end;
+	}
+	if (n != TUM_FIELDS) {
+		return "expected 8 fields 'timestamp tx ty tz qx qy qz qw'";
+	}
+	return "";
+}
+
+// True if the line holds nothing but blanks or a comment.
+bool blank_line(const char *line)
+{
+	for (const char *p = line; *p; p++) {
+		if (*p == '#') {
+			return true;
+		}
+		if (!strchr(" \t\r\n", *p)) {
+			return false;
+		}
+	}
+	return true;
+}
+
+// Appends a pose, growing the array. -ENOMEM on failure.
+int push_pose(he_pose **arr, size_t *n, size_t *cap, const he_pose &p)
+{
+	if (*n == *cap) {
+		size_t nc = *cap ? *cap * 2 : TUM_INITIAL_CAP;
+		void *q = realloc(*arr, nc * sizeof(he_pose));
+		if (!q) {
+			return -ENOMEM;
+		}
+		*arr = static_cast<he_pose *>(q);
+		*cap = nc;
+	}
+	(*arr)[(*n)++] = p;
+	return 0;
+}
+
+// Turns 8 parsed values into a pose (normalised). Returns "" or the error.
+const char *make_pose(const double v[TUM_FIELDS], he_pose *p)
+{
+	double norm = std::sqrt(v[4] * v[4] + v[5] * v[5] + v[6] * v[6] + v[7] * v[7]);
+	if (std::fabs(norm - 1) > TUM_QUAT_NORM_TOL) {
+		return "quaternion far from unit norm";
+	}
+	p->t = v[0];
+	for (int k = 0; k < 3; k++) {
+		p->p[k] = v[1 + k];
+	}
+	p->q[0] = v[7] / norm;
+	p->q[1] = v[4] / norm;
+	p->q[2] = v[5] / norm;
+	p->q[3] = v[6] / norm;
+	return "";
+}
+
+}  // namespace
+
+namespace he {
+
+Eigen::Quaterniond pose_quat(const he_pose &p)
+{
+	return Eigen::Quaterniond(p.q[0], p.q[1], p.q[2], p.q[3]);
+}
+
+Rigid pose_rigid(const he_pose &p)
+{
+	Rigid r;
+	r.R = pose_quat(p).normalized().toRotationMatrix();
+	r.t = Eigen::Vector3d(p.p[0], p.p[1], p.p[2]);
+	return r;
+}
+
+std::string check_stream(const he_pose *poses, size_t n, const char *what, double tol)
+{
+	char buf[160];
+	for (size_t i = 0; i < n; i++) {
+		const he_pose &p = poses[i];
+		bool finite = std::isfinite(p.t);
+		for (int k = 0; k < 3; k++) {
+			finite = finite && std::isfinite(p.p[k]);
+		}
+		for (int k = 0; k < 4; k++) {
+			finite = finite && std::isfinite(p.q[k]);
+		}
+		if (!finite) {
+			snprintf(buf, sizeof(buf), "%s pose %zu: value not finite", what, i);
+			return buf;
+		}
+		if (i > 0 && !(p.t > poses[i - 1].t)) {
+			snprintf(buf, sizeof(buf), "%s pose %zu: timestamp does not increase", what, i);
+			return buf;
+		}
+		double norm = std::sqrt(p.q[0] * p.q[0] + p.q[1] * p.q[1] + p.q[2] * p.q[2] +
+					p.q[3] * p.q[3]);
+		if (std::fabs(norm - 1) > tol) {
+			snprintf(buf, sizeof(buf), "%s pose %zu: quaternion norm %.9g is not 1", what, i,
+				 norm);
+			return buf;
+		}
+	}
+	return "";
+}
+
+}  // namespace he
+
+// Reads the lines of an open file (see he_tum_read). Returns 0 or -errno.
+static int tum_read_stream(FILE *f, const char *path, he_pose **arr, size_t *n,
+			   size_t *dropped, char *err, size_t errlen)
+{
+	char *line = nullptr;
+	size_t linecap = 0, cap = 0;
+	long lineno = 0;
+	int ret = 0;
+	while (getline(&line, &linecap, f) >= 0) {
+		lineno++;
+		if (blank_line(line)) {
+			continue;
+		}
+		double v[TUM_FIELDS];
+		he_pose p;
+		const char *why = parse_line(line, v);
+		if (!*why) {
+			why = make_pose(v, &p);
+		}
+		if (*why) {
+			set_err(err, errlen, "%s:%ld: %s", path, lineno, why);
+			ret = -EINVAL;
+			goto cleanup;
+		}
+		if (*n > 0 && !(p.t > (*arr)[*n - 1].t)) {
+			(*dropped)++;
+			continue;
+		}
+		ret = push_pose(arr, n, &cap, p);
+		if (ret < 0) {
+			set_err(err, errlen, "%s:%ld: out of memory", path, lineno);
+			goto cleanup;
+		}
+	}
+	if (ferror(f)) {
+		set_err(err, errlen, "%s:%ld: read error", path, lineno + 1);
+		ret = -EIO;
+	}
+cleanup:
+	free(line);
+	return ret;
+}
+
+extern "C" int he_tum_read(const char *path, he_pose **ret_poses, size_t *ret_n,
+			   size_t *ret_dropped, char *err, size_t errlen)
+{
+	he_pose *arr = nullptr;
+	size_t n = 0, dropped = 0;
+	int ret = 0;
+	FILE *f = nullptr;
+	try {
+		if (!path || !ret_poses || !ret_n) {
+			set_err(err, errlen, "he_tum_read: NULL argument");
+			return -EINVAL;
+		}
+		f = fopen(path, "r");
+		if (!f) {
+			ret = -errno;
+			set_err(err, errlen, "%s: %s", path, strerror(errno));
+			goto cleanup;
+		}
+		ret = tum_read_stream(f, path, &arr, &n, &dropped, err, errlen);
+		if (ret < 0) {
+			goto cleanup;
+		}
+		if (n == 0) {
+			set_err(err, errlen, "%s:1: no pose in file", path);
+			ret = -ENODATA;
+			goto cleanup;
+		}
+		*ret_poses = arr;
+		*ret_n = n;
+		if (ret_dropped) {
+			*ret_dropped = dropped;
+		}
+		arr = nullptr;
+	} catch (...) {
+		set_err(err, errlen, "%s: internal error", path ? path : "?");
+		ret = -EIO;
+	}
+cleanup:
+	if (f) {
+		fclose(f);
+	}
+	free(arr);
+	return ret;
+}
+
+extern "C" int he_tum_write(const char *path, const he_pose *poses, size_t n, const char *comment,
+			    char *err, size_t errlen)
+{
+	if (!path || (!poses && n > 0)) {
+		set_err(err, errlen, "he_tum_write: NULL argument");
+		return -EINVAL;
+	}
+	FILE *f = fopen(path, "w");
+	if (!f) {
+		int e = errno;
+		set_err(err, errlen, "%s: %s", path, strerror(e));
+		return -e;
+	}
+	if (comment && *comment) {
+		fprintf(f, "# %s\n", comment);
+	}
+	fprintf(f, "# timestamp tx ty tz qx qy qz qw\n");
+	for (size_t i = 0; i < n; i++) {
+		const he_pose &p = poses[i];
+		double sg = p.q[0] < 0 ? -1 : 1;
+		fprintf(f, "%.9f %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", p.t, p.p[0], p.p[1],
+			p.p[2], sg * p.q[1], sg * p.q[2], sg * p.q[3], sg * p.q[0]);
+	}
+	if (ferror(f) | (fclose(f) != 0)) {
+		int e = errno ? errno : EIO;
+		set_err(err, errlen, "%s: write error: %s", path, strerror(e));
+		return -e;
+	}
+	return 0;
+}
+
+extern "C" int he_interp_pose(const he_pose *traj, size_t n, double t, double max_gap_s,
+			      he_pose *ret_pose)
+{
+	if (!traj || n == 0 || !ret_pose || !std::isfinite(t)) {
+		return -EINVAL;
+	}
+	if (t < traj[0].t || t > traj[n - 1].t) {
+		return -ERANGE;
+	}
+	// First sample with time > t (upper bound), then i = that - 1.
+	size_t lo = 0, hi = n;
+	while (lo < hi) {
+		size_t mid = lo + (hi - lo) / 2;
+		if (traj[mid].t <= t) {
+			lo = mid + 1;
+		} else {
+			hi = mid;
+		}
+	}
+	size_t i = lo - 1;
+	if (i + 1 >= n || traj[i].t == t) {
+		*ret_pose = traj[i];
+		ret_pose->t = t;
+		return 0;
+	}
+	const he_pose &a = traj[i], &b = traj[i + 1];
+	if (b.t - a.t > max_gap_s) {
+		return -EAGAIN;
+	}
+	double u = (t - a.t) / (b.t - a.t);
+	Eigen::Quaterniond q = he::pose_quat(a).slerp(u, he::pose_quat(b)).normalized();
+	he_pose r;
+	r.t = t;
+	for (int k = 0; k < 3; k++) {
+		r.p[k] = a.p[k] + u * (b.p[k] - a.p[k]);
+	}
+	r.q[0] = q.w();
+	r.q[1] = q.x();
+	r.q[2] = q.y();
+	r.q[3] = q.z();
+	*ret_pose = r;
+	return 0;
+}
