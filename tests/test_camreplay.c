@@ -1,0 +1,225 @@
+/*
+ * test_camreplay.c: the "replay:SESSION_DIR" camera (drivers/cam_replay.c)
+ * on session directories written here: timeline, pixels, and bad input
+ * (missing, corrupt and mis-sized PNGs, non-increasing and malformed lines).
+ */
+#include <check.h>
+#include <errno.h>
+#include <math.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "drivers/camera.h"
+#include "drivers/imgconv.h"
+
+#define W 64
+#define H 48
+#define FPS_DT 0.04      /* 25 fps */
+#define LATE_NS 200000000LL /* a frame may be read this late on a loaded CI machine */
+
+static char dir[64];
+
+static int64_t now_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static uint8_t pix(int x, int y, int k)
+{
+	return (uint8_t)((x * 3 + y * 5 + k * 17) & 0xff);
+}
+
+static void write_png(int k, int w, int h)
+{
+	uint8_t img[W * 2 * H * 2];
+	char p[128];
+	for (int y = 0; y < h; y++) {
+		for (int x = 0; x < w; x++) {
+			img[y * w + x] = pix(x, y, k);
+		}
+	}
+	snprintf(p, sizeof(p), "%s/rgb/%03d.png", dir, k);
+	ck_assert_int_eq(imgconv_png_write_gray(p, img, w, h, w, 1), 0);
+}
+
+/*
+ * 10 frames: 3 is missing, 5 is not a PNG, 7 is 32x24; one line repeats the
+ * timestamp of the line before it.
+ */
+static void make_session(void)
+{
+	char p[128];
+	strcpy(dir, "/tmp/test_camreplay_XXXXXX");
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	snprintf(p, sizeof(p), "%s/rgb", dir);
+	ck_assert_int_eq(mkdir(p, 0755), 0);
+	snprintf(p, sizeof(p), "%s/rgb.txt", dir);
+	FILE *f = fopen(p, "w");
+	fprintf(f, "# color images\n# file: 'test'\n# timestamp filename\n");
+	for (int k = 0; k < 10; k++) {
+		fprintf(f, "%.6f rgb/%03d.png\n", 1305031102.175304 + k * FPS_DT, k);
+		if (k == 4) {
+			fprintf(f, "%.6f rgb/%03d.png\n", 1305031102.175304 + k * FPS_DT, 0);
+		}
+		if (k == 3) {
+			continue;
+		} else if (k == 5) {
+			snprintf(p, sizeof(p), "%s/rgb/005.png", dir);
+			FILE *g = fopen(p, "w");
+			fprintf(g, "\x89PNG\r\n\x1a\n but then garbage");
+			fclose(g);
+		} else {
+			write_png(k, k == 7 ? W / 2 : W, k == 7 ? H / 2 : H);
+		}
+	}
+	fclose(f);
+}
+
+static void cleanup(void)
+{
+	char cmd[128];
+	snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
+	ck_assert_int_eq(system(cmd), 0);
+}
+
+START_TEST(timeline_and_bad_frames)
+{
+	make_session();
+	char spec[96], err[160] = "";
+	struct cam_config cfg = {.err = err, .err_len = sizeof(err)};
+	struct cam *c = NULL;
+	snprintf(spec, sizeof(spec), "replay:%s", dir);
+	int64_t t_open = now_ns();
+	ck_assert_msg(cam_open(spec, &cfg, &c) == 0, "%s", err);
+	ck_assert_str_eq(cam_backend(c), "replay");
+	int got[10], n = 0, rc;
+	(void)rc;
+	int64_t first = 0;
+	for (;;) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		ck_assert_int_eq(poll(&p, 1, 2000), 1);
+		struct cam_frame f;
+		rc = cam_read(c, &f);
+		if (rc == -ENODATA) {
+			break;
+		}
+		ck_assert_int_ge(rc, 0);
+		if (rc == 0) {
+			continue;
+		}
+		int64_t t = now_ns();
+		ck_assert_int_lt(n, 10);
+		got[n++] = (int)f.sequence;
+		first = first ? first : f.mono_ns;
+		ck_assert(f.mono_ns >= t_open && f.mono_ns <= t && t - f.mono_ns < LATE_NS);
+		/* mono_ns = start + (t - t0), cam_ts = the rgb.txt time */
+		double dt = f.cam_ts - 1305031102.175304;
+		ck_assert_msg(llabs(f.mono_ns - first - (int64_t)(dt * 1e9 + 0.5)) <= 1000, "seq %u: %lld vs %.9f", f.sequence, (long long)(f.mono_ns - first), dt);
+		ck_assert(fabs(dt - f.sequence * FPS_DT) < 1e-6);
+		ck_assert_int_eq(f.width, W);
+		ck_assert_int_eq(f.height, H);
+		ck_assert_int_eq(f.ts_source, CAM_TS_UNKNOWN);
+		for (int i = 0; i < W * H; i++) {
+			ck_assert_uint_eq(f.gray[(i / W) * f.stride + i % W], pix(i % W, i / W, (int)f.sequence));
+		}
+	}
+	ck_assert_int_eq(n, 7);
+	const int want[] = {0, 1, 2, 4, 6, 8, 9};
+	for (int i = 0; i < 7; i++) {
+		ck_assert_int_eq(got[i], want[i]);
+	}
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.frames, 7);
+	ck_assert_uint_eq(st.errors, 4); /* 3 bad frames + 1 dropped line */
+	ck_assert_str_ne(cam_last_error(c), "");
+	ck_assert_int_eq(cam_read(c, &(struct cam_frame){0}), -ENODATA);
+	cam_close(c);
+	cleanup();
+}
+END_TEST
+
+static int open_with_index(const char *text, char *err, size_t len)
+{
+	char p[128], spec[96];
+	make_session();
+	snprintf(p, sizeof(p), "%s/rgb.txt", dir);
+	FILE *f = fopen(p, "w");
+	fputs(text, f);
+	fclose(f);
+	struct cam_config cfg = {.err = err, .err_len = len};
+	struct cam *c = NULL;
+	snprintf(spec, sizeof(spec), "replay:%s", dir);
+	int rc = cam_open(spec, &cfg, &c);
+	cam_close(c);
+	cleanup();
+	return rc;
+}
+
+START_TEST(bad_sessions)
+{
+	char err[200] = "";
+	struct cam *c = NULL;
+	struct cam_config cfg = {.err = err, .err_len = sizeof(err)};
+	ck_assert_int_eq(cam_open("replay:/nonexistent/session", &cfg, &c), -ENOENT);
+	ck_assert_ptr_nonnull(strstr(err, "/nonexistent/session/rgb.txt"));
+	ck_assert_int_eq(open_with_index("0.1 rgb/000.png\nzero rgb/001.png\n", err, sizeof(err)),
+			 -EBADMSG);
+	ck_assert_ptr_nonnull(strstr(err, "rgb.txt:2:"));
+	ck_assert_int_eq(open_with_index("0.1 ../../etc/passwd\n", err, sizeof(err)), -EBADMSG);
+	ck_assert_int_eq(open_with_index("0.1 /etc/passwd\n", err, sizeof(err)), -EBADMSG);
+	ck_assert_int_eq(open_with_index("# only comments\n\n", err, sizeof(err)), -ENODATA);
+	ck_assert_int_eq(open_with_index("0.1 rgb/003.png\n0.2 rgb/005.png\n", err, sizeof(err)),
+			 -EBADMSG); /* no readable frame at all */
+	ck_assert_int_eq(open_with_index("0.1\trgb/000.png\r\n", err, sizeof(err)), 0);
+	ck_assert_ptr_null(c);
+}
+END_TEST
+
+/* imgconv's PNG path: round trip, size probe, refusals. */
+START_TEST(png_shim)
+{
+	make_session();
+	char p[128];
+	uint8_t img[W * H];
+	int w = 0, h = 0;
+	snprintf(p, sizeof(p), "%s/rgb/001.png", dir);
+	ck_assert_int_eq(imgconv_png_size(p, &w, &h), 0);
+	ck_assert_int_eq(w, W);
+	ck_assert_int_eq(h, H);
+	ck_assert_int_eq(imgconv_png_read_gray(p, img, W, H, W), 0);
+	ck_assert_uint_eq(img[5 * W + 7], pix(7, 5, 1));
+	ck_assert_int_eq(imgconv_png_read_gray(p, img, W / 2, H / 2, W), -ERANGE);
+	snprintf(p, sizeof(p), "%s/rgb/005.png", dir);
+	ck_assert_int_eq(imgconv_png_size(p, &w, &h), -EBADMSG);
+	ck_assert_int_eq(imgconv_png_read_gray(p, img, W, H, W), -EBADMSG);
+	snprintf(p, sizeof(p), "%s/rgb/003.png", dir);
+	ck_assert_int_eq(imgconv_png_read_gray(p, img, W, H, W), -ENOENT);
+	ck_assert_int_eq(imgconv_png_write_gray("/nonexistent/dir/x.png", img, W, H, W, 1), -EIO);
+	cleanup();
+}
+END_TEST
+
+int main(void)
+{
+	Suite *s = suite_create("camreplay");
+	TCase *t = tcase_create("replay");
+	tcase_set_timeout(t, 20);
+	tcase_add_test(t, timeline_and_bad_frames);
+	tcase_add_test(t, bad_sessions);
+	tcase_add_test(t, png_shim);
+	suite_add_tcase(s, t);
+	SRunner *sr = srunner_create(s);
+	srunner_set_fork_status(sr, CK_FORK);
+	srunner_run_all(sr, CK_NORMAL);
+	int failed = srunner_ntests_failed(sr);
+	srunner_free(sr);
+	return failed ? 1 : 0;
+}
