@@ -181,7 +181,7 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 }
 
 // t_X by weighted least squares of (R_A - I) t = s R_X t_B - t_A at fixed s.
-Eigen::Vector3d translation_at_scale(const std::vector<he::Movement> &mv,
+[[maybe_unused]] Eigen::Vector3d translation_at_scale(const std::vector<he::Movement> &mv,
 				     const Eigen::Matrix3d &R, double s)
 {
 	Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
@@ -289,7 +289,7 @@ void set_transform(he_result *r, const he::Rigid &X)
 
 // Everything of a computed result but sigma, offset and the method; the
 // gate runs after sigma is known.
-void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc &as,
+[[maybe_unused]] void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc &as,
 		   const he::Rigid &X, double scale, he_result *r)
 {
 	he::Residual res = he::paper_residual(as, X, scale, o.seed);
