@@ -25,6 +25,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
+#include <stdio.h>
 
 #ifdef __cplusplus
 extern "C" {
@@ -112,6 +113,39 @@ const char *const *trk_backend_names(void);
  */
 int trk_replay(const char *path, int fd, double speed, const volatile int *stop,
 	       unsigned long *ret_sent);
+
+/* What trk_decode found in a recording. */
+struct trk_decode_summary {
+	const char *format;          /* "pcap" (DTrack UDP) or "ndi" (serial conversation) */
+	uint64_t datagrams;          /* UDP datagrams, or NDI replies to TX */
+	uint64_t frames;             /* good frames (after duplicates) */
+	uint64_t bad;                /* malformed datagrams/replies (or bad CRC) dropped */
+	uint64_t skipped_packets;    /* capture packets that were not IPv4/UDP */
+	uint64_t unknown_lines;      /* DTrack lines of unknown type */
+	uint64_t duplicates;         /* repeated frame counters dropped */
+	uint64_t frames_without_body;/* frames where the chosen body was absent or untracked */
+	uint64_t not_increasing;     /* poses dropped because the device time did not increase */
+	uint64_t no_ts;              /* frames without a device time (not written) */
+	uint64_t poses;              /* poses written */
+	int body;                    /* the body decoded */
+	int n_bodies;                /* distinct bodies seen tracked (ids in bodies[]) */
+	int bodies[64];
+	int midnight_wraps;          /* days added by unwrapping ts */
+	double first_ts, last_ts;    /* device time of the first/last pose written (unwrapped) */
+	int truncated;               /* the file ended inside a record (a killed capture): read up to it */
+};
+
+/*
+ * Decodes a tracker recording (tracker.pcap with DTrack datagrams, or an NDI
+ * serial recording, told apart by content) into TUM lines
+ * "ts tx ty tz qx qy qz qw" on tum (NULL: count only), in the device's clock
+ * (DTrack ts unwrapped across midnight), metres. body < 0 picks the body
+ * tracked in the most frames (lowest id on a tie). Returns 0 and *ret, or
+ * -ENOENT/-EIO with a one-line message in err naming the file (and the
+ * record) for unreadable input.
+ */
+int trk_decode(const char *path, int body, FILE *tum, struct trk_decode_summary *ret, char *err,
+	       size_t errlen);
 
 /* Rotation matrix (row-major) to a unit quaternion w, x, y, z with w >= 0. */
 void trk_quat_from_R(const double R[9], double ret_q[4]);

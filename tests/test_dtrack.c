@@ -14,6 +14,7 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
+#include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -528,6 +529,156 @@ START_TEST(udp_backend_multicast)
 }
 END_TEST
 
+#define SESSION "tests/data/dtrack_session"
+/* DTrack prints each matrix element to 6 decimals (error <= 5e-7); through
+ * Shepperd's formula that moves a quaternion component by at most ~3 such
+ * errors: 2e-6 leaves margin. Positions and times are compared as printed. */
+#define QUAT_TOL 2e-6
+
+/* The value of "key": N in a flat JSON text. */
+static double json_num(const char *json, const char *key)
+{
+	char pat[64];
+	snprintf(pat, sizeof(pat), "\"%s\": ", key);
+	const char *p = strstr(json, pat);
+	ck_assert_msg(p != NULL, "no %s", key);
+	return strtod(p + strlen(pat), NULL);
+}
+
+static char *slurp(const char *path)
+{
+	FILE *f = fopen(path, "r");
+	ck_assert_msg(f != NULL, "%s", path);
+	static char buf[1 << 16];
+	size_t n = fread(buf, 1, sizeof(buf) - 1, f);
+	buf[n] = '\0';
+	fclose(f);
+	return buf;
+}
+
+/* Compares a TUM stream (f, rewound) with the golden trajectory. */
+static int compare_tum(FILE *f, const char *golden)
+{
+	FILE *g = fopen(golden, "r");
+	char a[256], b[256];
+	int n = 0;
+
+	ck_assert_ptr_nonnull(g);
+	rewind(f);
+	while (fgets(b, sizeof(b), g)) {
+		double x[8], y[8];
+		if (b[0] == '#') {
+			continue;
+		}
+		do {
+			ck_assert_ptr_nonnull(fgets(a, sizeof(a), f));
+		} while (a[0] == '#');
+		ck_assert_int_eq(sscanf(a, "%lf %lf %lf %lf %lf %lf %lf %lf", &x[0], &x[1], &x[2], &x[3],
+					&x[4], &x[5], &x[6], &x[7]),
+				 8);
+		ck_assert_int_eq(sscanf(b, "%lf %lf %lf %lf %lf %lf %lf %lf", &y[0], &y[1], &y[2], &y[3],
+					&y[4], &y[5], &y[6], &y[7]),
+				 8);
+		for (int k = 0; k < 4; k++) {
+			ck_assert_double_eq_tol(x[k], y[k], 1e-9);
+		}
+		for (int k = 4; k < 8; k++) {
+			ck_assert_double_eq_tol(x[k], y[k], QUAT_TOL);
+		}
+		n++;
+	}
+	ck_assert_ptr_null(fgets(a, sizeof(a), f));
+	fclose(g);
+	return n;
+}
+
+START_TEST(decode_golden_session)
+{
+	struct trk_decode_summary s;
+	char err[256];
+	FILE *f = tmpfile();
+	const char *json = slurp(SESSION ".json");
+
+	ck_assert_int_eq(trk_decode(SESSION ".pcap", 0, f, &s, err, sizeof(err)), 0);
+	ck_assert_str_eq(s.format, "pcap");
+	ck_assert_int_eq(s.body, 0);
+	ck_assert_int_eq(s.n_bodies, 2);
+	ck_assert_uint_eq(s.datagrams, json_num(json, "datagrams"));
+	ck_assert_uint_eq(s.frames, json_num(json, "frames"));
+	ck_assert_uint_eq(s.poses, json_num(json, "poses_written"));
+	ck_assert_uint_eq(s.bad, json_num(json, "bad"));
+	ck_assert_uint_eq(s.unknown_lines, json_num(json, "unknown_lines"));
+	ck_assert_uint_eq(s.duplicates, json_num(json, "duplicates_dropped"));
+	ck_assert_uint_eq(s.frames_without_body, json_num(json, "frames_without_body"));
+	ck_assert_uint_eq(s.not_increasing, json_num(json, "not_increasing_dropped"));
+	ck_assert_uint_eq(s.skipped_packets, json_num(json, "skipped_packets"));
+	ck_assert_int_eq(s.midnight_wraps, json_num(json, "midnight_wraps"));
+	ck_assert_double_eq_tol(s.first_ts, json_num(json, "first_ts"), 1e-6);
+	ck_assert_double_eq_tol(s.last_ts, json_num(json, "last_ts"), 1e-6);
+	ck_assert_int_eq(compare_tum(f, SESSION ".tum"), (int)s.poses);
+	fclose(f);
+
+	/* without --body: the body tracked in most frames (the static reference, 3) */
+	ck_assert_int_eq(trk_decode(SESSION ".pcap", -1, NULL, &s, err, sizeof(err)), 0);
+	ck_assert_int_eq(s.body, 3);
+	ck_assert_uint_eq(s.frames_without_body, 0);
+}
+END_TEST
+
+START_TEST(decode_bad_inputs)
+{
+	struct trk_decode_summary s;
+	char err[256], path[64], cmd[160];
+
+	ck_assert_int_eq(trk_decode("/nonexistent/tracker.pcap", 0, NULL, &s, err, sizeof(err)),
+			 -ENOENT);
+	ck_assert(strstr(err, "/nonexistent/tracker.pcap") != NULL);
+	ck_assert_int_eq(trk_decode("tests/data/dtrack_make.py", 0, NULL, &s, err, sizeof(err)), -EIO);
+	ck_assert(strstr(err, "dtrack_make.py") != NULL);
+	/* a capture cut mid-record (tcpdump killed) decodes up to the cut */
+	snprintf(path, sizeof(path), "/tmp/test_dtrack.%d.pcap", (int)getpid());
+	snprintf(cmd, sizeof(cmd), "head -c 50000 " SESSION ".pcap > %s", path);
+	ck_assert_int_eq(system(cmd), 0);
+	ck_assert_int_eq(trk_decode(path, 0, NULL, &s, err, sizeof(err)), 0);
+	ck_assert(s.truncated);
+	ck_assert_uint_gt(s.poses, 50);
+	ck_assert_uint_lt(s.poses, 288);
+	unlink(path);
+}
+END_TEST
+
+/* The command line, if the tool is built: exit codes and the JSON keys. */
+START_TEST(decode_tracker_cli)
+{
+	char cmd[512], out[64], line[2048] = "";
+	const char *bin = getenv("HANDEYE_BIN") ? getenv("HANDEYE_BIN") : "build/bin/handeye";
+	FILE *p;
+
+	if (access(bin, X_OK) != 0) {
+		return; /* the tool is built by `make all`, which `make test` runs first */
+	}
+	snprintf(out, sizeof(out), "/tmp/test_dtrack_cli.%d.tum", (int)getpid());
+	snprintf(cmd, sizeof(cmd), "%s decode-tracker " SESSION ".pcap --body 0 -o %s", bin, out);
+	p = popen(cmd, "r");
+	ck_assert_ptr_nonnull(fgets(line, sizeof(line), p));
+	ck_assert_int_eq(pclose(p), 0);
+	ck_assert_double_eq(json_num(line, "poses_written"), 288);
+	ck_assert_double_eq(json_num(line, "frames_without_body"), 10);
+	ck_assert(strstr(line, "\"status\": \"ok\"") != NULL);
+	FILE *f = fopen(out, "r");
+	ck_assert_int_eq(compare_tum(f, SESSION ".tum"), 288);
+	fclose(f);
+	unlink(out);
+	const char *const args[] = {"/nonexistent.pcap", SESSION ".pcap --body 7 -o /dev/null",
+				    "", SESSION ".pcap --body x"};
+	const int want[] = {2, 1, 2, 2};
+	for (int i = 0; i < 4; i++) {
+		snprintf(cmd, sizeof(cmd), "%s decode-tracker %s >/dev/null 2>&1", bin, args[i]);
+		ck_assert_int_eq(WEXITSTATUS(system(cmd)), want[i]);
+	}
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("dtrack");
@@ -551,6 +702,12 @@ int main(void)
 	tcase_add_test(tu, udp_backend_samples);
 	tcase_add_test(tu, udp_backend_all_bodies_and_bad_specs);
 	tcase_add_test(tu, udp_backend_multicast);
+	TCase *td = tcase_create("decode");
+	tcase_add_test(td, decode_golden_session);
+	tcase_add_test(td, decode_bad_inputs);
+	tcase_add_test(td, decode_tracker_cli);
+	tcase_set_timeout(td, 30);
+	suite_add_tcase(s, td);
 	suite_add_tcase(s, tu);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);
