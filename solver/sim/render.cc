@@ -7,23 +7,26 @@
 
 #include "sim/render.hh"
 
-namespace he {
-namespace sim {
+namespace he
+{
+namespace sim
+{
 
-namespace {
+namespace
+{
 
 constexpr int kMinSide = 16, kMaxSide = 8192;
 // Endoscope optics: the image corner sees kCornerHalfAngle off the axis
 // through barrel distortion k1 k2 k3 (monotonic to about 63 degrees) and a
 // little decentring (p1 p2) and principal point offset.
 constexpr double kK1 = -0.30, kK2 = 0.09, kK3 = -0.01, kP1 = 4e-4, kP2 = -3e-4;
-constexpr double kCornerUndistorted = 1.428;   // tan(55 deg)
+constexpr double kCornerUndistorted = 1.428;                            // tan(55 deg)
 constexpr double kCentreShiftX = 1.0 / 200, kCentreShiftY = -1.0 / 240; // of the size
 constexpr int kUnprojectIterations = 50;
 constexpr double kUnprojectTol = 1e-13;
-constexpr double kMinGrazing = 0.15;           // footprint clamp: cos(incidence) floor
-constexpr int kLutSize = 16384;                // gamma table entries (0.3 DN steps at 1e-3)
-constexpr double kSpecularFloor = 1e-3;        // specular terms below this are skipped
+constexpr double kMinGrazing = 0.15;    // footprint clamp: cos(incidence) floor
+constexpr int kLutSize = 16384;         // gamma table entries (0.3 DN steps at 1e-3)
+constexpr double kSpecularFloor = 1e-3; // specular terms below this are skipped
 
 // Distorted normalised coordinates of undistorted (x, y), with the Jacobian.
 void distort(const double *k, double x, double y, double *xd, double *yd, double J[4])
@@ -56,7 +59,7 @@ inline float gauss4(uint64_t h)
 	return (lane(h, 0) + lane(h, 1) + lane(h, 2) + lane(h, 3) - 2.f) * scale;
 }
 
-}  // namespace
+} // namespace
 
 Intrinsics endoscope_intrinsics(int width, int height)
 {
@@ -123,7 +126,7 @@ struct Renderer::Impl {
 	void precompute();
 	void render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, int r0, int r1) const;
 	float shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
-		    Eigen::Vector3f *ret_bgr) const;
+	            Eigen::Vector3f *ret_bgr) const;
 };
 
 void Renderer::Impl::precompute()
@@ -146,8 +149,8 @@ void Renderer::Impl::precompute()
 		lut[i] = (uint8_t)std::lround(255 * std::pow(i / (kLutSize - 1.0), 1 / opt.gamma));
 	}
 	spec_cos_min = std::pow(kSpecularFloor, 1 / std::max(opt.shininess, 1.0));
-	double corner2 = std::pow(std::max(K.cx, w - 1 - K.cx), 2) +
-			 std::pow(std::max(K.cy, h - 1 - K.cy), 2);
+	double corner2 =
+	    std::pow(std::max(K.cx, w - 1 - K.cx), 2) + std::pow(std::max(K.cy, h - 1 - K.cy), 2);
 	for (int v = 0; v < h; v++) {
 		for (int u = 0; u < w; u++) {
 			size_t k = (size_t)v * w + u;
@@ -168,7 +171,7 @@ void Renderer::Impl::precompute()
 // Linear radiance at pixel k seen along d from o (scene frame); the albedo
 // is returned for the ambient term. Returns the light factor.
 float Renderer::Impl::shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
-			    Eigen::Vector3f *ret_bgr) const
+                            Eigen::Vector3f *ret_bgr) const
 {
 	double t;
 	if (!scene->intersect(o, d, &t)) {
@@ -192,8 +195,7 @@ float Renderer::Impl::shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, 
 	return 1;
 }
 
-void Renderer::Impl::render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, int r0,
-				 int r1) const
+void Renderer::Impl::render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, int r0, int r1) const
 {
 	const Eigen::Matrix3d &R = T.R;
 	const Eigen::Vector3d &o = T.t;
@@ -212,7 +214,8 @@ void Renderer::Impl::render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, in
 				float x = bgr[c];
 				if (opt.noise) {
 					hsh = hash64(hsh + c);
-					x += gauss4(hsh) * std::sqrt(read2 + shot * std::max(x, 0.f));
+					x += gauss4(hsh) *
+					     std::sqrt(read2 + shot * std::max(x, 0.f));
 				}
 				x = std::clamp(x, 0.f, 1.f);
 				row[u][c] = lut[(int)(x * (kLutSize - 1) + 0.5f)];
@@ -238,7 +241,7 @@ Renderer::Renderer(const Intrinsics &K, const Tissue &scene, const RenderOptions
 Renderer::~Renderer() = default;
 
 void Renderer::render(const Rigid &T_scene_camera, uint64_t noise_seed, cv::Mat *out,
-		      bool parallel) const
+                      bool parallel) const
 {
 	const Impl &s = *impl_;
 	out->create(s.K.height, s.K.width, CV_8UC3);
@@ -266,5 +269,5 @@ const Intrinsics &Renderer::intrinsics() const
 	return impl_->K;
 }
 
-}  // namespace sim
-}  // namespace he
+} // namespace sim
+} // namespace he

@@ -31,8 +31,10 @@
 
 #include "methods.hh"
 
-namespace he {
-namespace sim {
+namespace he
+{
+namespace sim
+{
 
 // OpenCV camera model with five distortion coefficients (k1 k2 p1 p2 k3).
 struct Intrinsics {
@@ -58,18 +60,19 @@ bool unproject(const Intrinsics &K, const Eigen::Vector2d &px, Eigen::Vector2d *
 // Options of the scene generator.
 struct TissueOptions {
 	uint64_t seed = 1;
-	bool texture = true;          // false: flat albedo (no texture to track)
-	double extent_m = 0.30;       // side of the square scene, centred at (0, 0)
-	double bowl_radius_m = 0.15;  // curvature radius of the cavity floor
-	int bumps = 60;               // Gaussian bumps on the floor
-	bool relief = true;           // micro relief in the normals (shading only)
-	double height_cell_m = 5e-4;  // height-field grid spacing
-	double texel_m = 1.25e-4;     // albedo texel size at mip level 0
+	bool texture = true;         // false: flat albedo (no texture to track)
+	double extent_m = 0.30;      // side of the square scene, centred at (0, 0)
+	double bowl_radius_m = 0.15; // curvature radius of the cavity floor
+	int bumps = 60;              // Gaussian bumps on the floor
+	bool relief = true;          // micro relief in the normals (shading only)
+	double height_cell_m = 5e-4; // height-field grid spacing
+	double texel_m = 1.25e-4;    // albedo texel size at mip level 0
 };
 
 // The generated scene. Immutable after construction, shared by render threads.
-class Tissue {
-public:
+class Tissue
+{
+      public:
 	explicit Tissue(const TissueOptions &opt);
 	~Tissue();
 	Tissue(const Tissue &) = delete;
@@ -93,31 +96,32 @@ public:
 	void rebuild_mips();
 	const TissueOptions &options() const;
 
-private:
+      private:
 	struct Impl;
 	std::unique_ptr<Impl> impl_;
 };
 
 // Light, optics and sensor. Defaults describe a typical endoscope.
 struct RenderOptions {
-	double light_ref_m = 0.05;    // distance at which irradiance is 1 (inverse-square)
-	double exposure = 0.55;       // linear output of a white Lambertian patch, normal
-				      // incidence, at light_ref_m on the axis
-	double beam_exponent = 2.0;   // light beam cos^m(angle off axis)
-	double vignetting = 0.35;     // 1 - vignetting at the image corner (cos^4-like)
-	double specular = 0.9;        // Blinn-Phong specular weight (white)
-	double shininess = 60;        // Blinn-Phong exponent
-	double ambient = 0.02;        // scattered light, fraction of exposure
-	double read_noise = 0.004;    // sensor read noise, linear units (1 = white)
-	double shot_noise = 0.0008;   // variance per unit linear signal (Poisson part)
-	double gamma = 2.2;           // output encoding
-	bool noise = true;            // false: noiseless (tests)
+	double light_ref_m = 0.05;  // distance at which irradiance is 1 (inverse-square)
+	double exposure = 0.70;     // linear output of a white Lambertian patch, normal
+	                            // incidence, at light_ref_m on the axis
+	double beam_exponent = 2.0; // light beam cos^m(angle off axis)
+	double vignetting = 0.35;   // 1 - vignetting at the image corner (cos^4-like)
+	double specular = 2.5;      // Blinn-Phong specular weight (white)
+	double shininess = 250;     // Blinn-Phong exponent
+	double ambient = 0.02;      // scattered light, fraction of exposure
+	double read_noise = 0.004;  // sensor read noise, linear units (1 = white)
+	double shot_noise = 0.0008; // variance per unit linear signal (Poisson part)
+	double gamma = 2.2;         // output encoding
+	bool noise = true;          // false: noiseless (tests)
 };
 
 // Per-image precomputation (ray directions, pixel footprints, vignetting) for
 // one camera; renders frames of a scene. Thread-safe: render() is const.
-class Renderer {
-public:
+class Renderer
+{
+      public:
 	Renderer(const Intrinsics &K, const Tissue &scene, const RenderOptions &opt);
 	~Renderer();
 	Renderer(const Renderer &) = delete;
@@ -128,13 +132,13 @@ public:
 	// (deterministic whatever the thread split). parallel: split the rows
 	// over cv::parallel_for_ (else this thread only).
 	void render(const Rigid &T_scene_camera, uint64_t noise_seed, cv::Mat *out,
-		    bool parallel) const;
+	            bool parallel) const;
 
 	// The unit ray direction (camera frame) of pixel (u, v), as used.
 	Eigen::Vector3d ray(int u, int v) const;
 	const Intrinsics &intrinsics() const;
 
-private:
+      private:
 	struct Impl;
 	std::unique_ptr<Impl> impl_;
 };
@@ -145,19 +149,22 @@ uint64_t hash64(uint64_t x);
 
 // A small deterministic generator (splitmix64): the same numbers on every
 // platform and library, unlike the std:: distributions.
-class Splitmix {
-public:
-	explicit Splitmix(uint64_t seed) : state_(seed) {}
+class Splitmix
+{
+      public:
+	explicit Splitmix(uint64_t seed) : state_(seed)
+	{
+	}
 	uint64_t next();
-	double uniform();                      // [0, 1)
-	double uniform(double lo, double hi);  // [lo, hi)
-	double normal();                       // standard normal (Box-Muller)
+	double uniform();                     // [0, 1)
+	double uniform(double lo, double hi); // [lo, hi)
+	double normal();                      // standard normal (Box-Muller)
 
-private:
+      private:
 	uint64_t state_;
 };
 
-}  // namespace sim
-}  // namespace he
+} // namespace sim
+} // namespace he
 
 #endif

@@ -7,24 +7,28 @@
 
 #include "sim/render.hh"
 
-namespace he {
-namespace sim {
+namespace he
+{
+namespace sim
+{
 
-namespace {
+namespace
+{
 
 constexpr double kTwoPi = 6.283185307179586;
-constexpr int kTextureAlign = 64;          // texture side: a multiple of this (clean mips)
-constexpr int kMinMipSide = 16;            // coarsest mip level's side, texels
-constexpr double kHitEps = 1e-7;           // intersection accuracy, metres
-constexpr double kNewtonSwitch = 1.5e-3;    // conservative marching until this close, metres
-constexpr double kNewtonTrust = 8;         // Newton steps beyond this x kNewtonSwitch: creep
-constexpr int kMaxMarch = 400;             // conservative steps before giving up
+constexpr int kTextureAlign = 64;        // texture side: a multiple of this (clean mips)
+constexpr int kMinMipSide = 16;          // coarsest mip level's side, texels
+constexpr double kHitEps = 1e-7;         // intersection accuracy, metres
+constexpr double kNewtonSwitch = 1.5e-3; // conservative marching until this close, metres
+constexpr double kNewtonTrust = 8;       // Newton steps beyond this x kNewtonSwitch: creep
+constexpr int kMaxMarch = 400;           // conservative steps before giving up
 constexpr int kMaxNewton = 12;
 
 // Bumps of the cavity floor: width (sigma, m) and peak slope a / sigma.
 constexpr double kBumpSigmaMin = 0.004, kBumpSigmaMax = 0.020;
 constexpr double kBumpSlopeMin = -0.35, kBumpSlopeMax = 0.6;
 constexpr double kSlopeMargin = 1.25, kSlopeFloor = 0.02;
+constexpr double kBumpReach = 5; // sigmas evaluated around a bump
 // Micro relief (shading only): wavelengths and amplitudes, metres.
 const double kMicroWavelength[] = {0.005, 0.002};
 const double kMicroAmplitude[] = {1.5e-4, 5e-5};
@@ -35,23 +39,23 @@ const float kVessel[3] = {0.035f, 0.02f, 0.16f};
 
 // Octaves of the mottled albedo: wavelength (m) and weight.
 const double kOctaveWavelength[] = {0.024, 0.010, 0.004, 0.0016, 0.0006};
-const double kOctaveWeight[] = {0.30, 0.24, 0.18, 0.14, 0.12};
-constexpr double kMottleContrast = 0.45;
+const double kOctaveWeight[] = {0.30, 0.24, 0.20, 0.18, 0.16};
+constexpr double kMottleContrast = 0.6;
 // Vessels: trees of meandering, tapering, branching polylines, and many
 // short capillaries.
 constexpr int kVesselTrees = 40;
 constexpr int kCapillaries = 900;
-constexpr double kVesselStep = 4e-4;       // polyline segment, metres
-constexpr double kVesselWidth0 = 8e-4;     // trunk width, metres
+constexpr double kVesselStep = 4e-4;   // polyline segment, metres
+constexpr double kVesselWidth0 = 8e-4; // trunk width, metres
 constexpr double kVesselWidthMin = 1.2e-4;
-constexpr double kVesselTaper = 0.996;     // width factor per step
-constexpr double kVesselWander = 0.12;     // direction change per step, radians (max)
-constexpr double kVesselBranch = 0.02;     // branching probability per step
+constexpr double kVesselTaper = 0.996; // width factor per step
+constexpr double kVesselWander = 0.12; // direction change per step, radians (max)
+constexpr double kVesselBranch = 0.02; // branching probability per step
 constexpr double kCapillaryWidth = 1.5e-4;
-constexpr int kCapillarySteps = 14;        // up to this many steps long
+constexpr int kCapillarySteps = 14; // up to this many steps long
 constexpr double kVesselDarkness = 0.8;
 
-}  // namespace
+} // namespace
 
 uint64_t hash64(uint64_t x)
 {
@@ -86,13 +90,14 @@ double Splitmix::normal()
 
 struct Tissue::Impl {
 	TissueOptions opt;
-	int n = 0;              // grid vertices per side
+	int n = 0; // grid vertices per side
 	double cell = 0, half = 0;
-	std::vector<float> h;   // heights, n x n, row = y
+	std::vector<float> h;      // heights, n x n, row = y
 	std::vector<float> gx, gy; // gradient at the vertices (for smooth normals)
-	double slope_max = 0;   // Lipschitz bound of the bumps (gradient norm)
+	double slope_max = 0;      // Lipschitz bound of the bumps (gradient norm)
+	double bump_max = 0;       // highest bump value on the grid
 	std::vector<cv::Mat> mips; // CV_8UC3 albedo pyramid
-	double texel = 0;       // level-0 texel size
+	double texel = 0;          // level-0 texel size
 
 	void make_heights(Splitmix &rng);
 	void make_texture(Splitmix &rng);
@@ -101,7 +106,7 @@ struct Tissue::Impl {
 	void vessels(Splitmix &rng, cv::Mat &mask) const;
 	bool height_grad(double x, double y, double *z, double *dzdx, double *dzdy) const;
 	bool newton(const Eigen::Vector3d &o, const Eigen::Vector3d &d, double t,
-		    double *ret_t) const;
+	            double *ret_t) const;
 	Eigen::Vector3f sample(int level, double x, double y) const;
 };
 
@@ -122,17 +127,22 @@ void Tissue::Impl::make_heights(Splitmix &rng)
 		b.a = rng.uniform(kBumpSlopeMin, kBumpSlopeMax) * b.s; // slopes stay moderate
 	}
 	h.assign((size_t)n * n, 0.f);
-	for (int i = 0; i < n; i++) {
-		double y = -half + i * cell;
-		for (int j = 0; j < n; j++) {
-			double x = -half + j * cell, z = 0;
-			for (const Bump &b : bumps) {
-				double r2 = (x - b.x) * (x - b.x) + (y - b.y) * (y - b.y);
-				z += b.a * std::exp(-r2 / (2 * b.s * b.s));
+	for (const Bump &b : bumps) {
+		// Beyond kBumpReach sigma a bump adds less than 4e-6 of its height.
+		int j0 = std::max(0, (int)std::floor((b.x - kBumpReach * b.s + half) / cell));
+		int j1 = std::min(n - 1, (int)std::ceil((b.x + kBumpReach * b.s + half) / cell));
+		int i0 = std::max(0, (int)std::floor((b.y - kBumpReach * b.s + half) / cell));
+		int i1 = std::min(n - 1, (int)std::ceil((b.y + kBumpReach * b.s + half) / cell));
+		for (int i = i0; i <= i1; i++) {
+			double dy = -half + i * cell - b.y;
+			for (int j = j0; j <= j1; j++) {
+				double dx = -half + j * cell - b.x;
+				h[(size_t)i * n + j] +=
+				    (float)(b.a * std::exp(-(dx * dx + dy * dy) / (2 * b.s * b.s)));
 			}
-			h[(size_t)i * n + j] = (float)z;
 		}
 	}
+	bump_max = *std::max_element(h.begin(), h.end());
 	cv::Mat micro = cv::Mat::zeros(n, n, CV_32F);
 	for (size_t o = 0; o < sizeof(kMicroWavelength) / sizeof(kMicroWavelength[0]); o++) {
 		int g = std::max(4, (int)std::lround(opt.extent_m / kMicroWavelength[o]) + 3);
@@ -152,11 +162,15 @@ void Tissue::Impl::make_heights(Splitmix &rng)
 		for (int j = 0; j < n; j++) {
 			int j0 = std::max(j - 1, 0), j1 = std::min(j + 1, n - 1);
 			size_t k = (size_t)i * n + j;
-			double bx = (h[(size_t)i * n + j1] - h[(size_t)i * n + j0]) / ((j1 - j0) * cell);
-			double by = (h[(size_t)i1 * n + j] - h[(size_t)i0 * n + j]) / ((i1 - i0) * cell);
+			double bx =
+			    (h[(size_t)i * n + j1] - h[(size_t)i * n + j0]) / ((j1 - j0) * cell);
+			double by =
+			    (h[(size_t)i1 * n + j] - h[(size_t)i0 * n + j]) / ((i1 - i0) * cell);
 			slope_max = std::max(slope_max, std::hypot(bx, by));
-			double mx = (micro.at<float>(i, j1) - micro.at<float>(i, j0)) / ((j1 - j0) * cell);
-			double my = (micro.at<float>(i1, j) - micro.at<float>(i0, j)) / ((i1 - i0) * cell);
+			double mx =
+			    (micro.at<float>(i, j1) - micro.at<float>(i, j0)) / ((j1 - j0) * cell);
+			double my =
+			    (micro.at<float>(i1, j) - micro.at<float>(i0, j)) / ((i1 - i0) * cell);
 			gx[k] = (float)(bx + (opt.relief ? mx : 0));
 			gy[k] = (float)(by + (opt.relief ? my : 0));
 		}
@@ -198,25 +212,26 @@ void Tissue::Impl::vessels(Splitmix &rng, cv::Mat &mask) const
 	mask = cv::Mat::zeros(side, side, CV_8U);
 	auto to_px = [&](double x, double y) {
 		return cv::Point((int)std::lround(((x + half) / texel - 0.5) * 16),
-				 (int)std::lround(((y + half) / texel - 0.5) * 16));
+		                 (int)std::lround(((y + half) / texel - 0.5) * 16));
 	};
 	auto draw = [&](Branch b, int steps, std::vector<Branch> *todo) {
 		for (int k = 0; k < steps && b.width > kVesselWidthMin && std::fabs(b.x) < half &&
-				std::fabs(b.y) < half;
+		                std::fabs(b.y) < half;
 		     k++) {
 			double nx = b.x + kVesselStep * std::cos(b.dir);
 			double ny = b.y + kVesselStep * std::sin(b.dir);
 			int thick = std::max(1, (int)std::lround(b.width / texel));
 			cv::line(mask, to_px(b.x, b.y), to_px(nx, ny), cv::Scalar(255), thick,
-				 cv::LINE_AA, 4);
+			         cv::LINE_AA, 4);
 			b.x = nx;
 			b.y = ny;
 			b.dir += b.curl + rng.uniform(-kVesselWander, kVesselWander);
 			b.width *= kVesselTaper;
 			if (todo && rng.uniform() < kVesselBranch) {
-				double turn = (rng.uniform() < 0.5 ? -1 : 1) * rng.uniform(0.4, 1.1);
+				double turn =
+				    (rng.uniform() < 0.5 ? -1 : 1) * rng.uniform(0.4, 1.1);
 				todo->push_back({b.x, b.y, b.dir + turn, b.width * 0.7,
-						 rng.uniform(-0.02, 0.02)});
+				                 rng.uniform(-0.02, 0.02)});
 				b.width *= 0.9;
 			}
 		}
@@ -225,8 +240,8 @@ void Tissue::Impl::vessels(Splitmix &rng, cv::Mat &mask) const
 	for (int tree = 0; tree < kVesselTrees; tree++) {
 		std::vector<Branch> todo;
 		todo.push_back({rng.uniform(-half, half), rng.uniform(-half, half),
-				rng.uniform(0, kTwoPi), kVesselWidth0 * rng.uniform(0.5, 1.0),
-				rng.uniform(-0.02, 0.02)});
+		                rng.uniform(0, kTwoPi), kVesselWidth0 * rng.uniform(0.5, 1.0),
+		                rng.uniform(-0.02, 0.02)});
 		for (int budget = 400; !todo.empty() && budget > 0; budget--) {
 			Branch b = todo.back();
 			todo.pop_back();
@@ -234,8 +249,9 @@ void Tissue::Impl::vessels(Splitmix &rng, cv::Mat &mask) const
 		}
 	}
 	for (int k = 0; k < kCapillaries; k++) {
-		Branch b = {rng.uniform(-half, half), rng.uniform(-half, half), rng.uniform(0, kTwoPi),
-			    kCapillaryWidth * rng.uniform(1.0, 1.6), rng.uniform(-0.3, 0.3)};
+		Branch b = {rng.uniform(-half, half), rng.uniform(-half, half),
+		            rng.uniform(0, kTwoPi), kCapillaryWidth * rng.uniform(1.0, 1.6),
+		            rng.uniform(-0.3, 0.3)};
 		draw(b, 3 + (int)(rng.uniform() * kCapillarySteps), nullptr);
 	}
 	cv::GaussianBlur(mask, mask, cv::Size(0, 0), 0.8);
@@ -317,7 +333,8 @@ bool Tissue::Impl::height_grad(double x, double y, double *z, double *dzdx, doub
 	const float *r0 = &h[(size_t)i * n + j], *r1 = r0 + n;
 	double a = r0[0], b = r0[1], c = r1[0], d = r1[1];
 	double k = 1 / (2 * opt.bowl_radius_m);
-	*z = (1 - fv) * ((1 - fu) * a + fu * b) + fv * ((1 - fu) * c + fu * d) + k * (x * x + y * y);
+	*z =
+	    (1 - fv) * ((1 - fu) * a + fu * b) + fv * ((1 - fu) * c + fu * d) + k * (x * x + y * y);
 	if (dzdx) {
 		*dzdx = ((1 - fv) * (b - a) + fv * (d - c)) / cell + 2 * k * x;
 		*dzdy = ((1 - fu) * (c - a) + fu * (d - b)) / cell + 2 * k * y;
@@ -360,22 +377,33 @@ Eigen::Vector3d Tissue::normal(double x, double y) const
 bool Tissue::intersect(const Eigen::Vector3d &o, const Eigen::Vector3d &d, double *ret_t) const
 {
 	const Impl &s = *impl_;
+	const double inv_r = 1 / s.opt.bowl_radius_m;
 	double sxy = std::hypot(d.x(), d.y());
-	double c = sxy * sxy / (2 * s.opt.bowl_radius_m);
-	double t = 0, z, gx, gy;
+	double c = sxy * sxy * inv_r / 2;
+	double z, t = 0;
+	// Start where the ray meets the shell bowl + bump_max, which the surface
+	// never exceeds (the same bound with slope 0).
+	double g0 = o.z() - (o.x() * o.x() + o.y() * o.y()) * inv_r / 2 - s.bump_max;
+	if (g0 > 0) {
+		double dq = d.z() - (o.x() * d.x() + o.y() * d.y()) * inv_r;
+		double den = -dq + std::sqrt(dq * dq + 4 * c * g0);
+		if (!(den > 0)) {
+			return false;
+		}
+		t = 2 * g0 / den;
+	} else if (!s.height_grad(o.x(), o.y(), &z, nullptr, nullptr) || o.z() < z) {
+		return false; // the eye is below the surface (or off the scene)
+	}
 	for (int it = 0;; it++) {
 		double x = o.x() + t * d.x(), y = o.y() + t * d.y();
-		if (!s.height_grad(x, y, &z, &gx, &gy) || it >= kMaxMarch) {
+		if (!s.height_grad(x, y, &z, nullptr, nullptr) || it >= kMaxMarch) {
 			return false;
 		}
 		double f = o.z() + t * d.z() - z;
-		if (f < 0 && it == 0) {
-			return false; // the eye is below the surface
-		}
 		if (f < kNewtonSwitch) {
 			break;
 		}
-		double dq = d.z() - (x * d.x() + y * d.y()) / s.opt.bowl_radius_m;
+		double dq = d.z() - (x * d.x() + y * d.y()) * inv_r;
 		double b = s.slope_max * sxy - dq; // minus the bound's slope
 		double den = b + std::sqrt(b * b + 4 * c * f);
 		if (!(den > 0)) {
@@ -389,7 +417,7 @@ bool Tissue::intersect(const Eigen::Vector3d &o, const Eigen::Vector3d &d, doubl
 // Newton on f from t (f(t) >= 0 small), keeping the last point known to be
 // outside so that an overshoot is bisected back.
 bool Tissue::Impl::newton(const Eigen::Vector3d &o, const Eigen::Vector3d &d, double t,
-			  double *ret_t) const
+                          double *ret_t) const
 {
 	double t_out = t, z, gx, gy;
 	for (int k = 0; k < kMaxNewton; k++) {
@@ -467,5 +495,5 @@ const TissueOptions &Tissue::options() const
 	return impl_->opt;
 }
 
-}  // namespace sim
-}  // namespace he
+} // namespace sim
+} // namespace he
