@@ -16,6 +16,7 @@
 static const struct trk_ops *const backends[] = {
 	&trk_dtrack_ops,
 	&trk_pcap_ops,
+	&trk_ndi_ops,
 	NULL,
 };
 
