@@ -69,7 +69,7 @@ struct trk_stats {
 	uint64_t samples;       /* samples delivered */
 	uint64_t no_ts;         /* frames without a device time (mapped from receipt) */
 	uint64_t map_resets;    /* time map resets (device clock stepped or restarted) */
-	uint64_t device_resets; /* ndi: device resets or reconnects recovered */
+	uint64_t device_resets; /* ndi: unsolicited device resets and reconnects after a hangup */
 	double offset_s;        /* time map: receive - device * (1 + drift) */
 	double drift_ppm;       /* time map: device clock rate error */
 	int eof;                /* pcap: the recording has been served completely */

@@ -74,7 +74,6 @@ struct trk_ndi {
 	struct ndi_phsr todo; /* handles to PINIT or PENA */
 	int todo_i;
 	int baud;             /* current host rate */
-	int ever_tracked;     /* reached TX once (later inits are recoveries) */
 	FILE *rec;
 };
 
@@ -143,7 +142,7 @@ static int set_baud(struct trk_ndi *n, int baud)
 	cfmakeraw(&tio);
 	tio.c_cflag |= CLOCAL | CREAD;
 	tio.c_cflag &= ~(CRTSCTS | CSTOPB | PARENB);
-	tio.c_cc[VMIN] = 0;
+	tio.c_cc[VMIN] = 1; /* with O_NONBLOCK: EAGAIN when empty, 0 only at hangup */
 	tio.c_cc[VTIME] = 0;
 	cfsetispeed(&tio, rates[i].speed);
 	cfsetospeed(&tio, rates[i].speed);
@@ -361,7 +360,6 @@ static void on_reply(struct trk_ndi *n, const char *body, size_t len, int64_t mo
 		next_handle(n);
 		return;
 	case ST_TSTART:
-		n->ever_tracked = 1;
 		send_cmd(n, ST_TX, "TX:0001");
 		return;
 	case ST_TX:
@@ -387,8 +385,8 @@ static void on_line(struct trk_ndi *n, const char *line, size_t len, int64_t mon
 	rec(n, '<', line, len);
 	blen = ndi_check_reply(line, len);
 	if (blen >= 0 && ndi_reply_is(line, (size_t)blen, "RESET")) {
-		if (n->step != ST_BREAK || n->ever_tracked) {
-			n->base.st.device_resets++;
+		if (n->step != ST_BREAK) {
+			n->base.st.device_resets++; /* unsolicited: the device rebooted */
 		}
 		n->base.have_frame = 0;
 		if (set_baud(n, NDI_START_BAUD) < 0) {
