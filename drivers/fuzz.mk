@@ -1,0 +1,42 @@
+# drivers/fuzz.mk: `make fuzz`: clang libFuzzer targets (with ASan and UBSan)
+# for the two tracker parsers, each run for FUZZ_SECONDS (default 60) from a
+# seed corpus made of the test data; prints libFuzzer's final stats line.
+# Crashes are written to $(B)/fuzz/crash-* and make the target fail.
+FUZZ_SECONDS ?= 60
+FUZZ_DIR     := $(B)/fuzz
+FUZZ_CC      ?= clang
+FUZZ_FLAGS   := -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \
+		-I. -D_GNU_SOURCE -std=gnu11
+
+$(FUZZ_DIR)/fuzz_dtrack: drivers/fuzz/fuzz_dtrack.c drivers/dtrack.c drivers/dtrack.h
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FUZZ_FLAGS) -o $@ $(filter %.c,$^) -lm
+
+$(FUZZ_DIR)/fuzz_ndi: drivers/fuzz/fuzz_ndi.c drivers/ndi.c drivers/ndi.h
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FUZZ_FLAGS) -o $@ $(filter %.c,$^) -lm
+
+# Seeds: the manual's 6d example and a full frame; every reply of the NDI session.
+$(FUZZ_DIR)/seeds_dtrack/.made: tests/data/dtrack_session.tum
+	@mkdir -p $(@D)
+	printf 'fr 21753\r\nts 39596.024831\r\n6dcal 2\r\n6d 1 [0 1.000][326.848 -187.216 109.503 -160.4704 -3.6963 -7.0913][-0.940508 -0.339238 -0.019025 0.333599 -0.932599 0.137735 -0.064467 0.123194 0.990286]\r\n3d 1 [1 1.000][1 2 3]\r\n' > $(@D)/manual
+	printf 'fr 1\r\nts2 1765497596 24831 1500\r\n6di 1 [1 2 0.125][4 5 6][1 0 0 0 1 0 0 0 1]\r\ngl 0\r\n' > $(@D)/inertial
+	touch $@
+
+$(FUZZ_DIR)/seeds_ndi/.made: tests/data/ndi_session.txt
+	@mkdir -p $(@D)
+	awk '$$2 == "<" { s = $$3; gsub(/\\n/, "\n", s); n++; \
+	       f = sprintf("$(@D)/c%03d", n); printf "\000%s", s > f; close(f); \
+	       f = sprintf("$(@D)/t%03d", n); printf "\001%s", substr(s, 1, length(s) - 4) > f; close(f) } \
+	     $$2 == ">" { n++; f = sprintf("$(@D)/r%03d", n); printf "\004%s %s %s", $$1, $$2, $$3 > f; close(f) }' $<
+	touch $@
+
+fuzz: $(FUZZ_DIR)/fuzz_dtrack $(FUZZ_DIR)/fuzz_ndi $(FUZZ_DIR)/seeds_dtrack/.made $(FUZZ_DIR)/seeds_ndi/.made
+	@for t in dtrack ndi; do \
+	  mkdir -p $(FUZZ_DIR)/corpus_$$t; \
+	  echo "== fuzz_$$t ($(FUZZ_SECONDS) s)"; \
+	  $(FUZZ_DIR)/fuzz_$$t -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+	    -artifact_prefix=$(FUZZ_DIR)/crash-$$t- $(FUZZ_DIR)/corpus_$$t $(FUZZ_DIR)/seeds_$$t \
+	    2>$(FUZZ_DIR)/fuzz_$$t.log || { tail -n 30 $(FUZZ_DIR)/fuzz_$$t.log; exit 1; }; \
+	  grep -E '^stat::(number_of_executed_units|peak_rss_mb)|^Done' $(FUZZ_DIR)/fuzz_$$t.log; \
+	done
