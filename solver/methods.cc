@@ -421,27 +421,63 @@ namespace {
 
 using detail::Prepared;
 
-// Rotation by Tsai-Lenz 1989: with P = 2 sin(th/2) n (modified Rodrigues)
-// and g = tan(th_X/2) n_X (Gibbs vector of R_X), P_A - P_B = g x (P_A + P_B),
-// i.e. skew(P_A + P_B) g = P_B - P_A, solved in least squares; then R_X from
-// g (Cayley). Singular for a rotation of X by pi, as Tsai-Lenz is.
-bool rotation_tsai(const Prepared &p, Eigen::Matrix3d *ret_R, std::string *why)
+// Tsai-Lenz: largest rotation solved for directly (tan(th/2) = 1), and the
+// number of solves in rotated eye frames before giving up.
+constexpr double TSAI_MAX_ANGLE = M_PI / 2;
+constexpr int TSAI_ATTEMPTS = 4;
+
+// Tsai-Lenz 1989 in an eye frame rotated by C: with P = 2 sin(th/2) n
+// (modified Rodrigues) and g = tan(th_Y/2) n_Y (Gibbs vector of
+// Y = R_X C^T, which maps the rotated eye axes C n_B to n_A),
+// P_A - C P_B = g x (P_A + C P_B), i.e. skew(P_A + C P_B) g = C P_B - P_A in
+// least squares; then Y from g (Cayley) and R_X = Y C.
+bool tsai_gibbs(const Prepared &p, const Eigen::Matrix3d &C, Eigen::Matrix3d *ret_R)
 {
 	Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
 	Eigen::Vector3d b = Eigen::Vector3d::Zero();
 	for (size_t k = 0; k < p.size(); k++) {
-		Eigen::Vector3d Pa = 2.0 * p.qa[k].vec(), Pb = 2.0 * p.qb[k].vec();
+		Eigen::Vector3d Pa = 2.0 * p.qa[k].vec(), Pb = 2.0 * (C * p.qb[k].vec());
 		Eigen::Matrix3d S = skew(Pa + Pb);
 		N += p.w[k] * S.transpose() * S;
 		b += p.w[k] * S.transpose() * (Pb - Pa);
 	}
 	Eigen::Vector3d g;
 	if (!detail::solve_normal<3>(N, b, &g)) {
-		*why = "Tsai-Lenz rotation system is degenerate: rotate the scope about a second "
-		       "axis (or X rotates by 180 degrees, Tsai-Lenz's singularity)";
 		return false;
 	}
-	*ret_R = Eigen::Quaterniond(1.0, g.x(), g.y(), g.z()).normalized().toRotationMatrix();
+	Eigen::Matrix3d Y = Eigen::Quaterniond(1.0, g.x(), g.y(), g.z()).normalized().toRotationMatrix();
+	*ret_R = Y * C;
+	return true;
+}
+
+// Rotation by Tsai-Lenz. Their Gibbs-vector system is singular for a
+// rotation of pi and loses accuracy as tan(th/2) grows, so when the solution
+// rotates by more than TSAI_MAX_ANGLE (or the system is singular) it is
+// solved again in an eye frame rotated by the previous estimate (or by a
+// quarter turn), where the remaining rotation is small. Same equations, no
+// restriction on X.
+bool rotation_tsai(const Prepared &p, Eigen::Matrix3d *ret_R, std::string *why)
+{
+	Eigen::Matrix3d C = Eigen::Matrix3d::Identity(), R;
+	bool have = false;
+	for (int attempt = 0; attempt < TSAI_ATTEMPTS; attempt++) {
+		if (tsai_gibbs(p, C, &R)) {
+			have = true;
+			if (rotation_distance(R, C) <= TSAI_MAX_ANGLE) {
+				break;
+			}
+			C = R;
+		} else {
+			Eigen::Vector3d axis = Eigen::Vector3d::Unit(attempt % 3);
+			C = so3_exp(0.5 * M_PI * axis) * C;
+		}
+	}
+	if (!have) {
+		*why = "Tsai-Lenz rotation system is degenerate: rotate the scope about a second "
+		       "axis";
+		return false;
+	}
+	*ret_R = R;
 	return true;
 }
 

@@ -285,6 +285,28 @@ START_TEST(test_noise_free_exact)
 }
 END_TEST
 
+// X rotating by 0 or pi (Tsai-Lenz's Gibbs vector is singular at pi, the
+// quaternion sign flips there): every method exact.
+START_TEST(test_noise_free_extreme_rotations)
+{
+	const double angles[] = {0, 1e-8, 0.5 * M_PI, 179 * DEG, M_PI - 1e-7, M_PI};
+	unsigned seed = 150;
+	for (double a : angles) {
+		std::mt19937_64 g(seed);
+		Rigid X;
+		X.R = so3_exp(a * rand_unit(g));
+		X.t = 0.3 * rand_unit(g);
+		Scene sc = make_scene(seed++, 30, X, 0.5, 0.1);
+		std::vector<Movement> m = movements_pairs(sc);
+		for (const MethodInfo *mi = method_table(); mi->name; mi++) {
+			char what[64];
+			std::snprintf(what, sizeof what, "X rotating by %.9g rad", a);
+			check_exact(mi, mi->fn(m, opts_for(mi, sc.s)), sc, 0.1, what);
+		}
+	}
+}
+END_TEST
+
 // The minimum: two movements about non-parallel axes.
 START_TEST(test_noise_free_two_movements)
 {
@@ -659,6 +681,7 @@ static Suite *methods_suite(void)
 	t = tcase_create("exact");
 	tcase_set_timeout(t, 60);
 	tcase_add_test(t, test_noise_free_exact);
+	tcase_add_test(t, test_noise_free_extreme_rotations);
 	tcase_add_test(t, test_noise_free_two_movements);
 	tcase_add_test(t, test_noise_free_weights);
 	tcase_add_test(t, test_opencv_agrees);
