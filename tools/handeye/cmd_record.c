@@ -1,0 +1,356 @@
+/*
+ * cmd_record.c: `handeye record SESSION [--camera SPEC] [--tracker-port P]
+ * [--duration S]` captures the live streams into a session directory:
+ * tracker UDP datagrams into SESSION/tracker.pcap (the bytes `tcpdump -w`
+ * would write, stamped with the kernel's receive time, SO_TIMESTAMPNS) and
+ * camera frames into SESSION/rgb.txt + SESSION/rgb/TIMESTAMP.png (TUM RGB-D
+ * layout, camera clock). Stops after --duration seconds, on SIGINT/SIGTERM,
+ * or when a replayed camera ends. Prints a JSON summary.
+ */
+#include <arpa/inet.h>
+#include <errno.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/signalfd.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/timerfd.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "drivers/camera.h"
+#include "drivers/imgconv.h"
+#include "drivers/pcapfile.h"
+#include "tools/handeye/cmd.h"
+
+#define REC_DEFAULT_CAMERA "v4l2:/dev/video0"
+#define REC_DEFAULT_PORT 5000 /* DTrack's usual output port */
+#define REC_MAX_DATAGRAM 65536
+#define REC_PATH 4096
+#define REC_PNG_COMPRESSION 1 /* fast: capture must keep up */
+#define REC_MAX_DURATION_S 86400.0
+#define REC_UDP_RCVBUF (4 << 20)
+
+struct rec_opts {
+	const char *session;
+	const char *camera;
+	int port;
+	double duration_s; /* 0: until stopped */
+};
+
+struct recorder {
+	struct rec_opts o;
+	struct cam *cam;
+	pcapw *pcap;
+	FILE *rgb;
+	int udp, sig, timer;
+	uint64_t frames, png_errors, datagrams, truncated;
+	uint8_t *dgram;
+	int camera_ended;
+};
+
+static void record_usage(FILE *f)
+{
+	fprintf(f, "usage: handeye record SESSION [--camera SPEC] [--tracker-port P] [--duration S]\n"
+		   "  --camera SPEC     v4l2:/dev/videoN (default %s), v4l2-fake:FILE, replay:DIR\n"
+		   "  --tracker-port P  UDP port the tracker sends to (default %d)\n"
+		   "  --duration S      stop after S seconds (default: SIGINT/SIGTERM or camera end)\n",
+		REC_DEFAULT_CAMERA, REC_DEFAULT_PORT);
+}
+
+static int parse_opts(int argc, char **argv, struct rec_opts *o)
+{
+	*o = (struct rec_opts){.camera = REC_DEFAULT_CAMERA, .port = REC_DEFAULT_PORT};
+	for (int i = 1; i < argc; i++) {
+		char *end = NULL;
+		const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+		if (!strcmp(argv[i], "--camera") && v) {
+			o->camera = v;
+		} else if (!strcmp(argv[i], "--tracker-port") && v) {
+			long p = strtol(v, &end, 10);
+			if (*end || p <= 0 || p > 65535) {
+				return -EINVAL;
+			}
+			o->port = (int)p;
+		} else if (!strcmp(argv[i], "--duration") && v) {
+			o->duration_s = strtod(v, &end);
+			if (*end || !(o->duration_s > 0) || o->duration_s > REC_MAX_DURATION_S) {
+				return -EINVAL;
+			}
+		} else if (argv[i][0] != '-' && !o->session) {
+			o->session = argv[i];
+			continue;
+		} else {
+			return -EINVAL;
+		}
+		i++;
+	}
+	return o->session ? 0 : -EINVAL;
+}
+
+/* A UDP socket on the tracker port with kernel receive timestamps and the
+ * destination address of each datagram. */
+static int open_udp(int port)
+{
+	int one = 1, rcvbuf = REC_UDP_RCVBUF;
+	int s = socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+	if (s < 0) {
+		return -errno;
+	}
+	struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+				.sin_addr.s_addr = htonl(INADDR_ANY)};
+	setsockopt(s, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));
+	setsockopt(s, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
+	if (setsockopt(s, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof(one)) < 0 ||
+	    setsockopt(s, IPPROTO_IP, IP_PKTINFO, &one, sizeof(one)) < 0 ||
+	    bind(s, (struct sockaddr *)&a, sizeof(a)) < 0) {
+		int rc = -errno;
+		close(s);
+		return rc;
+	}
+	return s;
+}
+
+/* signalfd for SIGINT/SIGTERM, timerfd for the duration (or -1). */
+static int open_control(struct recorder *r)
+{
+	sigset_t set;
+	sigemptyset(&set);
+	sigaddset(&set, SIGINT);
+	sigaddset(&set, SIGTERM);
+	sigprocmask(SIG_BLOCK, &set, NULL);
+	r->sig = signalfd(-1, &set, SFD_NONBLOCK | SFD_CLOEXEC);
+	r->timer = -1;
+	if (r->sig < 0) {
+		return -errno;
+	}
+	if (r->o.duration_s > 0) {
+		r->timer = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
+		long long ns = (long long)(r->o.duration_s * 1e9);
+		struct itimerspec its = {.it_value = {ns / 1000000000LL, ns % 1000000000LL}};
+		if (r->timer < 0 || timerfd_settime(r->timer, 0, &its, NULL) < 0) {
+			return -errno;
+		}
+	}
+	return 0;
+}
+
+/* Creates SESSION, SESSION/rgb, rgb.txt and tracker.pcap. */
+static int open_session(struct recorder *r)
+{
+	char p[REC_PATH], err[256] = "";
+	if ((mkdir(r->o.session, 0755) < 0 && errno != EEXIST)) {
+		fprintf(stderr, "handeye record: %s: %s\n", r->o.session, strerror(errno));
+		return -errno;
+	}
+	snprintf(p, sizeof(p), "%s/rgb", r->o.session);
+	if (mkdir(p, 0755) < 0 && errno != EEXIST) {
+		fprintf(stderr, "handeye record: %s: %s\n", p, strerror(errno));
+		return -errno;
+	}
+	snprintf(p, sizeof(p), "%s/rgb.txt", r->o.session);
+	r->rgb = fopen(p, "w");
+	if (!r->rgb) {
+		fprintf(stderr, "handeye record: %s: %s\n", p, strerror(errno));
+		return -errno;
+	}
+	fprintf(r->rgb, "# color images (8-bit gray), recorded by handeye record\n"
+			"# camera: %s, timestamps in the camera clock (s)\n# timestamp filename\n",
+		r->o.camera);
+	snprintf(p, sizeof(p), "%s/tracker.pcap", r->o.session);
+	r->pcap = pcapw_open(p, err, sizeof(err));
+	if (!r->pcap) {
+		fprintf(stderr, "handeye record: %s: %s\n", p, err);
+		return -EIO;
+	}
+	return 0;
+}
+
+/* Writes every frame the camera has ready. */
+static void on_camera(struct recorder *r)
+{
+	struct cam_frame f;
+	int rc;
+	while ((rc = cam_read(r->cam, &f)) == 1) {
+		char rel[64], path[REC_PATH];
+		snprintf(rel, sizeof(rel), "rgb/%.6f.png", f.cam_ts);
+		snprintf(path, sizeof(path), "%s/%s", r->o.session, rel);
+		if (imgconv_png_write_gray(path, f.gray, f.width, f.height, f.stride,
+					   REC_PNG_COMPRESSION) < 0) {
+			r->png_errors++;
+			continue;
+		}
+		fprintf(r->rgb, "%.6f %s\n", f.cam_ts, rel);
+		r->frames++;
+	}
+	if (rc == -ENODATA) {
+		r->camera_ended = 1;
+	} else if (rc < 0) {
+		fprintf(stderr, "handeye record: camera: %s, stopping\n", strerror(-rc));
+		r->camera_ended = 1;
+	}
+}
+
+/* Takes the receive timestamp and destination address from the control data. */
+static void parse_cmsgs(struct msghdr *m, struct timespec *ts, uint32_t *dst)
+{
+	for (struct cmsghdr *c = CMSG_FIRSTHDR(m); c; c = CMSG_NXTHDR(m, c)) {
+		if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+			memcpy(ts, CMSG_DATA(c), sizeof(*ts));
+		} else if (c->cmsg_level == IPPROTO_IP && c->cmsg_type == IP_PKTINFO) {
+			struct in_pktinfo pi;
+			memcpy(&pi, CMSG_DATA(c), sizeof(pi));
+			*dst = ntohl(pi.ipi_addr.s_addr);
+		}
+	}
+}
+
+/* Appends every pending datagram to tracker.pcap. */
+static int on_udp(struct recorder *r)
+{
+	for (;;) {
+		struct sockaddr_in src;
+		char ctl[CMSG_SPACE(sizeof(struct timespec)) + CMSG_SPACE(sizeof(struct in_pktinfo))];
+		struct iovec iov = {.iov_base = r->dgram, .iov_len = REC_MAX_DATAGRAM};
+		struct msghdr m = {.msg_name = &src, .msg_namelen = sizeof(src), .msg_iov = &iov,
+				   .msg_iovlen = 1, .msg_control = ctl, .msg_controllen = sizeof(ctl)};
+		ssize_t n = recvmsg(r->udp, &m, MSG_DONTWAIT);
+		if (n < 0) {
+			return errno == EAGAIN || errno == EINTR ? 0 : -errno;
+		}
+		struct timespec ts = {0, 0};
+		uint32_t dst = INADDR_LOOPBACK;
+		parse_cmsgs(&m, &ts, &dst);
+		if (ts.tv_sec == 0) {
+			clock_gettime(CLOCK_REALTIME, &ts); /* no kernel stamp: now */
+		}
+		r->truncated += (m.msg_flags & MSG_TRUNC) != 0;
+		int rc = pcapw_write_udp(r->pcap, &ts, ntohl(src.sin_addr.s_addr), ntohs(src.sin_port),
+					 dst, (uint16_t)r->o.port, r->dgram, (size_t)n);
+		if (rc < 0) {
+			return rc;
+		}
+		r->datagrams++;
+	}
+}
+
+/* The poll loop. Returns 0 when told to stop, or a negative errno. */
+static int run(struct recorder *r)
+{
+	struct pollfd fds[4] = {
+		{.fd = cam_fd(r->cam), .events = POLLIN},
+		{.fd = r->udp, .events = POLLIN},
+		{.fd = r->sig, .events = POLLIN},
+		{.fd = r->timer, .events = POLLIN},
+	};
+	while (!r->camera_ended || r->timer >= 0) {
+		if (poll(fds, r->timer >= 0 ? 4 : 3, -1) < 0 && errno != EINTR) {
+			return -errno;
+		}
+		if (!r->camera_ended) {
+			on_camera(r); /* also when not readable: reopen ticks live there */
+		}
+		fds[0].fd = r->camera_ended ? -1 : cam_fd(r->cam);
+		int rc = on_udp(r);
+		if (rc < 0) {
+			return rc;
+		}
+		if (fds[2].revents || fds[3].revents) {
+			return 0;
+		}
+	}
+	return 0;
+}
+
+static void print_summary(const struct recorder *r, int rc)
+{
+	struct cam_stats st;
+	cam_stats(r->cam, &st);
+	printf("{\"status\": \"%s\", \"session\": \"%s\", \"frames\": %llu, \"png_errors\": %llu, "
+	       "\"datagrams\": %llu, \"truncated_datagrams\": %llu, \"camera\": {\"backend\": \"%s\", "
+	       "\"frames\": %llu, \"drops\": %llu, \"errors\": %llu, \"bad\": %llu, \"lost\": %llu, "
+	       "\"reopens\": %llu}}\n",
+	       rc == 0 ? "ok" : "failed", r->o.session, (unsigned long long)r->frames,
+	       (unsigned long long)r->png_errors, (unsigned long long)r->datagrams,
+	       (unsigned long long)r->truncated, cam_backend(r->cam),
+	       (unsigned long long)st.frames, (unsigned long long)st.drops,
+	       (unsigned long long)st.errors, (unsigned long long)st.bad,
+	       (unsigned long long)st.lost, (unsigned long long)st.reopens);
+}
+
+static void close_recorder(struct recorder *r)
+{
+	cam_close(r->cam);
+	if (r->udp >= 0) {
+		close(r->udp);
+	}
+	if (r->sig >= 0) {
+		close(r->sig);
+	}
+	if (r->timer >= 0) {
+		close(r->timer);
+	}
+	free(r->dgram);
+}
+
+/* Opens camera, socket, session files. Returns 0 or an exit status. */
+static int setup(struct recorder *r)
+{
+	char err[256] = "";
+	struct cam_config cc = {.err = err, .err_len = sizeof(err)};
+	int rc = cam_open(r->o.camera, &cc, &r->cam);
+	if (rc < 0) {
+		fprintf(stderr, "handeye record: camera %s: %s\n", r->o.camera,
+			err[0] ? err : strerror(-rc));
+		return HANDEYE_EXIT_USAGE;
+	}
+	r->udp = open_udp(r->o.port);
+	if (r->udp < 0) {
+		fprintf(stderr, "handeye record: UDP port %d: %s\n", r->o.port, strerror(-r->udp));
+		return HANDEYE_EXIT_USAGE;
+	}
+	r->dgram = malloc(REC_MAX_DATAGRAM);
+	if (!r->dgram || open_control(r) < 0 || open_session(r) < 0) {
+		return HANDEYE_EXIT_USAGE;
+	}
+	return 0;
+}
+
+HANDEYE_COMMAND(record, "capture camera frames and tracker UDP into a session directory")
+{
+	struct recorder r = {.udp = -1, .sig = -1, .timer = -1};
+	if (argc > 1 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"))) {
+		record_usage(stdout);
+		return HANDEYE_EXIT_OK;
+	}
+	if (parse_opts(argc, argv, &r.o) < 0) {
+		record_usage(stderr);
+		return HANDEYE_EXIT_USAGE;
+	}
+	int status = setup(&r);
+	if (status == 0) {
+		int rc = run(&r);
+		if (rc < 0) {
+			fprintf(stderr, "handeye record: %s\n", strerror(-rc));
+		}
+		int wrc = pcapw_close(r.pcap);
+		int frc = fclose(r.rgb);
+		r.pcap = NULL;
+		r.rgb = NULL;
+		rc = rc < 0 ? rc : wrc < 0 ? wrc : frc != 0 ? -EIO : 0;
+		print_summary(&r, rc);
+		status = rc == 0 ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
+	}
+	if (r.pcap) {
+		pcapw_close(r.pcap);
+	}
+	if (r.rgb) {
+		fclose(r.rgb);
+	}
+	close_recorder(&r);
+	return status;
+}
