@@ -6,7 +6,13 @@
 #include <check.h>
 #include <errno.h>
 #include <math.h>
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <netinet/in.h>
 #include <poll.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -15,6 +21,7 @@
 #include <unistd.h>
 
 #include "drivers/camera.h"
+#include "drivers/pcapfile.h"
 #include "drivers/imgconv.h"
 
 #define W 64
@@ -207,6 +214,161 @@ START_TEST(png_shim)
 }
 END_TEST
 
+/* ---- handeye record: the replay camera plus a UDP sender on 127.0.0.1 ---- */
+
+#define REC_DATAGRAMS 30
+#define REC_SPACING_US 15000
+
+extern char **environ;
+
+static int free_udp_port(void)
+{
+	int s = socket(AF_INET, SOCK_DGRAM, 0);
+	struct sockaddr_in a = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	socklen_t len = sizeof(a);
+	ck_assert_int_eq(bind(s, (struct sockaddr *)&a, sizeof(a)), 0);
+	ck_assert_int_eq(getsockname(s, (struct sockaddr *)&a, &len), 0);
+	close(s);
+	return ntohs(a.sin_port);
+}
+
+/* 1 once someone (the recorder) holds the port. */
+static int port_taken(int port)
+{
+	int s = socket(AF_INET, SOCK_DGRAM, 0);
+	struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port)};
+	int taken = bind(s, (struct sockaddr *)&a, sizeof(a)) < 0 && errno == EADDRINUSE;
+	close(s);
+	return taken;
+}
+
+static pid_t spawn_record(char **argv, const char *out)
+{
+	posix_spawn_file_actions_t fa;
+	pid_t pid;
+	posix_spawn_file_actions_init(&fa);
+	posix_spawn_file_actions_addopen(&fa, 1, out, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+	ck_assert_int_eq(posix_spawn(&pid, argv[0], &fa, NULL, argv, environ), 0);
+	posix_spawn_file_actions_destroy(&fa);
+	return pid;
+}
+
+static int wait_exit(pid_t pid)
+{
+	int st = 0;
+	ck_assert_int_eq(waitpid(pid, &st, 0), pid);
+	ck_assert(WIFEXITED(st));
+	return WEXITSTATUS(st);
+}
+
+static void send_datagrams(int port)
+{
+	int s = socket(AF_INET, SOCK_DGRAM, 0);
+	struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
+				.sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	for (int i = 0; i < REC_DATAGRAMS; i++) {
+		char msg[64];
+		int n = snprintf(msg, sizeof(msg), "fr %d\r\nts %.3f\r\n6dcal 0\r\n", i, 100.0 + i / 60.0);
+		ck_assert_int_eq(sendto(s, msg, (size_t)n, 0, (struct sockaddr *)&a, sizeof(a)), n);
+		usleep(REC_SPACING_US);
+	}
+	close(s);
+}
+
+static void check_pcap(const char *out, int port, const struct timespec *t0)
+{
+	char p[160], err[160] = "";
+	snprintf(p, sizeof(p), "%s/tracker.pcap", out);
+	pcapr *r = pcapr_open(p, err, sizeof(err));
+	ck_assert_msg(r != NULL, "%s", err);
+	struct pcap_udp u;
+	int n = 0;
+	while (pcapr_next_udp(r, &u) == 1) {
+		char want[64];
+		int len = snprintf(want, sizeof(want), "fr %d\r\nts %.3f\r\n6dcal 0\r\n", n,
+				   100.0 + n / 60.0);
+		ck_assert_uint_eq(u.len, (size_t)len);
+		ck_assert_int_eq(memcmp(u.payload, want, u.len), 0);
+		ck_assert_uint_eq(u.dport, port);
+		ck_assert_uint_eq(u.src_ip, INADDR_LOOPBACK);
+		ck_assert_uint_eq(u.dst_ip, INADDR_LOOPBACK);
+		ck_assert(u.ts.tv_sec >= t0->tv_sec && u.ts.tv_sec < t0->tv_sec + 30);
+		n++;
+	}
+	ck_assert_int_eq(n, REC_DATAGRAMS);
+	ck_assert_uint_eq(pcapr_skipped(r), 0);
+	pcapr_close(r);
+}
+
+/* The recorded session's frames: the 7 good ones, same times and pixels. */
+static void check_frames(const char *out)
+{
+	char p[400], line[256];
+	snprintf(p, sizeof(p), "%s/rgb.txt", out);
+	FILE *f = fopen(p, "r");
+	ck_assert_ptr_nonnull(f);
+	const int want[] = {0, 1, 2, 4, 6, 8, 9};
+	int n = 0;
+	while (fgets(line, sizeof(line), f)) {
+		double t;
+		char rel[128];
+		if (line[0] == '#' || sscanf(line, "%lf %127s", &t, rel) != 2) {
+			continue;
+		}
+		ck_assert_int_lt(n, 7);
+		ck_assert(fabs(t - (1305031102.175304 + want[n] * FPS_DT)) < 2e-6);
+		uint8_t img[W * H];
+		snprintf(p, sizeof(p), "%s/%s", out, rel);
+		ck_assert_int_eq(imgconv_png_read_gray(p, img, W, H, W), 0);
+		ck_assert_uint_eq(img[7 * W + 11], pix(11, 7, want[n]));
+		n++;
+	}
+	fclose(f);
+	ck_assert_int_eq(n, 7);
+}
+
+START_TEST(record_replay_and_udp)
+{
+	make_session();
+	const char *b = getenv("B") ? getenv("B") : "build";
+	char exe[128], out[96], spec[96], port_s[16], json[128];
+	snprintf(exe, sizeof(exe), "%s/bin/handeye", b);
+	snprintf(out, sizeof(out), "%s/recorded", dir);
+	snprintf(spec, sizeof(spec), "replay:%s", dir);
+	snprintf(json, sizeof(json), "%s/summary.json", dir);
+	int port = free_udp_port();
+	snprintf(port_s, sizeof(port_s), "%d", port);
+	char *argv[] = {exe, "record", out, "--camera", spec, "--tracker-port", port_s,
+			"--duration", "1.2", NULL};
+	struct timespec t0;
+	clock_gettime(CLOCK_REALTIME, &t0);
+	pid_t pid = spawn_record(argv, json);
+	for (int i = 0; i < 200 && !port_taken(port); i++) {
+		usleep(10000);
+	}
+	ck_assert(port_taken(port));
+	send_datagrams(port);
+	ck_assert_int_eq(wait_exit(pid), 0);
+	check_pcap(out, port, &t0);
+	check_frames(out);
+	FILE *f = fopen(json, "r");
+	char text[1024] = "";
+	ck_assert_ptr_nonnull(f);
+	ck_assert_ptr_nonnull(fgets(text, sizeof(text), f));
+	fclose(f);
+	ck_assert_ptr_nonnull(strstr(text, "\"frames\": 7,"));
+	ck_assert_ptr_nonnull(strstr(text, "\"datagrams\": 30,"));
+	/* bad usage and an unusable camera: exit status 2 */
+	char *bad1[] = {exe, "record", NULL};
+	ck_assert_int_eq(wait_exit(spawn_record(bad1, "/dev/null")), 2);
+	char *bad2[] = {exe, "record", out, "--camera", "v4l2:/dev/no-such-video", NULL};
+	ck_assert_int_eq(wait_exit(spawn_record(bad2, "/dev/null")), 2);
+	char *bad3[] = {exe, "record", out, "--duration", "-1", NULL};
+	ck_assert_int_eq(wait_exit(spawn_record(bad3, "/dev/null")), 2);
+	cleanup();
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("camreplay");
@@ -215,6 +377,7 @@ int main(void)
 	tcase_add_test(t, timeline_and_bad_frames);
 	tcase_add_test(t, bad_sessions);
 	tcase_add_test(t, png_shim);
+	tcase_add_test(t, record_replay_and_udp);
 	suite_add_tcase(s, t);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);
