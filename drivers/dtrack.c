@@ -16,6 +16,7 @@
 #include "drivers/dtrack.h"
 
 #define DT_TOKEN_MAX 40     /* longest number token accepted */
+#define DT_FAST_DIGITS 15   /* 10^15 < 2^53: mantissa and power of ten exact in a double */
 #define DT_KEYWORD_MAX 16   /* longest line keyword we compare */
 #define DT_RAD_PER_DEG (M_PI / 180.0)
 #define DT_MAX_ANGLE_DEG 360.0
@@ -64,6 +65,48 @@ static int expect(struct cur *c, char ch)
 	return 0;
 }
 
+static int is_number_char(char ch)
+{
+	return (ch >= '0' && ch <= '9') || ch == '+' || ch == '-' || ch == '.' || ch == 'e' ||
+	       ch == 'E';
+}
+
+/*
+ * Clinger's fast path: a plain decimal "[+-]digits[.digits]" with at most
+ * DT_FAST_DIGITS digits is mantissa / 10^k with both exact in a double, so
+ * one division gives the correctly rounded value strtod would. 1 if it
+ * applied, 0 to fall back to strtod.
+ */
+static int fast_decimal(const char *tok, double *ret)
+{
+	static const double pow10[] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+				       1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+	const char *p = tok;
+	int neg = 0, digits = 0, frac = -1;
+	int64_t m = 0;
+
+	if (*p == '+' || *p == '-') {
+		neg = *p++ == '-';
+	}
+	for (; *p; p++) {
+		if (*p == '.' && frac < 0) {
+			frac = 0;
+			continue;
+		}
+		if (*p < '0' || *p > '9' || ++digits > DT_FAST_DIGITS) {
+			return 0;
+		}
+		m = m * 10 + (*p - '0');
+		frac += frac >= 0;
+	}
+	if (digits == 0) {
+		return 0;
+	}
+	double v = (double)m / pow10[frac > 0 ? frac : 0];
+	*ret = neg ? -v : v;
+	return 1;
+}
+
 /*
  * Copies the next number token (characters of [0-9+-.eE]) into tok. Refuses
  * empty or overlong tokens, so strtod never sees "nan", "inf" or hex.
@@ -73,7 +116,7 @@ static int take_token(struct cur *c, char tok[DT_TOKEN_MAX + 1])
 	size_t n = 0;
 
 	skip_blanks(c);
-	while (c->p < c->end && strchr("0123456789+-.eE", *c->p) && *c->p != '\0') {
+	while (c->p < c->end && is_number_char(*c->p)) {
 		if (n == DT_TOKEN_MAX) {
 			return -EBADMSG;
 		}
@@ -93,8 +136,13 @@ static int take_real(struct cur *c, double lim, double *ret)
 	if (take_token(c, tok) < 0) {
 		return -EBADMSG;
 	}
-	v = strtod(tok, &e);
-	if (*e != '\0' || !isfinite(v) || fabs(v) > lim) {
+	if (!fast_decimal(tok, &v)) {
+		v = strtod(tok, &e);
+		if (*e != '\0') {
+			return -EBADMSG;
+		}
+	}
+	if (!isfinite(v) || fabs(v) > lim) {
 		return -EBADMSG;
 	}
 	*ret = v;
