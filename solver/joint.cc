@@ -1,0 +1,685 @@
+// joint.cc: the joint method: robust joint refinement of T_marker_camera,
+// scale and time offset on the absolute poses (see joint.hh).
+//
+// Pipeline of joint_refine():
+//  1. eye positions normalised (robust centre and spread) so that any eye
+//     unit (1e-3..1e3 m) gives the same conditioning; the hand stays metric;
+//  2. for every eye pose, a local quadratic model of the hand around
+//     t_i + d (joint_hand.cc): the light smoothing and the derivative in d;
+//  3. outliers removed by the scale-independent test: the rotation angle of
+//     an eye movement equals the hand's (pairs 1..3 frames apart; a pose
+//     whose median angle mismatch is beyond kAngleSigmas robust sigmas goes);
+//  4. rotations by alternating chordal means of R_S and R_X (start init.X),
+//     then t_X, scale and t_S linearly;
+//  5. rounds of a Ceres fit of all 14 unknowns (Cauchy loss) with the
+//     residuals whitened by a 6x6 noise covariance estimated robustly from
+//     the residuals, the hand re-linearised at the new d after each round;
+//  6. Mahalanobis rejection (chi-square, 6 dof), a final least-squares fit;
+//  7. covariance: sandwich (J^T J)^-1 M (J^T J)^-1 where M holds the
+//     cross-covariances of residuals that share hand samples (the smoothing
+//     windows overlap), so sigma stays honest.
+#include "joint.hh"
+#include "joint_private.hh"
+
+#include <ceres/ceres.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <map>
+
+namespace he {
+
+namespace {
+
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+
+constexpr int kNumParams = 14;        // phiX 3, tX 3, phiS 3, tS 3, log k 1, delta 1
+constexpr int kMinPoses = 10;         // fewer usable eye poses: refuse
+constexpr double kAngleSigmas = 5;    // rotation-angle test threshold (robust sigmas)
+constexpr int kAngleLags = 3;         // pairs i, i +- 1..3 for the angle test
+constexpr double kMadToSigma = 1.4826;
+constexpr double kCauchyScale = 3;    // on the whitened 6-vector
+constexpr double kCovKeep = 0.999;    // residuals kept for the noise covariance
+constexpr double kRejectP = 1e-4;     // false-rejection rate of the Mahalanobis test
+constexpr double kRotFloor = 1e-9;    // rad: noise floor (noise-free data)
+constexpr double kPosFloor = 1e-9;    // normalised eye units
+constexpr double kRobustConverged = 1e-4; // s: robust rounds done (before rejection)
+constexpr double kOffsetConverged = 1e-5; // s: re-linearisation done (<< sigma of d)
+constexpr int kAlternations = 20;     // rotation alternation steps
+constexpr int kCeresIterations = 50;
+constexpr double kCeresTolerance = 1e-9; // relative
+
+// P(chi2 with 2m dof <= x) = 1 - exp(-x/2) sum_{j<m} (x/2)^j / j!.
+double chi2_cdf_even(double x, int dof)
+{
+	double h = 0.5 * x, term = 1, sum = 0;
+	for (int j = 0; j < dof / 2; j++) {
+		sum += term;
+		term *= h / (j + 1);
+	}
+	return 1 - std::exp(-h) * sum;
+}
+
+double chi2_quantile_even(double p, int dof)
+{
+	double lo = 0, hi = 1000;
+	for (int k = 0; k < 200; k++) {
+		double mid = 0.5 * (lo + hi);
+		(chi2_cdf_even(mid, dof) < p ? lo : hi) = mid;
+	}
+	return 0.5 * (lo + hi);
+}
+
+double median(std::vector<double> v)
+{
+	if (v.empty()) {
+		return NAN;
+	}
+	size_t h = v.size() / 2;
+	std::nth_element(v.begin(), v.begin() + h, v.end());
+	return v[h];
+}
+
+// One usable eye pose: normalised eye pose and the hand model around it.
+struct Obs {
+	int idx;
+	double t;
+	Eigen::Matrix3d RE;
+	Eigen::Vector3d tE;
+	jointp::HandLocal h;
+};
+
+// The estimate in the normalised problem.
+struct State {
+	Eigen::Matrix3d RX, RS;
+	Eigen::Vector3d tX, tS;
+	double u = 0; // log(k), k = normalised eye units per metre
+	double d = 0; // time offset
+};
+
+// Ceres cost of one eye pose with the analytic Jacobian of joint_cost.cc.
+class PoseCost : public ceres::SizedCostFunction<6, 3, 3, 3, 3, 1, 1>
+{
+      public:
+	explicit PoseCost(const jointp::PoseData &pd) : pd_(pd) {}
+	bool Evaluate(const double *const *x, double *res, double **jac) const override
+	{
+		if (!jac) {
+			jointp::pose_eval(pd_, x, res, nullptr);
+			return true;
+		}
+		jointp::Jac6x14 J;
+		jointp::pose_eval(pd_, x, res, &J);
+		static const int off[7] = {0, 3, 6, 9, 12, 13, 14};
+		for (int b = 0; b < 6; b++) {
+			if (!jac[b]) {
+				continue;
+			}
+			int w = off[b + 1] - off[b];
+			for (int i = 0; i < 6; i++) {
+				for (int j = 0; j < w; j++) {
+					jac[b][i * w + j] = J(i, off[b] + j);
+				}
+			}
+		}
+		return true;
+	}
+
+      private:
+	jointp::PoseData pd_;
+};
+
+jointp::PoseData pose_data(const Obs &o, const State &s, const Mat6 &W)
+{
+	return jointp::PoseData{o.RE.transpose(), s.RX, s.RS, o.tE, o.h, W, o.t + s.d - o.h.tau0};
+}
+
+// Unwhitened residual of one observation at a state (double).
+Vec6 residual(const Obs &o, const State &s)
+{
+	Rigid H = jointp::hand_eval(o.h, o.t + s.d - o.h.tau0);
+	Vec6 r;
+	r.head<3>() = jointp::so3_log(o.RE.transpose() * s.RS * H.R * s.RX);
+	Eigen::Vector3d tp = std::exp(s.u) * (s.RS * (H.R * s.tX + H.t)) + s.tS;
+	r.tail<3>() = o.RE.transpose() * (tp - o.tE);
+	return r;
+}
+
+// Options and fixed quantities of one joint_refine call.
+struct Ctx {
+	const std::vector<he_pose> *hand;
+	const JointOptions *opt;
+	double lo_d, hi_d; // allowed offsets
+};
+
+// Builds the observations with hand models around t_i + d; keeps only the
+// eye poses in mask (if not empty).
+std::vector<Obs> build_obs(const Ctx &c, const std::vector<Obs> &base, double d)
+{
+	std::vector<Obs> out;
+	for (const Obs &b : base) {
+		Obs o = b;
+		if (jointp::hand_local(*c.hand, o.t + d, c.opt->hand_smooth_s, c.opt->max_gap_s,
+				       &o.h)) {
+			out.push_back(o);
+		}
+	}
+	return out;
+}
+
+// The angle test: drops observations whose eye rotation angles disagree with
+// the hand's. Returns the number dropped.
+int angle_test(std::vector<Obs> *obs, double d)
+{
+	size_t n = obs->size();
+	std::vector<Eigen::Matrix3d> RH(n);
+	for (size_t i = 0; i < n; i++) {
+		RH[i] = jointp::hand_eval((*obs)[i].h, 0).R;
+	}
+	std::vector<std::vector<double>> per(n);
+	std::vector<double> all;
+	for (size_t i = 0; i < n; i++) {
+		for (int L = 1; L <= kAngleLags && i + L < n; L++) {
+			const Obs &a = (*obs)[i], &b = (*obs)[i + L];
+			double ta = jointp::so3_log(RH[i].transpose() * RH[i + L]).norm();
+			double tb = jointp::so3_log(a.RE.transpose() * b.RE).norm();
+			double e = std::fabs(ta - tb);
+			per[i].push_back(e);
+			per[i + L].push_back(e);
+			all.push_back(e);
+		}
+	}
+	double sig = std::max(kMadToSigma * median(all), kRotFloor);
+	std::vector<Obs> keep;
+	for (size_t i = 0; i < n; i++) {
+		if (per[i].empty() || median(per[i]) <= kAngleSigmas * sig) {
+			keep.push_back((*obs)[i]);
+		}
+	}
+	int dropped = (int)(n - keep.size());
+	*obs = keep;
+	return dropped;
+}
+
+// Rotations by alternating chordal means, then t_X, k, t_S linearly.
+bool linear_start(const std::vector<Obs> &obs, const Estimate &init, double k_fixed,
+		  bool est_scale, State *s)
+{
+	size_t n = obs.size();
+	std::vector<Rigid> H(n);
+	for (size_t i = 0; i < n; i++) {
+		H[i] = jointp::hand_eval(obs[i].h, 0);
+	}
+	s->RX = init.X.R;
+	for (int it = 0; it < kAlternations; it++) {
+		Eigen::Matrix3d MS = Eigen::Matrix3d::Zero(), MX = Eigen::Matrix3d::Zero();
+		for (size_t i = 0; i < n; i++) {
+			MS += obs[i].RE * s->RX.transpose() * H[i].R.transpose();
+		}
+		s->RS = jointp::project_rotation(MS);
+		for (size_t i = 0; i < n; i++) {
+			MX += H[i].R.transpose() * s->RS.transpose() * obs[i].RE;
+		}
+		s->RX = jointp::project_rotation(MX);
+	}
+	// tE = RS RH v + k RS pH + tS, v = k tX (k fixed: tE - k RS pH = RS RH v + tS).
+	int nu = est_scale ? 7 : 6;
+	Eigen::MatrixXd A = Eigen::MatrixXd::Zero(3 * n, nu);
+	Eigen::VectorXd b(3 * n);
+	for (size_t i = 0; i < n; i++) {
+		A.block<3, 3>(3 * i, 0) = s->RS * H[i].R;
+		A.block<3, 3>(3 * i, 3) = Eigen::Matrix3d::Identity();
+		b.segment<3>(3 * i) = obs[i].tE;
+		if (est_scale) {
+			A.block<3, 1>(3 * i, 6) = s->RS * H[i].t;
+		} else {
+			b.segment<3>(3 * i) -= k_fixed * s->RS * H[i].t;
+		}
+	}
+	Eigen::VectorXd x = A.colPivHouseholderQr().solve(b);
+	double k = est_scale ? x[6] : k_fixed;
+	if (!x.allFinite() || !(k > 0)) {
+		return false;
+	}
+	s->u = std::log(k);
+	s->tX = x.head<3>() / k;
+	s->tS = x.segment<3>(3);
+	return true;
+}
+
+// Robust 6x6 covariance of residuals: MAD start, then covariance of those
+// within the kCovKeep chi-square quantile, corrected for the truncation.
+Mat6 robust_cov(const std::vector<Vec6> &r)
+{
+	Mat6 S = Mat6::Zero();
+	for (int c = 0; c < 6; c++) {
+		std::vector<double> v;
+		for (const Vec6 &x : r) {
+			v.push_back(std::fabs(x[c]));
+		}
+		double s = kMadToSigma * median(v);
+		double fl = c < 3 ? kRotFloor : kPosFloor;
+		S(c, c) = std::max(s * s, fl * fl);
+	}
+	double cut = chi2_quantile_even(kCovKeep, 6);
+	double kappa = chi2_cdf_even(cut, 8) / chi2_cdf_even(cut, 6);
+	for (int it = 0; it < 4; it++) {
+		Eigen::LLT<Mat6> llt(S);
+		Mat6 acc = Mat6::Zero();
+		int n = 0;
+		for (const Vec6 &x : r) {
+			if (x.dot(llt.solve(x)) <= cut) {
+				acc += x * x.transpose();
+				n++;
+			}
+		}
+		if (n < 7) {
+			break;
+		}
+		S = acc / (n * kappa);
+		for (int c = 0; c < 6; c++) {
+			double fl = c < 3 ? kRotFloor : kPosFloor;
+			S(c, c) += fl * fl;
+		}
+	}
+	return S;
+}
+
+Mat6 whitener(const Mat6 &S)
+{
+	Eigen::LLT<Mat6> llt(S);
+	Mat6 L = llt.matrixL();
+	return L.inverse();
+}
+
+// One Ceres fit on obs (hand linearised at s->d). Updates *s.
+bool fit(const Ctx &c, const std::vector<Obs> &obs, const Mat6 &W, bool robust, State *s)
+{
+	double phiX[3] = {0, 0, 0}, phiS[3] = {0, 0, 0}, tX[3], tS[3], u = s->u, dd = 0;
+	std::copy(s->tX.data(), s->tX.data() + 3, tX);
+	std::copy(s->tS.data(), s->tS.data() + 3, tS);
+	ceres::Problem::Options po;
+	ceres::Problem pb(po);
+	for (const Obs &o : obs) {
+		pb.AddResidualBlock(new PoseCost(pose_data(o, *s, W)), robust ? new ceres::CauchyLoss(kCauchyScale) : nullptr,
+				    phiX, tX, phiS, tS, &u, &dd);
+	}
+	if (!c.opt->estimate_scale) {
+		pb.SetParameterBlockConstant(&u);
+	}
+	if (!c.opt->estimate_offset) {
+		pb.SetParameterBlockConstant(&dd);
+	} else {
+		double reach = 1e9;
+		for (const Obs &o : obs) {
+			reach = std::min(reach, o.h.reach);
+		}
+		pb.SetParameterLowerBound(&dd, 0, std::max(-reach, c.lo_d - s->d));
+		pb.SetParameterUpperBound(&dd, 0, std::min(reach, c.hi_d - s->d));
+	}
+	ceres::Solver::Options so;
+	so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+	so.max_num_iterations = kCeresIterations;
+	so.function_tolerance = kCeresTolerance;
+	so.gradient_tolerance = kCeresTolerance * 1e-2;
+	so.parameter_tolerance = kCeresTolerance;
+	so.num_threads = 1;
+	so.initial_trust_region_radius = 1e12;
+	so.logging_type = ceres::SILENT;
+	ceres::Solver::Summary sum;
+	ceres::Solve(so, &pb, &sum);
+	if (!sum.IsSolutionUsable()) {
+		return false;
+	}
+	s->RX = s->RX * jointp::so3_exp(Eigen::Map<Eigen::Vector3d>(phiX));
+	s->RS = s->RS * jointp::so3_exp(Eigen::Map<Eigen::Vector3d>(phiS));
+	s->tX = Eigen::Map<Eigen::Vector3d>(tX);
+	s->tS = Eigen::Map<Eigen::Vector3d>(tS);
+	s->u = u;
+	s->d += dd;
+	return true;
+}
+
+std::vector<Vec6> residuals(const std::vector<Obs> &obs, const State &s)
+{
+	std::vector<Vec6> r;
+	for (const Obs &o : obs) {
+		r.push_back(residual(o, s));
+	}
+	return r;
+}
+
+using Mat14 = Eigen::Matrix<double, kNumParams, kNumParams>;
+
+// Whitened residuals and Jacobian (6N x 14) of obs at s.
+void jacobian(const std::vector<Obs> &obs, const Mat6 &W, const State &s, Eigen::MatrixXd *J,
+	      Eigen::VectorXd *r)
+{
+	double phiX[3] = {0, 0, 0}, phiS[3] = {0, 0, 0}, tX[3], tS[3], u = s.u, dd = 0;
+	std::copy(s.tX.data(), s.tX.data() + 3, tX);
+	std::copy(s.tS.data(), s.tS.data() + 3, tS);
+	const double *x[6] = {phiX, tX, phiS, tS, &u, &dd};
+	*J = Eigen::MatrixXd(6 * obs.size(), kNumParams);
+	*r = Eigen::VectorXd(6 * obs.size());
+	for (size_t i = 0; i < obs.size(); i++) {
+		jointp::Jac6x14 Ji;
+		jointp::pose_eval(pose_data(obs[i], s, W), x, r->data() + 6 * i, &Ji);
+		J->middleRows(6 * i, 6) = Ji;
+	}
+}
+
+// Sandwich covariance of the 14 parameters. Residuals whose hand windows
+// overlap are correlated; their cross-covariance is estimated per lag (in
+// eye frames) from the whitened residuals. Free parameters: mask.
+bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
+		const std::vector<int> &active, Mat14 *ret, double *ret_inflation)
+{
+	Eigen::MatrixXd Jf;
+	Eigen::VectorXd r;
+	jacobian(obs, W, s, &Jf, &r);
+	size_t n = obs.size();
+	int p = (int)active.size();
+	Eigen::MatrixXd J(Jf.rows(), p);
+	for (int k = 0; k < p; k++) {
+		J.col(k) = Jf.col(active[k]);
+	}
+	Eigen::MatrixXd info = J.transpose() * J;
+	Eigen::MatrixXd inv = info.ldlt().solve(Eigen::MatrixXd::Identity(p, p));
+	std::vector<double> gaps;
+	for (size_t i = 1; i < n; i++) {
+		gaps.push_back(obs[i].t - obs[i - 1].t);
+	}
+	double step = median(gaps);
+	std::map<int, Mat6> C;
+	std::map<int, int> cnt;
+	C[0] = Mat6::Zero();
+	for (size_t i = 0; i < n; i++) {
+		C[0] += r.segment<6>(6 * i) * r.segment<6>(6 * i).transpose();
+		for (size_t j = i + 1; j < n && obs[j].h.t_lo <= obs[i].h.t_hi; j++) {
+			int lag = (int)std::lround((obs[j].t - obs[i].t) / step);
+			if (!C.count(lag)) {
+				C[lag] = Mat6::Zero();
+			}
+			C[lag] += r.segment<6>(6 * i) * r.segment<6>(6 * j).transpose();
+			cnt[lag]++;
+		}
+	}
+	C[0] /= (double)n;
+	Eigen::MatrixXd meat0 = Eigen::MatrixXd::Zero(p, p), meat;
+	for (size_t i = 0; i < n; i++) {
+		auto Ji = J.middleRows(6 * i, 6);
+		meat0 += Ji.transpose() * C[0] * Ji;
+	}
+	meat = meat0;
+	for (size_t i = 0; i < n; i++) {
+		auto Ji = J.middleRows(6 * i, 6);
+		for (size_t j = i + 1; j < n && obs[j].h.t_lo <= obs[i].h.t_hi; j++) {
+			int lag = (int)std::lround((obs[j].t - obs[i].t) / step);
+			Mat6 Ck = C[lag] / (double)cnt[lag];
+			Eigen::MatrixXd x = Ji.transpose() * Ck * J.middleRows(6 * j, 6);
+			meat += x + x.transpose();
+		}
+	}
+	double dof = 6.0 * n / std::max(1.0, 6.0 * n - p);
+	Eigen::MatrixXd plain = dof * inv * meat0 * inv, full = dof * inv * meat * inv;
+	if (!full.allFinite() || full.diagonal().minCoeff() < 0) {
+		full = plain;
+	}
+	*ret_inflation = full.trace() > 0 ? full.trace() / plain.trace() : 1;
+	Mat14 out = Mat14::Zero();
+	for (int a = 0; a < p; a++) {
+		for (int b = 0; b < p; b++) {
+			out(active[a], active[b]) = full(a, b);
+		}
+	}
+	*ret = out;
+	return out.allFinite();
+}
+
+// Input checks (Ceres and Eigen must never see NaN or unsorted streams).
+bool valid_stream(const std::vector<he_pose> &v, std::string *why, const char *name)
+{
+	for (size_t i = 0; i < v.size(); i++) {
+		const he_pose &p = v[i];
+		bool fin = std::isfinite(p.t);
+		double qn = 0;
+		for (int k = 0; k < 3; k++) {
+			fin = fin && std::isfinite(p.p[k]);
+		}
+		for (int k = 0; k < 4; k++) {
+			fin = fin && std::isfinite(p.q[k]);
+			qn += p.q[k] * p.q[k];
+		}
+		if (!fin || !(qn > 0.5 && qn < 2)) {
+			*why = std::string(name) + " stream: non-finite value or bad quaternion";
+			return false;
+		}
+		if (i > 0 && !(p.t > v[i - 1].t)) {
+			*why = std::string(name) + " stream: timestamps do not increase";
+			return false;
+		}
+	}
+	return true;
+}
+
+// Normalised eye observations (robust centre, spread); empty on failure.
+std::vector<Obs> normalise(const std::vector<he_pose> &eye, const std::vector<char> &mask,
+			   Eigen::Vector3d *c, double *spread)
+{
+	std::vector<double> xs[3];
+	for (const he_pose &p : eye) {
+		for (int k = 0; k < 3; k++) {
+			xs[k].push_back(p.p[k]);
+		}
+	}
+	for (int k = 0; k < 3; k++) {
+		(*c)[k] = median(xs[k]);
+	}
+	std::vector<double> dist;
+	for (const he_pose &p : eye) {
+		dist.push_back((Eigen::Vector3d(p.p[0], p.p[1], p.p[2]) - *c).norm());
+	}
+	*spread = median(dist);
+	std::vector<Obs> out;
+	if (!(*spread > 0) || !std::isfinite(*spread)) {
+		return out;
+	}
+	for (size_t i = 0; i < eye.size(); i++) {
+		if (!mask.empty() && !mask[i]) {
+			continue;
+		}
+		Obs o;
+		Rigid E = jointp::pose_to_rigid(eye[i]);
+		o.idx = (int)i;
+		o.t = eye[i].t;
+		o.RE = E.R;
+		o.tE = (E.t - *c) / *spread;
+		out.push_back(o);
+	}
+	return out;
+}
+
+// Rounds of robust fits with re-estimated noise and re-linearised hand.
+bool robust_rounds(const Ctx &c, const std::vector<Obs> &base, std::vector<Obs> *obs, Mat6 *S,
+		   State *s)
+{
+	const JointOptions &o = *c.opt;
+	for (int r = 0; r < std::max(1, o.max_rounds); r++) {
+		double d_before = s->d;
+		if (!fit(c, *obs, whitener(*S), true, s)) {
+			return false;
+		}
+		*obs = build_obs(c, base, s->d);
+		if ((int)obs->size() < kMinPoses) {
+			return false;
+		}
+		if (!o.noise_given) {
+			*S = robust_cov(residuals(*obs, *s));
+		}
+		if (r > 0 && std::fabs(s->d - d_before) < kRobustConverged) {
+			break;
+		}
+	}
+	return true;
+}
+
+// Drops observations beyond the chi-square (6 dof) rejection quantile.
+int mahalanobis_reject(std::vector<Obs> *obs, const Mat6 &S, const State &s)
+{
+	double cut = chi2_quantile_even(1 - kRejectP, 6);
+	Eigen::LLT<Mat6> llt(S);
+	std::vector<Obs> keep;
+	for (const Obs &x : *obs) {
+		Vec6 r = residual(x, s);
+		if (r.dot(llt.solve(r)) <= cut) {
+			keep.push_back(x);
+		}
+	}
+	int n = (int)(obs->size() - keep.size());
+	*obs = keep;
+	return n;
+}
+
+// Everything after the checks; fills res (ok or why).
+void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
+	    const Estimate &init, const JointOptions &o, JointResult *res)
+{
+	Eigen::Vector3d c0;
+	double sp;
+	std::vector<Obs> base = normalise(eye, o.inliers, &c0, &sp);
+	if (base.empty()) {
+		res->why = "eye stream does not move";
+		return;
+	}
+	Ctx c{&hand, &o, o.offset_init - o.offset_range, o.offset_init + o.offset_range};
+	State s;
+	s.d = o.offset_init;
+	std::vector<Obs> obs = build_obs(c, base, s.d);
+	if (o.inliers.empty()) {
+		res->angle_outliers = angle_test(&obs, s.d);
+	}
+	if ((int)obs.size() < kMinPoses) {
+		res->why = "too few eye poses with hand poses around them";
+		return;
+	}
+	base = obs;
+	double k_fixed = 1 / (o.scale_fixed * sp);
+	if (!linear_start(obs, init, k_fixed, o.estimate_scale, &s)) {
+		res->why = "no consistent scale (linear start)";
+		return;
+	}
+	Mat6 D = Mat6::Identity();
+	D.bottomRightCorner<3, 3>() *= sp;
+	Mat6 S = o.noise_given ? Mat6(D.inverse() * o.noise_cov * D.inverse())
+			       : robust_cov(residuals(obs, s));
+	if (!robust_rounds(c, base, &obs, &S, &s)) {
+		res->why = "robust fit failed";
+		return;
+	}
+	int rejected = o.inliers.empty() ? mahalanobis_reject(&obs, S, s) : 0;
+	base = obs;
+	for (int r = 0; r < std::max(1, o.max_rounds); r++) {
+		double d_before = s.d;
+		if ((int)obs.size() < kMinPoses || !fit(c, obs, whitener(S), false, &s)) {
+			res->why = "final fit failed";
+			return;
+		}
+		obs = build_obs(c, base, s.d);
+		if (std::fabs(s.d - d_before) < kOffsetConverged) {
+			break;
+		}
+	}
+	std::vector<int> active = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
+	if (o.estimate_scale) {
+		active.push_back(12);
+	}
+	if (o.estimate_offset) {
+		active.push_back(13);
+	}
+	Mat14 P;
+	if (!covariance(obs, whitener(S), s, active, &P, &res->corr_inflation)) {
+		res->why = "covariance not finite";
+		return;
+	}
+	double k = std::exp(s.u) * sp; // eye units per metre
+	res->X.R = s.RX;
+	res->X.t = s.tX;
+	res->scale = 1 / k;
+	res->offset = s.d;
+	res->R_world_tracker = s.RS;
+	res->t_world = sp * s.tS + c0;
+	res->noise_cov = D * S * D;
+	Eigen::Matrix<double, 8, kNumParams> G = Eigen::Matrix<double, 8, kNumParams>::Zero();
+	G.block<6, 6>(0, 0).setIdentity();
+	G(6, 12) = -res->scale;
+	G(7, 13) = 1;
+	res->cov = G * P * G.transpose();
+	res->used = (int)obs.size();
+	res->outliers = res->angle_outliers + rejected;
+	res->inlier_mask.assign(eye.size(), 0);
+	for (const Obs &x : obs) {
+		res->inlier_mask[x.idx] = 1;
+	}
+	res->ok = res->cov.allFinite() && res->X.t.allFinite() && std::isfinite(res->scale);
+	if (!res->ok) {
+		res->why = "result not finite";
+	}
+}
+
+} // namespace
+
+JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
+			 const Estimate &init, const JointOptions &opt)
+{
+	auto t0 = std::chrono::steady_clock::now();
+	JointResult res;
+	try {
+		bool opts_ok = std::isfinite(opt.offset_init) && opt.offset_range >= 0 &&
+			       opt.max_gap_s > 0 && opt.hand_smooth_s >= 0 &&
+			       (opt.estimate_scale || opt.scale_fixed > 0) &&
+			       (opt.inliers.empty() || opt.inliers.size() == eye.size()) &&
+			       init.X.R.allFinite() && init.X.t.allFinite() &&
+			       opt.noise_cov.allFinite();
+		if (!opts_ok) {
+			res.why = "invalid options or initial estimate";
+		} else if (hand.size() < 3 || eye.size() < (size_t)kMinPoses) {
+			res.why = "too few poses";
+		} else if (valid_stream(hand, &res.why, "hand") && valid_stream(eye, &res.why, "eye")) {
+			refine(hand, eye, init, opt, &res);
+		}
+	} catch (const std::exception &e) {
+		res = JointResult();
+		res.why = std::string("joint: ") + e.what();
+	} catch (...) {
+		res = JointResult();
+		res.why = "joint: unknown exception";
+	}
+	res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+	return res;
+}
+
+std::vector<Eigen::Matrix<double, 6, 1>>
+joint_residuals(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye, const Rigid &X,
+		double scale, double offset, const Eigen::Matrix3d &R_world_tracker,
+		const Eigen::Vector3d &t_world, const JointOptions &opt)
+{
+	std::vector<Vec6> out;
+	for (const he_pose &p : eye) {
+		jointp::HandLocal h;
+		Vec6 r = Vec6::Constant(NAN);
+		if (jointp::hand_local(hand, p.t + offset, opt.hand_smooth_s, opt.max_gap_s, &h)) {
+			Rigid H = jointp::hand_eval(h, 0), E = jointp::pose_to_rigid(p);
+			r.head<3>() = jointp::so3_log(E.R.transpose() * R_world_tracker * H.R * X.R);
+			Eigen::Vector3d tp = R_world_tracker * (H.R * X.t + H.t) / scale + t_world;
+			r.tail<3>() = E.R.transpose() * (tp - E.t);
+		}
+		out.push_back(r);
+	}
+	return out;
+}
+
+} // namespace he
