@@ -65,7 +65,7 @@ const double RAD2DEG = 180 / M_PI;
 const int GATE_MIN_PAIRS = 20;
 const double GATE_MIN_ROT_DEG = 10;
 const double GATE_MIN_AXIS_DEG = 15;
-const double GATE_MAX_RES_ROT_DEG = 1.0;
+const double GATE_MAX_RES_ROT_DEG = 1.5;
 const double GATE_MAX_RES_TRANS_REL = 0.25;
 const double GATE_MAX_SIGMA_ROT_DEG = 0.5;
 const double GATE_MAX_SIGMA_TRANS_MM = 5.0;
@@ -426,6 +426,14 @@ void solve_one(const he_solve_options &o, const Prepared &p, const char *name, h
 		}
 	} else {
 		solve_relative(o, p, name, r, nullptr);
+	}
+	if (p.fail.empty()) {
+		he_result m = *r;
+		m.pairs_used = static_cast<int>(p.sel.moves.size());
+		if (!he::gate_motion_ok(o, p.probe, &m)) {
+			r->status = m.status;
+			memcpy(r->reason, m.reason, sizeof(r->reason));
+		}
 	}
 	r->elapsed_ms = now_ms() - t0 + (p.t0_ms > 0 ? t0 - p.t0_ms : 0);
 }

@@ -90,6 +90,11 @@ void gate_fit(const he_solve_options &o, he_result *r)
 
 namespace he {
 
+bool gate_motion_ok(const he_solve_options &o, const MotionStats &ms, he_result *r)
+{
+	return gate_motion(o, ms, r);
+}
+
 void gate_apply(const he_solve_options &o, const MotionStats &ms, he_result *r)
 {
 	if (r->status != HE_STATUS_OK) {

@@ -123,6 +123,12 @@ Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned 
 // is not met; leaves an ok result alone otherwise.
 void gate_apply(const he_solve_options &o, const MotionStats &ms, he_result *r);
 
+// The motion part of the gate alone (movements, rotation, two axes), whatever
+// r's status: false, with r rejected and the reason set, if the recording
+// cannot give a trustworthy calibration (a method may then have failed too:
+// this reason is the one to act on).
+bool gate_motion_ok(const he_solve_options &o, const MotionStats &ms, he_result *r);
+
 }  // namespace he
 
 #endif

@@ -19,7 +19,7 @@ namespace {
 
 // Candidates looked at per selected movement (the codebook's cells hold about
 // this many each).
-const int VQ_CANDIDATES_PER_CELL = 16;
+const int VQ_CANDIDATES_PER_CELL = 8;
 // Frames apart at least ("not consecutive frames").
 const int VQ_MIN_SEPARATION = 3;
 // A movement rotating less has an axis too noisy to quantise: at 0.3 deg eye
@@ -32,7 +32,7 @@ const double VQ_MIN_ANGLE_RAD = 3.0 * M_PI / 180;
 const double VQ_CONSIST_SIGMAS = 5;
 const double VQ_CONSIST_FLOOR_RAD = 5 * 0.43 * M_PI / 180;
 const double MAD_TO_SIGMA = 1.4826;
-const int VQ_KMEANS_ITERS = 8;
+const int VQ_KMEANS_ITERS = 5;
 // Axes of smaller rotations do not count in the axis scatter of motion_stats.
 const double STATS_MIN_ANGLE_RAD = 2.0 * M_PI / 180;
 

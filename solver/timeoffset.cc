@@ -22,10 +22,14 @@ namespace {
 // averaged down, short against hand-held motion (bandwidth about 2 Hz).
 const double OFS_BASELINE_S = 0.12;
 // Coarse grid step of d. The correlation peak of speeds measured over
-// OFS_BASELINE_S is several steps wide, so the grid cannot step over it.
-const double OFS_GRID_STEP_S = 0.01;
-// Golden-section iterations: the bracket shrinks to 2 * step * 0.618^30 (< 1 us).
-const int OFS_GOLDEN_ITERS = 30;
+// OFS_BASELINE_S (a boxcar of 0.12 s) of hand-held motion (below ~2 Hz) is
+// over 0.1 s wide, several steps, so the grid cannot step over it.
+const double OFS_GRID_STEP_S = 0.02;
+// Golden-section iterations: the bracket of 2 steps shrinks to
+// 0.04 s * 0.618^24 (< 0.4 us) for d, to 0.04 s * 0.618^16 (< 17 us, well under
+// any sigma seen) for the jackknife's leave-one-block-out estimates.
+const int OFS_GOLDEN_ITERS = 24;
+const int OFS_JACKKNIFE_ITERS = 16;
 // Blocks of the jackknife estimate of sigma.
 const int OFS_JACKKNIFE_BLOCKS = 8;
 // Fewest intervals (and smallest share of all) that must overlap the hand.
@@ -139,14 +143,14 @@ Corr correlate(const std::vector<he_pose> &hand, const std::vector<Interval> &iv
 
 // Golden-section maximisation of the correlation on [lo, hi].
 double golden_max(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double lo,
-		  double hi, double max_gap_s, int skip)
+		  double hi, double max_gap_s, int skip, int iters)
 {
 	const double g = (std::sqrt(5.0) - 1) / 2;
 	double a = lo, b = hi;
 	double c = b - g * (b - a), e = a + g * (b - a);
 	double fc = correlate(hand, iv, c, max_gap_s, skip).ncc;
 	double fe = correlate(hand, iv, e, max_gap_s, skip).ncc;
-	for (int it = 0; it < OFS_GOLDEN_ITERS; it++) {
+	for (int it = 0; it < iters; it++) {
 		if (fc >= fe) {
 			b = e;
 			e = c;
@@ -171,7 +175,7 @@ double jackknife_sigma(const std::vector<he_pose> &hand, const std::vector<Inter
 	std::vector<double> ds;
 	for (int k = 0; k < OFS_JACKKNIFE_BLOCKS; k++) {
 		ds.push_back(golden_max(hand, iv, d - OFS_GRID_STEP_S, d + OFS_GRID_STEP_S,
-					max_gap_s, k));
+					max_gap_s, k, OFS_JACKKNIFE_ITERS));
 	}
 	double mean = 0, ss = 0;
 	for (double x : ds) {
@@ -216,7 +220,7 @@ OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector
 	}
 	double d0 = opt.centre + best * OFS_GRID_STEP_S;
 	double d = golden_max(hand, iv, d0 - OFS_GRID_STEP_S, d0 + OFS_GRID_STEP_S, opt.max_gap_s,
-			      -1);
+			      -1, OFS_GOLDEN_ITERS);
 	if (std::fabs(d - opt.centre) > opt.range) {
 		d = opt.centre + (d > opt.centre ? opt.range : -opt.range);
 	}
