@@ -49,7 +49,8 @@ struct v4l2_cam {
 	unsigned nbufs;
 	int held;                 /* buffer lent to the caller (GREY), or -1 */
 	uint32_t fourcc;
-	int width, height;
+	int width, height;        /* the device's frame size */
+	int scale;                /* cfg.downscale: frames are width/scale x height/scale */
 	uint32_t bytesperline;
 	size_t sizeimage;
 	uint8_t *gray;            /* decode target (YUYV, MJPEG) */
@@ -132,6 +133,11 @@ static int check_format(struct v4l2_cam *v, const struct v4l2_pix_format *p, uin
 		v->bytesperline = p->width * bpp; /* drivers may leave it 0 */
 	}
 	v->sizeimage = want == V4L2_PIX_FMT_MJPEG ? 0 : (size_t)v->bytesperline * p->height;
+	if (v->width % v->scale || v->height % v->scale) {
+		cam_open_error(&v->cfg, "%s: %dx%d is not divisible by downscale %d", v->path,
+			       v->width, v->height, v->scale);
+		return -EINVAL;
+	}
 	return 0;
 }
 
@@ -174,8 +180,8 @@ static int set_format(struct v4l2_cam *v)
 /* The decode target and decoder for the negotiated format (kept across reopens). */
 static int alloc_decode(struct v4l2_cam *v)
 {
-	size_t need = (size_t)v->width * (size_t)v->height;
-	if (v->fourcc != V4L2_PIX_FMT_GREY && need > v->gray_size) {
+	size_t need = (size_t)(v->width / v->scale) * (size_t)(v->height / v->scale);
+	if ((v->fourcc != V4L2_PIX_FMT_GREY || v->scale > 1) && need > v->gray_size) {
 		uint8_t *g = realloc(v->gray, need);
 		if (!g) {
 			return -ENOMEM;
@@ -369,23 +375,28 @@ static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_fr
 			 v->path, b->index, b->bytesused, len, v->sizeimage);
 		return -EBADMSG;
 	}
-	f->width = v->width;
-	f->height = v->height;
+	f->width = v->width / v->scale;
+	f->height = v->height / v->scale;
 	f->fourcc = v->fourcc;
-	if (v->fourcc == V4L2_PIX_FMT_GREY) {
+	if (v->fourcc == V4L2_PIX_FMT_GREY && v->scale == 1) {
 		f->gray = src; /* lent until the next read */
 		f->stride = (int)v->bytesperline;
 		return 0;
 	}
 	f->gray = v->gray;
-	f->stride = v->width;
+	f->stride = f->width;
+	if (v->fourcc == V4L2_PIX_FMT_GREY) {
+		imgconv_grey_copy(src, (int)v->bytesperline, v->width, v->height, v->gray, f->stride,
+				  v->scale);
+		return 0;
+	}
 	if (v->fourcc == V4L2_PIX_FMT_YUYV) {
-		imgconv_yuyv_gray(src, (int)v->bytesperline, v->width, v->height, v->gray,
-				  v->width);
+		imgconv_yuyv_gray(src, (int)v->bytesperline, v->width, v->height, v->gray, f->stride,
+				  v->scale);
 		return 0;
 	}
 	int rc = imgconv_jpeg_gray(v->jpeg, src, b->bytesused, v->gray, v->width, v->height,
-				   v->width);
+				   f->stride, v->scale);
 	if (rc < 0) {
 		cam_note(&v->base, "%s: MJPEG frame %u does not decode (%s), requeued", v->path,
 			 b->sequence, imgconv_jpeg_error(v->jpeg));
@@ -436,7 +447,7 @@ static int dequeue_one(struct v4l2_cam *v, struct cam_frame *ret, int *again)
 		return queue(v, b.index);
 	}
 	stamp(&b, &f);
-	if (v->fourcc == V4L2_PIX_FMT_GREY) {
+	if (f.gray == v->bufs[b.index].start) {
 		v->held = (int)b.index;
 	} else {
 		rc = queue(v, b.index);
@@ -532,6 +543,12 @@ static int v4l2_new(const char *path, const struct cam_config *cfg, const struct
 	}
 	v->cfg.n_buffers = v->cfg.n_buffers > CAM_MAX_BUFFERS ? CAM_MAX_BUFFERS : v->cfg.n_buffers;
 	v->cfg.reopen_ms = v->cfg.reopen_ms > 0 ? v->cfg.reopen_ms : CAM_DEFAULT_REOPEN_MS;
+	v->scale = v->cfg.downscale > 0 ? v->cfg.downscale : 1;
+	if (v->scale != 1 && v->scale != 2 && v->scale != 4 && v->scale != 8) {
+		cam_open_error(cfg, "downscale %d: must be 1, 2, 4 or 8", v->scale);
+		free(v);
+		return -EINVAL;
+	}
 	snprintf(v->path, sizeof(v->path), "%s", path);
 	v->base.fd = epoll_create1(EPOLL_CLOEXEC);
 	v->retry_fd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);

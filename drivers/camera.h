@@ -60,6 +60,9 @@ struct cam_config {
 	int n_buffers;    /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
 	int reopen_ms;    /* retry interval after the device went away,
 			     0: CAM_DEFAULT_REOPEN_MS */
+	int downscale;    /* v4l2: deliver frames 1/downscale the size (1, 2, 4
+			     or 8; 0 is 1): MJPEG in the DCT domain, raw formats
+			     by block averages; sizes not divisible are cropped */
 	char *err;        /* if not NULL, cam_open() writes a one-line reason for
 			     a failure here (err_len bytes, NUL-terminated) */
 	size_t err_len;

@@ -25,24 +25,55 @@ struct imgconv_jpeg {
 	char error[128];
 };
 
-extern "C" void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width, int height,
-				  uint8_t *dst, int dst_stride)
+/* Averages scale x scale samples step bytes apart (one output pixel). */
+static inline uint8_t box(const uint8_t *s, int stride, int step, int scale)
 {
-	for (int y = 0; y < height; y++) {
-		const uint8_t *s = src + (size_t)y * src_stride;
+	unsigned sum = 0;
+	for (int y = 0; y < scale; y++) {
+		for (int x = 0; x < scale; x++) {
+			sum += s[(size_t)y * stride + (size_t)x * step];
+		}
+	}
+	return (uint8_t)((sum + (unsigned)(scale * scale) / 2) / (unsigned)(scale * scale));
+}
+
+/* Gray out of samples step bytes apart, scaled down by scale. */
+static void gray_from(const uint8_t *src, int src_stride, int step, int width, int height,
+		      uint8_t *dst, int dst_stride, int scale)
+{
+	int ow = width / scale, oh = height / scale;
+	for (int y = 0; y < oh; y++) {
+		const uint8_t *s = src + (size_t)y * scale * src_stride;
 		uint8_t *d = dst + (size_t)y * dst_stride;
-		for (int x = 0; x < width; x++) {
-			d[x] = s[2 * x];
+		if (scale == 1) {
+			for (int x = 0; x < ow; x++) {
+				d[x] = s[(size_t)x * step];
+			}
+			continue;
+		}
+		for (int x = 0; x < ow; x++) {
+			d[x] = box(s + (size_t)x * scale * step, src_stride, step, scale);
 		}
 	}
 }
 
-extern "C" void imgconv_grey_copy(const uint8_t *src, int src_stride, int width, int height,
-				  uint8_t *dst, int dst_stride)
+extern "C" void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width, int height,
+				  uint8_t *dst, int dst_stride, int scale)
 {
-	for (int y = 0; y < height; y++) {
-		memcpy(dst + (size_t)y * dst_stride, src + (size_t)y * src_stride, (size_t)width);
+	gray_from(src, src_stride, 2, width, height, dst, dst_stride, scale);
+}
+
+extern "C" void imgconv_grey_copy(const uint8_t *src, int src_stride, int width, int height,
+				  uint8_t *dst, int dst_stride, int scale)
+{
+	if (scale == 1) {
+		for (int y = 0; y < height; y++) {
+			memcpy(dst + (size_t)y * dst_stride, src + (size_t)y * src_stride,
+			       (size_t)width);
+		}
+		return;
 	}
+	gray_from(src, src_stride, 1, width, height, dst, dst_stride, scale);
 }
 
 extern "C" int imgconv_jpeg_new(struct imgconv_jpeg **ret)
@@ -67,7 +98,7 @@ static void jpeg_note_error(struct imgconv_jpeg *j, tjhandle h)
 }
 
 extern "C" int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, size_t len,
-				 uint8_t *dst, int width, int height, int dst_stride)
+				 uint8_t *dst, int width, int height, int dst_stride, int scale)
 {
 	int w = 0, h = 0, subsamp = 0, colorspace = 0;
 
@@ -83,8 +114,12 @@ extern "C" int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, si
 			 height);
 		return -ERANGE;
 	}
-	if (tjDecompress2(j->dec, jpeg, (unsigned long)len, dst, width, dst_stride, height,
-			  TJPF_GRAY, TJFLAG_FASTDCT) != 0) {
+	if (scale != 1 && scale != 2 && scale != 4 && scale != 8) {
+		return -EINVAL;
+	}
+	/* turbojpeg picks the largest scaling factor that fits: exactly 1/scale */
+	if (tjDecompress2(j->dec, jpeg, (unsigned long)len, dst, width / scale, dst_stride,
+			  height / scale, TJPF_GRAY, TJFLAG_FASTDCT) != 0) {
 		/* Warnings (e.g. a truncated but displayable frame) are errors here too. */
 		jpeg_note_error(j, j->dec);
 		return -EBADMSG;

@@ -20,13 +20,17 @@
 extern "C" {
 #endif
 
-/* Y of packed YUYV (Y0 U Y1 V) rows into gray. src_stride, dst_stride in bytes. */
+/*
+ * Y of packed YUYV (Y0 U Y1 V) rows into gray. width x height is the source
+ * size; scale (1, 2, 4 or 8) averages scale x scale blocks, so dst is
+ * width/scale x height/scale. src_stride, dst_stride in bytes.
+ */
 void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width, int height, uint8_t *dst,
-		       int dst_stride);
+		       int dst_stride, int scale);
 
-/* Copies 8-bit gray rows (GREY) between strides. */
+/* 8-bit gray rows (GREY) between strides, with the same scale as above. */
 void imgconv_grey_copy(const uint8_t *src, int src_stride, int width, int height, uint8_t *dst,
-		       int dst_stride);
+		       int dst_stride, int scale);
 
 /* A turbojpeg decompressor (one per camera; not shared between threads). */
 struct imgconv_jpeg;
@@ -36,11 +40,15 @@ int imgconv_jpeg_new(struct imgconv_jpeg **ret);
 
 /*
  * Decodes a JPEG (an MJPEG frame, which may lack the Huffman tables: libjpeg
- * supplies the standard ones) to gray. Returns 0, or -EBADMSG if it does not
- * decode, -ERANGE if its size is not width x height. Never reads past len.
+ * supplies the standard ones) to gray, scaled by 1/scale (1, 2, 4 or 8) in
+ * the DCT domain (libjpeg-turbo's scaled IDCT: cheaper than decoding in
+ * full), so dst is width/scale x height/scale. Returns 0, or -EBADMSG if it
+ * does not decode, -ERANGE if its size is not width x height. Never reads
+ * past len. libjpeg allocates its per-image pools inside each call (about 7
+ * blocks, all freed before it returns).
  */
 int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, size_t len, uint8_t *dst,
-		      int width, int height, int dst_stride);
+		      int width, int height, int dst_stride, int scale);
 
 /* The last decode error in words (turbojpeg's message). */
 const char *imgconv_jpeg_error(const struct imgconv_jpeg *j);

@@ -279,6 +279,51 @@ START_TEST(unplug_reopen)
 }
 END_TEST
 
+/* downscale: YUYV by 2x2 averages of Y (exact), MJPEG in the DCT domain. */
+START_TEST(downscale)
+{
+	struct cam_config cfg = {.downscale = 2};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(DATA "v4l2_yuyv.rec", &cfg, &fk);
+	struct cam_frame f;
+	int rc = 0;
+	for (int64_t end = now_ms() + WAIT_MS; rc == 0 && now_ms() < end;) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		poll(&p, 1, 100);
+		rc = cam_read(c, &f);
+	}
+	ck_assert_int_eq(rc, 1);
+	ck_assert_int_eq(f.width, 48);
+	ck_assert_int_eq(f.height, 36);
+	for (int y = 0; y < f.height; y++) {
+		for (int x = 0; x < f.width; x++) {
+			int k = (int)f.sequence, sum = v4l2_pattern(2 * x, 2 * y, k) +
+						      v4l2_pattern(2 * x + 1, 2 * y, k) +
+						      v4l2_pattern(2 * x, 2 * y + 1, k) +
+						      v4l2_pattern(2 * x + 1, 2 * y + 1, k);
+			ck_assert_uint_eq(f.gray[y * f.stride + x], (uint8_t)((sum + 2) / 4));
+		}
+	}
+	cam_close(c);
+	v4l2_fake_free(fk);
+	struct cam_config mj = {.downscale = 4};
+	c = open_fake(DATA "v4l2_mjpg.rec", &mj, &fk);
+	struct got *g = calloc(1, sizeof(*g));
+	collect(c, fk, g);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.frames, 12); /* as at full size (v4l2_mjpg.chk) */
+	ck_assert_uint_eq(st.bad, 2);
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+	struct cam_config bad = {.downscale = 3};
+	ck_assert_int_eq(v4l2_fake_new(DATA "v4l2_yuyv.rec", NULL, &fk, NULL, 0), 0);
+	ck_assert_int_eq(cam_v4l2_open_sys("/dev/video0", &bad, v4l2_fake_sys(fk), &c), -EINVAL);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
 START_TEST(format_not_offered)
 {
 	char err[160] = "";
@@ -437,6 +482,7 @@ static Suite *suite(void)
 	tcase_add_test(t, frame_fields);
 	tcase_add_test(t, stalled_reader_drops);
 	tcase_add_test(t, unplug_reopen);
+	tcase_add_test(t, downscale);
 	tcase_add_test(t, format_not_offered);
 	tcase_add_test(t, specs);
 	suite_add_tcase(s, t);
