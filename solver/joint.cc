@@ -51,6 +51,7 @@ constexpr double kRobustConverged = 1e-4; // s: robust rounds done (before rejec
 constexpr double kOffsetConverged = 1e-5; // s: re-linearisation done (<< sigma of d)
 constexpr int kAlternations = 20;     // rotation alternation steps
 constexpr int kCeresIterations = 50;
+constexpr double kEivStep = 1e-5;    // rad / m: differences for the EIV correction
 constexpr double kCeresTolerance = 1e-9; // relative
 
 // P(chi2 with 2m dof <= x) = 1 - exp(-x/2) sum_{j<m} (x/2)^j / j!.
@@ -440,6 +441,87 @@ bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
 	return out.allFinite();
 }
 
+// Per-axis variances of the hand's rotation (rad^2) and position (m^2)
+// noise, pooled from the residuals of the local fits; false if no dof.
+bool hand_noise(const std::vector<Obs> &obs, double *ret_w2, double *ret_p2)
+{
+	double sw = 0, sp = 0;
+	long dof = 0;
+	for (const Obs &o : obs) {
+		sw += o.h.rss_w.sum();
+		sp += o.h.rss_p.sum();
+		dof += o.h.dof;
+	}
+	if (dof <= 0) {
+		return false;
+	}
+	*ret_w2 = sw / (3.0 * dof);
+	*ret_p2 = sp / (3.0 * dof);
+	return true;
+}
+
+// First-order errors-in-variables correction. The hand poses enter the
+// model with noise u (covariance C_i = lev0_i diag(s_w^2, s_p^2)), which
+// biases least squares (attenuation, mostly of the scale): at the truth
+// E[sum J_i^T r_i] = sum_i sum_a C_i,aa (dJ_i/du_a)^T (dr_i/du_a), so the
+// estimate is moved by (J^T J)^-1 times that (derivatives by central
+// differences of the analytic Jacobian).
+void eiv_correct(const std::vector<Obs> &obs, const Mat6 &W, const std::vector<int> &active,
+		 State *s)
+{
+	double w2, p2;
+	if (!hand_noise(obs, &w2, &p2)) {
+		return;
+	}
+	double phiX[3] = {0, 0, 0}, phiS[3] = {0, 0, 0}, tX[3], tS[3], u = s->u, dd = 0;
+	std::copy(s->tX.data(), s->tX.data() + 3, tX);
+	std::copy(s->tS.data(), s->tS.data() + 3, tS);
+	const double *x[6] = {phiX, tX, phiS, tS, &u, &dd};
+	Eigen::Matrix<double, kNumParams, kNumParams> info;
+	info.setZero();
+	Eigen::Matrix<double, kNumParams, 1> B = Eigen::Matrix<double, kNumParams, 1>::Zero();
+	for (const Obs &o : obs) {
+		jointp::PoseData pd = pose_data(o, *s, W);
+		jointp::Jac6x14 J0, Jp, Jm;
+		Vec6 r0, rp, rm;
+		jointp::pose_eval(pd, x, r0.data(), &J0);
+		info += J0.transpose() * J0;
+		for (int a = 0; a < 6; a++) {
+			jointp::PoseData q = pd;
+			Eigen::Vector3d &v = a < 3 ? q.h.w[0] : q.h.p[0];
+			v[a % 3] += kEivStep;
+			jointp::pose_eval(q, x, rp.data(), &Jp);
+			v[a % 3] -= 2 * kEivStep;
+			jointp::pose_eval(q, x, rm.data(), &Jm);
+			double C = o.h.lev0 * (a < 3 ? w2 : p2);
+			B += C * ((Jp - Jm).transpose() * (rp - rm)) / (4 * kEivStep * kEivStep);
+		}
+	}
+	int p = (int)active.size();
+	Eigen::MatrixXd Ia(p, p);
+	Eigen::VectorXd Ba(p);
+	for (int a = 0; a < p; a++) {
+		Ba[a] = B[active[a]];
+		for (int b = 0; b < p; b++) {
+			Ia(a, b) = info(active[a], active[b]);
+		}
+	}
+	Eigen::VectorXd da = Ia.ldlt().solve(Ba);
+	if (!da.allFinite()) {
+		return;
+	}
+	Eigen::Matrix<double, kNumParams, 1> D = Eigen::Matrix<double, kNumParams, 1>::Zero();
+	for (int a = 0; a < p; a++) {
+		D[active[a]] = da[a];
+	}
+	s->RX = s->RX * jointp::so3_exp(D.segment<3>(0));
+	s->tX += D.segment<3>(3);
+	s->RS = s->RS * jointp::so3_exp(D.segment<3>(6));
+	s->tS += D.segment<3>(9);
+	s->u += D[12];
+	s->d += D[13];
+}
+
 // Input checks (Ceres and Eigen must never see NaN or unsorted streams).
 bool valid_stream(const std::vector<he_pose> &v, std::string *why, const char *name)
 {
@@ -600,6 +682,7 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 	if (o.estimate_offset) {
 		active.push_back(13);
 	}
+	eiv_correct(obs, whitener(S), active, &s);
 	Mat14 P;
 	if (!covariance(obs, whitener(S), s, active, &P, &res->corr_inflation)) {
 		res->why = "covariance not finite";

@@ -134,6 +134,19 @@ bool hand_local(const std::vector<he_pose> &hand, double tau, double half_s, dou
 		return false;
 	}
 	HandLocal h;
+	// Residuals of the fit: the hand's own noise (the motion is smooth).
+	for (size_t k = lo; k < hi; k++) {
+		Rigid T = pose_to_rigid(hand[k]);
+		double u = (hand[k].t - tau) / hs;
+		Eigen::Vector3d b(1, u, u * u);
+		Eigen::Matrix<double, 1, 6> e;
+		e << so3_log(R0.transpose() * T.R).transpose(), T.t.transpose();
+		e -= b.transpose() * c;
+		h.rss_w += e.head<3>().cwiseAbs2().transpose();
+		h.rss_p += e.tail<3>().cwiseAbs2().transpose();
+	}
+	h.dof = (int)(hi - lo) - kQuadTerms;
+	h.lev0 = N.inverse()(0, 0);
 	h.tau0 = tau;
 	h.R0 = R0;
 	double sc[kQuadTerms] = {1, 1 / hs, 1 / (hs * hs)};

@@ -31,6 +31,10 @@ struct HandLocal {
 	Eigen::Vector3d w[3], p[3];
 	double t_lo = 0, t_hi = 0; // time span of the samples used
 	double reach = 0;          // |delta| up to which the model is trusted
+	double lev0 = 0;           // leverage at delta = 0: var(fit) / var(sample)
+	Eigen::Vector3d rss_w = Eigen::Vector3d::Zero(); // residual sums of squares
+	Eigen::Vector3d rss_p = Eigen::Vector3d::Zero(); // of the fit, per component
+	int dof = 0;               // samples - 3
 };
 
 // Fits the model at tau from hand (increasing stamps). half_s = 0: the 3
