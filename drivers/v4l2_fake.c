@@ -471,6 +471,13 @@ static void play(struct v4l2_fake *f, const struct rec *r, int64_t t)
 	}
 }
 
+/* 1 if record r must wait for a queued buffer (cfg.hold). */
+static int holding(struct v4l2_fake *f, const struct rec *r)
+{
+	struct inst *in = live_inst(f);
+	return f->cfg.hold && r->kind != REC_UNPLUG && in && in->streaming && in->qn == 0;
+}
+
 /* Plays every record due by now. */
 static void advance(struct v4l2_fake *f)
 {
@@ -480,6 +487,9 @@ static void advance(struct v4l2_fake *f)
 	int64_t now = now_ns();
 	while (f->idx < f->nrec && due_ns(f, &f->recs[f->idx]) <= now) {
 		const struct rec *r = &f->recs[f->idx];
+		if (holding(f, r)) {
+			break;
+		}
 		play(f, r, due_ns(f, r));
 		f->idx++;
 		if (f->idx == f->nrec && f->cfg.loop) {
@@ -505,7 +515,7 @@ static void rearm(struct v4l2_fake *f)
 		int64_t t = 0;
 		if (in->gone || in->dn > 0 || !in->streaming) {
 			t = 1; /* already past: readable now */
-		} else if (f->idx < f->nrec) {
+		} else if (f->idx < f->nrec && !holding(f, &f->recs[f->idx])) {
 			t = due_ns(f, &f->recs[f->idx]);
 		}
 		its.it_value.tv_sec = t / NS_PER_S;

@@ -55,6 +55,10 @@ struct v4l2_fake;
 struct v4l2_fake_config {
 	int loop;        /* at the end start over (sequence numbers and time go on) */
 	int max_buffers; /* REQBUFS upper clamp, 0: V4L2_FAKE_MAX_BUFFERS */
+	int hold;        /* 1: a frame due while no buffer is queued waits for one
+			    (keeping its timestamp) instead of being lost; for
+			    golden tests on slow machines (valgrind). Real
+			    devices lose it (0). */
 };
 
 #define V4L2_FAKE_MIN_BUFFERS 2  /* REQBUFS lower clamp, as many drivers */

@@ -317,6 +317,12 @@ START_TEST(hotplug_umockdev)
 	ck_assert_int_gt(n, 0);
 	self[n] = '\0';
 	char *argv[] = {"umockdev-run", "--", self, "--hotplug-child", NULL};
+	/* umockdev-run preloads its library ahead of the ASan runtime (make asan) */
+	const char *asan = getenv("ASAN_OPTIONS");
+	char opts[512];
+	snprintf(opts, sizeof(opts), "%s%sverify_asan_link_order=0", asan ? asan : "",
+		 asan && *asan ? ":" : "");
+	setenv("ASAN_OPTIONS", opts, 1);
 	pid_t pid;
 	int rc = posix_spawnp(&pid, "umockdev-run", NULL, NULL, argv, environ);
 	ck_assert_msg(rc == 0, "umockdev-run (Debian package umockdev) not runnable: %s",

@@ -81,17 +81,25 @@ static void collect(struct cam *c, struct v4l2_fake *fk, struct got *g)
 	ck_abort_msg("recording not finished in %d ms", WAIT_MS);
 }
 
-static struct cam *open_fake(const char *rec, struct cam_config *cfg, struct v4l2_fake **fk)
+/* hold: frames wait for a buffer (golden runs stay exact on a slow machine) */
+static struct cam *open_fake_hold(const char *rec, struct cam_config *cfg, struct v4l2_fake **fk,
+				  int hold)
 {
 	char err[160] = "";
 	struct cam *c = NULL;
-	ck_assert_int_eq(v4l2_fake_new(rec, NULL, fk, err, sizeof(err)), 0);
+	struct v4l2_fake_config fc = {.hold = hold};
+	ck_assert_int_eq(v4l2_fake_new(rec, &fc, fk, err, sizeof(err)), 0);
 	cfg->err = err;
 	cfg->err_len = sizeof(err);
 	int rc = cam_v4l2_open_sys("/dev/video0", cfg, v4l2_fake_sys(*fk), &c);
 	ck_assert_msg(rc == 0, "open %s: %d %s", rec, rc, err);
 	cfg->err = NULL;
 	return c;
+}
+
+static struct cam *open_fake(const char *rec, struct cam_config *cfg, struct v4l2_fake **fk)
+{
+	return open_fake_hold(rec, cfg, fk, 1);
 }
 
 /*
@@ -230,7 +238,7 @@ START_TEST(stalled_reader_drops)
 {
 	struct cam_config cfg = {.n_buffers = 2};
 	struct v4l2_fake *fk = NULL;
-	struct cam *c = open_fake(DATA "v4l2_grey.rec", &cfg, &fk);
+	struct cam *c = open_fake_hold(DATA "v4l2_grey.rec", &cfg, &fk, 0);
 	usleep(300 * 1000);
 	struct got *g = calloc(1, sizeof(*g));
 	collect(c, fk, g);
@@ -239,8 +247,16 @@ START_TEST(stalled_reader_drops)
 	v4l2_fake_stats(fk, &fs);
 	cam_stats(c, &st);
 	ck_assert_uint_ge(fs.no_buffer, 4); /* ~9 frames due in 300 ms, 2 buffers */
-	ck_assert_uint_eq(st.drops, fs.no_buffer + 1); /* + the recorded gap at 9 */
-	ck_assert_uint_eq(st.frames + st.drops + st.bad + st.errors, 16);
+	/* every frame up to the last one read is accounted for: read, bad, or a
+	 * gap (lost for want of a buffer, or the recorded gap at 9); losses after
+	 * the last frame read show no gap (only the slow valgrind run has them) */
+	ck_assert_int_gt(g->n, 0);
+	uint32_t last = g->seq[g->n - 1];
+	ck_assert_uint_eq(st.frames + st.drops + st.bad + st.errors, last + 1);
+	ck_assert_uint_le(st.drops, fs.no_buffer + 1);
+	if (last == 15) {
+		ck_assert_uint_eq(st.drops, fs.no_buffer + 1);
+	}
 	free(g);
 	cam_close(c);
 	v4l2_fake_free(fk);
@@ -252,7 +268,7 @@ START_TEST(unplug_reopen)
 {
 	struct cam_config cfg = {.reopen_ms = 50};
 	struct v4l2_fake *fk = NULL;
-	struct cam *c = open_fake(DATA "v4l2_unplug.rec", &cfg, &fk);
+	struct cam *c = open_fake_hold(DATA "v4l2_unplug.rec", &cfg, &fk, 0);
 	int fd = cam_fd(c);
 	struct got *g = calloc(1, sizeof(*g));
 	collect(c, fk, g);
