@@ -230,6 +230,12 @@ Rigid Motion::camera(double t) const
 	return opt_.kind == MotionKind::free ? free_camera(t) : trocar_camera(t);
 }
 
+void Motion::set_X(const Rigid &X)
+{
+	X_ = X;
+	X_inv_ = inverse(X);
+}
+
 Rigid Motion::marker(double t) const
 {
 	return compose(camera(t), X_inv_);

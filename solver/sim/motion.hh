@@ -109,6 +109,8 @@ class Motion
 	Rigid marker(double t) const;
 	// X = T_marker_camera.
 	const Rigid &X() const { return X_; }
+	// Replaces X (the camera trajectory stays; the marker's follows).
+	void set_X(const Rigid &X);
 	// Scene placement relative to the motion's focus.
 	const Scene &scene() const { return scene_; }
 	// The trocar point (trocar motion), else the scene focus.
