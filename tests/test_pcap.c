@@ -410,6 +410,59 @@ START_TEST(replay_speed_and_stop)
 }
 END_TEST
 
+/* `handeye replay` over real UDP into the live dtrack backend (if the tool is built). */
+START_TEST(replay_cli_into_udp_backend)
+{
+	const char *bin = getenv("HANDEYE_BIN") ? getenv("HANDEYE_BIN") : "build/bin/handeye";
+	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(0x7f000001)};
+	socklen_t sl = sizeof(sa);
+	static struct trk_sample s[400];
+	struct trk_stats st;
+	char cmd[256];
+	size_t got = 0;
+
+	if (access(bin, X_OK) != 0) {
+		return; /* built by `make all`, which `make test` runs first */
+	}
+	int probe = socket(AF_INET, SOCK_DGRAM, 0);
+	ck_assert_int_eq(bind(probe, (struct sockaddr *)&sa, sizeof(sa)), 0);
+	ck_assert_int_eq(getsockname(probe, (struct sockaddr *)&sa, &sl), 0);
+	close(probe);
+	struct trk_config cfg = {.port = ntohs(sa.sin_port), .body = 0};
+	struct trk *t = NULL;
+	ck_assert_int_eq(trk_open("dtrack", &cfg, &t), 0);
+	snprintf(cmd, sizeof(cmd),
+		 "%s replay tests/data/dtrack_session.pcap --to 127.0.0.1:%d --speed 4", bin,
+		 cfg.port);
+	FILE *p = popen(cmd, "r");
+	int64_t end = mono_ns() + 5000000000LL;
+	while (mono_ns() < end && got < 289) {
+		struct pollfd pfd = {trk_fd(t), POLLIN, 0};
+		size_t k = 0;
+		poll(&pfd, 1, 50);
+		ck_assert_int_eq(trk_read(t, s + got, 400 - got, &k), 0);
+		got += k;
+	}
+	char line[512] = "";
+	ck_assert_ptr_nonnull(fgets(line, sizeof(line), p));
+	ck_assert_int_eq(pclose(p), 0);
+	ck_assert(strstr(line, "\"sent\": 301") != NULL);
+	trk_stats(t, &st);
+	trk_close(t);
+	/* live: 301 datagrams, 1 malformed, 1 duplicate, 10 without body 0; the
+	 * repeated ts of frame 200 is a distinct frame and is delivered */
+	ck_assert_uint_eq(st.datagrams, 301);
+	ck_assert_uint_eq(st.bad, 1);
+	ck_assert_uint_eq(st.duplicates, 1);
+	ck_assert_uint_eq(st.no_body, 10);
+	ck_assert_uint_eq(got, 289);
+	ck_assert_double_eq_tol(s[288].tracker_ts, 86400.493333, 1e-6);
+	/* recorded spacing / 4: 2 s of stream in about 0.5 s */
+	double span = (s[288].mono_ns - s[0].mono_ns) / 1e9;
+	ck_assert_double_eq_tol(span, (86400.493333 - 86398.5) / 4, 0.1);
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("pcap");
@@ -424,6 +477,7 @@ int main(void)
 	tcase_add_test(tc, broken_files);
 	tcase_add_test(tc, pcap_backend_recorded_timeline);
 	tcase_add_test(tc, replay_speed_and_stop);
+	tcase_add_test(tc, replay_cli_into_udp_backend);
 	suite_add_tcase(s, tc);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);
