@@ -9,6 +9,9 @@
 #include <stdio.h>
 #include <string.h>
 #include <turbojpeg.h>
+#ifdef __SSE2__
+#include <emmintrin.h>
+#endif
 
 #include <exception>
 #include <opencv2/core.hpp>
@@ -57,10 +60,34 @@ static void gray_from(const uint8_t *src, int src_stride, int step, int width, i
 	}
 }
 
+/* One row of Y out of YUYV, 16 pixels a step where SSE2 is there. */
+static void yuyv_row(const uint8_t *s, uint8_t *d, int width)
+{
+	int x = 0;
+#ifdef __SSE2__
+	const __m128i lo = _mm_set1_epi16(0x00ff);
+	for (; x + 16 <= width; x += 16) {
+		__m128i a = _mm_loadu_si128((const __m128i *)(s + 2 * x));
+		__m128i b = _mm_loadu_si128((const __m128i *)(s + 2 * x + 16));
+		__m128i y = _mm_packus_epi16(_mm_and_si128(a, lo), _mm_and_si128(b, lo));
+		_mm_storeu_si128((__m128i *)(d + x), y);
+	}
+#endif
+	for (; x < width; x++) {
+		d[x] = s[2 * x];
+	}
+}
+
 extern "C" void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width, int height,
 				  uint8_t *dst, int dst_stride, int scale)
 {
-	gray_from(src, src_stride, 2, width, height, dst, dst_stride, scale);
+	if (scale != 1) {
+		gray_from(src, src_stride, 2, width, height, dst, dst_stride, scale);
+		return;
+	}
+	for (int y = 0; y < height; y++) {
+		yuyv_row(src + (size_t)y * src_stride, dst + (size_t)y * dst_stride, width);
+	}
 }
 
 extern "C" void imgconv_grey_copy(const uint8_t *src, int src_stride, int width, int height,
