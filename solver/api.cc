@@ -328,6 +328,8 @@ void solve_relative(const he_solve_options &o, const Prepared &p, const char *na
 		fail_result(r, name, std::string("method ") + name + " is not built in");
 		return;
 	}
+	r->pairs_used = static_cast<int>(p.sel.moves.size());
+	r->time_offset_s = p.d;
 	if (p.sel.moves.size() < 2) {
 		fail_result(r, name, "fewer than 2 usable relative movements: move the scope more");
 		return;
@@ -335,6 +337,8 @@ void solve_relative(const he_solve_options &o, const Prepared &p, const char *na
 	he::Estimate e = run_relative(o, mi, p.sel.moves);
 	if (!e.ok) {
 		fail_result(r, name, name + std::string(": ") + e.why);
+		r->pairs_used = static_cast<int>(p.sel.moves.size());
+		r->time_offset_s = p.d;
 		return;
 	}
 	finish_result(o, p, p.as, e.X, e.scale, r);
