@@ -356,6 +356,10 @@ static void fake_stop(struct fake *f)
 	pthread_join(f->th, NULL);
 	close(f->master);
 	unlink(f->link);
+	for (int i = 0; i < f->n; i++) {
+		free(f->e[i].text);
+	}
+	free(f->e);
 }
 
 static int64_t mono_ns(void)
