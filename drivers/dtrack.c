@@ -15,9 +15,9 @@
 
 #include "drivers/dtrack.h"
 
-#define DT_TOKEN_MAX 40     /* longest number token accepted */
-#define DT_FAST_DIGITS 15   /* 10^15 < 2^53: mantissa and power of ten exact in a double */
-#define DT_KEYWORD_MAX 16   /* longest line keyword we compare */
+#define DT_TOKEN_MAX 40   /* longest number token accepted */
+#define DT_FAST_DIGITS 15 /* 10^15 < 2^53: mantissa and power of ten exact in a double */
+#define DT_KEYWORD_MAX 16 /* longest line keyword we compare */
 #define DT_RAD_PER_DEG (M_PI / 180.0)
 #define DT_MAX_ANGLE_DEG 360.0
 #define DT_USEC_PER_SEC 1000000
@@ -80,7 +80,7 @@ static int is_number_char(char ch)
 static int fast_decimal(const char *tok, double *ret)
 {
 	static const double pow10[] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-				       1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+	                               1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
 	const char *p = tok;
 	int neg = 0, digits = 0, frac = -1;
 	int64_t m = 0;
@@ -389,8 +389,8 @@ static int keyword_kind(const char *kw, size_t n)
 		const char *name;
 		int kind;
 	} known[] = {
-		{"fr", SEEN_FR},   {"ts", SEEN_TS}, {"ts2", SEEN_TS2}, {"6dcal", SEEN_6DCAL},
-		{"6d", SEEN_6D},   {"6di", SEEN_6DI}, {"3d", SEEN_3D},
+	    {"fr", SEEN_FR}, {"ts", SEEN_TS},   {"ts2", SEEN_TS2}, {"6dcal", SEEN_6DCAL},
+	    {"6d", SEEN_6D}, {"6di", SEEN_6DI}, {"3d", SEEN_3D},
 	};
 	for (size_t i = 0; i < sizeof(known) / sizeof(known[0]); i++) {
 		if (strlen(known[i].name) == n && !memcmp(known[i].name, kw, n)) {
@@ -423,7 +423,7 @@ static int parse_line(struct cur *c, struct dtrack_frame *f, int *seen)
 	if (kind == SEEN_6D || kind == SEEN_6DI) {
 		f->has_6d |= kind == SEEN_6D;
 		r = kind == SEEN_6D ? parse_bodies(c, 0, f->bodies, &f->n_bodies)
-				    : parse_bodies(c, 1, f->inertial, &f->n_inertial);
+		                    : parse_bodies(c, 1, f->inertial, &f->n_inertial);
 	} else if (kind == SEEN_3D) {
 		r = parse_3d(c, f);
 	} else if (kind == SEEN_TS2) {
@@ -473,7 +473,7 @@ int dtrack_parse(const char *buf, size_t len, struct dtrack_frame *ret)
 
 /* snprintf into buf at *off; -ENOSPC when it does not fit. */
 static int put(char *buf, size_t len, size_t *off, const char *fmt, ...)
-	__attribute__((format(printf, 4, 5)));
+    __attribute__((format(printf, 4, 5)));
 
 static int put(char *buf, size_t len, size_t *off, const char *fmt, ...)
 {
@@ -495,8 +495,8 @@ static int put_matrix(char *buf, size_t len, size_t *off, const double R[9])
 {
 	for (int col = 0; col < 3; col++) {
 		for (int row = 0; row < 3; row++) {
-			if (put(buf, len, off, "%s%.6f", col + row == 0 ? "[" : " ", R[row * 3 + col]) <
-			    0) {
+			if (put(buf, len, off, "%s%.6f", col + row == 0 ? "[" : " ",
+			        R[row * 3 + col]) < 0) {
 				return -ENOSPC;
 			}
 		}
@@ -511,9 +511,9 @@ static int put_6d(const struct dtrack_frame *f, char *buf, size_t len, size_t *o
 	}
 	for (int i = 0; i < f->n_bodies; i++) {
 		const struct dtrack_body *b = &f->bodies[i];
-		if (put(buf, len, off, " [%d %.3f][%.3f %.3f %.3f %.4f %.4f %.4f]", b->id, b->quality,
-			b->pos_mm[0], b->pos_mm[1], b->pos_mm[2], b->angles_deg[0], b->angles_deg[1],
-			b->angles_deg[2]) < 0 ||
+		if (put(buf, len, off, " [%d %.3f][%.3f %.3f %.3f %.4f %.4f %.4f]", b->id,
+		        b->quality, b->pos_mm[0], b->pos_mm[1], b->pos_mm[2], b->angles_deg[0],
+		        b->angles_deg[1], b->angles_deg[2]) < 0 ||
 		    put_matrix(buf, len, off, b->R) < 0) {
 			return -ENOSPC;
 		}
@@ -531,8 +531,8 @@ static int put_6di(const struct dtrack_frame *f, char *buf, size_t len, size_t *
 	}
 	for (int i = 0; i < f->n_inertial; i++) {
 		const struct dtrack_body *b = &f->inertial[i];
-		if (put(buf, len, off, " [%d %d %.3f][%.3f %.3f %.3f]", b->id, b->state, b->error_deg,
-			b->pos_mm[0], b->pos_mm[1], b->pos_mm[2]) < 0 ||
+		if (put(buf, len, off, " [%d %d %.3f][%.3f %.3f %.3f]", b->id, b->state,
+		        b->error_deg, b->pos_mm[0], b->pos_mm[1], b->pos_mm[2]) < 0 ||
 		    put_matrix(buf, len, off, b->R) < 0) {
 			return -ENOSPC;
 		}
@@ -552,8 +552,8 @@ static int put_3d(const struct dtrack_frame *f, char *buf, size_t len, size_t *o
 	}
 	for (int i = 0; i < n; i++) {
 		const struct dtrack_marker *m = &f->markers[i];
-		if (put(buf, len, off, " [%d %.3f][%.3f %.3f %.3f]", m->id, m->quality, m->pos_mm[0],
-			m->pos_mm[1], m->pos_mm[2]) < 0) {
+		if (put(buf, len, off, " [%d %.3f][%.3f %.3f %.3f]", m->id, m->quality,
+		        m->pos_mm[0], m->pos_mm[1], m->pos_mm[2]) < 0) {
 			return -ENOSPC;
 		}
 	}
@@ -570,7 +570,7 @@ static int put_header(const struct dtrack_frame *f, char *buf, size_t len, size_
 		return -ENOSPC;
 	}
 	if (f->has_ts2 && put(buf, len, off, "ts2 %lld %d %d\r\n", (long long)f->ts2_sec,
-			      (int)f->ts2_usec, (int)f->ts2_latency_usec) < 0) {
+	                      (int)f->ts2_usec, (int)f->ts2_latency_usec) < 0) {
 		return -ENOSPC;
 	}
 	if (f->n_cal >= 0 && put(buf, len, off, "6dcal %d\r\n", f->n_cal) < 0) {

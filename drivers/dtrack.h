@@ -17,8 +17,8 @@
 extern "C" {
 #endif
 
-#define DTRACK_MAX_BODIES 32  /* 6d/6di bodies kept per frame; more is malformed */
-#define DTRACK_MAX_MARKERS 64 /* 3d markers kept per frame; more are counted only */
+#define DTRACK_MAX_BODIES 32      /* 6d/6di bodies kept per frame; more is malformed */
+#define DTRACK_MAX_MARKERS 64     /* 3d markers kept per frame; more are counted only */
 #define DTRACK_MAX_DATAGRAM 65507 /* largest UDP payload over IPv4 */
 #define DTRACK_MAX_ID 9999        /* largest body/marker id accepted */
 #define DTRACK_MAX_ABS_MM 1.0e7   /* |coordinate| beyond 10 km is malformed */
@@ -32,13 +32,13 @@ extern "C" {
 #define DTRACK_ORTHO_TOL 1.0e-4
 
 struct dtrack_body {
-	int id;           /* body id, 0-based as on the wire */
-	double quality;   /* 0..1; -1 means not tracked */
-	double pos_mm[3]; /* position, mm */
+	int id;               /* body id, 0-based as on the wire */
+	double quality;       /* 0..1; -1 means not tracked */
+	double pos_mm[3];     /* position, mm */
 	double angles_deg[3]; /* eta theta phi as sent (6d only): R = Rx(phi) Ry(theta) Rz(eta) */
-	double R[9];      /* rotation, row-major */
-	int state;        /* 6di: 0 not tracked, 1 inertial, 2 optical, 3 both; 6d: -1 */
-	double error_deg; /* 6di: drift error estimate, degrees; 6d: 0 */
+	double R[9];          /* rotation, row-major */
+	int state;            /* 6di: 0 not tracked, 1 inertial, 2 optical, 3 both; 6d: -1 */
+	double error_deg;     /* 6di: drift error estimate, degrees; 6d: 0 */
 };
 
 struct dtrack_marker {
@@ -48,23 +48,23 @@ struct dtrack_marker {
 };
 
 struct dtrack_frame {
-	int has_fr;       /* fr present */
-	uint32_t frame;   /* fr */
-	int has_ts;       /* ts present */
-	double ts;        /* seconds since 00:00 UTC, controller clock */
-	int has_ts2;      /* ts2 present */
-	int64_t ts2_sec;  /* ts2: epoch seconds, */
-	int32_t ts2_usec; /*      microseconds, */
+	int has_fr;               /* fr present */
+	uint32_t frame;           /* fr */
+	int has_ts;               /* ts present */
+	double ts;                /* seconds since 00:00 UTC, controller clock */
+	int has_ts2;              /* ts2 present */
+	int64_t ts2_sec;          /* ts2: epoch seconds, */
+	int32_t ts2_usec;         /*      microseconds, */
 	int32_t ts2_latency_usec; /* latency */
-	int n_cal;        /* 6dcal: number of calibrated bodies, -1 if absent */
-	int n_bodies;     /* 6d bodies listed (tracked ones only, per the manual) */
+	int n_cal;                /* 6dcal: number of calibrated bodies, -1 if absent */
+	int n_bodies;             /* 6d bodies listed (tracked ones only, per the manual) */
 	struct dtrack_body bodies[DTRACK_MAX_BODIES];
-	int n_markers;    /* 3d markers (positions not kept beyond the count) */
-	int unknown_lines;/* lines of unknown type, skipped */
-	int n_inertial;   /* 6di bodies listed */
+	int n_markers;     /* 3d markers (positions not kept beyond the count) */
+	int unknown_lines; /* lines of unknown type, skipped */
+	int n_inertial;    /* 6di bodies listed */
 	struct dtrack_body inertial[DTRACK_MAX_BODIES];
 	struct dtrack_marker markers[DTRACK_MAX_MARKERS]; /* first DTRACK_MAX_MARKERS of 3d */
-	int has_6d;       /* a 6d line was present (dtrack_format writes "6d 0" anyway) */
+	int has_6d; /* a 6d line was present (dtrack_format writes "6d 0" anyway) */
 };
 
 /*

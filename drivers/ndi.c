@@ -13,11 +13,11 @@
 #include "drivers/ndi.h"
 
 #define CRC16_ARC_POLY_REFLECTED 0xA001
-#define Q_DIGITS 5          /* quaternion component: sign + 5 digits, 4 decimals */
+#define Q_DIGITS 5 /* quaternion component: sign + 5 digits, 4 decimals */
 #define Q_SCALE 1e4
-#define T_DIGITS 6          /* translation: sign + 6 digits, 2 decimals (mm) */
+#define T_DIGITS 6 /* translation: sign + 6 digits, 2 decimals (mm) */
 #define T_SCALE 1e2
-#define E_DIGITS 5          /* RMS error: sign + 5 digits, 4 decimals (mm) */
+#define E_DIGITS 5 /* RMS error: sign + 5 digits, 4 decimals (mm) */
 #define E_SCALE 1e4
 #define HEX8 8
 #define HEX4 4
@@ -39,7 +39,7 @@ uint16_t ndi_crc16(const void *buf, size_t len)
 		crc ^= b[i];
 		for (int k = 0; k < 8; k++) {
 			crc = (crc & 1) ? (uint16_t)((crc >> 1) ^ CRC16_ARC_POLY_REFLECTED)
-					: (uint16_t)(crc >> 1);
+			                : (uint16_t)(crc >> 1);
 		}
 	}
 	return crc;
@@ -277,7 +277,7 @@ int ndi_parse_tx(const char *body, size_t len, struct ndi_tx *ret)
 
 /* snprintf into buf at *off; -ENOSPC if it does not fit. */
 static int put(char *buf, size_t cap, size_t *off, const char *fmt, ...)
-	__attribute__((format(printf, 4, 5)));
+    __attribute__((format(printf, 4, 5)));
 
 static int put(char *buf, size_t cap, size_t *off, const char *fmt, ...)
 {

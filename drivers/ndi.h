@@ -29,8 +29,8 @@
 extern "C" {
 #endif
 
-#define NDI_MAX_HANDLES 24   /* ports/handles a system reports at most */
-#define NDI_MAX_REPLY 4096   /* longest reply line accepted */
+#define NDI_MAX_HANDLES 24 /* ports/handles a system reports at most */
+#define NDI_MAX_REPLY 4096 /* longest reply line accepted */
 #define NDI_CRC_CHARS 4
 
 enum ndi_tool_state {
@@ -40,18 +40,18 @@ enum ndi_tool_state {
 };
 
 struct ndi_tool {
-	int handle;            /* port handle, 1..0xFF */
-	int state;             /* enum ndi_tool_state */
-	double q[4];           /* Q0 Qx Qy Qz as sent (w, x, y, z), OK only */
-	double t_mm[3];        /* position, mm, OK only */
-	double err_mm;         /* RMS fit error, mm, OK only */
-	uint32_t port_status;  /* port status bits (0 if absent) */
-	uint32_t frame;        /* frame number (0 if absent) */
-	int has_frame;         /* port status and frame number were present */
+	int handle;           /* port handle, 1..0xFF */
+	int state;            /* enum ndi_tool_state */
+	double q[4];          /* Q0 Qx Qy Qz as sent (w, x, y, z), OK only */
+	double t_mm[3];       /* position, mm, OK only */
+	double err_mm;        /* RMS fit error, mm, OK only */
+	uint32_t port_status; /* port status bits (0 if absent) */
+	uint32_t frame;       /* frame number (0 if absent) */
+	int has_frame;        /* port status and frame number were present */
 };
 
 struct ndi_tx {
-	int n;                                 /* tools listed (UNOCCUPIED ones are skipped) */
+	int n; /* tools listed (UNOCCUPIED ones are skipped) */
 	struct ndi_tool tools[NDI_MAX_HANDLES];
 	uint16_t system_status;
 };

@@ -62,8 +62,8 @@ struct reasm {
 	int active;
 	uint32_t src, dst;
 	uint16_t id;
-	size_t covered;   /* payload bytes received so far */
-	size_t total;     /* payload length once the last fragment is seen, else 0 */
+	size_t covered; /* payload bytes received so far */
+	size_t total;   /* payload length once the last fragment is seen, else 0 */
 	uint8_t data[IP_MAX_LEN];
 };
 
@@ -150,8 +150,12 @@ static void build_eth(uint8_t *f, uint32_t src_ip, uint32_t dst_ip)
 	static const uint8_t dst_mac[6] = {0x02, 0x00, 0x00, 0x00, 0x00, 0x02};
 
 	if ((dst_ip >> 28) == 0xe) {
-		uint8_t m[6] = {0x01, 0x00, 0x5e, (uint8_t)(dst_ip >> 16 & 0x7f), (uint8_t)(dst_ip >> 8),
-				(uint8_t)dst_ip};
+		uint8_t m[6] = {0x01,
+		                0x00,
+		                0x5e,
+		                (uint8_t)(dst_ip >> 16 & 0x7f),
+		                (uint8_t)(dst_ip >> 8),
+		                (uint8_t)dst_ip};
 		memcpy(f, m, 6);
 	} else {
 		memcpy(f, dst_mac, 6);
@@ -162,8 +166,8 @@ static void build_eth(uint8_t *f, uint32_t src_ip, uint32_t dst_ip)
 }
 
 /* IPv4 + UDP headers in front of len payload bytes at ip + 28. */
-static void build_ip_udp(uint8_t *ip, uint16_t id, uint32_t src_ip, uint16_t sport,
-			 uint32_t dst_ip, uint16_t dport, size_t len)
+static void build_ip_udp(uint8_t *ip, uint16_t id, uint32_t src_ip, uint16_t sport, uint32_t dst_ip,
+                         uint16_t dport, size_t len)
 {
 	uint8_t *udp = ip + IPV4_HLEN;
 	uint8_t pseudo[12];
@@ -193,7 +197,7 @@ static void build_ip_udp(uint8_t *ip, uint16_t id, uint32_t src_ip, uint16_t spo
 }
 
 int pcapw_write_udp(pcapw *w, const struct timespec *ts, uint32_t src_ip, uint16_t sport,
-		    uint32_t dst_ip, uint16_t dport, const void *payload, size_t len)
+                    uint32_t dst_ip, uint16_t dport, const void *payload, size_t len)
 {
 	struct pcap_pkthdr h;
 	size_t total = ETH_HLEN + IPV4_HLEN + UDP_HLEN + len;
@@ -325,7 +329,7 @@ static int link_ipv4(int link, const uint8_t *d, size_t n, size_t *ret_off)
  * -EBADMSG for an inconsistent fragment.
  */
 static int reasm_add(struct reasm *ra, const uint8_t *ip, const uint8_t *frag, size_t len,
-		     size_t off, int more)
+                     size_t off, int more)
 {
 	uint32_t src = get32(ip + 12), dst = get32(ip + 16);
 	uint16_t id = get16(ip + 4);

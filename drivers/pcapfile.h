@@ -29,7 +29,7 @@ pcapw *pcapw_open(const char *path, char *err, size_t errlen);
 
 /* Appends one UDP datagram captured at ts from src:sport to dst:dport. */
 int pcapw_write_udp(pcapw *w, const struct timespec *ts, uint32_t src_ip, uint16_t sport,
-		    uint32_t dst_ip, uint16_t dport, const void *payload, size_t len);
+                    uint32_t dst_ip, uint16_t dport, const void *payload, size_t len);
 
 /* Flushes and closes (NULL is fine). Returns 0 or -EIO if a write failed. */
 int pcapw_close(pcapw *w);

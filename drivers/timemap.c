@@ -11,26 +11,26 @@
 
 #define NS_PER_S 1e9
 #define TM_DAY_S 86400.0
-#define TM_MAX_DRIFT 1e-3 /* 1000 ppm: a clock that far off is broken; fit with drift 0 */
+#define TM_MAX_DRIFT 1e-3   /* 1000 ppm: a clock that far off is broken; fit with drift 0 */
 #define TM_BACKWARDS_S 1e-6 /* tracker time going back by more than this resets */
 
 struct tm_point {
-	double x; /* tracker time since x0, s */
-	double y; /* receive time since y0, s */
+	double x;    /* tracker time since x0, s */
+	double y;    /* receive time since y0, s */
 	long bucket; /* floor(x / bucket_s) */
 };
 
 struct tmap {
 	struct tmap_config cfg;
 	int valid;
-	double x0;           /* tracker time of the first sample after a reset */
-	int64_t y0;          /* its receive time, ns */
-	double last_x;       /* latest sample */
+	double x0;     /* tracker time of the first sample after a reset */
+	int64_t y0;    /* its receive time, ns */
+	double last_x; /* latest sample */
 	double last_delay;
 	struct tm_point *ring; /* per-bucket minimum of y - x, oldest first from head */
 	int head, n;
 	struct tm_point *hull; /* scratch for the lower hull */
-	double a, b;         /* y = a + b x */
+	double a, b;           /* y = a + b x */
 	uint64_t samples, resets;
 };
 

@@ -38,13 +38,13 @@ struct tmap_config {
 };
 
 struct tmap_state {
-	int valid;          /* at least one sample since the last reset */
-	double offset_s;    /* receive - tracker * (1 + drift) at the latest sample's time, s */
-	double drift_ppm;   /* tracker clock rate error seen from CLOCK_MONOTONIC */
-	double last_delay_s;/* the latest sample's delay above the envelope */
-	uint64_t samples;   /* samples added since creation */
-	uint64_t resets;    /* resets (clock steps, backwards time) */
-	int buckets;        /* buckets in the current fit */
+	int valid;           /* at least one sample since the last reset */
+	double offset_s;     /* receive - tracker * (1 + drift) at the latest sample's time, s */
+	double drift_ppm;    /* tracker clock rate error seen from CLOCK_MONOTONIC */
+	double last_delay_s; /* the latest sample's delay above the envelope */
+	uint64_t samples;    /* samples added since creation */
+	uint64_t resets;     /* resets (clock steps, backwards time) */
+	int buckets;         /* buckets in the current fit */
 };
 
 struct tmap;

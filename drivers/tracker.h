@@ -31,9 +31,9 @@
 extern "C" {
 #endif
 
-#define TRK_DEFAULT_PORT 5000    /* DTrack's usual output port */
+#define TRK_DEFAULT_PORT 5000 /* DTrack's usual output port */
 #define TRK_DEFAULT_NDI_BAUD 115200
-#define TRK_DEFAULT_NDI_HZ 60.0  /* Polaris Spectra/Vega frame rate */
+#define TRK_DEFAULT_NDI_HZ 60.0 /* Polaris Spectra/Vega frame rate */
 #define TRK_ANY_BODY (-1)
 
 struct trk_config {
@@ -43,8 +43,8 @@ struct trk_config {
 	int body;                /* body id to report, TRK_ANY_BODY for all */
 	int ndi_baud;            /* ndi: rate to switch to after reset; 0: default */
 	double ndi_frame_hz;     /* ndi: frame rate, for frame number -> seconds; 0: default */
-	const char *ndi_record;  /* ndi: write the serial conversation here (tracker.ndi), or NULL */
-	double replay_speed;     /* pcap: 1 = recorded timing; 0 selects 1 */
+	const char *ndi_record; /* ndi: write the serial conversation here (tracker.ndi), or NULL */
+	double replay_speed;    /* pcap: 1 = recorded timing; 0 selects 1 */
 };
 
 /* One pose of one body. */
@@ -112,27 +112,27 @@ const char *const *trk_backend_names(void);
  * Used by the pcap backend and `handeye replay`.
  */
 int trk_replay(const char *path, int fd, double speed, const volatile int *stop,
-	       unsigned long *ret_sent);
+               unsigned long *ret_sent);
 
 /* What trk_decode found in a recording. */
 struct trk_decode_summary {
-	const char *format;          /* "pcap" (DTrack UDP) or "ndi" (serial conversation) */
-	uint64_t datagrams;          /* UDP datagrams, or NDI replies to TX */
-	uint64_t frames;             /* good frames (after duplicates) */
-	uint64_t bad;                /* malformed datagrams/replies (or bad CRC) dropped */
-	uint64_t skipped_packets;    /* capture packets that were not IPv4/UDP */
-	uint64_t unknown_lines;      /* DTrack lines of unknown type */
-	uint64_t duplicates;         /* repeated frame counters dropped */
-	uint64_t frames_without_body;/* frames where the chosen body was absent or untracked */
-	uint64_t not_increasing;     /* poses dropped because the device time did not increase */
-	uint64_t no_ts;              /* frames without a device time (not written) */
-	uint64_t poses;              /* poses written */
-	int body;                    /* the body decoded */
-	int n_bodies;                /* distinct bodies seen tracked (ids in bodies[]) */
+	const char *format;           /* "pcap" (DTrack UDP) or "ndi" (serial conversation) */
+	uint64_t datagrams;           /* UDP datagrams, or NDI replies to TX */
+	uint64_t frames;              /* good frames (after duplicates) */
+	uint64_t bad;                 /* malformed datagrams/replies (or bad CRC) dropped */
+	uint64_t skipped_packets;     /* capture packets that were not IPv4/UDP */
+	uint64_t unknown_lines;       /* DTrack lines of unknown type */
+	uint64_t duplicates;          /* repeated frame counters dropped */
+	uint64_t frames_without_body; /* frames where the chosen body was absent or untracked */
+	uint64_t not_increasing;      /* poses dropped because the device time did not increase */
+	uint64_t no_ts;               /* frames without a device time (not written) */
+	uint64_t poses;               /* poses written */
+	int body;                     /* the body decoded */
+	int n_bodies;                 /* distinct bodies seen tracked (ids in bodies[]) */
 	int bodies[64];
-	int midnight_wraps;          /* days added by unwrapping ts */
-	double first_ts, last_ts;    /* device time of the first/last pose written (unwrapped) */
-	int truncated;               /* the file ended inside a record (a killed capture): read up to it */
+	int midnight_wraps;       /* days added by unwrapping ts */
+	double first_ts, last_ts; /* device time of the first/last pose written (unwrapped) */
+	int truncated; /* the file ended inside a record (a killed capture): read up to it */
 };
 
 /*
@@ -145,7 +145,7 @@ struct trk_decode_summary {
  * record) for unreadable input.
  */
 int trk_decode(const char *path, int body, FILE *tum, struct trk_decode_summary *ret, char *err,
-	       size_t errlen);
+               size_t errlen);
 
 /* Rotation matrix (row-major) to a unit quaternion w, x, y, z with w >= 0. */
 void trk_quat_from_R(const double R[9], double ret_q[4]);

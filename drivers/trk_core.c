@@ -14,10 +14,10 @@
 
 /* The registry, picked by the spec's name; NULL-terminated. */
 static const struct trk_ops *const backends[] = {
-	&trk_dtrack_ops,
-	&trk_pcap_ops,
-	&trk_ndi_ops,
-	NULL,
+    &trk_dtrack_ops,
+    &trk_pcap_ops,
+    &trk_ndi_ops,
+    NULL,
 };
 
 const char *const *trk_backend_names(void)
@@ -78,7 +78,7 @@ int trk_frame_is_new(struct trk *t, uint32_t frame)
 }
 
 void trk_map_time(struct trk *t, double dev_s, int day_wraps, int64_t mono_ns, double *ret_s,
-		  int64_t *ret_mapped)
+                  int64_t *ret_mapped)
 {
 	double s = day_wraps ? tmap_unwrap(&t->unwrap, dev_s) : dev_s;
 	int64_t mapped = mono_ns;

@@ -57,7 +57,7 @@ static void write_tum(FILE *tum, double ts, const struct dtrack_body *b)
 
 	trk_quat_from_R(b->R, q);
 	fprintf(tum, "%.6f %.6f %.6f %.6f %.9f %.9f %.9f %.9f\n", ts, b->pos_mm[0] / TRK_MM_PER_M,
-		b->pos_mm[1] / TRK_MM_PER_M, b->pos_mm[2] / TRK_MM_PER_M, q[1], q[2], q[3], q[0]);
+	        b->pos_mm[1] / TRK_MM_PER_M, b->pos_mm[2] / TRK_MM_PER_M, q[1], q[2], q[3], q[0]);
 }
 
 /* State of one decoding pass over DTrack datagrams. */
@@ -126,7 +126,7 @@ static void dt_datagram(struct dt_pass *p, const uint8_t *buf, size_t len, int b
  * -ENOENT if it cannot be opened (err filled).
  */
 static int dt_pass_file(const char *path, int body, FILE *tum, struct dt_pass *p, char *err,
-			size_t errlen)
+                        size_t errlen)
 {
 	pcapr *r = pcapr_open(path, err, errlen);
 	struct pcap_udp u;
@@ -152,7 +152,7 @@ static int dt_pass_file(const char *path, int body, FILE *tum, struct dt_pass *p
 
 /* Runs the passes over a DTrack capture. */
 static int decode_pcap(const char *path, int body, FILE *tum, struct trk_decode_summary *ret,
-		       char *err, size_t errlen)
+                       char *err, size_t errlen)
 {
 	static struct dt_pass p; /* the tally is big-ish; decoding is not reentrant-critical */
 	struct trk_decode_summary s;
@@ -189,22 +189,23 @@ struct ndi_pass {
 	struct trk_decode_summary *s;
 	struct body_tally bodies;
 	double hz;
-	int tx_pending;        /* the last command was a TX */
+	int tx_pending; /* the last command was a TX */
 	int have_frame, have_pose, new_epoch;
 	uint32_t last_frame;
-	double epoch;          /* device seconds added to frame / hz in this epoch */
+	double epoch;           /* device seconds added to frame / hz in this epoch */
 	double last_ts, last_t; /* last pose: device time and host time */
 };
 
 /* Writes one TUM line from an NDI tool. */
 static void write_tum_ndi(FILE *tum, double ts, const struct ndi_tool *t)
 {
-	double n = sqrt(t->q[0] * t->q[0] + t->q[1] * t->q[1] + t->q[2] * t->q[2] + t->q[3] * t->q[3]);
+	double n =
+	    sqrt(t->q[0] * t->q[0] + t->q[1] * t->q[1] + t->q[2] * t->q[2] + t->q[3] * t->q[3]);
 	double sgn = t->q[0] < 0 ? -1.0 : 1.0;
 
 	fprintf(tum, "%.6f %.6f %.6f %.6f %.9f %.9f %.9f %.9f\n", ts, t->t_mm[0] / TRK_MM_PER_M,
-		t->t_mm[1] / TRK_MM_PER_M, t->t_mm[2] / TRK_MM_PER_M, sgn * t->q[1] / n,
-		sgn * t->q[2] / n, sgn * t->q[3] / n, sgn * t->q[0] / n);
+	        t->t_mm[1] / TRK_MM_PER_M, t->t_mm[2] / TRK_MM_PER_M, sgn * t->q[1] / n,
+	        sgn * t->q[2] / n, sgn * t->q[3] / n, sgn * t->q[0] / n);
 }
 
 /* A TX reply (CRC checked) of the recording at host time t. */
@@ -294,7 +295,7 @@ static void ndi_entry(struct ndi_pass *p, const struct ndi_rec_entry *e, int bod
 
 /* One pass over the recording; -EIO with err for a malformed line. */
 static int ndi_pass_file(const char *path, int body, FILE *tum, struct ndi_pass *p, char *err,
-			 size_t errlen)
+                         size_t errlen)
 {
 	static char line[4 * NDI_MAX_REPLY + 64];
 	FILE *f = fopen(path, "r");
@@ -328,7 +329,7 @@ static int ndi_pass_file(const char *path, int body, FILE *tum, struct ndi_pass 
 
 /* Runs the passes over an NDI recording. */
 static int decode_ndi(const char *path, int body, FILE *tum, struct trk_decode_summary *ret,
-		      char *err, size_t errlen)
+                      char *err, size_t errlen)
 {
 	static struct ndi_pass p;
 	struct trk_decode_summary s;
@@ -374,7 +375,7 @@ static int looks_like_ndi(FILE *f)
 }
 
 int trk_decode(const char *path, int body, FILE *tum, struct trk_decode_summary *ret, char *err,
-	       size_t errlen)
+               size_t errlen)
 {
 	char perr[256];
 	pcapr *probe = pcapr_open(path, perr, sizeof(perr));

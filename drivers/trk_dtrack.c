@@ -21,9 +21,9 @@
 #include "drivers/trk_private.h"
 
 #define NS_PER_S 1000000000LL
-#define RCVBUF_BYTES (1 << 20)       /* ~2 s of a 300 Hz stream of 1.5 kB frames */
-#define STAMP_MAX_AGE_NS NS_PER_S    /* a kernel stamp older than this is not believed */
-#define MAX_DATAGRAMS_PER_PUMP 64    /* bounded work per trk_read call */
+#define RCVBUF_BYTES (1 << 20)    /* ~2 s of a 300 Hz stream of 1.5 kB frames */
+#define STAMP_MAX_AGE_NS NS_PER_S /* a kernel stamp older than this is not believed */
+#define MAX_DATAGRAMS_PER_PUMP 64 /* bounded work per trk_read call */
 
 struct trk_dtrack {
 	struct trk base;
@@ -41,15 +41,15 @@ static int64_t now_ns(clockid_t clk)
 
 /* Emits one sample of body b (a tracked 6d body) of frame f. */
 static void push_body(struct trk *t, const struct dtrack_frame *f, const struct dtrack_body *b,
-		      int64_t mono_ns, double dev_s, int64_t mapped)
+                      int64_t mono_ns, double dev_s, int64_t mapped)
 {
 	struct trk_sample s = {
-		.mono_ns = mono_ns,
-		.tracker_ts = dev_s,
-		.mapped_mono_ns = mapped,
-		.frame = f->frame,
-		.body = b->id,
-		.quality = b->quality,
+	    .mono_ns = mono_ns,
+	    .tracker_ts = dev_s,
+	    .mapped_mono_ns = mapped,
+	    .frame = f->frame,
+	    .body = b->id,
+	    .quality = b->quality,
 	};
 
 	for (int k = 0; k < 3; k++) {
@@ -126,10 +126,10 @@ int trk_dtrack_drain(struct trk *t, int fd, char *buf, size_t cap)
 		} ctl;
 		struct iovec iov = {buf, cap};
 		struct msghdr mh = {
-			.msg_iov = &iov,
-			.msg_iovlen = 1,
-			.msg_control = ctl.space,
-			.msg_controllen = sizeof(ctl.space),
+		    .msg_iov = &iov,
+		    .msg_iovlen = 1,
+		    .msg_control = ctl.space,
+		    .msg_controllen = sizeof(ctl.space),
 		};
 		ssize_t n = recvmsg(fd, &mh, MSG_DONTWAIT);
 		if (n < 0) {
@@ -184,7 +184,7 @@ int trk_dtrack_socket(const char *bind_addr, int port, const char *group, int *r
 	}
 	sa.sin_addr.s_addr = htonl(INADDR_ANY);
 	if (group != NULL && (inet_pton(AF_INET, group, &sa.sin_addr) != 1 ||
-			      !IN_MULTICAST(ntohl(sa.sin_addr.s_addr)))) {
+	                      !IN_MULTICAST(ntohl(sa.sin_addr.s_addr)))) {
 		return -EINVAL;
 	}
 	/* with a group, bind the group address so that only its datagrams arrive */
@@ -240,7 +240,7 @@ static int dt_open(const char *arg, const struct trk_config *cfg, struct trk **r
 		d->base.cfg.port = (int)port;
 	}
 	r = trk_dtrack_socket(d->base.cfg.bind_addr, d->base.cfg.port, d->base.cfg.mcast_group,
-			      &d->fd);
+	                      &d->fd);
 	if (r < 0) {
 		goto fail;
 	}
@@ -275,9 +275,9 @@ static void dt_close(struct trk *t)
 }
 
 const struct trk_ops trk_dtrack_ops = {
-	.name = "dtrack",   /* spec "dtrack" or "dtrack:PORT" */
-	.open = dt_open,    /* UDP socket on cfg->port, joins cfg->mcast_group */
-	.fd = dt_fd,        /* the socket */
-	.pump = dt_pump,    /* recvmsg until EAGAIN, SO_TIMESTAMPNS stamps */
-	.close = dt_close,  /* closes the socket */
+    .name = "dtrack",  /* spec "dtrack" or "dtrack:PORT" */
+    .open = dt_open,   /* UDP socket on cfg->port, joins cfg->mcast_group */
+    .fd = dt_fd,       /* the socket */
+    .pump = dt_pump,   /* recvmsg until EAGAIN, SO_TIMESTAMPNS stamps */
+    .close = dt_close, /* closes the socket */
 };

@@ -73,7 +73,7 @@ struct trk_ndi {
 	int overflow;
 	struct ndi_phsr todo; /* handles to PINIT or PENA */
 	int todo_i;
-	int baud;             /* current host rate */
+	int baud; /* current host rate */
 	FILE *rec;
 };
 
@@ -83,9 +83,8 @@ static const struct {
 	speed_t speed;
 	char code;
 } rates[] = {
-	{9600, B9600, '0'},     {19200, B19200, '2'},   {38400, B38400, '3'},
-	{57600, B57600, '4'},   {115200, B115200, '5'}, {921600, B921600, '6'},
-	{230400, B230400, 'A'},
+    {9600, B9600, '0'},     {19200, B19200, '2'},   {38400, B38400, '3'},   {57600, B57600, '4'},
+    {115200, B115200, '5'}, {921600, B921600, '6'}, {230400, B230400, 'A'},
 };
 
 static int rate_index(int baud)
@@ -303,19 +302,20 @@ static void tx_samples(struct trk_ndi *n, const struct ndi_tx *tx, int64_t mono)
 	trk_map_time(t, frame / t->cfg.ndi_frame_hz, 0, mono, &dev_s, &mapped);
 	for (int i = 0; i < tx->n; i++) {
 		const struct ndi_tool *tool = &tx->tools[i];
-		if (tool->state != NDI_TOOL_OK || (t->cfg.body >= 0 && tool->handle != t->cfg.body)) {
+		if (tool->state != NDI_TOOL_OK ||
+		    (t->cfg.body >= 0 && tool->handle != t->cfg.body)) {
 			continue;
 		}
 		double norm = sqrt(tool->q[0] * tool->q[0] + tool->q[1] * tool->q[1] +
-				   tool->q[2] * tool->q[2] + tool->q[3] * tool->q[3]);
+		                   tool->q[2] * tool->q[2] + tool->q[3] * tool->q[3]);
 		double sgn = tool->q[0] < 0 ? -1.0 : 1.0;
 		struct trk_sample s = {
-			.mono_ns = mono,
-			.tracker_ts = dev_s,
-			.mapped_mono_ns = mapped,
-			.frame = tool->frame,
-			.body = tool->handle,
-			.quality = 1.0 / (1.0 + tool->err_mm),
+		    .mono_ns = mono,
+		    .tracker_ts = dev_s,
+		    .mapped_mono_ns = mapped,
+		    .frame = tool->frame,
+		    .body = tool->handle,
+		    .quality = 1.0 / (1.0 + tool->err_mm),
 		};
 		for (int k = 0; k < 4; k++) {
 			s.q[k] = sgn * tool->q[k] / norm;
@@ -559,8 +559,10 @@ static int nd_open(const char *arg, const struct trk_config *cfg, struct trk **r
 			r = -errno;
 			goto fail;
 		}
-		fprintf(n->rec, "# handeyed NDI serial recording (tracker.ndi)\n# device %s\n"
-				"# frame_hz %g\n", arg, n->base.cfg.ndi_frame_hz);
+		fprintf(n->rec,
+		        "# handeyed NDI serial recording (tracker.ndi)\n# device %s\n"
+		        "# frame_hz %g\n",
+		        arg, n->base.cfg.ndi_frame_hz);
 	}
 	if ((r = tty_open(n)) < 0) {
 		goto fail;
@@ -579,9 +581,9 @@ static int nd_fd(const struct trk *t)
 }
 
 const struct trk_ops trk_ndi_ops = {
-	.name = "ndi",     /* spec "ndi:/dev/ttyUSB0" */
-	.open = nd_open,   /* opens the tty at 9600 8N1, sends a break */
-	.fd = nd_fd,       /* epoll set: tty + timerfd */
-	.pump = nd_pump,   /* timer and bytes through the state machine */
-	.close = nd_close, /* closes tty, timer, recording */
+    .name = "ndi",     /* spec "ndi:/dev/ttyUSB0" */
+    .open = nd_open,   /* opens the tty at 9600 8N1, sends a break */
+    .fd = nd_fd,       /* epoll set: tty + timerfd */
+    .pump = nd_pump,   /* timer and bytes through the state machine */
+    .close = nd_close, /* closes tty, timer, recording */
 };

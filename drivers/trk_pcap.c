@@ -26,7 +26,7 @@
 
 struct trk_pcap {
 	struct trk base;
-	int rx, tx;               /* receiving socket (the caller's fd), sending socket */
+	int rx, tx; /* receiving socket (the caller's fd), sending socket */
 	char *path;
 	pthread_t thread;
 	int started;
@@ -67,7 +67,7 @@ static int64_t ts_ns(const struct timespec *ts)
 }
 
 int trk_replay(const char *path, int fd, double speed, const volatile int *stop,
-	       unsigned long *ret_sent)
+               unsigned long *ret_sent)
 {
 	char err[256];
 	struct pcap_udp u;
@@ -229,9 +229,9 @@ static void pc_close(struct trk *t)
 }
 
 const struct trk_ops trk_pcap_ops = {
-	.name = "pcap",    /* spec "pcap:PATH" (a tracker.pcap) */
-	.open = pc_open,   /* loopback UDP pair + feeder thread on the recorded timeline */
-	.fd = pc_fd,       /* the receiving socket */
-	.pump = pc_pump,   /* the dtrack receive path; eof in the stats at the end */
-	.close = pc_close, /* stops and joins the feeder */
+    .name = "pcap",    /* spec "pcap:PATH" (a tracker.pcap) */
+    .open = pc_open,   /* loopback UDP pair + feeder thread on the recorded timeline */
+    .fd = pc_fd,       /* the receiving socket */
+    .pump = pc_pump,   /* the dtrack receive path; eof in the stats at the end */
+    .close = pc_close, /* stops and joins the feeder */
 };

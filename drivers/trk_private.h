@@ -69,7 +69,7 @@ int trk_frame_is_new(struct trk *t, uint32_t frame);
  * feeds the time map, and returns the unwrapped time and its mapping.
  */
 void trk_map_time(struct trk *t, double dev_s, int day_wraps, int64_t mono_ns, double *ret_s,
-		  int64_t *ret_mapped);
+                  int64_t *ret_mapped);
 
 /* Appends a sample (the caller checked trk_room). */
 void trk_push(struct trk *t, const struct trk_sample *s);

@@ -27,9 +27,9 @@
 #define PRINT_TOL_DEG 1e-4
 
 static const char manual_6d[] =
-	"6d 1 [0 1.000][326.848 -187.216 109.503 -160.4704 -3.6963 -7.0913]"
-	"[-0.940508 -0.339238 -0.019025 0.333599 -0.932599 0.137735 -0.064467 0.123194 "
-	"0.990286]";
+    "6d 1 [0 1.000][326.848 -187.216 109.503 -160.4704 -3.6963 -7.0913]"
+    "[-0.940508 -0.339238 -0.019025 0.333599 -0.932599 0.137735 -0.064467 0.123194 "
+    "0.990286]";
 
 static int parse_str(const char *s, struct dtrack_frame *f)
 {
@@ -100,12 +100,12 @@ END_TEST
 START_TEST(full_frame_all_line_types)
 {
 	const char *s = "fr 21753\r\nts 39596.024831\r\nts2 1765497596 24831 1500\r\n6dcal 3\r\n"
-			"6d 2 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] "
-			"[2 0.500][-10 20.5 -30 0 0 90][0 1 0 -1 0 0 0 0 1]\r\n"
-			"6di 1 [1 2 0.125][4 5 6][1 0 0 0 1 0 0 0 1]\r\n"
-			"3d 2 [1 1.000][1 2 3] [2 1.000][4 5 6]\r\n"
-			"6df2 1 1 [0 1.000 2 10][1 2 3][1 0 0 0 1 0 0 0 1][0 0 0 0 0 0 0 0]\r\n"
-			"gl 0\r\n";
+	                "6d 2 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] "
+	                "[2 0.500][-10 20.5 -30 0 0 90][0 1 0 -1 0 0 0 0 1]\r\n"
+	                "6di 1 [1 2 0.125][4 5 6][1 0 0 0 1 0 0 0 1]\r\n"
+	                "3d 2 [1 1.000][1 2 3] [2 1.000][4 5 6]\r\n"
+	                "6df2 1 1 [0 1.000 2 10][1 2 3][1 0 0 0 1 0 0 0 1][0 0 0 0 0 0 0 0]\r\n"
+	                "gl 0\r\n";
 	struct dtrack_frame f;
 
 	ck_assert_int_eq(parse_str(s, &f), 0);
@@ -136,8 +136,9 @@ END_TEST
 
 START_TEST(line_ends_lf_cr_and_blank_lines)
 {
-	const char *v[] = {"fr 5\nts 1.5\n6d 0\n", "fr 5\rts 1.5\r6d 0\r", "\r\n\r\nfr 5\r\n\r\nts 1.5\r\n6d 0",
-			   "  fr 5  \r\n\tts\t1.5\r\n6d 0\r\n"};
+	const char *v[] = {"fr 5\nts 1.5\n6d 0\n", "fr 5\rts 1.5\r6d 0\r",
+	                   "\r\n\r\nfr 5\r\n\r\nts 1.5\r\n6d 0",
+	                   "  fr 5  \r\n\tts\t1.5\r\n6d 0\r\n"};
 	for (size_t i = 0; i < sizeof(v) / sizeof(v[0]); i++) {
 		struct dtrack_frame f;
 		ck_assert_int_eq(parse_str(v[i], &f), 0);
@@ -151,43 +152,43 @@ END_TEST
 
 /* Each of these must drop the whole frame. */
 static const char *const malformed[] = {
-	"",                                  /* nothing at all */
-	"hello world\r\n",                   /* no known line */
-	"fr\r\n",                            /* missing value */
-	"fr 12x\r\n",                        /* junk in a number */
-	"fr -1\r\n",                         /* out of range */
-	"fr 4294967296\r\n",                 /* does not fit uint32 */
-	"fr 1 2\r\n",                        /* trailing token */
-	"fr 1\r\nfr 2\r\n",                  /* duplicate line */
-	"fr 1\r\nts nan\r\n",                /* not finite */
-	"fr 1\r\nts inf\r\n",                /* not finite */
-	"fr 1\r\nts 1e999\r\n",              /* overflows */
-	"fr 1\r\nts -3\r\n",                 /* before midnight */
-	"fr 1\r\nts 90000\r\n",              /* beyond a day */
-	"fr 1\r\nts2 1 1000000 0\r\n",       /* usec out of range */
-	"fr 1\r\n6d 1\r\n",                  /* count without block */
-	"fr 1\r\n6d 2 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* count > blocks */
-	"fr 1\r\n6d 0 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* blocks > count */
-	"fr 1\r\n6d 33\r\n",                 /* more than DTRACK_MAX_BODIES */
-	"fr 1\r\n6d 1 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0]\r\n",   /* 8 matrix elements */
-	"fr 1\r\n6d 1 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1 0]\r\n", /* 10 */
-	"fr 1\r\n6d 1 [0 1.000][1 2 3 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* 5 coordinates */
-	"fr 1\r\n6d 1 [0 1.000 [1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* unclosed */
-	"fr 1\r\n6d 1 [0 1.5][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* quality > 1 */
-	"fr 1\r\n6d 1 [0 -0.5][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",  /* quality < 0, not -1 */
-	"fr 1\r\n6d 1 [0.5 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* fractional id */
-	"fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 -1]\r\n",    /* det -1 */
-	"fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][1 0 0 0 0.5 0 0 0 1]\r\n",   /* not orthonormal */
-	"fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][2 0 0 0 1 0 0 0 1]\r\n",     /* element > 1 */
-	"fr 1\r\n6d 1 [0 1][1e8 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* 100 km */
-	"fr 1\r\n6d 2 [3 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] [3 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 "
-	"1]\r\n",                            /* duplicate id */
-	"fr 1\r\n6di 1 [0 4 0][1 2 3][1 0 0 0 1 0 0 0 1]\r\n",        /* bad 6di state */
-	"fr 1\r\n3d 1 [1 1.000][1 2]\r\n",   /* 2 coordinates */
-	"fr 1\r\n3d 2 [1 1.000][1 2 3]\r\n", /* count > blocks */
-	"fr 1\r\n6dcal -2\r\n",              /* negative */
-	"fr 1\r\nts 0x10\r\n",               /* hex */
-	"fr 1\r\nts 1.0000000000000000000000000000000000000000000001\r\n", /* overlong token */
+    "",                                                           /* nothing at all */
+    "hello world\r\n",                                            /* no known line */
+    "fr\r\n",                                                     /* missing value */
+    "fr 12x\r\n",                                                 /* junk in a number */
+    "fr -1\r\n",                                                  /* out of range */
+    "fr 4294967296\r\n",                                          /* does not fit uint32 */
+    "fr 1 2\r\n",                                                 /* trailing token */
+    "fr 1\r\nfr 2\r\n",                                           /* duplicate line */
+    "fr 1\r\nts nan\r\n",                                         /* not finite */
+    "fr 1\r\nts inf\r\n",                                         /* not finite */
+    "fr 1\r\nts 1e999\r\n",                                       /* overflows */
+    "fr 1\r\nts -3\r\n",                                          /* before midnight */
+    "fr 1\r\nts 90000\r\n",                                       /* beyond a day */
+    "fr 1\r\nts2 1 1000000 0\r\n",                                /* usec out of range */
+    "fr 1\r\n6d 1\r\n",                                           /* count without block */
+    "fr 1\r\n6d 2 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* count > blocks */
+    "fr 1\r\n6d 0 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n", /* blocks > count */
+    "fr 1\r\n6d 33\r\n",                                          /* more than DTRACK_MAX_BODIES */
+    "fr 1\r\n6d 1 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0]\r\n",   /* 8 matrix elements */
+    "fr 1\r\n6d 1 [0 1.000][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1 0]\r\n", /* 10 */
+    "fr 1\r\n6d 1 [0 1.000][1 2 3 0 0][1 0 0 0 1 0 0 0 1]\r\n",     /* 5 coordinates */
+    "fr 1\r\n6d 1 [0 1.000 [1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",   /* unclosed */
+    "fr 1\r\n6d 1 [0 1.5][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",     /* quality > 1 */
+    "fr 1\r\n6d 1 [0 -0.5][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",    /* quality < 0, not -1 */
+    "fr 1\r\n6d 1 [0.5 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",     /* fractional id */
+    "fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 -1]\r\n",      /* det -1 */
+    "fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][1 0 0 0 0.5 0 0 0 1]\r\n",     /* not orthonormal */
+    "fr 1\r\n6d 1 [0 1][1 2 3 0 0 0][2 0 0 0 1 0 0 0 1]\r\n",       /* element > 1 */
+    "fr 1\r\n6d 1 [0 1][1e8 2 3 0 0 0][1 0 0 0 1 0 0 0 1]\r\n",     /* 100 km */
+    "fr 1\r\n6d 2 [3 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] [3 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 "
+    "1]\r\n",                                                          /* duplicate id */
+    "fr 1\r\n6di 1 [0 4 0][1 2 3][1 0 0 0 1 0 0 0 1]\r\n",             /* bad 6di state */
+    "fr 1\r\n3d 1 [1 1.000][1 2]\r\n",                                 /* 2 coordinates */
+    "fr 1\r\n3d 2 [1 1.000][1 2 3]\r\n",                               /* count > blocks */
+    "fr 1\r\n6dcal -2\r\n",                                            /* negative */
+    "fr 1\r\nts 0x10\r\n",                                             /* hex */
+    "fr 1\r\nts 1.0000000000000000000000000000000000000000000001\r\n", /* overlong token */
 };
 
 START_TEST(malformed_known_line_drops_frame)
@@ -223,7 +224,8 @@ START_TEST(markers_beyond_limit_counted_only)
 	struct dtrack_frame f;
 
 	for (int i = 0; i < 100; i++) {
-		off += (size_t)snprintf(buf + off, sizeof(buf) - off, " [%d 1.000][%d 0 0]", i + 1, i);
+		off +=
+		    (size_t)snprintf(buf + off, sizeof(buf) - off, " [%d 1.000][%d 0 0]", i + 1, i);
 	}
 	ck_assert_int_eq(dtrack_parse(buf, off, &f), 0);
 	ck_assert_int_eq(f.n_markers, 100);
@@ -255,8 +257,8 @@ static void random_rotation(unsigned *seed, double R[9])
 	n = sqrt(n);
 	double w = q[0] / n, x = q[1] / n, y = q[2] / n, z = q[3] / n;
 	double M[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - w * z),     2 * (x * z + w * y),
-		       2 * (x * y + w * z),     1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-		       2 * (x * z - w * y),     2 * (y * z + w * x),     1 - 2 * (x * x + y * y)};
+	               2 * (x * y + w * z),     1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+	               2 * (x * z - w * y),     2 * (y * z + w * x),     1 - 2 * (x * x + y * y)};
 	memcpy(R, M, sizeof(M));
 }
 
@@ -299,13 +301,13 @@ START_TEST(format_parse_round_trip)
 			ck_assert_int_eq(a.bodies[i].id, b.bodies[i].id);
 			for (int k = 0; k < 9; k++) {
 				ck_assert_double_eq_tol(a.bodies[i].R[k], b.bodies[i].R[k],
-							PRINT_TOL_MATRIX);
+				                        PRINT_TOL_MATRIX);
 			}
 			for (int k = 0; k < 3; k++) {
-				ck_assert_double_eq_tol(a.bodies[i].pos_mm[k], b.bodies[i].pos_mm[k],
-							1e-3);
+				ck_assert_double_eq_tol(a.bodies[i].pos_mm[k],
+				                        b.bodies[i].pos_mm[k], 1e-3);
 				ck_assert_double_eq_tol(a.bodies[i].angles_deg[k],
-							b.bodies[i].angles_deg[k], PRINT_TOL_DEG);
+				                        b.bodies[i].angles_deg[k], PRINT_TOL_DEG);
 			}
 		}
 	}
@@ -330,8 +332,8 @@ START_TEST(random_mutations_never_crash)
 	unsigned seed = 4242;
 	char base[2048], buf[2100];
 	struct dtrack_frame f;
-	int n = snprintf(base, sizeof(base), "fr 77\r\nts 86399.990000\r\n%s\r\n3d 1 [1 1][1 2 3]\r\n",
-			 manual_6d);
+	int n = snprintf(base, sizeof(base),
+	                 "fr 77\r\nts 86399.990000\r\n%s\r\n3d 1 [1 1][1 2 3]\r\n", manual_6d);
 	int ok = 0, bad = 0;
 
 	for (int it = 0; it < 20000; it++) {
@@ -379,8 +381,9 @@ static int free_port(void)
 
 static int sender_to(int port)
 {
-	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-				 .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	struct sockaddr_in sa = {.sin_family = AF_INET,
+	                         .sin_port = htons((uint16_t)port),
+	                         .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
 	int fd = socket(AF_INET, SOCK_DGRAM, 0);
 
 	ck_assert_int_eq(connect(fd, (struct sockaddr *)&sa, sizeof(sa)), 0);
@@ -424,17 +427,18 @@ START_TEST(udp_backend_samples)
 	fd = sender_to(port);
 	int64_t before = mono_ns();
 	for (int i = 0; i < 4; i++) {
-		int n = snprintf(dg, sizeof(dg), "fr %d\r\nts %.6f\r\n%s\r\n", 100 + i, 86399.99 + i * 0.005,
-				 manual_6d);
+		int n = snprintf(dg, sizeof(dg), "fr %d\r\nts %.6f\r\n%s\r\n", 100 + i,
+		                 86399.99 + i * 0.005, manual_6d);
 		ck_assert_int_eq(send(fd, dg, (size_t)n, 0), n);
 	}
 	const char *extra[] = {
-		"fr 101\r\nts 1\r\n6d 0\r\n",              /* duplicate counter */
-		"fr 104\r\nts 0.1\r\n6d 1 [0 1][1 2]\r\n",  /* malformed */
-		"fr 105\r\nts 0.02\r\n6d 0\r\nxx 1\r\n", /* no body 0, an unknown line */
+	    "fr 101\r\nts 1\r\n6d 0\r\n",              /* duplicate counter */
+	    "fr 104\r\nts 0.1\r\n6d 1 [0 1][1 2]\r\n", /* malformed */
+	    "fr 105\r\nts 0.02\r\n6d 0\r\nxx 1\r\n",   /* no body 0, an unknown line */
 	};
 	for (int i = 0; i < 3; i++) {
-		ck_assert_int_eq(send(fd, extra[i], strlen(extra[i]), 0), (ssize_t)strlen(extra[i]));
+		ck_assert_int_eq(send(fd, extra[i], strlen(extra[i]), 0),
+		                 (ssize_t)strlen(extra[i]));
 	}
 	ck_assert_uint_eq(collect(t, s, 8), 4);
 	usleep(100000);
@@ -460,8 +464,8 @@ START_TEST(udp_backend_samples)
 		ck_assert_double_eq_tol(s[i].p[1], -0.187216, 1e-12);
 		ck_assert_int_ge(s[i].q[0], 0.0);
 		ck_assert_double_eq_tol(s[i].q[0] * s[i].q[0] + s[i].q[1] * s[i].q[1] +
-						s[i].q[2] * s[i].q[2] + s[i].q[3] * s[i].q[3],
-					1.0, 1e-12);
+		                            s[i].q[2] * s[i].q[2] + s[i].q[3] * s[i].q[3],
+		                        1.0, 1e-12);
 		/* mapped time within the loopback delay of receipt */
 		ck_assert_int_le(llabs(s[i].mapped_mono_ns - s[i].mono_ns), 50000000);
 	}
@@ -490,8 +494,9 @@ START_TEST(udp_backend_all_bodies_and_bad_specs)
 	snprintf(spec, sizeof(spec), "dtrack:%d", port);
 	ck_assert_int_eq(trk_open(spec, &cfg, &t), 0);
 	int fd = sender_to(port);
-	const char *dg = "fr 1\r\nts 5.0\r\n6d 3 [0 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] "
-			 "[1 -1][0 0 0 0 0 0][0 0 0 0 0 0 0 0 0] [7 0.5][4 5 6 0 0 0][1 0 0 0 1 0 0 0 1]\r\n";
+	const char *dg =
+	    "fr 1\r\nts 5.0\r\n6d 3 [0 1][1 2 3 0 0 0][1 0 0 0 1 0 0 0 1] "
+	    "[1 -1][0 0 0 0 0 0][0 0 0 0 0 0 0 0 0] [7 0.5][4 5 6 0 0 0][1 0 0 0 1 0 0 0 1]\r\n";
 	ck_assert_int_eq(send(fd, dg, strlen(dg), 0), (ssize_t)strlen(dg));
 	ck_assert_uint_eq(collect(t, s, 2), 2);
 	ck_assert_int_eq(s[0].body, 0);
@@ -507,8 +512,8 @@ END_TEST
 START_TEST(udp_backend_multicast)
 {
 	int port = free_port();
-	struct trk_config cfg = {.port = port, .body = 0, .mcast_group = "239.255.42.99",
-				 .bind_addr = "127.0.0.1"};
+	struct trk_config cfg = {
+	    .port = port, .body = 0, .mcast_group = "239.255.42.99", .bind_addr = "127.0.0.1"};
 	struct trk *t = NULL;
 	struct trk_sample s[1];
 	struct in_addr lo = {htonl(INADDR_LOOPBACK)};
@@ -519,9 +524,8 @@ START_TEST(udp_backend_multicast)
 	inet_pton(AF_INET, cfg.mcast_group, &to.sin_addr);
 	ck_assert_int_eq(setsockopt(fd, IPPROTO_IP, IP_MULTICAST_IF, &lo, sizeof(lo)), 0);
 	ck_assert_int_eq(setsockopt(fd, IPPROTO_IP, IP_MULTICAST_LOOP, &one, sizeof(one)), 0);
-	ck_assert_int_gt(sendto(fd, manual_6d, strlen(manual_6d), 0, (struct sockaddr *)&to,
-				sizeof(to)),
-			 0);
+	ck_assert_int_gt(
+	    sendto(fd, manual_6d, strlen(manual_6d), 0, (struct sockaddr *)&to, sizeof(to)), 0);
 	ck_assert_uint_eq(collect(t, s, 1), 1);
 	ck_assert_double_eq_tol(s[0].p[2], 0.109503, 1e-12);
 	close(fd);
@@ -573,12 +577,12 @@ static int compare_tum(FILE *f, const char *golden)
 		do {
 			ck_assert_ptr_nonnull(fgets(a, sizeof(a), f));
 		} while (a[0] == '#');
-		ck_assert_int_eq(sscanf(a, "%lf %lf %lf %lf %lf %lf %lf %lf", &x[0], &x[1], &x[2], &x[3],
-					&x[4], &x[5], &x[6], &x[7]),
-				 8);
-		ck_assert_int_eq(sscanf(b, "%lf %lf %lf %lf %lf %lf %lf %lf", &y[0], &y[1], &y[2], &y[3],
-					&y[4], &y[5], &y[6], &y[7]),
-				 8);
+		ck_assert_int_eq(sscanf(a, "%lf %lf %lf %lf %lf %lf %lf %lf", &x[0], &x[1], &x[2],
+		                        &x[3], &x[4], &x[5], &x[6], &x[7]),
+		                 8);
+		ck_assert_int_eq(sscanf(b, "%lf %lf %lf %lf %lf %lf %lf %lf", &y[0], &y[1], &y[2],
+		                        &y[3], &y[4], &y[5], &y[6], &y[7]),
+		                 8);
 		for (int k = 0; k < 4; k++) {
 			ck_assert_double_eq_tol(x[k], y[k], 1e-9);
 		}
@@ -631,9 +635,10 @@ START_TEST(decode_bad_inputs)
 	char err[256], path[64], cmd[160];
 
 	ck_assert_int_eq(trk_decode("/nonexistent/tracker.pcap", 0, NULL, &s, err, sizeof(err)),
-			 -ENOENT);
+	                 -ENOENT);
 	ck_assert(strstr(err, "/nonexistent/tracker.pcap") != NULL);
-	ck_assert_int_eq(trk_decode("tests/data/dtrack_make.py", 0, NULL, &s, err, sizeof(err)), -EIO);
+	ck_assert_int_eq(trk_decode("tests/data/dtrack_make.py", 0, NULL, &s, err, sizeof(err)),
+	                 -EIO);
 	ck_assert(strstr(err, "dtrack_make.py") != NULL);
 	/* a capture cut mid-record (tcpdump killed) decodes up to the cut */
 	snprintf(path, sizeof(path), "/tmp/test_dtrack.%d.pcap", (int)getpid());
@@ -669,8 +674,8 @@ START_TEST(decode_tracker_cli)
 	ck_assert_int_eq(compare_tum(f, SESSION ".tum"), 288);
 	fclose(f);
 	unlink(out);
-	const char *const args[] = {"/nonexistent.pcap", SESSION ".pcap --body 7 -o /dev/null",
-				    "", SESSION ".pcap --body x"};
+	const char *const args[] = {"/nonexistent.pcap", SESSION ".pcap --body 7 -o /dev/null", "",
+	                            SESSION ".pcap --body x"};
 	const int want[] = {2, 1, 2, 2};
 	for (int i = 0; i < 4; i++) {
 		snprintf(cmd, sizeof(cmd), "%s decode-tracker %s >/dev/null 2>&1", bin, args[i]);
@@ -689,7 +694,7 @@ int main(void)
 	tcase_add_test(tc, full_frame_all_line_types);
 	tcase_add_test(tc, line_ends_lf_cr_and_blank_lines);
 	tcase_add_loop_test(tc, malformed_known_line_drops_frame, 0,
-			    (int)(sizeof(malformed) / sizeof(malformed[0])));
+	                    (int)(sizeof(malformed) / sizeof(malformed[0])));
 	tcase_add_test(tc, untracked_body_and_nul_bytes);
 	tcase_add_test(tc, markers_beyond_limit_counted_only);
 	tcase_add_test(tc, oversized_datagram_refused);

@@ -58,12 +58,12 @@ START_TEST(phsr_and_tx_parse)
 	struct ndi_phsr ph;
 	struct ndi_tx tx;
 	const char *t = "04"
-			"01+05000+05000+05000+05000-012345+067890-175000+01234"
-			"0000003100000ABC\n"
-			"02MISSING0000007100000ABC\n"
-			"03DISABLED\n"
-			"0AUNOCCUPIED\n"
-			"0000";
+	                "01+05000+05000+05000+05000-012345+067890-175000+01234"
+	                "0000003100000ABC\n"
+	                "02MISSING0000007100000ABC\n"
+	                "03DISABLED\n"
+	                "0AUNOCCUPIED\n"
+	                "0000";
 
 	ck_assert_int_eq(ndi_parse_phsr("020100102001", 12, &ph), 0);
 	ck_assert_int_eq(ph.n, 2);
@@ -92,20 +92,20 @@ END_TEST
 
 /* Each must be refused, and leave ret alone. */
 static const char *const bad_tx[] = {
-	"",
-	"01",
-	"0101+05000+05000+05000+05000-012345+067890-175000+012340000003100000ABC\n", /* no sys */
-	"0101+05000+05000+05000+05000-012345+067890-175000+012340000003100000ABC0000", /* no LF */
-	"0101+05000+05000+05000+05000-012345+067890-175000+01234000000310000ABC\n0000", /* 7 hex */
-	"0101+09000+05000+05000+05000-012345+067890-175000+012340000003100000ABC\n0000", /* |q| */
-	"0101+05000+05000+05000+05000-012345+067890-175000-012340000003100000ABC\n0000", /* err<0 */
-	"0101+05000+05000+05000+0500X-012345+067890-175000+012340000003100000ABC\n0000",
-	"0101 05000+05000+05000+05000-012345+067890-175000+012340000003100000ABC\n0000",
-	"0100MISSING0000007100000ABC\n0000", /* handle 0 */
-	"0101MISSING\n0000",                 /* missing without status/frame */
-	"0101MISSIN0000007100000ABC\n0000",
-	"19", /* 25 handles */
-	"0101MISSING0000007100000ABC\n00001",
+    "",
+    "01",
+    "0101+05000+05000+05000+05000-012345+067890-175000+012340000003100000ABC\n",     /* no sys */
+    "0101+05000+05000+05000+05000-012345+067890-175000+012340000003100000ABC0000",   /* no LF */
+    "0101+05000+05000+05000+05000-012345+067890-175000+01234000000310000ABC\n0000",  /* 7 hex */
+    "0101+09000+05000+05000+05000-012345+067890-175000+012340000003100000ABC\n0000", /* |q| */
+    "0101+05000+05000+05000+05000-012345+067890-175000-012340000003100000ABC\n0000", /* err<0 */
+    "0101+05000+05000+05000+0500X-012345+067890-175000+012340000003100000ABC\n0000",
+    "0101 05000+05000+05000+05000-012345+067890-175000+012340000003100000ABC\n0000",
+    "0100MISSING0000007100000ABC\n0000", /* handle 0 */
+    "0101MISSING\n0000",                 /* missing without status/frame */
+    "0101MISSIN0000007100000ABC\n0000",
+    "19", /* 25 handles */
+    "0101MISSING0000007100000ABC\n00001",
 };
 
 START_TEST(tx_malformed)
@@ -115,7 +115,7 @@ START_TEST(tx_malformed)
 	memset(&tx, 0x3c, sizeof(tx));
 	before = tx;
 	ck_assert_msg(ndi_parse_tx(bad_tx[_i], strlen(bad_tx[_i]), &tx) == -EBADMSG, "accepted %s",
-		      bad_tx[_i]);
+	              bad_tx[_i]);
 	ck_assert(memcmp(&tx, &before, sizeof(tx)) == 0);
 }
 END_TEST
@@ -161,7 +161,8 @@ START_TEST(tx_format_round_trip)
 			ck_assert_uint_eq(b.tools[i].frame, a.tools[i].frame);
 			if (a.tools[i].state == NDI_TOOL_OK) {
 				for (int k = 0; k < 3; k++) {
-					ck_assert_double_eq_tol(b.tools[i].t_mm[k], a.tools[i].t_mm[k], 1e-9);
+					ck_assert_double_eq_tol(b.tools[i].t_mm[k],
+					                        a.tools[i].t_mm[k], 1e-9);
 				}
 				ck_assert_double_eq_tol(b.tools[i].q[3], a.tools[i].q[3], 1e-12);
 			}
@@ -189,8 +190,8 @@ START_TEST(recording_lines)
 	strcpy(line, "1.0 ! break");
 	ck_assert_int_eq(ndi_rec_parse(line, &e), 1);
 	ck_assert_str_eq(e.text, "break");
-	const char *bad[] = {"x > INIT", "1.0 ? INIT", "1.0 >INIT", "-1 > INIT", "1.0 < \\q",
-			     "1.0 < \\x4"};
+	const char *bad[] = {"x > INIT",  "1.0 ? INIT", "1.0 >INIT",
+	                     "-1 > INIT", "1.0 < \\q",  "1.0 < \\x4"};
 	for (int i = 0; i < 6; i++) {
 		strcpy(line, bad[i]);
 		ck_assert_msg(ndi_rec_parse(line, &e) == -EBADMSG, "%s", bad[i]);
@@ -290,7 +291,7 @@ static void on_command(struct fake *f, const char *cmd, size_t len)
 	struct entry *e = &f->e[f->i];
 	if (e->dir != '>' || e->len != len || memcmp(e->text, cmd, len) != 0) {
 		fprintf(stderr, "fake: got '%.*s', expected entry %d '%s'\n", (int)len, cmd, f->i,
-			e->text);
+		        e->text);
 		f->mismatches++;
 		return;
 	}
@@ -392,8 +393,8 @@ static int load_tum(const char *path, double (*rows)[8], int cap)
 
 	while (fgets(line, sizeof(line), f) && n < cap) {
 		if (line[0] != '#' && sscanf(line, "%lf %lf %lf %lf %lf %lf %lf %lf", &rows[n][0],
-					     &rows[n][1], &rows[n][2], &rows[n][3], &rows[n][4],
-					     &rows[n][5], &rows[n][6], &rows[n][7]) == 8) {
+		                             &rows[n][1], &rows[n][2], &rows[n][3], &rows[n][4],
+		                             &rows[n][5], &rows[n][6], &rows[n][7]) == 8) {
 			n++;
 		}
 	}
@@ -414,8 +415,8 @@ START_TEST(driver_against_fake_device)
 
 	snprintf(recpath, sizeof(recpath), "/tmp/test_ndi.%d.ndi", (int)getpid());
 	fake_start(&f, SESSION ".txt");
-	struct trk_config cfg = {.body = 1, .ndi_baud = 115200, .ndi_frame_hz = 60.0,
-				 .ndi_record = recpath};
+	struct trk_config cfg = {
+	    .body = 1, .ndi_baud = 115200, .ndi_frame_hz = 60.0, .ndi_record = recpath};
 	snprintf(spec, sizeof(spec), "ndi:%s", f.link);
 	ck_assert_int_eq(trk_open(spec, &cfg, &t), 0);
 	int64_t end = mono_ns() + 10000000000LL;
@@ -468,8 +469,8 @@ START_TEST(driver_against_fake_device)
 	int i = 0;
 	while (fgets(line, sizeof(line), tum)) {
 		ck_assert_int_eq(sscanf(line, "%lf %lf %lf %lf %lf %lf %lf %lf", &row[0], &row[1],
-					&row[2], &row[3], &row[4], &row[5], &row[6], &row[7]),
-				 8);
+		                        &row[2], &row[3], &row[4], &row[5], &row[6], &row[7]),
+		                 8);
 		ck_assert_double_eq_tol(row[1], gold[i][1], 1e-9);
 		ck_assert_double_eq_tol(row[7], gold[i][7], 1e-8);
 		i++;

@@ -51,9 +51,9 @@ START_TEST(round_trip)
 		char msg[64];
 		struct timespec ts = {1765497600 + i, 123456789};
 		int n = snprintf(msg, sizeof(msg), "fr %d\r\n", i);
-		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(192, 168, 0, 1), 40000, IP(239, 1, 2, 3),
-						 5000, msg, (size_t)n),
-				 0);
+		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(192, 168, 0, 1), 40000,
+		                                 IP(239, 1, 2, 3), 5000, msg, (size_t)n),
+		                 0);
 	}
 	struct timespec t0 = {5, 0};
 	ck_assert_int_eq(pcapw_write_udp(w, &t0, 1, 2, 3, 4, big, sizeof(big)), 0);
@@ -101,8 +101,8 @@ START_TEST(tcpdump_agrees)
 		struct timespec ts = {1000 + i, 0};
 		int len = snprintf(msg, sizeof(msg), "fr %d\r\nts %d.5\r\n", i, i);
 		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(10, 0, 0, 7), 5001, IP(10, 0, 0, 9),
-						 5000, msg, (size_t)len - (size_t)(i % 2)),
-				 0);
+		                                 5000, msg, (size_t)len - (size_t)(i % 2)),
+		                 0);
 	}
 	ck_assert_int_eq(pcapw_close(w), 0);
 	snprintf(cmd, sizeof(cmd), "tcpdump -nn -vv -r %s 2>/dev/null", path);
@@ -175,7 +175,7 @@ static void udp(uint8_t *u, int len)
 START_TEST(ethernet_mixed_traffic)
 {
 	static uint8_t arp[42], tcp[54], vlan[18 + 28 + 4], good[14 + 28 + 5], trunc[14 + 28 + 5],
-		badsum[14 + 28 + 5], f1[14 + 20 + 16], f2[14 + 20 + 8];
+	    badsum[14 + 28 + 5], f1[14 + 20 + 16], f2[14 + 20 + 8];
 	const uint8_t eth_ip[14] = {[12] = 0x08, [13] = 0x00};
 	char err[256];
 	struct pcap_udp u;
@@ -207,7 +207,7 @@ START_TEST(ethernet_mixed_traffic)
 	memcpy(f2 + 34, "IJKLMNOP", 8);
 	const uint8_t *pk[] = {arp, tcp, vlan, good, trunc, badsum, f2, f1};
 	const size_t len[] = {sizeof(arp),   sizeof(tcp),    sizeof(vlan), sizeof(good),
-			      sizeof(trunc), sizeof(badsum), sizeof(f2),   sizeof(f1)};
+	                      sizeof(trunc), sizeof(badsum), sizeof(f2),   sizeof(f1)};
 	write_raw(DLT_EN10MB, pk, len, 8);
 
 	pcapr *r = pcapr_open(path, err, sizeof(err));
@@ -320,12 +320,12 @@ static void write_stream(void)
 		int n = dtrack_format(&f, dg, sizeof(dg));
 		ck_assert_int_gt(n, 0);
 		/* capture times: 1 ms behind the tracker clock plus jitter */
-		int64_t ns = 1765583999500000000LL + (int64_t)i * 1000000000LL / STREAM_HZ + 1000000 +
-			     (i % 7) * 100000;
+		int64_t ns = 1765583999500000000LL + (int64_t)i * 1000000000LL / STREAM_HZ +
+		             1000000 + (i % 7) * 100000;
 		struct timespec ts = {ns / 1000000000LL, ns % 1000000000LL};
-		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(192, 168, 1, 2), 50105, IP(192, 168, 1, 9),
-						 5000, dg, (size_t)n),
-				 0);
+		ck_assert_int_eq(pcapw_write_udp(w, &ts, IP(192, 168, 1, 2), 50105,
+		                                 IP(192, 168, 1, 9), 5000, dg, (size_t)n),
+		                 0);
 	}
 	ck_assert_int_eq(pcapw_close(w), 0);
 }
@@ -432,8 +432,8 @@ START_TEST(replay_cli_into_udp_backend)
 	struct trk *t = NULL;
 	ck_assert_int_eq(trk_open("dtrack", &cfg, &t), 0);
 	snprintf(cmd, sizeof(cmd),
-		 "%s replay tests/data/dtrack_session.pcap --to 127.0.0.1:%d --speed 4", bin,
-		 cfg.port);
+	         "%s replay tests/data/dtrack_session.pcap --to 127.0.0.1:%d --speed 4", bin,
+	         cfg.port);
 	FILE *p = popen(cmd, "r");
 	int64_t end = mono_ns() + 5000000000LL;
 	while (mono_ns() < end && got < 289) {

@@ -137,7 +137,8 @@ START_TEST(clock_step_and_backwards_reset)
 
 	ck_assert_int_eq(tmap_map(m, 1.0, &got), -EAGAIN);
 	for (int i = 0; i < 600; i++) {
-		ck_assert_int_eq(tmap_add(m, i / RATE_HZ, (int64_t)(i / RATE_HZ * 1e9) + 1000000), 0);
+		ck_assert_int_eq(tmap_add(m, i / RATE_HZ, (int64_t)(i / RATE_HZ * 1e9) + 1000000),
+		                 0);
 	}
 	/* the tracker clock jumps 10 s ahead: samples arrive "10 s early" */
 	ck_assert_int_eq(tmap_add(m, 12.0, (int64_t)(2.0 * 1e9)), 1);

@@ -96,7 +96,8 @@ static int write_stream(const char *path)
 		return -1;
 	}
 	for (int i = 0; i < STREAM_HZ * STREAM_S; i++) {
-		int n = make_frame(2, 8, (uint32_t)i, 3600.0 + (double)i / STREAM_HZ, buf, sizeof(buf));
+		int n =
+		    make_frame(2, 8, (uint32_t)i, 3600.0 + (double)i / STREAM_HZ, buf, sizeof(buf));
 		int64_t ns = (int64_t)i * 1000000000LL / STREAM_HZ;
 		struct timespec ts = {1765584000 + ns / 1000000000LL, ns % 1000000000LL};
 		pcapw_write_udp(w, &ts, 0xc0a80a14, 50105, 0xc0a80a01, 5000, buf, (size_t)n);

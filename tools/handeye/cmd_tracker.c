@@ -26,11 +26,12 @@
 
 static void decode_usage(FILE *f)
 {
-	fprintf(f, "usage: handeye decode-tracker RECORDING [--body N] [-o HAND.tum|-]\n"
-		   "  RECORDING  tracker.pcap (DTrack UDP) or an NDI serial recording (tracker.ndi)\n"
-		   "  --body N   body id (DTrack) or port handle (NDI); default: the one tracked most\n"
-		   "  -o PATH    TUM output (default: hand.tum next to RECORDING; '-' for stdout,\n"
-		   "             the JSON summary then goes to stderr)\n");
+	fprintf(
+	    f, "usage: handeye decode-tracker RECORDING [--body N] [-o HAND.tum|-]\n"
+	       "  RECORDING  tracker.pcap (DTrack UDP) or an NDI serial recording (tracker.ndi)\n"
+	       "  --body N   body id (DTrack) or port handle (NDI); default: the one tracked most\n"
+	       "  -o PATH    TUM output (default: hand.tum next to RECORDING; '-' for stdout,\n"
+	       "             the JSON summary then goes to stderr)\n");
 }
 
 /* Parses a non-negative integer up to max; 0 or -EINVAL. */
@@ -67,10 +68,10 @@ static void json_str(FILE *f, const char *s)
 
 /* Prints the summary as one JSON object. */
 static void print_summary(FILE *f, const char *rec, const char *out,
-			  const struct trk_decode_summary *s)
+                          const struct trk_decode_summary *s)
 {
 	fprintf(f, "{\"status\": \"%s\", \"reason\": \"%s\", \"recording\": ",
-		s->poses > 0 ? "ok" : "failed", s->poses > 0 ? "" : "no poses of the body");
+	        s->poses > 0 ? "ok" : "failed", s->poses > 0 ? "" : "no poses of the body");
 	json_str(f, rec);
 	fprintf(f, ", \"format\": \"%s\", \"output\": ", s->format);
 	json_str(f, out);
@@ -79,16 +80,16 @@ static void print_summary(FILE *f, const char *rec, const char *out,
 		fprintf(f, "%s%d", i ? ", " : "", s->bodies[i]);
 	}
 	fprintf(f,
-		"], \"datagrams\": %llu, \"frames\": %llu, \"poses_written\": %llu, "
-		"\"frames_without_body\": %llu, \"bad\": %llu, \"unknown_lines\": %llu, "
-		"\"duplicates_dropped\": %llu, \"not_increasing_dropped\": %llu, \"no_ts\": %llu, "
-		"\"skipped_packets\": %llu, \"midnight_wraps\": %d, \"truncated\": %s",
-		(unsigned long long)s->datagrams, (unsigned long long)s->frames,
-		(unsigned long long)s->poses, (unsigned long long)s->frames_without_body,
-		(unsigned long long)s->bad, (unsigned long long)s->unknown_lines,
-		(unsigned long long)s->duplicates, (unsigned long long)s->not_increasing,
-		(unsigned long long)s->no_ts, (unsigned long long)s->skipped_packets,
-		s->midnight_wraps, s->truncated ? "true" : "false");
+	        "], \"datagrams\": %llu, \"frames\": %llu, \"poses_written\": %llu, "
+	        "\"frames_without_body\": %llu, \"bad\": %llu, \"unknown_lines\": %llu, "
+	        "\"duplicates_dropped\": %llu, \"not_increasing_dropped\": %llu, \"no_ts\": %llu, "
+	        "\"skipped_packets\": %llu, \"midnight_wraps\": %d, \"truncated\": %s",
+	        (unsigned long long)s->datagrams, (unsigned long long)s->frames,
+	        (unsigned long long)s->poses, (unsigned long long)s->frames_without_body,
+	        (unsigned long long)s->bad, (unsigned long long)s->unknown_lines,
+	        (unsigned long long)s->duplicates, (unsigned long long)s->not_increasing,
+	        (unsigned long long)s->no_ts, (unsigned long long)s->skipped_packets,
+	        s->midnight_wraps, s->truncated ? "true" : "false");
 	if (s->poses > 0) {
 		fprintf(f, ", \"first_ts\": %.6f, \"last_ts\": %.6f", s->first_ts, s->last_ts);
 	}
@@ -108,8 +109,8 @@ static void errf(char *err, const char *fmt, ...)
 }
 
 /* Decodes into a temporary file next to out, renamed into place when done. */
-static int decode_to_file(const char *rec, int body, const char *out,
-			  struct trk_decode_summary *s, char *err)
+static int decode_to_file(const char *rec, int body, const char *out, struct trk_decode_summary *s,
+                          char *err)
 {
 	char tmp[PATH_BYTES];
 	FILE *f;
@@ -124,8 +125,10 @@ static int decode_to_file(const char *rec, int body, const char *out,
 		errf(err, "%s: %s", out, strerror(errno));
 		return -EIO;
 	}
-	fprintf(f, "# decoded by handeye decode-tracker from %s\n"
-		   "# timestamp tx ty tz qx qy qz qw (tracker clock, s; metres)\n", rec);
+	fprintf(f,
+	        "# decoded by handeye decode-tracker from %s\n"
+	        "# timestamp tx ty tz qx qy qz qw (tracker clock, s; metres)\n",
+	        rec);
 	r = trk_decode(rec, body, f, s, err, ERR_BYTES);
 	if (fclose(f) != 0 && r == 0) {
 		errf(err, "%s: write failed", out);
@@ -154,7 +157,8 @@ HANDEYE_COMMAND(decode_tracker, "decode a tracker recording (pcap/NDI) to a TUM 
 			return HANDEYE_EXIT_OK;
 		} else if (!strcmp(argv[i], "--body") && i + 1 < argc) {
 			if (parse_uint(argv[++i], MAX_BODY_ID, &body) < 0) {
-				fprintf(stderr, "handeye decode-tracker: bad --body '%s'\n", argv[i]);
+				fprintf(stderr, "handeye decode-tracker: bad --body '%s'\n",
+				        argv[i]);
 				return HANDEYE_EXIT_USAGE;
 			}
 		} else if (!strcmp(argv[i], "-o") && i + 1 < argc) {
@@ -194,8 +198,8 @@ HANDEYE_COMMAND(decode_tracker, "decode a tracker recording (pcap/NDI) to a TUM 
 static void replay_usage(FILE *f)
 {
 	fprintf(f, "usage: handeye replay RECORDING --to HOST:PORT [--speed X]\n"
-		   "  sends the UDP payloads of a tracker.pcap to HOST:PORT with their recorded\n"
-		   "  spacing (divided by X, default 1); a multicast HOST is sent with TTL 1\n");
+	           "  sends the UDP payloads of a tracker.pcap to HOST:PORT with their recorded\n"
+	           "  spacing (divided by X, default 1); a multicast HOST is sent with TTL 1\n");
 }
 
 /* A UDP socket connected to "host:port" (IPv4). 0 and *ret_fd, or -errno. */
