@@ -38,6 +38,7 @@ public:
 		r_.track_point.assign(nt, -1);
 		bad_.resize(nt);
 		retired_.assign(nt, 0);
+		key_.assign(nf, 0);
 		for (size_t i = 0; i < nt; i++) {
 			bad_[i].assign(ts.tracks[i].px.size(), 0);
 		}
@@ -65,6 +66,7 @@ private:
 	void collect(const std::vector<char> &cam_used, BAProblem &p);
 	void adjust(const std::vector<int> &free_cams, int iters, bool refine_intr);
 	void filter_outliers(const BAProblem &p);
+	void reresect_others();
 	Eigen::Vector2d n_of(int tr, int frame) const
 	{
 		const cv::Point2d &q = nrm_[tr][frame - ts_.tracks[tr].first];
@@ -77,7 +79,9 @@ private:
 	std::vector<std::vector<cv::Point2d>> nrm_; // per track, normalised observations
 	std::vector<std::vector<char>> bad_;        // per track observation: outlier
 	std::vector<char> retired_;                 // per track: point dropped, not retried
-	std::vector<int> order_;                    // frames in registration order
+	std::vector<int> order_;                    // keyframes in registration order
+	std::vector<char> key_;                     // per frame: a keyframe (in adjustments)
+	int n_registered_ = 0;
 	int since_local_ = 0;
 	int last_global_ = 0;
 	double sigma_px_;
@@ -160,6 +164,8 @@ bool Builder::start(int a, int b)
 	r_.cams[a] = Cam();
 	r_.cams[b] = tv.b;
 	r_.registered[a] = r_.registered[b] = 1;
+	key_[a] = key_[b] = 1;
+	n_registered_ = 2;
 	order_ = {a, b};
 	gauge_ = a;
 	r_.init_a = a;
@@ -193,7 +199,7 @@ bool Builder::register_frame(int k, int nb)
 	}
 	r_.cams[k] = rs.cam;
 	r_.registered[k] = 1;
-	order_.push_back(k);
+	n_registered_++;
 	for (int tr : ts_.frame_tracks[k]) {
 		int p = r_.track_point[tr];
 		if (p < 0) {
@@ -221,7 +227,7 @@ void Builder::triangulate_frame(int k)
 		const Track &t = ts_.tracks[tr];
 		int far = -1;
 		for (int f = t.first; f <= t.last(); f++) {
-			if (r_.registered[f] && f != k &&
+			if (r_.registered[f] && key_[f] && f != k &&
 			    (far < 0 || std::abs(f - k) > std::abs(far - k))) {
 				far = f;
 			}
@@ -238,7 +244,7 @@ void Builder::triangulate_frame(int k)
 		}
 		int good = 0;
 		for (int f = t.first; f <= t.last(); f++) {
-			if (!r_.registered[f]) {
+			if (!r_.registered[f] || !key_[f]) {
 				continue;
 			}
 			Eigen::Vector2d q;
@@ -268,7 +274,7 @@ void Builder::collect(const std::vector<char> &cam_used, BAProblem &p)
 		const Track &t = ts_.tracks[tr];
 		for (int f = t.first; f <= t.last(); f++) {
 			int i = f - t.first;
-			if (!r_.registered[f] || !cam_used[f] || bad_[tr][i]) {
+			if (!r_.registered[f] || !key_[f] || !cam_used[f] || bad_[tr][i]) {
 				continue;
 			}
 			BAObs o;
@@ -318,7 +324,7 @@ void Builder::filter_outliers(const BAProblem &p)
 		const Track &t = ts_.tracks[tr];
 		int good = 0;
 		for (int f = t.first; f <= t.last(); f++) {
-			good += r_.registered[f] && !bad_[tr][f - t.first];
+			good += r_.registered[f] && key_[f] && !bad_[tr][f - t.first];
 		}
 		if (good < MIN_TRACK_VIEWS) {
 			r_.track_point[tr] = -1;
@@ -347,7 +353,7 @@ void Builder::adjust(const std::vector<int> &free_cams, int iters, bool refine_i
 		}
 		if (point_seen[pt]) {
 			for (int f = t.first; f <= t.last(); f++) {
-				used[f] = r_.registered[f];
+				used[f] = r_.registered[f] && key_[f];
 			}
 		}
 	}
@@ -393,7 +399,15 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 	for (int k = r_.init_a - 1; k >= lo; k--) {
 		plan.push_back({k, +1});
 	}
+	int last_key = r_.init_a, last_dir = -1;
 	for (auto [k, dir] : plan) {
+		if (dir != last_dir) {
+			last_key = r_.init_a;
+			last_dir = dir;
+		}
+		if (k == r_.init_b + 1) {
+			last_key = r_.init_b;
+		}
 		int nb = k + dir;
 		while (nb >= lo && nb <= hi && !r_.registered[nb]) {
 			nb += dir;
@@ -404,6 +418,12 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 		if (!register_frame(k, nb)) {
 			continue;
 		}
+		if (std::abs(k - last_key) < o_.key_step && k != hi && k != lo) {
+			continue;
+		}
+		key_[k] = 1;
+		last_key = k;
+		order_.push_back(k);
 		triangulate_frame(k);
 		int n = (int)order_.size();
 		if (n >= o_.global_growth * last_global_) {
@@ -420,12 +440,29 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 	}
 }
 
+// The frames between keyframes, resected again on the final points.
+void Builder::reresect_others()
+{
+	for (size_t k = 0; k < r_.cams.size(); k++) {
+		if (!r_.registered[k] || key_[k]) {
+			continue;
+		}
+		for (int tr : ts_.frame_tracks[k]) {
+			bad_[tr][k - ts_.tracks[tr].first] = 0;
+		}
+		r_.registered[k] = 0;
+		n_registered_--;
+		register_frame((int)k, (int)k);
+	}
+}
+
 void Builder::finish(bool refine_intr)
 {
 	std::vector<int> all(order_.begin(), order_.end());
 	adjust(all, FINAL_BA_ITERS, refine_intr);
 	adjust(all, FINAL_BA_ITERS, false);
-	r_.n_registered = (int)order_.size();
+	reresect_others();
+	r_.n_registered = n_registered_;
 }
 
 // Focal lengths tried without camera.yaml, as multiples of the image width

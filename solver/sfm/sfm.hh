@@ -3,8 +3,9 @@
 //
 // Pipeline (the paper's Sect. 3, with a two-view start instead of the
 // paraperspective factorization):
-//   Tracker      Shi-Tomasi corners tracked by pyramidal KLT on CLAHE-
-//                normalised images, forward-backward check, saturated
+//   Tracker      Shi-Tomasi corners tracked by pyramidal KLT on locally
+//                normalised images (brightness and contrast divided out over
+//                a Gaussian window), forward-backward check, saturated
 //                (specular) pixels masked, re-detection as tracks die.
 //   two_view     a keyframe pair with enough parallax, essential matrix.
 //   Recon        incremental: resection of each new frame initialised from
@@ -79,6 +80,7 @@ struct TrackSet {
 	int width = 0, height = 0;
 	int corners_rejected_weak = 0; // corners refused as below the noise floor
 	double noise_sigma = 0;        // estimated sensor noise of frame 0, grey levels
+	long lost_klt = 0, lost_fb = 0, lost_border = 0, lost_saturated = 0; // why tracks ended
 };
 
 struct TrackerOptions {
@@ -90,7 +92,8 @@ struct TrackerOptions {
 	double redetect_frac = 0.8;   // re-detect when fewer tracks than this x max
 	int saturated_level = 250;    // grey level counted as specular saturation
 	int saturated_margin_px = 6;  // dilation of the saturation mask
-	double clahe_clip = 2.0;      // CLAHE clip limit (illumination normalisation)
+	double blur_sigma = 0;        // Gaussian pre-filter against sensor noise, pixels (0: none)
+	double norm_sigma = 8.0;      // local brightness/contrast normalisation scale, pixels
 };
 
 // Incremental KLT tracker: add frames one by one.
@@ -113,7 +116,6 @@ private:
 	double corner_floor(const cv::Mat &raw);
 	TrackerOptions o_;
 	TrackSet ts_;
-	cv::Ptr<cv::CLAHE> clahe_;
 	std::vector<cv::Mat> prev_pyr_;
 	std::vector<int> live_; // tracks alive in the previous frame
 	double eig_floor_ = -1; // min-eigenvalue floor from the noise model
@@ -210,7 +212,8 @@ struct ReconOptions {
 	int min_init_inliers = 40;
 	double min_tri_angle_deg = 1.5; // a point is triangulated above this parallax
 	int min_resect_inliers = 15;
-	int local_window = 8;          // frames in the windowed bundle adjustment
+	int key_step = 3;              // every so many registered frames is a keyframe
+	int local_window = 8;          // keyframes in the windowed bundle adjustment
 	int local_every = 4;           // windowed adjustment every so many new frames
 	double global_growth = 1.5;    // global adjustment when registered frames grow so
 	int threads = 2;

@@ -11,7 +11,6 @@ namespace sfm {
 
 namespace {
 
-const int CLAHE_TILES = 8;           // tiles per image side for CLAHE
 const double GFTT_QUALITY = 0.01;    // relative Shi-Tomasi quality level
 const int GFTT_BLOCK = 5;            // structure tensor window
 const int KLT_MAX_ITERS = 30;        // per level
@@ -37,11 +36,27 @@ double estimate_noise(const cv::Mat &raw)
 	return std::max(NOISE_SIGMA_MIN, MAD_TO_SIGMA * med / 6.0);
 }
 
+// Local brightness and contrast normalisation: (I - G*I) / sqrt(G*(I - G*I)^2)
+// with a Gaussian G of the given sigma, mapped to 8 bits. Unlike tiled
+// histogram equalisation it is the same operation everywhere, so it moves
+// with the image content and biases no track.
+void local_normalize(const cv::Mat &in, double sigma, cv::Mat &out)
+{
+	const double GAIN = 40, OFFSET = 128, EPS = 4.0; // 8-bit mapping; grey levels^2
+	cv::Mat f, mean, d, var;
+	in.convertTo(f, CV_32F);
+	cv::GaussianBlur(f, mean, cv::Size(0, 0), sigma);
+	d = f - mean;
+	cv::GaussianBlur(d.mul(d), var, cv::Size(0, 0), sigma);
+	cv::sqrt(var + EPS, var);
+	cv::Mat n = d / var;
+	n.convertTo(out, CV_8U, GAIN, OFFSET);
+}
+
 }  // namespace
 
 Tracker::Tracker(const TrackerOptions &o) : o_(o)
 {
-	clahe_ = cv::createCLAHE(o.clahe_clip, cv::Size(CLAHE_TILES, CLAHE_TILES));
 }
 
 // The Shi-Tomasi score that corners must exceed: NOISE_FLOOR_MARGIN times
@@ -106,8 +121,13 @@ void Tracker::detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mas
 // the set up with new corners.
 void Tracker::add(const cv::Mat &raw, double t)
 {
-	cv::Mat norm;
-	clahe_->apply(raw, norm);
+	cv::Mat norm, smooth;
+	if (o_.blur_sigma > 0) {
+		cv::GaussianBlur(raw, smooth, cv::Size(0, 0), o_.blur_sigma);
+	} else {
+		smooth = raw;
+	}
+	local_normalize(smooth, o_.norm_sigma, norm);
 	cv::Mat sat = raw >= o_.saturated_level;
 	cv::Size kd(2 * o_.saturated_margin_px + 1, 2 * o_.saturated_margin_px + 1);
 	cv::dilate(sat, sat, cv::getStructuringElement(cv::MORPH_ELLIPSE, kd));
@@ -141,10 +161,20 @@ void Tracker::add(const cv::Mat &raw, double t)
 			const cv::Point2f &q = p1[i];
 			bool inside = q.x >= BORDER_PX && q.y >= BORDER_PX &&
 				      q.x < raw.cols - 1 - BORDER_PX && q.y < raw.rows - 1 - BORDER_PX;
-			if (!st1[i] || !st2[i] || !inside || cv::norm(pb[i] - p0[i]) > o_.fb_max_px) {
+			if (!st1[i] || !st2[i]) {
+				ts_.lost_klt++;
+				continue;
+			}
+			if (!inside) {
+				ts_.lost_border++;
+				continue;
+			}
+			if (cv::norm(pb[i] - p0[i]) > o_.fb_max_px) {
+				ts_.lost_fb++;
 				continue;
 			}
 			if (!mask.at<uchar>(cvRound(q.y), cvRound(q.x))) {
+				ts_.lost_saturated++;
 				continue;
 			}
 			ts_.tracks[live_[i]].px.push_back(q);

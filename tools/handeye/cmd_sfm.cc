@@ -12,7 +12,9 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <string>
 #include <sys/stat.h>
@@ -69,6 +71,7 @@ struct SfmRun {
 	int frames_dropped = 0;  // rgb.txt lines whose time did not increase
 	std::vector<std::pair<double, std::string>> unregistered; // (t, why)
 	std::vector<double> stamps;
+	int channel = -1;        // colour frames: the channel tracked (BGR index)
 	std::string error;       // unreadable input (exit 2)
 	std::string failure;     // reconstruction failed (exit 1)
 };
@@ -117,6 +120,70 @@ bool read_rgb_txt(SfmRun &r, std::vector<FrameRef> &out)
 	return true;
 }
 
+const char *const CHANNEL_NAMES[] = {"blue", "green", "red"};
+const double DOG_FINE = 1.0, DOG_COARSE = 4.0; // band of the texture measure, pixels
+const double MAD_TO_SIGMA = 1.4826;
+const double SECOND_DIFF_GAIN = 6.0; // 3x3 second difference: 6 sigma for white noise
+
+// Texture-to-noise ratio of one channel: the spread of a difference of
+// Gaussians over the (median-based) white-noise level of a second difference.
+double channel_snr(const cv::Mat &c)
+{
+	cv::Mat f, a, b, k = (cv::Mat_<float>(3, 3) << 1, -2, 1, -2, 4, -2, 1, -2, 1), n;
+	c.convertTo(f, CV_32F);
+	cv::GaussianBlur(f, a, cv::Size(0, 0), DOG_FINE);
+	cv::GaussianBlur(f, b, cv::Size(0, 0), DOG_COARSE);
+	cv::Scalar mean, sd;
+	cv::meanStdDev(a - b, mean, sd);
+	cv::filter2D(f, n, CV_32F, k);
+	n = cv::abs(n);
+	std::vector<float> v(n.begin<float>(), n.end<float>());
+	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+	double noise = std::max(0.5, MAD_TO_SIGMA * v[v.size() / 2] / SECOND_DIFF_GAIN);
+	return sd[0] / noise;
+}
+
+// The channel of a colour frame with the most texture over noise (tissue
+// under white light: mostly red; the grey mix would add the noise of the
+// dark green and blue channels to little signal).
+int best_channel(const cv::Mat &bgr)
+{
+	std::vector<cv::Mat> ch;
+	cv::split(bgr, ch);
+	int best = 0;
+	double score = -1;
+	for (int i = 0; i < (int)ch.size(); i++) {
+		double q = channel_snr(ch[i]);
+		if (q > score) {
+			score = q;
+			best = i;
+		}
+	}
+	return best;
+}
+
+// One frame as 8-bit grey: a colour frame's best channel (chosen on the
+// first frame, kept for all), a grey frame as it is.
+cv::Mat frame_grey(SfmRun &r, const std::string &path)
+{
+	cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
+	if (img.empty() || img.depth() != CV_8U) {
+		return cv::Mat();
+	}
+	if (img.channels() == 1) {
+		return img;
+	}
+	if (img.channels() == 4) {
+		cv::cvtColor(img, img, cv::COLOR_BGRA2BGR);
+	}
+	if (r.channel < 0) {
+		r.channel = best_channel(img);
+	}
+	cv::Mat g;
+	cv::extractChannel(img, g, r.channel);
+	return g;
+}
+
 // Loads the camera (unless told not to), then every frame into a he_sfm.
 bool feed_frames(SfmRun &r, he_sfm *s, const std::vector<FrameRef> &frames)
 {
@@ -128,9 +195,9 @@ bool feed_frames(SfmRun &r, he_sfm *s, const std::vector<FrameRef> &frames)
 			r.error = where + "missing";
 			return false;
 		}
-		cv::Mat img = cv::imread(path, cv::IMREAD_GRAYSCALE);
+		cv::Mat img = frame_grey(r, path);
 		if (img.empty()) {
-			r.error = where + "not a decodable image";
+			r.error = where + "not a decodable 8-bit image";
 			return false;
 		}
 		he_image im = {f.t, img.cols, img.rows, (int)img.step[0], img.data};
@@ -207,6 +274,7 @@ void print_sfm_members(FILE *f, const SfmRun &r)
 	const he_sfm_summary &s = r.sum;
 	fprintf(f, "\"frames_in\": %d, \"frames_registered\": %d, \"frames_dropped\": %d, ",
 		s.frames_in, s.frames_registered, r.frames_dropped);
+	fprintf(f, "\"channel\": \"%s\", ", r.channel < 0 ? "grey" : CHANNEL_NAMES[r.channel]);
 	fprintf(f, "\"tracks\": %d, \"points\": %d, \"observations\": %d, ", s.tracks, s.points,
 		s.observations);
 	fprintf(f, "\"reproj_rms_px\": %.4f, \"intrinsics\": \"%s\", \"fx_px\": %.3f, ",
