@@ -172,32 +172,68 @@ std::vector<Obs> build_obs(const Ctx &c, const std::vector<Obs> &base, double d)
 	return out;
 }
 
-// The angle test: drops observations whose eye rotation angles disagree with
-// the hand's. Returns the number dropped.
-int angle_test(std::vector<Obs> *obs, double d)
+// Per-pose angle-test scores: the median |angle(A) - angle(B)| over the
+// pairs (i, i +- 1..kAngleLags) whose partner is not flagged.
+std::vector<double> angle_scores(const std::vector<Obs> &obs, const std::vector<double> &ta,
+				 const std::vector<double> &tb, const std::vector<char> &flag,
+				 std::vector<double> *all)
+{
+	size_t n = obs.size();
+	std::vector<std::vector<double>> per(n);
+	for (size_t i = 0; i < n; i++) {
+		for (int L = 1; L <= kAngleLags && i + L < n; L++) {
+			double e = std::fabs(ta[i * kAngleLags + L - 1] - tb[i * kAngleLags + L - 1]);
+			if (!flag[i + L]) {
+				per[i].push_back(e);
+			}
+			if (!flag[i]) {
+				per[i + L].push_back(e);
+			}
+			if (all && !flag[i] && !flag[i + L]) {
+				all->push_back(e);
+			}
+		}
+	}
+	std::vector<double> score(n, 0);
+	for (size_t i = 0; i < n; i++) {
+		score[i] = per[i].empty() ? 0 : median(per[i]);
+	}
+	return score;
+}
+
+// The angle test (scale-independent: the rotation angle of an eye movement
+// equals the hand's): drops observations whose pairs with their neighbours
+// disagree by more than kAngleSigmas robust sigmas. Two passes, so that an
+// inlier next to outliers is judged on its good neighbours. Returns the
+// number dropped.
+int angle_test(std::vector<Obs> *obs)
 {
 	size_t n = obs->size();
 	std::vector<Eigen::Matrix3d> RH(n);
 	for (size_t i = 0; i < n; i++) {
 		RH[i] = jointp::hand_eval((*obs)[i].h, 0).R;
 	}
-	std::vector<std::vector<double>> per(n);
-	std::vector<double> all;
+	std::vector<double> ta(n * kAngleLags, 0), tb(n * kAngleLags, 0);
 	for (size_t i = 0; i < n; i++) {
 		for (int L = 1; L <= kAngleLags && i + L < n; L++) {
 			const Obs &a = (*obs)[i], &b = (*obs)[i + L];
-			double ta = jointp::so3_log(RH[i].transpose() * RH[i + L]).norm();
-			double tb = jointp::so3_log(a.RE.transpose() * b.RE).norm();
-			double e = std::fabs(ta - tb);
-			per[i].push_back(e);
-			per[i + L].push_back(e);
-			all.push_back(e);
+			ta[i * kAngleLags + L - 1] = jointp::so3_log(RH[i].transpose() * RH[i + L]).norm();
+			tb[i * kAngleLags + L - 1] = jointp::so3_log(a.RE.transpose() * b.RE).norm();
 		}
 	}
+	std::vector<char> flag(n, 0);
+	std::vector<double> all;
+	std::vector<double> sc = angle_scores(*obs, ta, tb, flag, &all);
 	double sig = std::max(kMadToSigma * median(all), kRotFloor);
+	for (size_t i = 0; i < n; i++) {
+		flag[i] = sc[i] > kAngleSigmas * sig;
+	}
+	all.clear();
+	sc = angle_scores(*obs, ta, tb, flag, &all);
+	sig = std::max(kMadToSigma * median(all), kRotFloor);
 	std::vector<Obs> keep;
 	for (size_t i = 0; i < n; i++) {
-		if (per[i].empty() || median(per[i]) <= kAngleSigmas * sig) {
+		if (sc[i] <= kAngleSigmas * sig) {
 			keep.push_back((*obs)[i]);
 		}
 	}
@@ -642,7 +678,7 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 	s.d = o.offset_init;
 	std::vector<Obs> obs = build_obs(c, base, s.d);
 	if (o.inliers.empty()) {
-		res->angle_outliers = angle_test(&obs, s.d);
+		res->angle_outliers = angle_test(&obs);
 	}
 	if ((int)obs.size() < kMinPoses) {
 		res->why = "too few eye poses with hand poses around them";
@@ -683,6 +719,7 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 		active.push_back(13);
 	}
 	eiv_correct(obs, whitener(S), active, &s);
+	s.d = std::min(std::max(s.d, c.lo_d), c.hi_d);
 	Mat14 P;
 	if (!covariance(obs, whitener(S), s, active, &P, &res->corr_inflation)) {
 		res->why = "covariance not finite";

@@ -18,6 +18,27 @@ constexpr double kSpeedBaseline = 0.08; // s, baseline of the angular speeds
 constexpr double kSearchStep = 0.005;   // s, coarse grid of the offset search
 constexpr int kMinOverlap = 20;         // speed samples needed for a correlation
 constexpr int kMovementTries = 50;      // random draws per wanted movement
+constexpr double kClipMads = 4;         // speed clipping, robust sigmas above the median
+
+// Clips values above median + kClipMads robust sigmas (outlier spikes must
+// not dominate a correlation).
+void clip_robust(std::vector<double> *v)
+{
+	if (v->empty()) {
+		return;
+	}
+	std::vector<double> s = *v;
+	std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
+	double med = s[s.size() / 2];
+	for (double &x : s) {
+		x = std::fabs(x - med);
+	}
+	std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
+	double cap = med + kClipMads * 1.4826 * s[s.size() / 2];
+	for (double &x : *v) {
+		x = std::min(x, cap);
+	}
+}
 
 // Angular speed of the eye at the midpoints of pairs (i, i+m), m frames
 // about kSpeedBaseline apart; a median of 3 removes isolated outliers.
@@ -42,6 +63,7 @@ void eye_speeds(const std::vector<he_pose> &eye, std::vector<double> *t, std::ve
 		std::sort(v, v + 3);
 		(*w)[i] = v[1];
 	}
+	clip_robust(w);
 }
 
 // Pearson correlation of the eye speeds with the hand's over the same
