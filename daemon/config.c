@@ -137,6 +137,7 @@ struct cfg_parse {
 	char *err;
 	size_t errlen;
 	int failed;
+	int fail_line;        /* line of the recorded error */
 };
 
 /* Records the first error only ("NAME:LINE: what"). */
@@ -146,6 +147,7 @@ static void cfg_error(struct cfg_parse *p, int line, const char *what)
 		return;
 	}
 	p->failed = 1;
+	p->fail_line = line;
 	if (p->err && p->errlen) {
 		snprintf(p->err, p->errlen, "%s:%d: %s", p->name, line, what);
 	}
@@ -346,7 +348,9 @@ static void cfg_cross_check(struct cfg_parse *p)
 static int cfg_run(struct cfg_parse *p, struct cfg *ret)
 {
 	int rc = ini_parse_stream(cfg_reader, p, cfg_handler, p);
-	if (rc > 0 && !p->failed) {
+	if (rc > 0 && (!p->failed || rc < p->fail_line)) {
+		/* a line inih itself refused, before any error of ours */
+		p->failed = 0;
 		cfg_error(p, rc, "syntax error (expected [section] or key = value)");
 	}
 	if (rc < 0 && !p->failed) {
