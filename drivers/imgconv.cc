@@ -9,6 +9,12 @@
 #include <stdio.h>
 #include <string.h>
 #include <turbojpeg.h>
+
+#include <csetjmp>
+extern "C" {
+#include <jerror.h>
+#include <jpeglib.h>
+}
 #ifdef __SSE2__
 #include <emmintrin.h>
 #endif
@@ -22,10 +28,37 @@
 #define PNG_IHDR_END 24 /* signature, chunk length, "IHDR", width, height */
 #define IMGCONV_MAX_SIDE 16384
 
+#define ARENA_ALIGN 64           /* libjpeg-turbo's SIMD wants 32; rows get 2x */
+#define ARENA_PERM (256u << 10)  /* tables, source manager: filled once */
+#define ARENA_IMAGE (12u << 20)  /* per-image pool: ~1 MB at 1080p, 8192 wide fits */
+#define JPEG_MAX_ROWS 16         /* scanlines read per call */
+
+/*
+ * The MJPEG decoder is libjpeg-turbo's libjpeg API with its memory manager
+ * replaced by two arenas allocated once: the per-image pool is reset after
+ * every frame, so decoding allocates nothing. Virtual arrays (progressive
+ * or multi-scan JPEG, which no UVC camera sends as MJPEG) are refused.
+ */
+struct arena_mgr {
+	struct jpeg_memory_mgr pub; /* first: libjpeg casts cinfo->mem to it */
+	struct jpeg_memory_mgr *orig;
+	uint8_t *mem;
+	size_t off[JPOOL_NUMPOOLS], cap[JPOOL_NUMPOOLS], used[JPOOL_NUMPOOLS];
+};
+
+struct jerr_jmp {
+	struct jpeg_error_mgr pub;
+	jmp_buf jb;
+	int warnings;
+};
+
 struct imgconv_jpeg {
-	tjhandle dec;
+	struct jpeg_decompress_struct d;
+	struct jerr_jmp jerr;
+	struct arena_mgr arena;
+	int created;
 	tjhandle enc;
-	char error[128];
+	char error[JMSG_LENGTH_MAX];
 };
 
 /* Averages scale x scale samples step bytes apart (one output pixel). */
@@ -103,55 +136,229 @@ extern "C" void imgconv_grey_copy(const uint8_t *src, int src_stride, int width,
 	gray_from(src, src_stride, 1, width, height, dst, dst_stride, scale);
 }
 
+static void *arena_alloc(j_common_ptr c, int pool, size_t n)
+{
+	struct arena_mgr *m = (struct arena_mgr *)c->mem;
+	if (pool < 0 || pool >= JPOOL_NUMPOOLS) {
+		ERREXIT1(c, JERR_BAD_POOL_ID, pool);
+	}
+	size_t at = (m->used[pool] + ARENA_ALIGN - 1) & ~(size_t)(ARENA_ALIGN - 1);
+	if (n > m->cap[pool] || at > m->cap[pool] - n) {
+		ERREXIT1(c, JERR_OUT_OF_MEMORY, pool);
+	}
+	m->used[pool] = at + n;
+	return m->mem + m->off[pool] + at;
+}
+
+static JSAMPARRAY arena_sarray(j_common_ptr c, int pool, JDIMENSION per_row, JDIMENSION rows)
+{
+	/* rows padded as libjpeg-turbo pads them, for its SIMD code */
+	size_t w = ((size_t)per_row + 2 * ARENA_ALIGN - 1) / (2 * ARENA_ALIGN) * (2 * ARENA_ALIGN);
+	JSAMPARRAY a = (JSAMPARRAY)arena_alloc(c, pool, rows * sizeof(JSAMPROW));
+	JSAMPLE *data = (JSAMPLE *)arena_alloc(c, pool, w * rows * sizeof(JSAMPLE));
+	for (JDIMENSION r = 0; r < rows; r++) {
+		a[r] = data + (size_t)r * w;
+	}
+	return a;
+}
+
+static JBLOCKARRAY arena_barray(j_common_ptr c, int pool, JDIMENSION per_row, JDIMENSION rows)
+{
+	JBLOCKARRAY a = (JBLOCKARRAY)arena_alloc(c, pool, rows * sizeof(JBLOCKROW));
+	JBLOCK *data = (JBLOCK *)arena_alloc(c, pool, (size_t)per_row * rows * sizeof(JBLOCK));
+	for (JDIMENSION r = 0; r < rows; r++) {
+		a[r] = data + (size_t)r * per_row;
+	}
+	return a;
+}
+
+static jvirt_sarray_ptr arena_virt_s(j_common_ptr c, int, boolean, JDIMENSION, JDIMENSION,
+				     JDIMENSION)
+{
+	ERREXIT(c, JERR_NOT_COMPILED);
+	return NULL;
+}
+
+static jvirt_barray_ptr arena_virt_b(j_common_ptr c, int, boolean, JDIMENSION, JDIMENSION,
+				     JDIMENSION)
+{
+	ERREXIT(c, JERR_NOT_COMPILED); /* progressive or multi-scan: not MJPEG */
+	return NULL;
+}
+
+static void arena_realize(j_common_ptr)
+{
+}
+
+static JSAMPARRAY arena_access_s(j_common_ptr c, jvirt_sarray_ptr, JDIMENSION, JDIMENSION,
+				 boolean)
+{
+	ERREXIT(c, JERR_BAD_VIRTUAL_ACCESS);
+	return NULL;
+}
+
+static JBLOCKARRAY arena_access_b(j_common_ptr c, jvirt_barray_ptr, JDIMENSION, JDIMENSION,
+				  boolean)
+{
+	ERREXIT(c, JERR_BAD_VIRTUAL_ACCESS);
+	return NULL;
+}
+
+static void arena_free_pool(j_common_ptr c, int pool)
+{
+	struct arena_mgr *m = (struct arena_mgr *)c->mem;
+	if (pool >= 0 && pool < JPOOL_NUMPOOLS) {
+		m->used[pool] = 0;
+	}
+}
+
+/* jpeg_destroy: hand back to libjpeg's own manager, which frees what it holds. */
+static void arena_destruct(j_common_ptr c)
+{
+	struct arena_mgr *m = (struct arena_mgr *)c->mem;
+	c->mem = m->orig;
+	(*c->mem->self_destruct)(c);
+}
+
+static void jerr_exit(j_common_ptr c)
+{
+	struct jerr_jmp *e = (struct jerr_jmp *)c->err;
+	longjmp(e->jb, 1);
+}
+
+static void jerr_message(j_common_ptr c, int level)
+{
+	if (level < 0) {
+		((struct jerr_jmp *)c->err)->warnings++; /* corrupt data: the frame is bad */
+	}
+}
+
+/* Puts the arena manager in place of libjpeg's, keeping libjpeg's for destroy. */
+static int arena_install(struct imgconv_jpeg *j)
+{
+	struct arena_mgr *m = &j->arena;
+	m->mem = (uint8_t *)malloc(ARENA_PERM + ARENA_IMAGE);
+	if (!m->mem) {
+		return -ENOMEM;
+	}
+	m->off[JPOOL_PERMANENT] = 0;
+	m->cap[JPOOL_PERMANENT] = ARENA_PERM;
+	m->off[JPOOL_IMAGE] = ARENA_PERM;
+	m->cap[JPOOL_IMAGE] = ARENA_IMAGE;
+	m->orig = j->d.mem;
+	m->pub = *m->orig;
+	m->pub.alloc_small = arena_alloc;
+	m->pub.alloc_large = arena_alloc;
+	m->pub.alloc_sarray = arena_sarray;
+	m->pub.alloc_barray = arena_barray;
+	m->pub.request_virt_sarray = arena_virt_s;
+	m->pub.request_virt_barray = arena_virt_b;
+	m->pub.realize_virt_arrays = arena_realize;
+	m->pub.access_virt_sarray = arena_access_s;
+	m->pub.access_virt_barray = arena_access_b;
+	m->pub.free_pool = arena_free_pool;
+	m->pub.self_destruct = arena_destruct;
+	j->d.mem = &m->pub;
+	return 0;
+}
+
 extern "C" int imgconv_jpeg_new(struct imgconv_jpeg **ret)
 {
 	struct imgconv_jpeg *j = (struct imgconv_jpeg *)calloc(1, sizeof(*j));
 	if (!j) {
 		return -ENOMEM;
 	}
-	j->dec = tjInitDecompress();
-	if (!j->dec) {
-		free(j);
+	j->d.err = jpeg_std_error(&j->jerr.pub);
+	j->jerr.pub.error_exit = jerr_exit;
+	j->jerr.pub.emit_message = jerr_message;
+	if (setjmp(j->jerr.jb)) {
+		imgconv_jpeg_free(j);
 		return -ENOMEM;
+	}
+	jpeg_create_decompress(&j->d);
+	j->created = 1;
+	int rc = arena_install(j);
+	if (rc < 0) {
+		imgconv_jpeg_free(j);
+		return rc;
 	}
 	*ret = j;
 	return 0;
 }
 
-/* Copies turbojpeg's message for handle h into j->error. */
-static void jpeg_note_error(struct imgconv_jpeg *j, tjhandle h)
+/* Ends a failed decode: message, image pool back, errno. */
+static int jpeg_fail(struct imgconv_jpeg *j, int rc)
 {
-	snprintf(j->error, sizeof(j->error), "%s", tjGetErrorStr2(h));
+	if (rc == -EBADMSG && j->jerr.pub.msg_code) {
+		char msg[JMSG_LENGTH_MAX];
+		(*j->jerr.pub.format_message)((j_common_ptr)&j->d, msg);
+		snprintf(j->error, sizeof(j->error), "%s", msg);
+	}
+	jpeg_abort_decompress(&j->d);
+	return rc;
+}
+
+/* Header checks and output settings. 0, -ERANGE or -EBADMSG. */
+static int jpeg_setup(struct imgconv_jpeg *j, int width, int height, int scale)
+{
+	struct jpeg_decompress_struct *d = &j->d;
+	if (jpeg_read_header(d, TRUE) != JPEG_HEADER_OK) {
+		return -EBADMSG;
+	}
+	if ((int)d->image_width != width || (int)d->image_height != height) {
+		snprintf(j->error, sizeof(j->error), "JPEG is %ux%u, expected %dx%d",
+			 d->image_width, d->image_height, width, height);
+		return -ERANGE;
+	}
+	d->out_color_space = JCS_GRAYSCALE; /* chroma is entropy-decoded only */
+	d->dct_method = JDCT_IFAST;
+	d->do_fancy_upsampling = FALSE;
+	d->scale_num = 1;
+	d->scale_denom = (unsigned)scale;
+	return 0;
 }
 
 extern "C" int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, size_t len,
 				 uint8_t *dst, int width, int height, int dst_stride, int scale)
 {
-	int w = 0, h = 0, subsamp = 0, colorspace = 0;
-
 	if (!j || !jpeg || len == 0 || len > (size_t)INT32_MAX) {
 		return -EBADMSG;
 	}
-	if (tjDecompressHeader3(j->dec, jpeg, (unsigned long)len, &w, &h, &subsamp, &colorspace)) {
-		jpeg_note_error(j, j->dec);
-		return -EBADMSG;
-	}
-	if (w != width || h != height) {
-		snprintf(j->error, sizeof(j->error), "JPEG is %dx%d, expected %dx%d", w, h, width,
-			 height);
-		return -ERANGE;
-	}
+	struct jpeg_decompress_struct *d = &j->d;
 	if (scale != 1 && scale != 2 && scale != 4 && scale != 8) {
 		return -EINVAL;
 	}
-	/* turbojpeg picks the largest scaling factor that fits: exactly 1/scale */
-	if (tjDecompress2(j->dec, jpeg, (unsigned long)len, dst, width / scale, dst_stride,
-			  height / scale, TJPF_GRAY, TJFLAG_FASTDCT) != 0) {
-		/* Warnings (e.g. a truncated but displayable frame) are errors here too. */
-		jpeg_note_error(j, j->dec);
-		return -EBADMSG;
+	j->jerr.warnings = 0;
+	j->jerr.pub.msg_code = 0;
+	if (setjmp(j->jerr.jb)) {
+		return jpeg_fail(j, -EBADMSG);
 	}
-	return 0;
+	jpeg_mem_src(d, jpeg, (unsigned long)len);
+	int rc = jpeg_setup(j, width, height, scale);
+	if (rc < 0) {
+		return jpeg_fail(j, rc);
+	}
+	jpeg_start_decompress(d);
+	if ((int)d->output_width != width / scale || (int)d->output_height != height / scale ||
+	    d->output_components != 1) {
+		return jpeg_fail(j, -ERANGE);
+	}
+	while (d->output_scanline < d->output_height) {
+		JSAMPROW rows[JPEG_MAX_ROWS];
+		JDIMENSION n = d->output_height - d->output_scanline;
+		n = n < JPEG_MAX_ROWS ? n : JPEG_MAX_ROWS;
+		for (JDIMENSION r = 0; r < n; r++) {
+			rows[r] = dst + (size_t)(d->output_scanline + r) * dst_stride;
+		}
+		jpeg_read_scanlines(d, rows, n);
+	}
+	rc = j->jerr.warnings ? -EBADMSG : 0;
+	if (rc < 0) {
+		snprintf(j->error, sizeof(j->error), "corrupt JPEG data (%d warnings)",
+			 j->jerr.warnings);
+	}
+	jpeg_abort_decompress(d); /* frees the image pool; the trailer is not needed */
+	return rc;
 }
 
 extern "C" const char *imgconv_jpeg_error(const struct imgconv_jpeg *j)
@@ -180,7 +387,7 @@ extern "C" int imgconv_jpeg_encode_rgb(struct imgconv_jpeg *j, const uint8_t *rg
 	}
 	if (tjCompress2(j->enc, rgb, width, 0, height, TJPF_RGB, &buf, &len, TJSAMP_422, quality,
 			TJFLAG_NOREALLOC) != 0) {
-		jpeg_note_error(j, j->enc);
+		snprintf(j->error, sizeof(j->error), "%s", tjGetErrorStr2(j->enc));
 		return -EIO;
 	}
 	*ret_len = len;
@@ -192,9 +399,10 @@ extern "C" void imgconv_jpeg_free(struct imgconv_jpeg *j)
 	if (!j) {
 		return;
 	}
-	if (j->dec) {
-		tjDestroy(j->dec);
+	if (j->created) {
+		jpeg_destroy_decompress(&j->d);
 	}
+	free(j->arena.mem);
 	if (j->enc) {
 		tjDestroy(j->enc);
 	}

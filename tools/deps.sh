@@ -9,7 +9,7 @@ PKGS=(
 	liblcm-dev liblcm-bin liblcm-java default-jdk-headless
 	check libsubunit-dev
 	libusb-1.0-0-dev libhidapi-dev libsystemd-dev systemd
-	libinih-dev libpcap-dev libturbojpeg0-dev
+	libinih-dev libpcap-dev libturbojpeg0-dev libjpeg62-turbo-dev
 	umockdev libumockdev-dev
 	python3-numpy python3-opencv
 	iproute2 tcpdump valgrind
