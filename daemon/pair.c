@@ -120,20 +120,30 @@ static double pair_relative(const double qa[4], const double qb[4], double axis[
 	return 2.0 * atan2(s, w);
 }
 
+/* Largest rotation and distance between any two of the sampled poses. */
+static void pair_ranges(const he_pose *poses, size_t n, size_t stride, struct pair_motion *m)
+{
+	double ax[3];
+	for (size_t i = 0; i < n; i += stride) {
+		for (size_t j = i + stride; j < n; j += stride) {
+			double d = sqrt(pow(poses[j].p[0] - poses[i].p[0], 2) +
+					pow(poses[j].p[1] - poses[i].p[1], 2) +
+					pow(poses[j].p[2] - poses[i].p[2], 2));
+			double a = pair_relative(poses[i].q, poses[j].q, ax) * RAD_TO_DEG;
+			m->trans_mm = fmax(m->trans_mm, d * 1000.0);
+			m->rot_deg = fmax(m->rot_deg, a);
+		}
+	}
+}
+
 void pair_motion(const he_pose *poses, size_t n, double step_s, struct pair_motion *ret)
 {
 	double axes[PAIR_MOTION_SAMPLES][3];
 	size_t n_axes = 0, stride = n > PAIR_MOTION_SAMPLES ? n / PAIR_MOTION_SAMPLES : 1;
 	struct pair_motion m = {0, 0, 0};
-	double ax[3];
 
+	pair_ranges(poses, n, stride, &m);
 	for (size_t i = 0; i < n; i += stride) {
-		double d = sqrt(pow(poses[i].p[0] - poses[0].p[0], 2) +
-				pow(poses[i].p[1] - poses[0].p[1], 2) +
-				pow(poses[i].p[2] - poses[0].p[2], 2));
-		double a = pair_relative(poses[0].q, poses[i].q, ax) * RAD_TO_DEG;
-		m.trans_mm = fmax(m.trans_mm, d * 1000.0);
-		m.rot_deg = fmax(m.rot_deg, a);
 		/* the movement from here to the pose step_s later */
 		size_t j = i;
 		while (j < n && poses[j].t < poses[i].t + step_s) {

@@ -74,9 +74,9 @@ int pair_frames(const struct ring *frames, int64_t t0_ns, int64_t t1_ns, int64_t
 
 /* Motion coverage of a pose sequence. */
 struct pair_motion {
-	double rot_deg;         /* largest rotation angle from the first pose */
+	double rot_deg;         /* largest rotation angle between two poses */
 	double axis_spread_deg; /* largest angle between rotation axes of movements */
-	double trans_mm;        /* largest distance from the first position */
+	double trans_mm;        /* largest distance between two positions */
 };
 
 /*
