@@ -18,6 +18,7 @@
 #include <unistd.h>
 
 #include "drivers/camera.h"
+#include "drivers/imgconv.h"
 #include "drivers/v4l2.h"
 #include "drivers/v4l2_fake.h"
 #include "tests/data/v4l2_pattern.h"
@@ -374,6 +375,39 @@ START_TEST(specs)
 }
 END_TEST
 
+/* The MJPEG decoder on hostile input: corrupted and truncated frames are
+ * refused (or decode), never crash, and a good frame decodes right after. */
+START_TEST(mjpeg_hostile_frames)
+{
+	enum { JW = 64, JH = 48, ROUNDS = 300 };
+	static uint8_t rgb[JW * JH * 3], jpeg[65536], bad[65536], gray[JW * JH];
+	struct imgconv_jpeg *j = NULL;
+	size_t len = 0;
+	ck_assert_int_eq(imgconv_jpeg_new(&j), 0);
+	for (int i = 0; i < JW * JH; i++) {
+		rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] = v4l2_pattern(i % JW, i / JW, 0);
+	}
+	ck_assert_int_eq(imgconv_jpeg_encode_rgb(j, rgb, JW, JH, 90, jpeg, sizeof(jpeg), &len), 0);
+	ck_assert_int_eq(imgconv_jpeg_gray(j, jpeg, len, gray, JW, JH, JW, 1), 0);
+	ck_assert_int_eq(imgconv_jpeg_gray(j, jpeg, len, gray, JW * 2, JH, JW, 1), -ERANGE);
+	srand(7);
+	int refused = 0;
+	for (int r = 0; r < ROUNDS; r++) {
+		size_t n = r % 3 == 0 ? (size_t)rand() % len : len;
+		memcpy(bad, jpeg, len);
+		for (int k = 0; k < 1 + r % 8; k++) {
+			bad[(size_t)rand() % len] ^= (uint8_t)(1 + rand() % 255);
+		}
+		int rc = imgconv_jpeg_gray(j, bad, n ? n : 1, gray, JW, JH, JW, 1);
+		ck_assert(rc == 0 || rc == -EBADMSG || rc == -ERANGE);
+		refused += rc != 0;
+		ck_assert_int_eq(imgconv_jpeg_gray(j, jpeg, len, gray, JW, JH, JW, 1), 0);
+	}
+	ck_assert_int_gt(refused, ROUNDS / 2);
+	imgconv_jpeg_free(j);
+}
+END_TEST
+
 /* ---- the fake itself must refuse what the kernel refuses ---- */
 
 struct raw {
@@ -499,6 +533,7 @@ static Suite *suite(void)
 	tcase_add_test(t, stalled_reader_drops);
 	tcase_add_test(t, unplug_reopen);
 	tcase_add_test(t, downscale);
+	tcase_add_test(t, mjpeg_hostile_frames);
 	tcase_add_test(t, format_not_offered);
 	tcase_add_test(t, specs);
 	suite_add_tcase(s, t);
