@@ -1,12 +1,11 @@
 /*
  * imgconv.h: the C API over OpenCV and turbojpeg for the C drivers (C code
  * reaches OpenCV only through this shim). Pixel format conversion to 8-bit
- * gray (GREY, YUYV, MJPEG), PNG read and write.
+ * gray (GREY, YUYV, MJPEG through libjpeg-turbo), PNG read and write.
  *
  * Conventions: 0 or a negative errno; outputs untouched on failure; no
  * function throws (every C++ body catches and maps to an errno). The
- * conversions write into caller-owned buffers; imgconv_yuyv_gray and
- * imgconv_grey_copy never allocate. PNG functions go through OpenCV and may
+ * conversions write into caller-owned buffers and never allocate. PNG functions go through OpenCV and may
  * allocate internally (they are used on the replay/record paths, not on the
  * V4L2 capture path).
  */
@@ -32,7 +31,7 @@ void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width, int height
 void imgconv_grey_copy(const uint8_t *src, int src_stride, int width, int height, uint8_t *dst,
 		       int dst_stride, int scale);
 
-/* A turbojpeg decompressor (one per camera; not shared between threads). */
+/* A JPEG decoder/encoder (one per camera; not shared between threads). */
 struct imgconv_jpeg;
 
 /* Returns 0 and *ret, or -ENOMEM. */
@@ -44,8 +43,8 @@ int imgconv_jpeg_new(struct imgconv_jpeg **ret);
  * the DCT domain (libjpeg-turbo's scaled IDCT: cheaper than decoding in
  * full), so dst is width/scale x height/scale. Returns 0, or -EBADMSG if it
  * does not decode, -ERANGE if its size is not width x height. Never reads
- * past len. libjpeg allocates its per-image pools inside each call (about 7
- * blocks, all freed before it returns).
+ * past len. Nothing is allocated: libjpeg's memory manager is replaced by
+ * arenas set up in imgconv_jpeg_new(). Progressive JPEG is refused.
  */
 int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, size_t len, uint8_t *dst,
 		      int width, int height, int dst_stride, int scale);
