@@ -54,6 +54,8 @@ LINK_LIBS   = -Wl,--start-group $(ALL_LIBS) -Wl,--end-group
 BINS =
 
 .PHONY: all deps test bench bench-peers asan fuzz demo install clean format check-format
+# Objects made through pattern chains are kept (no intermediate-file deletion).
+.SECONDARY:
 all:
 
 # $(call objs,SOURCES) -> object paths below $(B)/obj
