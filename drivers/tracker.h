@@ -9,6 +9,8 @@
  *                     through a loopback UDP socket, read by the same code as
  *                     dtrack, so the caller cannot tell it from the device
  *   ndi:TTY           NDI Combined API (Polaris/Aurora) over a serial port
+ *   ndireplay:PATH    a serial recording (tracker.ndi) answered by a fake
+ *                     device on a pty (ndi_fake.h) that the ndi driver talks to
  *
  * The driver only stamps and decodes: no pairing, no interpolation. Each
  * sample carries the receive time (CLOCK_MONOTONIC, from SO_TIMESTAMPNS where

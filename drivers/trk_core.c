@@ -14,10 +14,7 @@
 
 /* The registry, picked by the spec's name; NULL-terminated. */
 static const struct trk_ops *const backends[] = {
-    &trk_dtrack_ops,
-    &trk_pcap_ops,
-    &trk_ndi_ops,
-    NULL,
+    &trk_dtrack_ops, &trk_pcap_ops, &trk_ndi_ops, &trk_ndireplay_ops, NULL,
 };
 
 const char *const *trk_backend_names(void)

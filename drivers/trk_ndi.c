@@ -31,6 +31,7 @@
 #include <unistd.h>
 
 #include "drivers/ndi.h"
+#include "drivers/ndi_fake.h"
 #include "drivers/trk_private.h"
 
 #define NS_PER_S 1000000000LL
@@ -73,7 +74,9 @@ struct trk_ndi {
 	int overflow;
 	struct ndi_phsr todo; /* handles to PINIT or PENA */
 	int todo_i;
-	int baud; /* current host rate */
+	int baud;              /* current host rate */
+	struct ndi_fake *fake; /* ndireplay: the device answering from a recording */
+	char *fake_dir;        /* ndireplay: private directory holding the pty link */
 	FILE *rec;
 };
 
@@ -510,6 +513,11 @@ static void nd_close(struct trk *t)
 	if (n->rec != NULL) {
 		fclose(n->rec);
 	}
+	ndi_fake_close(n->fake);
+	if (n->fake_dir != NULL) {
+		rmdir(n->fake_dir);
+		free(n->fake_dir);
+	}
 	free(n->path);
 	trk_base_fini(t);
 	free(n);
@@ -575,6 +583,33 @@ fail:
 	return r;
 }
 
+/*
+ * "ndireplay:RECORDING": a fake device on a pty answers from the recording
+ * (paced by its timestamps) and the real driver talks to it.
+ */
+static int nd_replay_open(const char *arg, const struct trk_config *cfg, struct trk **ret)
+{
+	char dir[] = "/tmp/handeyed-ndi.XXXXXX", link[sizeof(dir) + 8];
+	struct ndi_fake *fake = NULL;
+	struct trk *t = NULL;
+	int r;
+
+	if (mkdtemp(dir) == NULL) {
+		return -errno;
+	}
+	snprintf(link, sizeof(link), "%s/tty", dir);
+	if ((r = ndi_fake_open(arg, link, 1, &fake)) < 0 || (r = nd_open(link, cfg, &t)) < 0) {
+		ndi_fake_close(fake);
+		rmdir(dir);
+		return r;
+	}
+	struct trk_ndi *n = trk_container_of(t, struct trk_ndi, base);
+	n->fake = fake;
+	n->fake_dir = strdup(dir);
+	*ret = t;
+	return 0;
+}
+
 static int nd_fd(const struct trk *t)
 {
 	return trk_container_of(t, struct trk_ndi, base)->ep;
@@ -586,4 +621,12 @@ const struct trk_ops trk_ndi_ops = {
     .fd = nd_fd,       /* epoll set: tty + timerfd */
     .pump = nd_pump,   /* timer and bytes through the state machine */
     .close = nd_close, /* closes tty, timer, recording */
+};
+
+const struct trk_ops trk_ndireplay_ops = {
+    .name = "ndireplay",    /* spec "ndireplay:SESSION/tracker.ndi" */
+    .open = nd_replay_open, /* fake device on a pty + the real driver on it */
+    .fd = nd_fd,            /* as ndi */
+    .pump = nd_pump,        /* as ndi */
+    .close = nd_close,      /* also stops the fake device */
 };

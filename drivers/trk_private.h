@@ -94,5 +94,6 @@ int trk_dtrack_socket(const char *bind_addr, int port, const char *group, int *r
 extern const struct trk_ops trk_dtrack_ops;
 extern const struct trk_ops trk_pcap_ops;
 extern const struct trk_ops trk_ndi_ops;
+extern const struct trk_ops trk_ndireplay_ops;
 
 #endif

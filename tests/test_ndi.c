@@ -22,6 +22,7 @@
 #include <unistd.h>
 
 #include "drivers/ndi.h"
+#include "drivers/ndi_fake.h"
 #include "drivers/tracker.h"
 
 #define SESSION "tests/data/ndi_session"
@@ -200,169 +201,6 @@ START_TEST(recording_lines)
 }
 END_TEST
 
-/* ---- the fake device ---- */
-
-struct entry {
-	char dir;
-	char *text;
-	size_t len;
-};
-
-struct fake {
-	char link[64];
-	int master;
-	struct entry *e;
-	int n, i;
-	int mismatches, unplugs, breaks;
-	volatile int stop, done;
-	pthread_t th;
-};
-
-static void load_script(struct fake *f, const char *path)
-{
-	FILE *in = fopen(path, "r");
-	static char line[1 << 14];
-	int cap = 0;
-
-	ck_assert_ptr_nonnull(in);
-	while (fgets(line, sizeof(line), in)) {
-		struct ndi_rec_entry e;
-		line[strcspn(line, "\n")] = '\0';
-		int k = ndi_rec_parse(line, &e);
-		ck_assert_int_ge(k, 0);
-		if (k == 0) {
-			continue;
-		}
-		if (f->n == cap) {
-			cap = cap ? 2 * cap : 256;
-			f->e = realloc(f->e, (size_t)cap * sizeof(*f->e));
-		}
-		f->e[f->n].dir = e.dir;
-		f->e[f->n].text = malloc(e.len + 1);
-		memcpy(f->e[f->n].text, e.text, e.len + 1);
-		f->e[f->n].len = e.len;
-		f->n++;
-	}
-	fclose(in);
-}
-
-/* A new pty in packet mode, its slave reachable through f->link. */
-static void new_pty(struct fake *f)
-{
-	int one = 1;
-
-	f->master = posix_openpt(O_RDWR | O_NOCTTY);
-	ck_assert_int_ge(f->master, 0);
-	ck_assert_int_eq(grantpt(f->master), 0);
-	ck_assert_int_eq(unlockpt(f->master), 0);
-	ck_assert_int_eq(ioctl(f->master, TIOCPKT, &one), 0);
-	unlink(f->link);
-	ck_assert_int_eq(symlink(ptsname(f->master), f->link), 0);
-}
-
-/* Sends the device's lines up to the next command; performs unplugs. */
-static void play(struct fake *f)
-{
-	while (f->i < f->n && f->e[f->i].dir != '>') {
-		struct entry *e = &f->e[f->i];
-		if (e->dir == '<') {
-			ck_assert_int_eq(write(f->master, e->text, e->len), (ssize_t)e->len);
-			ck_assert_int_eq(write(f->master, "\r", 1), 1);
-		} else if (!strcmp(e->text, "break")) {
-			return; /* wait for the host's break */
-		} else if (!strcmp(e->text, "unplug")) {
-			close(f->master);
-			f->unplugs++;
-			new_pty(f);
-		}
-		f->i++;
-	}
-	if (f->i == f->n) {
-		f->done = 1;
-	}
-}
-
-/* A command line from the host: the script's next entry or a mismatch. */
-static void on_command(struct fake *f, const char *cmd, size_t len)
-{
-	if (f->i >= f->n) {
-		return; /* the script is over: the device went quiet */
-	}
-	struct entry *e = &f->e[f->i];
-	if (e->dir != '>' || e->len != len || memcmp(e->text, cmd, len) != 0) {
-		fprintf(stderr, "fake: got '%.*s', expected entry %d '%s'\n", (int)len, cmd, f->i,
-		        e->text);
-		f->mismatches++;
-		return;
-	}
-	f->i++;
-	play(f);
-}
-
-static void *fake_main(void *arg)
-{
-	struct fake *f = arg;
-	char cmd[256], buf[512];
-	size_t cn = 0;
-
-	play(f);
-	while (!f->stop) {
-		struct pollfd p = {f->master, POLLIN, 0};
-		if (poll(&p, 1, 20) <= 0 || !(p.revents & POLLIN)) {
-			if (p.revents & POLLHUP) {
-				usleep(5000); /* no slave open yet */
-			}
-			continue;
-		}
-		ssize_t r = read(f->master, buf, sizeof(buf));
-		if (r <= 0) {
-			usleep(5000);
-			continue;
-		}
-		if (buf[0] != TIOCPKT_DATA) {
-			/* the host flushed its line right before its break */
-			if ((buf[0] & (TIOCPKT_FLUSHREAD | TIOCPKT_FLUSHWRITE)) && f->i < f->n &&
-			    f->e[f->i].dir == '!' && !strcmp(f->e[f->i].text, "break")) {
-				f->breaks++;
-				f->i++;
-				cn = 0;
-				play(f);
-			}
-			continue;
-		}
-		for (ssize_t k = 1; k < r; k++) {
-			if (buf[k] == '\r') {
-				on_command(f, cmd, cn);
-				cn = 0;
-			} else if (cn < sizeof(cmd)) {
-				cmd[cn++] = buf[k];
-			}
-		}
-	}
-	return NULL;
-}
-
-static void fake_start(struct fake *f, const char *script)
-{
-	memset(f, 0, sizeof(*f));
-	snprintf(f->link, sizeof(f->link), "/tmp/test_ndi.%d.tty", (int)getpid());
-	load_script(f, script);
-	new_pty(f);
-	ck_assert_int_eq(pthread_create(&f->th, NULL, fake_main, f), 0);
-}
-
-static void fake_stop(struct fake *f)
-{
-	f->stop = 1;
-	pthread_join(f->th, NULL);
-	close(f->master);
-	unlink(f->link);
-	for (int i = 0; i < f->n; i++) {
-		free(f->e[i].text);
-	}
-	free(f->e);
-}
-
 static int64_t mono_ns(void)
 {
 	struct timespec ts;
@@ -406,7 +244,9 @@ START_TEST(driver_against_fake_device)
 {
 	static double gold[256][8];
 	static struct trk_sample s[256];
-	struct fake f;
+	struct ndi_fake *fake = NULL;
+	struct ndi_fake_stats f;
+	char link[64];
 	struct trk *t = NULL;
 	struct trk_stats st;
 	char spec[96], recpath[64];
@@ -414,10 +254,11 @@ START_TEST(driver_against_fake_device)
 	size_t got = 0;
 
 	snprintf(recpath, sizeof(recpath), "/tmp/test_ndi.%d.ndi", (int)getpid());
-	fake_start(&f, SESSION ".txt");
+	snprintf(link, sizeof(link), "/tmp/test_ndi.%d.tty", (int)getpid());
+	ck_assert_int_eq(ndi_fake_open(SESSION ".txt", link, 0, &fake), 0);
 	struct trk_config cfg = {
 	    .body = 1, .ndi_baud = 115200, .ndi_frame_hz = 60.0, .ndi_record = recpath};
-	snprintf(spec, sizeof(spec), "ndi:%s", f.link);
+	snprintf(spec, sizeof(spec), "ndi:%s", link);
 	ck_assert_int_eq(trk_open(spec, &cfg, &t), 0);
 	int64_t end = mono_ns() + 10000000000LL;
 	while (got < (size_t)ng && mono_ns() < end) {
@@ -429,7 +270,8 @@ START_TEST(driver_against_fake_device)
 	}
 	trk_stats(t, &st);
 	trk_close(t);
-	fake_stop(&f);
+	ndi_fake_stats(fake, &f);
+	ndi_fake_close(fake);
 	ck_assert_int_eq(f.mismatches, 0);
 	ck_assert_int_eq(f.unplugs, 1);
 	ck_assert_int_eq(f.breaks, 2);
@@ -478,6 +320,37 @@ START_TEST(driver_against_fake_device)
 	ck_assert_int_eq(i, ng);
 	fclose(tum);
 	unlink(recpath);
+}
+END_TEST
+
+/* The recorded-stream backend: the same conversation, paced, behind "ndireplay:". */
+START_TEST(ndireplay_backend)
+{
+	static struct trk_sample s[256];
+	struct trk_config cfg = {.body = TRK_ANY_BODY, .ndi_baud = 115200, .ndi_frame_hz = 60.0};
+	struct trk *t = NULL;
+	struct trk_stats st;
+	size_t got = 0, tool1 = 0;
+	int64_t end = mono_ns() + 10000000000LL;
+
+	ck_assert_int_eq(trk_open("ndireplay:/nonexistent.ndi", &cfg, &t), -ENOENT);
+	ck_assert_int_eq(trk_open("ndireplay:" SESSION ".txt", &cfg, &t), 0);
+	while (tool1 < 72 && mono_ns() < end) {
+		struct pollfd p = {trk_fd(t), POLLIN, 0};
+		size_t k = 0;
+		poll(&p, 1, 50);
+		ck_assert_int_eq(trk_read(t, s + got, 256 - got, &k), 0);
+		for (size_t i = got; i < got + k; i++) {
+			tool1 += s[i].body == 1;
+		}
+		got += k;
+	}
+	trk_stats(t, &st);
+	trk_close(t);
+	ck_assert_uint_eq(tool1, 72);
+	/* tool 2 is tracked whenever it is not MISSING (every 5th poll from the 4th) */
+	ck_assert_uint_gt(got, tool1);
+	ck_assert_uint_eq(st.device_resets, 2);
 }
 END_TEST
 
@@ -533,6 +406,7 @@ int main(void)
 	tcase_add_test(tp, recording_lines);
 	suite_add_tcase(s, tp);
 	tcase_add_test(td, driver_against_fake_device);
+	tcase_add_test(td, ndireplay_backend);
 	tcase_add_test(td, decode_golden_recording);
 	tcase_add_test(td, open_errors);
 	tcase_set_timeout(td, 30);
