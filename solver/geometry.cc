@@ -5,9 +5,11 @@
 #include <algorithm>
 #include <cmath>
 
-namespace he {
+namespace he
+{
 
-namespace {
+namespace
+{
 
 // Below this rotation angle (rad) the exp/log series are used: their next
 // terms are O(angle^4) ~ 1e-24, far below double precision.
@@ -18,7 +20,7 @@ constexpr double SMALL_ANGLE = 1e-6;
 // the linear blend is ~ angle^3 ~ 1e-15).
 constexpr double SLERP_LINEAR = 1e-10;
 
-}  // namespace
+} // namespace
 
 Eigen::Matrix3d skew(const Eigen::Vector3d &v)
 {
@@ -87,8 +89,7 @@ Eigen::Quaterniond quat_canonical(const Eigen::Quaterniond &q)
 	return u;
 }
 
-Eigen::Quaterniond quat_slerp(const Eigen::Quaterniond &q0, const Eigen::Quaterniond &q1,
-			      double u)
+Eigen::Quaterniond quat_slerp(const Eigen::Quaterniond &q0, const Eigen::Quaterniond &q1, double u)
 {
 	Eigen::Vector4d a = quat_to_wxyz(q0.normalized()), b = quat_to_wxyz(q1.normalized());
 	double c = a.dot(b);
@@ -119,20 +120,24 @@ Eigen::Quaterniond quat_from_wxyz(const Eigen::Vector4d &v)
 Eigen::Matrix4d quat_left(const Eigen::Vector4d &p)
 {
 	Eigen::Matrix4d L;
+	// clang-format off
 	L << p(0), -p(1), -p(2), -p(3),
-	     p(1), p(0), -p(3), p(2),
-	     p(2), p(3), p(0), -p(1),
-	     p(3), -p(2), p(1), p(0);
+	     p(1),  p(0), -p(3),  p(2),
+	     p(2),  p(3),  p(0), -p(1),
+	     p(3), -p(2),  p(1),  p(0);
+	// clang-format on
 	return L;
 }
 
 Eigen::Matrix4d quat_right(const Eigen::Vector4d &q)
 {
 	Eigen::Matrix4d R;
+	// clang-format off
 	R << q(0), -q(1), -q(2), -q(3),
-	     q(1), q(0), q(3), -q(2),
-	     q(2), -q(3), q(0), q(1),
-	     q(3), q(2), -q(1), q(0);
+	     q(1),  q(0),  q(3), -q(2),
+	     q(2), -q(3),  q(0),  q(1),
+	     q(3),  q(2), -q(1),  q(0);
+	// clang-format on
 	return R;
 }
 
@@ -193,8 +198,8 @@ bool rigid_is_finite(const Rigid &a)
 	return a.R.allFinite() && a.t.allFinite();
 }
 
-Movement make_movement(const Rigid &Hi, const Rigid &Hj, const Rigid &Ei, const Rigid &Ej,
-		       int i, int j)
+Movement make_movement(const Rigid &Hi, const Rigid &Hj, const Rigid &Ei, const Rigid &Ej, int i,
+                       int j)
 {
 	Movement m;
 	m.A = rigid_between(Hi, Hj);
@@ -242,4 +247,4 @@ DualQuat dq_conj(const DualQuat &a)
 	return c;
 }
 
-}  // namespace he
+} // namespace he

@@ -17,7 +17,8 @@
 
 #include "methods.hh"
 
-namespace he {
+namespace he
+{
 
 // ------------------------------------------------------------ rotations
 
@@ -55,8 +56,7 @@ Eigen::Quaterniond quat_canonical(const Eigen::Quaterniond &q);
 
 // Shortest-path spherical interpolation: u = 0 gives q0, u = 1 gives q1 (or
 // -q1). Falls back to normalised linear interpolation when q0 ~ q1.
-Eigen::Quaterniond quat_slerp(const Eigen::Quaterniond &q0, const Eigen::Quaterniond &q1,
-			      double u);
+Eigen::Quaterniond quat_slerp(const Eigen::Quaterniond &q0, const Eigen::Quaterniond &q1, double u);
 
 // [w, x, y, z] of q, and back (not normalised).
 Eigen::Vector4d quat_to_wxyz(const Eigen::Quaterniond &q);
@@ -92,8 +92,8 @@ bool rigid_is_finite(const Rigid &a);
 
 // The relative movement between absolute pose pairs (Hi, Ei) and (Hj, Ej):
 // A = Hi^-1 Hj (hand, T_tracker_marker), B = Ei^-1 Ej (eye, T_world_camera).
-Movement make_movement(const Rigid &Hi, const Rigid &Hj, const Rigid &Ei, const Rigid &Ej,
-		       int i, int j);
+Movement make_movement(const Rigid &Hi, const Rigid &Hj, const Rigid &Ei, const Rigid &Ej, int i,
+                       int j);
 
 // -------------------------------------------------- dual quaternions
 
@@ -114,6 +114,6 @@ Rigid dq_to_rigid(const DualQuat &q);
 DualQuat dq_mul(const DualQuat &a, const DualQuat &b);
 DualQuat dq_conj(const DualQuat &a);
 
-}  // namespace he
+} // namespace he
 
 #endif

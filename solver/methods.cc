@@ -22,10 +22,13 @@
 
 #include "geometry.hh"
 
-namespace he {
-namespace detail {
+namespace he
+{
+namespace detail
+{
 
-namespace {
+namespace
+{
 
 // A rotation matrix of the input may deviate from orthonormality by this
 // much (entries of R^T R - I, and det R - 1): float-precision quaternions
@@ -60,7 +63,7 @@ bool check_movement(const Movement &mv, size_t k, std::string *why)
 	if (rotation_defect(mv.A.R) > MAX_ROTATION_DEFECT ||
 	    rotation_defect(mv.B.R) > MAX_ROTATION_DEFECT) {
 		std::snprintf(buf, sizeof buf, "movement %zu: a rotation matrix is not orthonormal",
-			      k);
+		              k);
 		*why = buf;
 		return false;
 	}
@@ -116,9 +119,10 @@ bool check_axes(const Prepared &p, std::string *why)
 	double floor = AXIS_SNR * AXIS_SNR * 2.0 * sigma * sigma * wsum;
 	if (mu(0) <= MIN_RECIPROCAL_CONDITION * mu(2) || mu(0) <= floor) {
 		double spread = std::sqrt(std::max(0.0, mu(0)) / wsum) * 180.0 / M_PI;
-		*why = fmt("rotations about one axis only (%.3g deg about a second axis, noise %.3g "
-			   "deg): rotate the scope about a second axis",
-			   spread, sigma * 180.0 / M_PI);
+		*why =
+		    fmt("rotations about one axis only (%.3g deg about a second axis, noise %.3g "
+		        "deg): rotate the scope about a second axis",
+		        spread, sigma * 180.0 / M_PI);
 		return false;
 	}
 	return true;
@@ -126,7 +130,7 @@ bool check_axes(const Prepared &p, std::string *why)
 
 // Fills the normalised translations of p.
 bool normalise(const std::vector<Movement> &m, bool common_unit, double f, Prepared *p,
-	       std::string *why)
+               std::string *why)
 {
 	for (size_t k = 0; k < m.size(); k++) {
 		p->ta[k] = m[k].A.t;
@@ -165,7 +169,7 @@ bool normalise(const std::vector<Movement> &m, bool common_unit, double f, Prepa
 // rank-deficient (MIN_RECIPROCAL_CONDITION) or not finite.
 template <int K>
 bool solve_normal(const Eigen::Matrix<double, K, K> &N, const Eigen::Matrix<double, K, 1> &b,
-		  Eigen::Matrix<double, K, 1> *ret_x)
+                  Eigen::Matrix<double, K, 1> *ret_x)
 {
 	if (!N.allFinite() || !b.allFinite()) {
 		return false;
@@ -185,16 +189,16 @@ bool solve_normal(const Eigen::Matrix<double, K, K> &N, const Eigen::Matrix<doub
 		return false;
 	}
 	Eigen::Matrix<double, K, 1> y =
-		es.eigenvectors() *
-		((es.eigenvectors().transpose() * (d.asDiagonal() * b)).cwiseQuotient(ev));
+	    es.eigenvectors() *
+	    ((es.eigenvectors().transpose() * (d.asDiagonal() * b)).cwiseQuotient(ev));
 	*ret_x = d.asDiagonal() * y;
 	return ret_x->allFinite();
 }
 
-}  // namespace
+} // namespace
 
-bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor,
-	     Prepared *ret, std::string *why)
+bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor, Prepared *ret,
+             std::string *why)
 {
 	if (m.size() < 2) {
 		*why = fmt("need at least 2 relative movements, got %.0f", (double)m.size());
@@ -236,7 +240,8 @@ bool rotation_quaternion(const Prepared &p, Eigen::Matrix3d *ret_R, std::string 
 {
 	Eigen::Matrix4d N = Eigen::Matrix4d::Zero();
 	for (size_t k = 0; k < p.size(); k++) {
-		Eigen::Matrix4d D = quat_left(quat_to_wxyz(p.qa[k])) - quat_right(quat_to_wxyz(p.qb[k]));
+		Eigen::Matrix4d D =
+		    quat_left(quat_to_wxyz(p.qa[k])) - quat_right(quat_to_wxyz(p.qb[k]));
 		N += p.w[k] * D.transpose() * D;
 	}
 	Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> es(N);
@@ -251,8 +256,8 @@ bool rotation_quaternion(const Prepared &p, Eigen::Matrix3d *ret_R, std::string 
 	return true;
 }
 
-bool translation_ls(const Prepared &p, const Eigen::Matrix3d &R, double s,
-		    Eigen::Vector3d *ret_t, std::string *why)
+bool translation_ls(const Prepared &p, const Eigen::Matrix3d &R, double s, Eigen::Vector3d *ret_t,
+                    std::string *why)
 {
 	Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
 	Eigen::Vector3d b = Eigen::Vector3d::Zero();
@@ -270,7 +275,7 @@ bool translation_ls(const Prepared &p, const Eigen::Matrix3d &R, double s,
 }
 
 bool translation_scale_ls(const Prepared &p, const Eigen::Matrix3d &R, Eigen::Vector3d *ret_t,
-			  double *ret_s, std::string *why)
+                          double *ret_s, std::string *why)
 {
 	Eigen::Matrix4d N = Eigen::Matrix4d::Zero();
 	Eigen::Vector4d b = Eigen::Vector4d::Zero();
@@ -322,13 +327,14 @@ void align_quaternion_signs(Prepared *p, const Eigen::Quaterniond &q)
 
 // ------------------------------------------------------------ Daniilidis
 
-namespace {
+namespace
+{
 
 // The 6x8 block of one movement: with a = vec(q_A), b = vec(q_B), a', b' the
 // vector parts of the dual parts, [a - b, [a + b]x, 0, 0; a' - b',
 // [a' + b']x, a - b, [a + b]x] (q; q') = 0 (Daniilidis 1999, eq. 31).
 Eigen::Matrix<double, 6, 8> dq_block(const Eigen::Quaterniond &qa, const Eigen::Vector3d &ta,
-				     const Eigen::Quaterniond &qb, const Eigen::Vector3d &tb)
+                                     const Eigen::Quaterniond &qb, const Eigen::Vector3d &tb)
 {
 	Eigen::Quaterniond da = Eigen::Quaterniond(0, ta.x(), ta.y(), ta.z()) * qa;
 	Eigen::Quaterniond db = Eigen::Quaterniond(0, tb.x(), tb.y(), tb.z()) * qb;
@@ -348,12 +354,12 @@ Eigen::Matrix<double, 6, 8> dq_block(const Eigen::Quaterniond &qa, const Eigen::
 // l^T M l = q . q' the zero set is two lines; the true one maximises |q|^2
 // per |l|^2 (the other is the spurious (0, q) null vector).
 bool dq_combine(const Eigen::Matrix<double, 8, 1> &v7, const Eigen::Matrix<double, 8, 1> &v8,
-		Eigen::Matrix<double, 8, 1> *ret_x)
+                Eigen::Matrix<double, 8, 1> *ret_x)
 {
 	Eigen::Vector4d u1 = v7.head<4>(), w1 = v7.tail<4>(), u2 = v8.head<4>(), w2 = v8.tail<4>();
 	Eigen::Matrix2d M, N;
 	M << u1.dot(w1), 0.5 * (u1.dot(w2) + u2.dot(w1)), 0.5 * (u1.dot(w2) + u2.dot(w1)),
-		u2.dot(w2);
+	    u2.dot(w2);
 	N << u1.dot(u1), u1.dot(u2), u1.dot(u2), u2.dot(u2);
 	Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(M);
 	double m1 = es.eigenvalues()(0), m2 = es.eigenvalues()(1);
@@ -379,14 +385,14 @@ bool dq_combine(const Eigen::Matrix<double, 8, 1> &v7, const Eigen::Matrix<doubl
 	return ret_x->allFinite();
 }
 
-}  // namespace
+} // namespace
 
 bool daniilidis_solve(const Prepared &p, double s, Rigid *ret_X, std::string *why)
 {
 	Eigen::MatrixXd T(6 * p.size(), 8);
 	for (size_t k = 0; k < p.size(); k++) {
 		T.block<6, 8>(6 * k, 0) =
-			std::sqrt(p.w[k]) * dq_block(p.qa[k], p.ta[k], p.qb[k], s * p.tb[k]);
+		    std::sqrt(p.w[k]) * dq_block(p.qa[k], p.ta[k], p.qb[k], s * p.tb[k]);
 	}
 	// QR first, then the SVD of the 8x8 triangle: same singular vectors,
 	// linear in the number of movements.
@@ -413,11 +419,12 @@ bool daniilidis_solve(const Prepared &p, double s, Rigid *ret_X, std::string *wh
 	return rigid_is_finite(*ret_X);
 }
 
-}  // namespace detail
+} // namespace detail
 
 // ------------------------------------------------------ standard methods
 
-namespace {
+namespace
+{
 
 using detail::Prepared;
 
@@ -445,7 +452,8 @@ bool tsai_gibbs(const Prepared &p, const Eigen::Matrix3d &C, Eigen::Matrix3d *re
 	if (!detail::solve_normal<3>(N, b, &g)) {
 		return false;
 	}
-	Eigen::Matrix3d Y = Eigen::Quaterniond(1.0, g.x(), g.y(), g.z()).normalized().toRotationMatrix();
+	Eigen::Matrix3d Y =
+	    Eigen::Quaterniond(1.0, g.x(), g.y(), g.z()).normalized().toRotationMatrix();
 	*ret_R = Y * C;
 	return true;
 }
@@ -492,7 +500,8 @@ bool rotation_park(const Prepared &p, Eigen::Matrix3d *ret_R, std::string *why)
 	}
 	Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
 	Eigen::Vector3d sv = svd.singularValues();
-	if (!sv.allFinite() || !(sv(1) * sv(1) > detail::MIN_RECIPROCAL_CONDITION * sv(0) * sv(0))) {
+	if (!sv.allFinite() ||
+	    !(sv(1) * sv(1) > detail::MIN_RECIPROCAL_CONDITION * sv(0) * sv(0))) {
 		*why = "Park-Martin rotation system is degenerate: rotate the scope about a second "
 		       "axis";
 		return false;
@@ -549,11 +558,12 @@ Estimate method_daniilidis(const std::vector<Movement> &m, const MethodOptions &
 	return e;
 }
 
-}  // namespace
+} // namespace
 
 // ---------------------------------------------------------------- Andreff
 
-namespace detail {
+namespace detail
+{
 
 // Andreff, Horaud, Espiau 2001: linear system in x = (vec(M), t_X), vec
 // column-major, with M = R_X (scaled: M = s R_X when with_scale):
@@ -561,7 +571,7 @@ namespace detail {
 //   -(c t_B^T (x) I3) vec(M) + (R_A - I) t_X = -t_A  ((5), c = 1)
 // in weighted least squares. *ret_M and *ret_t are the raw solution.
 bool andreff_linear(const Prepared &p, Eigen::Matrix3d *ret_M, Eigen::Vector3d *ret_t,
-		    std::string *why)
+                    std::string *why)
 {
 	using Mat12 = Eigen::Matrix<double, 12, 12>;
 	using Vec12 = Eigen::Matrix<double, 12, 1>;
@@ -574,8 +584,9 @@ bool andreff_linear(const Prepared &p, Eigen::Matrix3d *ret_M, Eigen::Vector3d *
 		for (int c = 0; c < 3; c++) {
 			for (int d = 0; d < 3; d++) {
 				// block (c, d) of I (x) R_A - R_B^T (x) I
-				J.block<3, 3>(3 * c, 3 * d) = (c == d ? p.Ra[k] : Eigen::Matrix3d::Zero()) -
-							      p.Rb[k](d, c) * I;
+				J.block<3, 3>(3 * c, 3 * d) =
+				    (c == d ? p.Ra[k] : Eigen::Matrix3d::Zero()) -
+				    p.Rb[k](d, c) * I;
 			}
 			J.block<3, 3>(9, 3 * c) = -p.tb[k](c) * I;
 		}
@@ -595,9 +606,10 @@ bool andreff_linear(const Prepared &p, Eigen::Matrix3d *ret_M, Eigen::Vector3d *
 	return true;
 }
 
-}  // namespace detail
+} // namespace detail
 
-namespace {
+namespace
+{
 
 // Andreff with known scale: M ~ R_X, made a rotation (det normalised to 1,
 // then the nearest rotation); t_X from the same linear solution.
@@ -622,32 +634,35 @@ Estimate method_andreff(const std::vector<Movement> &m, const MethodOptions &o)
 }
 
 const MethodInfo METHODS[] = {
-	{.name = "tsai", .fn = method_tsai, .estimates_scale = false, .linear = true},
-	{.name = "park", .fn = method_park, .estimates_scale = false, .linear = true},
-	{.name = "horaud", .fn = method_horaud, .estimates_scale = false, .linear = true},
-	{.name = "daniilidis", .fn = method_daniilidis, .estimates_scale = false, .linear = true},
-	{.name = "andreff", .fn = method_andreff, .estimates_scale = false, .linear = true},
-	{.name = "dq-scale-sep",
-	 .fn = detail::method_dq_scale_sep,
-	 .estimates_scale = true,
-	 .linear = true},
-	{.name = "horaud-scale-sep",
-	 .fn = detail::method_horaud_scale_sep,
-	 .estimates_scale = true,
-	 .linear = false},
-	{.name = "nonlin-eq7", .fn = detail::method_nonlin_eq7, .estimates_scale = true, .linear = false},
-	{.name = "nonlin-eq15",
-	 .fn = detail::method_nonlin_eq15,
-	 .estimates_scale = true,
-	 .linear = false},
-	{.name = "andreff-scale",
-	 .fn = detail::method_andreff_scale,
-	 .estimates_scale = true,
-	 .linear = true},
-	{.name = nullptr, .fn = nullptr, .estimates_scale = false, .linear = false},
+    {.name = "tsai", .fn = method_tsai, .estimates_scale = false, .linear = true},
+    {.name = "park", .fn = method_park, .estimates_scale = false, .linear = true},
+    {.name = "horaud", .fn = method_horaud, .estimates_scale = false, .linear = true},
+    {.name = "daniilidis", .fn = method_daniilidis, .estimates_scale = false, .linear = true},
+    {.name = "andreff", .fn = method_andreff, .estimates_scale = false, .linear = true},
+    {.name = "dq-scale-sep",
+     .fn = detail::method_dq_scale_sep,
+     .estimates_scale = true,
+     .linear = true},
+    {.name = "horaud-scale-sep",
+     .fn = detail::method_horaud_scale_sep,
+     .estimates_scale = true,
+     .linear = false},
+    {.name = "nonlin-eq7",
+     .fn = detail::method_nonlin_eq7,
+     .estimates_scale = true,
+     .linear = false},
+    {.name = "nonlin-eq15",
+     .fn = detail::method_nonlin_eq15,
+     .estimates_scale = true,
+     .linear = false},
+    {.name = "andreff-scale",
+     .fn = detail::method_andreff_scale,
+     .estimates_scale = true,
+     .linear = true},
+    {.name = nullptr, .fn = nullptr, .estimates_scale = false, .linear = false},
 };
 
-}  // namespace
+} // namespace
 
 const MethodInfo *method_table()
 {
@@ -667,4 +682,4 @@ const MethodInfo *find_method(const char *name)
 	return nullptr;
 }
 
-}  // namespace he
+} // namespace he

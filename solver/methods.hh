@@ -18,7 +18,8 @@
 #include <string>
 #include <vector>
 
-namespace he {
+namespace he
+{
 
 struct Rigid {
 	Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
@@ -29,8 +30,8 @@ struct Rigid {
 struct Movement {
 	Rigid A;
 	Rigid B;
-	int i = 0, j = 0;   // indices of the associated absolute pose pairs
-	double weight = 1;  // relative weight (1 = equal)
+	int i = 0, j = 0;  // indices of the associated absolute pose pairs
+	double weight = 1; // relative weight (1 = equal)
 };
 
 // What a method returns: X and the scale (fixed methods return the scale they
@@ -44,15 +45,15 @@ struct Estimate {
 };
 
 struct MethodOptions {
-	double scale_fixed = 1;  // standard methods: eye translations are multiplied by it
-	double lambda = 2e6;     // the paper's norm-penalty weight for (7) and (15)
+	double scale_fixed = 1; // standard methods: eye translations are multiplied by it
+	double lambda = 2e6;    // the paper's norm-penalty weight for (7) and (15)
 	int max_iterations = 100;
 };
 
 using MethodFn = Estimate (*)(const std::vector<Movement> &, const MethodOptions &);
 
 struct MethodInfo {
-	const char *name;     // as in INTERFACES.md
+	const char *name; // as in INTERFACES.md
 	MethodFn fn;
 	bool estimates_scale; // the paper's extended methods
 	bool linear;          // closed form / linear least squares (5 ms budget)
@@ -64,11 +65,11 @@ const MethodInfo *method_table();
 // Looks a method up by name; nullptr if unknown.
 const MethodInfo *find_method(const char *name);
 
-
 // ---------------------------------------------------------------------------
 // Building blocks shared by the methods (methods.cc, methods_ext.cc). Others
 // may use them; the method_table() entries are the supported entry points.
-namespace detail {
+namespace detail
+{
 
 // Movements validated and expressed in normalised length units, so that no
 // method depends on the magnitudes of the translations: ta = t_A / len_a and
@@ -82,7 +83,10 @@ struct Prepared {
 	std::vector<Eigen::Vector3d> ta, tb;    // normalised translations
 	std::vector<double> w;                  // weights
 	double len_a = 1, len_b = 1;
-	size_t size() const { return w.size(); }
+	size_t size() const
+	{
+		return w.size();
+	}
 };
 
 // Validates m (at least 2 movements, finite, rotations orthonormal, weights
@@ -90,8 +94,8 @@ struct Prepared {
 // noise seen in the data) and fills *ret. common_unit: standard methods (eye
 // translations times eye_factor, one unit for both); otherwise the extended
 // methods' separate units (eye_factor ignored). false with *why on refusal.
-bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor,
-	     Prepared *ret, std::string *why);
+bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor, Prepared *ret,
+             std::string *why);
 
 // Rotation R_X from (4) by the closed-form quaternion method (Horaud-Dornaika
 // 1995 Sect. 4 / OpenCV CALIB_HAND_EYE_HORAUD): smallest eigenvector of
@@ -100,13 +104,13 @@ bool rotation_quaternion(const Prepared &p, Eigen::Matrix3d *ret_R, std::string 
 
 // t_X (normalised) from (5) with R_X and the normalised scale s fixed:
 // weighted least squares of (R_A - I) t = s R t_B - t_A.
-bool translation_ls(const Prepared &p, const Eigen::Matrix3d &R, double s,
-		    Eigen::Vector3d *ret_t, std::string *why);
+bool translation_ls(const Prepared &p, const Eigen::Matrix3d &R, double s, Eigen::Vector3d *ret_t,
+                    std::string *why);
 
 // t_X and s (normalised) from (6) with R_X fixed:
 // [R_A - I, -R t_B] (t; s) = -t_A in weighted least squares.
 bool translation_scale_ls(const Prepared &p, const Eigen::Matrix3d &R, Eigen::Vector3d *ret_t,
-			  double *ret_s, std::string *why);
+                          double *ret_s, std::string *why);
 
 // Daniilidis 1999 dual-quaternion SVD method on p with the normalised eye
 // translations multiplied by s; *ret_X in normalised units.
@@ -117,7 +121,7 @@ bool daniilidis_solve(const Prepared &p, double s, Rigid *ret_X, std::string *wh
 // (R_A - I) t_X - M t_B = -t_A, weighted least squares. With the eye in its
 // own unit M = s R_X (the scale of andreff-scale), else M ~ R_X.
 bool andreff_linear(const Prepared &p, Eigen::Matrix3d *ret_M, Eigen::Vector3d *ret_t,
-		    std::string *why);
+                    std::string *why);
 
 // Estimate in the caller's units from a normalised X and scale.
 Estimate denormalise(const Prepared &p, const Rigid &Xn, double s_n);
@@ -140,8 +144,8 @@ Estimate method_andreff_scale(const std::vector<Movement> &m, const MethodOption
 // the 1e-9 that noise-free data must reach).
 constexpr double MIN_RECIPROCAL_CONDITION = 1e-12;
 
-}  // namespace detail
+} // namespace detail
 
-}  // namespace he
+} // namespace he
 
 #endif

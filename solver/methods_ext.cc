@@ -20,10 +20,13 @@
 #include "geometry.hh"
 #include "methods.hh"
 
-namespace he {
-namespace detail {
+namespace he
+{
+namespace detail
+{
 
-namespace {
+namespace
+{
 
 // Below this norm of a quaternion's vector part (sin of half the angle) the
 // rotation axis is numerically undefined; such a movement has no axis term
@@ -37,8 +40,7 @@ constexpr double GRADIENT_TOLERANCE = 1e-16;
 constexpr double PARAMETER_TOLERANCE = 1e-14;
 
 // Hamilton product on [w, x, y, z] arrays.
-template <typename T, typename U, typename V>
-void qmul(const T *a, const U *b, V *c)
+template <typename T, typename U, typename V> void qmul(const T *a, const U *b, V *c)
 {
 	c[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
 	c[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
@@ -47,8 +49,7 @@ void qmul(const T *a, const U *b, V *c)
 }
 
 // q v q* for a quaternion v (q not necessarily unit: |q|^2 R(q) v).
-template <typename T, typename U>
-void qsandwich(const T *q, const U *v, T *out)
+template <typename T, typename U> void qsandwich(const T *q, const U *v, T *out)
 {
 	T qc[4] = {q[0], -q[1], -q[2], -q[3]};
 	T tmp[4];
@@ -69,8 +70,7 @@ void wxyz(const Eigen::Quaterniond &q, double *out)
 // The norm penalty sqrt(lambda) (1 - q q*) of (7) and Horaud-Dornaika.
 struct UnitNormPenalty {
 	double sl;
-	template <typename T>
-	bool operator()(const T *q, T *r) const
+	template <typename T> bool operator()(const T *q, T *r) const
 	{
 		r[0] = sl * (T(1) - (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]));
 		return true;
@@ -83,8 +83,7 @@ struct Eq7Cost {
 	double sw, qa[4], qb[4], tb[4];
 	Eigen::Matrix3d C; // I - R_A
 	Eigen::Vector3d ta;
-	template <typename T>
-	bool operator()(const T *q, const T *t, const T *s, T *r) const
+	template <typename T> bool operator()(const T *q, const T *t, const T *s, T *r) const
 	{
 		T rq[4], st[4] = {T(0), s[0] * tb[1], s[0] * tb[2], s[0] * tb[3]}, rt[4];
 		qsandwich(q, qb, rq);
@@ -106,8 +105,7 @@ struct HoraudCost {
 	double sw, swa, na[4], nb[4], stb[4];
 	Eigen::Matrix3d C; // R_A - I
 	Eigen::Vector3d ta;
-	template <typename T>
-	bool operator()(const T *q, const T *t, T *r) const
+	template <typename T> bool operator()(const T *q, const T *t, T *r) const
 	{
 		T rn[4], rt[4];
 		qsandwich(q, nb, rn);
@@ -128,8 +126,7 @@ struct HoraudCost {
 // derived, has -, which is what holds at the solution).
 struct Eq15Cost {
 	double sw, qa[4], qad[4], qb[4], qbd[4];
-	template <typename T>
-	bool operator()(const T *nd, const T *d, T *r) const
+	template <typename T> bool operator()(const T *nd, const T *d, T *r) const
 	{
 		T a[4], b[4], c[4], e[4], f[4], g[4];
 		T inv = T(1) / sqrt(nd[0] * nd[0] + nd[1] * nd[1] + nd[2] * nd[2] + nd[3] * nd[3]);
@@ -151,8 +148,7 @@ struct Eq15Cost {
 // is real, 2 (x_nd . x_d).
 struct DualNormPenalty {
 	double sl;
-	template <typename T>
-	bool operator()(const T *nd, const T *d, T *r) const
+	template <typename T> bool operator()(const T *nd, const T *d, T *r) const
 	{
 		r[0] = sl * T(2) * (nd[0] * d[0] + nd[1] * d[1] + nd[2] * d[2] + nd[3] * d[3]);
 		return true;
@@ -213,7 +209,7 @@ Estimate finish_dq(const Prepared &p, double s_n)
 	return denormalise(p, Xn, s_n);
 }
 
-}  // namespace
+} // namespace
 
 // dq-scale-sep: the scale from (4) and (6) first, the eye rescaled, then
 // Daniilidis' linear dual-quaternion method for R_X and t_X.
@@ -229,12 +225,13 @@ Estimate method_dq_scale_sep(const std::vector<Movement> &m, const MethodOptions
 	return finish_dq(p, s);
 }
 
-namespace {
+namespace
+{
 
 // Horaud-Dornaika's nonlinear joint fit of q and t at the fixed scale s,
 // started at X0 (normalised units).
 bool horaud_nonlinear(const Prepared &p, double s, const MethodOptions &o, Rigid *X,
-		      std::string *why)
+                      std::string *why)
 {
 	double q[4], t[3] = {X->t.x(), X->t.y(), X->t.z()};
 	wxyz(quat_from_rotation(X->R), q);
@@ -259,11 +256,11 @@ bool horaud_nonlinear(const Prepared &p, double s, const MethodOptions &o, Rigid
 		c->C = p.Ra[k] - Eigen::Matrix3d::Identity();
 		c->ta = p.ta[k];
 		pb.AddResidualBlock(new ceres::AutoDiffCostFunction<HoraudCost, 6, 4, 3>(c),
-				    nullptr, q, t);
+		                    nullptr, q, t);
 	}
 	pb.AddResidualBlock(new ceres::AutoDiffCostFunction<UnitNormPenalty, 1, 4>(
-				    new UnitNormPenalty{std::sqrt(o.lambda)}),
-			    nullptr, q);
+	                        new UnitNormPenalty{std::sqrt(o.lambda)}),
+	                    nullptr, q);
 	if (!run(&pb, o, why)) {
 		return false;
 	}
@@ -272,7 +269,7 @@ bool horaud_nonlinear(const Prepared &p, double s, const MethodOptions &o, Rigid
 	return rigid_is_finite(*X);
 }
 
-}  // namespace
+} // namespace
 
 // horaud-scale-sep: the scale as in dq-scale-sep, then Horaud-Dornaika's
 // nonlinear joint rotation + translation fit (started at the closed-form
@@ -290,11 +287,12 @@ Estimate method_horaud_scale_sep(const std::vector<Movement> &m, const MethodOpt
 	return denormalise(p, Xn, s);
 }
 
-namespace {
+namespace
+{
 
 // Minimises (7) over q, t, s from the start (q0, X.t, *s); *s is updated.
 bool eq7_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions &o,
-		   std::string *why)
+                   std::string *why)
 {
 	Eigen::Quaterniond q0 = quat_from_rotation(X0.R);
 	align_quaternion_signs(p, q0);
@@ -313,11 +311,11 @@ bool eq7_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions 
 		c->C = Eigen::Matrix3d::Identity() - p->Ra[k];
 		c->ta = p->ta[k];
 		pb.AddResidualBlock(new ceres::AutoDiffCostFunction<Eq7Cost, 7, 4, 3, 1>(c),
-				    nullptr, q, t, sv);
+		                    nullptr, q, t, sv);
 	}
 	pb.AddResidualBlock(new ceres::AutoDiffCostFunction<UnitNormPenalty, 1, 4>(
-				    new UnitNormPenalty{std::sqrt(o.lambda)}),
-			    nullptr, q);
+	                        new UnitNormPenalty{std::sqrt(o.lambda)}),
+	                    nullptr, q);
 	if (!run(&pb, o, why)) {
 		return false;
 	}
@@ -325,7 +323,7 @@ bool eq7_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions 
 	return true;
 }
 
-}  // namespace
+} // namespace
 
 // nonlin-eq7: (7) over q, t, s with the norm penalty, started at
 // dq-scale-sep; then R, t re-estimated by the linear DQ method at that scale.
@@ -343,12 +341,13 @@ Estimate method_nonlin_eq7(const std::vector<Movement> &m, const MethodOptions &
 	return finish_dq(p, s);
 }
 
-namespace {
+namespace
+{
 
 // Minimises (15) over the 8 entries of x = s q + eps 1/2 t q from X0 and *s;
 // *s becomes |x_nd|.
 bool eq15_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions &o,
-		    std::string *why)
+                    std::string *why)
 {
 	Eigen::Quaterniond q0 = quat_from_rotation(X0.R);
 	align_quaternion_signs(p, q0);
@@ -374,11 +373,11 @@ bool eq15_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions
 		wxyz(b.r, c->qb);
 		wxyz(b.d, c->qbd);
 		pb.AddResidualBlock(new ceres::AutoDiffCostFunction<Eq15Cost, 8, 4, 4>(c), nullptr,
-				    nd, d);
+		                    nd, d);
 	}
 	pb.AddResidualBlock(new ceres::AutoDiffCostFunction<DualNormPenalty, 1, 4, 4>(
-				    new DualNormPenalty{std::sqrt(o.lambda)}),
-			    nullptr, nd, d);
+	                        new DualNormPenalty{std::sqrt(o.lambda)}),
+	                    nullptr, nd, d);
 	if (!run(&pb, o, why)) {
 		return false;
 	}
@@ -386,7 +385,7 @@ bool eq15_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions
 	return true;
 }
 
-}  // namespace
+} // namespace
 
 // nonlin-eq15: (15) over the non-unit dual quaternion (constraint (12) as a
 // penalty), started at dq-scale-sep; then R, t re-estimated by the linear DQ
@@ -420,7 +419,7 @@ Estimate method_andreff_scale(const std::vector<Movement> &m, const MethodOption
 	double det = M.determinant();
 	if (!(det > 0)) {
 		e.why = "Andreff's scaled rotation has a non-positive determinant: the eye "
-			"trajectory does not match the hand (mirrored, or a different motion)";
+		        "trajectory does not match the hand (mirrored, or a different motion)";
 		return e;
 	}
 	double s = std::cbrt(det);
@@ -428,5 +427,5 @@ Estimate method_andreff_scale(const std::vector<Movement> &m, const MethodOption
 	return denormalise(p, Xn, s);
 }
 
-}  // namespace detail
-}  // namespace he
+} // namespace detail
+} // namespace he

@@ -29,7 +29,8 @@
 
 using namespace he;
 
-namespace {
+namespace
+{
 
 // Noise-free data: every method must reach this (relative) accuracy.
 constexpr double EXACT_TOL = 1e-9;
@@ -140,7 +141,7 @@ MethodOptions opts_for(const MethodInfo *mi, double s)
 }
 
 void check_exact(const MethodInfo *mi, const Estimate &e, const Scene &sc, double len,
-		 const char *what)
+                 const char *what)
 {
 	ck_assert_msg(e.ok, "%s %s: refused: %s", mi->name, what, e.why.c_str());
 	double rot = rotation_distance(e.X.R, sc.X.R);
@@ -151,7 +152,7 @@ void check_exact(const MethodInfo *mi, const Estimate &e, const Scene &sc, doubl
 	ck_assert_msg(se < EXACT_TOL, "%s %s: relative scale error %g", mi->name, what, se);
 }
 
-}  // namespace
+} // namespace
 
 // ------------------------------------------------------------- geometry
 
@@ -170,12 +171,14 @@ START_TEST(test_geometry_exp_log)
 			if (a < M_PI - 1e-3) {
 				err = (w2 - w).norm();
 			}
-			ck_assert_msg(err < 1e-7 * std::max(1.0, a) || (so3_exp(w2) - R).norm() < 1e-14,
-				      "log(exp(w)) off by %g at angle %g", err, a);
+			ck_assert_msg(err < 1e-7 * std::max(1.0, a) ||
+			                  (so3_exp(w2) - R).norm() < 1e-14,
+			              "log(exp(w)) off by %g at angle %g", err, a);
 			ck_assert(std::fabs(rotation_angle(R) - a) < 1e-7);
-			Eigen::Matrix3d Rr = Eigen::AngleAxisd(a, w.norm() > 0 ? w.normalized()
-									       : Eigen::Vector3d::UnitX())
-						     .toRotationMatrix();
+			Eigen::Matrix3d Rr =
+			    Eigen::AngleAxisd(a, w.norm() > 0 ? w.normalized()
+			                                      : Eigen::Vector3d::UnitX())
+			        .toRotationMatrix();
 			ck_assert((Rr - R).norm() < 1e-14);
 		}
 	}
@@ -205,7 +208,8 @@ START_TEST(test_geometry_quat_dq)
 		ck_assert((ai.R - ai2.R).norm() < 1e-13 && (ai.t - ai2.t).norm() < 1e-13);
 		// inverse, between
 		Rigid id = rigid_compose(a, rigid_inverse(a));
-		ck_assert((id.R - Eigen::Matrix3d::Identity()).norm() < 1e-13 && id.t.norm() < 1e-13);
+		ck_assert((id.R - Eigen::Matrix3d::Identity()).norm() < 1e-13 &&
+		          id.t.norm() < 1e-13);
 		Rigid m = rigid_between(a, b), b2 = rigid_compose(a, m);
 		ck_assert((b2.R - b.R).norm() < 1e-13 && (b2.t - b.t).norm() < 1e-13);
 		// pq round trip
@@ -219,9 +223,10 @@ START_TEST(test_geometry_quat_dq)
 		ck_assert(std::fabs(std::fabs(m1.coeffs().dot(q.coeffs())) - 1) < 1e-14);
 		Eigen::Quaterniond qm(-q.w(), -q.x(), -q.y(), -q.z());
 		double half = rotation_distance(p.toRotationMatrix(),
-						quat_slerp(p, qm, 0.5).toRotationMatrix());
+		                                quat_slerp(p, qm, 0.5).toRotationMatrix());
 		double full = rotation_distance(p.toRotationMatrix(), q.toRotationMatrix());
-		ck_assert_msg(std::fabs(half - 0.5 * full) < 1e-12, "slerp half %g of %g", half, full);
+		ck_assert_msg(std::fabs(half - 0.5 * full) < 1e-12, "slerp half %g of %g", half,
+		              full);
 		Rigid ri = rigid_interp(a, b, 0.25);
 		ck_assert((ri.t - (0.75 * a.t + 0.25 * b.t)).norm() < 1e-14);
 		// nearest rotation of a perturbed and of a reflected-scaled matrix
@@ -237,9 +242,9 @@ END_TEST
 
 START_TEST(test_table_names)
 {
-	const char *want[] = {"tsai",        "park",          "horaud",     "daniilidis",
-			      "andreff",     "dq-scale-sep",  "horaud-scale-sep",
-			      "nonlin-eq7",  "nonlin-eq15",   "andreff-scale"};
+	const char *want[] = {"tsai",        "park",         "horaud",           "daniilidis",
+	                      "andreff",     "dq-scale-sep", "horaud-scale-sep", "nonlin-eq7",
+	                      "nonlin-eq15", "andreff-scale"};
 	const bool scale[] = {false, false, false, false, false, true, true, true, true, true};
 	const MethodInfo *t = method_table();
 	size_t n = 0;
@@ -276,7 +281,8 @@ START_TEST(test_noise_free_exact)
 				std::vector<Movement> m = movements_pairs(sc);
 				for (const MethodInfo *mi = method_table(); mi->name; mi++) {
 					char what[96];
-					std::snprintf(what, sizeof what, "len %g inv %d s %g", len, inv, s);
+					std::snprintf(what, sizeof what, "len %g inv %d s %g", len,
+					              inv, s);
 					check_exact(mi, mi->fn(m, opts_for(mi, s)), sc, len, what);
 				}
 			}
@@ -336,7 +342,8 @@ END_TEST
 
 // ---------------------------------------------------------------- noisy
 
-namespace {
+namespace
+{
 
 struct Predicted {
 	double rot;   // expected rotation error norm, rad
@@ -374,8 +381,8 @@ Predicted predicted_errors(const Scene &sc, bool with_scale)
 		double dh = (sc.H[i + 1].t - sc.H[i].t).norm();
 		double de = sc.s * (sc.E[i + 1].t - sc.E[i].t).norm();
 		double v = 2 * SIG_ROT_HAND * SIG_ROT_HAND * X.t.squaredNorm() +
-			   2 * SIG_T_HAND * SIG_T_HAND + SIG_ROT_HAND * SIG_ROT_HAND * dh * dh +
-			   2 * SIG_T_EYE_M * SIG_T_EYE_M + SIG_ROT_EYE * SIG_ROT_EYE * de * de;
+		           2 * SIG_T_HAND * SIG_T_HAND + SIG_ROT_HAND * SIG_ROT_HAND * dh * dh +
+		           2 * SIG_T_EYE_M * SIG_T_EYE_M + SIG_ROT_EYE * SIG_ROT_EYE * de * de;
 		Eigen::Matrix<double, 3, 4> J = Eigen::Matrix<double, 3, 4>::Zero();
 		J.leftCols<3>() = m.A.R - Eigen::Matrix3d::Identity();
 		Eigen::Vector3d stb = sc.s * (X.R * m.B.t);
@@ -407,7 +414,7 @@ Scene noisy_scene(unsigned seed, Scene *clean)
 	return sc;
 }
 
-}  // namespace
+} // namespace
 
 START_TEST(test_noisy_within_derived_tolerance)
 {
@@ -423,19 +430,21 @@ START_TEST(test_noisy_within_derived_tolerance)
 			double tr = (e.X.t - sc.X.t).norm();
 			double se = std::fabs(e.scale / sc.s - 1);
 			if (getenv("HE_TEST_VERBOSE")) {
-				printf("%-17s seed %u rot %.2f trans %.2f scale %.2f (x predicted)\n",
-				       mi->name, seed, rot / pr.rot, tr / pr.trans,
-				       pr.scale > 0 ? se / pr.scale : 0.0);
+				printf(
+				    "%-17s seed %u rot %.2f trans %.2f scale %.2f (x predicted)\n",
+				    mi->name, seed, rot / pr.rot, tr / pr.trans,
+				    pr.scale > 0 ? se / pr.scale : 0.0);
 			}
-			ck_assert_msg(rot < NOISE_FACTOR * pr.rot, "%s seed %u: rotation %g > %g x %g",
-				      mi->name, seed, rot, NOISE_FACTOR, pr.rot);
+			ck_assert_msg(rot < NOISE_FACTOR * pr.rot,
+			              "%s seed %u: rotation %g > %g x %g", mi->name, seed, rot,
+			              NOISE_FACTOR, pr.rot);
 			ck_assert_msg(tr < NOISE_FACTOR * pr.trans,
-				      "%s seed %u: translation %g > %g x %g", mi->name, seed, tr,
-				      NOISE_FACTOR, pr.trans);
+			              "%s seed %u: translation %g > %g x %g", mi->name, seed, tr,
+			              NOISE_FACTOR, pr.trans);
 			if (mi->estimates_scale) {
 				ck_assert_msg(se < NOISE_FACTOR * pr.scale,
-					      "%s seed %u: scale %g > %g x %g", mi->name, seed, se,
-					      NOISE_FACTOR, pr.scale);
+				              "%s seed %u: scale %g > %g x %g", mi->name, seed, se,
+				              NOISE_FACTOR, pr.scale);
 			} else {
 				ck_assert(e.scale == sc.s);
 			}
@@ -446,7 +455,8 @@ END_TEST
 
 // ------------------------------------------------------------ refusals
 
-namespace {
+namespace
+{
 
 // A scene whose hand rotations are all about one axis (z, any angle).
 Scene single_axis_scene(unsigned seed, bool noisy)
@@ -478,18 +488,18 @@ void expect_refused(const std::vector<Movement> &m, const char *needle, const ch
 		Estimate e = mi->fn(m, opts_for(mi, 0.05));
 		ck_assert_msg(!e.ok, "%s accepted %s", mi->name, what);
 		ck_assert_msg(strstr(e.why.c_str(), needle), "%s on %s: why = \"%s\"", mi->name,
-			      what, e.why.c_str());
+		              what, e.why.c_str());
 	}
 }
 
-}  // namespace
+} // namespace
 
 START_TEST(test_parallel_axes_refused)
 {
 	for (int noisy = 0; noisy < 2; noisy++) {
 		Scene sc = single_axis_scene(500 + noisy, noisy);
 		expect_refused(movements_pairs(sc), "second axis",
-			       noisy ? "noisy single-axis rotations" : "single-axis rotations");
+		               noisy ? "noisy single-axis rotations" : "single-axis rotations");
 	}
 	// parallel but not identical frames: hand about z, still one axis after X
 	Scene sc = make_scene(510, 40, test_X(510, 0.3), 1.0, 0.1);
@@ -559,8 +569,8 @@ START_TEST(test_no_eye_translation_refused)
 		bool refuse = mi->estimates_scale || strcmp(mi->name, "andreff") == 0;
 		if (refuse) {
 			ck_assert_msg(!e.ok, "%s accepted a non-translating eye", mi->name);
-			ck_assert_msg(strstr(e.why.c_str(), "translate"), "%s: why = \"%s\"", mi->name,
-				      e.why.c_str());
+			ck_assert_msg(strstr(e.why.c_str(), "translate"), "%s: why = \"%s\"",
+			              mi->name, e.why.c_str());
 		} else {
 			check_exact(mi, e, sc, 0.1, "camera rotating about its centre");
 		}
@@ -589,7 +599,8 @@ END_TEST
 
 // ---------------------------------------------------------------- OpenCV
 
-namespace {
+namespace
+{
 
 cv::Mat to_cv(const Eigen::Matrix3d &R)
 {
@@ -611,7 +622,7 @@ cv::Mat to_cv(const Eigen::Vector3d &t)
 	return m;
 }
 
-}  // namespace
+} // namespace
 
 // OpenCV's calibrateHandEye takes gripper2base = T_base_gripper = our hand
 // pose H_i and target2cam = T_camera_target = E_i^-1 (metric: the eye is
@@ -623,10 +634,10 @@ START_TEST(test_opencv_agrees)
 		const char *name;
 		cv::HandEyeCalibrationMethod cv;
 	} pairs[] = {{"tsai", cv::CALIB_HAND_EYE_TSAI},
-		     {"park", cv::CALIB_HAND_EYE_PARK},
-		     {"horaud", cv::CALIB_HAND_EYE_HORAUD},
-		     {"daniilidis", cv::CALIB_HAND_EYE_DANIILIDIS},
-		     {"andreff", cv::CALIB_HAND_EYE_ANDREFF}};
+	             {"park", cv::CALIB_HAND_EYE_PARK},
+	             {"horaud", cv::CALIB_HAND_EYE_HORAUD},
+	             {"daniilidis", cv::CALIB_HAND_EYE_DANIILIDIS},
+	             {"andreff", cv::CALIB_HAND_EYE_ANDREFF}};
 	for (unsigned seed = 900; seed < 903; seed++) {
 		double s = 0.01;
 		Scene sc = make_scene(seed, 12, test_X(seed, 0.3), s, 0.1);
@@ -641,8 +652,8 @@ START_TEST(test_opencv_agrees)
 			Rc.push_back(to_cv(Ci.R));
 			tc.push_back(to_cv(Ci.t));
 			if (i > 0) {
-				m.push_back(make_movement(sc.H[i - 1], sc.H[i], sc.E[i - 1], sc.E[i],
-							  i - 1, i));
+				m.push_back(make_movement(sc.H[i - 1], sc.H[i], sc.E[i - 1],
+				                          sc.E[i], i - 1, i));
 			}
 		}
 		for (const auto &p : pairs) {
