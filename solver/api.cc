@@ -228,22 +228,41 @@ he::Estimate run_relative(const he_solve_options &o, const he::MethodInfo *mi,
 	return e;
 }
 
+// The hand movement of m re-interpolated at the eye instants + d (unchanged
+// where the hand cannot be interpolated there).
+void shift_hand(const Prepared &p, double d, double max_gap_s, he::Movement *m)
+{
+	he_pose a, b;
+	if (he_interp_pose(p.hand.data(), p.hand.size(), p.as.t[m->i] + d, max_gap_s, &a) != 0 ||
+	    he_interp_pose(p.hand.data(), p.hand.size(), p.as.t[m->j] + d, max_gap_s, &b) != 0) {
+		return;
+	}
+	m->A = he::rigid_between(he::pose_rigid(a), he::pose_rigid(b));
+}
+
 // Bootstrap covariance of a method's estimate: the movements resampled with
-// replacement, the method rerun, deviations from the full-data estimate
-// (rotation vector, translation, relative scale) averaged in outer products.
-void bootstrap_sigma(const he_solve_options &o, const he::MethodInfo *mi,
+// replacement and, with an estimated offset, the hand re-associated at an
+// offset drawn from its uncertainty (N(d, sigma_d)); the method rerun;
+// deviations from the full-data estimate (rotation vector, translation,
+// relative scale) averaged in outer products.
+void bootstrap_sigma(const he_solve_options &o, const Prepared &p, const he::MethodInfo *mi,
 		     const std::vector<he::Movement> &mv, const he::Estimate &e, he_result *r)
 {
 	int runs = mi->linear ? BOOT_RUNS_LINEAR : BOOT_RUNS_NONLINEAR;
 	std::mt19937 rng(o.seed * 2654435761u + 17);
 	std::uniform_int_distribution<size_t> pick(0, mv.size() - 1);
+	std::normal_distribution<double> gauss(0, 1);
 	Eigen::Matrix3d cr = Eigen::Matrix3d::Zero(), ct = Eigen::Matrix3d::Zero();
 	double cs = 0;
 	int ok = 0;
 	std::vector<he::Movement> rs(mv.size());
 	for (int b = 0; b < runs; b++) {
+		double db = p.d + (o.time_offset_auto ? p.sigma_d * gauss(rng) : 0);
 		for (size_t k = 0; k < mv.size(); k++) {
 			rs[k] = mv[pick(rng)];
+			if (db != p.d) {
+				shift_hand(p, db, o.max_gap_s, &rs[k]);
+			}
 		}
 		he::Estimate eb = run_relative(o, mi, rs);
 		if (!eb.ok) {
@@ -342,7 +361,7 @@ void solve_relative(const he_solve_options &o, const Prepared &p, const char *na
 		return;
 	}
 	finish_result(o, p, p.as, e.X, e.scale, r);
-	bootstrap_sigma(o, mi, p.sel.moves, e, r);
+	bootstrap_sigma(o, p, mi, p.sel.moves, e, r);
 	r->time_offset_s = p.d;
 	r->sigma_time_offset_s = o.time_offset_auto ? p.sigma_d : 0;
 	r->pairs_used = static_cast<int>(p.sel.moves.size());

@@ -26,12 +26,13 @@ const double OFS_BASELINE_S = 0.12;
 // over 0.1 s wide, several steps, so the grid cannot step over it.
 const double OFS_GRID_STEP_S = 0.02;
 // Golden-section iterations: the bracket of 2 steps shrinks to
-// 0.04 s * 0.618^24 (< 0.4 us) for d, to 0.04 s * 0.618^16 (< 17 us, well under
-// any sigma seen) for the jackknife's leave-one-block-out estimates.
+// 0.04 s * 0.618^24 (< 0.4 us) for d, to 0.04 s * 0.618^15 (< 30 us, a tenth
+// of the smallest sigma seen) for the jackknife's leave-one-block-out estimates.
 const int OFS_GOLDEN_ITERS = 24;
-const int OFS_JACKKNIFE_ITERS = 16;
-// Blocks of the jackknife estimate of sigma.
-const int OFS_JACKKNIFE_BLOCKS = 8;
+const int OFS_JACKKNIFE_ITERS = 15;
+// Blocks of the jackknife estimate of sigma (its own relative error is about
+// 1/sqrt(2 (K - 1)): 18 % at 16 blocks; 8 blocks left it too noisy).
+const int OFS_JACKKNIFE_BLOCKS = 16;
 // Fewest intervals (and smallest share of all) that must overlap the hand.
 const int OFS_MIN_INTERVALS = 20;
 const double OFS_MIN_OVERLAP = 0.3;
