@@ -14,10 +14,10 @@
 
 /* The backends, picked by the spec's prefix. */
 static const struct cam_ops *const cam_registry[] = {
-	&cam_v4l2_ops,
-	&cam_v4l2_fake_ops,
-	&cam_replay_ops,
-	NULL,
+    &cam_v4l2_ops,
+    &cam_v4l2_fake_ops,
+    &cam_replay_ops,
+    NULL,
 };
 
 int64_t cam_now_ns(void)

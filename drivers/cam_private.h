@@ -22,7 +22,7 @@ struct cam_ops {
 
 struct cam {
 	const struct cam_ops *ops;
-	int fd;                    /* what cam_fd() returns */
+	int fd; /* what cam_fd() returns */
 	struct cam_stats stats;
 	char last_error[CAM_ERROR_LEN];
 };
@@ -36,7 +36,7 @@ void cam_note(struct cam *c, const char *fmt, ...) __attribute__((format(printf,
 
 /* Writes an open failure's reason to cfg->err, if set. */
 void cam_open_error(const struct cam_config *cfg, const char *fmt, ...)
-	__attribute__((format(printf, 2, 3)));
+    __attribute__((format(printf, 2, 3)));
 
 /* CLOCK_MONOTONIC now, ns. */
 int64_t cam_now_ns(void);

@@ -32,8 +32,8 @@ struct entry {
 struct replay_cam {
 	struct cam base;
 	char dir[PATH_MAX / 2];
-	char path[PATH_MAX];   /* scratch for one frame's path */
-	char *text;            /* rgb.txt, NUL-separated in place */
+	char path[PATH_MAX]; /* scratch for one frame's path */
+	char *text;          /* rgb.txt, NUL-separated in place */
 	struct entry *e;
 	size_t n, idx;
 	int width, height;
@@ -143,8 +143,8 @@ static int parse_index(struct replay_cam *r, const struct cam_config *cfg)
 		struct entry e;
 		int rc = parse_line(line, &e);
 		if (rc < 0) {
-			cam_open_error(cfg, "%s/rgb.txt:%d: not 'timestamp relative/path.png'", r->dir,
-				       lineno);
+			cam_open_error(cfg, "%s/rgb.txt:%d: not 'timestamp relative/path.png'",
+			               r->dir, lineno);
 			return rc;
 		}
 		if (rc == 0) {
@@ -153,7 +153,7 @@ static int parse_index(struct replay_cam *r, const struct cam_config *cfg)
 		if (r->n && e.t <= r->e[r->n - 1].t) {
 			r->base.stats.errors++;
 			cam_note(&r->base, "%s/rgb.txt:%d: timestamp does not increase, dropped",
-				 r->dir, lineno);
+			         r->dir, lineno);
 			continue;
 		}
 		r->e[r->n++] = e;
@@ -217,10 +217,10 @@ static int load(struct replay_cam *r, size_t i)
 	int rc = imgconv_png_read_gray(r->path, r->gray, r->width, r->height, r->width);
 	if (rc == -ERANGE) {
 		cam_note(&r->base, "%s: not %dx%d like the session, skipped", r->path, r->width,
-			 r->height);
+		         r->height);
 	} else if (rc < 0) {
 		cam_note(&r->base, "%s: %s, skipped", r->path,
-			 rc == -ENOENT ? "missing" : "not a readable PNG");
+		         rc == -ENOENT ? "missing" : "not a readable PNG");
 	}
 	return rc;
 }
@@ -240,14 +240,14 @@ static int replay_read(struct cam *c, struct cam_frame *ret)
 			continue;
 		}
 		*ret = (struct cam_frame){.mono_ns = due_ns(r, i),
-					  .cam_ts = r->e[i].t,
-					  .sequence = (uint32_t)i,
-					  .width = r->width,
-					  .height = r->height,
-					  .stride = r->width,
-					  .gray = r->gray,
-					  .ts_source = CAM_TS_UNKNOWN,
-					  .fourcc = 0};
+		                          .cam_ts = r->e[i].t,
+		                          .sequence = (uint32_t)i,
+		                          .width = r->width,
+		                          .height = r->height,
+		                          .stride = r->width,
+		                          .gray = r->gray,
+		                          .ts_source = CAM_TS_UNKNOWN,
+		                          .fourcc = 0};
 		c->stats.frames++;
 		arm(r);
 		return 1;
@@ -308,8 +308,8 @@ static int replay_open(const char *arg, const struct cam_config *cfg, struct cam
 }
 
 const struct cam_ops cam_replay_ops = {
-	.name = "replay",
-	.open = replay_open,
-	.read = replay_read,
-	.close = replay_close,
+    .name = "replay",
+    .open = replay_open,
+    .read = replay_read,
+    .close = replay_close,
 };

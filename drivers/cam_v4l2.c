@@ -40,20 +40,20 @@ struct vbuf {
 struct v4l2_cam {
 	struct cam base;
 	const struct v4l2_sys *sys;
-	struct v4l2_fake *fake;   /* owned, for "v4l2-fake:" */
+	struct v4l2_fake *fake; /* owned, for "v4l2-fake:" */
 	char path[V4L2_PATH_MAX];
 	struct cam_config cfg;
-	int dev;                  /* device fd, -1 while gone */
-	int retry_fd;             /* timerfd for reopen attempts */
+	int dev;      /* device fd, -1 while gone */
+	int retry_fd; /* timerfd for reopen attempts */
 	struct vbuf bufs[CAM_MAX_BUFFERS];
 	unsigned nbufs;
-	int held;                 /* buffer lent to the caller (GREY), or -1 */
+	int held; /* buffer lent to the caller (GREY), or -1 */
 	uint32_t fourcc;
-	int width, height;        /* the device's frame size */
-	int scale;                /* cfg.downscale: frames are width/scale x height/scale */
+	int width, height; /* the device's frame size */
+	int scale;         /* cfg.downscale: frames are width/scale x height/scale */
 	uint32_t bytesperline;
 	size_t sizeimage;
-	uint8_t *gray;            /* decode target (YUYV, MJPEG) */
+	uint8_t *gray; /* decode target (YUYV, MJPEG) */
 	size_t gray_size;
 	struct imgconv_jpeg *jpeg;
 	int have_seq;
@@ -77,11 +77,11 @@ static int check_caps(struct v4l2_cam *v)
 		cam_open_error(&v->cfg, "%s: VIDIOC_QUERYCAP: %s", v->path, strerror(-rc));
 		return rc;
 	}
-	uint32_t caps = (cap.capabilities & V4L2_CAP_DEVICE_CAPS) ? cap.device_caps
-								    : cap.capabilities;
+	uint32_t caps =
+	    (cap.capabilities & V4L2_CAP_DEVICE_CAPS) ? cap.device_caps : cap.capabilities;
 	if (!(caps & V4L2_CAP_VIDEO_CAPTURE) || !(caps & V4L2_CAP_STREAMING)) {
 		cam_open_error(&v->cfg, "%s (%.32s): not a streaming video capture device", v->path,
-			       (const char *)cap.card);
+		               (const char *)cap.card);
 		return -ENOTSUP;
 	}
 	return 0;
@@ -111,7 +111,7 @@ static int pick_format(struct v4l2_cam *v, uint32_t *ret)
 		}
 	}
 	cam_open_error(&v->cfg, "%s: none of the %u formats offered is %s", v->path, n,
-		       v->cfg.fourcc ? "the one configured" : "GREY, YUYV or MJPG");
+	               v->cfg.fourcc ? "the one configured" : "GREY, YUYV or MJPG");
 	return -ENOTSUP;
 }
 
@@ -119,10 +119,10 @@ static int pick_format(struct v4l2_cam *v, uint32_t *ret)
 static int check_format(struct v4l2_cam *v, const struct v4l2_pix_format *p, uint32_t want)
 {
 	uint32_t bpp = want == V4L2_PIX_FMT_YUYV ? 2 : 1;
-	if (p->pixelformat != want || p->width == 0 || p->height == 0 ||
-	    p->width > CAM_MAX_SIDE || p->height > CAM_MAX_SIDE) {
+	if (p->pixelformat != want || p->width == 0 || p->height == 0 || p->width > CAM_MAX_SIDE ||
+	    p->height > CAM_MAX_SIDE) {
 		cam_open_error(&v->cfg, "%s: device settled on an unusable format %.4s %ux%u",
-			       v->path, (const char *)&p->pixelformat, p->width, p->height);
+		               v->path, (const char *)&p->pixelformat, p->width, p->height);
 		return -ENOTSUP;
 	}
 	v->fourcc = want;
@@ -135,7 +135,7 @@ static int check_format(struct v4l2_cam *v, const struct v4l2_pix_format *p, uin
 	v->sizeimage = want == V4L2_PIX_FMT_MJPEG ? 0 : (size_t)v->bytesperline * p->height;
 	if (v->width % v->scale || v->height % v->scale) {
 		cam_open_error(&v->cfg, "%s: %dx%d is not divisible by downscale %d", v->path,
-			       v->width, v->height, v->scale);
+		               v->width, v->height, v->scale);
 		return -EINVAL;
 	}
 	return 0;
@@ -199,34 +199,35 @@ static int alloc_decode(struct v4l2_cam *v)
 static int map_buffers(struct v4l2_cam *v)
 {
 	struct v4l2_requestbuffers rb = {.count = (uint32_t)v->cfg.n_buffers,
-					 .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
-					 .memory = V4L2_MEMORY_MMAP};
+	                                 .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
+	                                 .memory = V4L2_MEMORY_MMAP};
 	int rc = xioctl(v, VIDIOC_REQBUFS, &rb);
 	if (rc < 0 || rb.count < 2) {
 		cam_open_error(&v->cfg, "%s: VIDIOC_REQBUFS: %s", v->path,
-			       rc < 0 ? strerror(-rc) : "fewer than 2 buffers");
+		               rc < 0 ? strerror(-rc) : "fewer than 2 buffers");
 		return rc < 0 ? rc : -ENOMEM;
 	}
 	v->nbufs = rb.count > CAM_MAX_BUFFERS ? CAM_MAX_BUFFERS : rb.count;
 	for (unsigned i = 0; i < v->nbufs; i++) {
-		struct v4l2_buffer b = {.index = i, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
-					.memory = V4L2_MEMORY_MMAP};
+		struct v4l2_buffer b = {
+		    .index = i, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE, .memory = V4L2_MEMORY_MMAP};
 		rc = xioctl(v, VIDIOC_QUERYBUF, &b);
 		if (rc < 0) {
 			cam_open_error(&v->cfg, "%s: VIDIOC_QUERYBUF %u: %s", v->path, i,
-				       strerror(-rc));
+			               strerror(-rc));
 			return rc;
 		}
 		if (b.length < v->sizeimage) {
-			cam_open_error(&v->cfg, "%s: buffer %u holds %u bytes, a frame %zu", v->path,
-				       i, b.length, v->sizeimage);
+			cam_open_error(&v->cfg, "%s: buffer %u holds %u bytes, a frame %zu",
+			               v->path, i, b.length, v->sizeimage);
 			return -EINVAL;
 		}
 		void *p = v->sys->mmap(v->sys->ctx, b.length, PROT_READ | PROT_WRITE, MAP_SHARED,
-				       v->dev, (off_t)b.m.offset);
+		                       v->dev, (off_t)b.m.offset);
 		if (p == MAP_FAILED) {
 			rc = -errno;
-			cam_open_error(&v->cfg, "%s: mmap buffer %u: %s", v->path, i, strerror(-rc));
+			cam_open_error(&v->cfg, "%s: mmap buffer %u: %s", v->path, i,
+			               strerror(-rc));
 			return rc;
 		}
 		v->bufs[i] = (struct vbuf){.start = p, .length = b.length};
@@ -236,8 +237,8 @@ static int map_buffers(struct v4l2_cam *v)
 
 static int queue(struct v4l2_cam *v, unsigned index)
 {
-	struct v4l2_buffer b = {.index = index, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
-				.memory = V4L2_MEMORY_MMAP};
+	struct v4l2_buffer b = {
+	    .index = index, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE, .memory = V4L2_MEMORY_MMAP};
 	return xioctl(v, VIDIOC_QBUF, &b);
 }
 
@@ -247,7 +248,8 @@ static int start(struct v4l2_cam *v)
 	for (unsigned i = 0; i < v->nbufs; i++) {
 		int rc = queue(v, i);
 		if (rc < 0) {
-			cam_open_error(&v->cfg, "%s: VIDIOC_QBUF %u: %s", v->path, i, strerror(-rc));
+			cam_open_error(&v->cfg, "%s: VIDIOC_QBUF %u: %s", v->path, i,
+			               strerror(-rc));
 			return rc;
 		}
 	}
@@ -277,8 +279,8 @@ static void teardown(struct v4l2_cam *v, int lost)
 		v->bufs[i] = (struct vbuf){0};
 	}
 	if (!lost && v->nbufs) {
-		struct v4l2_requestbuffers rb = {.count = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
-						 .memory = V4L2_MEMORY_MMAP};
+		struct v4l2_requestbuffers rb = {
+		    .count = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE, .memory = V4L2_MEMORY_MMAP};
 		xioctl(v, VIDIOC_REQBUFS, &rb);
 	}
 	v->nbufs = 0;
@@ -316,7 +318,7 @@ static void arm_retry(struct v4l2_cam *v, int on)
 {
 	int64_t ns = on ? (int64_t)v->cfg.reopen_ms * NS_PER_MS : 0;
 	struct itimerspec its = {.it_value = {ns / NS_PER_S, ns % NS_PER_S},
-				 .it_interval = {ns / NS_PER_S, ns % NS_PER_S}};
+	                         .it_interval = {ns / NS_PER_S, ns % NS_PER_S}};
 	timerfd_settime(v->retry_fd, 0, &its, NULL);
 }
 
@@ -325,7 +327,7 @@ static void lose(struct v4l2_cam *v, int err)
 {
 	v->base.stats.lost++;
 	cam_note(&v->base, "%s: %s, reopening every %d ms", v->path, strerror(err),
-		 v->cfg.reopen_ms);
+	         v->cfg.reopen_ms);
 	teardown(v, 1);
 	arm_retry(v, 1);
 }
@@ -372,7 +374,7 @@ static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_fr
 	if (b->bytesused > len || (v->sizeimage && b->bytesused < v->sizeimage) ||
 	    b->bytesused == 0) {
 		cam_note(&v->base, "%s: buffer %u: bytesused %u (buffer %zu, frame %zu), requeued",
-			 v->path, b->index, b->bytesused, len, v->sizeimage);
+		         v->path, b->index, b->bytesused, len, v->sizeimage);
 		return -EBADMSG;
 	}
 	f->width = v->width / v->scale;
@@ -386,20 +388,20 @@ static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_fr
 	f->gray = v->gray;
 	f->stride = f->width;
 	if (v->fourcc == V4L2_PIX_FMT_GREY) {
-		imgconv_grey_copy(src, (int)v->bytesperline, v->width, v->height, v->gray, f->stride,
-				  v->scale);
+		imgconv_grey_copy(src, (int)v->bytesperline, v->width, v->height, v->gray,
+		                  f->stride, v->scale);
 		return 0;
 	}
 	if (v->fourcc == V4L2_PIX_FMT_YUYV) {
-		imgconv_yuyv_gray(src, (int)v->bytesperline, v->width, v->height, v->gray, f->stride,
-				  v->scale);
+		imgconv_yuyv_gray(src, (int)v->bytesperline, v->width, v->height, v->gray,
+		                  f->stride, v->scale);
 		return 0;
 	}
 	int rc = imgconv_jpeg_gray(v->jpeg, src, b->bytesused, v->gray, v->width, v->height,
-				   f->stride, v->scale);
+	                           f->stride, v->scale);
 	if (rc < 0) {
 		cam_note(&v->base, "%s: MJPEG frame %u does not decode (%s), requeued", v->path,
-			 b->sequence, imgconv_jpeg_error(v->jpeg));
+		         b->sequence, imgconv_jpeg_error(v->jpeg));
 	}
 	return rc;
 }
@@ -407,15 +409,15 @@ static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_fr
 /* Fills the frame's timestamps from the buffer. */
 static void stamp(const struct v4l2_buffer *b, struct cam_frame *f)
 {
-	int64_t t = (int64_t)b->timestamp.tv_sec * NS_PER_S +
-		    (int64_t)b->timestamp.tv_usec * NS_PER_US;
+	int64_t t =
+	    (int64_t)b->timestamp.tv_sec * NS_PER_S + (int64_t)b->timestamp.tv_usec * NS_PER_US;
 	int mono = (b->flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
 	f->mono_ns = mono ? t : cam_now_ns();
 	f->cam_ts = (double)b->timestamp.tv_sec + (double)b->timestamp.tv_usec * 1e-6;
 	f->sequence = b->sequence;
 	f->ts_source = (b->flags & V4L2_BUF_FLAG_TSTAMP_SRC_MASK) == V4L2_BUF_FLAG_TSTAMP_SRC_SOE
-			       ? CAM_TS_SOE
-			       : CAM_TS_EOF;
+	                   ? CAM_TS_SOE
+	                   : CAM_TS_EOF;
 }
 
 /*
@@ -438,7 +440,7 @@ static int dequeue_one(struct v4l2_cam *v, struct cam_frame *ret, int *again)
 	if (b.flags & V4L2_BUF_FLAG_ERROR) {
 		v->base.stats.errors++;
 		cam_note(&v->base, "%s: frame %u flagged V4L2_BUF_FLAG_ERROR, requeued", v->path,
-			 b.sequence);
+		         b.sequence);
 		return queue(v, b.index);
 	}
 	struct cam_frame f;
@@ -527,7 +529,7 @@ static void v4l2_close(struct cam *c)
 
 /* Allocates the cam with its epoll set and retry timer. */
 static int v4l2_new(const char *path, const struct cam_config *cfg, const struct v4l2_sys *sys,
-		    struct v4l2_cam **ret)
+                    struct v4l2_cam **ret)
 {
 	struct v4l2_cam *v = calloc(1, sizeof(*v));
 	if (!v) {
@@ -564,7 +566,7 @@ static int v4l2_new(const char *path, const struct cam_config *cfg, const struct
 }
 
 int cam_v4l2_open_sys(const char *path, const struct cam_config *cfg, const struct v4l2_sys *sys,
-		      struct cam **ret)
+                      struct cam **ret)
 {
 	struct v4l2_cam *v = NULL;
 	if (!path || strlen(path) >= V4L2_PATH_MAX || !sys) {
@@ -611,15 +613,15 @@ static int v4l2_fake_open(const char *arg, const struct cam_config *cfg, struct 
 }
 
 const struct cam_ops cam_v4l2_ops = {
-	.name = "v4l2",
-	.open = v4l2_open,
-	.read = v4l2_read,
-	.close = v4l2_close,
+    .name = "v4l2",
+    .open = v4l2_open,
+    .read = v4l2_read,
+    .close = v4l2_close,
 };
 
 const struct cam_ops cam_v4l2_fake_ops = {
-	.name = "v4l2-fake",
-	.open = v4l2_fake_open,
-	.read = v4l2_read,
-	.close = v4l2_close,
+    .name = "v4l2-fake",
+    .open = v4l2_fake_open,
+    .read = v4l2_read,
+    .close = v4l2_close,
 };

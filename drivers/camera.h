@@ -31,40 +31,40 @@ struct cam;
 
 /* Where the frame timestamp was taken (V4L2_BUF_FLAG_TSTAMP_SRC_*). */
 enum cam_ts_source {
-	CAM_TS_EOF = 0, /* end of frame: last pixel read out (V4L2's default) */
-	CAM_TS_SOE = 1, /* start of exposure */
+	CAM_TS_EOF = 0,     /* end of frame: last pixel read out (V4L2's default) */
+	CAM_TS_SOE = 1,     /* start of exposure */
 	CAM_TS_UNKNOWN = 2, /* replay, or a device that does not say */
 };
 
 struct cam_frame {
-	int64_t mono_ns;      /* CLOCK_MONOTONIC of the frame: the V4L2 buffer's
-				 monotonic timestamp; the time of the read if the
-				 device's timestamps are not monotonic; for replay:
-				 replay start + (t - t0) */
-	double cam_ts;        /* seconds in the camera's own clock: the V4L2 buffer
-				 time; for replay the rgb.txt timestamp */
-	uint32_t sequence;    /* device sequence number (replay: rgb.txt index) */
-	int width, height;    /* pixels */
-	int stride;           /* bytes from one row of gray to the next */
-	const uint8_t *gray;  /* 8-bit luma, valid until the next cam_read() */
+	int64_t mono_ns;     /* CLOCK_MONOTONIC of the frame: the V4L2 buffer's
+	                        monotonic timestamp; the time of the read if the
+	                        device's timestamps are not monotonic; for replay:
+	                        replay start + (t - t0) */
+	double cam_ts;       /* seconds in the camera's own clock: the V4L2 buffer
+	                        time; for replay the rgb.txt timestamp */
+	uint32_t sequence;   /* device sequence number (replay: rgb.txt index) */
+	int width, height;   /* pixels */
+	int stride;          /* bytes from one row of gray to the next */
+	const uint8_t *gray; /* 8-bit luma, valid until the next cam_read() */
 	enum cam_ts_source ts_source;
-	uint32_t fourcc;      /* pixel format it was decoded from (V4L2 fourcc) */
+	uint32_t fourcc; /* pixel format it was decoded from (V4L2 fourcc) */
 };
 
 struct cam_config {
-	uint32_t fourcc;  /* wanted V4L2 pixel format (GREY, YUYV or MJPG), or 0:
-			     the first of GREY, YUYV, MJPG that the device lists */
-	int width;        /* wanted size; 0 keeps the device's current size */
+	uint32_t fourcc; /* wanted V4L2 pixel format (GREY, YUYV or MJPG), or 0:
+	                    the first of GREY, YUYV, MJPG that the device lists */
+	int width;       /* wanted size; 0 keeps the device's current size */
 	int height;
-	int fps;          /* wanted frame rate (VIDIOC_S_PARM), 0: device's */
-	int n_buffers;    /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
-	int reopen_ms;    /* retry interval after the device went away,
-			     0: CAM_DEFAULT_REOPEN_MS */
-	int downscale;    /* v4l2: deliver frames 1/downscale the size (1, 2, 4
-			     or 8; 0 is 1): MJPEG in the DCT domain, raw formats
-			     by block averages; sizes not divisible are cropped */
-	char *err;        /* if not NULL, cam_open() writes a one-line reason for
-			     a failure here (err_len bytes, NUL-terminated) */
+	int fps;       /* wanted frame rate (VIDIOC_S_PARM), 0: device's */
+	int n_buffers; /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
+	int reopen_ms; /* retry interval after the device went away,
+	                  0: CAM_DEFAULT_REOPEN_MS */
+	int downscale; /* v4l2: deliver frames 1/downscale the size (1, 2, 4
+	                  or 8; 0 is 1): MJPEG in the DCT domain, raw formats
+	                  by block averages; sizes not divisible are cropped */
+	char *err;     /* if not NULL, cam_open() writes a one-line reason for
+	                  a failure here (err_len bytes, NUL-terminated) */
 	size_t err_len;
 };
 
@@ -74,14 +74,14 @@ struct cam_config {
 #define CAM_MAX_SIDE 8192 /* largest width or height accepted from a device or file */
 
 struct cam_stats {
-	uint64_t frames;   /* frames returned by cam_read() */
-	uint64_t drops;    /* frames missing from gaps in the sequence numbers */
-	uint64_t errors;   /* V4L2_BUF_FLAG_ERROR buffers requeued; replay: frames
-			      whose PNG is missing, corrupt or of the wrong size */
-	uint64_t bad;      /* buffers requeued for an impossible bytesused or a
-			      payload that does not decode */
-	uint64_t lost;     /* times the device went away (ENODEV) */
-	uint64_t reopens;  /* successful reopens after that */
+	uint64_t frames;  /* frames returned by cam_read() */
+	uint64_t drops;   /* frames missing from gaps in the sequence numbers */
+	uint64_t errors;  /* V4L2_BUF_FLAG_ERROR buffers requeued; replay: frames
+	                     whose PNG is missing, corrupt or of the wrong size */
+	uint64_t bad;     /* buffers requeued for an impossible bytesused or a
+	                     payload that does not decode */
+	uint64_t lost;    /* times the device went away (ENODEV) */
+	uint64_t reopens; /* successful reopens after that */
 };
 
 /*

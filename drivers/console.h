@@ -33,38 +33,38 @@ extern "C" {
 struct con_switch;
 
 struct con_switch_config {
-	int report_byte;   /* index of the button's byte in the report as hidapi
-			      returns it (byte 0 is the report id on devices with
-			      numbered reports) */
-	int report_bit;    /* bit 0..7 of that byte */
-	int active_low;    /* 1: the bit reads 0 while pressed */
-	int debounce_ms;   /* after an accepted edge, changes are ignored this
-			      long (0: CON_DEFAULT_DEBOUNCE_MS) */
-	int reopen_ms;     /* retry interval after the device went away
-			      (0: CON_DEFAULT_REOPEN_MS) */
-	char *err;         /* optional: a one-line reason for an open failure */
+	int report_byte; /* index of the button's byte in the report as hidapi
+	                    returns it (byte 0 is the report id on devices with
+	                    numbered reports) */
+	int report_bit;  /* bit 0..7 of that byte */
+	int active_low;  /* 1: the bit reads 0 while pressed */
+	int debounce_ms; /* after an accepted edge, changes are ignored this
+	                    long (0: CON_DEFAULT_DEBOUNCE_MS) */
+	int reopen_ms;   /* retry interval after the device went away
+	                    (0: CON_DEFAULT_REOPEN_MS) */
+	char *err;       /* optional: a one-line reason for an open failure */
 	size_t err_len;
 };
 
 #define CON_DEFAULT_DEBOUNCE_MS 30
 #define CON_DEFAULT_REOPEN_MS 1000
-#define CON_MAX_REPORT 64   /* longest HID input report read */
-#define CON_EVENT_QUEUE 32  /* pending events kept; more are counted as overflow */
+#define CON_MAX_REPORT 64  /* longest HID input report read */
+#define CON_EVENT_QUEUE 32 /* pending events kept; more are counted as overflow */
 
 struct con_event {
 	int64_t mono_ns; /* CLOCK_MONOTONIC when the report with the edge arrived
-			    (for a replay: replay start + recorded offset) */
+	                    (for a replay: replay start + recorded offset) */
 	int pressed;     /* 1 press edge (calibrate now); con_switch only emits presses */
 };
 
 struct con_switch_stats {
-	uint64_t reports;   /* input reports read */
+	uint64_t reports;       /* input reports read */
 	uint64_t short_reports; /* reports too short to hold report_byte: dropped */
-	uint64_t bounces;   /* state changes ignored inside the debounce time */
-	uint64_t presses;   /* press edges queued */
-	uint64_t overflow;  /* presses dropped because the queue was full */
-	uint64_t lost;      /* device read errors (unplug) */
-	uint64_t reopens;   /* successful reopens */
+	uint64_t bounces;       /* state changes ignored inside the debounce time */
+	uint64_t presses;       /* press edges queued */
+	uint64_t overflow;      /* presses dropped because the queue was full */
+	uint64_t lost;          /* device read errors (unplug) */
+	uint64_t reopens;       /* successful reopens */
 };
 
 /*
@@ -73,8 +73,7 @@ struct con_switch_stats {
  * config), -ENOENT/-ENODEV (no such device or file), -EBADMSG (a recorded
  * file that does not parse; cfg->err names the line), -ENOMEM.
  */
-int con_switch_open(const char *spec, const struct con_switch_config *cfg,
-		    struct con_switch **ret);
+int con_switch_open(const char *spec, const struct con_switch_config *cfg, struct con_switch **ret);
 
 /* An fd that is readable while events are queued (an eventfd). */
 int con_switch_fd(const struct con_switch *s);
@@ -97,12 +96,12 @@ void con_switch_close(struct con_switch *s);
  * accepted press edge, -1 for an accepted release, 0 otherwise.
  */
 struct con_debounce {
-	int64_t lockout_ns;  /* debounce time */
-	int64_t last_edge_ns;/* time of the last accepted edge */
-	int state;           /* accepted state */
-	int raw;             /* last raw state seen */
-	int started;         /* a first state has been seen */
-	uint64_t bounces;    /* raw changes seen inside the lock-out */
+	int64_t lockout_ns;   /* debounce time */
+	int64_t last_edge_ns; /* time of the last accepted edge */
+	int state;            /* accepted state */
+	int raw;              /* last raw state seen */
+	int started;          /* a first state has been seen */
+	uint64_t bounces;     /* raw changes seen inside the lock-out */
 };
 void con_debounce_init(struct con_debounce *d, int64_t lockout_ns);
 int con_debounce_feed(struct con_debounce *d, int raw, int64_t t_ns);
@@ -117,7 +116,7 @@ enum con_hotplug_kind {
 };
 
 struct con_usb_event {
-	int64_t mono_ns;  /* CLOCK_MONOTONIC when libusb reported it */
+	int64_t mono_ns; /* CLOCK_MONOTONIC when libusb reported it */
 	enum con_hotplug_kind kind;
 	uint16_t vid, pid;
 	uint8_t bus, address; /* where the device is (or was) */

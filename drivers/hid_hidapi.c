@@ -100,9 +100,9 @@ static void hidapi_close(void *ctx)
 }
 
 const struct hid_backend hid_backend_hidapi = {
-	.name = "hidapi",
-	.open = hidapi_open,
-	.read = hidapi_read,
-	.reopen = hidapi_reopen,
-	.close = hidapi_close,
+    .name = "hidapi",
+    .open = hidapi_open,
+    .read = hidapi_read,
+    .reopen = hidapi_reopen,
+    .close = hidapi_close,
 };

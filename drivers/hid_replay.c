@@ -17,13 +17,13 @@
 #include "drivers/console.h"
 #include "drivers/hid_private.h"
 
-#define HIDREC_MAX 4096   /* records per file */
+#define HIDREC_MAX 4096 /* records per file */
 #define HIDREC_LINE 512
 #define NS_PER_MS 1000000LL
 
 struct hrec {
-	int64_t t_ns;       /* offset from the start */
-	int gap_ms;         /* > 0: an unplug */
+	int64_t t_ns; /* offset from the start */
+	int gap_ms;   /* > 0: an unplug */
 	uint8_t len;
 	uint8_t data[CON_MAX_REPORT];
 };
@@ -96,8 +96,10 @@ static int load(struct replay_ctx *c, FILE *f, const char *path, char *err, size
 		int rc = parse_line(line, &r);
 		if (rc < 0 || (rc > 0 && c->n >= HIDREC_MAX) ||
 		    (rc > 0 && c->n && r.t_ns < c->r[c->n - 1].t_ns)) {
-			snprintf(err, err_len, "%s:%d: not 'T_MS hex bytes' or 'T_MS unplug GAP_MS' "
-					       "in time order", path, lineno);
+			snprintf(err, err_len,
+			         "%s:%d: not 'T_MS hex bytes' or 'T_MS unplug GAP_MS' "
+			         "in time order",
+			         path, lineno);
 			return -EBADMSG;
 		}
 		if (rc > 0) {
@@ -192,9 +194,9 @@ static void replay_close(void *ctx)
 }
 
 const struct hid_backend hid_backend_replay = {
-	.name = "replay",
-	.open = replay_open,
-	.read = replay_read,
-	.reopen = replay_reopen,
-	.close = replay_close,
+    .name = "replay",
+    .open = replay_open,
+    .read = replay_read,
+    .reopen = replay_reopen,
+    .close = replay_close,
 };

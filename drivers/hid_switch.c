@@ -37,9 +37,9 @@ struct con_switch {
 };
 
 static const struct hid_backend *const hid_registry[] = {
-	&hid_backend_hidapi,
-	&hid_backend_replay,
-	NULL,
+    &hid_backend_hidapi,
+    &hid_backend_replay,
+    NULL,
 };
 
 void con_debounce_init(struct con_debounce *d, int64_t lockout_ns)
@@ -78,8 +78,8 @@ static void push_press(struct con_switch *s, int64_t t)
 	if (s->qn == CON_EVENT_QUEUE) {
 		s->st.overflow++;
 	} else {
-		s->q[(s->qhead + s->qn) % CON_EVENT_QUEUE] = (struct con_event){.mono_ns = t,
-										 .pressed = 1};
+		s->q[(s->qhead + s->qn) % CON_EVENT_QUEUE] =
+		    (struct con_event){.mono_ns = t, .pressed = 1};
 		s->qn++;
 		s->st.presses++;
 		uint64_t one = 1;
@@ -201,8 +201,7 @@ static const struct hid_backend *find_backend(const char *spec, const char **arg
 	return NULL;
 }
 
-int con_switch_open(const char *spec, const struct con_switch_config *cfg,
-		    struct con_switch **ret)
+int con_switch_open(const char *spec, const struct con_switch_config *cfg, struct con_switch **ret)
 {
 	char scratch[8];
 	struct con_switch_config c = cfg ? *cfg : (struct con_switch_config){0};
@@ -211,8 +210,10 @@ int con_switch_open(const char *spec, const struct con_switch_config *cfg,
 	const char *arg = NULL;
 	const struct hid_backend *be = spec ? find_backend(spec, &arg) : NULL;
 	if (!be || check_config(&c) < 0) {
-		snprintf(err, err_len, "foot switch: bad spec '%s' (hidapi:VVVV:PPPP or replay:FILE) "
-				       "or report byte/bit", spec ? spec : "(null)");
+		snprintf(err, err_len,
+		         "foot switch: bad spec '%s' (hidapi:VVVV:PPPP or replay:FILE) "
+		         "or report byte/bit",
+		         spec ? spec : "(null)");
 		return -EINVAL;
 	}
 	struct con_switch *s = calloc(1, sizeof(*s));

@@ -28,10 +28,10 @@ extern "C" {
 #define PNG_IHDR_END 24 /* signature, chunk length, "IHDR", width, height */
 #define IMGCONV_MAX_SIDE 16384
 
-#define ARENA_ALIGN 64           /* libjpeg-turbo's SIMD wants 32; rows get 2x */
-#define ARENA_PERM (256u << 10)  /* tables, source manager: filled once */
-#define ARENA_IMAGE (12u << 20)  /* per-image pool: ~1 MB at 1080p, 8192 wide fits */
-#define JPEG_MAX_ROWS 16         /* scanlines read per call */
+#define ARENA_ALIGN 64          /* libjpeg-turbo's SIMD wants 32; rows get 2x */
+#define ARENA_PERM (256u << 10) /* tables, source manager: filled once */
+#define ARENA_IMAGE (12u << 20) /* per-image pool: ~1 MB at 1080p, 8192 wide fits */
+#define JPEG_MAX_ROWS 16        /* scanlines read per call */
 
 /*
  * The MJPEG decoder is libjpeg-turbo's libjpeg API with its memory manager
@@ -75,7 +75,7 @@ static inline uint8_t box(const uint8_t *s, int stride, int step, int scale)
 
 /* Gray out of samples step bytes apart, scaled down by scale. */
 static void gray_from(const uint8_t *src, int src_stride, int step, int width, int height,
-		      uint8_t *dst, int dst_stride, int scale)
+                      uint8_t *dst, int dst_stride, int scale)
 {
 	int ow = width / scale, oh = height / scale;
 	for (int y = 0; y < oh; y++) {
@@ -112,7 +112,7 @@ static void yuyv_row(const uint8_t *s, uint8_t *d, int width)
 }
 
 extern "C" void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width, int height,
-				  uint8_t *dst, int dst_stride, int scale)
+                                  uint8_t *dst, int dst_stride, int scale)
 {
 	if (scale != 1) {
 		gray_from(src, src_stride, 2, width, height, dst, dst_stride, scale);
@@ -124,7 +124,7 @@ extern "C" void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width,
 }
 
 extern "C" void imgconv_grey_copy(const uint8_t *src, int src_stride, int width, int height,
-				  uint8_t *dst, int dst_stride, int scale)
+                                  uint8_t *dst, int dst_stride, int scale)
 {
 	if (scale == 1) {
 		for (int y = 0; y < height; y++) {
@@ -173,14 +173,14 @@ static JBLOCKARRAY arena_barray(j_common_ptr c, int pool, JDIMENSION per_row, JD
 }
 
 static jvirt_sarray_ptr arena_virt_s(j_common_ptr c, int, boolean, JDIMENSION, JDIMENSION,
-				     JDIMENSION)
+                                     JDIMENSION)
 {
 	ERREXIT(c, JERR_NOT_COMPILED);
 	return NULL;
 }
 
 static jvirt_barray_ptr arena_virt_b(j_common_ptr c, int, boolean, JDIMENSION, JDIMENSION,
-				     JDIMENSION)
+                                     JDIMENSION)
 {
 	ERREXIT(c, JERR_NOT_COMPILED); /* progressive or multi-scan: not MJPEG */
 	return NULL;
@@ -190,15 +190,13 @@ static void arena_realize(j_common_ptr)
 {
 }
 
-static JSAMPARRAY arena_access_s(j_common_ptr c, jvirt_sarray_ptr, JDIMENSION, JDIMENSION,
-				 boolean)
+static JSAMPARRAY arena_access_s(j_common_ptr c, jvirt_sarray_ptr, JDIMENSION, JDIMENSION, boolean)
 {
 	ERREXIT(c, JERR_BAD_VIRTUAL_ACCESS);
 	return NULL;
 }
 
-static JBLOCKARRAY arena_access_b(j_common_ptr c, jvirt_barray_ptr, JDIMENSION, JDIMENSION,
-				  boolean)
+static JBLOCKARRAY arena_access_b(j_common_ptr c, jvirt_barray_ptr, JDIMENSION, JDIMENSION, boolean)
 {
 	ERREXIT(c, JERR_BAD_VIRTUAL_ACCESS);
 	return NULL;
@@ -307,7 +305,7 @@ static int jpeg_setup(struct imgconv_jpeg *j, int width, int height, int scale)
 	}
 	if ((int)d->image_width != width || (int)d->image_height != height) {
 		snprintf(j->error, sizeof(j->error), "JPEG is %ux%u, expected %dx%d",
-			 d->image_width, d->image_height, width, height);
+		         d->image_width, d->image_height, width, height);
 		return -ERANGE;
 	}
 	d->out_color_space = JCS_GRAYSCALE; /* chroma is entropy-decoded only */
@@ -319,7 +317,7 @@ static int jpeg_setup(struct imgconv_jpeg *j, int width, int height, int scale)
 }
 
 extern "C" int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, size_t len,
-				 uint8_t *dst, int width, int height, int dst_stride, int scale)
+                                 uint8_t *dst, int width, int height, int dst_stride, int scale)
 {
 	if (!j || !jpeg || len == 0 || len > (size_t)INT32_MAX) {
 		return -EBADMSG;
@@ -355,7 +353,7 @@ extern "C" int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, si
 	rc = j->jerr.warnings ? -EBADMSG : 0;
 	if (rc < 0) {
 		snprintf(j->error, sizeof(j->error), "corrupt JPEG data (%d warnings)",
-			 j->jerr.warnings);
+		         j->jerr.warnings);
 	}
 	jpeg_abort_decompress(d); /* frees the image pool; the trailer is not needed */
 	return rc;
@@ -367,8 +365,8 @@ extern "C" const char *imgconv_jpeg_error(const struct imgconv_jpeg *j)
 }
 
 extern "C" int imgconv_jpeg_encode_rgb(struct imgconv_jpeg *j, const uint8_t *rgb, int width,
-				       int height, int quality, uint8_t *out, size_t cap,
-				       size_t *ret_len)
+                                       int height, int quality, uint8_t *out, size_t cap,
+                                       size_t *ret_len)
 {
 	unsigned char *buf = out;
 	unsigned long len = cap;
@@ -386,7 +384,7 @@ extern "C" int imgconv_jpeg_encode_rgb(struct imgconv_jpeg *j, const uint8_t *rg
 		return -ENOSPC;
 	}
 	if (tjCompress2(j->enc, rgb, width, 0, height, TJPF_RGB, &buf, &len, TJSAMP_422, quality,
-			TJFLAG_NOREALLOC) != 0) {
+	                TJFLAG_NOREALLOC) != 0) {
 		snprintf(j->error, sizeof(j->error), "%s", tjGetErrorStr2(j->enc));
 		return -EIO;
 	}
@@ -438,7 +436,7 @@ extern "C" int imgconv_png_size(const char *path, int *ret_width, int *ret_heigh
 }
 
 extern "C" int imgconv_png_read_gray(const char *path, uint8_t *dst, int width, int height,
-				     int dst_stride)
+                                     int dst_stride)
 {
 	try {
 		int w = 0, h = 0;
@@ -467,7 +465,7 @@ extern "C" int imgconv_png_read_gray(const char *path, uint8_t *dst, int width, 
 }
 
 extern "C" int imgconv_png_write_gray(const char *path, const uint8_t *gray, int width, int height,
-				      int stride, int compression)
+                                      int stride, int compression)
 {
 	try {
 		char tmp[4096];

@@ -5,9 +5,9 @@
  *
  * Conventions: 0 or a negative errno; outputs untouched on failure; no
  * function throws (every C++ body catches and maps to an errno). The
- * conversions write into caller-owned buffers and never allocate. PNG functions go through OpenCV and may
- * allocate internally (they are used on the replay/record paths, not on the
- * V4L2 capture path).
+ * conversions write into caller-owned buffers and never allocate. PNG functions go through OpenCV
+ * and may allocate internally (they are used on the replay/record paths, not on the V4L2 capture
+ * path).
  */
 #ifndef HE_IMGCONV_H
 #define HE_IMGCONV_H
@@ -25,11 +25,11 @@ extern "C" {
  * width/scale x height/scale. src_stride, dst_stride in bytes.
  */
 void imgconv_yuyv_gray(const uint8_t *src, int src_stride, int width, int height, uint8_t *dst,
-		       int dst_stride, int scale);
+                       int dst_stride, int scale);
 
 /* 8-bit gray rows (GREY) between strides, with the same scale as above. */
 void imgconv_grey_copy(const uint8_t *src, int src_stride, int width, int height, uint8_t *dst,
-		       int dst_stride, int scale);
+                       int dst_stride, int scale);
 
 /* A JPEG decoder/encoder (one per camera; not shared between threads). */
 struct imgconv_jpeg;
@@ -47,7 +47,7 @@ int imgconv_jpeg_new(struct imgconv_jpeg **ret);
  * arenas set up in imgconv_jpeg_new(). Progressive JPEG is refused.
  */
 int imgconv_jpeg_gray(struct imgconv_jpeg *j, const uint8_t *jpeg, size_t len, uint8_t *dst,
-		      int width, int height, int dst_stride, int scale);
+                      int width, int height, int dst_stride, int scale);
 
 /* The last decode error in words (turbojpeg's message). */
 const char *imgconv_jpeg_error(const struct imgconv_jpeg *j);
@@ -58,7 +58,7 @@ const char *imgconv_jpeg_error(const struct imgconv_jpeg *j);
  * Returns 0, -ENOSPC if it does not fit, -EIO if turbojpeg fails.
  */
 int imgconv_jpeg_encode_rgb(struct imgconv_jpeg *j, const uint8_t *rgb, int width, int height,
-			    int quality, uint8_t *out, size_t cap, size_t *ret_len);
+                            int quality, uint8_t *out, size_t cap, size_t *ret_len);
 
 void imgconv_jpeg_free(struct imgconv_jpeg *j);
 
@@ -81,8 +81,8 @@ int imgconv_png_read_gray(const char *path, uint8_t *dst, int width, int height,
  * PATH.tmp.png and renames it, so a reader never sees half a file.
  * Returns 0 or -EIO.
  */
-int imgconv_png_write_gray(const char *path, const uint8_t *gray, int width, int height,
-			   int stride, int compression);
+int imgconv_png_write_gray(const char *path, const uint8_t *gray, int width, int height, int stride,
+                           int compression);
 
 #ifdef __cplusplus
 }

@@ -37,8 +37,8 @@ static int64_t mono_ns(void)
 
 /* libusb calls this from libusb_handle_events* (our thread) or from inside
  * libusb_hotplug_register_callback for devices already there. */
-static int LIBUSB_CALL on_hotplug(libusb_context *ctx, libusb_device *dev,
-				  libusb_hotplug_event ev, void *user)
+static int LIBUSB_CALL on_hotplug(libusb_context *ctx, libusb_device *dev, libusb_hotplug_event ev,
+                                  void *user)
 {
 	struct con_hotplug *h = user;
 	struct libusb_device_descriptor d;
@@ -57,12 +57,12 @@ static int LIBUSB_CALL on_hotplug(libusb_context *ctx, libusb_device *dev,
 		return 0;
 	}
 	h->q[(h->qhead + h->qn) % CON_EVENT_QUEUE] = (struct con_usb_event){
-		.mono_ns = mono_ns(),
-		.kind = arrived ? CON_USB_ARRIVED : CON_USB_LEFT,
-		.vid = d.idVendor,
-		.pid = d.idProduct,
-		.bus = libusb_get_bus_number(dev),
-		.address = libusb_get_device_address(dev),
+	    .mono_ns = mono_ns(),
+	    .kind = arrived ? CON_USB_ARRIVED : CON_USB_LEFT,
+	    .vid = d.idVendor,
+	    .pid = d.idProduct,
+	    .bus = libusb_get_bus_number(dev),
+	    .address = libusb_get_device_address(dev),
 	};
 	h->qn++;
 	return 0; /* stay registered */
@@ -123,13 +123,13 @@ int con_hotplug_open(uint16_t vid, uint16_t pid, struct con_hotplug **ret)
 	rc = rc < 0 ? rc : track_pollfds(h);
 	if (rc == 0) {
 		rc = libusb_hotplug_register_callback(
-			     h->ctx,
-			     LIBUSB_HOTPLUG_EVENT_DEVICE_ARRIVED | LIBUSB_HOTPLUG_EVENT_DEVICE_LEFT,
-			     LIBUSB_HOTPLUG_ENUMERATE, vid,
-			     pid == USBW_ANY_PID ? LIBUSB_HOTPLUG_MATCH_ANY : pid,
-			     LIBUSB_HOTPLUG_MATCH_ANY, on_hotplug, h, &h->cb) == LIBUSB_SUCCESS
-			     ? 0
-			     : -EIO;
+		         h->ctx,
+		         LIBUSB_HOTPLUG_EVENT_DEVICE_ARRIVED | LIBUSB_HOTPLUG_EVENT_DEVICE_LEFT,
+		         LIBUSB_HOTPLUG_ENUMERATE, vid,
+		         pid == USBW_ANY_PID ? LIBUSB_HOTPLUG_MATCH_ANY : pid,
+		         LIBUSB_HOTPLUG_MATCH_ANY, on_hotplug, h, &h->cb) == LIBUSB_SUCCESS
+		         ? 0
+		         : -EIO;
 		h->registered = rc == 0;
 	}
 	if (rc < 0) {

@@ -20,7 +20,7 @@ extern "C" {
  * streaming. Returns 0 and *ret, or a negative errno (see cam_open()).
  */
 int cam_v4l2_open_sys(const char *path, const struct cam_config *cfg, const struct v4l2_sys *sys,
-		      struct cam **ret);
+                      struct cam **ret);
 
 #ifdef __cplusplus
 }

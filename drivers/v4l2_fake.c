@@ -18,8 +18,8 @@
 #include <time.h>
 #include <unistd.h>
 
-#define FAKE_MAX_INST 4      /* open instances (one live, the others unplugged) */
-#define FAKE_MAX_MAPS 128    /* buffer mappings tracked */
+#define FAKE_MAX_INST 4   /* open instances (one live, the others unplugged) */
+#define FAKE_MAX_MAPS 128 /* buffer mappings tracked */
 #define FAKE_MAX_RECORDS 1000000
 #define FAKE_MAX_FILE (1u << 30)
 #define FAKE_LINE_MAX 256
@@ -45,21 +45,21 @@ enum buf_state { BUF_DEQUEUED, BUF_QUEUED, BUF_DONE };
 
 struct fbuf {
 	enum buf_state state;
-	int maps;                 /* live mappings of this buffer */
-	struct v4l2_buffer done;  /* what DQBUF returns once it is done */
+	int maps;                /* live mappings of this buffer */
+	struct v4l2_buffer done; /* what DQBUF returns once it is done */
 };
 
 struct inst {
 	int used;
-	int fd;                   /* the real timerfd handed out */
+	int fd; /* the real timerfd handed out */
 	int nonblock;
-	int gone;                 /* unplugged: everything answers ENODEV */
+	int gone; /* unplugged: everything answers ENODEV */
 	int streaming;
 	unsigned nbufs;
 	struct fbuf bufs[V4L2_FAKE_MAX_BUFFERS];
-	size_t buflen;            /* page-aligned buffer size */
+	size_t buflen; /* page-aligned buffer size */
 	int memfd;
-	uint8_t *mem;             /* the fake's own mapping of all buffers */
+	uint8_t *mem; /* the fake's own mapping of all buffers */
 	unsigned queued[V4L2_FAKE_MAX_BUFFERS], qhead, qn; /* FIFO of queued */
 	unsigned donel[V4L2_FAKE_MAX_BUFFERS], dhead, dn;  /* FIFO of done */
 };
@@ -83,10 +83,10 @@ struct v4l2_fake {
 	int ts_soe;
 	struct rec *recs;
 	size_t nrec, idx;
-	int64_t start_ns;         /* timeline origin (first STREAMON), 0 before */
-	int64_t loop_us;          /* added to recorded times after each loop */
-	uint32_t loop_seq;        /* added to recorded sequence numbers */
-	int64_t gone_until_ns;    /* open() answers ENOENT before this */
+	int64_t start_ns;      /* timeline origin (first STREAMON), 0 before */
+	int64_t loop_us;       /* added to recorded times after each loop */
+	uint32_t loop_seq;     /* added to recorded sequence numbers */
+	int64_t gone_until_ns; /* open() answers ENOENT before this */
 	struct inst inst[FAKE_MAX_INST];
 	struct map maps[FAKE_MAX_MAPS];
 	struct v4l2_fake_stats st;
@@ -163,7 +163,8 @@ static int header_line(struct v4l2_fake *f, const char *line)
 	if (!strcmp(line, "end_header")) {
 		return 1;
 	}
-	if (sscanf(line, "driver %15s", f->driver) == 1 || sscanf(line, "card %31[^\n]", f->card) == 1 ||
+	if (sscanf(line, "driver %15s", f->driver) == 1 ||
+	    sscanf(line, "card %31[^\n]", f->card) == 1 ||
 	    sscanf(line, "bus_info %31s", f->bus_info) == 1) {
 		return 0;
 	}
@@ -207,11 +208,11 @@ static int record(struct v4l2_fake *f, size_t *pos, struct rec *r)
 		return -EBADMSG;
 	}
 	*r = (struct rec){.kind = kind[0] == 'e' ? REC_ERROR : REC_FRAME,
-			  .seq = (uint32_t)seq,
-			  .ts_us = ts,
-			  .data = f->file + *pos,
-			  .len = len,
-			  .bytesused = used};
+	                  .seq = (uint32_t)seq,
+	                  .ts_us = ts,
+	                  .data = f->file + *pos,
+	                  .len = len,
+	                  .bytesused = used};
 	*pos += len;
 	if (f->file[*pos] != '\n') {
 		return -EBADMSG;
@@ -289,7 +290,7 @@ static int parse(struct v4l2_fake *f, char *err, size_t err_len)
 		if (rc < 0 || f->nrec >= FAKE_MAX_RECORDS ||
 		    (f->nrec && r.ts_us < f->recs[f->nrec - 1].ts_us)) {
 			set_err(err, err_len, "record %zu (line %d): malformed or out of order",
-				f->nrec + 1, lineno);
+			        f->nrec + 1, lineno);
 			return -EBADMSG;
 		}
 		if (f->nrec == cap) {
@@ -316,8 +317,8 @@ static void *fake_mmap(void *ctx, size_t len, int prot, int flags, int fd, off_t
 static int fake_munmap(void *ctx, void *addr, size_t len);
 static int fake_poll(void *ctx, struct pollfd *fds, nfds_t n, int timeout_ms);
 
-int v4l2_fake_new(const char *recording, const struct v4l2_fake_config *cfg,
-		  struct v4l2_fake **ret, char *err, size_t err_len)
+int v4l2_fake_new(const char *recording, const struct v4l2_fake_config *cfg, struct v4l2_fake **ret,
+                  char *err, size_t err_len)
 {
 	struct v4l2_fake *f = calloc(1, sizeof(*f));
 	if (!f) {
@@ -346,13 +347,13 @@ int v4l2_fake_new(const char *recording, const struct v4l2_fake_config *cfg,
 		f->inst[i].memfd = -1;
 	}
 	f->sys = (struct v4l2_sys){
-		.open = fake_open,
-		.close = fake_close,
-		.ioctl = fake_ioctl,
-		.mmap = fake_mmap,
-		.munmap = fake_munmap,
-		.poll = fake_poll,
-		.ctx = f,
+	    .open = fake_open,
+	    .close = fake_close,
+	    .ioctl = fake_ioctl,
+	    .mmap = fake_mmap,
+	    .munmap = fake_munmap,
+	    .poll = fake_poll,
+	    .ctx = f,
 	};
 	*ret = f;
 	return 0;
@@ -440,8 +441,8 @@ static void capture(struct v4l2_fake *f, struct inst *in, const struct rec *r, i
 	b->timestamp.tv_sec = t / NS_PER_S;
 	b->timestamp.tv_usec = (t % NS_PER_S) / NS_PER_US;
 	b->flags = V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC |
-		   (f->ts_soe ? V4L2_BUF_FLAG_TSTAMP_SRC_SOE : V4L2_BUF_FLAG_TSTAMP_SRC_EOF) |
-		   (r->kind == REC_ERROR ? V4L2_BUF_FLAG_ERROR : 0);
+	           (f->ts_soe ? V4L2_BUF_FLAG_TSTAMP_SRC_SOE : V4L2_BUF_FLAG_TSTAMP_SRC_EOF) |
+	           (r->kind == REC_ERROR ? V4L2_BUF_FLAG_ERROR : 0);
 	in->bufs[i].state = BUF_DONE;
 	in->donel[(in->dhead + in->dn) % V4L2_FAKE_MAX_BUFFERS] = i;
 	in->dn++;
@@ -495,7 +496,7 @@ static void advance(struct v4l2_fake *f)
 		if (f->idx == f->nrec && f->cfg.loop) {
 			const struct rec *first = &f->recs[0], *last = &f->recs[f->nrec - 1];
 			f->loop_us += last->ts_us - first->ts_us +
-				      (int64_t)f->inum * 1000000 / (int64_t)f->iden;
+			              (int64_t)f->inum * 1000000 / (int64_t)f->iden;
 			f->loop_seq += last->seq - first->seq + 1;
 			f->idx = 0;
 		}
@@ -713,9 +714,9 @@ static int do_querybuf(struct v4l2_fake *f, struct inst *in, struct v4l2_buffer 
 	b->length = (uint32_t)in->buflen;
 	b->m.offset = (uint32_t)(i * in->buflen);
 	b->flags = (in->bufs[i].maps ? V4L2_BUF_FLAG_MAPPED : 0) |
-		   (in->bufs[i].state == BUF_QUEUED ? V4L2_BUF_FLAG_QUEUED : 0) |
-		   (in->bufs[i].state == BUF_DONE ? V4L2_BUF_FLAG_DONE : 0) |
-		   V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
+	           (in->bufs[i].state == BUF_QUEUED ? V4L2_BUF_FLAG_QUEUED : 0) |
+	           (in->bufs[i].state == BUF_DONE ? V4L2_BUF_FLAG_DONE : 0) |
+	           V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
 	return 0;
 }
 
@@ -997,10 +998,10 @@ int v4l2rec_write_header(FILE *f, const struct v4l2rec_header *h)
 }
 
 int v4l2rec_write_frame(FILE *f, int error, uint32_t seq, int64_t ts_us, const void *data,
-			size_t len, size_t bytesused)
+                        size_t len, size_t bytesused)
 {
 	fprintf(f, "%s %" PRIu32 " %" PRId64 " %zu %zu\n", error ? "error" : "frame", seq, ts_us,
-		len, bytesused);
+	        len, bytesused);
 	if (len && fwrite(data, 1, len, f) != len) {
 		return -EIO;
 	}

@@ -56,13 +56,13 @@ struct v4l2_fake_config {
 	int loop;        /* at the end start over (sequence numbers and time go on) */
 	int max_buffers; /* REQBUFS upper clamp, 0: V4L2_FAKE_MAX_BUFFERS */
 	int hold;        /* 1: a frame due while no buffer is queued waits for one
-			    (keeping its timestamp) instead of being lost; for
-			    golden tests on slow machines (valgrind). Real
-			    devices lose it (0). */
+	                    (keeping its timestamp) instead of being lost; for
+	                    golden tests on slow machines (valgrind). Real
+	                    devices lose it (0). */
 };
 
-#define V4L2_FAKE_MIN_BUFFERS 2  /* REQBUFS lower clamp, as many drivers */
-#define V4L2_FAKE_MAX_BUFFERS 32 /* VB2_MAX_FRAME */
+#define V4L2_FAKE_MIN_BUFFERS 2           /* REQBUFS lower clamp, as many drivers */
+#define V4L2_FAKE_MAX_BUFFERS 32          /* VB2_MAX_FRAME */
 #define V4L2_FAKE_MAX_PAYLOAD (64u << 20) /* largest record accepted */
 
 struct v4l2_fake_stats {
@@ -80,8 +80,8 @@ struct v4l2_fake_stats {
  * Loads a recording. Returns 0 and *ret, -ENOENT, -EBADMSG (err names the
  * line), -ENOMEM.
  */
-int v4l2_fake_new(const char *recording, const struct v4l2_fake_config *cfg,
-		  struct v4l2_fake **ret, char *err, size_t err_len);
+int v4l2_fake_new(const char *recording, const struct v4l2_fake_config *cfg, struct v4l2_fake **ret,
+                  char *err, size_t err_len);
 
 /* The seam whose calls go to this fake (valid until v4l2_fake_free). */
 const struct v4l2_sys *v4l2_fake_sys(struct v4l2_fake *f);
@@ -98,8 +98,8 @@ struct v4l2rec_header {
 	uint32_t fourcc;                      /* V4L2_PIX_FMT_GREY, _YUYV, _MJPEG */
 	int width, height;
 	uint32_t interval_num, interval_den;
-	int ts_soe;                           /* 1: start-of-exposure timestamps */
-	const char *comment;                  /* provenance, '\n' separates lines */
+	int ts_soe;          /* 1: start-of-exposure timestamps */
+	const char *comment; /* provenance, '\n' separates lines */
 };
 
 /* Writes the header. Returns 0 or -EIO. */
@@ -107,7 +107,7 @@ int v4l2rec_write_header(FILE *f, const struct v4l2rec_header *h);
 
 /* Writes a frame (error != 0: an error buffer). Returns 0 or -EIO. */
 int v4l2rec_write_frame(FILE *f, int error, uint32_t seq, int64_t ts_us, const void *data,
-			size_t len, size_t bytesused);
+                        size_t len, size_t bytesused);
 
 /* Writes an unplug of gap_ms. Returns 0 or -EIO. */
 int v4l2rec_write_unplug(FILE *f, int64_t ts_us, int gap_ms);

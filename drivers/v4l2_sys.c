@@ -40,13 +40,13 @@ static int libc_poll(void *ctx, struct pollfd *fds, nfds_t n, int timeout_ms)
 }
 
 const struct v4l2_sys v4l2_sys_libc = {
-	.open = libc_open,
-	.close = libc_close,
-	.ioctl = libc_ioctl,
-	.mmap = libc_mmap,
-	.munmap = libc_munmap,
-	.poll = libc_poll,
-	.ctx = NULL,
+    .open = libc_open,
+    .close = libc_close,
+    .ioctl = libc_ioctl,
+    .mmap = libc_mmap,
+    .munmap = libc_munmap,
+    .poll = libc_poll,
+    .ctx = NULL,
 };
 
 int v4l2_xioctl(const struct v4l2_sys *sys, int fd, unsigned long req, void *arg)

@@ -19,13 +19,14 @@ extern "C" {
 #endif
 
 struct v4l2_sys {
-	int (*open)(void *ctx, const char *path, int flags);      /* open(2) */
-	int (*close)(void *ctx, int fd);                          /* close(2) */
+	int (*open)(void *ctx, const char *path, int flags);           /* open(2) */
+	int (*close)(void *ctx, int fd);                               /* close(2) */
 	int (*ioctl)(void *ctx, int fd, unsigned long req, void *arg); /* ioctl(2) */
-	void *(*mmap)(void *ctx, size_t len, int prot, int flags, int fd, off_t off); /* mmap(2), addr NULL */
-	int (*munmap)(void *ctx, void *addr, size_t len);         /* munmap(2) */
+	void *(*mmap)(void *ctx, size_t len, int prot, int flags, int fd,
+	              off_t off);                         /* mmap(2), addr NULL */
+	int (*munmap)(void *ctx, void *addr, size_t len); /* munmap(2) */
 	int (*poll)(void *ctx, struct pollfd *fds, nfds_t n, int timeout_ms); /* poll(2) */
-	void *ctx;                                                /* the backend's state */
+	void *ctx; /* the backend's state */
 };
 
 /* The real system calls. */

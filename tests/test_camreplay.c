@@ -26,7 +26,7 @@
 
 #define W 64
 #define H 48
-#define FPS_DT 0.04      /* 25 fps */
+#define FPS_DT 0.04         /* 25 fps */
 #define LATE_NS 200000000LL /* a frame may be read this late on a loaded CI machine */
 
 static char dir[64];
@@ -128,13 +128,16 @@ START_TEST(timeline_and_bad_frames)
 		ck_assert(f.mono_ns >= t_open && f.mono_ns <= t && t - f.mono_ns < LATE_NS);
 		/* mono_ns = start + (t - t0), cam_ts = the rgb.txt time */
 		double dt = f.cam_ts - 1305031102.175304;
-		ck_assert_msg(llabs(f.mono_ns - first - (int64_t)(dt * 1e9 + 0.5)) <= 1000, "seq %u: %lld vs %.9f", f.sequence, (long long)(f.mono_ns - first), dt);
+		ck_assert_msg(llabs(f.mono_ns - first - (int64_t)(dt * 1e9 + 0.5)) <= 1000,
+		              "seq %u: %lld vs %.9f", f.sequence, (long long)(f.mono_ns - first),
+		              dt);
 		ck_assert(fabs(dt - f.sequence * FPS_DT) < 1e-6);
 		ck_assert_int_eq(f.width, W);
 		ck_assert_int_eq(f.height, H);
 		ck_assert_int_eq(f.ts_source, CAM_TS_UNKNOWN);
 		for (int i = 0; i < W * H; i++) {
-			ck_assert_uint_eq(f.gray[(i / W) * f.stride + i % W], pix(i % W, i / W, (int)f.sequence));
+			ck_assert_uint_eq(f.gray[(i / W) * f.stride + i % W],
+			                  pix(i % W, i / W, (int)f.sequence));
 		}
 	}
 	ck_assert_int_eq(n, 7);
@@ -178,13 +181,13 @@ START_TEST(bad_sessions)
 	ck_assert_int_eq(cam_open("replay:/nonexistent/session", &cfg, &c), -ENOENT);
 	ck_assert_ptr_nonnull(strstr(err, "/nonexistent/session/rgb.txt"));
 	ck_assert_int_eq(open_with_index("0.1 rgb/000.png\nzero rgb/001.png\n", err, sizeof(err)),
-			 -EBADMSG);
+	                 -EBADMSG);
 	ck_assert_ptr_nonnull(strstr(err, "rgb.txt:2:"));
 	ck_assert_int_eq(open_with_index("0.1 ../../etc/passwd\n", err, sizeof(err)), -EBADMSG);
 	ck_assert_int_eq(open_with_index("0.1 /etc/passwd\n", err, sizeof(err)), -EBADMSG);
 	ck_assert_int_eq(open_with_index("# only comments\n\n", err, sizeof(err)), -ENODATA);
 	ck_assert_int_eq(open_with_index("0.1 rgb/003.png\n0.2 rgb/005.png\n", err, sizeof(err)),
-			 -EBADMSG); /* no readable frame at all */
+	                 -EBADMSG); /* no readable frame at all */
 	ck_assert_int_eq(open_with_index("0.1\trgb/000.png\r\n", err, sizeof(err)), 0);
 	ck_assert_ptr_null(c);
 }
@@ -264,11 +267,13 @@ static int wait_exit(pid_t pid)
 static void send_datagrams(int port)
 {
 	int s = socket(AF_INET, SOCK_DGRAM, 0);
-	struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-				.sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	struct sockaddr_in a = {.sin_family = AF_INET,
+	                        .sin_port = htons((uint16_t)port),
+	                        .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
 	for (int i = 0; i < REC_DATAGRAMS; i++) {
 		char msg[64];
-		int n = snprintf(msg, sizeof(msg), "fr %d\r\nts %.3f\r\n6dcal 0\r\n", i, 100.0 + i / 60.0);
+		int n = snprintf(msg, sizeof(msg), "fr %d\r\nts %.3f\r\n6dcal 0\r\n", i,
+		                 100.0 + i / 60.0);
 		ck_assert_int_eq(sendto(s, msg, (size_t)n, 0, (struct sockaddr *)&a, sizeof(a)), n);
 		usleep(REC_SPACING_US);
 	}
@@ -286,7 +291,7 @@ static void check_pcap(const char *out, int port, const struct timespec *t0)
 	while (pcapr_next_udp(r, &u) == 1) {
 		char want[64];
 		int len = snprintf(want, sizeof(want), "fr %d\r\nts %.3f\r\n6dcal 0\r\n", n,
-				   100.0 + n / 60.0);
+		                   100.0 + n / 60.0);
 		ck_assert_uint_eq(u.len, (size_t)len);
 		ck_assert_int_eq(memcmp(u.payload, want, u.len), 0);
 		ck_assert_uint_eq(u.dport, port);
@@ -338,8 +343,8 @@ START_TEST(record_replay_and_udp)
 	snprintf(json, sizeof(json), "%s/summary.json", dir);
 	int port = free_udp_port();
 	snprintf(port_s, sizeof(port_s), "%d", port);
-	char *argv[] = {exe, "record", out, "--camera", spec, "--tracker-port", port_s,
-			"--duration", "1.2", NULL};
+	char *argv[] = {exe,    "record",     out,   "--camera", spec, "--tracker-port",
+	                port_s, "--duration", "1.2", NULL};
 	struct timespec t0;
 	clock_gettime(CLOCK_REALTIME, &t0);
 	pid_t pid = spawn_record(argv, json);

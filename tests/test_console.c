@@ -70,12 +70,16 @@ static int golden(const char *path, long *press, int cap, struct con_switch_stat
 	while (fgets(line, sizeof(line), f)) {
 		if (n < cap && sscanf(line, "press %ld", &press[n]) == 1) {
 			n++;
-		} else if (sscanf(line, "reports %llu short_reports %llu presses %llu lost %llu "
-					"reopens %llu bounces %llu",
-				  &a, &b, &c, &d, &e, &g) == 6) {
-			*want = (struct con_switch_stats){.reports = a, .short_reports = b,
-							  .presses = c, .lost = d, .reopens = e,
-							  .bounces = g};
+		} else if (sscanf(line,
+		                  "reports %llu short_reports %llu presses %llu lost %llu "
+		                  "reopens %llu bounces %llu",
+		                  &a, &b, &c, &d, &e, &g) == 6) {
+			*want = (struct con_switch_stats){.reports = a,
+			                                  .short_reports = b,
+			                                  .presses = c,
+			                                  .lost = d,
+			                                  .reopens = e,
+			                                  .bounces = g};
 		}
 	}
 	fclose(f);
@@ -88,11 +92,15 @@ START_TEST(switch_replay_golden)
 	struct con_switch_stats want = {0}, st;
 	int n = golden(DATA "hid_footswitch.chk", press, 16, &want);
 	char err[160] = "";
-	struct con_switch_config cfg = {.report_byte = 1, .report_bit = 0, .debounce_ms = 30,
-					.reopen_ms = 50, .err = err, .err_len = sizeof(err)};
+	struct con_switch_config cfg = {.report_byte = 1,
+	                                .report_bit = 0,
+	                                .debounce_ms = 30,
+	                                .reopen_ms = 50,
+	                                .err = err,
+	                                .err_len = sizeof(err)};
 	struct con_switch *s = NULL;
 	ck_assert_msg(con_switch_open("replay:" DATA "hid_footswitch.txt", &cfg, &s) == 0, "%s",
-		      err);
+	              err);
 	int64_t got[16];
 	int m = 0;
 	for (int64_t end = now_ns() + WAIT_MS * MS; now_ns() < end && !con_switch_done(s);) {
@@ -111,7 +119,7 @@ START_TEST(switch_replay_golden)
 		/* event times are the reports' times on the recorded timeline */
 		int64_t d = got[i] - got[0], w = (press[i] - press[0]) * MS;
 		ck_assert_msg(llabs(d - w) < MS, "press %d at %lld ns, want %lld", i, (long long)d,
-			      (long long)w);
+		              (long long)w);
 	}
 	con_switch_stats(s, &st);
 	ck_assert_uint_eq(st.reports, want.reports);
@@ -130,8 +138,8 @@ END_TEST
 /* Active-low and another bit: the same file, pedal B inverted. */
 START_TEST(switch_active_low_bit)
 {
-	struct con_switch_config cfg = {.report_byte = 1, .report_bit = 1, .active_low = 1,
-					.reopen_ms = 50};
+	struct con_switch_config cfg = {
+	    .report_byte = 1, .report_bit = 1, .active_low = 1, .reopen_ms = 50};
 	struct con_switch *s = NULL;
 	ck_assert_int_eq(con_switch_open("replay:" DATA "hid_footswitch.txt", &cfg, &s), 0);
 	while (!con_switch_done(s)) {
@@ -173,7 +181,7 @@ START_TEST(switch_bad_input)
 	ck_assert_int_eq(con_switch_open("replay:/nonexistent/hid.txt", &cfg, &s), -ENOENT);
 	struct con_switch_config badbit = {.report_byte = 1, .report_bit = 8};
 	ck_assert_int_eq(con_switch_open("replay:" DATA "hid_footswitch.txt", &badbit, &s),
-			 -EINVAL);
+	                 -EINVAL);
 	ck_assert_int_eq(try_file("HIDREC 2\n", err, sizeof(err)), -EBADMSG);
 	ck_assert_int_eq(try_file("HIDREC 1\n0 01 0g\n", err, sizeof(err)), -EBADMSG);
 	ck_assert_ptr_nonnull(strstr(err, ":2:"));
@@ -191,38 +199,36 @@ END_TEST
 
 /* A UVC camera head, as umockdev-record writes a device (attributes as the
  * kernel shows them; descriptors: device + one config, little endian). */
-static const char camhead[] =
-	"P: /devices/pci0000:00/0000:00:14.0/usb1/1-3\n"
-	"N: bus/usb/001/002\n"
-	"E: DEVNAME=/dev/bus/usb/001/002\n"
-	"E: SUBSYSTEM=usb\n"
-	"E: DEVTYPE=usb_device\n"
-	"E: BUSNUM=001\n"
-	"E: DEVNUM=002\n"
-	"A: idVendor=0c45\n"
-	"A: idProduct=6366\n"
-	"A: busnum=1\n"
-	"A: devnum=2\n"
-	"A: speed=480\n"
-	"H: descriptors=12010002EF000240450C6663000101020301"
-	"0902190001010080FA0904000001FF000000070581030800FF\n";
+static const char camhead[] = "P: /devices/pci0000:00/0000:00:14.0/usb1/1-3\n"
+                              "N: bus/usb/001/002\n"
+                              "E: DEVNAME=/dev/bus/usb/001/002\n"
+                              "E: SUBSYSTEM=usb\n"
+                              "E: DEVTYPE=usb_device\n"
+                              "E: BUSNUM=001\n"
+                              "E: DEVNUM=002\n"
+                              "A: idVendor=0c45\n"
+                              "A: idProduct=6366\n"
+                              "A: busnum=1\n"
+                              "A: devnum=2\n"
+                              "A: speed=480\n"
+                              "H: descriptors=12010002EF000240450C6663000101020301"
+                              "0902190001010080FA0904000001FF000000070581030800FF\n";
 
 /* Another device on the bus (a mouse) that must not be reported. */
-static const char mouse[] =
-	"P: /devices/pci0000:00/0000:00:14.0/usb1/1-4\n"
-	"N: bus/usb/001/003\n"
-	"E: DEVNAME=/dev/bus/usb/001/003\n"
-	"E: SUBSYSTEM=usb\n"
-	"E: DEVTYPE=usb_device\n"
-	"E: BUSNUM=001\n"
-	"E: DEVNUM=003\n"
-	"A: idVendor=046d\n"
-	"A: idProduct=c52b\n"
-	"A: busnum=1\n"
-	"A: devnum=3\n"
-	"A: speed=12\n"
-	"H: descriptors=12010002000000086D042BC5001201020001"
-	"09021900010100A0320904000001030102000705810308000A\n";
+static const char mouse[] = "P: /devices/pci0000:00/0000:00:14.0/usb1/1-4\n"
+                            "N: bus/usb/001/003\n"
+                            "E: DEVNAME=/dev/bus/usb/001/003\n"
+                            "E: SUBSYSTEM=usb\n"
+                            "E: DEVTYPE=usb_device\n"
+                            "E: BUSNUM=001\n"
+                            "E: DEVNUM=003\n"
+                            "A: idVendor=046d\n"
+                            "A: idProduct=c52b\n"
+                            "A: busnum=1\n"
+                            "A: devnum=3\n"
+                            "A: speed=12\n"
+                            "H: descriptors=12010002000000086D042BC5001201020001"
+                            "09021900010100A0320904000001030102000705810308000A\n";
 
 #define CAMHEAD_SYSPATH "/sys/devices/pci0000:00/0000:00:14.0/usb1/1-3"
 
@@ -234,12 +240,12 @@ struct umock {
 	void *tb;
 };
 
-#define CHILD_CHECK(c)                                                                          \
-	do {                                                                                    \
-		if (!(c)) {                                                                     \
-			fprintf(stderr, "hotplug child: %s:%d: %s\n", __FILE__, __LINE__, #c);  \
-			exit(1);                                                                \
-		}                                                                               \
+#define CHILD_CHECK(c)                                                                             \
+	do {                                                                                       \
+		if (!(c)) {                                                                        \
+			fprintf(stderr, "hotplug child: %s:%d: %s\n", __FILE__, __LINE__, #c);     \
+			exit(1);                                                                   \
+		}                                                                                  \
 	} while (0)
 
 static void umock_load(struct umock *u)
@@ -321,16 +327,16 @@ START_TEST(hotplug_umockdev)
 	const char *asan = getenv("ASAN_OPTIONS");
 	char opts[512];
 	snprintf(opts, sizeof(opts), "%s%sverify_asan_link_order=0", asan ? asan : "",
-		 asan && *asan ? ":" : "");
+	         asan && *asan ? ":" : "");
 	setenv("ASAN_OPTIONS", opts, 1);
 	pid_t pid;
 	int rc = posix_spawnp(&pid, "umockdev-run", NULL, NULL, argv, environ);
 	ck_assert_msg(rc == 0, "umockdev-run (Debian package umockdev) not runnable: %s",
-		      strerror(rc));
+	              strerror(rc));
 	int status = 0;
 	ck_assert_int_eq(waitpid(pid, &status, 0), pid);
 	ck_assert_msg(WIFEXITED(status) && WEXITSTATUS(status) == 0,
-		      "hotplug scenario under umockdev failed (status %d)", status);
+	              "hotplug scenario under umockdev failed (status %d)", status);
 }
 END_TEST
 

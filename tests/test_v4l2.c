@@ -25,8 +25,8 @@
 
 #define DATA "tests/data/"
 #define MAX_GOT 128
-#define WAIT_MS 3000     /* a recording of < 1 s must be done by then */
-#define JPEG_QUALITY 90  /* what v4l2_gen.c encodes with */
+#define WAIT_MS 3000    /* a recording of < 1 s must be done by then */
+#define JPEG_QUALITY 90 /* what v4l2_gen.c encodes with */
 
 struct got {
 	uint32_t seq[MAX_GOT];
@@ -49,7 +49,7 @@ static double frame_rms(const struct cam_frame *f)
 	for (int y = 0; y < f->height; y++) {
 		for (int x = 0; x < f->width; x++) {
 			double d = (double)f->gray[(size_t)y * f->stride + x] -
-				   v4l2_pattern(x, y, (int)f->sequence);
+			           v4l2_pattern(x, y, (int)f->sequence);
 			s += d * d;
 		}
 	}
@@ -84,7 +84,7 @@ static void collect(struct cam *c, struct v4l2_fake *fk, struct got *g)
 
 /* hold: frames wait for a buffer (golden runs stay exact on a slow machine) */
 static struct cam *open_fake_hold(const char *rec, struct cam_config *cfg, struct v4l2_fake **fk,
-				  int hold)
+                                  int hold)
 {
 	char err[160] = "";
 	struct cam *c = NULL;
@@ -113,10 +113,10 @@ static struct cam *open_fake(const char *rec, struct cam_config *cfg, struct v4l
 static double jpeg_rms_bound(int quality)
 {
 	static const int std_luma[64] = {
-		16, 11, 10, 16, 24,  40,  51,  61,  12, 12, 14, 19, 26,  58,  60,  55,
-		14, 13, 16, 24, 40,  57,  69,  56,  14, 17, 22, 29, 51,  87,  80,  62,
-		18, 22, 37, 56, 68,  109, 103, 77,  24, 35, 55, 64, 81,  104, 113, 92,
-		49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99};
+	    16, 11, 10, 16, 24,  40,  51,  61,  12, 12, 14, 19, 26,  58,  60,  55,
+	    14, 13, 16, 24, 40,  57,  69,  56,  14, 17, 22, 29, 51,  87,  80,  62,
+	    18, 22, 37, 56, 68,  109, 103, 77,  24, 35, 55, 64, 81,  104, 113, 92,
+	    49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99};
 	int scale = quality < 50 ? 5000 / quality : 200 - 2 * quality;
 	double s = 0;
 	for (int i = 0; i < 64; i++) {
@@ -144,12 +144,13 @@ static void check_golden(const char *chk, const struct got *g, const struct cam 
 			/* the fake stamps at start + recorded offset, in whole µs */
 			int64_t got_us = (g->mono_ns[i] - g->mono_ns[0]) / 1000;
 			ck_assert_msg(llabs(got_us - dt) <= 1, "seq %u: dt %lld us, want %ld", seq,
-				      (long long)got_us, dt);
-			ck_assert_msg(g->rms[i] <= max_rms, "seq %u: pixels off by %.2f RMS (max %.2f)",
-				      seq, g->rms[i], max_rms);
+			              (long long)got_us, dt);
+			ck_assert_msg(g->rms[i] <= max_rms,
+			              "seq %u: pixels off by %.2f RMS (max %.2f)", seq, g->rms[i],
+			              max_rms);
 			i++;
-		} else if (sscanf(line, "frames %llu drops %llu errors %llu bad %llu", &fr, &dr, &er,
-				  &bd) == 4) {
+		} else if (sscanf(line, "frames %llu drops %llu errors %llu bad %llu", &fr, &dr,
+		                  &er, &bd) == 4) {
 			struct cam_stats st;
 			cam_stats(c, &st);
 			ck_assert_uint_eq(st.frames, fr);
@@ -164,7 +165,7 @@ static void check_golden(const char *chk, const struct got *g, const struct cam 
 }
 
 static void golden_run(const char *name, uint32_t want_fourcc, double max_rms,
-		       enum cam_ts_source src)
+                       enum cam_ts_source src)
 {
 	char rec[128], chk[128];
 	snprintf(rec, sizeof(rec), DATA "v4l2_%s.rec", name);
@@ -278,7 +279,7 @@ START_TEST(unplug_reopen)
 	ck_assert_int_eq(cam_fd(c), fd);
 	ck_assert_uint_eq(st.lost, 1);
 	ck_assert_uint_eq(st.reopens, 1);
-	ck_assert_uint_eq(st.drops, 0); /* a new stream's numbering is no gap */
+	ck_assert_uint_eq(st.drops, 0);  /* a new stream's numbering is no gap */
 	ck_assert_int_ge(g->n, 10 + 20); /* 300 ms gap + <= 100 ms to reopen of 1 s */
 	int restart = -1;
 	for (int i = 1; i < g->n; i++) {
@@ -315,9 +316,9 @@ START_TEST(downscale)
 	for (int y = 0; y < f.height; y++) {
 		for (int x = 0; x < f.width; x++) {
 			int k = (int)f.sequence, sum = v4l2_pattern(2 * x, 2 * y, k) +
-						      v4l2_pattern(2 * x + 1, 2 * y, k) +
-						      v4l2_pattern(2 * x, 2 * y + 1, k) +
-						      v4l2_pattern(2 * x + 1, 2 * y + 1, k);
+			                               v4l2_pattern(2 * x + 1, 2 * y, k) +
+			                               v4l2_pattern(2 * x, 2 * y + 1, k) +
+			                               v4l2_pattern(2 * x + 1, 2 * y + 1, k);
 			ck_assert_uint_eq(f.gray[y * f.stride + x], (uint8_t)((sum + 2) / 4));
 		}
 	}
@@ -439,16 +440,16 @@ START_TEST(fake_refuses_misuse)
 	ck_assert_int_eq(rio(&r, VIDIOC_STREAMON, &type), -EINVAL); /* no buffers */
 	ck_assert_int_eq(r.s->open(r.s->ctx, "/dev/video0", O_RDWR), -1);
 	ck_assert_int_eq(errno, EBUSY); /* one streaming user */
-	struct v4l2_requestbuffers rb = {.count = 3, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
-					 .memory = V4L2_MEMORY_USERPTR};
+	struct v4l2_requestbuffers rb = {
+	    .count = 3, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE, .memory = V4L2_MEMORY_USERPTR};
 	ck_assert_int_eq(rio(&r, VIDIOC_REQBUFS, &rb), -EINVAL); /* only MMAP */
 	rb.memory = V4L2_MEMORY_MMAP;
 	ck_assert_int_eq(rio(&r, VIDIOC_REQBUFS, &rb), 0);
 	ck_assert_uint_eq(rb.count, 3);
 	struct v4l2_format fmt = {.type = V4L2_BUF_TYPE_VIDEO_CAPTURE};
 	ck_assert_int_eq(rio(&r, VIDIOC_S_FMT, &fmt), -EBUSY); /* buffers allocated */
-	struct v4l2_buffer b = {.index = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
-				.memory = V4L2_MEMORY_MMAP};
+	struct v4l2_buffer b = {
+	    .index = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE, .memory = V4L2_MEMORY_MMAP};
 	ck_assert_int_eq(rio(&r, VIDIOC_QUERYBUF, &b), 0);
 	void *p = r.s->mmap(r.s->ctx, b.length, PROT_READ, MAP_PRIVATE, r.fd, b.m.offset);
 	ck_assert(p == MAP_FAILED && errno == EINVAL); /* vb2 wants MAP_SHARED */
@@ -456,8 +457,8 @@ START_TEST(fake_refuses_misuse)
 	ck_assert(p == MAP_FAILED && errno == EINVAL);
 	p = r.s->mmap(r.s->ctx, b.length, PROT_READ, MAP_SHARED, r.fd, b.m.offset);
 	ck_assert(p != MAP_FAILED);
-	struct v4l2_requestbuffers rb0 = {.count = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE,
-					  .memory = V4L2_MEMORY_MMAP};
+	struct v4l2_requestbuffers rb0 = {
+	    .count = 0, .type = V4L2_BUF_TYPE_VIDEO_CAPTURE, .memory = V4L2_MEMORY_MMAP};
 	ck_assert_int_eq(rio(&r, VIDIOC_REQBUFS, &rb0), -EBUSY); /* still mapped */
 	ck_assert_int_eq(rio(&r, VIDIOC_DQBUF, &b), -EINVAL);    /* not streaming */
 	ck_assert_int_eq(rio(&r, VIDIOC_QBUF, &b), 0);
@@ -496,13 +497,13 @@ END_TEST
 START_TEST(fake_rejects_broken_recordings)
 {
 	const char *bad[] = {
-		"V4L2REC 2\nend_header\n",
-		"V4L2REC 1\nformat YUYV 0 10\ninterval 1 30\nend_header\n",
-		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\nframe 0 0 999999 128\nxx\n",
-		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\nframe 0 5 1 1\nA\nframe 1 "
-		"4 1 1\nB\n",
-		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\n",
-		"V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nbogus line\nend_header\n",
+	    "V4L2REC 2\nend_header\n",
+	    "V4L2REC 1\nformat YUYV 0 10\ninterval 1 30\nend_header\n",
+	    "V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\nframe 0 0 999999 128\nxx\n",
+	    "V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\nframe 0 5 1 1\nA\nframe 1 "
+	    "4 1 1\nB\n",
+	    "V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nend_header\n",
+	    "V4L2REC 1\nformat YUYV 8 8\ninterval 1 30\nbogus line\nend_header\n",
 	};
 	char path[] = "/tmp/test_v4l2_XXXXXX";
 	for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {

@@ -32,10 +32,10 @@ struct plan {
 };
 
 static const char *provenance =
-	"Synthesized by tests/data/v4l2_gen.c (handeyed project), NOT captured from a device:\n"
-	"no camera was available. It mimics a UVC endoscope camera head on uvcvideo at 30 fps\n"
-	"(frame interval 1/30 s, monotonic timestamps), picture from tests/data/v4l2_pattern.h.\n"
-	"Injected faults are listed in the golden file next to it (.chk).";
+    "Synthesized by tests/data/v4l2_gen.c (handeyed project), NOT captured from a device:\n"
+    "no camera was available. It mimics a UVC endoscope camera head on uvcvideo at 30 fps\n"
+    "(frame interval 1/30 s, monotonic timestamps), picture from tests/data/v4l2_pattern.h.\n"
+    "Injected faults are listed in the golden file next to it (.chk).";
 
 static void fill_yuyv(uint8_t *p, int w, int h, int k)
 {
@@ -87,7 +87,7 @@ static int frame(FILE *f, const struct plan *p, int k, uint8_t *buf, size_t cap)
 		fill_grey(buf, p->w, p->h, k);
 	} else {
 		len = fill_mjpg(buf, cap, kd == WRONG_SIZE ? p->w / 2 : p->w,
-				kd == WRONG_SIZE ? p->h / 2 : p->h, k);
+		                kd == WRONG_SIZE ? p->h / 2 : p->h, k);
 	}
 	if (kd == CORRUPT) {
 		for (size_t i = len / 3; i < len; i++) {
@@ -99,7 +99,7 @@ static int frame(FILE *f, const struct plan *p, int k, uint8_t *buf, size_t cap)
 		return 0;
 	}
 	v4l2rec_write_frame(f, kd == ERROR_BUF, (uint32_t)k, 1000000 + (int64_t)k * INTERVAL_US,
-			    buf, len, used);
+	                    buf, len, used);
 	return kd == OK;
 }
 
@@ -113,16 +113,22 @@ static int write_plan(const char *dir, const struct plan *p)
 	FILE *f = fopen(path, "wb"), *g = fopen(chk, "w");
 	size_t cap = (size_t)p->w * p->h * 4 + 65536;
 	uint8_t *buf = malloc(cap);
-	struct v4l2rec_header h = {.driver = "uvcvideo", .card = "Endoscope camera head (synthetic)",
-				   .bus_info = "usb-0000:00:14.0-3", .fourcc = p->fourcc,
-				   .width = p->w, .height = p->h, .interval_num = 1,
-				   .interval_den = 30, .ts_soe = p->soe, .comment = provenance};
+	struct v4l2rec_header h = {.driver = "uvcvideo",
+	                           .card = "Endoscope camera head (synthetic)",
+	                           .bus_info = "usb-0000:00:14.0-3",
+	                           .fourcc = p->fourcc,
+	                           .width = p->w,
+	                           .height = p->h,
+	                           .interval_num = 1,
+	                           .interval_den = 30,
+	                           .ts_soe = p->soe,
+	                           .comment = provenance};
 	int counts[7] = {0};
 	if (!f || !g || !buf || v4l2rec_write_header(f, &h) < 0) {
 		return -EIO;
 	}
 	fprintf(g, "# golden output of %s: delivered frames 'seq SEQ dt_us DT', then counters\n",
-		path);
+	        path);
 	for (int k = 0; k < p->frames; k++) {
 		counts[p->kinds[k]]++;
 		if (frame(f, p, k, buf, cap)) {
@@ -133,7 +139,8 @@ static int write_plan(const char *dir, const struct plan *p)
 		fprintf(g, "# injected %s: %d\n", kind_name[i], counts[i]);
 	}
 	fprintf(g, "frames %d drops %d errors %d bad %d\n", counts[OK], counts[DROP],
-		counts[ERROR_BUF], counts[SHORT] + counts[LONG] + counts[CORRUPT] + counts[WRONG_SIZE]);
+	        counts[ERROR_BUF],
+	        counts[SHORT] + counts[LONG] + counts[CORRUPT] + counts[WRONG_SIZE]);
 	free(buf);
 	fclose(g);
 	return fclose(f) == 0 ? 0 : -EIO;
@@ -147,26 +154,34 @@ static int write_unplug(const char *dir)
 	FILE *f = fopen(path, "wb");
 	const int w = 64, h = 48;
 	uint8_t *buf = malloc((size_t)w * h * 2);
-	struct v4l2rec_header hd = {.driver = "uvcvideo", .card = "Endoscope camera head (synthetic)",
-				    .bus_info = "usb-0000:00:14.0-3", .fourcc = V4L2_PIX_FMT_YUYV,
-				    .width = w, .height = h, .interval_num = 1, .interval_den = 30,
-				    .comment = "Synthesized by tests/data/v4l2_gen.c, NOT captured "
-					       "from a device.\nYUYV 64x48 at 30 fps; the cable is "
-					       "pulled after frame 9 and\nplugged back 300 ms later; "
-					       "after that 30 frames with sequence from 0."};
+	struct v4l2rec_header hd = {.driver = "uvcvideo",
+	                            .card = "Endoscope camera head (synthetic)",
+	                            .bus_info = "usb-0000:00:14.0-3",
+	                            .fourcc = V4L2_PIX_FMT_YUYV,
+	                            .width = w,
+	                            .height = h,
+	                            .interval_num = 1,
+	                            .interval_den = 30,
+	                            .comment =
+	                                "Synthesized by tests/data/v4l2_gen.c, NOT captured "
+	                                "from a device.\nYUYV 64x48 at 30 fps; the cable is "
+	                                "pulled after frame 9 and\nplugged back 300 ms later; "
+	                                "after that 30 frames with sequence from 0."};
 	if (!f || !buf || v4l2rec_write_header(f, &hd) < 0) {
 		return -EIO;
 	}
 	int64_t t = 1000000;
 	for (int k = 0; k < 10; k++, t += INTERVAL_US) {
 		fill_yuyv(buf, w, h, k);
-		v4l2rec_write_frame(f, 0, (uint32_t)k, t, buf, (size_t)w * h * 2, (size_t)w * h * 2);
+		v4l2rec_write_frame(f, 0, (uint32_t)k, t, buf, (size_t)w * h * 2,
+		                    (size_t)w * h * 2);
 	}
 	v4l2rec_write_unplug(f, t, 300);
 	t += 300000;
 	for (int k = 0; k < 30; k++, t += INTERVAL_US) {
 		fill_yuyv(buf, w, h, k);
-		v4l2rec_write_frame(f, 0, (uint32_t)k, t, buf, (size_t)w * h * 2, (size_t)w * h * 2);
+		v4l2rec_write_frame(f, 0, (uint32_t)k, t, buf, (size_t)w * h * 2,
+		                    (size_t)w * h * 2);
 	}
 	free(buf);
 	return fclose(f) == 0 ? 0 : -EIO;
@@ -175,12 +190,12 @@ static int write_unplug(const char *dir)
 int main(int argc, char **argv)
 {
 	const char *dir = argc > 1 ? argv[1] : "tests/data";
-	struct plan yuyv = {.name = "yuyv", .fourcc = V4L2_PIX_FMT_YUYV, .w = 96, .h = 72,
-			    .frames = 24};
-	struct plan grey = {.name = "grey", .fourcc = V4L2_PIX_FMT_GREY, .w = 96, .h = 72,
-			    .frames = 16, .soe = 1};
-	struct plan mjpg = {.name = "mjpg", .fourcc = V4L2_PIX_FMT_MJPEG, .w = 160, .h = 120,
-			    .frames = 16};
+	struct plan yuyv = {
+	    .name = "yuyv", .fourcc = V4L2_PIX_FMT_YUYV, .w = 96, .h = 72, .frames = 24};
+	struct plan grey = {
+	    .name = "grey", .fourcc = V4L2_PIX_FMT_GREY, .w = 96, .h = 72, .frames = 16, .soe = 1};
+	struct plan mjpg = {
+	    .name = "mjpg", .fourcc = V4L2_PIX_FMT_MJPEG, .w = 160, .h = 120, .frames = 16};
 	yuyv.kinds[5] = DROP;
 	yuyv.kinds[6] = DROP;
 	yuyv.kinds[10] = ERROR_BUF;

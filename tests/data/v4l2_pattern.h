@@ -13,7 +13,7 @@
 static inline uint8_t v4l2_pattern(int x, int y, int k)
 {
 	double v = 128.0 + 70.0 * sin((x + 3.0 * k) / 9.0) * cos((y - 2.0 * k) / 7.0) +
-		   20.0 * sin((x + y) / 23.0);
+	           20.0 * sin((x + y) / 23.0);
 	return (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v + 0.5);
 }
 

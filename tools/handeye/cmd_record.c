@@ -55,11 +55,13 @@ struct recorder {
 
 static void record_usage(FILE *f)
 {
-	fprintf(f, "usage: handeye record SESSION [--camera SPEC] [--tracker-port P] [--duration S]\n"
-		   "  --camera SPEC     v4l2:/dev/videoN (default %s), v4l2-fake:FILE, replay:DIR\n"
-		   "  --tracker-port P  UDP port the tracker sends to (default %d)\n"
-		   "  --duration S      stop after S seconds (default: SIGINT/SIGTERM or camera end)\n",
-		REC_DEFAULT_CAMERA, REC_DEFAULT_PORT);
+	fprintf(
+	    f,
+	    "usage: handeye record SESSION [--camera SPEC] [--tracker-port P] [--duration S]\n"
+	    "  --camera SPEC     v4l2:/dev/videoN (default %s), v4l2-fake:FILE, replay:DIR\n"
+	    "  --tracker-port P  UDP port the tracker sends to (default %d)\n"
+	    "  --duration S      stop after S seconds (default: SIGINT/SIGTERM or camera end)\n",
+	    REC_DEFAULT_CAMERA, REC_DEFAULT_PORT);
 }
 
 static int parse_opts(int argc, char **argv, struct rec_opts *o)
@@ -101,8 +103,9 @@ static int open_udp(int port)
 	if (s < 0) {
 		return -errno;
 	}
-	struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port),
-				.sin_addr.s_addr = htonl(INADDR_ANY)};
+	struct sockaddr_in a = {.sin_family = AF_INET,
+	                        .sin_port = htons((uint16_t)port),
+	                        .sin_addr.s_addr = htonl(INADDR_ANY)};
 	setsockopt(s, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));
 	setsockopt(s, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
 	if (setsockopt(s, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof(one)) < 0 ||
@@ -158,9 +161,10 @@ static int open_session(struct recorder *r)
 		fprintf(stderr, "handeye record: %s: %s\n", p, strerror(errno));
 		return -errno;
 	}
-	fprintf(r->rgb, "# color images (8-bit gray), recorded by handeye record\n"
-			"# camera: %s, timestamps in the camera clock (s)\n# timestamp filename\n",
-		r->o.camera);
+	fprintf(r->rgb,
+	        "# color images (8-bit gray), recorded by handeye record\n"
+	        "# camera: %s, timestamps in the camera clock (s)\n# timestamp filename\n",
+	        r->o.camera);
 	snprintf(p, sizeof(p), "%s/tracker.pcap", r->o.session);
 	r->pcap = pcapw_open(p, err, sizeof(err));
 	if (!r->pcap) {
@@ -180,7 +184,7 @@ static void on_camera(struct recorder *r)
 		snprintf(rel, sizeof(rel), "rgb/%.6f.png", f.cam_ts);
 		snprintf(path, sizeof(path), "%s/%s", r->o.session, rel);
 		if (imgconv_png_write_gray(path, f.gray, f.width, f.height, f.stride,
-					   REC_PNG_COMPRESSION) < 0) {
+		                           REC_PNG_COMPRESSION) < 0) {
 			r->png_errors++;
 			continue;
 		}
@@ -214,10 +218,15 @@ static int on_udp(struct recorder *r)
 {
 	for (;;) {
 		struct sockaddr_in src;
-		char ctl[CMSG_SPACE(sizeof(struct timespec)) + CMSG_SPACE(sizeof(struct in_pktinfo))];
+		char ctl[CMSG_SPACE(sizeof(struct timespec)) +
+		         CMSG_SPACE(sizeof(struct in_pktinfo))];
 		struct iovec iov = {.iov_base = r->dgram, .iov_len = REC_MAX_DATAGRAM};
-		struct msghdr m = {.msg_name = &src, .msg_namelen = sizeof(src), .msg_iov = &iov,
-				   .msg_iovlen = 1, .msg_control = ctl, .msg_controllen = sizeof(ctl)};
+		struct msghdr m = {.msg_name = &src,
+		                   .msg_namelen = sizeof(src),
+		                   .msg_iov = &iov,
+		                   .msg_iovlen = 1,
+		                   .msg_control = ctl,
+		                   .msg_controllen = sizeof(ctl)};
 		ssize_t n = recvmsg(r->udp, &m, MSG_DONTWAIT);
 		if (n < 0) {
 			return errno == EAGAIN || errno == EINTR ? 0 : -errno;
@@ -229,8 +238,9 @@ static int on_udp(struct recorder *r)
 			clock_gettime(CLOCK_REALTIME, &ts); /* no kernel stamp: now */
 		}
 		r->truncated += (m.msg_flags & MSG_TRUNC) != 0;
-		int rc = pcapw_write_udp(r->pcap, &ts, ntohl(src.sin_addr.s_addr), ntohs(src.sin_port),
-					 dst, (uint16_t)r->o.port, r->dgram, (size_t)n);
+		int rc =
+		    pcapw_write_udp(r->pcap, &ts, ntohl(src.sin_addr.s_addr), ntohs(src.sin_port),
+		                    dst, (uint16_t)r->o.port, r->dgram, (size_t)n);
 		if (rc < 0) {
 			return rc;
 		}
@@ -242,10 +252,10 @@ static int on_udp(struct recorder *r)
 static int run(struct recorder *r)
 {
 	struct pollfd fds[4] = {
-		{.fd = cam_fd(r->cam), .events = POLLIN},
-		{.fd = r->udp, .events = POLLIN},
-		{.fd = r->sig, .events = POLLIN},
-		{.fd = r->timer, .events = POLLIN},
+	    {.fd = cam_fd(r->cam), .events = POLLIN},
+	    {.fd = r->udp, .events = POLLIN},
+	    {.fd = r->sig, .events = POLLIN},
+	    {.fd = r->timer, .events = POLLIN},
 	};
 	while (!r->camera_ended || r->timer >= 0) {
 		if (poll(fds, r->timer >= 0 ? 4 : 3, -1) < 0 && errno != EINTR) {
@@ -270,16 +280,16 @@ static void print_summary(const struct recorder *r, int rc)
 {
 	struct cam_stats st;
 	cam_stats(r->cam, &st);
-	printf("{\"status\": \"%s\", \"session\": \"%s\", \"frames\": %llu, \"png_errors\": %llu, "
-	       "\"datagrams\": %llu, \"truncated_datagrams\": %llu, \"camera\": {\"backend\": \"%s\", "
-	       "\"frames\": %llu, \"drops\": %llu, \"errors\": %llu, \"bad\": %llu, \"lost\": %llu, "
-	       "\"reopens\": %llu}}\n",
-	       rc == 0 ? "ok" : "failed", r->o.session, (unsigned long long)r->frames,
-	       (unsigned long long)r->png_errors, (unsigned long long)r->datagrams,
-	       (unsigned long long)r->truncated, cam_backend(r->cam),
-	       (unsigned long long)st.frames, (unsigned long long)st.drops,
-	       (unsigned long long)st.errors, (unsigned long long)st.bad,
-	       (unsigned long long)st.lost, (unsigned long long)st.reopens);
+	printf(
+	    "{\"status\": \"%s\", \"session\": \"%s\", \"frames\": %llu, \"png_errors\": %llu, "
+	    "\"datagrams\": %llu, \"truncated_datagrams\": %llu, \"camera\": {\"backend\": \"%s\", "
+	    "\"frames\": %llu, \"drops\": %llu, \"errors\": %llu, \"bad\": %llu, \"lost\": %llu, "
+	    "\"reopens\": %llu}}\n",
+	    rc == 0 ? "ok" : "failed", r->o.session, (unsigned long long)r->frames,
+	    (unsigned long long)r->png_errors, (unsigned long long)r->datagrams,
+	    (unsigned long long)r->truncated, cam_backend(r->cam), (unsigned long long)st.frames,
+	    (unsigned long long)st.drops, (unsigned long long)st.errors, (unsigned long long)st.bad,
+	    (unsigned long long)st.lost, (unsigned long long)st.reopens);
 }
 
 static void close_recorder(struct recorder *r)
@@ -305,7 +315,7 @@ static int setup(struct recorder *r)
 	int rc = cam_open(r->o.camera, &cc, &r->cam);
 	if (rc < 0) {
 		fprintf(stderr, "handeye record: camera %s: %s\n", r->o.camera,
-			err[0] ? err : strerror(-rc));
+		        err[0] ? err : strerror(-rc));
 		return HANDEYE_EXIT_USAGE;
 	}
 	r->udp = open_udp(r->o.port);
