@@ -1,0 +1,249 @@
+// bench_sfm.cc: structure-from-motion and `handeye calibrate` on simulated
+// 200-frame 640x480 sessions (made once with `handeye simulate` below
+// $B/bench/sessions/, reused afterwards; `make bench-peers` runs COLMAP on
+// the same ones). Prints one table:
+//   wall_s      `handeye sfm` process wall time (PNG decoding included)
+//   sfm_s       the library's own time (tracking in he_sfm_add_frame + run)
+//   cpu_s       the process's user+system CPU time
+//   frames      registered / in
+//   ate_pct     RMS camera-centre error after a Sim(3) (Umeyama) alignment
+//               to camera_truth.tum, percent of the true path length
+//   rot_deg     mean rotation error after that alignment
+//   cal_rot_deg, cal_mm   `handeye calibrate` against truth.json
+// Budget (DESIGN.md): SfM under 10 s for 200 frames on the 2-core machine.
+//
+//   bench_sfm [--sessions-only]
+#include <Eigen/Geometry>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <vector>
+
+#include "handeye.h"
+
+namespace {
+
+struct SessionSpec {
+	const char *name;
+	const char *flags;
+};
+
+const SessionSpec SESSIONS[] = {
+	{"free-s1", "--seed 1 --frames 200"},
+	{"trocar-s2", "--seed 2 --frames 200 --motion trocar"},
+};
+const size_t OUT_BYTES = 1 << 20;
+const double MATCH_S = 1e-4; // timestamps of the same frame agree to this
+
+std::string B()
+{
+	const char *b = getenv("B");
+	return b && *b ? b : "build";
+}
+
+double now_s()
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+double children_cpu_s()
+{
+	struct rusage ru;
+	getrusage(RUSAGE_CHILDREN, &ru);
+	return ru.ru_utime.tv_sec + 1e-6 * ru.ru_utime.tv_usec + ru.ru_stime.tv_sec +
+	       1e-6 * ru.ru_stime.tv_usec;
+}
+
+// Runs cmd, its stdout into out; returns the exit status.
+int run(const std::string &cmd, std::string &out)
+{
+	FILE *p = popen(cmd.c_str(), "r");
+	if (!p) {
+		return -1;
+	}
+	std::vector<char> buf(OUT_BYTES);
+	size_t n = fread(buf.data(), 1, buf.size() - 1, p);
+	out.assign(buf.data(), n);
+	int st = pclose(p);
+	return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+double json_num(const std::string &js, const char *key, size_t from = 0)
+{
+	std::string pat = std::string("\"") + key + "\":";
+	size_t p = js.find(pat, from);
+	return p == std::string::npos ? NAN : strtod(js.c_str() + p + pat.size(), nullptr);
+}
+
+bool json_mat4(const std::string &js, const char *key, Eigen::Matrix4d &m)
+{
+	std::string pat = std::string("\"") + key + "\":";
+	size_t p = js.find(pat);
+	if (p == std::string::npos) {
+		return false;
+	}
+	const char *c = js.c_str() + p + pat.size();
+	for (int i = 0; i < 16; i++) {
+		while (*c && strchr(" \t\r\n[],", *c)) {
+			c++;
+		}
+		char *end;
+		m(i / 4, i % 4) = strtod(c, &end);
+		if (end == c) {
+			return false;
+		}
+		c = end;
+	}
+	return true;
+}
+
+std::vector<he_pose> read_tum(const std::string &path)
+{
+	he_pose *p = nullptr;
+	size_t n = 0, dropped = 0;
+	char err[512];
+	std::vector<he_pose> v;
+	if (he_tum_read(path.c_str(), &p, &n, &dropped, err, sizeof(err)) == 0) {
+		v.assign(p, p + n);
+	}
+	he_free(p);
+	return v;
+}
+
+Eigen::Matrix3d R_of(const he_pose &p)
+{
+	return Eigen::Quaterniond(p.q[0], p.q[1], p.q[2], p.q[3]).toRotationMatrix();
+}
+
+// ATE (percent of path) and mean rotation error after Sim(3) alignment.
+bool trajectory_errors(const std::string &session, const std::string &est_path, double &ate,
+		       double &rot)
+{
+	std::vector<he_pose> truth = read_tum(session + "/camera_truth.tum");
+	std::vector<he_pose> est = read_tum(est_path);
+	std::vector<std::pair<size_t, size_t>> m;
+	size_t j = 0;
+	for (size_t i = 0; i < est.size(); i++) {
+		while (j < truth.size() && truth[j].t < est[i].t - MATCH_S) {
+			j++;
+		}
+		if (j < truth.size() && std::fabs(truth[j].t - est[i].t) < MATCH_S) {
+			m.push_back({i, j});
+		}
+	}
+	if (m.size() < 3 || truth.size() < 2) {
+		return false;
+	}
+	Eigen::Matrix3Xd A(3, m.size()), T(3, m.size());
+	for (size_t k = 0; k < m.size(); k++) {
+		A.col(k) = Eigen::Vector3d(est[m[k].first].p);
+		T.col(k) = Eigen::Vector3d(truth[m[k].second].p);
+	}
+	Eigen::Matrix4d S = Eigen::umeyama(A, T, true);
+	double s = S.block<3, 1>(0, 0).norm();
+	Eigen::Matrix3d R = S.block<3, 3>(0, 0) / s;
+	double path = 0, ss = 0, re = 0;
+	for (size_t k = 1; k < truth.size(); k++) {
+		path += (Eigen::Vector3d(truth[k].p) - Eigen::Vector3d(truth[k - 1].p)).norm();
+	}
+	for (size_t k = 0; k < m.size(); k++) {
+		Eigen::Vector3d p = S.block<3, 3>(0, 0) * A.col(k) + S.block<3, 1>(0, 3);
+		ss += (p - T.col(k)).squaredNorm();
+		Eigen::Matrix3d E = R_of(truth[m[k].second]).transpose() * R * R_of(est[m[k].first]);
+		re += Eigen::AngleAxisd(E).angle() * 180 / M_PI;
+	}
+	ate = 100 * std::sqrt(ss / m.size()) / path;
+	rot = re / m.size();
+	return true;
+}
+
+bool exists(const std::string &p)
+{
+	struct stat st;
+	return stat(p.c_str(), &st) == 0;
+}
+
+bool make_session(const SessionSpec &s, std::string &dir)
+{
+	dir = B() + "/bench/sessions/" + s.name;
+	if (exists(dir + "/truth.json")) {
+		return true;
+	}
+	std::string out, cmd = "mkdir -p " + B() + "/bench/sessions && rm -rf " + dir + " && " +
+			       B() + "/bin/handeye simulate " + dir + " " + s.flags;
+	fprintf(stderr, "bench_sfm: simulating %s ...\n", s.name);
+	return run(cmd, out) == 0;
+}
+
+void bench_sfm(const std::string &dir, const char *name, bool known)
+{
+	std::string out, tum = dir + (known ? "/bench_eye.tum" : "/bench_eye_est.tum");
+	std::string cmd = B() + "/bin/handeye sfm " + dir + " -o " + tum +
+			  (known ? "" : " --no-camera") + " 2>/dev/null";
+	double c0 = children_cpu_s(), t0 = now_s();
+	int rc = run(cmd, out);
+	double wall = now_s() - t0, cpu = children_cpu_s() - c0;
+	double ate = NAN, rot = NAN;
+	if (rc == 0) {
+		trajectory_errors(dir, tum, ate, rot);
+	}
+	printf("%-10s %-9s %7.2f %6.2f %6.2f %4.0f/%-4.0f %8.4f %8.3f %7.1f", name,
+	       known ? "yaml" : "estimated", wall, json_num(out, "elapsed_ms") / 1000, cpu,
+	       json_num(out, "frames_registered"), json_num(out, "frames_in"), ate, rot,
+	       json_num(out, "fx_px"));
+}
+
+void bench_calibrate(const std::string &dir, bool known)
+{
+	std::string out, truth;
+	std::string cmd = B() + "/bin/handeye calibrate " + dir + (known ? "" : " --no-camera") +
+			  " 2>/dev/null";
+	int rc = run(cmd, out);
+	run("cat " + dir + "/truth.json", truth);
+	Eigen::Matrix4d T, X;
+	if (!json_mat4(out, "T_marker_camera", T) || !json_mat4(truth, "T_marker_camera", X)) {
+		printf(" %12s %8s  exit %d\n", "-", "-", rc);
+		return;
+	}
+	Eigen::Matrix3d E = T.block<3, 3>(0, 0).transpose() * X.block<3, 3>(0, 0);
+	double er = Eigen::AngleAxisd(E).angle() * 180 / M_PI;
+	double et = 1000 * (T.block<3, 1>(0, 3) - X.block<3, 1>(0, 3)).norm();
+	printf(" %12.3f %8.2f  %s\n", er, et, rc == 0 ? "ok" : "rejected/failed");
+}
+
+}  // namespace
+
+int main(int argc, char **argv)
+{
+	bool only = argc > 1 && !strcmp(argv[1], "--sessions-only");
+	std::vector<std::pair<std::string, const char *>> dirs;
+	for (const SessionSpec &s : SESSIONS) {
+		std::string d;
+		if (!make_session(s, d)) {
+			fprintf(stderr, "bench_sfm: cannot simulate %s\n", s.name);
+			return 1;
+		}
+		dirs.push_back({d, s.name});
+	}
+	if (only) {
+		return 0;
+	}
+	printf("%-10s %-9s %7s %6s %6s %9s %8s %8s %7s %12s %8s\n", "session", "intrinsic",
+	       "wall_s", "sfm_s", "cpu_s", "frames", "ate_pct", "rot_deg", "fx_px", "cal_rot_deg",
+	       "cal_mm");
+	for (auto &d : dirs) {
+		for (bool known : {true, false}) {
+			bench_sfm(d.first, d.second, known);
+			bench_calibrate(d.first, known);
+		}
+	}
+	return 0;
+}
