@@ -39,7 +39,7 @@ struct ndi_fake {
 	double t_cmd; /* recorded time of the last matched command */
 	struct ndi_fake_stats st;
 	pthread_mutex_t lock;
-	volatile int stop;
+	int stop; /* atomic */
 	int started;
 	pthread_t th;
 };
@@ -142,7 +142,7 @@ static void play(struct ndi_fake *f, const struct timespec *got_cmd)
 			close(f->master);
 			f->st.unplugs++;
 			if (new_pty(f) < 0) {
-				f->stop = 1;
+				__atomic_store_n(&f->stop, 1, __ATOMIC_RELEASE);
 			}
 		}
 		f->i++;
@@ -198,7 +198,7 @@ static void *fake_main(void *arg)
 
 	pthread_mutex_lock(&f->lock);
 	play(f, NULL);
-	while (!f->stop) {
+	while (!__atomic_load_n(&f->stop, __ATOMIC_ACQUIRE)) {
 		struct pollfd p = {f->master, POLLIN, 0};
 		pthread_mutex_unlock(&f->lock);
 		int k = poll(&p, 1, FAKE_POLL_MS);
@@ -275,7 +275,7 @@ void ndi_fake_close(struct ndi_fake *f)
 		return;
 	}
 	if (f->started) {
-		f->stop = 1;
+		__atomic_store_n(&f->stop, 1, __ATOMIC_RELEASE);
 		pthread_join(f->th, NULL);
 	}
 	if (f->master >= 0) {

@@ -49,7 +49,7 @@ static void sleep_until(int64_t due_ns, const volatile int *stop)
 {
 	for (;;) {
 		int64_t now = mono_now(), step = due_ns - now;
-		if (step <= 0 || (stop != NULL && *stop)) {
+		if (step <= 0 || (stop != NULL && __atomic_load_n(stop, __ATOMIC_ACQUIRE))) {
 			return;
 		}
 		if (step > STOP_POLL_NS) {
@@ -82,7 +82,8 @@ int trk_replay(const char *path, int fd, double speed, const volatile int *stop,
 	if (!(speed > 0)) {
 		speed = 1.0;
 	}
-	while ((stop == NULL || !*stop) && (rc = pcapr_next_udp(r, &u)) != 0) {
+	while ((stop == NULL || !__atomic_load_n(stop, __ATOMIC_ACQUIRE)) &&
+	       (rc = pcapr_next_udp(r, &u)) != 0) {
 		if (rc == -EBADMSG) {
 			continue; /* counted by the reader; the device would not have sent it */
 		}
@@ -214,7 +215,7 @@ static void pc_close(struct trk *t)
 	struct trk_pcap *p = trk_container_of(t, struct trk_pcap, base);
 
 	if (p->started) {
-		p->stop = 1;
+		__atomic_store_n(&p->stop, 1, __ATOMIC_RELEASE);
 		pthread_join(p->thread, NULL);
 	}
 	if (p->rx >= 0) {
