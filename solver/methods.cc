@@ -41,6 +41,11 @@ constexpr double MAX_ROTATION_DEFECT = 1e-6;
 // determined by noise, not by the motion.
 constexpr double AXIS_SNR = 10.0;
 
+// Only for the wording of a refusal: when the angle noise exceeds this
+// fraction of the rotations themselves, the streams disagree rather than
+// the motion being single-axis.
+constexpr double MISMATCH_FRACTION = 0.2;
+
 // MAD to standard deviation of a normal distribution.
 constexpr double MAD_TO_SIGMA = 1.4826;
 
@@ -75,13 +80,21 @@ bool check_movement(const Movement &mv, size_t k, std::string *why)
 	return true;
 }
 
+// RMS norm of v, scaled so that neither 1e-200 nor 1e200 under- or
+// overflows.
 double rms(const std::vector<Eigen::Vector3d> &v)
 {
-	double s = 0;
+	double big = 0, s = 0;
 	for (const auto &x : v) {
-		s += x.squaredNorm();
+		big = std::max(big, x.cwiseAbs().maxCoeff());
 	}
-	return v.empty() ? 0 : std::sqrt(s / v.size());
+	if (v.empty() || !(big > 0) || !std::isfinite(big)) {
+		return v.empty() ? 0 : big;
+	}
+	for (const auto &x : v) {
+		s += (x / big).squaredNorm();
+	}
+	return big * std::sqrt(s / v.size());
 }
 
 // Rotation noise per rotation-vector component, estimated robustly from the
@@ -117,15 +130,21 @@ bool check_axes(const Prepared &p, std::string *why)
 	}
 	double sigma = rotation_noise(p);
 	double floor = AXIS_SNR * AXIS_SNR * 2.0 * sigma * sigma * wsum;
-	if (mu(0) <= MIN_RECIPROCAL_CONDITION * mu(2) || mu(0) <= floor) {
-		double spread = std::sqrt(std::max(0.0, mu(0)) / wsum) * 180.0 / M_PI;
-		*why =
-		    fmt("rotations about one axis only (%.3g deg about a second axis, noise %.3g "
-		        "deg): rotate the scope about a second axis",
-		        spread, sigma * 180.0 / M_PI);
-		return false;
+	if (mu(0) > MIN_RECIPROCAL_CONDITION * mu(2) && mu(0) > floor) {
+		return true;
 	}
-	return true;
+	double spread = std::sqrt(std::max(0.0, mu(0)) / wsum) * 180.0 / M_PI;
+	double typical = std::sqrt(0.5 * M.trace() / wsum); // RMS rotation angle
+	if (sigma > MISMATCH_FRACTION * typical) {
+		*why = fmt("hand and eye rotation angles disagree (noise %.3g deg for %.3g deg "
+		           "rotations): the streams do not match (time offset or pairing)",
+		           sigma * 180.0 / M_PI, typical * 180.0 / M_PI);
+	} else {
+		*why = fmt("rotations about one axis only (%.3g deg about a second axis, noise "
+		           "%.3g deg): rotate the scope about a second axis",
+		           spread, sigma * 180.0 / M_PI);
+	}
+	return false;
 }
 
 // Fills the normalised translations of p.
@@ -139,7 +158,7 @@ bool normalise(const std::vector<Movement> &m, bool common_unit, double f, Prepa
 	double la = rms(p->ta), lb = rms(p->tb);
 	if (common_unit) {
 		double l = std::max(la, lb);
-		p->len_a = p->len_b = l > 0 && std::isfinite(l) ? l : 1;
+		p->len_a = p->len_b = l > 0 ? l : 1;
 	} else {
 		if (!(lb > 0)) {
 			*why = "the camera did not translate, so the scale cannot be estimated: "

@@ -313,6 +313,28 @@ START_TEST(test_noise_free_extreme_rotations)
 }
 END_TEST
 
+// Magnitudes near the ends of double precision (no squared norm may under- or
+// overflow): still exact.
+START_TEST(test_noise_free_extreme_magnitudes)
+{
+	const double lens[] = {1e-150, 1e150};
+	const double scales[] = {1e-100, 1e100};
+	unsigned seed = 170;
+	for (double len : lens) {
+		for (double s : scales) {
+			Scene sc = make_scene(seed, 30, test_X(seed, len), s, len);
+			seed++;
+			std::vector<Movement> m = movements_pairs(sc);
+			for (const MethodInfo *mi = method_table(); mi->name; mi++) {
+				char what[64];
+				std::snprintf(what, sizeof what, "len %g s %g", len, s);
+				check_exact(mi, mi->fn(m, opts_for(mi, s)), sc, len, what);
+			}
+		}
+	}
+}
+END_TEST
+
 // The minimum: two movements about non-parallel axes.
 START_TEST(test_noise_free_two_movements)
 {
@@ -597,6 +619,30 @@ START_TEST(test_bad_options_refused)
 }
 END_TEST
 
+// Eye movements that do not belong to the hand movements (or overflowing
+// numbers): refused with a reason, never a crash or a non-finite result.
+START_TEST(test_mismatched_streams_refused)
+{
+	Scene sc = make_scene(180, 40, test_X(180, 0.3), 1.0, 0.1);
+	Scene other = make_scene(181, 40, test_X(181, 0.3), 1.0, 0.1);
+	std::vector<Movement> m = movements_pairs(sc), o = movements_pairs(other);
+	for (size_t k = 0; k < m.size(); k++) {
+		m[k].B = o[k].B;
+	}
+	expect_refused(m, "disagree", "unrelated eye movements");
+	m = movements_pairs(sc);
+	for (auto &mv : m) {
+		mv.A.t *= 1e300;
+		mv.B.t *= 1e300;
+	}
+	for (const MethodInfo *mi = method_table(); mi->name; mi++) {
+		Estimate e = mi->fn(m, opts_for(mi, 1.0));
+		ck_assert_msg(!e.ok || (rigid_is_finite(e.X) && std::isfinite(e.scale)),
+		              "%s: non-finite result on 1e300 translations", mi->name);
+	}
+}
+END_TEST
+
 // ---------------------------------------------------------------- OpenCV
 
 namespace
@@ -693,6 +739,7 @@ static Suite *methods_suite(void)
 	tcase_set_timeout(t, 60);
 	tcase_add_test(t, test_noise_free_exact);
 	tcase_add_test(t, test_noise_free_extreme_rotations);
+	tcase_add_test(t, test_noise_free_extreme_magnitudes);
 	tcase_add_test(t, test_noise_free_two_movements);
 	tcase_add_test(t, test_noise_free_weights);
 	tcase_add_test(t, test_opencv_agrees);
@@ -704,6 +751,7 @@ static Suite *methods_suite(void)
 	t = tcase_create("refusals");
 	tcase_add_test(t, test_parallel_axes_refused);
 	tcase_add_test(t, test_bad_input_refused);
+	tcase_add_test(t, test_mismatched_streams_refused);
 	tcase_add_test(t, test_no_eye_translation_refused);
 	tcase_add_test(t, test_bad_options_refused);
 	suite_add_tcase(s, t);
