@@ -22,7 +22,12 @@
 
 #define NS_PER_S 1000000000LL
 #define RCVBUF_BYTES (1 << 20)    /* ~2 s of a 300 Hz stream of 1.5 kB frames */
-#define STAMP_MAX_AGE_NS NS_PER_S /* a kernel stamp older than this is not believed */
+/*
+ * A kernel stamp older than this is not believed: the socket buffer holds a
+ * few seconds of a 300 Hz stream, so older means CLOCK_REALTIME was stepped
+ * between the stamp and the read (then the read time is the better guess).
+ */
+#define STAMP_MAX_AGE_NS (10 * NS_PER_S)
 #define MAX_DATAGRAMS_PER_PUMP 64 /* bounded work per trk_read call */
 
 struct trk_dtrack {
