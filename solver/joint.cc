@@ -409,9 +409,45 @@ void jacobian(const std::vector<Obs> &obs, const Mat6 &W, const State &s, Eigen:
 	}
 }
 
-// Sandwich covariance of the 14 parameters. Residuals whose hand windows
-// overlap are correlated; their cross-covariance is estimated per lag (in
-// eye frames) from the whitened residuals. Free parameters: mask.
+// Lag (in eye frames) of the pairs (i < j) of residuals that share hand
+// samples (their smoothing windows overlap), -1 for the others.
+int pair_lag(const std::vector<Obs> &obs, size_t i, size_t j, double step)
+{
+	if (obs[j].h.t_lo > obs[i].h.t_hi) {
+		return -1;
+	}
+	return (int)std::lround((obs[j].t - obs[i].t) / step);
+}
+
+// Cross-covariances C[lag] of the whitened residuals r (lag 0: covariance).
+std::map<int, Mat6> lag_covariances(const std::vector<Obs> &obs, const Eigen::VectorXd &r,
+				    double step)
+{
+	std::map<int, Mat6> C;
+	std::map<int, int> cnt;
+	size_t n = obs.size();
+	for (size_t i = 0; i < n; i++) {
+		for (size_t j = i; j < n; j++) {
+			int lag = j == i ? 0 : pair_lag(obs, i, j, step);
+			if (lag < 0) {
+				break;
+			}
+			if (!C.count(lag)) {
+				C[lag] = Mat6::Zero();
+			}
+			C[lag] += r.segment<6>(6 * i) * r.segment<6>(6 * j).transpose();
+			cnt[lag]++;
+		}
+	}
+	for (auto &kv : C) {
+		kv.second /= (double)cnt[kv.first];
+	}
+	return C;
+}
+
+// Sandwich covariance of the active parameters: (J^T J)^-1 M (J^T J)^-1,
+// M = sum_i J_i^T C_0 J_i + sum over overlapping pairs of the lagged terms.
+// Falls back to the plain part if the lagged one is not positive.
 bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
 		const std::vector<int> &active, Mat14 *ret, double *ret_inflation)
 {
@@ -424,40 +460,26 @@ bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
 	for (int k = 0; k < p; k++) {
 		J.col(k) = Jf.col(active[k]);
 	}
-	Eigen::MatrixXd info = J.transpose() * J;
-	Eigen::MatrixXd inv = info.ldlt().solve(Eigen::MatrixXd::Identity(p, p));
+	Eigen::MatrixXd inv = (J.transpose() * J).ldlt().solve(Eigen::MatrixXd::Identity(p, p));
 	std::vector<double> gaps;
 	for (size_t i = 1; i < n; i++) {
 		gaps.push_back(obs[i].t - obs[i - 1].t);
 	}
 	double step = median(gaps);
-	std::map<int, Mat6> C;
-	std::map<int, int> cnt;
-	C[0] = Mat6::Zero();
-	for (size_t i = 0; i < n; i++) {
-		C[0] += r.segment<6>(6 * i) * r.segment<6>(6 * i).transpose();
-		for (size_t j = i + 1; j < n && obs[j].h.t_lo <= obs[i].h.t_hi; j++) {
-			int lag = (int)std::lround((obs[j].t - obs[i].t) / step);
-			if (!C.count(lag)) {
-				C[lag] = Mat6::Zero();
-			}
-			C[lag] += r.segment<6>(6 * i) * r.segment<6>(6 * j).transpose();
-			cnt[lag]++;
-		}
-	}
-	C[0] /= (double)n;
+	std::map<int, Mat6> C = lag_covariances(obs, r, step);
 	Eigen::MatrixXd meat0 = Eigen::MatrixXd::Zero(p, p), meat;
 	for (size_t i = 0; i < n; i++) {
-		auto Ji = J.middleRows(6 * i, 6);
-		meat0 += Ji.transpose() * C[0] * Ji;
+		meat0 += J.middleRows(6 * i, 6).transpose() * C[0] * J.middleRows(6 * i, 6);
 	}
 	meat = meat0;
 	for (size_t i = 0; i < n; i++) {
-		auto Ji = J.middleRows(6 * i, 6);
-		for (size_t j = i + 1; j < n && obs[j].h.t_lo <= obs[i].h.t_hi; j++) {
-			int lag = (int)std::lround((obs[j].t - obs[i].t) / step);
-			Mat6 Ck = C[lag] / (double)cnt[lag];
-			Eigen::MatrixXd x = Ji.transpose() * Ck * J.middleRows(6 * j, 6);
+		for (size_t j = i + 1; j < n; j++) {
+			int lag = pair_lag(obs, i, j, step);
+			if (lag < 0) {
+				break;
+			}
+			Eigen::MatrixXd x = J.middleRows(6 * i, 6).transpose() * C[lag] *
+					    J.middleRows(6 * j, 6);
 			meat += x + x.transpose();
 		}
 	}
@@ -662,6 +684,45 @@ int mahalanobis_reject(std::vector<Obs> *obs, const Mat6 &S, const State &s)
 	return n;
 }
 
+// Final least-squares rounds (no loss) on the inliers, the hand
+// re-linearised at the new d until d settles.
+bool final_rounds(const Ctx &c, const Mat6 &S, std::vector<Obs> *obs, State *s)
+{
+	std::vector<Obs> base = *obs;
+	for (int r = 0; r < std::max(1, c.opt->max_rounds); r++) {
+		double d_before = s->d;
+		if ((int)obs->size() < kMinPoses || !fit(c, *obs, whitener(S), false, s)) {
+			return false;
+		}
+		*obs = build_obs(c, base, s->d);
+		if (std::fabs(s->d - d_before) < kOffsetConverged) {
+			break;
+		}
+	}
+	return (int)obs->size() >= kMinPoses;
+}
+
+// The result in the caller's units: X, scale (metres per eye unit), offset,
+// S, noise (D: normalised -> eye units) and the 8x8 covariance of
+// [rotvec X, t_X, scale, offset].
+void fill_result(const State &s, const Mat14 &P, const Mat6 &S, const Mat6 &D, double sp,
+		 const Eigen::Vector3d &c0, JointResult *res)
+{
+	double k = std::exp(s.u) * sp; // eye units per metre
+	res->X.R = s.RX;
+	res->X.t = s.tX;
+	res->scale = 1 / k;
+	res->offset = s.d;
+	res->R_world_tracker = s.RS;
+	res->t_world = sp * s.tS + c0;
+	res->noise_cov = D * S * D;
+	Eigen::Matrix<double, 8, kNumParams> G = Eigen::Matrix<double, 8, kNumParams>::Zero();
+	G.block<6, 6>(0, 0).setIdentity();
+	G(6, 12) = -res->scale;
+	G(7, 13) = 1;
+	res->cov = G * P * G.transpose();
+}
+
 // Everything after the checks; fills res (ok or why).
 void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 	    const Estimate &init, const JointOptions &o, JointResult *res)
@@ -677,16 +738,12 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 	State s;
 	s.d = o.offset_init;
 	std::vector<Obs> obs = build_obs(c, base, s.d);
-	if (o.inliers.empty()) {
-		res->angle_outliers = angle_test(&obs);
-	}
+	res->angle_outliers = o.inliers.empty() ? angle_test(&obs) : 0;
 	if ((int)obs.size() < kMinPoses) {
 		res->why = "too few eye poses with hand poses around them";
 		return;
 	}
-	base = obs;
-	double k_fixed = 1 / (o.scale_fixed * sp);
-	if (!linear_start(obs, init, k_fixed, o.estimate_scale, &s)) {
+	if (!linear_start(obs, init, 1 / (o.scale_fixed * sp), o.estimate_scale, &s)) {
 		res->why = "no consistent scale (linear start)";
 		return;
 	}
@@ -694,22 +751,15 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 	D.bottomRightCorner<3, 3>() *= sp;
 	Mat6 S = o.noise_given ? Mat6(D.inverse() * o.noise_cov * D.inverse())
 			       : robust_cov(residuals(obs, s));
-	if (!robust_rounds(c, base, &obs, &S, &s)) {
+	const std::vector<Obs> kept = obs;
+	if (!robust_rounds(c, kept, &obs, &S, &s)) {
 		res->why = "robust fit failed";
 		return;
 	}
 	int rejected = o.inliers.empty() ? mahalanobis_reject(&obs, S, s) : 0;
-	base = obs;
-	for (int r = 0; r < std::max(1, o.max_rounds); r++) {
-		double d_before = s.d;
-		if ((int)obs.size() < kMinPoses || !fit(c, obs, whitener(S), false, &s)) {
-			res->why = "final fit failed";
-			return;
-		}
-		obs = build_obs(c, base, s.d);
-		if (std::fabs(s.d - d_before) < kOffsetConverged) {
-			break;
-		}
+	if (!final_rounds(c, S, &obs, &s)) {
+		res->why = "final fit failed";
+		return;
 	}
 	std::vector<int> active = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
 	if (o.estimate_scale) {
@@ -725,19 +775,7 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 		res->why = "covariance not finite";
 		return;
 	}
-	double k = std::exp(s.u) * sp; // eye units per metre
-	res->X.R = s.RX;
-	res->X.t = s.tX;
-	res->scale = 1 / k;
-	res->offset = s.d;
-	res->R_world_tracker = s.RS;
-	res->t_world = sp * s.tS + c0;
-	res->noise_cov = D * S * D;
-	Eigen::Matrix<double, 8, kNumParams> G = Eigen::Matrix<double, 8, kNumParams>::Zero();
-	G.block<6, 6>(0, 0).setIdentity();
-	G(6, 12) = -res->scale;
-	G(7, 13) = 1;
-	res->cov = G * P * G.transpose();
+	fill_result(s, P, S, D, sp, c0, res);
 	res->used = (int)obs.size();
 	res->outliers = res->angle_outliers + rejected;
 	res->inlier_mask.assign(eye.size(), 0);
