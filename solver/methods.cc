@@ -19,6 +19,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <exception>
 
 #include "geometry.hh"
 
@@ -652,30 +653,50 @@ Estimate method_andreff(const std::vector<Movement> &m, const MethodOptions &o)
 	return e;
 }
 
+// Every table entry runs behind this: no C++ exception (std::bad_alloc from
+// a vector, say) leaves a method; it becomes a refusal.
+template <MethodFn F>
+Estimate guarded(const std::vector<Movement> &m, const MethodOptions &o) noexcept
+{
+	Estimate e;
+	try {
+		return F(m, o);
+	} catch (const std::exception &ex) {
+		e.why = "internal error: ";
+		e.why += ex.what();
+	} catch (...) {
+		e.why = "internal error";
+	}
+	return e;
+}
+
 const MethodInfo METHODS[] = {
-    {.name = "tsai", .fn = method_tsai, .estimates_scale = false, .linear = true},
-    {.name = "park", .fn = method_park, .estimates_scale = false, .linear = true},
-    {.name = "horaud", .fn = method_horaud, .estimates_scale = false, .linear = true},
-    {.name = "daniilidis", .fn = method_daniilidis, .estimates_scale = false, .linear = true},
-    {.name = "andreff", .fn = method_andreff, .estimates_scale = false, .linear = true},
+    {.name = "tsai", .fn = guarded<method_tsai>, .estimates_scale = false, .linear = true},
+    {.name = "park", .fn = guarded<method_park>, .estimates_scale = false, .linear = true},
+    {.name = "horaud", .fn = guarded<method_horaud>, .estimates_scale = false, .linear = true},
+    {.name = "daniilidis",
+     .fn = guarded<method_daniilidis>,
+     .estimates_scale = false,
+     .linear = true},
+    {.name = "andreff", .fn = guarded<method_andreff>, .estimates_scale = false, .linear = true},
     {.name = "dq-scale-sep",
-     .fn = detail::method_dq_scale_sep,
+     .fn = guarded<detail::method_dq_scale_sep>,
      .estimates_scale = true,
      .linear = true},
     {.name = "horaud-scale-sep",
-     .fn = detail::method_horaud_scale_sep,
+     .fn = guarded<detail::method_horaud_scale_sep>,
      .estimates_scale = true,
      .linear = false},
     {.name = "nonlin-eq7",
-     .fn = detail::method_nonlin_eq7,
+     .fn = guarded<detail::method_nonlin_eq7>,
      .estimates_scale = true,
      .linear = false},
     {.name = "nonlin-eq15",
-     .fn = detail::method_nonlin_eq15,
+     .fn = guarded<detail::method_nonlin_eq15>,
      .estimates_scale = true,
      .linear = false},
     {.name = "andreff-scale",
-     .fn = detail::method_andreff_scale,
+     .fn = guarded<detail::method_andreff_scale>,
      .estimates_scale = true,
      .linear = true},
     {.name = nullptr, .fn = nullptr, .estimates_scale = false, .linear = false},
