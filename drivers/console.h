@@ -132,9 +132,9 @@ struct con_hotplug_stats {
 
 /*
  * Starts watching for devices vid:pid (0xffff for pid: any product of the
- * vendor). Devices already present are reported as arrivals on the first
- * con_hotplug_handle(). Returns 0 and *ret, -ENOTSUP if this libusb has no
- * hotplug support, -EIO if libusb cannot start, -ENOMEM.
+ * vendor). Devices already present are queued as arrivals by the time it
+ * returns (libusb's ENUMERATE). Returns 0 and *ret, -ENOTSUP if this libusb
+ * has no hotplug support, -EIO if libusb cannot start, -ENOMEM.
  */
 int con_hotplug_open(uint16_t vid, uint16_t pid, struct con_hotplug **ret);
 
