@@ -39,12 +39,12 @@ const float kVessel[3] = {0.035f, 0.02f, 0.16f};
 
 // Octaves of the mottled albedo: wavelength (m) and weight.
 const double kOctaveWavelength[] = {0.024, 0.010, 0.004, 0.0016, 0.0006};
-const double kOctaveWeight[] = {0.30, 0.24, 0.20, 0.18, 0.16};
+const double kOctaveWeight[] = {0.30, 0.24, 0.22, 0.24, 0.24};
 constexpr double kMottleContrast = 0.6;
 // Vessels: trees of meandering, tapering, branching polylines, and many
 // short capillaries.
 constexpr int kVesselTrees = 40;
-constexpr int kCapillaries = 900;
+constexpr int kCapillaries = 2500;
 constexpr double kVesselStep = 4e-4;   // polyline segment, metres
 constexpr double kVesselWidth0 = 8e-4; // trunk width, metres
 constexpr double kVesselWidthMin = 1.2e-4;
@@ -52,7 +52,7 @@ constexpr double kVesselTaper = 0.996; // width factor per step
 constexpr double kVesselWander = 0.12; // direction change per step, radians (max)
 constexpr double kVesselBranch = 0.02; // branching probability per step
 constexpr double kCapillaryWidth = 1.5e-4;
-constexpr int kCapillarySteps = 14; // up to this many steps long
+constexpr int kCapillarySteps = 24; // up to this many steps long
 constexpr double kVesselDarkness = 0.8;
 
 } // namespace
@@ -251,7 +251,7 @@ void Tissue::Impl::vessels(Splitmix &rng, cv::Mat &mask) const
 	for (int k = 0; k < kCapillaries; k++) {
 		Branch b = {rng.uniform(-half, half), rng.uniform(-half, half),
 		            rng.uniform(0, kTwoPi), kCapillaryWidth * rng.uniform(1.0, 1.6),
-		            rng.uniform(-0.3, 0.3)};
+		            rng.uniform(-0.1, 0.1)};
 		draw(b, 3 + (int)(rng.uniform() * kCapillarySteps), nullptr);
 	}
 	cv::GaussianBlur(mask, mask, cv::Size(0, 0), 0.8);
@@ -448,8 +448,10 @@ bool Tissue::Impl::newton(const Eigen::Vector3d &o, const Eigen::Vector3d &d, do
 Eigen::Vector3f Tissue::Impl::sample(int level, double x, double y) const
 {
 	const cv::Mat &m = mips[level];
-	double sz = texel * (double)mips[0].cols / m.cols;
-	double u = (x + half) / sz - 0.5, v = (y + half) / sz - 0.5;
+	// pyrDown centres texel i of a level on texel 2i of the level below, so
+	// a level-l coordinate is the level-0 one over 2^l (not the texel edges').
+	double down = (double)m.cols / mips[0].cols;
+	double u = ((x + half) / texel - 0.5) * down, v = ((y + half) / texel - 0.5) * down;
 	u = std::clamp(u, 0.0, m.cols - 1.000001);
 	v = std::clamp(v, 0.0, m.rows - 1.000001);
 	int j = (int)u, i = (int)v;

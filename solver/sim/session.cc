@@ -137,6 +137,7 @@ Plan::Plan(const SessionOptions &o)
 	        : kStartMinS + (hash64(o.seed ^ kSaltStart) % (uint64_t)(kStartSpanS * 1e3)) * 1e-3;
 	tissue_opt.seed = hash64(o.seed ^ kSaltTissue);
 	tissue_opt.texture = o.texture;
+	tissue_opt.relief = o.texture; // no texture: no shading micro-structure either
 	tissue_opt.extent_m =
 	    std::clamp(kTissueSideFactor * motion.scene().extent_m, kTissueSideMin, kTissueSideMax);
 	plan_frames(*this);
