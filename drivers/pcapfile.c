@@ -42,6 +42,32 @@
 #define UDP_HLEN 8
 #define IP_MAX_LEN 65535
 #define UDP_MAX_PAYLOAD (IP_MAX_LEN - IPV4_HLEN - UDP_HLEN)
+/* Header field offsets (RFC 894, RFC 791, RFC 768, libpcap's SLL/SLL2). */
+#define ETH_OFF_SRC 6
+#define ETH_OFF_TYPE 12
+#define MAC_LEN 6
+#define IP_OFF_TOTLEN 2
+#define IP_OFF_ID 4
+#define IP_OFF_FRAG 6
+#define IP_OFF_TTL 8
+#define IP_OFF_PROTO 9
+#define IP_OFF_CSUM 10
+#define IP_OFF_SRC 12
+#define IP_OFF_DST 16
+#define IP_ADDRS_LEN 8
+#define IP_IHL_MASK 0x0f
+#define IP_VERSION_4 0x40
+#define IP_WORD 4
+#define UDP_OFF_DPORT 2
+#define UDP_OFF_LEN 4
+#define UDP_OFF_CSUM 6
+#define UDP_CSUM_NONE_AS 0xffff /* a computed 0 is sent as 0xffff: 0 means "none" */
+#define PSEUDO_LEN 12
+#define PSEUDO_OFF_ZERO 8
+#define PSEUDO_OFF_PROTO 9
+#define PSEUDO_OFF_LEN 10
+#define SLL_OFF_PROTO 14
+#define SLL2_OFF_PROTO 0
 #define SNAPLEN 262144 /* tcpdump's default snapshot length */
 #define NS_PER_US 1000
 #define LINKTYPE_LINUX_SLL2 276
@@ -156,13 +182,13 @@ static void build_eth(uint8_t *f, uint32_t src_ip, uint32_t dst_ip)
 		                (uint8_t)(dst_ip >> 16 & 0x7f),
 		                (uint8_t)(dst_ip >> 8),
 		                (uint8_t)dst_ip};
-		memcpy(f, m, 6);
+		memcpy(f, m, MAC_LEN);
 	} else {
-		memcpy(f, dst_mac, 6);
+		memcpy(f, dst_mac, MAC_LEN);
 	}
-	memcpy(f + 6, src_mac, 6);
+	memcpy(f + ETH_OFF_SRC, src_mac, MAC_LEN);
 	(void)src_ip;
-	put16(f + 12, ETH_P_IPV4);
+	put16(f + ETH_OFF_TYPE, ETH_P_IPV4);
 }
 
 /* IPv4 + UDP headers in front of len payload bytes at ip + 28. */
@@ -170,30 +196,30 @@ static void build_ip_udp(uint8_t *ip, uint16_t id, uint32_t src_ip, uint16_t spo
                          uint16_t dport, size_t len)
 {
 	uint8_t *udp = ip + IPV4_HLEN;
-	uint8_t pseudo[12];
+	uint8_t pseudo[PSEUDO_LEN];
 	uint16_t ulen = (uint16_t)(UDP_HLEN + len), sum;
 
 	memset(ip, 0, IPV4_HLEN);
-	ip[0] = 0x40 | IPV4_MIN_IHL;
-	put16(ip + 2, (uint16_t)(IPV4_HLEN + ulen));
-	put16(ip + 4, id);
-	put16(ip + 6, IP_FLAG_DF);
-	ip[8] = IP_DEFAULT_TTL;
-	ip[9] = IP_PROTO_UDP;
-	put32(ip + 12, src_ip);
-	put32(ip + 16, dst_ip);
-	put16(ip + 10, csum_fold(csum_add(0, ip, IPV4_HLEN)));
+	ip[0] = IP_VERSION_4 | IPV4_MIN_IHL;
+	put16(ip + IP_OFF_TOTLEN, (uint16_t)(IPV4_HLEN + ulen));
+	put16(ip + IP_OFF_ID, id);
+	put16(ip + IP_OFF_FRAG, IP_FLAG_DF);
+	ip[IP_OFF_TTL] = IP_DEFAULT_TTL;
+	ip[IP_OFF_PROTO] = IP_PROTO_UDP;
+	put32(ip + IP_OFF_SRC, src_ip);
+	put32(ip + IP_OFF_DST, dst_ip);
+	put16(ip + IP_OFF_CSUM, csum_fold(csum_add(0, ip, IPV4_HLEN)));
 
 	put16(udp, sport);
-	put16(udp + 2, dport);
-	put16(udp + 4, ulen);
-	put16(udp + 6, 0);
-	memcpy(pseudo, ip + 12, 8);
-	pseudo[8] = 0;
-	pseudo[9] = IP_PROTO_UDP;
-	put16(pseudo + 10, ulen);
+	put16(udp + UDP_OFF_DPORT, dport);
+	put16(udp + UDP_OFF_LEN, ulen);
+	put16(udp + UDP_OFF_CSUM, 0);
+	memcpy(pseudo, ip + IP_OFF_SRC, IP_ADDRS_LEN);
+	pseudo[PSEUDO_OFF_ZERO] = 0;
+	pseudo[PSEUDO_OFF_PROTO] = IP_PROTO_UDP;
+	put16(pseudo + PSEUDO_OFF_LEN, ulen);
 	sum = csum_fold(csum_add(csum_add(0, pseudo, sizeof(pseudo)), udp, ulen));
-	put16(udp + 6, sum == 0 ? 0xffff : sum); /* 0 means "no checksum" in UDP */
+	put16(udp + UDP_OFF_CSUM, sum == 0 ? UDP_CSUM_NONE_AS : sum);
 }
 
 int pcapw_write_udp(pcapw *w, const struct timespec *ts, uint32_t src_ip, uint16_t sport,
@@ -291,13 +317,13 @@ static int link_ipv4(int link, const uint8_t *d, size_t n, size_t *ret_off)
 		break;
 	case DLT_LINUX_SLL:
 		off = SLL_HLEN;
-		if (n < off || get16(d + 14) != ETH_P_IPV4) {
+		if (n < off || get16(d + SLL_OFF_PROTO) != ETH_P_IPV4) {
 			return 0;
 		}
 		break;
 	case DLT_LINUX_SLL2:
 		off = SLL2_HLEN;
-		if (n < off || get16(d) != ETH_P_IPV4) {
+		if (n < off || get16(d + SLL2_OFF_PROTO) != ETH_P_IPV4) {
 			return 0;
 		}
 		break;
@@ -331,8 +357,8 @@ static int link_ipv4(int link, const uint8_t *d, size_t n, size_t *ret_off)
 static int reasm_add(struct reasm *ra, const uint8_t *ip, const uint8_t *frag, size_t len,
                      size_t off, int more)
 {
-	uint32_t src = get32(ip + 12), dst = get32(ip + 16);
-	uint16_t id = get16(ip + 4);
+	uint32_t src = get32(ip + IP_OFF_SRC), dst = get32(ip + IP_OFF_DST);
+	uint16_t id = get16(ip + IP_OFF_ID);
 
 	if (!ra->active || ra->src != src || ra->dst != dst || ra->id != id) {
 		ra->active = 1;
@@ -369,18 +395,18 @@ static int decode_ipv4(pcapr *r, const uint8_t *ip, size_t n, struct pcap_udp *r
 	uint16_t frag;
 	int rc;
 
-	if (n < IPV4_HLEN || (ip[0] & 0xf) < IPV4_MIN_IHL) {
+	if (n < IPV4_HLEN || (ip[0] & IP_IHL_MASK) < IPV4_MIN_IHL) {
 		return -EBADMSG;
 	}
-	ihl = (size_t)(ip[0] & 0xf) * 4;
-	tot = get16(ip + 2);
+	ihl = (size_t)(ip[0] & IP_IHL_MASK) * IP_WORD;
+	tot = get16(ip + IP_OFF_TOTLEN);
 	if (tot < ihl || tot > n || csum_fold(csum_add(0, ip, ihl)) != 0) {
 		return -EBADMSG;
 	}
-	if (ip[9] != IP_PROTO_UDP) {
+	if (ip[IP_OFF_PROTO] != IP_PROTO_UDP) {
 		return 0;
 	}
-	frag = get16(ip + 6);
+	frag = get16(ip + IP_OFF_FRAG);
 	udp = ip + ihl;
 	if (frag & (IP_FLAG_MF | IP_FRAG_MASK)) {
 		off = (size_t)(frag & IP_FRAG_MASK) * IP_FRAG_UNIT;
@@ -391,15 +417,16 @@ static int decode_ipv4(pcapr *r, const uint8_t *ip, size_t n, struct pcap_udp *r
 		udp = r->ra.data;
 		tot = r->ra.total + ihl;
 	}
-	if (tot - ihl < UDP_HLEN || get16(udp + 4) < UDP_HLEN || get16(udp + 4) > tot - ihl) {
+	if (tot - ihl < UDP_HLEN || get16(udp + UDP_OFF_LEN) < UDP_HLEN ||
+	    get16(udp + UDP_OFF_LEN) > tot - ihl) {
 		return -EBADMSG;
 	}
-	ret->src_ip = get32(ip + 12);
-	ret->dst_ip = get32(ip + 16);
+	ret->src_ip = get32(ip + IP_OFF_SRC);
+	ret->dst_ip = get32(ip + IP_OFF_DST);
 	ret->sport = get16(udp);
-	ret->dport = get16(udp + 2);
+	ret->dport = get16(udp + UDP_OFF_DPORT);
 	ret->payload = udp + UDP_HLEN;
-	ret->len = get16(udp + 4) - UDP_HLEN;
+	ret->len = get16(udp + UDP_OFF_LEN) - UDP_HLEN;
 	return 1;
 }
 
@@ -428,7 +455,7 @@ int pcapr_next_udp(pcapr *r, struct pcap_udp *ret)
 			return -EBADMSG;
 		}
 		if (rc == 0) {
-			r->skipped += !(get16(d + off + 6) & (IP_FLAG_MF | IP_FRAG_MASK));
+			r->skipped += !(get16(d + off + IP_OFF_FRAG) & (IP_FLAG_MF | IP_FRAG_MASK));
 			continue;
 		}
 		u.ts.tv_sec = h->ts.tv_sec;
