@@ -48,6 +48,17 @@ void con_debounce_init(struct con_debounce *d, int64_t lockout_ns)
 	d->lockout_ns = lockout_ns;
 }
 
+/* A change seen during the lock-out settles when the lock-out ends. */
+static int settle(struct con_debounce *d, int64_t t_ns)
+{
+	if (d->raw == d->state || t_ns - d->last_edge_ns < d->lockout_ns) {
+		return 0;
+	}
+	d->state = d->raw;
+	d->last_edge_ns += d->lockout_ns;
+	return d->state ? 1 : -1;
+}
+
 int con_debounce_feed(struct con_debounce *d, int raw, int64_t t_ns)
 {
 	raw = !!raw;
@@ -58,17 +69,23 @@ int con_debounce_feed(struct con_debounce *d, int raw, int64_t t_ns)
 		d->last_edge_ns = t_ns - d->lockout_ns;
 		return 0;
 	}
+	/* first what the lock-out hid (also when no timeout came in between) */
+	int before = settle(d, t_ns);
 	int locked = t_ns - d->last_edge_ns < d->lockout_ns;
 	if (raw != d->raw && locked) {
 		d->bounces++;
 	}
 	d->raw = raw;
-	if (raw == d->state || locked) {
-		return 0;
+	int now = 0;
+	if (raw != d->state && !locked) {
+		d->state = raw;
+		d->last_edge_ns = t_ns;
+		now = raw ? 1 : -1;
 	}
-	d->state = raw;
-	d->last_edge_ns = t_ns;
-	return raw ? 1 : -1;
+	if (before == 1 || now == 1) {
+		return 1; /* a press happened (possibly after a settled release) */
+	}
+	return before ? before : now;
 }
 
 /* Queues a press (under the lock) and wakes the poll loop. */

@@ -56,6 +56,12 @@ START_TEST(debounce_lockout)
 	ck_assert_int_eq(con_debounce_feed(&d, 1, 330 * MS), 1);
 	ck_assert_int_eq(con_debounce_feed(&d, 0, 400 * MS), -1);
 	ck_assert_int_eq(d.state, 0);
+	/* a tap shorter than the lock-out, and no timeout before the next press:
+	 * the release settles at the end of the lock-out, the next press counts */
+	ck_assert_int_eq(con_debounce_feed(&d, 1, 500 * MS), 1);
+	ck_assert_int_eq(con_debounce_feed(&d, 0, 510 * MS), 0);
+	ck_assert_int_eq(con_debounce_feed(&d, 1, 700 * MS), 1);
+	ck_assert_int_eq(d.state, 1);
 }
 END_TEST
 
