@@ -1,0 +1,357 @@
+/*
+ * test_lcm.c: the daemon's LCM side (daemon/pub.h) and the generated types:
+ * commands over memq:// and over loopback multicast (udpm, ttl=0, after
+ * `ip route add 224.0.0.0/4 dev lo`), only the configured channel (a
+ * regex-looking name is taken literally), undecodable and truncated
+ * messages counted and dropped, the bounded queue, result/status reaching a
+ * client, message sizes far below LCM's 64 kB fragmentation point, the
+ * JSON checked by Python's json module, and the Java jar for lcm-spy.
+ */
+#include <check.h>
+#include <errno.h>
+#include <lcm/lcm.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "daemon/pub.h"
+
+#define ERRLEN 512
+#define JSON_MAX 8192
+#define UNFRAGMENTED_MAX 65000 /* udpm sends larger messages as fragments */
+#define HANDLE_MS 200
+
+static char url[128];
+
+/* A loopback multicast URL on a port of our own (other suites run at once). */
+static void setup_udpm(void)
+{
+	int rc = system("ip route add 224.0.0.0/4 dev lo 2>/dev/null || "
+			"ip route show 224.0.0.0/4 | grep -q lo");
+	(void)rc;
+	snprintf(url, sizeof(url), "udpm://239.255.76.67:%d?ttl=0", 17000 + (int)(getpid() % 2000));
+}
+
+static const struct pub_channels chans = {
+	.command = "HANDEYE.CMD", .result = "HANDEYE_RESULT", .status = "HANDEYE_STATUS"};
+
+static handeye_command_t command(int64_t seq, int action, const char *sender)
+{
+	handeye_command_t m = {
+		.utime = 123, .seq = seq, .sender = (char *)sender, .action = (int8_t)action,
+		.window_s = 12.5};
+	return m;
+}
+
+START_TEST(memq_round_trip)
+{
+	struct pub *p;
+	char err[ERRLEN];
+	struct pub_command c;
+	ck_assert_int_eq(pub_open("memq://", &chans, 0, &p, err, sizeof(err)), 0);
+	ck_assert_int_ge(pub_fd(p), 0);
+	handeye_command_t m = command(7, HANDEYE_COMMAND_T_CALIBRATE, "ctl:1");
+	ck_assert_int_eq(pub_command(p, &m), 0);
+	ck_assert_int_gt(pub_handle(p, HANDLE_MS), 0);
+	ck_assert_int_eq(pub_next_command(p, &c), 1);
+	ck_assert_int_eq(c.seq, 7);
+	ck_assert_int_eq(c.action, HANDEYE_COMMAND_T_CALIBRATE);
+	ck_assert(c.window_s == 12.5);
+	ck_assert_str_eq(c.sender, "ctl:1");
+	ck_assert_int_eq(c.sender_ok, 1);
+	ck_assert_int_gt(c.rx_mono_ns, 0);
+	ck_assert_int_eq(pub_next_command(p, &c), 0);
+	ck_assert_uint_eq(pub_bad(p), 0);
+	pub_close(p);
+	pub_close(NULL);
+}
+END_TEST
+
+START_TEST(bad_channel_names)
+{
+	struct pub *p = (struct pub *)0x1;
+	char err[ERRLEN];
+	struct pub_channels bad = chans;
+	bad.command = "";
+	ck_assert_int_eq(pub_open("memq://", &bad, 0, &p, err, sizeof(err)), -EINVAL);
+	ck_assert_ptr_eq(p, (struct pub *)0x1);
+	ck_assert_int_lt(pub_open("nosuchprovider://", &chans, 0, &p, err, sizeof(err)), 0);
+}
+END_TEST
+
+/* Publishes raw bytes on a channel with our own LCM handle. */
+static void raw_publish(lcm_t *l, const char *channel, const void *buf, size_t n)
+{
+	ck_assert_int_eq(lcm_publish(l, channel, buf, (unsigned)n), 0);
+}
+
+/* Handles until nothing more arrives within HANDLE_MS. */
+static void drain(struct pub *p)
+{
+	while (pub_handle(p, HANDLE_MS) > 0) {
+	}
+}
+
+START_TEST(udpm_only_our_channel_and_bad_input)
+{
+	struct pub *p;
+	char err[ERRLEN];
+	struct pub_command c;
+	unsigned char buf[512];
+	setup_udpm();
+	ck_assert_msg(pub_open(url, &chans, 0, &p, err, sizeof(err)) == 0, "%s", err);
+	lcm_t *l = lcm_create(url);
+	ck_assert_ptr_nonnull(l);
+	handeye_command_t m = command(9, HANDEYE_COMMAND_T_STATUS, "raw");
+	int n = handeye_command_t_encode(buf, 0, sizeof(buf), &m);
+	ck_assert_int_gt(n, 0);
+	/* a name the regex "HANDEYE.CMD" would match, and a longer one: not ours */
+	raw_publish(l, "HANDEYEXCMD", buf, (size_t)n);
+	raw_publish(l, "HANDEYE.CMDS", buf, (size_t)n);
+	/* garbage, a truncated message, trailing bytes: counted, dropped */
+	unsigned char junk[64];
+	for (size_t i = 0; i < sizeof(junk); i++) {
+		junk[i] = (unsigned char)(i * 37 + 11);
+	}
+	raw_publish(l, "HANDEYE.CMD", junk, sizeof(junk));
+	raw_publish(l, "HANDEYE.CMD", buf, (size_t)n - 3);
+	memcpy(junk, buf, (size_t)n);
+	junk[n] = 0;
+	raw_publish(l, "HANDEYE.CMD", junk, (size_t)n + 1);
+	/* and the real thing */
+	raw_publish(l, "HANDEYE.CMD", buf, (size_t)n);
+	drain(p);
+	ck_assert_uint_eq(pub_bad(p), 3);
+	ck_assert_int_eq(pub_next_command(p, &c), 1);
+	ck_assert_int_eq(c.seq, 9);
+	ck_assert_int_eq(pub_next_command(p, &c), 0);
+	/* a sender longer than we keep is flagged */
+	char longname[200];
+	memset(longname, 'x', sizeof(longname) - 1);
+	longname[sizeof(longname) - 1] = '\0';
+	m = command(10, HANDEYE_COMMAND_T_STATUS, longname);
+	n = handeye_command_t_encode(buf, 0, sizeof(buf), &m);
+	raw_publish(l, "HANDEYE.CMD", buf, (size_t)n);
+	drain(p);
+	ck_assert_int_eq(pub_next_command(p, &c), 1);
+	ck_assert_int_eq(c.sender_ok, 0);
+	lcm_destroy(l);
+	pub_close(p);
+}
+END_TEST
+
+START_TEST(queue_is_bounded)
+{
+	struct pub *p;
+	char err[ERRLEN];
+	struct pub_command c;
+	ck_assert_int_eq(pub_open("memq://", &chans, 0, &p, err, sizeof(err)), 0);
+	for (int i = 0; i < PUB_QUEUE + 5; i++) {
+		handeye_command_t m = command(100 + i, HANDEYE_COMMAND_T_STATUS, "flood");
+		ck_assert_int_eq(pub_command(p, &m), 0);
+	}
+	for (int i = 0; i < PUB_QUEUE + 5; i++) {
+		pub_handle(p, 0);
+	}
+	ck_assert_uint_eq(pub_overflow(p), 5);
+	int got = 0;
+	while (pub_next_command(p, &c) == 1) {
+		ck_assert_int_eq(c.seq, 100 + got);
+		got++;
+	}
+	ck_assert_int_eq(got, PUB_QUEUE);
+	pub_close(p);
+}
+END_TEST
+
+/* A result with every string at the largest length the daemon produces. */
+static void big_result(handeye_result_t *m, struct st_calib *c, char *reason, char *note,
+		       char *sender)
+{
+	memset(c, 0, sizeof(*c));
+	memset(c->r.method, 'm', sizeof(c->r.method) - 1);
+	c->r.status = HE_STATUS_OK;
+	c->r.sigma_rot_deg = 0.05;
+	c->camera_ts_first = 1.5;
+	c->tracker_ts_last = 86400.25;
+	c->frames_used = 201;
+	memset(reason, 'r', ST_NOTE_MAX - 1);
+	reason[ST_NOTE_MAX - 1] = '\0';
+	memset(note, 'n', ST_NOTE_MAX - 1);
+	note[ST_NOTE_MAX - 1] = '\0';
+	memset(sender, 's', ST_SENDER_MAX - 1);
+	sender[ST_SENDER_MAX - 1] = '\0';
+	pub_fill_result(m, c, "calibration", "ok", reason, 42, sender);
+	m->note = note;
+}
+
+START_TEST(messages_are_never_fragmented)
+{
+	handeye_result_t m;
+	struct st_calib c;
+	char reason[ST_NOTE_MAX], note[ST_NOTE_MAX], sender[ST_SENDER_MAX];
+	big_result(&m, &c, reason, note, sender);
+	int n = handeye_result_t_encoded_size(&m);
+	ck_assert_int_lt(n, 2048);
+	ck_assert_int_lt(n, UNFRAGMENTED_MAX);
+	handeye_status_t s;
+	memset(&s, 0, sizeof(s));
+	s.command_sender = sender;
+	s.command_outcome = note;
+	s.state = (char *)"capturing";
+	s.last_accepted_sender = sender;
+	s.calibration_method = c.r.method;
+	s.calibration_note = note;
+	ck_assert_int_lt(handeye_status_t_encoded_size(&s), 2048);
+}
+END_TEST
+
+/* Runs python3's json module over text; returns its exit status. */
+static int python_json_check(const char *text, const char *keys)
+{
+	char path[] = "/tmp/test_lcm_json.XXXXXX", cmd[512];
+	int fd = mkstemp(path);
+	ck_assert_int_ge(fd, 0);
+	ck_assert_int_eq(write(fd, text, strlen(text)), (ssize_t)strlen(text));
+	close(fd);
+	snprintf(cmd, sizeof(cmd),
+		 "/usr/bin/python3 -c 'import json,sys; d=json.load(open(\"%s\")); "
+		 "missing=[k for k in \"%s\".split() if k not in d]; "
+		 "print(\"missing:\", missing) if missing else None; sys.exit(1 if missing else 0)'",
+		 path, keys);
+	int rc = system(cmd);
+	unlink(path);
+	return rc;
+}
+
+START_TEST(json_has_every_field)
+{
+	handeye_result_t m;
+	struct st_calib c;
+	char reason[ST_NOTE_MAX], note[ST_NOTE_MAX], sender[ST_SENDER_MAX], buf[JSON_MAX];
+	big_result(&m, &c, reason, note, sender);
+	reason[10] = '"';
+	note[3] = '\\';
+	note[4] = '\n';
+	int n = pub_result_json(&m, buf, sizeof(buf));
+	ck_assert_int_gt(n, 0);
+	/* the INTERFACES.md result fields, then the daemon's */
+	ck_assert_int_eq(python_json_check(buf, "status reason method T_marker_camera q_marker_camera "
+						"t_marker_camera_m scale_m_per_eye_unit time_offset_s "
+						"residual sigma pairs_used elapsed_ms kind note "
+						"command_seq command_sender current window "
+						"time_offset_host_s"),
+			 0);
+	ck_assert_int_eq(pub_result_json(&m, buf, 100), -ENOSPC);
+	handeye_status_t s;
+	memset(&s, 0, sizeof(s));
+	s.command_sender = sender;
+	s.command_outcome = (char *)"done";
+	s.state = (char *)"solving";
+	s.last_accepted_sender = sender;
+	s.calibration_method = (char *)"joint";
+	s.calibration_note = note;
+	s.rate_hz[0] = 30;
+	ck_assert_int_gt(pub_status_json(&s, buf, sizeof(buf)), 0);
+	ck_assert_int_eq(python_json_check(buf, "state command_seq rate_hz drops bad fill_s motion "
+						"calibration commands_bad"),
+			 0);
+}
+END_TEST
+
+START_TEST(client_receives_answers)
+{
+	struct pub *d, *cl;
+	char err[ERRLEN];
+	handeye_result_t *r;
+	handeye_status_t *st;
+	setup_udpm();
+	ck_assert_msg(pub_open(url, &chans, 0, &d, err, sizeof(err)) == 0, "%s", err);
+	ck_assert_msg(pub_open(url, &chans, 1, &cl, err, sizeof(err)) == 0, "%s", err);
+	struct st_calib c;
+	memset(&c, 0, sizeof(c));
+	c.r.status = HE_STATUS_REJECTED;
+	c.r.pairs_used = 12;
+	c.tracker_ts_first = 86399.75;
+	handeye_result_t m;
+	pub_fill_result(&m, &c, "calibration", "rejected", "rotate the scope about its own axis", 77,
+			"ctl:9");
+	ck_assert_int_eq(pub_result(d, &m), 0);
+	handeye_status_t s;
+	memset(&s, 0, sizeof(s));
+	s.command_seq = 78;
+	s.command_sender = (char *)"ctl:9";
+	s.command_outcome = (char *)"done";
+	s.state = (char *)"capturing";
+	s.last_accepted_sender = (char *)"";
+	s.calibration_method = (char *)"";
+	s.calibration_note = (char *)"no calibration yet";
+	ck_assert_int_eq(pub_status(d, &s), 0);
+	drain(cl);
+	ck_assert_int_eq(pub_take_result(cl, &r), 1);
+	ck_assert_int_eq(r->command_seq, 77);
+	ck_assert_str_eq(r->status, "rejected");
+	ck_assert_str_eq(r->reason, "rotate the scope about its own axis");
+	ck_assert_int_eq(r->pairs_used, 12);
+	ck_assert(r->tracker_ts_first == 86399.75);
+	ck_assert_int_eq(pub_take_result(cl, &r), 0);
+	ck_assert_int_eq(pub_take_status(cl, &st), 1);
+	ck_assert_int_eq(st->command_seq, 78);
+	ck_assert_str_eq(st->calibration_note, "no calibration yet");
+	pub_close(cl);
+	pub_close(d);
+}
+END_TEST
+
+START_TEST(java_jar_for_spy)
+{
+	/* built by `make` (proto/module.mk); run from the tree root like every suite */
+	const char *jar = getenv("B") ? NULL : "build/share/handeye-lcm.jar";
+	char path[256], cmd[512];
+	snprintf(path, sizeof(path), "%s", jar ? jar : "");
+	if (!jar) {
+		snprintf(path, sizeof(path), "%s/share/handeye-lcm.jar", getenv("B"));
+	}
+	ck_assert_msg(access(path, R_OK) == 0, "%s missing: run make", path);
+	snprintf(cmd, sizeof(cmd),
+		 "unzip -l '%s' | grep -c 'handeye/\\(command_t\\|result_t\\|status_t\\).class' "
+		 "| grep -qx 3",
+		 path);
+	ck_assert_int_eq(system(cmd), 0);
+	/* the Java result_t has the fields of the .lcm (same source as the C) */
+	snprintf(cmd, sizeof(cmd),
+		 "javap -cp '/usr/share/java/lcm.jar:%s' handeye.result_t | "
+		 "grep -c 'public \\(double\\[\\]\\[\\] T_marker_camera\\|java.lang.String note\\|"
+		 "long command_seq\\|double tracker_ts_first\\);' | grep -qx 4",
+		 path);
+	ck_assert_int_eq(system(cmd), 0);
+}
+END_TEST
+
+static Suite *lcm_suite(void)
+{
+	Suite *s = suite_create("lcm");
+	TCase *tc = tcase_create("lcm");
+	tcase_set_timeout(tc, 30);
+	tcase_add_test(tc, memq_round_trip);
+	tcase_add_test(tc, bad_channel_names);
+	tcase_add_test(tc, udpm_only_our_channel_and_bad_input);
+	tcase_add_test(tc, queue_is_bounded);
+	tcase_add_test(tc, messages_are_never_fragmented);
+	tcase_add_test(tc, json_has_every_field);
+	tcase_add_test(tc, client_receives_answers);
+	tcase_add_test(tc, java_jar_for_spy);
+	suite_add_tcase(s, tc);
+	return s;
+}
+
+int main(void)
+{
+	SRunner *sr = srunner_create(lcm_suite());
+	srunner_set_fork_status(sr, CK_FORK);
+	srunner_run_all(sr, CK_NORMAL);
+	int nf = srunner_ntests_failed(sr);
+	srunner_free(sr);
+	return nf == 0 ? EXIT_SUCCESS : EXIT_FAILURE;
+}
