@@ -32,6 +32,7 @@ struct got {
 	uint32_t seq[MAX_GOT];
 	int64_t mono_ns[MAX_GOT];
 	double rms[MAX_GOT]; /* RMS of decoded minus pattern */
+	int width, height;   /* of the last frame */
 	int n;
 };
 
@@ -71,6 +72,8 @@ static void collect(struct cam *c, struct v4l2_fake *fk, struct got *g)
 			g->seq[g->n] = f.sequence;
 			g->mono_ns[g->n] = f.mono_ns;
 			g->rms[g->n] = frame_rms(&f);
+			g->width = f.width;
+			g->height = f.height;
 			g->n++;
 			continue;
 		}
@@ -342,6 +345,52 @@ START_TEST(downscale)
 }
 END_TEST
 
+/* Sequence numbers wrap at 2^32 without a false gap; a real gap across the
+ * wrap counts. The device settles the asked size to what it has. */
+START_TEST(sequence_wrap_and_settled_size)
+{
+	char path[] = "/tmp/test_v4l2_wrap_XXXXXX";
+	int fd = mkstemp(path);
+	ck_assert_int_ge(fd, 0);
+	FILE *f = fdopen(fd, "wb");
+	struct v4l2rec_header h = {.driver = "t",
+	                           .card = "t",
+	                           .bus_info = "t",
+	                           .fourcc = V4L2_PIX_FMT_GREY,
+	                           .width = 16,
+	                           .height = 8,
+	                           .interval_num = 1,
+	                           .interval_den = 100,
+	                           .comment = "written by test_v4l2.c: sequence wrap"};
+	uint8_t px[16 * 8] = {0};
+	const uint32_t seqs[] = {0xfffffffdu, 0xfffffffeu, 0xffffffffu, 0u, 2u, 3u};
+	ck_assert_int_eq(v4l2rec_write_header(f, &h), 0);
+	for (int i = 0; i < 6; i++) {
+		ck_assert_int_eq(
+		    v4l2rec_write_frame(f, 0, seqs[i], 10000 * i, px, sizeof(px), sizeof(px)), 0);
+	}
+	fclose(f);
+	struct cam_config cfg = {.width = 640, .height = 480, .fps = 30};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(path, &cfg, &fk);
+	struct got *g = calloc(1, sizeof(*g));
+	collect(c, fk, g);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_int_eq(g->n, 6);
+	ck_assert_uint_eq(g->seq[3], 0);
+	ck_assert_uint_eq(st.drops, 1); /* only 1 is missing */
+	ck_assert_int_eq(g->width, 16); /* asked 640x480: the device has 16x8 */
+	ck_assert_int_eq(g->height, 8);
+	struct cam_frame fr;
+	ck_assert_int_eq(cam_read(c, &fr), 0);
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+	unlink(path);
+}
+END_TEST
+
 START_TEST(format_not_offered)
 {
 	char err[160] = "";
@@ -535,6 +584,7 @@ static Suite *suite(void)
 	tcase_add_test(t, unplug_reopen);
 	tcase_add_test(t, downscale);
 	tcase_add_test(t, mjpeg_hostile_frames);
+	tcase_add_test(t, sequence_wrap_and_settled_size);
 	tcase_add_test(t, format_not_offered);
 	tcase_add_test(t, specs);
 	suite_add_tcase(s, t);
