@@ -1,10 +1,8 @@
 /*
  * v4l2_gen.c: writes the synthetic V4L2 recordings tests/data/v4l2_*.rec and
- * their golden outputs tests/data/v4l2_*.chk. Not part of the build; run
- *
- *   cc -O2 -I. -o /tmp/v4l2_gen tests/data/v4l2_gen.c build/lib/libhedrivers.a \
- *      -lopencv_imgcodecs -lopencv_imgproc -lopencv_core -lturbojpeg -lstdc++ -lm
- *   /tmp/v4l2_gen tests/data
+ * their golden outputs tests/data/v4l2_*.chk. Not part of `make all`;
+ * `make v4l2-data` (tests/v4l2data.mk) builds and runs it, and reproduces
+ * the committed files byte for byte.
  *
  * The golden file lists, for every frame the driver must deliver, its
  * sequence number and its timestamp relative to the first record (µs), and
