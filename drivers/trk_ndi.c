@@ -46,6 +46,7 @@
 #define NDI_MAX_RETRIES 3
 #define NDI_CMD_MAX 64
 #define NDI_READ_CHUNK 512
+#define NDI_READS_PER_PUMP 64 /* bounded work per trk_read, even if the line floods */
 
 enum step {
 	ST_UNPLUGGED,
@@ -482,7 +483,8 @@ static int nd_pump(struct trk *t)
 	if (read(n->tfd, &expirations, sizeof(expirations)) == (ssize_t)sizeof(expirations)) {
 		on_timer(n);
 	}
-	while (n->tty >= 0 && trk_room(t) >= NDI_MAX_HANDLES) {
+	for (int i = 0; i < NDI_READS_PER_PUMP && n->tty >= 0 && trk_room(t) >= NDI_MAX_HANDLES;
+	     i++) {
 		ssize_t r = read(n->tty, buf, sizeof(buf));
 		int64_t mono = now_ns();
 		if (r < 0 && (errno == EAGAIN || errno == EINTR)) {
