@@ -30,28 +30,30 @@
 #include <cmath>
 #include <map>
 
-namespace he {
+namespace he
+{
 
-namespace {
+namespace
+{
 
 using Vec6 = Eigen::Matrix<double, 6, 1>;
 using Mat6 = Eigen::Matrix<double, 6, 6>;
 
-constexpr int kNumParams = 14;        // phiX 3, tX 3, phiS 3, tS 3, log k 1, delta 1
-constexpr int kMinPoses = 10;         // fewer usable eye poses: refuse
-constexpr double kAngleSigmas = 5;    // rotation-angle test threshold (robust sigmas)
-constexpr int kAngleLags = 3;         // pairs i, i +- 1..3 for the angle test
+constexpr int kNumParams = 14;     // phiX 3, tX 3, phiS 3, tS 3, log k 1, delta 1
+constexpr int kMinPoses = 10;      // fewer usable eye poses: refuse
+constexpr double kAngleSigmas = 5; // rotation-angle test threshold (robust sigmas)
+constexpr int kAngleLags = 3;      // pairs i, i +- 1..3 for the angle test
 constexpr double kMadToSigma = 1.4826;
-constexpr double kCauchyScale = 3;    // on the whitened 6-vector
-constexpr double kCovKeep = 0.999;    // residuals kept for the noise covariance
-constexpr double kRejectP = 1e-4;     // false-rejection rate of the Mahalanobis test
-constexpr double kRotFloor = 1e-9;    // rad: noise floor (noise-free data)
-constexpr double kPosFloor = 1e-9;    // normalised eye units
+constexpr double kCauchyScale = 3;        // on the whitened 6-vector
+constexpr double kCovKeep = 0.999;        // residuals kept for the noise covariance
+constexpr double kRejectP = 1e-4;         // false-rejection rate of the Mahalanobis test
+constexpr double kRotFloor = 1e-9;        // rad: noise floor (noise-free data)
+constexpr double kPosFloor = 1e-9;        // normalised eye units
 constexpr double kRobustConverged = 1e-4; // s: robust rounds done (before rejection)
 constexpr double kOffsetConverged = 1e-5; // s: re-linearisation done (<< sigma of d)
-constexpr int kAlternations = 20;     // rotation alternation steps
+constexpr int kAlternations = 20;         // rotation alternation steps
 constexpr int kCeresIterations = 50;
-constexpr double kEivStep = 1e-5;    // rad / m: differences for the EIV correction
+constexpr double kEivStep = 1e-5;        // rad / m: differences for the EIV correction
 constexpr double kCeresTolerance = 1e-9; // relative
 
 // P(chi2 with 2m dof <= x) = 1 - exp(-x/2) sum_{j<m} (x/2)^j / j!.
@@ -106,7 +108,9 @@ struct State {
 class PoseCost : public ceres::SizedCostFunction<6, 3, 3, 3, 3, 1, 1>
 {
       public:
-	explicit PoseCost(const jointp::PoseData &pd) : pd_(pd) {}
+	explicit PoseCost(const jointp::PoseData &pd) : pd_(pd)
+	{
+	}
 	bool Evaluate(const double *const *x, double *res, double **jac) const override
 	{
 		if (!jac) {
@@ -165,7 +169,7 @@ std::vector<Obs> build_obs(const Ctx &c, const std::vector<Obs> &base, double d)
 	for (const Obs &b : base) {
 		Obs o = b;
 		if (jointp::hand_local(*c.hand, o.t + d, c.opt->hand_smooth_s, c.opt->max_gap_s,
-				       &o.h)) {
+		                       &o.h)) {
 			out.push_back(o);
 		}
 	}
@@ -175,14 +179,15 @@ std::vector<Obs> build_obs(const Ctx &c, const std::vector<Obs> &base, double d)
 // Per-pose angle-test scores: the median |angle(A) - angle(B)| over the
 // pairs (i, i +- 1..kAngleLags) whose partner is not flagged.
 std::vector<double> angle_scores(const std::vector<Obs> &obs, const std::vector<double> &ta,
-				 const std::vector<double> &tb, const std::vector<char> &flag,
-				 std::vector<double> *all)
+                                 const std::vector<double> &tb, const std::vector<char> &flag,
+                                 std::vector<double> *all)
 {
 	size_t n = obs.size();
 	std::vector<std::vector<double>> per(n);
 	for (size_t i = 0; i < n; i++) {
 		for (int L = 1; L <= kAngleLags && i + L < n; L++) {
-			double e = std::fabs(ta[i * kAngleLags + L - 1] - tb[i * kAngleLags + L - 1]);
+			double e =
+			    std::fabs(ta[i * kAngleLags + L - 1] - tb[i * kAngleLags + L - 1]);
 			if (!flag[i + L]) {
 				per[i].push_back(e);
 			}
@@ -217,8 +222,10 @@ int angle_test(std::vector<Obs> *obs)
 	for (size_t i = 0; i < n; i++) {
 		for (int L = 1; L <= kAngleLags && i + L < n; L++) {
 			const Obs &a = (*obs)[i], &b = (*obs)[i + L];
-			ta[i * kAngleLags + L - 1] = jointp::so3_log(RH[i].transpose() * RH[i + L]).norm();
-			tb[i * kAngleLags + L - 1] = jointp::so3_log(a.RE.transpose() * b.RE).norm();
+			ta[i * kAngleLags + L - 1] =
+			    jointp::so3_log(RH[i].transpose() * RH[i + L]).norm();
+			tb[i * kAngleLags + L - 1] =
+			    jointp::so3_log(a.RE.transpose() * b.RE).norm();
 		}
 	}
 	std::vector<char> flag(n, 0);
@@ -243,8 +250,8 @@ int angle_test(std::vector<Obs> *obs)
 }
 
 // Rotations by alternating chordal means, then t_X, k, t_S linearly.
-bool linear_start(const std::vector<Obs> &obs, const Estimate &init, double k_fixed,
-		  bool est_scale, State *s)
+bool linear_start(const std::vector<Obs> &obs, const Estimate &init, double k_fixed, bool est_scale,
+                  State *s)
 {
 	size_t n = obs.size();
 	std::vector<Rigid> H(n);
@@ -342,8 +349,9 @@ bool fit(const Ctx &c, const std::vector<Obs> &obs, const Mat6 &W, bool robust, 
 	ceres::Problem::Options po;
 	ceres::Problem pb(po);
 	for (const Obs &o : obs) {
-		pb.AddResidualBlock(new PoseCost(pose_data(o, *s, W)), robust ? new ceres::CauchyLoss(kCauchyScale) : nullptr,
-				    phiX, tX, phiS, tS, &u, &dd);
+		pb.AddResidualBlock(new PoseCost(pose_data(o, *s, W)),
+		                    robust ? new ceres::CauchyLoss(kCauchyScale) : nullptr, phiX,
+		                    tX, phiS, tS, &u, &dd);
 	}
 	if (!c.opt->estimate_scale) {
 		pb.SetParameterBlockConstant(&u);
@@ -394,7 +402,7 @@ using Mat14 = Eigen::Matrix<double, kNumParams, kNumParams>;
 
 // Whitened residuals and Jacobian (6N x 14) of obs at s.
 void jacobian(const std::vector<Obs> &obs, const Mat6 &W, const State &s, Eigen::MatrixXd *J,
-	      Eigen::VectorXd *r)
+              Eigen::VectorXd *r)
 {
 	double phiX[3] = {0, 0, 0}, phiS[3] = {0, 0, 0}, tX[3], tS[3], u = s.u, dd = 0;
 	std::copy(s.tX.data(), s.tX.data() + 3, tX);
@@ -421,7 +429,7 @@ int pair_lag(const std::vector<Obs> &obs, size_t i, size_t j, double step)
 
 // Cross-covariances C[lag] of the whitened residuals r (lag 0: covariance).
 std::map<int, Mat6> lag_covariances(const std::vector<Obs> &obs, const Eigen::VectorXd &r,
-				    double step)
+                                    double step)
 {
 	std::map<int, Mat6> C;
 	std::map<int, int> cnt;
@@ -449,7 +457,7 @@ std::map<int, Mat6> lag_covariances(const std::vector<Obs> &obs, const Eigen::Ve
 // M = sum_i J_i^T C_0 J_i + sum over overlapping pairs of the lagged terms.
 // Falls back to the plain part if the lagged one is not positive.
 bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
-		const std::vector<int> &active, Mat14 *ret, double *ret_inflation)
+                const std::vector<int> &active, Mat14 *ret, double *ret_inflation)
 {
 	Eigen::MatrixXd Jf;
 	Eigen::VectorXd r;
@@ -478,8 +486,8 @@ bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
 			if (lag < 0) {
 				break;
 			}
-			Eigen::MatrixXd x = J.middleRows(6 * i, 6).transpose() * C[lag] *
-					    J.middleRows(6 * j, 6);
+			Eigen::MatrixXd x =
+			    J.middleRows(6 * i, 6).transpose() * C[lag] * J.middleRows(6 * j, 6);
 			meat += x + x.transpose();
 		}
 	}
@@ -525,7 +533,7 @@ bool hand_noise(const std::vector<Obs> &obs, double *ret_w2, double *ret_p2)
 // estimate is moved by (J^T J)^-1 times that (derivatives by central
 // differences of the analytic Jacobian).
 void eiv_correct(const std::vector<Obs> &obs, const Mat6 &W, const std::vector<int> &active,
-		 State *s)
+                 State *s)
 {
 	double w2, p2;
 	if (!hand_noise(obs, &w2, &p2)) {
@@ -608,7 +616,7 @@ bool valid_stream(const std::vector<he_pose> &v, std::string *why, const char *n
 
 // Normalised eye observations (robust centre, spread); empty on failure.
 std::vector<Obs> normalise(const std::vector<he_pose> &eye, const std::vector<char> &mask,
-			   Eigen::Vector3d *c, double *spread)
+                           Eigen::Vector3d *c, double *spread)
 {
 	std::vector<double> xs[3];
 	for (const he_pose &p : eye) {
@@ -645,7 +653,7 @@ std::vector<Obs> normalise(const std::vector<he_pose> &eye, const std::vector<ch
 
 // Rounds of robust fits with re-estimated noise and re-linearised hand.
 bool robust_rounds(const Ctx &c, const std::vector<Obs> &base, std::vector<Obs> *obs, Mat6 *S,
-		   State *s)
+                   State *s)
 {
 	const JointOptions &o = *c.opt;
 	for (int r = 0; r < std::max(1, o.max_rounds); r++) {
@@ -706,7 +714,7 @@ bool final_rounds(const Ctx &c, const Mat6 &S, std::vector<Obs> *obs, State *s)
 // S, noise (D: normalised -> eye units) and the 8x8 covariance of
 // [rotvec X, t_X, scale, offset].
 void fill_result(const State &s, const Mat14 &P, const Mat6 &S, const Mat6 &D, double sp,
-		 const Eigen::Vector3d &c0, JointResult *res)
+                 const Eigen::Vector3d &c0, JointResult *res)
 {
 	double k = std::exp(s.u) * sp; // eye units per metre
 	res->X.R = s.RX;
@@ -724,8 +732,8 @@ void fill_result(const State &s, const Mat14 &P, const Mat6 &S, const Mat6 &D, d
 }
 
 // Everything after the checks; fills res (ok or why).
-void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
-	    const Estimate &init, const JointOptions &o, JointResult *res)
+void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye, const Estimate &init,
+            const JointOptions &o, JointResult *res)
 {
 	Eigen::Vector3d c0;
 	double sp;
@@ -750,7 +758,7 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 	Mat6 D = Mat6::Identity();
 	D.bottomRightCorner<3, 3>() *= sp;
 	Mat6 S = o.noise_given ? Mat6(D.inverse() * o.noise_cov * D.inverse())
-			       : robust_cov(residuals(obs, s));
+	                       : robust_cov(residuals(obs, s));
 	const std::vector<Obs> kept = obs;
 	if (!robust_rounds(c, kept, &obs, &S, &s)) {
 		res->why = "robust fit failed";
@@ -791,22 +799,22 @@ void refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
 } // namespace
 
 JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
-			 const Estimate &init, const JointOptions &opt)
+                         const Estimate &init, const JointOptions &opt)
 {
 	auto t0 = std::chrono::steady_clock::now();
 	JointResult res;
 	try {
-		bool opts_ok = std::isfinite(opt.offset_init) && opt.offset_range >= 0 &&
-			       opt.max_gap_s > 0 && opt.hand_smooth_s >= 0 &&
-			       (opt.estimate_scale || opt.scale_fixed > 0) &&
-			       (opt.inliers.empty() || opt.inliers.size() == eye.size()) &&
-			       init.X.R.allFinite() && init.X.t.allFinite() &&
-			       opt.noise_cov.allFinite();
+		bool opts_ok =
+		    std::isfinite(opt.offset_init) && opt.offset_range >= 0 && opt.max_gap_s > 0 &&
+		    opt.hand_smooth_s >= 0 && (opt.estimate_scale || opt.scale_fixed > 0) &&
+		    (opt.inliers.empty() || opt.inliers.size() == eye.size()) &&
+		    init.X.R.allFinite() && init.X.t.allFinite() && opt.noise_cov.allFinite();
 		if (!opts_ok) {
 			res.why = "invalid options or initial estimate";
 		} else if (hand.size() < 3 || eye.size() < (size_t)kMinPoses) {
 			res.why = "too few poses";
-		} else if (valid_stream(hand, &res.why, "hand") && valid_stream(eye, &res.why, "eye")) {
+		} else if (valid_stream(hand, &res.why, "hand") &&
+		           valid_stream(eye, &res.why, "eye")) {
 			refine(hand, eye, init, opt, &res);
 		}
 	} catch (const std::exception &e) {
@@ -822,8 +830,8 @@ JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_
 
 std::vector<Eigen::Matrix<double, 6, 1>>
 joint_residuals(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye, const Rigid &X,
-		double scale, double offset, const Eigen::Matrix3d &R_world_tracker,
-		const Eigen::Vector3d &t_world, const JointOptions &opt)
+                double scale, double offset, const Eigen::Matrix3d &R_world_tracker,
+                const Eigen::Vector3d &t_world, const JointOptions &opt)
 {
 	std::vector<Vec6> out;
 	for (const he_pose &p : eye) {
@@ -831,7 +839,8 @@ joint_residuals(const std::vector<he_pose> &hand, const std::vector<he_pose> &ey
 		Vec6 r = Vec6::Constant(NAN);
 		if (jointp::hand_local(hand, p.t + offset, opt.hand_smooth_s, opt.max_gap_s, &h)) {
 			Rigid H = jointp::hand_eval(h, 0), E = jointp::pose_to_rigid(p);
-			r.head<3>() = jointp::so3_log(E.R.transpose() * R_world_tracker * H.R * X.R);
+			r.head<3>() =
+			    jointp::so3_log(E.R.transpose() * R_world_tracker * H.R * X.R);
 			Eigen::Vector3d tp = R_world_tracker * (H.R * X.t + H.t) / scale + t_world;
 			r.tail<3>() = E.R.transpose() * (tp - E.t);
 		}

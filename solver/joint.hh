@@ -19,15 +19,16 @@
 #include "handeye.h"
 #include "methods.hh"
 
-namespace he {
+namespace he
+{
 
 struct JointOptions {
 	bool estimate_scale = true;
-	double scale_fixed = 1;       // used when !estimate_scale
+	double scale_fixed = 1; // used when !estimate_scale
 	bool estimate_offset = true;
-	double offset_init = 0;       // initial d (from the coarse search), seconds
-	double offset_range = 0.5;    // |d - offset_init| is kept within this
-	double max_gap_s = 0.1;       // no hand interpolation across larger gaps
+	double offset_init = 0;    // initial d (from the coarse search), seconds
+	double offset_range = 0.5; // |d - offset_init| is kept within this
+	double max_gap_s = 0.1;    // no hand interpolation across larger gaps
 	unsigned seed = 1;
 	// Half-width (s) of the hand stream's local quadratic fit around each
 	// eye instant (the light smoothing; the motion's bandwidth is far below
@@ -43,33 +44,34 @@ struct JointOptions {
 	// If not empty (one entry per eye pose): use exactly the eye poses marked
 	// 1 and run no outlier test (reference fits with known inliers).
 	std::vector<char> inliers;
-	int max_rounds = 3;           // re-linearisations of the hand at t_i + d, per stage
+	int max_rounds = 3; // re-linearisations of the hand at t_i + d, per stage
 };
 
 struct JointResult {
 	bool ok = false;
-	std::string why;              // when !ok
-	Rigid X;                      // T_marker_camera
-	double scale = 1;             // metres per eye unit
-	double offset = 0;            // seconds, INTERFACES.md sign convention
+	std::string why;   // when !ok
+	Rigid X;           // T_marker_camera
+	double scale = 1;  // metres per eye unit
+	double offset = 0; // seconds, INTERFACES.md sign convention
 	// Covariance of [rotation vector of X (3, rad), t_X (3, m), scale, offset].
 	Eigen::Matrix<double, 8, 8> cov = Eigen::Matrix<double, 8, 8>::Zero();
-	int used = 0;                 // eye poses used
-	int outliers = 0;             // eye poses rejected
-	double seconds = 0;           // wall time
+	int used = 0;       // eye poses used
+	int outliers = 0;   // eye poses rejected
+	double seconds = 0; // wall time
 	// Nuisance and diagnostics.
 	Eigen::Matrix3d R_world_tracker = Eigen::Matrix3d::Identity(); // S: p_world =
 	Eigen::Vector3d t_world = Eigen::Vector3d::Zero(); // R p_tracker / scale + t_world
-	Eigen::Matrix<double, 6, 6> noise_cov = Eigen::Matrix<double, 6, 6>::Zero(); // as in options
-	double corr_inflation = 1;    // trace ratio of the time-correlated to the plain covariance
-	int angle_outliers = 0;       // of outliers: removed by the rotation-angle test
+	Eigen::Matrix<double, 6, 6> noise_cov =
+	    Eigen::Matrix<double, 6, 6>::Zero(); // as in options
+	double corr_inflation = 1;     // trace ratio of the time-correlated to the plain covariance
+	int angle_outliers = 0;        // of outliers: removed by the rotation-angle test
 	std::vector<char> inlier_mask; // per eye pose: 1 used in the final fit
 };
 
 // Refines X, scale and offset from the raw streams, starting at init (an
 // estimate of one of the relative-movement methods, scale included).
 JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
-			 const Estimate &init, const JointOptions &opt);
+                         const Estimate &init, const JointOptions &opt);
 
 // ---- Helpers of the joint pipeline, used by its tests and the benchmark
 // (and by anyone who needs them before the shared ones exist).
@@ -79,17 +81,16 @@ JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_
 // [centre - range, centre + range] at 5 ms and refined by a parabola. Returns
 // 0 and *ret_offset, or -ENODATA when the overlap is too short / the motion
 // too still.
-int joint_offset_by_correlation(const std::vector<he_pose> &hand,
-				const std::vector<he_pose> &eye, double centre, double range,
-				double *ret_offset);
+int joint_offset_by_correlation(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
+                                double centre, double range, double *ret_offset);
 
 // Relative movements for the relative-movement methods: hand interpolated at
 // t_eye + offset (linear + SLERP, refused across max_gap_s), pairs (i, j) drawn
 // at random (seed) with a rotation of at least min_angle_rad, up to n_max.
 std::vector<Movement> joint_movements(const std::vector<he_pose> &hand,
-				      const std::vector<he_pose> &eye, double offset,
-				      double max_gap_s, int n_max, double min_angle_rad,
-				      unsigned seed);
+                                      const std::vector<he_pose> &eye, double offset,
+                                      double max_gap_s, int n_max, double min_angle_rad,
+                                      unsigned seed);
 
 // A simple linear initialiser (rotation by Kabsch on the movements' rotation
 // vectors, then t_X and scale by linear least squares on (5)).
@@ -100,9 +101,9 @@ Estimate joint_linear_init(const std::vector<Movement> &mv);
 // sampled as joint_refine samples it; rows of NaN where no hand is around.
 std::vector<Eigen::Matrix<double, 6, 1>>
 joint_residuals(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye, const Rigid &X,
-		double scale, double offset, const Eigen::Matrix3d &R_world_tracker,
-		const Eigen::Vector3d &t_world, const JointOptions &opt);
+                double scale, double offset, const Eigen::Matrix3d &R_world_tracker,
+                const Eigen::Vector3d &t_world, const JointOptions &opt);
 
-}  // namespace he
+} // namespace he
 
 #endif

@@ -9,10 +9,13 @@
 
 #include <cmath>
 
-namespace he {
-namespace jointp {
+namespace he
+{
+namespace jointp
+{
 
-namespace {
+namespace
+{
 
 using M3 = Eigen::Matrix3d;
 using V3 = Eigen::Vector3d;
@@ -56,7 +59,7 @@ struct AutoCost {
 
 	template <typename T>
 	bool operator()(const T *phiX, const T *tX, const T *phiS, const T *tS, const T *u,
-			const T *dd, T *res) const
+	                const T *dd, T *res) const
 	{
 		using TM3 = Eigen::Matrix<T, 3, 3>;
 		using TV3 = Eigen::Matrix<T, 3, 1>;

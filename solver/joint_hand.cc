@@ -7,10 +7,13 @@
 #include <algorithm>
 #include <cmath>
 
-namespace he {
-namespace jointp {
+namespace he
+{
+namespace jointp
+{
 
-namespace {
+namespace
+{
 
 constexpr double kTinyAngle = 1e-12; // below: first-order exp/log
 constexpr int kQuadTerms = 3;        // 1, delta, delta^2
@@ -19,7 +22,7 @@ constexpr int kQuadTerms = 3;        // 1, delta, delta^2
 size_t upper(const std::vector<he_pose> &hand, double t)
 {
 	auto it = std::upper_bound(hand.begin(), hand.end(), t,
-				   [](double v, const he_pose &p) { return v < p.t; });
+	                           [](double v, const he_pose &p) { return v < p.t; });
 	return (size_t)(it - hand.begin());
 }
 
@@ -97,7 +100,7 @@ Rigid pose_to_rigid(const he_pose &p)
 }
 
 bool hand_local(const std::vector<he_pose> &hand, double tau, double half_s, double max_gap_s,
-		HandLocal *ret)
+                HandLocal *ret)
 {
 	size_t lo, hi;
 	if (!window(hand, tau, half_s, &lo, &hi)) {

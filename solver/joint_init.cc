@@ -10,9 +10,11 @@
 #include <cmath>
 #include <random>
 
-namespace he {
+namespace he
+{
 
-namespace {
+namespace
+{
 
 constexpr double kSpeedBaseline = 0.08; // s, baseline of the angular speeds
 constexpr double kSearchStep = 0.005;   // s, coarse grid of the offset search
@@ -43,7 +45,7 @@ void clip_robust(std::vector<double> *v)
 // Angular speed of the eye at the midpoints of pairs (i, i+m), m frames
 // about kSpeedBaseline apart; a median of 3 removes isolated outliers.
 void eye_speeds(const std::vector<he_pose> &eye, std::vector<double> *t, std::vector<double> *w,
-		std::vector<double> *dt)
+                std::vector<double> *dt)
 {
 	size_t n = eye.size();
 	double span = eye.back().t - eye.front().t;
@@ -69,7 +71,7 @@ void eye_speeds(const std::vector<he_pose> &eye, std::vector<double> *t, std::ve
 // Pearson correlation of the eye speeds with the hand's over the same
 // baselines, at offset d; NaN if the overlap is too short.
 double speed_corr(const std::vector<he_pose> &hand, const std::vector<double> &te,
-		  const std::vector<double> &we, const std::vector<double> &dte, double d)
+                  const std::vector<double> &we, const std::vector<double> &dte, double d)
 {
 	double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
 	int n = 0;
@@ -100,9 +102,8 @@ double speed_corr(const std::vector<he_pose> &hand, const std::vector<double> &t
 
 } // namespace
 
-int joint_offset_by_correlation(const std::vector<he_pose> &hand,
-				const std::vector<he_pose> &eye, double centre, double range,
-				double *ret_offset)
+int joint_offset_by_correlation(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
+                                double centre, double range, double *ret_offset)
 {
 	if (hand.size() < 2 || eye.size() < 3 || !(range >= 0)) {
 		return -ENODATA;
@@ -123,7 +124,8 @@ int joint_offset_by_correlation(const std::vector<he_pose> &hand,
 		return -ENODATA;
 	}
 	double d = centre + (best - steps) * kSearchStep;
-	if (best > 0 && best < 2 * steps && std::isfinite(c[best - 1]) && std::isfinite(c[best + 1])) {
+	if (best > 0 && best < 2 * steps && std::isfinite(c[best - 1]) &&
+	    std::isfinite(c[best + 1])) {
 		double den = c[best - 1] - 2 * c[best] + c[best + 1];
 		if (den < 0) {
 			d += 0.5 * kSearchStep * (c[best - 1] - c[best + 1]) / den;
@@ -134,9 +136,9 @@ int joint_offset_by_correlation(const std::vector<he_pose> &hand,
 }
 
 std::vector<Movement> joint_movements(const std::vector<he_pose> &hand,
-				      const std::vector<he_pose> &eye, double offset,
-				      double max_gap_s, int n_max, double min_angle_rad,
-				      unsigned seed)
+                                      const std::vector<he_pose> &eye, double offset,
+                                      double max_gap_s, int n_max, double min_angle_rad,
+                                      unsigned seed)
 {
 	std::vector<Rigid> H, E;
 	std::vector<int> idx;
@@ -154,7 +156,8 @@ std::vector<Movement> joint_movements(const std::vector<he_pose> &hand,
 	}
 	std::mt19937_64 rng(seed);
 	std::uniform_int_distribution<size_t> pick(0, H.size() - 1);
-	for (long tries = 0; tries < (long)kMovementTries * n_max && (int)mv.size() < n_max; tries++) {
+	for (long tries = 0; tries < (long)kMovementTries * n_max && (int)mv.size() < n_max;
+	     tries++) {
 		size_t i = pick(rng), j = pick(rng);
 		if (i == j) {
 			continue;

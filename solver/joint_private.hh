@@ -10,8 +10,10 @@
 #include "handeye.h"
 #include "methods.hh"
 
-namespace he {
-namespace jointp {
+namespace he
+{
+namespace jointp
+{
 
 // Rotation vector <-> matrix (SO(3) exponential and logarithm).
 Eigen::Matrix3d so3_exp(const Eigen::Vector3d &w);
@@ -34,7 +36,7 @@ struct HandLocal {
 	double lev0 = 0;           // leverage at delta = 0: var(fit) / var(sample)
 	Eigen::Vector3d rss_w = Eigen::Vector3d::Zero(); // residual sums of squares
 	Eigen::Vector3d rss_p = Eigen::Vector3d::Zero(); // of the fit, per component
-	int dof = 0;               // samples - 3
+	int dof = 0;                                     // samples - 3
 };
 
 // Fits the model at tau from hand (increasing stamps). half_s = 0: the 3
@@ -42,7 +44,7 @@ struct HandLocal {
 // (at least 3). Returns false when tau is outside the stream, or when two
 // samples used are more than max_gap_s apart.
 bool hand_local(const std::vector<he_pose> &hand, double tau, double half_s, double max_gap_s,
-		HandLocal *ret);
+                HandLocal *ret);
 
 // Evaluates the model at tau0 + delta.
 Rigid hand_eval(const HandLocal &h, double delta);

@@ -32,7 +32,8 @@
 
 using namespace he;
 
-namespace {
+namespace
+{
 
 constexpr double EXACT_TOL = 1e-9;
 constexpr double JAC_TOL = 1e-9;
@@ -81,7 +82,7 @@ JointResult run_joint(const sim::Streams &s, JointOptions jo, unsigned seed)
 	double d0 = 0;
 	ck_assert_int_eq(joint_offset_by_correlation(s.hand, s.eye, 0, 0.5, &d0), 0);
 	std::vector<Movement> mv =
-		joint_movements(s.hand, s.eye, d0, jo.max_gap_s, 200, MIN_MOVE_RAD, seed);
+	    joint_movements(s.hand, s.eye, d0, jo.max_gap_s, 200, MIN_MOVE_RAD, seed);
 	Estimate init = joint_linear_init(mv);
 	if (!init.ok) {
 		init.X = Rigid(); // joint_refine must cope with a poor start
@@ -96,9 +97,9 @@ JointResult run_joint(const sim::Streams &s, JointOptions jo, unsigned seed)
 JointResult reference_fit(const sim::Streams &s)
 {
 	JointOptions jo;
-	std::vector<Eigen::Matrix<double, 6, 1>> r = joint_residuals(
-		s.hand, s.eye, s.X, s.scale_m_per_eye_unit, s.time_offset_s, s.R_world_tracker,
-		s.t_world, jo);
+	std::vector<Eigen::Matrix<double, 6, 1>> r =
+	    joint_residuals(s.hand, s.eye, s.X, s.scale_m_per_eye_unit, s.time_offset_s,
+	                    s.R_world_tracker, s.t_world, jo);
 	Eigen::Matrix<double, 6, 6> C = Eigen::Matrix<double, 6, 6>::Zero();
 	int n = 0;
 	jo.inliers.assign(s.eye.size(), 0);
@@ -129,9 +130,9 @@ void check_within_reference(const JointResult &r, const JointResult &ref, const 
 	double st = std::sqrt(ref.cov.block<3, 3>(3, 3).trace());
 	double ss = std::sqrt(ref.cov(6, 6)) / ref.scale, sd = std::sqrt(ref.cov(7, 7));
 	ck_assert_msg(er < NOISE_SIGMAS * sr, "rotation %g deg, reference sigma %g", er / DEG,
-		      sr / DEG);
+	              sr / DEG);
 	ck_assert_msg(et < NOISE_SIGMAS * st, "translation %g mm, reference sigma %g", et * 1e3,
-		      st * 1e3);
+	              st * 1e3);
 	ck_assert_msg(es < NOISE_SIGMAS * ss, "scale %g, reference sigma %g", es, ss);
 	ck_assert_msg(ed < NOISE_SIGMAS * sd, "offset %g s, reference sigma %g", ed, sd);
 	ck_assert_msg(es < SCALE_FLOOR && ed < OFFSET_FLOOR, "floors: scale %g offset %g", es, ed);
@@ -149,7 +150,7 @@ START_TEST(test_sim_deterministic)
 	ck_assert_int_eq(a.hand.size(), b.hand.size());
 	for (size_t i = 0; i < a.eye.size(); i++) {
 		ck_assert(a.eye[i].t == b.eye[i].t && a.eye[i].p[0] == b.eye[i].p[0] &&
-			  a.eye[i].q[3] == b.eye[i].q[3]);
+		          a.eye[i].q[3] == b.eye[i].q[3]);
 	}
 	sim::Streams c = noisy_streams(sim::MotionKind::free, 8, 0.05);
 	ck_assert(c.eye[3].p[0] != a.eye[3].p[0]);
@@ -182,15 +183,17 @@ START_TEST(test_sim_model)
 			// Eye = S T_tracker_marker(t + d) X, exactly, off the outliers.
 			Rigid C = sim::compose(m.marker(s.eye_instant[i]), s.X);
 			Rigid E = sim::from_pose(s.eye[i]);
-			Eigen::Vector3d tp = s.R_world_tracker * C.t / s.scale_m_per_eye_unit + s.t_world;
+			Eigen::Vector3d tp =
+			    s.R_world_tracker * C.t / s.scale_m_per_eye_unit + s.t_world;
 			double e = (tp - E.t).norm() * s.scale_m_per_eye_unit;
 			if (!s.eye_outlier[i]) {
-				ck_assert_msg(e < 1e-12 && rot_err(s.R_world_tracker * C.R, E.R) < 1e-12,
-					      "pose %zu off the model by %g m", i, e);
+				ck_assert_msg(e < 1e-12 &&
+				                  rot_err(s.R_world_tracker * C.R, E.R) < 1e-12,
+				              "pose %zu off the model by %g m", i, e);
 			}
 			// The scene stays in front of the camera.
 			Eigen::Vector3d f = m.camera(s.eye_instant[i]).R.transpose() *
-					    (m.scene().focus - m.camera(s.eye_instant[i]).t);
+			                    (m.scene().focus - m.camera(s.eye_instant[i]).t);
 			ck_assert(f.z() > 0);
 		}
 		ck_assert_int_eq(nout, 25);
@@ -232,7 +235,7 @@ START_TEST(test_jacobian)
 			ck_assert(std::fabs(r1[i] - r2[i]) < JAC_TOL);
 		}
 		ck_assert_msg((J1 - J2).cwiseAbs().maxCoeff() < JAC_TOL * (1 + J1.norm()),
-			      "analytic Jacobian off by %g", (J1 - J2).cwiseAbs().maxCoeff());
+		              "analytic Jacobian off by %g", (J1 - J2).cwiseAbs().maxCoeff());
 	}
 }
 END_TEST
@@ -295,7 +298,7 @@ START_TEST(test_noise_free)
 	double es = std::fabs(r.scale / s.scale_m_per_eye_unit - 1);
 	double ed = std::fabs(r.offset - s.time_offset_s);
 	ck_assert_msg(er < EXACT_TOL && et < EXACT_TOL && es < EXACT_TOL && ed < EXACT_TOL,
-		      "case %d: rot %g t %g scale %g offset %g", _i, er, et, es, ed);
+	              "case %d: rot %g t %g scale %g offset %g", _i, er, et, es, ed);
 	ck_assert_int_eq(r.outliers, 0);
 }
 END_TEST
@@ -310,7 +313,7 @@ START_TEST(test_fixed)
 	jo.estimate_offset = false;
 	jo.offset_init = s.time_offset_s;
 	std::vector<Movement> mv =
-		joint_movements(s.hand, s.eye, s.time_offset_s, 0.1, 200, MIN_MOVE_RAD, 1);
+	    joint_movements(s.hand, s.eye, s.time_offset_s, 0.1, 200, MIN_MOVE_RAD, 1);
 	JointResult r = joint_refine(s.hand, s.eye, joint_linear_init(mv), jo);
 	ck_assert_msg(r.ok, "%s", r.why.c_str());
 	ck_assert(std::fabs(r.scale / jo.scale_fixed - 1) < 1e-14);
@@ -361,10 +364,10 @@ START_TEST(test_sigma_consistency)
 		JointResult r = run_joint(s, JointOptions(), k);
 		ck_assert_msg(r.ok, "%s", r.why.c_str());
 		double e[4] = {rot_err(r.X.R, s.X.R), (r.X.t - s.X.t).norm(),
-			       r.scale / s.scale_m_per_eye_unit - 1, r.offset - s.time_offset_s};
+		               r.scale / s.scale_m_per_eye_unit - 1, r.offset - s.time_offset_s};
 		double sg[4] = {std::sqrt(r.cov.block<3, 3>(0, 0).trace()),
-				std::sqrt(r.cov.block<3, 3>(3, 3).trace()),
-				std::sqrt(r.cov(6, 6)) / r.scale, std::sqrt(r.cov(7, 7))};
+		                std::sqrt(r.cov.block<3, 3>(3, 3).trace()),
+		                std::sqrt(r.cov(6, 6)) / r.scale, std::sqrt(r.cov(7, 7))};
 		for (int j = 0; j < 4; j++) {
 			a[j] += e[j] * e[j] / (sg[j] * sg[j]);
 		}
@@ -373,7 +376,7 @@ START_TEST(test_sigma_consistency)
 	for (int j = 0; j < 2; j++) {
 		double rms = std::sqrt(a[j] / SIGMA_SEEDS);
 		ck_assert_msg(rms > SIGMA_RMS_MIN && rms < SIGMA_RMS_MAX, "%s RMS(error/sigma) %g",
-			      name[j], rms);
+		              name[j], rms);
 	}
 	// Scalars: chi2(16)/16 in [0.2, 2.6] at p ~ 1e-4 each side.
 	for (int j = 2; j < 4; j++) {
@@ -388,12 +391,12 @@ END_TEST
 START_TEST(test_offset_correlation)
 {
 	for (int k = 0; k < 4; k++) {
-		sim::Streams s = noisy_streams(k % 2 ? sim::MotionKind::trocar : sim::MotionKind::free,
-					       70 + k, 0.05);
+		sim::Streams s = noisy_streams(
+		    k % 2 ? sim::MotionKind::trocar : sim::MotionKind::free, 70 + k, 0.05);
 		double d = 0;
 		ck_assert_int_eq(joint_offset_by_correlation(s.hand, s.eye, 0, 0.5, &d), 0);
-		ck_assert_msg(std::fabs(d - s.time_offset_s) < COARSE_OFFSET_TOL, "offset %g vs %g", d,
-			      s.time_offset_s);
+		ck_assert_msg(std::fabs(d - s.time_offset_s) < COARSE_OFFSET_TOL, "offset %g vs %g",
+		              d, s.time_offset_s);
 	}
 	std::vector<he_pose> few(2);
 	double d = 7;
@@ -444,7 +447,7 @@ START_TEST(test_offset_range)
 {
 	sim::Streams s = noisy_streams(sim::MotionKind::trocar, 81, 0);
 	std::vector<Movement> mv =
-		joint_movements(s.hand, s.eye, s.time_offset_s, 0.1, 200, MIN_MOVE_RAD, 1);
+	    joint_movements(s.hand, s.eye, s.time_offset_s, 0.1, 200, MIN_MOVE_RAD, 1);
 	JointOptions jo;
 	jo.offset_init = s.time_offset_s + 0.02;
 	jo.offset_range = 0.01;

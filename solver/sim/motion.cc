@@ -6,16 +6,19 @@
 #include <cmath>
 #include <random>
 
-namespace he {
-namespace sim {
+namespace he
+{
+namespace sim
+{
 
-namespace {
+namespace
+{
 
 constexpr double kDeg = M_PI / 180;
 constexpr int kWaveTerms = 4;             // sinusoids per motion component
 constexpr double kSceneSampleStep = 0.05; // s, trajectory sampling for the scene extent
 constexpr double kSceneHalfFov = 35 * kDeg;
-constexpr double kSceneMargin = 1.2;      // extent safety factor
+constexpr double kSceneMargin = 1.2; // extent safety factor
 
 using Rng = std::mt19937_64;
 
@@ -77,8 +80,8 @@ Rigid make_X(Rng &rng, const MotionOptions &o)
 	Eigen::Vector3d m_c(r * std::cos(a), r * std::sin(a), 0);
 	m_c.z() = -std::sqrt(std::max(lever * lever - r * r, 0.0));
 	Rigid X;
-	X.R = random_rotation(rng);   // R_marker_camera
-	X.t = -X.R * m_c;             // camera position in the marker frame
+	X.R = random_rotation(rng); // R_marker_camera
+	X.t = -X.R * m_c;           // camera position in the marker frame
 	return X;
 }
 
@@ -153,9 +156,10 @@ Motion::Motion(const MotionOptions &opt) : opt_(opt)
 	// The scene lies around a random point below the tracker, the mean view
 	// direction tilted at random from straight down.
 	Eigen::Vector3d focus(uniform(rng, -0.2, 0.2), uniform(rng, -0.2, 0.2),
-			      uniform(rng, 1.2, 1.8));
+	                      uniform(rng, 1.2, 1.8));
 	Eigen::Vector3d view = Eigen::Vector3d(uniform(rng, -0.4, 0.4), uniform(rng, -0.4, 0.4), 1);
-	Eigen::Vector3d hint(std::cos(uniform(rng, 0, 2 * M_PI)), std::sin(uniform(rng, 0, 2 * M_PI)), 0);
+	Eigen::Vector3d hint(std::cos(uniform(rng, 0, 2 * M_PI)),
+	                     std::sin(uniform(rng, 0, 2 * M_PI)), 0);
 	R0_ = look_along(view, hint);
 	double f0 = opt.min_freq_hz, f1 = opt.max_freq_hz;
 	if (opt.kind == MotionKind::free) {
@@ -203,7 +207,7 @@ Rigid Motion::free_camera(double t) const
 {
 	const Eigen::Vector3d &f = scene_.focus;
 	Eigen::Vector3d c = f - opt_.working_distance_m * R0_.col(2) + w_[0](t) * R0_.col(0) +
-			    w_[1](t) * R0_.col(1) + w_[2](t) * R0_.col(2);
+	                    w_[1](t) * R0_.col(1) + w_[2](t) * R0_.col(2);
 	Eigen::Vector3d aim = f + w_[3](t) * R0_.col(0) + w_[4](t) * R0_.col(1);
 	Eigen::Matrix3d R = look_along(aim - c, R0_.col(0));
 	Rigid C;
@@ -217,7 +221,7 @@ Rigid Motion::free_camera(double t) const
 Rigid Motion::trocar_camera(double t) const
 {
 	Eigen::Matrix3d Rs = R0_ * expmap(Eigen::Vector3d(w_[0](t), w_[1](t), 0)) *
-			     expmap(Eigen::Vector3d(0, 0, w_[2](t)));
+	                     expmap(Eigen::Vector3d(0, 0, w_[2](t)));
 	double depth = opt_.trocar_insert_m + w_[3](t);
 	Rigid C;
 	C.R = Rs * expmap(Eigen::Vector3d(opt_.oblique_deg * kDeg, 0, 0));
@@ -241,7 +245,8 @@ Rigid Motion::marker(double t) const
 	return compose(camera(t), X_inv_);
 }
 
-namespace {
+namespace
+{
 
 // One noisy eye pose (camera frame noise, SfM-like), in the world frame.
 Rigid eye_noise(Rng &rng, const Rigid &C, const StreamOptions &o, double depth)

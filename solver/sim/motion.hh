@@ -46,8 +46,10 @@
 #include "handeye.h"
 #include "methods.hh"
 
-namespace he {
-namespace sim {
+namespace he
+{
+namespace sim
+{
 
 enum class MotionKind {
 	free,   // hand-held, camera aimed at the scene
@@ -57,24 +59,24 @@ enum class MotionKind {
 // Parameters of the trajectory and of X. Defaults: a typical laparoscope.
 struct MotionOptions {
 	MotionKind kind = MotionKind::free;
-	double duration_s = 20;          // trajectory defined on [0, duration_s]
-	double max_freq_hz = 0.6;        // band limit of every motion component
-	double min_freq_hz = 0.05;       // lowest component frequency
-	double working_distance_m = 0.06;// camera to the scene along the optical axis (mean)
-	double lever_min_m = 0.2;        // |t_X| drawn uniformly in [min, max]
+	double duration_s = 20;           // trajectory defined on [0, duration_s]
+	double max_freq_hz = 0.6;         // band limit of every motion component
+	double min_freq_hz = 0.05;        // lowest component frequency
+	double working_distance_m = 0.06; // camera to the scene along the optical axis (mean)
+	double lever_min_m = 0.2;         // |t_X| drawn uniformly in [min, max]
 	double lever_max_m = 0.4;
-	double marker_offaxis_m = 0.03;  // marker's lateral offset from the axis, at most
+	double marker_offaxis_m = 0.03; // marker's lateral offset from the axis, at most
 	// free motion
-	double free_lateral_m = 0.03;    // amplitude of the camera's lateral wander
-	double free_depth_m = 0.012;     // amplitude of the motion along the view
-	double free_aim_m = 0.01;        // amplitude of the wander of the aimed point
-	double free_roll_deg = 50;       // amplitude of roll about the optical axis
+	double free_lateral_m = 0.03; // amplitude of the camera's lateral wander
+	double free_depth_m = 0.012;  // amplitude of the motion along the view
+	double free_aim_m = 0.01;     // amplitude of the wander of the aimed point
+	double free_roll_deg = 50;    // amplitude of roll about the optical axis
 	// trocar motion
-	double trocar_pivot_deg = 22;    // amplitude of each of the two tilt angles
-	double trocar_roll_deg = 60;     // amplitude of roll about the shaft
-	double trocar_insert_m = 0.08;   // mean tip depth beyond the trocar point
+	double trocar_pivot_deg = 22;      // amplitude of each of the two tilt angles
+	double trocar_roll_deg = 60;       // amplitude of roll about the shaft
+	double trocar_insert_m = 0.08;     // mean tip depth beyond the trocar point
 	double trocar_insert_amp_m = 0.02; // amplitude of insertion/retraction
-	double oblique_deg = 0;          // scope's viewing angle (0 = along the shaft)
+	double oblique_deg = 0;            // scope's viewing angle (0 = along the shaft)
 	unsigned seed = 1;
 };
 
@@ -83,11 +85,11 @@ struct MotionOptions {
 // normal pointing away from the camera (into the scene, OpenCV-like), origin
 // at the focus point the motion is centred on.
 struct Scene {
-	Rigid T_tracker_scene;       // pose of the scene frame
-	Eigen::Vector3d focus;       // = T_tracker_scene.t
-	double working_distance_m;   // mean camera-to-focus distance
-	double extent_m;             // half-size of a square that every view's
-				     // 70-degree field of view stays within
+	Rigid T_tracker_scene;     // pose of the scene frame
+	Eigen::Vector3d focus;     // = T_tracker_scene.t
+	double working_distance_m; // mean camera-to-focus distance
+	double extent_m;           // half-size of a square that every view's
+	                           // 70-degree field of view stays within
 };
 
 // One band-limited scalar signal: sum of a_k sin(2 pi f_k t + phi_k).
@@ -108,14 +110,26 @@ class Motion
 	// T_tracker_marker(t) = T_tracker_camera(t) X^-1.
 	Rigid marker(double t) const;
 	// X = T_marker_camera.
-	const Rigid &X() const { return X_; }
+	const Rigid &X() const
+	{
+		return X_;
+	}
 	// Replaces X (the camera trajectory stays; the marker's follows).
 	void set_X(const Rigid &X);
 	// Scene placement relative to the motion's focus.
-	const Scene &scene() const { return scene_; }
+	const Scene &scene() const
+	{
+		return scene_;
+	}
 	// The trocar point (trocar motion), else the scene focus.
-	const Eigen::Vector3d &pivot() const { return pivot_; }
-	const MotionOptions &options() const { return opt_; }
+	const Eigen::Vector3d &pivot() const
+	{
+		return pivot_;
+	}
+	const MotionOptions &options() const
+	{
+		return opt_;
+	}
 
       private:
 	Rigid free_camera(double t) const;
@@ -125,44 +139,44 @@ class Motion
 	Rigid X_, X_inv_;
 	Scene scene_;
 	Eigen::Vector3d pivot_;
-	Eigen::Matrix3d R0_;   // mean camera orientation
-	Wave w_[6];            // free: lateral x, y, depth, aim x, aim y, roll
-			       // trocar: tilt x, tilt y, roll, insertion, -, -
+	Eigen::Matrix3d R0_; // mean camera orientation
+	Wave w_[6];          // free: lateral x, y, depth, aim x, aim y, roll
+	                     // trocar: tilt x, tilt y, roll, insertion, -, -
 };
 
 // Noise, timing and frame of the simulated streams.
 struct StreamOptions {
 	double hand_rate_hz = 60;
 	double eye_rate_hz = 25;
-	double hand_pos_sigma_m = 1e-4;      // per axis, tracker frame
-	double hand_rot_sigma_deg = 0.05;    // per axis of a body-frame rotation vector
-	double eye_rot_sigma_deg = 0.2;      // per axis of a camera-frame rotation vector
+	double hand_pos_sigma_m = 1e-4;   // per axis, tracker frame
+	double hand_rot_sigma_deg = 0.05; // per axis of a body-frame rotation vector
+	double eye_rot_sigma_deg = 0.2;   // per axis of a camera-frame rotation vector
 	// SfM-like translation noise: the camera's rotation error turns about the
 	// scene point it looks at (so its centre moves by ~ depth x angle, fully
 	// correlated with the rotation error, as structure from motion does),
 	// plus an independent centre noise, per axis, in metres before scaling.
 	bool eye_rot_about_scene = true;
 	double eye_pos_sigma_m = 1e-4;
-	double outlier_fraction = 0;         // share of eye poses replaced by gross errors
-	double outlier_min_deg = 5;          // outlier rotation error drawn in [min, max]
+	double outlier_fraction = 0; // share of eye poses replaced by gross errors
+	double outlier_min_deg = 5;  // outlier rotation error drawn in [min, max]
 	double outlier_max_deg = 30;
-	double time_offset_s = 0;            // d, INTERFACES.md convention
-	double clock_jitter_s = 0.3e-3;      // std of each stamp's jitter (both streams)
+	double time_offset_s = 0;       // d, INTERFACES.md convention
+	double clock_jitter_s = 0.3e-3; // std of each stamp's jitter (both streams)
 	// Eye units: metres = scale_m_per_eye_unit x eye units, drawn
 	// log-uniformly in [10^scale_log10_min, 10^scale_log10_max].
 	double scale_log10_min = -3;
 	double scale_log10_max = 3;
-	double world_offset_m = 0.5;         // std of the similarity's translation (metres)
+	double world_offset_m = 0.5; // std of the similarity's translation (metres)
 	unsigned seed = 1;
 };
 
 // The generated streams and the truth behind them.
 struct Streams {
-	std::vector<he_pose> hand;          // T_tracker_marker, tracker clock, increasing t
-	std::vector<he_pose> eye;           // T_world_camera, camera clock, increasing t
-	std::vector<char> eye_outlier;      // 1 where eye[i] is a gross outlier
-	std::vector<double> eye_instant;    // tracker-clock instant eye[i] was taken at
-	Rigid X;                            // T_marker_camera
+	std::vector<he_pose> hand;       // T_tracker_marker, tracker clock, increasing t
+	std::vector<he_pose> eye;        // T_world_camera, camera clock, increasing t
+	std::vector<char> eye_outlier;   // 1 where eye[i] is a gross outlier
+	std::vector<double> eye_instant; // tracker-clock instant eye[i] was taken at
+	Rigid X;                         // T_marker_camera
 	double scale_m_per_eye_unit = 1;
 	double time_offset_s = 0;
 	// The similarity: p_world = R_world_tracker p_tracker / scale + t_world (eye units).
@@ -178,7 +192,7 @@ struct Streams {
 Streams make_streams(const Motion &motion, const StreamOptions &opt);
 
 // Small helpers shared with the tests.
-Rigid compose(const Rigid &a, const Rigid &b);  // a b
+Rigid compose(const Rigid &a, const Rigid &b); // a b
 Rigid inverse(const Rigid &a);
 Eigen::Matrix3d expmap(const Eigen::Vector3d &w); // rotation vector -> matrix
 he_pose to_pose(double t, const Rigid &T);

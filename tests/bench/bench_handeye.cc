@@ -42,10 +42,11 @@
 
 using namespace he;
 
-namespace {
+namespace
+{
 
-constexpr int SEEDS = 10;           // per kind (the issue asks for at least 8)
-constexpr int OPENCV_POSES = 100;   // 4950 pairs
+constexpr int SEEDS = 10;         // per kind (the issue asks for at least 8)
+constexpr int OPENCV_POSES = 100; // 4950 pairs
 constexpr int MAX_PAIRS = 200;
 constexpr int TIME_REPS = 3;
 constexpr int TIMING_EYE_POSES = 200;
@@ -96,17 +97,17 @@ struct Kind {
 };
 
 const Kind KINDS[] = {
-	{"free, clean", sim::MotionKind::free, 0},
-	{"trocar, clean", sim::MotionKind::trocar, 0},
-	{"free, 5% outliers", sim::MotionKind::free, 0.05},
-	{"trocar, 5% outliers", sim::MotionKind::trocar, 0.05},
+    {"free, clean", sim::MotionKind::free, 0},
+    {"trocar, clean", sim::MotionKind::trocar, 0},
+    {"free, 5% outliers", sim::MotionKind::free, 0.05},
+    {"trocar, 5% outliers", sim::MotionKind::trocar, 0.05},
 };
 
 const char *const OPENCV_NAMES[] = {"cv-tsai", "cv-park", "cv-horaud", "cv-andreff",
-				    "cv-daniilidis"};
+                                    "cv-daniilidis"};
 const cv::HandEyeCalibrationMethod OPENCV_METHODS[] = {
-	cv::CALIB_HAND_EYE_TSAI, cv::CALIB_HAND_EYE_PARK, cv::CALIB_HAND_EYE_HORAUD,
-	cv::CALIB_HAND_EYE_ANDREFF, cv::CALIB_HAND_EYE_DANIILIDIS};
+    cv::CALIB_HAND_EYE_TSAI, cv::CALIB_HAND_EYE_PARK, cv::CALIB_HAND_EYE_HORAUD,
+    cv::CALIB_HAND_EYE_ANDREFF, cv::CALIB_HAND_EYE_DANIILIDIS};
 
 sim::Streams make(const Kind &k, unsigned seed, double duration)
 {
@@ -181,7 +182,7 @@ Row run_joint_direct(const sim::Streams &s, unsigned seed, double *ret_refine_ms
 			d0 = 0;
 		}
 		std::vector<Movement> mv =
-			joint_movements(s.hand, s.eye, d0, 0.1, MAX_PAIRS, 10 * DEG, seed);
+		    joint_movements(s.hand, s.eye, d0, 0.1, MAX_PAIRS, 10 * DEG, seed);
 		Estimate init = joint_linear_init(mv);
 		JointOptions jo;
 		jo.offset_init = d0;
@@ -204,9 +205,9 @@ Row run_joint_direct(const sim::Streams &s, unsigned seed, double *ret_refine_ms
 Row run_reference(const sim::Streams &s)
 {
 	JointOptions jo;
-	std::vector<Eigen::Matrix<double, 6, 1>> res = joint_residuals(
-		s.hand, s.eye, s.X, s.scale_m_per_eye_unit, s.time_offset_s, s.R_world_tracker,
-		s.t_world, jo);
+	std::vector<Eigen::Matrix<double, 6, 1>> res =
+	    joint_residuals(s.hand, s.eye, s.X, s.scale_m_per_eye_unit, s.time_offset_s,
+	                    s.R_world_tracker, s.t_world, jo);
 	Eigen::Matrix<double, 6, 6> C = Eigen::Matrix<double, 6, 6>::Zero();
 	int n = 0;
 	jo.inliers.assign(s.eye.size(), 0);
@@ -271,7 +272,7 @@ void run_opencv(const sim::Streams &s, std::map<std::string, Row> *rows)
 	for (size_t i = 0; i < s.eye.size() && Rg.size() < (size_t)OPENCV_POSES; i += step) {
 		he_pose h;
 		if (he_interp_pose(s.hand.data(), s.hand.size(), s.eye[i].t + s.time_offset_s, 0.1,
-				   &h) != 0) {
+		                   &h) != 0) {
 			continue;
 		}
 		Rigid H = sim::from_pose(h), E = sim::from_pose(s.eye[i]);
@@ -401,15 +402,15 @@ int check_tally(const char *name, const Tally &t)
 	double rms_r = std::sqrt(t.zr2 / t.n), rms_t = std::sqrt(t.zt2 / t.n);
 	int f = 0;
 	f += check(rms_r >= RMS_MIN && rms_r <= RMS_MAX,
-		   "RMS(rotation error/sigma) %.2f in [0.7, %.1f]", rms_r, RMS_MAX);
+	           "RMS(rotation error/sigma) %.2f in [0.7, %.1f]", rms_r, RMS_MAX);
 	f += check(rms_t >= RMS_MIN && rms_t <= RMS_MAX,
-		   "RMS(translation error/sigma) %.2f in [0.7, %.1f]", rms_t, RMS_MAX);
+	           "RMS(translation error/sigma) %.2f in [0.7, %.1f]", rms_t, RMS_MAX);
 	f += check(t.max_scale < SCALE_FLOOR && t.failed == 0,
-		   "scale error on every seed (no failure): max %.3f %% < %.1f %%", 100 * t.max_scale,
-		   100 * SCALE_FLOOR);
+	           "scale error on every seed (no failure): max %.3f %% < %.1f %%",
+	           100 * t.max_scale, 100 * SCALE_FLOOR);
 	f += check(t.max_off < OFFSET_FLOOR * 1e3 && t.failed == 0,
-		   "offset error on every seed (no failure): max %.2f ms < %.0f ms", t.max_off,
-		   OFFSET_FLOOR * 1e3);
+	           "offset error on every seed (no failure): max %.2f ms < %.0f ms", t.max_off,
+	           OFFSET_FLOOR * 1e3);
 	return f;
 }
 
@@ -426,10 +427,12 @@ int check_kind(const Kind &k, const Stats &st, const char *variant)
 		f += check(jr <= best_cv, (what + "OpenCV's best %.4f deg").c_str(), jr, best_cv);
 	} else {
 		f += check(jr <= OUTLIER_ROT_FACTOR * best_cv,
-			   (what + "1/3 of OpenCV's best %.4f deg").c_str(), jr, best_cv);
+		           (what + "1/3 of OpenCV's best %.4f deg").c_str(), jr, best_cv);
 	}
-	double jt = med_of(st, variant, &Row::trans), rt = med_of(st, "joint-reference", &Row::trans);
-	what = std::string(variant) + " translation %.3f mm <= 1.3 x the true-noise-model fit's %.3f mm";
+	double jt = med_of(st, variant, &Row::trans),
+	       rt = med_of(st, "joint-reference", &Row::trans);
+	what = std::string(variant) +
+	       " translation %.3f mm <= 1.3 x the true-noise-model fit's %.3f mm";
 	f += check(jt <= TRANS_REF_FACTOR * rt, what.c_str(), jt, rt);
 	return f;
 }
@@ -445,13 +448,14 @@ int main(void)
 	}
 	printf("bench_handeye: 20 s, hand 60 Hz (0.1 mm, 0.05 deg), eye 25 Hz (0.2 deg, SfM-like), "
 	       "lever 0.2-0.4 m, offset up to +-0.3 s, eye units 1e-3..1e3 m\n");
-	printf("joint: he_solve defaults (scale and offset estimated); joint-direct: joint_refine on "
-	       "the joint module's own offset correlation and linear init; relative methods: offset "
-	       "by correlation (he::estimate_offset), vq %d movements, standard ones with the "
-	       "dq-scale-sep scale; cv-*: OpenCV given the TRUE scale and offset, %d poses (all "
-	       "pairs); joint-reference: joint fit with the true noise model and inliers. Times: "
-	       "process CPU ms, best of %d.\n",
-	       MAX_PAIRS, OPENCV_POSES, TIME_REPS);
+	printf(
+	    "joint: he_solve defaults (scale and offset estimated); joint-direct: joint_refine on "
+	    "the joint module's own offset correlation and linear init; relative methods: offset "
+	    "by correlation (he::estimate_offset), vq %d movements, standard ones with the "
+	    "dq-scale-sep scale; cv-*: OpenCV given the TRUE scale and offset, %d poses (all "
+	    "pairs); joint-reference: joint fit with the true noise model and inliers. Times: "
+	    "process CPU ms, best of %d.\n",
+	    MAX_PAIRS, OPENCV_POSES, TIME_REPS);
 	int fails = 0;
 	Tally tj, td;
 	for (const Kind &k : KINDS) {
@@ -499,8 +503,9 @@ int main(void)
 			}
 		}
 	}
-	printf("\n### speed, %d eye poses / %d movements (CPU ms, median of %d seeds, best of %d)\n\n",
-	       TIMING_EYE_POSES, MAX_PAIRS, SEEDS, TIME_REPS);
+	printf(
+	    "\n### speed, %d eye poses / %d movements (CPU ms, median of %d seeds, best of %d)\n\n",
+	    TIMING_EYE_POSES, MAX_PAIRS, SEEDS, TIME_REPS);
 	printf("| method | time (ms) |\n|---|---|\n");
 	printf("| joint (he_solve: offset search, vq, init, refinement, residual, gate) | %.2f |\n",
 	       median(t_solve));
@@ -514,12 +519,14 @@ int main(void)
 		worst_linear = std::max(worst_linear, m);
 	}
 	printf("\n");
-	fails += check(median(t_solve) < JOINT_MS, "joint (he_solve) %.1f ms < %.0f ms for 200 eye poses",
-		       median(t_solve), JOINT_MS);
-	fails += check(median(t_direct) < JOINT_MS, "joint-direct %.1f ms < %.0f ms for 200 eye poses",
-		       median(t_direct), JOINT_MS);
+	fails += check(median(t_solve) < JOINT_MS,
+	               "joint (he_solve) %.1f ms < %.0f ms for 200 eye poses", median(t_solve),
+	               JOINT_MS);
+	fails +=
+	    check(median(t_direct) < JOINT_MS, "joint-direct %.1f ms < %.0f ms for 200 eye poses",
+	          median(t_direct), JOINT_MS);
 	fails += check(worst_linear < LINEAR_MS, "slowest linear method %.2f ms < %.0f ms",
-		       worst_linear, LINEAR_MS);
+	               worst_linear, LINEAR_MS);
 	printf("\n%d floor(s) failed\n", fails);
 	return fails ? 1 : 0;
 }
