@@ -96,7 +96,7 @@ void cfg_defaults(struct cfg *c)
 	c->camera_width = 640;
 	c->camera_height = 480;
 	c->camera_fps = 30.0;
-	c->keep_fps = 10.0;
+	c->keep_fps = 30.0;
 	snprintf(c->tracker_source, sizeof(c->tracker_source), "dtrack");
 	c->tracker_port = 5000;
 	c->tracker_body = 0;
@@ -115,7 +115,7 @@ void cfg_defaults(struct cfg *c)
 	c->command_burst = 5.0;
 	c->window_s = 20.0;
 	c->min_window_s = 3.0;
-	c->max_window_s = 30.0;
+	c->max_window_s = 25.0;
 	snprintf(c->state_dir, sizeof(c->state_dir), "/var/lib/handeyed");
 	c->seed = 1;
 	c->sfm_threads = 1;
@@ -123,7 +123,7 @@ void cfg_defaults(struct cfg *c)
 	c->time_offset_prior_s = 0.0;
 	c->time_offset_range_s = 0.5;
 	c->stream_timeout_s = 5.0;
-	c->solve_margin_s = 20.0;
+	c->solve_margin_s = 10.0;
 }
 
 /* Parse state shared by the reader and the handler. */

@@ -99,6 +99,19 @@ static int hed_start(struct hed *h, int64_t seq, const char *sender, double wind
 			 h->cfg.camera_source);
 		return -1;
 	}
+	double stale_s = (double)(h->loop_ns - cs->last_rx_ns) * NS_TO_S;
+	if (stale_s > h->cfg.stream_timeout_s) {
+		snprintf(reason, len, "no video from the camera for %.1f s: check the camera head and "
+				      "its cable",
+			 stale_s);
+		return -1;
+	}
+	if ((double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S > h->cfg.stream_timeout_s) {
+		snprintf(reason, len, "no poses from the tracker for %.1f s: check that the tracker "
+				      "is on and sees the endoscope's marker",
+			 (double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S);
+		return -1;
+	}
 	const struct pair_frame *oldest = ring_get(h->frames, ring_tail(h->frames));
 	if ((double)(t1 - oldest->mono_ns) * NS_TO_S < HED_FILL_SLACK * window_s) {
 		snprintf(reason, len, "only %.1f s of video recorded so far: keep moving the scope and "

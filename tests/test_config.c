@@ -162,10 +162,10 @@ START_TEST(ring_capacities)
 {
 	struct cfg c;
 	cfg_defaults(&c);
-	/* (30 s window + 20 s margin) x 10 frames/s + 2 */
-	ck_assert_uint_eq(cfg_frame_capacity(&c), 502);
-	/* (30 + 20) s x 60 Hz x 1.25 jitter room + 16 */
-	ck_assert_uint_eq(cfg_pose_capacity(&c), 3766);
+	/* (25 s window + 10 s margin) x 30 frames/s + 2 */
+	ck_assert_uint_eq(cfg_frame_capacity(&c), 1052);
+	/* (25 + 10) s x 60 Hz x 1.25 jitter room + 16 */
+	ck_assert_uint_eq(cfg_pose_capacity(&c), 2641);
 	c.keep_fps = 15;
 	c.max_window_s = 10;
 	c.solve_margin_s = 5;
