@@ -94,6 +94,7 @@ struct TrackerOptions {
 	int saturated_margin_px = 6;  // dilation of the saturation mask
 	double blur_sigma = 0;        // Gaussian pre-filter against sensor noise, pixels (0: none)
 	double norm_sigma = 8.0;      // local brightness/contrast normalisation scale, pixels
+	double noise_floor_margin = 1.25; // corners must beat the best pure-noise corner so
 };
 
 // Incremental KLT tracker: add frames one by one.

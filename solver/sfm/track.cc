@@ -15,7 +15,6 @@ const double GFTT_QUALITY = 0.01;    // relative Shi-Tomasi quality level
 const int GFTT_BLOCK = 5;            // structure tensor window
 const int KLT_MAX_ITERS = 30;        // per level
 const double KLT_EPS = 0.01;         // pixels
-const double NOISE_FLOOR_MARGIN = 1.25; // corners must beat the best pure-noise corner so
 const double NOISE_SIGMA_MIN = 0.5;  // grey levels (8-bit quantisation)
 const unsigned NOISE_SEED = 12345;   // the synthetic noise image is fixed
 const int BORDER_PX = 4;             // tracks closer to the border are dropped
@@ -59,7 +58,7 @@ Tracker::Tracker(const TrackerOptions &o) : o_(o)
 {
 }
 
-// The Shi-Tomasi score that corners must exceed: NOISE_FLOOR_MARGIN times
+// The Shi-Tomasi score that corners must exceed: noise_floor_margin times
 // the best score on an untextured image of the same size carrying only the
 // estimated sensor noise (corners are local maxima, so the maximum, not a
 // quantile, is what noise alone would offer). Below it a corner is noise.
@@ -74,7 +73,7 @@ double Tracker::corner_floor(const cv::Mat &raw)
 	cv::cornerMinEigenVal(noise, eig, GFTT_BLOCK, 3);
 	double mx = 0;
 	cv::minMaxLoc(eig, nullptr, &mx);
-	return NOISE_FLOOR_MARGIN * mx;
+	return o_.noise_floor_margin * mx;
 }
 
 // Finds new corners away from live tracks and saturated pixels; keeps those
