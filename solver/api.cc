@@ -21,15 +21,6 @@
 #include "joint.hh"
 #include "pipeline.hh"
 
-// solver/pipeline.mk defines these while the peers' sources are in the tree
-// (they were written at the same time as this file).
-#ifndef HE_HAVE_METHODS
-#define HE_HAVE_METHODS 0
-#endif
-#ifndef HE_HAVE_JOINT
-#define HE_HAVE_JOINT 0
-#endif
-
 struct he_solver {
 	he_solve_options opt;
 	std::string err;
@@ -181,7 +172,7 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 }
 
 // t_X by weighted least squares of (R_A - I) t = s R_X t_B - t_A at fixed s.
-[[maybe_unused]] Eigen::Vector3d translation_at_scale(const std::vector<he::Movement> &mv,
+Eigen::Vector3d translation_at_scale(const std::vector<he::Movement> &mv,
 				     const Eigen::Matrix3d &R, double s)
 {
 	Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
@@ -195,7 +186,6 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 	return N.ldlt().solve(b);
 }
 
-#if HE_HAVE_METHODS
 // Runs a relative-movement method with the scale policy of the options:
 // standard methods under scale estimation get the scale of SCALE_METHOD
 // first; extended methods under a fixed scale keep their rotation and have
@@ -283,7 +273,6 @@ void bootstrap_sigma(const he_solve_options &o, const Prepared &p, const he::Met
 	r->sigma_trans_mm = std::sqrt(ct.trace() / ok) * 1e3;
 	r->sigma_scale_rel = o.scale_estimate ? std::sqrt(cs / ok) : 0;
 }
-#endif
 
 // Fills the transform fields of r from X.
 void set_transform(he_result *r, const he::Rigid &X)
@@ -308,7 +297,7 @@ void set_transform(he_result *r, const he::Rigid &X)
 
 // Everything of a computed result but sigma, offset and the method; the
 // gate runs after sigma is known.
-[[maybe_unused]] void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc &as,
+void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc &as,
 		   const he::Rigid &X, double scale, he_result *r)
 {
 	he::Residual res = he::paper_residual(as, X, scale, o.seed);
@@ -335,13 +324,13 @@ void set_transform(he_result *r, const he::Rigid &X)
 	}
 }
 
-// A relative-movement method on the prepared data (or the initialiser of joint).
+// A relative-movement method on the prepared data (or, without sigma, the
+// initialiser of joint).
 void solve_relative(const he_solve_options &o, const Prepared &p, const char *name,
-		    he_result *r, he::Estimate *ret_e)
+		    he_result *r, he::Estimate *ret_e, bool want_sigma)
 {
 	fail_result(r, name, "");
 	double t0 = now_ms();
-#if HE_HAVE_METHODS
 	const he::MethodInfo *mi = he::find_method(name);
 	if (!mi) {
 		fail_result(r, name, std::string("method ") + name + " is not built in");
@@ -361,7 +350,9 @@ void solve_relative(const he_solve_options &o, const Prepared &p, const char *na
 		return;
 	}
 	finish_result(o, p, p.as, e.X, e.scale, r);
-	bootstrap_sigma(o, p, mi, p.sel.moves, e, r);
+	if (want_sigma) {
+		bootstrap_sigma(o, p, mi, p.sel.moves, e, r);
+	}
 	r->time_offset_s = p.d;
 	r->sigma_time_offset_s = o.time_offset_auto ? p.sigma_d : 0;
 	r->pairs_used = static_cast<int>(p.sel.moves.size());
@@ -372,14 +363,9 @@ void solve_relative(const he_solve_options &o, const Prepared &p, const char *na
 	if (ret_e) {
 		*ret_e = e;
 	}
-#else
-	fail_result(r, name, "the relative-movement methods are not built in");
-	(void)ret_e;
-#endif
 	r->elapsed_ms = now_ms() - t0;
 }
 
-#if HE_HAVE_JOINT
 // Sigma fields from the joint covariance [rotvec, t, scale, offset].
 void joint_sigma(const he_solve_options &o, const he::JointResult &jr, he_result *r)
 {
@@ -388,7 +374,6 @@ void joint_sigma(const he_solve_options &o, const he::JointResult &jr, he_result
 	r->sigma_scale_rel = o.scale_estimate ? std::sqrt(jr.cov(6, 6)) / jr.scale : 0;
 	r->sigma_time_offset_s = o.time_offset_auto ? std::sqrt(jr.cov(7, 7)) : 0;
 }
-#endif
 
 // The best method: initialise with a relative-movement method, refine jointly.
 void solve_joint(const he_solve_options &o, const Prepared &p, he_result *r)
@@ -396,12 +381,11 @@ void solve_joint(const he_solve_options &o, const Prepared &p, he_result *r)
 	double t0 = now_ms();
 	he::Estimate init;
 	for (const char *const *m = INIT_METHODS; *m; m++) {
-		solve_relative(o, p, *m, r, &init);
+		solve_relative(o, p, *m, r, &init, false);
 		if (r->status != HE_STATUS_FAILED) {
 			break;
 		}
 	}
-#if HE_HAVE_JOINT
 	if (r->status == HE_STATUS_FAILED) {
 		snprintf(r->method, sizeof(r->method), "%s", JOINT_NAME);
 		return;
@@ -429,10 +413,6 @@ void solve_joint(const he_solve_options &o, const Prepared &p, he_result *r)
 	if (r->status == HE_STATUS_OK) {
 		he::gate_apply(o, p.probe, r);
 	}
-#endif
-	if (HE_HAVE_JOINT) {
-		snprintf(r->method, sizeof(r->method), "%s", JOINT_NAME);
-	}
 	r->elapsed_ms = now_ms() - t0;
 }
 
@@ -444,11 +424,8 @@ void solve_one(const he_solve_options &o, const Prepared &p, const char *name, h
 		fail_result(r, name ? name : JOINT_NAME, p.fail);
 	} else if (!name || !strcmp(name, JOINT_NAME)) {
 		solve_joint(o, p, r);
-		if (name && !HE_HAVE_JOINT) {
-			fail_result(r, JOINT_NAME, "method joint is not built in");
-		}
 	} else {
-		solve_relative(o, p, name, r, nullptr);
+		solve_relative(o, p, name, r, nullptr, true);
 	}
 	if (p.fail.empty()) {
 		he_result m = *r;

@@ -24,6 +24,7 @@
 #include <string.h>
 
 #include "handeye.h"
+#include "tests/support/synth.h"
 
 #define ETH_DIR "tests/data/eth-asl-hand-eye"
 #define EYE_FACTOR 0.037
@@ -74,12 +75,6 @@ static he_result run(const struct eth *e, int scale_estimate, double factor)
 	return r;
 }
 
-static double quat_angle_deg(const double a[4], const double b[4])
-{
-	double d = fabs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]);
-	return 2 * acos(d > 1 ? 1 : d) / DEG;
-}
-
 static double tdiff_mm(const he_result *a, const he_result *b)
 {
 	double s = 0;
@@ -112,7 +107,7 @@ static void check_dataset(const char *name, double max_res_rot_deg, int gate_pas
 		"rot diff %.4f deg (sigma %.4f), t diff %.2f mm (sigma %.2f), d %.5f\n",
 		name, fixed.method, fixed.residual_rot_deg, fixed.residual_trans_rel,
 		fixed.time_offset_s, EYE_FACTOR, est.scale_m_per_eye_unit * EYE_FACTOR,
-		est.sigma_scale_rel, quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera),
+		est.sigma_scale_rel, synth_quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera),
 		est.sigma_rot_deg, tdiff_mm(&fixed, &est), est.sigma_trans_mm, est.time_offset_s);
 
 	/* the metric run: residual at the data's level, the gate's verdict */
@@ -128,7 +123,7 @@ static void check_dataset(const char *name, double max_res_rot_deg, int gate_pas
 	/* scale-equivariance of the whole pipeline */
 	ck_assert_double_eq_tol(est.scale_m_per_eye_unit * EYE_FACTOR, est1.scale_m_per_eye_unit,
 				EQUIV_TOL * est1.scale_m_per_eye_unit);
-	ck_assert_double_lt(quat_angle_deg(est.q_marker_camera, est1.q_marker_camera),
+	ck_assert_double_lt(synth_quat_angle_deg(est.q_marker_camera, est1.q_marker_camera),
 			    EQUIV_TOL / DEG);
 	ck_assert_double_lt(tdiff_mm(&est, &est1), EQUIV_TOL * 1e3);
 	ck_assert_double_eq_tol(est.time_offset_s, est1.time_offset_s, EQUIV_TOL);
@@ -139,7 +134,7 @@ static void check_dataset(const char *name, double max_res_rot_deg, int gate_pas
 	double ds = est.scale_m_per_eye_unit * EYE_FACTOR - 1;
 	ck_assert_msg(fabs(ds) < ETH_SCALE_TOL, "%s: scale x f = %g", name, 1 + ds);
 	double sr = sqrt(pow(fixed.sigma_rot_deg, 2) + pow(est.sigma_rot_deg, 2));
-	ck_assert_double_lt(quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera), 3 * sr);
+	ck_assert_double_lt(synth_quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera), 3 * sr);
 	double st = sqrt(pow(fixed.sigma_trans_mm, 2) + pow(est.sigma_trans_mm, 2));
 	ck_assert_double_lt(tdiff_mm(&fixed, &est), 3 * st + fabs(ds) * eye_distance_m(&e) * 1e3);
 	double sd = sqrt(pow(fixed.sigma_time_offset_s, 2) + pow(est.sigma_time_offset_s, 2));

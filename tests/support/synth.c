@@ -89,8 +89,12 @@ static void qrot(const double q[4], const double v[3], double r[3])
 
 double synth_quat_angle_deg(const double a[4], const double b[4])
 {
-	double d = fabs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]);
-	return 2 * acos(d > 1 ? 1 : d) / DEG;
+	/* 2 atan2(|v|, |w|) of a* b: exact near 0 (acos of the dot product is not) */
+	double c[4], d[4];
+	qconj(a, c);
+	qmul(c, b, d);
+	double v = sqrt(d[1] * d[1] + d[2] * d[2] + d[3] * d[3]);
+	return 2 * atan2(v, fabs(d[0])) / DEG;
 }
 
 void synth_defaults(struct synth_opts *o)
