@@ -106,6 +106,12 @@ static int hed_start(struct hed *h, int64_t seq, const char *sender, double wind
 			 stale_s);
 		return -1;
 	}
+	if (h->s[HED_TRK].samples == 0) {
+		snprintf(reason, len, "no poses of body %d from the tracker (%.100s) yet: check that it "
+				      "is on and sees the endoscope's marker",
+			 h->cfg.tracker_body, h->cfg.tracker_source);
+		return -1;
+	}
 	if ((double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S > h->cfg.stream_timeout_s) {
 		snprintf(reason, len, "no poses from the tracker for %.1f s: check that the tracker "
 				      "is on and sees the endoscope's marker",
