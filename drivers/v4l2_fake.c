@@ -81,6 +81,8 @@ struct v4l2_fake {
 	int width, height;
 	uint32_t inum, iden;
 	int ts_soe;
+	int ts_copy;   /* "timestamp copy": recorded times, not monotonic */
+	int read_only; /* "io read": no streaming I/O (refused by drivers) */
 	struct rec *recs;
 	size_t nrec, idx;
 	int64_t start_ns;      /* timeline origin (first STREAMON), 0 before */
@@ -178,6 +180,14 @@ static int header_line(struct v4l2_fake *f, const char *line)
 		f->inum = n;
 		f->iden = d;
 		return (n > 0 && d > 0) ? 0 : -EBADMSG;
+	}
+	if (!strcmp(line, "timestamp copy")) {
+		f->ts_copy = 1;
+		return 0;
+	}
+	if (!strcmp(line, "io read")) {
+		f->read_only = 1;
+		return 0;
 	}
 	if (sscanf(line, "timestamp %63s %63s", a, b) == 2 && !strcmp(a, "monotonic")) {
 		f->ts_soe = !strcmp(b, "soe");
@@ -438,9 +448,12 @@ static void capture(struct v4l2_fake *f, struct inst *in, const struct rec *r, i
 	b->m.offset = (uint32_t)((size_t)i * in->buflen);
 	b->field = V4L2_FIELD_NONE;
 	b->sequence = r->seq + f->loop_seq;
+	if (f->ts_copy) {
+		t = r->ts_us * NS_PER_US; /* as the application that fed it set them */
+	}
 	b->timestamp.tv_sec = t / NS_PER_S;
 	b->timestamp.tv_usec = (t % NS_PER_S) / NS_PER_US;
-	b->flags = V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC |
+	b->flags = (f->ts_copy ? V4L2_BUF_FLAG_TIMESTAMP_COPY : V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC) |
 	           (f->ts_soe ? V4L2_BUF_FLAG_TSTAMP_SRC_SOE : V4L2_BUF_FLAG_TSTAMP_SRC_EOF) |
 	           (r->kind == REC_ERROR ? V4L2_BUF_FLAG_ERROR : 0);
 	in->bufs[i].state = BUF_DONE;
@@ -609,7 +622,8 @@ static int do_querycap(struct v4l2_fake *f, struct v4l2_capability *cap)
 	snprintf((char *)cap->card, sizeof(cap->card), "%s", f->card);
 	snprintf((char *)cap->bus_info, sizeof(cap->bus_info), "%s", f->bus_info);
 	cap->version = FAKE_KERNEL_VERSION;
-	cap->device_caps = V4L2_CAP_VIDEO_CAPTURE | V4L2_CAP_STREAMING;
+	cap->device_caps =
+	    V4L2_CAP_VIDEO_CAPTURE | (f->read_only ? V4L2_CAP_READWRITE : V4L2_CAP_STREAMING);
 	cap->capabilities = cap->device_caps | V4L2_CAP_DEVICE_CAPS;
 	return 0;
 }

@@ -27,7 +27,9 @@
  *   driver NAME | card NAME | bus_info NAME      (VIDIOC_QUERYCAP strings)
  *   format FOURCC WIDTH HEIGHT                   (GREY, YUYV or MJPG)
  *   interval NUM DEN                             (frame interval, seconds)
- *   timestamp monotonic eof|soe
+ *   timestamp monotonic eof|soe   (or "timestamp copy": buffers carry TS_US
+ *                                  as an application set it, not monotonic)
+ *   io read                        (optional: a device without streaming I/O)
  *   end_header
  *   frame SEQ TS_US LEN BYTESUSED\n + LEN bytes + \n
  *   error SEQ TS_US LEN BYTESUSED\n + LEN bytes + \n

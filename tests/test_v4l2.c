@@ -391,6 +391,61 @@ START_TEST(sequence_wrap_and_settled_size)
 }
 END_TEST
 
+/* Writes a small GREY recording with extra header lines; returns its path. */
+static void small_recording(char *path, const char *extra)
+{
+	int fd = mkstemp(path);
+	ck_assert_int_ge(fd, 0);
+	FILE *f = fdopen(fd, "wb");
+	uint8_t px[16 * 8] = {0};
+	fprintf(f,
+	        "V4L2REC 1\n# written by test_v4l2.c\nformat GREY 16 8\ninterval 1 100\n%s"
+	        "end_header\n",
+	        extra);
+	for (int i = 0; i < 4; i++) {
+		ck_assert_int_eq(v4l2rec_write_frame(f, 0, (uint32_t)i, 5000000 + 10000 * i, px,
+		                                     sizeof(px), sizeof(px)),
+		                 0);
+	}
+	fclose(f);
+}
+
+/* Buffers whose clock is not CLOCK_MONOTONIC: mono_ns is the read time,
+ * cam_ts the device's own; a device without streaming I/O is refused. */
+START_TEST(copied_timestamps_and_no_streaming)
+{
+	char path[] = "/tmp/test_v4l2_copy_XXXXXX";
+	small_recording(path, "timestamp copy\n");
+	struct cam_config cfg = {0};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(path, &cfg, &fk);
+	struct cam_frame f;
+	int rc = 0;
+	for (int64_t end = now_ms() + WAIT_MS; rc == 0 && now_ms() < end;) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		poll(&p, 1, 100);
+		rc = cam_read(c, &f);
+	}
+	ck_assert_int_eq(rc, 1);
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+	ck_assert(f.mono_ns <= now && now - f.mono_ns < 1000000000LL);
+	ck_assert(fabs(f.cam_ts - 5.0) < 1e-9); /* the recorded 5 000 000 us */
+	cam_close(c);
+	v4l2_fake_free(fk);
+	unlink(path);
+	char path2[] = "/tmp/test_v4l2_read_XXXXXX", err[160] = "";
+	small_recording(path2, "io read\n");
+	struct cam_config ecfg = {.err = err, .err_len = sizeof(err)};
+	ck_assert_int_eq(v4l2_fake_new(path2, NULL, &fk, NULL, 0), 0);
+	ck_assert_int_eq(cam_v4l2_open_sys("/dev/video0", &ecfg, v4l2_fake_sys(fk), &c), -ENOTSUP);
+	ck_assert_ptr_nonnull(strstr(err, "not a streaming video capture device"));
+	v4l2_fake_free(fk);
+	unlink(path2);
+}
+END_TEST
+
 START_TEST(format_not_offered)
 {
 	char err[160] = "";
@@ -585,6 +640,7 @@ static Suite *suite(void)
 	tcase_add_test(t, downscale);
 	tcase_add_test(t, mjpeg_hostile_frames);
 	tcase_add_test(t, sequence_wrap_and_settled_size);
+	tcase_add_test(t, copied_timestamps_and_no_streaming);
 	tcase_add_test(t, format_not_offered);
 	tcase_add_test(t, specs);
 	suite_add_tcase(s, t);
