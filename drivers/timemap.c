@@ -12,7 +12,8 @@
 #define NS_PER_S 1e9
 #define TM_DAY_S 86400.0
 #define TM_MAX_DRIFT 1e-3   /* 1000 ppm: a clock that far off is broken; fit with drift 0 */
-#define TM_BACKWARDS_S 1e-6 /* tracker time going back by more than this resets */
+/* Tracker time a little behind the latest (a late or repeated stamp) is ignored. */
+#define TM_BACKWARDS_S 1e-6
 
 struct tm_point {
 	double x;    /* tracker time since x0, s */
@@ -175,9 +176,11 @@ int tmap_add(struct tmap *m, double tracker_s, int64_t mono_ns)
 	if (m->valid) {
 		x = tracker_s - m->x0;
 		y = (double)(mono_ns - m->y0) / NS_PER_S;
-		if (x < m->last_x - TM_BACKWARDS_S || y < m->a + m->b * x - m->cfg.step_s) {
+		if (x < m->last_x - m->cfg.step_s || y < m->a + m->b * x - m->cfg.step_s) {
 			tmap_reset(m);
 			reset = 1;
+		} else if (x < m->last_x - TM_BACKWARDS_S) {
+			return 0; /* slightly out of order: keeps the envelope, not the fit's history */
 		}
 	}
 	if (!m->valid) {

@@ -11,8 +11,10 @@
  * buckets (the linear-programming skew estimate of Moon, Skelly and Towsley,
  * as used for NTP/PTP traces). Until two buckets exist, drift is taken as 0.
  *
- * A sample far below the envelope (the tracker clock stepped, or the device
- * restarted) resets the map; so does a tracker time going backwards.
+ * A sample far below the envelope (the tracker clock stepped, the device
+ * restarted, or the envelope so far was built from delayed samples only)
+ * resets the map; so does tracker time going back by more than step_s. A
+ * sample slightly behind the latest one (up to step_s) is ignored.
  *
  * Prefix tmap_. Memory is allocated once by tmap_new; adding and mapping
  * allocate nothing. Not thread-safe (one map per stream).

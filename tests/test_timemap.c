@@ -144,6 +144,10 @@ START_TEST(clock_step_and_backwards_reset)
 	ck_assert_int_eq(tmap_add(m, 12.0, (int64_t)(2.0 * 1e9)), 1);
 	ck_assert_int_eq(tmap_map(m, 12.0, &got), 0);
 	ck_assert_int_eq(got, (int64_t)(2.0 * 1e9));
+	/* a stamp 10 ms behind the latest is ignored, not a reset */
+	ck_assert_int_eq(tmap_add(m, 11.99, (int64_t)(2.01 * 1e9)), 0);
+	ck_assert_int_eq(tmap_map(m, 12.0, &got), 0);
+	ck_assert_int_eq(got, (int64_t)(2.0 * 1e9));
 	/* backwards (device restarted its counter) */
 	ck_assert_int_eq(tmap_add(m, 1.0, (int64_t)(2.1 * 1e9)), 1);
 	tmap_get(m, &st);
