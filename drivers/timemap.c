@@ -11,7 +11,7 @@
 
 #define NS_PER_S 1e9
 #define TM_DAY_S 86400.0
-#define TM_MAX_DRIFT 1e-3   /* 1000 ppm: a clock that far off is broken; fit with drift 0 */
+#define TM_MAX_DRIFT 1e-3 /* 1000 ppm: a clock that far off is broken; fit with drift 0 */
 /* Tracker time a little behind the latest (a late or repeated stamp) is ignored. */
 #define TM_BACKWARDS_S 1e-6
 
@@ -180,7 +180,8 @@ int tmap_add(struct tmap *m, double tracker_s, int64_t mono_ns)
 			tmap_reset(m);
 			reset = 1;
 		} else if (x < m->last_x - TM_BACKWARDS_S) {
-			return 0; /* slightly out of order: keeps the envelope, not the fit's history */
+			return 0; /* slightly out of order: keeps the envelope, not the fit's
+			             history */
 		}
 	}
 	if (!m->valid) {

@@ -21,7 +21,7 @@
 #include "drivers/trk_private.h"
 
 #define NS_PER_S 1000000000LL
-#define RCVBUF_BYTES (1 << 20)    /* ~2 s of a 300 Hz stream of 1.5 kB frames */
+#define RCVBUF_BYTES (1 << 20) /* ~2 s of a 300 Hz stream of 1.5 kB frames */
 /*
  * A kernel stamp older than this is not believed: the socket buffer holds a
  * few seconds of a 300 Hz stream, so older means CLOCK_REALTIME was stepped
