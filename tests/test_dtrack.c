@@ -674,6 +674,16 @@ START_TEST(decode_tracker_cli)
 	ck_assert_int_eq(compare_tum(f, SESSION ".tum"), 288);
 	fclose(f);
 	unlink(out);
+	/* -o -: TUM on stdout, the summary on stderr */
+	snprintf(cmd, sizeof(cmd), "%s decode-tracker tests/data/ndi_session.txt -o - 2>/dev/null",
+	         bin);
+	p = popen(cmd, "r");
+	int lines = 0;
+	while (fgets(line, sizeof(line), p)) {
+		lines++;
+	}
+	ck_assert_int_eq(pclose(p), 0);
+	ck_assert_int_eq(lines, 72);
 	const char *const args[] = {"/nonexistent.pcap", SESSION ".pcap --body 7 -o /dev/null", "",
 	                            SESSION ".pcap --body x"};
 	const int want[] = {2, 1, 2, 2};
