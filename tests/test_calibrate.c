@@ -166,19 +166,20 @@ START_TEST(test_calibrate_recovers_truth)
 	double s_rot = json_num(sig, "rot_deg"), s_mm = json_num(sig, "trans_mm");
 	double s_off = json_num(sig, "time_offset_s");
 	ck_assert_msg(s_rot < MAX_SIGMA_ROT_DEG && s_mm < MAX_SIGMA_TRANS_MM,
-		      "sigma %.3f deg %.3f mm", s_rot, s_mm);
+	              "sigma %.3f deg %.3f mm", s_rot, s_mm);
 	double er = rot_err_deg(T, X);
 	double et = 1000 * sqrt(pow(T[3] - X[3], 2) + pow(T[7] - X[7], 2) + pow(T[11] - X[11], 2));
-	fprintf(stderr, "calibrate: rotation error %.3f deg (sigma %.3f), translation %.2f mm "
-			"(sigma %.2f)\n",
-		er, s_rot, et, s_mm);
+	fprintf(stderr,
+	        "calibrate: rotation error %.3f deg (sigma %.3f), translation %.2f mm "
+	        "(sigma %.2f)\n",
+	        er, s_rot, et, s_mm);
 	ck_assert_msg(er < K_SIGMA * s_rot, "rotation error %.3f deg > %g x %.3f", er, K_SIGMA,
-		      s_rot);
+	              s_rot);
 	ck_assert_msg(et < K_SIGMA * s_mm, "translation error %.2f mm > %g x %.2f", et, K_SIGMA,
-		      s_mm);
+	              s_mm);
 	double d = json_num(out, "time_offset_s"), d0 = json_num(truth, "time_offset_s");
 	ck_assert_msg(fabs(d - d0) < K_SIGMA * s_off + CAMERA_JITTER_S, "offset %.4f vs %.4f", d,
-		      d0);
+	              d0);
 	free(truth);
 	free(out);
 }
@@ -216,7 +217,7 @@ START_TEST(test_calibrate_rejects_flat_and_still)
 	/* a still scope (orientation held): SfM may succeed on the translation,
 	 * the solver's gate must refuse it for want of rotation */
 	ck_assert_msg(strstr(out, "\"status\": \"rejected\"") || strstr(out, "motion"), "%.300s",
-		      out);
+	              out);
 	ck_assert_msg(!strstr(out, "\"reason\": \"\""), "%.300s", out);
 	free(out);
 }
@@ -252,7 +253,7 @@ static void bad_frame(const char *what, const char *expect)
 	int rc = run(cmd, err, sizeof(err));
 	ck_assert_int_eq(rc, 2);
 	ck_assert_msg(strstr(err, "rgb.txt:") && strstr(err, frame) && strstr(err, expect),
-		      "message: %s", err);
+	              "message: %s", err);
 }
 
 START_TEST(test_sfm_bad_frames)

@@ -24,12 +24,13 @@
 
 using namespace he::sfm;
 
-namespace {
+namespace
+{
 
-const double SIGMA_PX = 0.3;   // synthetic observation noise
-const double F_PX = 320;       // synthetic focal length (640x480, 90 degrees)
+const double SIGMA_PX = 0.3; // synthetic observation noise
+const double F_PX = 320;     // synthetic focal length (640x480, 90 degrees)
 const int W = 640, H = 480;
-const double SAFETY = 6;       // tolerance = SAFETY x the noise-implied error
+const double SAFETY = 6; // tolerance = SAFETY x the noise-implied error
 const unsigned SEED = 7;
 
 // ------------------------------------------------------------ synthetic scene
@@ -95,9 +96,12 @@ Scene make_scene(int n_frames, int n_points, bool distorted, unsigned seed, bool
 	}
 	for (int k = 0; k < n_frames; k++) {
 		double a = 2 * M_PI * k / n_frames;
-		Eigen::Vector3d C(0.25 * std::sin(a), 0.18 * std::sin(2 * a), 0.1 * (1 - std::cos(a)));
-		Eigen::Vector3d rv(0.15 * std::sin(a + 0.5), 0.2 * std::sin(a), 0.25 * std::sin(0.5 * a));
-		Eigen::Matrix3d Rwc = Eigen::AngleAxisd(rv.norm(), rv.normalized()).toRotationMatrix();
+		Eigen::Vector3d C(0.25 * std::sin(a), 0.18 * std::sin(2 * a),
+		                  0.1 * (1 - std::cos(a)));
+		Eigen::Vector3d rv(0.15 * std::sin(a + 0.5), 0.2 * std::sin(a),
+		                   0.25 * std::sin(0.5 * a));
+		Eigen::Matrix3d Rwc =
+		    Eigen::AngleAxisd(rv.norm(), rv.normalized()).toRotationMatrix();
 		Eigen::Matrix3d Rcw = Rwc.transpose();
 		s.cams.push_back(cam_from_Rt(Rcw, -Rcw * C));
 	}
@@ -190,7 +194,8 @@ cv::Mat make_texture(int w, int h, unsigned seed)
 	cv::GaussianBlur(img, img, cv::Size(0, 0), 3);
 	cv::normalize(img, img, 60, 190, cv::NORM_MINMAX);
 	for (int i = 0; i < 40; i++) {
-		cv::Point a(rng.uniform(0, w), rng.uniform(0, h)), b(rng.uniform(0, w), rng.uniform(0, h));
+		cv::Point a(rng.uniform(0, w), rng.uniform(0, h)),
+		    b(rng.uniform(0, w), rng.uniform(0, h));
 		cv::line(img, a, b, cv::Scalar(40), 2, cv::LINE_AA);
 	}
 	cv::GaussianBlur(img, img, cv::Size(0, 0), 1.0);
@@ -211,7 +216,7 @@ cv::Mat shifted(const cv::Mat &tex, double dx, double dy, double gain, double no
 	return u8;
 }
 
-}  // namespace
+} // namespace
 
 // ------------------------------------------------------------ tracking
 
@@ -241,7 +246,8 @@ START_TEST(test_track_shift_illumination)
 		}
 		long_tracks += t.last() == N - 1;
 		for (size_t i = 1; i < t.px.size(); i++) {
-			double ex = t.px[i].x - (t.px[0].x + DX * i), ey = t.px[i].y - (t.px[0].y + DY * i);
+			double ex = t.px[i].x - (t.px[0].x + DX * i),
+			       ey = t.px[i].y - (t.px[0].y + DY * i);
 			err.push_back(std::hypot(ex, ey));
 		}
 	}
@@ -289,9 +295,10 @@ START_TEST(test_track_no_texture)
 	cv::Mat flat(H, W, CV_32F);
 	for (int y = 0; y < H; y++) {
 		for (int x = 0; x < W; x++) {
-			flat.at<float>(y, x) = 120 + 40 * std::exp(-((x - 320.0) * (x - 320.0) +
-								      (y - 240.0) * (y - 240.0)) /
-							    (2 * 200.0 * 200.0));
+			flat.at<float>(y, x) =
+			    120 +
+			    40 * std::exp(-((x - 320.0) * (x - 320.0) + (y - 240.0) * (y - 240.0)) /
+			                  (2 * 200.0 * 200.0));
 		}
 	}
 	for (int k = 0; k < 3; k++) {
@@ -300,7 +307,7 @@ START_TEST(test_track_no_texture)
 	const TrackSet &ts = tk.set();
 	ck_assert_msg(ts.tracks.size() < 20, "%zu tracks on a textureless image", ts.tracks.size());
 	ck_assert_msg(ts.noise_sigma > 1.0 && ts.noise_sigma < 3.0, "noise estimate %.2f (true 2)",
-		      ts.noise_sigma);
+	              ts.noise_sigma);
 }
 END_TEST
 
@@ -344,7 +351,7 @@ START_TEST(test_two_view)
 	double er = rot_err_deg(cam_R(tv.b), Rrel);
 	ck_assert_msg(er < rot_tol, "rotation error %.4f deg > %.4f", er, rot_tol);
 	Eigen::Vector3d tt = Eigen::Vector3d(s.cams[B].t[0], s.cams[B].t[1], s.cams[B].t[2]) -
-			     Rrel * Eigen::Vector3d(s.cams[A].t[0], s.cams[A].t[1], s.cams[A].t[2]);
+	                     Rrel * Eigen::Vector3d(s.cams[A].t[0], s.cams[A].t[1], s.cams[A].t[2]);
 	Eigen::Vector3d te(tv.b.t[0], tv.b.t[1], tv.b.t[2]);
 	double et = std::acos(std::min(1.0, tt.normalized().dot(te.normalized()))) * 180 / M_PI;
 	double par = tv.median_angle_deg * M_PI / 180;
@@ -358,8 +365,8 @@ START_TEST(test_two_view_rotation_only)
 {
 	std::mt19937 rng(SEED);
 	std::uniform_real_distribution<double> u(-0.8, 0.8);
-	Eigen::Matrix3d R = Eigen::AngleAxisd(0.1, Eigen::Vector3d(0.3, 1, 0.2).normalized())
-				    .toRotationMatrix();
+	Eigen::Matrix3d R =
+	    Eigen::AngleAxisd(0.1, Eigen::Vector3d(0.3, 1, 0.2).normalized()).toRotationMatrix();
 	std::vector<Eigen::Vector2d> xa, xb;
 	for (int i = 0; i < 200; i++) {
 		Eigen::Vector3d d(u(rng), u(rng), 1);
@@ -390,7 +397,7 @@ START_TEST(test_resect)
 		}
 		X.push_back(s.X[i]);
 		x.push_back(i % 5 == 0 ? Eigen::Vector2d(u(rng), u(rng))
-				       : p + Eigen::Vector2d(g(rng), g(rng)));
+		                       : p + Eigen::Vector2d(g(rng), g(rng)));
 	}
 	double n = 0.8 * X.size();
 	double tol = SAFETY * SIGMA_PX / (F_PX * std::sqrt(n)) * 180 / M_PI;
@@ -482,7 +489,7 @@ START_TEST(test_bundle_adjust)
 	BAStats st = bundle_adjust(p);
 	ck_assert(st.ok);
 	ck_assert_msg(st.rms_px < 1.2 * SIGMA_PX * std::sqrt(2.0) && st.rms_px > 0.5 * SIGMA_PX,
-		      "rms %.3f px", st.rms_px);
+	              "rms %.3f px", st.rms_px);
 	double tol = SAFETY * SIGMA_PX / (F_PX * std::sqrt(100.0)) * 180 / M_PI * 3;
 	for (size_t k = 2; k < cams.size(); k++) {
 		double er = rot_err_deg(cam_R(cams[k]), cam_R(s.cams[k]));
@@ -507,7 +514,7 @@ START_TEST(test_reconstruct_known)
 	int n;
 	align_errors(s, r, ate, rot, n);
 	fprintf(stderr, "known: %d frames, ATE %.4f %% of path, rot %.4f deg, rms %.3f px\n", n,
-		100 * ate, rot, r.rms_px);
+	        100 * ate, rot, r.rms_px);
 	ck_assert_int_eq(n, 120);
 	ck_assert_msg(ate < 0.005, "ATE %.4f %% of the path", 100 * ate);
 	ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg", rot);
@@ -530,7 +537,7 @@ START_TEST(test_reconstruct_estimated)
 	int n;
 	align_errors(s, r, ate, rot, n);
 	fprintf(stderr, "estimated: %d frames, f %.1f (true %.1f) k1 %.3f, ATE %.4f %%, rot %.4f\n",
-		n, r.intr.f, F_PX, r.intr.k1, 100 * ate, rot);
+	        n, r.intr.f, F_PX, r.intr.k1, 100 * ate, rot);
 	ck_assert_int_ge(n, 115);
 	ck_assert_msg(std::fabs(r.intr.f / F_PX - 1) < 0.01, "f %.1f", r.intr.f);
 	ck_assert_msg(std::fabs(r.intr.k1 - s.cam.dist[0]) < 0.02, "k1 %.3f", r.intr.k1);
@@ -604,10 +611,10 @@ START_TEST(test_api_camera_read)
 	std::string good = std::string(dir) + "/camera.yaml", bad = std::string(dir) + "/bad.yaml";
 	FILE *f = fopen(good.c_str(), "w");
 	fprintf(f, "%%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n"
-		   "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
-		   "   data: [ 300., 0., 320.5, 0., 301., 239.5, 0., 0., 1. ]\n"
-		   "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
-		   "   data: [ -0.3, 0.1, 0.001, 0.002, -0.01 ]\n");
+	           "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+	           "   data: [ 300., 0., 320.5, 0., 301., 239.5, 0., 0., 1. ]\n"
+	           "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+	           "   data: [ -0.3, 0.1, 0.001, 0.002, -0.01 ]\n");
 	fclose(f);
 	f = fopen(bad.c_str(), "w");
 	fprintf(f, "%%YAML:1.0\n---\nimage_width: 640\ncamera_matrix: [1, 2\n");
@@ -623,8 +630,7 @@ START_TEST(test_api_camera_read)
 	ck_assert_int_lt(he_camera_read(bad.c_str(), &c, err, sizeof(err)), 0);
 	ck_assert_ptr_nonnull(strstr(err, "bad.yaml"));
 	ck_assert(memcmp(&c, &untouched, sizeof(c)) == 0);
-	ck_assert_int_eq(he_camera_read("/nonexistent/camera.yaml", &c, err, sizeof(err)),
-			 -ENOENT);
+	ck_assert_int_eq(he_camera_read("/nonexistent/camera.yaml", &c, err, sizeof(err)), -ENOENT);
 	ck_assert_ptr_nonnull(strstr(err, "/nonexistent/camera.yaml"));
 	unlink(good.c_str());
 	unlink(bad.c_str());

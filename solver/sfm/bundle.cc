@@ -5,10 +5,13 @@
 
 #include "sfm/sfm.hh"
 
-namespace he {
-namespace sfm {
+namespace he
+{
+namespace sfm
+{
 
-namespace {
+namespace
+{
 
 const double FUNCTION_TOL = 1e-6; // relative cost decrease to stop at
 const double PARAM_TOL = 1e-8;
@@ -63,7 +66,7 @@ ceres::LinearSolverType pick_solver(size_t n_cams)
 	return n_cams <= DENSE_MAX_CAMS ? ceres::DENSE_SCHUR : ceres::SPARSE_SCHUR;
 }
 
-}  // namespace
+} // namespace
 
 double reproj_px(const Cam &c, const Eigen::Vector3d &X, const BAObs &o, const Intrinsics &in)
 {
@@ -105,11 +108,11 @@ BAStats bundle_adjust(BAProblem &p)
 		ceres::LossFunction *loss = new ceres::HuberLoss(p.huber_px);
 		if (in.known) {
 			auto *cost = new ceres::AutoDiffCostFunction<KnownResidual, 2, 3, 3, 3>(
-				new KnownResidual(o.n, in.cam.fx, in.cam.fy));
+			    new KnownResidual(o.n, in.cam.fx, in.cam.fy));
 			prob.AddResidualBlock(cost, loss, c.aa, c.t, X);
 		} else {
 			auto *cost = new ceres::AutoDiffCostFunction<EstResidual, 2, 3, 3, 3, 3>(
-				new EstResidual(o.px));
+			    new EstResidual(o.px));
 			prob.AddResidualBlock(cost, loss, c.aa, c.t, X, k);
 		}
 		n_res++;
@@ -162,5 +165,5 @@ BAStats bundle_adjust(BAProblem &p)
 	return st;
 }
 
-}  // namespace sfm
-}  // namespace he
+} // namespace sfm
+} // namespace he

@@ -14,12 +14,15 @@
 
 #include "sfm/sfm.hh"
 
-namespace he {
-namespace sfm {
+namespace he
+{
+namespace sfm
+{
 
-namespace {
+namespace
+{
 
-const int UNDISTORT_ITERS = 20;        // fixed-point inversion of the radial model
+const int UNDISTORT_ITERS = 20; // fixed-point inversion of the radial model
 const double RANSAC_CONFIDENCE = 0.999;
 const int PNP_RANSAC_ITERS = 200;
 const double MIN_DEPTH = 1e-6;         // in front of the camera
@@ -27,14 +30,13 @@ const double MAX_COND_DEPTH = 1e4;     // points further than this x baseline ar
 const double RESECT_HUBER_SCALE = 1.0; // in units of the inlier threshold
 const int RESECT_MAX_ITERS = 20;
 const double RESECT_MIN_INLIER_FRAC = 0.6; // neighbour start accepted above this
-const size_t MIN_REFINE_POINTS = 6;    // a pose refinement needs more than 3 points
+const size_t MIN_REFINE_POINTS = 6;        // a pose refinement needs more than 3 points
 
-}  // namespace
+} // namespace
 
 // ------------------------------------------------------------ intrinsics
 
-void Intrinsics::normalize(const std::vector<cv::Point2f> &px,
-			   std::vector<cv::Point2d> &out) const
+void Intrinsics::normalize(const std::vector<cv::Point2f> &px, std::vector<cv::Point2d> &out) const
 {
 	out.resize(px.size());
 	if (px.empty()) {
@@ -45,7 +47,7 @@ void Intrinsics::normalize(const std::vector<cv::Point2f> &px,
 		std::vector<double> d(cam.dist, cam.dist + cam.n_dist);
 		std::vector<cv::Point2f> u;
 		cv::undistortPoints(px, u, K, d, cv::noArray(), cv::noArray(),
-				    cv::TermCriteria(cv::TermCriteria::COUNT, UNDISTORT_ITERS, 0));
+		                    cv::TermCriteria(cv::TermCriteria::COUNT, UNDISTORT_ITERS, 0));
 		for (size_t i = 0; i < u.size(); i++) {
 			out[i] = cv::Point2d(u[i].x, u[i].y);
 		}
@@ -145,7 +147,7 @@ double ray_angle(const Cam &a, const Cam &b, const Eigen::Vector3d &X)
 // (eigenvector of A^T A);
 // refused if the point is at infinity or behind any camera.
 bool triangulate(const std::vector<Cam> &cams, const std::vector<Eigen::Vector2d> &obs,
-		 Eigen::Vector3d &ret_X)
+                 Eigen::Vector3d &ret_X)
 {
 	size_t n = cams.size();
 	if (n < 2 || obs.size() != n) {
@@ -185,8 +187,8 @@ bool triangulate(const std::vector<Cam> &cams, const std::vector<Eigen::Vector2d
 // Bundle adjustment of the RANSAC inliers (first camera fixed, residuals in
 // normalised units), then the baseline rescaled to unit length.
 static void refine_two_view(const std::vector<Eigen::Vector2d> &a,
-			    const std::vector<Eigen::Vector2d> &b, const cv::Mat &inl,
-			    double thresh_n, Cam &cb)
+                            const std::vector<Eigen::Vector2d> &b, const cv::Mat &inl,
+                            double thresh_n, Cam &cb)
 {
 	std::vector<Cam> cams = {Cam(), cb};
 	std::vector<Eigen::Vector3d> pts;
@@ -224,7 +226,7 @@ static void refine_two_view(const std::vector<Eigen::Vector2d> &a,
 }
 
 TwoView two_view(const std::vector<Eigen::Vector2d> &a, const std::vector<Eigen::Vector2d> &b,
-		 double thresh_n, double min_angle_deg, unsigned seed)
+                 double thresh_n, double min_angle_deg, unsigned seed)
 {
 	TwoView r;
 	const size_t MIN_POINTS = 8;
@@ -240,7 +242,7 @@ TwoView two_view(const std::vector<Eigen::Vector2d> &a, const std::vector<Eigen:
 	cv::setRNGSeed((int)seed);
 	cv::Mat inl;
 	cv::Mat E = cv::findEssentialMat(pa, pb, 1.0, cv::Point2d(0, 0), cv::RANSAC,
-					 RANSAC_CONFIDENCE, thresh_n, inl);
+	                                 RANSAC_CONFIDENCE, thresh_n, inl);
 	if (E.rows != 3 || E.cols != 3) {
 		r.why = "no essential matrix";
 		return r;
@@ -290,7 +292,8 @@ TwoView two_view(const std::vector<Eigen::Vector2d> &a, const std::vector<Eigen:
 
 // ------------------------------------------------------------ resection
 
-namespace {
+namespace
+{
 
 // Normalised reprojection residual of a fixed point for a free camera.
 struct PoseResidual {
@@ -314,14 +317,14 @@ struct PoseResidual {
 
 // Refines c on the given correspondences with a Huber loss.
 void refine_pose(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
-		 double thresh_n, Cam &c)
+                 double thresh_n, Cam &c)
 {
 	ceres::Problem prob;
 	for (size_t i = 0; i < X.size(); i++) {
 		auto *cost = new ceres::AutoDiffCostFunction<PoseResidual, 2, 3, 3>(
-			new PoseResidual(X[i], x[i]));
+		    new PoseResidual(X[i], x[i]));
 		prob.AddResidualBlock(cost, new ceres::HuberLoss(RESECT_HUBER_SCALE * thresh_n),
-				      c.aa, c.t);
+		                      c.aa, c.t);
 	}
 	ceres::Solver::Options so;
 	so.linear_solver_type = ceres::DENSE_QR;
@@ -332,7 +335,7 @@ void refine_pose(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen:
 }
 
 int count_inliers(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
-		  const Cam &c, double thresh_n)
+                  const Cam &c, double thresh_n)
 {
 	int n = 0;
 	for (size_t i = 0; i < X.size(); i++) {
@@ -347,7 +350,7 @@ int count_inliers(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen
 // Huber refinement on everything, then again on the inliers alone (so that
 // gross outliers, which Huber only down-weights, leave no bias).
 void refine_inliers(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
-		    double thresh_n, Cam &c)
+                    double thresh_n, Cam &c)
 {
 	refine_pose(X, x, thresh_n, c);
 	std::vector<Eigen::Vector3d> Xi;
@@ -366,7 +369,7 @@ void refine_inliers(const std::vector<Eigen::Vector3d> &X, const std::vector<Eig
 
 // PnP-RANSAC (EPnP minimal sets) on normalised points: the fallback start.
 bool pnp_start(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
-	       double thresh_n, unsigned seed, Cam &ret)
+               double thresh_n, unsigned seed, Cam &ret)
 {
 	std::vector<cv::Point3d> o(X.size());
 	std::vector<cv::Point2d> im(x.size());
@@ -377,8 +380,8 @@ bool pnp_start(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::V
 	cv::setRNGSeed((int)seed);
 	cv::Mat rvec, tvec;
 	bool ok = cv::solvePnPRansac(o, im, cv::Matx33d::eye(), cv::noArray(), rvec, tvec, false,
-				     PNP_RANSAC_ITERS, (float)thresh_n, RANSAC_CONFIDENCE,
-				     cv::noArray(), cv::SOLVEPNP_EPNP);
+	                             PNP_RANSAC_ITERS, (float)thresh_n, RANSAC_CONFIDENCE,
+	                             cv::noArray(), cv::SOLVEPNP_EPNP);
 	if (!ok) {
 		return false;
 	}
@@ -389,10 +392,10 @@ bool pnp_start(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::V
 	return true;
 }
 
-}  // namespace
+} // namespace
 
 Resect resect(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
-	      const Cam &init, double thresh_n, int min_inliers, unsigned seed)
+              const Cam &init, double thresh_n, int min_inliers, unsigned seed)
 {
 	Resect r;
 	if ((int)X.size() < min_inliers) {
@@ -416,7 +419,7 @@ Resect resect(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Ve
 	}
 	if (n < min_inliers) {
 		r.why = "pose did not fit (" + std::to_string(n) + " of " +
-			std::to_string(X.size()) + " points consistent)";
+		        std::to_string(X.size()) + " points consistent)";
 		return r;
 	}
 	r.cam = c;
@@ -425,5 +428,5 @@ Resect resect(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Ve
 	return r;
 }
 
-}  // namespace sfm
-}  // namespace he
+} // namespace sfm
+} // namespace he

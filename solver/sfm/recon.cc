@@ -6,28 +6,32 @@
 
 #include "sfm/sfm.hh"
 
-namespace he {
-namespace sfm {
+namespace he
+{
+namespace sfm
+{
 
-namespace {
+namespace
+{
 
 const double CHI2_2DOF_99 = 9.21;      // 99% quantile of chi-square, 2 dof
 const double RAYLEIGH_MEDIAN = 1.1774; // median of |e| / sigma for 2-D normal e
 const double SIGMA_MIN_PX = 0.1;       // the residual-based noise estimate's floor
 const int MIN_TRACK_VIEWS = 2;
-const int INIT_MIN_FLOW_PX = 8;        // median flow before a pair is tried at all
-const int INIT_MAX_START = 5;          // first frames tried as the pair's first view
-const int INIT_START_STEP = 10;        // frames between them
+const int INIT_MIN_FLOW_PX = 8; // median flow before a pair is tried at all
+const int INIT_MAX_START = 5;   // first frames tried as the pair's first view
+const int INIT_START_STEP = 10; // frames between them
 const int FINAL_BA_ITERS = 50;
 const int GLOBAL_BA_ITERS = 20;
 const int LOCAL_BA_ITERS = 8;
-const int MIN_FRAMES_INTRINSICS = 8;   // registered frames before f, k1, k2 are freed
+const int MIN_FRAMES_INTRINSICS = 8; // registered frames before f, k1, k2 are freed
 
 // Incremental reconstruction over the frames [lo, hi] of a track set.
-class Builder {
-public:
+class Builder
+{
+      public:
 	Builder(const TrackSet &ts, const ReconOptions &o, const Intrinsics &in, Recon &r)
-		: ts_(ts), o_(o), r_(r)
+	    : ts_(ts), o_(o), r_(r)
 	{
 		size_t nf = ts.frame_tracks.size(), nt = ts.tracks.size();
 		r_.intr = in;
@@ -51,7 +55,7 @@ public:
 	void extend(int lo, int hi, bool refine_intr);
 	void finish(bool refine_intr);
 
-private:
+      private:
 	void normalize_all();
 	double thresh_px() const
 	{
@@ -122,9 +126,10 @@ bool Builder::find_pair(int lo, int hi, int &ret_a, int &ret_b, std::string &why
 			}
 			if ((int)xa.size() < o_.min_init_inliers) {
 				if (!any_flow) {
-					why = "too few tracked features (" + std::to_string(xa.size()) +
-					      " between frames " + std::to_string(a) + " and " +
-					      std::to_string(b) + "): too little texture?";
+					why = "too few tracked features (" +
+					      std::to_string(xa.size()) + " between frames " +
+					      std::to_string(a) + " and " + std::to_string(b) +
+					      "): too little texture?";
 				}
 				break;
 			}
@@ -248,7 +253,8 @@ void Builder::triangulate_frame(int k)
 				continue;
 			}
 			Eigen::Vector2d q;
-			bool ok = project(r_.cams[f], X, q) && (q - n_of(tr, f)).norm() < thresh_n();
+			bool ok =
+			    project(r_.cams[f], X, q) && (q - n_of(tr, f)).norm() < thresh_n();
 			bad_[tr][f - t.first] = !ok;
 			good += ok;
 		}
@@ -381,7 +387,7 @@ void Builder::adjust(const std::vector<int> &free_cams, int iters, bool refine_i
 	filter_outliers(p);
 	if (o_.verbose) {
 		fprintf(stderr, "ba: %zu free, %zu obs, %d it, rms %.3f px, f %.1f\n",
-			free_cams.size(), p.obs.size(), st.iterations, st.rms_px, r_.intr.focal());
+		        free_cams.size(), p.obs.size(), st.iterations, st.rms_px, r_.intr.focal());
 	}
 }
 
@@ -488,8 +494,8 @@ double scan_focal(const TrackSet &ts, const ReconOptions &o, int a, int b, int h
 		bl.finish(false);
 		double score = r.rms_px;
 		if (o.verbose) {
-			fprintf(stderr, "f scan: %.1f px rms %.3f (%d frames)\n", x * ts.width, score,
-				r.n_registered);
+			fprintf(stderr, "f scan: %.1f px rms %.3f (%d frames)\n", x * ts.width,
+			        score, r.n_registered);
 		}
 		if (r.n_registered == end - a + 1 && score < best) {
 			best = score;
@@ -499,7 +505,7 @@ double scan_focal(const TrackSet &ts, const ReconOptions &o, int a, int b, int h
 	return best_f;
 }
 
-}  // namespace
+} // namespace
 
 bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions &o, Recon &ret)
 {
@@ -509,7 +515,7 @@ bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions 
 		return false;
 	}
 	Intrinsics in = known ? intrinsics_known(*known)
-			      : intrinsics_estimated(ts.width, ts.height, F_GUESS * ts.width);
+	                      : intrinsics_estimated(ts.width, ts.height, F_GUESS * ts.width);
 	int a = -1, b = -1;
 	std::string why;
 	{
@@ -533,5 +539,5 @@ bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions 
 	return true;
 }
 
-}  // namespace sfm
-}  // namespace he
+} // namespace sfm
+} // namespace he

@@ -29,8 +29,10 @@
 
 #include "handeye.h"
 
-namespace he {
-namespace sfm {
+namespace he
+{
+namespace sfm
+{
 
 // ------------------------------------------------------------ intrinsics
 
@@ -85,21 +87,22 @@ struct TrackSet {
 
 struct TrackerOptions {
 	int max_features = 400;
-	int min_distance_px = 10;     // between corners
-	int win = 21;                 // KLT window, pixels
-	int levels = 3;               // pyramid levels above the base
-	double fb_max_px = 0.7;       // forward-backward disagreement allowed
-	double redetect_frac = 0.8;   // re-detect when fewer tracks than this x max
-	int saturated_level = 250;    // grey level counted as specular saturation
-	int saturated_margin_px = 6;  // dilation of the saturation mask
-	double blur_sigma = 0;        // Gaussian pre-filter against sensor noise, pixels (0: none)
-	double norm_sigma = 8.0;      // local brightness/contrast normalisation scale, pixels
+	int min_distance_px = 10;    // between corners
+	int win = 21;                // KLT window, pixels
+	int levels = 3;              // pyramid levels above the base
+	double fb_max_px = 0.7;      // forward-backward disagreement allowed
+	double redetect_frac = 0.8;  // re-detect when fewer tracks than this x max
+	int saturated_level = 250;   // grey level counted as specular saturation
+	int saturated_margin_px = 6; // dilation of the saturation mask
+	double blur_sigma = 0;       // Gaussian pre-filter against sensor noise, pixels (0: none)
+	double norm_sigma = 8.0;     // local brightness/contrast normalisation scale, pixels
 	double noise_floor_margin = 1.25; // corners must beat the best pure-noise corner so
 };
 
 // Incremental KLT tracker: add frames one by one.
-class Tracker {
-public:
+class Tracker
+{
+      public:
 	explicit Tracker(const TrackerOptions &o);
 	// Tracks the features of the previous frame into img, re-detects.
 	void add(const cv::Mat &gray, double t);
@@ -112,7 +115,7 @@ public:
 		return ts_;
 	}
 
-private:
+      private:
 	void detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mask);
 	double corner_floor(const cv::Mat &raw);
 	TrackerOptions o_;
@@ -137,7 +140,7 @@ bool project(const Cam &c, const Eigen::Vector3d &X, Eigen::Vector2d &ret);
 
 // Linear (DLT) triangulation from n >= 2 normalised views, then checks.
 bool triangulate(const std::vector<Cam> &cams, const std::vector<Eigen::Vector2d> &obs,
-		 Eigen::Vector3d &ret_X);
+                 Eigen::Vector3d &ret_X);
 
 // Angle in radians between the rays from two camera centres to X.
 double ray_angle(const Cam &a, const Cam &b, const Eigen::Vector3d &X);
@@ -146,16 +149,16 @@ double ray_angle(const Cam &a, const Cam &b, const Eigen::Vector3d &X);
 struct TwoView {
 	bool ok = false;
 	std::string why;
-	Cam b;                         // second camera (first is identity)
-	std::vector<int> inliers;      // indices into the input correspondences
+	Cam b;                          // second camera (first is identity)
+	std::vector<int> inliers;       // indices into the input correspondences
 	std::vector<Eigen::Vector3d> X; // per inlier, in the first camera's frame
-	double median_angle_deg = 0;   // triangulation angle of the inliers
+	double median_angle_deg = 0;    // triangulation angle of the inliers
 };
 
 // Relative pose of two views from normalised correspondences (essential
 // matrix, RANSAC at thresh_n in normalised units), scene points triangulated.
 TwoView two_view(const std::vector<Eigen::Vector2d> &a, const std::vector<Eigen::Vector2d> &b,
-		 double thresh_n, double min_angle_deg, unsigned seed);
+                 double thresh_n, double min_angle_deg, unsigned seed);
 
 // Result of resection.
 struct Resect {
@@ -169,7 +172,7 @@ struct Resect {
 // Pose of one camera from 2-D/3-D correspondences (normalised), starting
 // at init (the neighbouring frame's pose); PnP-RANSAC when that fails.
 Resect resect(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Vector2d> &x,
-	      const Cam &init, double thresh_n, int min_inliers, unsigned seed);
+              const Cam &init, double thresh_n, int min_inliers, unsigned seed);
 
 // ------------------------------------------------------------ bundle adjustment
 
@@ -191,7 +194,7 @@ struct BAProblem {
 	double huber_px = 1.5;          // robust loss scale, pixels
 	int max_iterations = 30;
 	int threads = 2;
-	int gauge_cam = -1;             // its pose is held (fixes the gauge) if >= 0
+	int gauge_cam = -1; // its pose is held (fixes the gauge) if >= 0
 };
 
 struct BAStats {
@@ -208,15 +211,15 @@ double reproj_px(const Cam &c, const Eigen::Vector3d &X, const BAObs &o, const I
 // ------------------------------------------------------------ reconstruction
 
 struct ReconOptions {
-	double noise_px = 0.5;        // prior observation noise (KLT), refined from residuals
+	double noise_px = 0.5;         // prior observation noise (KLT), refined from residuals
 	double min_init_angle_deg = 3; // parallax of the initial pair
 	int min_init_inliers = 40;
 	double min_tri_angle_deg = 1.5; // a point is triangulated above this parallax
 	int min_resect_inliers = 15;
-	int key_step = 3;              // every so many registered frames is a keyframe
-	int local_window = 8;          // keyframes in the windowed bundle adjustment
-	int local_every = 4;           // windowed adjustment every so many new frames
-	double global_growth = 1.5;    // global adjustment when registered frames grow so
+	int key_step = 3;           // every so many registered frames is a keyframe
+	int local_window = 8;       // keyframes in the windowed bundle adjustment
+	int local_every = 4;        // windowed adjustment every so many new frames
+	double global_growth = 1.5; // global adjustment when registered frames grow so
 	int threads = 2;
 	unsigned seed = 1;
 	bool verbose = false;
@@ -228,21 +231,21 @@ struct Recon {
 	std::vector<char> registered;
 	std::vector<std::string> why_not; // per frame: why it was not registered
 	std::vector<Eigen::Vector3d> points;
-	std::vector<int> track_point;   // track -> point index or -1
+	std::vector<int> track_point; // track -> point index or -1
 	Intrinsics intr;
 	double rms_px = 0;
-	int observations = 0;           // in the last bundle adjustment
+	int observations = 0; // in the last bundle adjustment
 	int n_registered = 0;
 	int init_a = -1, init_b = -1;
-	std::string message;            // failure or the note on unregistered frames
+	std::string message; // failure or the note on unregistered frames
 };
 
 // Runs the incremental reconstruction. intr_known == nullptr: estimated.
 // Returns false (message set) if no initial pair could be found.
 bool reconstruct(const TrackSet &ts, const he_camera *intr_known, const ReconOptions &o,
-		 Recon &ret);
+                 Recon &ret);
 
-}  // namespace sfm
-}  // namespace he
+} // namespace sfm
+} // namespace he
 
 #endif

@@ -14,13 +14,14 @@
 #include "handeye.h"
 #include "sfm/sfm.hh"
 
-namespace {
+namespace
+{
 
 const int SFM_DEFAULT_FEATURES = 400;
 const int SFM_DEFAULT_FRAMES = 1200;
 const int SFM_DEFAULT_THREADS = 2;
-const int SFM_MIN_SIDE = 64;     // pixels: smaller frames cannot hold the KLT pyramid
-const int SFM_MAX_SIDE = 8192;   // pixels: larger is not a camera frame
+const int SFM_MIN_SIDE = 64;   // pixels: smaller frames cannot hold the KLT pyramid
+const int SFM_MAX_SIDE = 8192; // pixels: larger is not a camera frame
 const int SFM_MAX_FEATURES = 5000;
 const int SFM_MAX_FRAMES = 100000;
 const int SFM_MAX_THREADS = 64;
@@ -78,7 +79,7 @@ const char *camera_from(const cv::FileStorage &fs, he_camera &cam)
 	cam.cx = K.at<double>(0, 2);
 	cam.cy = K.at<double>(1, 2);
 	bool finite = std::isfinite(cam.fx) && std::isfinite(cam.fy) && std::isfinite(cam.cx) &&
-		      std::isfinite(cam.cy);
+	              std::isfinite(cam.cy);
 	if (!finite || cam.fx <= 0 || cam.fy <= 0) {
 		return "camera_matrix has a non-positive or non-finite focal length";
 	}
@@ -99,7 +100,7 @@ const char *camera_from(const cv::FileStorage &fs, he_camera &cam)
 	return nullptr;
 }
 
-}  // namespace
+} // namespace
 
 extern "C" int he_camera_read(const char *path, he_camera *ret_cam, char *err, size_t errlen)
 {
@@ -122,7 +123,7 @@ extern "C" int he_camera_read(const char *path, he_camera *ret_cam, char *err, s
 		return 0;
 	} catch (const cv::Exception &e) {
 		set_err(err, errlen, "%s: not an OpenCV FileStorage file (%s)", path,
-			e.err.c_str());
+		        e.err.c_str());
 	} catch (const std::exception &e) {
 		set_err(err, errlen, "%s: %s", path, e.what());
 	} catch (...) {
@@ -163,13 +164,13 @@ extern "C" he_sfm *he_sfm_new(const he_sfm_options *opt, const he_camera *cam)
 		o = *opt;
 	}
 	bool sane = o.max_features >= 8 && o.max_features <= SFM_MAX_FEATURES &&
-		    o.max_frames >= 2 && o.max_frames <= SFM_MAX_FRAMES && o.threads >= 1 &&
-		    o.threads <= SFM_MAX_THREADS;
+	            o.max_frames >= 2 && o.max_frames <= SFM_MAX_FRAMES && o.threads >= 1 &&
+	            o.threads <= SFM_MAX_THREADS;
 	if (!sane) {
 		return nullptr;
 	}
 	if (cam && (cam->width < SFM_MIN_SIDE || cam->height < SFM_MIN_SIDE || !(cam->fx > 0) ||
-		    !(cam->fy > 0) || cam->n_dist < 0 || cam->n_dist > 8)) {
+	            !(cam->fy > 0) || cam->n_dist < 0 || cam->n_dist > 8)) {
 		return nullptr;
 	}
 	he_sfm *s = nullptr;
@@ -207,7 +208,8 @@ extern "C" const char *he_sfm_errmsg(const he_sfm *s)
 	return s ? s->err.c_str() : "no sfm handle";
 }
 
-namespace {
+namespace
+{
 
 // Checks a frame against the handle's size, time and capacity.
 int check_frame(he_sfm *s, const he_image *img)
@@ -225,13 +227,13 @@ int check_frame(he_sfm *s, const he_image *img)
 	}
 	if (want_w && (img->width != want_w || img->height != want_h)) {
 		snprintf(b, sizeof(b), "frame is %dx%d, expected %dx%d", img->width, img->height,
-			 want_w, want_h);
+		         want_w, want_h);
 		s->err = b;
 		return -EINVAL;
 	}
 	if (!std::isfinite(img->t) || img->t <= s->last_t) {
 		snprintf(b, sizeof(b), "frame time %.6f does not increase (last %.6f)", img->t,
-			 s->last_t);
+		         s->last_t);
 		s->err = b;
 		return -EINVAL;
 	}
@@ -242,7 +244,7 @@ int check_frame(he_sfm *s, const he_image *img)
 	return 0;
 }
 
-}  // namespace
+} // namespace
 
 extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
 {
@@ -256,7 +258,7 @@ extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
 	try {
 		double t0 = now_ms();
 		cv::Mat view(img->height, img->width, CV_8UC1, const_cast<uint8_t *>(img->data),
-			     (size_t)img->stride);
+		             (size_t)img->stride);
 		s->tracker->add(view, img->t);
 		s->width = img->width;
 		s->height = img->height;
@@ -274,7 +276,8 @@ extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
 	return -EIO;
 }
 
-namespace {
+namespace
+{
 
 // "frames 3-5: why; frame 9: why" for the unregistered frames, within cap.
 std::string note_summary(const std::vector<std::string> &why, const std::vector<char> &reg)
@@ -351,10 +354,10 @@ void fill_summary(const he_sfm *s, const he::sfm::Recon &r, double ms, he_sfm_su
 	snprintf(sum.message, sizeof(sum.message), "%s", r.message.c_str());
 }
 
-}  // namespace
+} // namespace
 
 extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret_n,
-			  he_sfm_summary *ret_summary)
+                          he_sfm_summary *ret_summary)
 {
 	if (!s || !ret_n || (cap && !ret_poses)) {
 		return -EINVAL;

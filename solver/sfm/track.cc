@@ -6,19 +6,22 @@
 
 #include "sfm/sfm.hh"
 
-namespace he {
-namespace sfm {
+namespace he
+{
+namespace sfm
+{
 
-namespace {
+namespace
+{
 
-const double GFTT_QUALITY = 0.01;    // relative Shi-Tomasi quality level
-const int GFTT_BLOCK = 5;            // structure tensor window
-const int KLT_MAX_ITERS = 30;        // per level
-const double KLT_EPS = 0.01;         // pixels
-const double NOISE_SIGMA_MIN = 0.5;  // grey levels (8-bit quantisation)
-const unsigned NOISE_SEED = 12345;   // the synthetic noise image is fixed
-const int BORDER_PX = 4;             // tracks closer to the border are dropped
-const double MAD_TO_SIGMA = 1.4826;  // normal distribution
+const double GFTT_QUALITY = 0.01;   // relative Shi-Tomasi quality level
+const int GFTT_BLOCK = 5;           // structure tensor window
+const int KLT_MAX_ITERS = 30;       // per level
+const double KLT_EPS = 0.01;        // pixels
+const double NOISE_SIGMA_MIN = 0.5; // grey levels (8-bit quantisation)
+const unsigned NOISE_SEED = 12345;  // the synthetic noise image is fixed
+const int BORDER_PX = 4;            // tracks closer to the border are dropped
+const double MAD_TO_SIGMA = 1.4826; // normal distribution
 
 // Robust sensor noise estimate (Immerkaer 1996, with a median instead of the
 // mean so that texture does not inflate it): the 3x3 second-difference
@@ -52,7 +55,7 @@ void local_normalize(const cv::Mat &in, double sigma, cv::Mat &out)
 	n.convertTo(out, CV_8U, GAIN, OFFSET);
 }
 
-}  // namespace
+} // namespace
 
 Tracker::Tracker(const TrackerOptions &o) : o_(o)
 {
@@ -92,7 +95,7 @@ void Tracker::detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mas
 	}
 	std::vector<cv::Point2f> corners;
 	cv::goodFeaturesToTrack(norm, corners, want, GFTT_QUALITY, o_.min_distance_px, mask,
-				GFTT_BLOCK);
+	                        GFTT_BLOCK);
 	if (corners.empty()) {
 		return;
 	}
@@ -150,16 +153,17 @@ void Tracker::add(const cv::Mat &raw, double t)
 		std::vector<uchar> st1, st2;
 		std::vector<float> e1, e2;
 		cv::TermCriteria tc(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, KLT_MAX_ITERS,
-				    KLT_EPS);
+		                    KLT_EPS);
 		cv::calcOpticalFlowPyrLK(prev_pyr_, pyr, p0, p1, st1, e1, win, o_.levels, tc);
 		pb = p0;
 		cv::calcOpticalFlowPyrLK(pyr, prev_pyr_, p1, pb, st2, e2, win, o_.levels, tc,
-					 cv::OPTFLOW_USE_INITIAL_FLOW);
+		                         cv::OPTFLOW_USE_INITIAL_FLOW);
 		std::vector<int> keep;
 		for (size_t i = 0; i < p0.size(); i++) {
 			const cv::Point2f &q = p1[i];
 			bool inside = q.x >= BORDER_PX && q.y >= BORDER_PX &&
-				      q.x < raw.cols - 1 - BORDER_PX && q.y < raw.rows - 1 - BORDER_PX;
+			              q.x < raw.cols - 1 - BORDER_PX &&
+			              q.y < raw.rows - 1 - BORDER_PX;
 			if (!st1[i] || !st2[i]) {
 				ts_.lost_klt++;
 				continue;
@@ -188,5 +192,5 @@ void Tracker::add(const cv::Mat &raw, double t)
 	prev_pyr_ = pyr;
 }
 
-}  // namespace sfm
-}  // namespace he
+} // namespace sfm
+} // namespace he

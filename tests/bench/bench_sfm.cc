@@ -27,7 +27,8 @@
 
 #include "handeye.h"
 
-namespace {
+namespace
+{
 
 struct SessionSpec {
 	const char *name;
@@ -35,8 +36,8 @@ struct SessionSpec {
 };
 
 const SessionSpec SESSIONS[] = {
-	{"free-s1", "--seed 1 --frames 200"},
-	{"trocar-s2", "--seed 2 --frames 200 --motion trocar"},
+    {"free-s1", "--seed 1 --frames 200"},
+    {"trocar-s2", "--seed 2 --frames 200 --motion trocar"},
 };
 const size_t OUT_BYTES = 1 << 20;
 const double MATCH_S = 1e-4; // timestamps of the same frame agree to this
@@ -125,7 +126,7 @@ Eigen::Matrix3d R_of(const he_pose &p)
 
 // ATE (percent of path) and mean rotation error after Sim(3) alignment.
 bool trajectory_errors(const std::string &session, const std::string &est_path, double &ate,
-		       double &rot)
+                       double &rot)
 {
 	std::vector<he_pose> truth = read_tum(session + "/camera_truth.tum");
 	std::vector<he_pose> est = read_tum(est_path);
@@ -157,7 +158,8 @@ bool trajectory_errors(const std::string &session, const std::string &est_path, 
 	for (size_t k = 0; k < m.size(); k++) {
 		Eigen::Vector3d p = S.block<3, 3>(0, 0) * A.col(k) + S.block<3, 1>(0, 3);
 		ss += (p - T.col(k)).squaredNorm();
-		Eigen::Matrix3d E = R_of(truth[m[k].second]).transpose() * R * R_of(est[m[k].first]);
+		Eigen::Matrix3d E =
+		    R_of(truth[m[k].second]).transpose() * R * R_of(est[m[k].first]);
 		re += Eigen::AngleAxisd(E).angle() * 180 / M_PI;
 	}
 	ate = 100 * std::sqrt(ss / m.size()) / path;
@@ -178,7 +180,7 @@ bool make_session(const SessionSpec &s, std::string &dir)
 		return true;
 	}
 	std::string out, cmd = "mkdir -p " + B() + "/bench/sessions && rm -rf " + dir + " && " +
-			       B() + "/bin/handeye simulate " + dir + " " + s.flags;
+	                       B() + "/bin/handeye simulate " + dir + " " + s.flags;
 	fprintf(stderr, "bench_sfm: simulating %s ...\n", s.name);
 	return run(cmd, out) == 0;
 }
@@ -187,7 +189,7 @@ void bench_sfm(const std::string &dir, const char *name, bool known)
 {
 	std::string out, tum = dir + (known ? "/bench_eye.tum" : "/bench_eye_est.tum");
 	std::string cmd = B() + "/bin/handeye sfm " + dir + " -o " + tum +
-			  (known ? "" : " --no-camera") + " 2>/dev/null";
+	                  (known ? "" : " --no-camera") + " 2>/dev/null";
 	double c0 = children_cpu_s(), t0 = now_s();
 	int rc = run(cmd, out);
 	double wall = now_s() - t0, cpu = children_cpu_s() - c0;
@@ -204,8 +206,8 @@ void bench_sfm(const std::string &dir, const char *name, bool known)
 void bench_calibrate(const std::string &dir, bool known)
 {
 	std::string out, truth;
-	std::string cmd = B() + "/bin/handeye calibrate " + dir + (known ? "" : " --no-camera") +
-			  " 2>/dev/null";
+	std::string cmd =
+	    B() + "/bin/handeye calibrate " + dir + (known ? "" : " --no-camera") + " 2>/dev/null";
 	int rc = run(cmd, out);
 	run("cat " + dir + "/truth.json", truth);
 	Eigen::Matrix4d T, X;
@@ -219,7 +221,7 @@ void bench_calibrate(const std::string &dir, bool known)
 	printf(" %12.3f %8.2f  %s\n", er, et, rc == 0 ? "ok" : "rejected/failed");
 }
 
-}  // namespace
+} // namespace
 
 int main(int argc, char **argv)
 {

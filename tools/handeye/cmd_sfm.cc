@@ -26,7 +26,8 @@
 #include "handeye.h"
 #include "tools/handeye/cmd.h"
 
-namespace {
+namespace
+{
 
 const size_t ERR_BYTES = 512;
 const size_t JSON_BYTES = 256 * 1024;
@@ -61,19 +62,19 @@ void json_str(FILE *f, const char *s)
 
 struct SfmRun {
 	std::string session;
-	bool use_camera = true;  // read camera.yaml if present
-	int features = 0;        // 0: default
-	int threads = 0;         // 0: default
+	bool use_camera = true; // read camera.yaml if present
+	int features = 0;       // 0: default
+	int threads = 0;        // 0: default
 	he_camera cam{};
 	bool has_cam = false;
 	std::vector<he_pose> poses;
 	he_sfm_summary sum{};
-	int frames_dropped = 0;  // rgb.txt lines whose time did not increase
+	int frames_dropped = 0; // rgb.txt lines whose time did not increase
 	std::vector<std::pair<double, std::string>> unregistered; // (t, why)
 	std::vector<double> stamps;
-	int channel = -1;        // colour frames: the channel tracked (BGR index)
-	std::string error;       // unreadable input (exit 2)
-	std::string failure;     // reconstruction failed (exit 1)
+	int channel = -1;    // colour frames: the channel tracked (BGR index)
+	std::string error;   // unreadable input (exit 2)
+	std::string failure; // reconstruction failed (exit 1)
 };
 
 // Reads rgb.txt ("timestamp path", '#' comments) into (line, t, path).
@@ -273,16 +274,16 @@ void print_sfm_members(FILE *f, const SfmRun &r)
 {
 	const he_sfm_summary &s = r.sum;
 	fprintf(f, "\"frames_in\": %d, \"frames_registered\": %d, \"frames_dropped\": %d, ",
-		s.frames_in, s.frames_registered, r.frames_dropped);
+	        s.frames_in, s.frames_registered, r.frames_dropped);
 	fprintf(f, "\"channel\": \"%s\", ", r.channel < 0 ? "grey" : CHANNEL_NAMES[r.channel]);
 	fprintf(f, "\"tracks\": %d, \"points\": %d, \"observations\": %d, ", s.tracks, s.points,
-		s.observations);
+	        s.observations);
 	fprintf(f, "\"reproj_rms_px\": %.4f, \"intrinsics\": \"%s\", \"fx_px\": %.3f, ",
-		s.reproj_rms_px, s.intrinsics_known ? "camera.yaml" : "estimated", s.fx_estimated);
+	        s.reproj_rms_px, s.intrinsics_known ? "camera.yaml" : "estimated", s.fx_estimated);
 	fprintf(f, "\"k1\": %.5f, \"k2\": %.5f, \"init_frames\": [%d, %d], ", s.k1_estimated,
-		s.k2_estimated, s.init_frames[0], s.init_frames[1]);
+	        s.k2_estimated, s.init_frames[0], s.init_frames[1]);
 	fprintf(f, "\"track_ms\": %.1f, \"elapsed_ms\": %.1f, \"message\": ", s.track_ms,
-		s.elapsed_ms);
+	        s.elapsed_ms);
 	json_str(f, s.message);
 	fprintf(f, ", \"unregistered\": [");
 	for (size_t i = 0; i < r.unregistered.size(); i++) {
@@ -317,10 +318,11 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 			*out = argv[++i];
 		} else if (a == "--no-camera") {
 			r.use_camera = false;
-		} else if (a == "--features" && has && parse_int(argv[i + 1], 8, 5000, r.features)) {
+		} else if (a == "--features" && has &&
+		           parse_int(argv[i + 1], 8, 5000, r.features)) {
 			i++;
 		} else if (a == "--threads" && has &&
-			   parse_int(argv[i + 1], 1, MAX_THREADS, r.threads)) {
+		           parse_int(argv[i + 1], 1, MAX_THREADS, r.threads)) {
 			i++;
 		} else if (a == "-h" || a == "--help") {
 			fputs(usage, stdout);
@@ -328,7 +330,8 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 		} else if (a[0] != '-' && r.session.empty()) {
 			r.session = a;
 		} else {
-			fprintf(stderr, "handeye %s: bad argument '%s'\n%s", argv[0], a.c_str(), usage);
+			fprintf(stderr, "handeye %s: bad argument '%s'\n%s", argv[0], a.c_str(),
+			        usage);
 			return false;
 		}
 	}
@@ -340,11 +343,11 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 }
 
 const char *SFM_USAGE =
-	"usage: handeye sfm SESSION [-o EYE.tum] [--no-camera] [--features N] [--threads N]\n"
-	"  reconstructs the camera trajectory of SESSION/rgb.txt (TUM, default SESSION/eye.tum)\n"
-	"  --no-camera  ignore camera.yaml: estimate focal length and radial distortion\n";
+    "usage: handeye sfm SESSION [-o EYE.tum] [--no-camera] [--features N] [--threads N]\n"
+    "  reconstructs the camera trajectory of SESSION/rgb.txt (TUM, default SESSION/eye.tum)\n"
+    "  --no-camera  ignore camera.yaml: estimate focal length and radial distortion\n";
 
-}  // namespace
+} // namespace
 
 HANDEYE_COMMAND(sfm, "structure-from-motion: a session's frames to the eye trajectory (TUM)")
 {
@@ -364,7 +367,7 @@ HANDEYE_COMMAND(sfm, "structure-from-motion: a session's frames to the eye traje
 		char err[ERR_BYTES];
 		std::string note = "handeye sfm of " + r.session;
 		if (he_tum_write(out.c_str(), r.poses.data(), r.poses.size(), note.c_str(), err,
-				 sizeof(err)) < 0) {
+		                 sizeof(err)) < 0) {
 			fprintf(stderr, "handeye sfm: %s\n", err);
 			return HANDEYE_EXIT_USAGE;
 		}
@@ -382,13 +385,14 @@ HANDEYE_COMMAND(sfm, "structure-from-motion: a session's frames to the eye traje
 	return ok ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
 }
 
-namespace {
+namespace
+{
 
 // ------------------------------------------------------------ hand poses
 
 struct Hand {
 	std::vector<he_pose> poses;
-	std::string source;       // "tracker.pcap" or "hand.tum"
+	std::string source; // "tracker.pcap" or "hand.tum"
 	int body = -1;
 	unsigned long datagrams = 0, bad = 0, without_body = 0, dropped = 0;
 	std::vector<double> ts_minus_capture; // per datagram: tracker ts - capture time
@@ -405,7 +409,7 @@ int busiest_body(const std::vector<dtrack_frame> &frames)
 				continue;
 			}
 			auto it = std::find_if(count.begin(), count.end(),
-					       [&](auto &c) { return c.first == f.bodies[i].id; });
+			                       [&](auto &c) { return c.first == f.bodies[i].id; });
 			if (it == count.end()) {
 				count.push_back({f.bodies[i].id, 1});
 			} else {
@@ -574,14 +578,14 @@ double time_prior(const Hand &h, const std::vector<he_pose> &eye, const char **r
 }
 
 const char *CAL_USAGE =
-	"usage: handeye calibrate SESSION [--no-camera] [--features N] [--threads N]\n"
-	"  tracker.pcap (else hand.tum) -> hand poses; rgb.txt frames -> SfM; he_solve with\n"
-	"  the time offset searched around a prior from the recordings' stamps and the scale\n"
-	"  estimated. Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n";
+    "usage: handeye calibrate SESSION [--no-camera] [--features N] [--threads N]\n"
+    "  tracker.pcap (else hand.tum) -> hand poses; rgb.txt frames -> SfM; he_solve with\n"
+    "  the time offset searched around a prior from the recordings' stamps and the scale\n"
+    "  estimated. Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n";
 
 // Prints the result JSON with the pipeline's own members appended.
 void print_result(const he_result &res, const SfmRun &r, const Hand &h, double prior,
-		  const char *how)
+                  const char *how)
 {
 	std::vector<char> buf(JSON_BYTES);
 	int n = he_result_to_json(&res, nullptr, 0, buf.data(), buf.size());
@@ -598,7 +602,7 @@ void print_result(const he_result &res, const SfmRun &r, const Hand &h, double p
 	printf("}}\n");
 }
 
-}  // namespace
+} // namespace
 
 HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + SfM + hand-eye")
 {
@@ -621,7 +625,7 @@ HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + S
 	if (!r.failure.empty()) {
 		res.status = HE_STATUS_FAILED;
 		snprintf(res.reason, sizeof(res.reason), "structure-from-motion failed: %s",
-			 r.failure.c_str());
+		         r.failure.c_str());
 		print_result(res, r, h, prior, how);
 		return HANDEYE_EXIT_REJECTED;
 	}
