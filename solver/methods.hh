@@ -45,9 +45,9 @@ struct Estimate {
 };
 
 struct MethodOptions {
-	double scale_fixed = 1; // standard methods: eye translations are multiplied by it
-	double lambda = 2e6;    // the paper's norm-penalty weight for (7) and (15)
-	int max_iterations = 100;
+	double scale_fixed = 1;   // standard methods: eye translations are multiplied by it
+	double lambda = 2e6;      // the paper's norm-penalty weight for (7) and (15)
+	int max_iterations = 100; // Ceres iterations of the nonlinear methods (>= 1)
 };
 
 using MethodFn = Estimate (*)(const std::vector<Movement> &, const MethodOptions &);

@@ -427,6 +427,9 @@ Predicted predicted_errors(const Scene &sc, bool with_scale)
 Scene noisy_scene(unsigned seed, Scene *clean)
 {
 	Rigid X = test_X(seed, 0.3);
+	if (seed % 5 == 4) {
+		X.R = so3_exp(M_PI * X.R.col(0)); // X rotating by pi (Tsai's singularity)
+	}
 	double s = 0.037;
 	*clean = make_scene(seed, 200, X, s, 0.1);
 	Scene sc = *clean;
