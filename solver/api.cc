@@ -26,11 +26,13 @@ struct he_solver {
 	std::string err;
 };
 
-namespace {
+namespace
+{
 
 const char *const METHOD_NAMES[] = {
-	"joint",	"tsai",		    "park",	  "horaud",	 "daniilidis", "andreff",
-	"dq-scale-sep", "horaud-scale-sep", "nonlin-eq7", "nonlin-eq15", "andreff-scale", nullptr,
+    "joint",      "tsai",        "park",          "horaud",
+    "daniilidis", "andreff",     "dq-scale-sep",  "horaud-scale-sep",
+    "nonlin-eq7", "nonlin-eq15", "andreff-scale", nullptr,
 };
 const char *const JOINT_NAME = "joint";
 // Initialisers of the joint refinement, in order of preference (the paper's
@@ -131,7 +133,7 @@ void find_offset(const he_solve_options &o, Prepared *p)
 // Checks the input, finds the offset, associates and selects. -EINVAL for
 // malformed input (message in *err); 0 otherwise (p->fail set if no result).
 int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const he_pose *eye,
-	    size_t n_eye, Prepared *p, std::string *err)
+            size_t n_eye, Prepared *p, std::string *err)
 {
 	p->t0_ms = now_ms();
 	if ((!hand && n_hand) || (!eye && n_eye)) {
@@ -147,8 +149,8 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 	}
 	if (n_hand < MIN_POSES || n_eye < MIN_POSES) {
 		p->fail = "too few poses (hand " + std::to_string(n_hand) + ", eye " +
-			  std::to_string(n_eye) + ", need " + std::to_string(MIN_POSES) +
-			  " each): record longer";
+		          std::to_string(n_eye) + ", need " + std::to_string(MIN_POSES) +
+		          " each): record longer";
 		return 0;
 	}
 	p->hand.assign(hand, hand + n_hand);
@@ -160,8 +162,8 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 	p->as = he::associate(p->hand, p->eye, p->d, o.max_gap_s);
 	if (p->as.hand.size() < MIN_POSES) {
 		p->fail = "too few eye poses with a tracked hand pose (" +
-			  std::to_string(p->as.hand.size()) +
-			  "): do the streams overlap in time, is the marker tracked?";
+		          std::to_string(p->as.hand.size()) +
+		          "): do the streams overlap in time, is the marker tracked?";
 		return 0;
 	}
 	he::Selection vq = he::select_vq(p->as, o.max_pairs, o.seed);
@@ -172,8 +174,8 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 }
 
 // t_X by weighted least squares of (R_A - I) t = s R_X t_B - t_A at fixed s.
-Eigen::Vector3d translation_at_scale(const std::vector<he::Movement> &mv,
-				     const Eigen::Matrix3d &R, double s)
+Eigen::Vector3d translation_at_scale(const std::vector<he::Movement> &mv, const Eigen::Matrix3d &R,
+                                     double s)
 {
 	Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
 	Eigen::Vector3d b = Eigen::Vector3d::Zero();
@@ -191,7 +193,7 @@ Eigen::Vector3d translation_at_scale(const std::vector<he::Movement> &mv,
 // first; extended methods under a fixed scale keep their rotation and have
 // t_X re-solved at the fixed scale.
 he::Estimate run_relative(const he_solve_options &o, const he::MethodInfo *mi,
-			  const std::vector<he::Movement> &mv)
+                          const std::vector<he::Movement> &mv)
 {
 	he::MethodOptions mo;
 	mo.scale_fixed = o.scale_fixed;
@@ -200,7 +202,8 @@ he::Estimate run_relative(const he_solve_options &o, const he::MethodInfo *mi,
 		he::Estimate se = sm ? sm->fn(mv, mo) : he::Estimate();
 		if (!se.ok) {
 			se.ok = false;
-			se.why = "scale for a standard method: " + (sm ? se.why : std::string("no ") + SCALE_METHOD);
+			se.why = "scale for a standard method: " +
+			         (sm ? se.why : std::string("no ") + SCALE_METHOD);
 			return se;
 		}
 		mo.scale_fixed = se.scale;
@@ -236,7 +239,7 @@ void shift_hand(const Prepared &p, double d, double max_gap_s, he::Movement *m)
 // deviations from the full-data estimate (rotation vector, translation,
 // relative scale) averaged in outer products.
 void bootstrap_sigma(const he_solve_options &o, const Prepared &p, const he::MethodInfo *mi,
-		     const std::vector<he::Movement> &mv, const he::Estimate &e, he_result *r)
+                     const std::vector<he::Movement> &mv, const he::Estimate &e, he_result *r)
 {
 	int runs = mi->linear ? BOOT_RUNS_LINEAR : BOOT_RUNS_NONLINEAR;
 	std::mt19937 rng(o.seed * 2654435761u + 17);
@@ -298,7 +301,7 @@ void set_transform(he_result *r, const he::Rigid &X)
 // Everything of a computed result but sigma, offset and the method; the
 // gate runs after sigma is known.
 void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc &as,
-		   const he::Rigid &X, double scale, he_result *r)
+                   const he::Rigid &X, double scale, he_result *r)
 {
 	he::Residual res = he::paper_residual(as, X, scale, o.seed);
 	r->status = HE_STATUS_OK;
@@ -318,16 +321,16 @@ void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc
 	if (res.pairs == 0) {
 		r->status = HE_STATUS_FAILED;
 		snprintf(r->reason, sizeof(r->reason),
-			 "no relative movement long enough to measure the residual: move the scope "
-			 "more");
+		         "no relative movement long enough to measure the residual: move the scope "
+		         "more");
 		return;
 	}
 }
 
 // A relative-movement method on the prepared data (or, without sigma, the
 // initialiser of joint).
-void solve_relative(const he_solve_options &o, const Prepared &p, const char *name,
-		    he_result *r, he::Estimate *ret_e, bool want_sigma)
+void solve_relative(const he_solve_options &o, const Prepared &p, const char *name, he_result *r,
+                    he::Estimate *ret_e, bool want_sigma)
 {
 	fail_result(r, name, "");
 	double t0 = now_ms();
@@ -447,7 +450,7 @@ bool options_valid(const he_solve_options &o)
 	       (o.select == HE_SELECT_VQ || o.select == HE_SELECT_ALL);
 }
 
-}  // namespace
+} // namespace
 
 extern "C" void he_free(void *ptr)
 {
@@ -517,7 +520,7 @@ extern "C" const char *he_solver_errmsg(const he_solver *s)
 }
 
 extern "C" int he_solve(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye,
-			size_t n_eye, he_result *ret)
+                        size_t n_eye, he_result *ret)
 {
 	if (!s || !ret) {
 		return -EINVAL;
@@ -546,7 +549,7 @@ extern "C" int he_solve(he_solver *s, const he_pose *hand, size_t n_hand, const 
 }
 
 extern "C" int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye,
-			    size_t n_eye, he_result *ret_results, size_t cap, size_t *ret_n)
+                            size_t n_eye, he_result *ret_results, size_t cap, size_t *ret_n)
 {
 	if (!s || (!ret_results && cap) || !ret_n) {
 		return -EINVAL;
@@ -583,7 +586,8 @@ extern "C" int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, co
 
 // ---------------------------------------------------------------- JSON
 
-namespace {
+namespace
+{
 
 // Appends to a fixed buffer; remembers overflow.
 struct JsonOut {
@@ -692,7 +696,8 @@ void json_fields(JsonOut &j, const he_result &r)
 	j.num(r.sigma_scale_rel);
 	j.put(", \"time_offset_s\": ");
 	j.num(r.sigma_time_offset_s);
-	j.put("}, \"pairs_used\": %d, \"outliers\": %d, \"elapsed_ms\": ", r.pairs_used, r.outliers);
+	j.put("}, \"pairs_used\": %d, \"outliers\": %d, \"elapsed_ms\": ", r.pairs_used,
+	      r.outliers);
 	j.num(r.elapsed_ms);
 	j.put(", \"t_first\": ");
 	j.put("%.6f", r.t_first);
@@ -708,10 +713,10 @@ void json_fields(JsonOut &j, const he_result &r)
 	j.num(r.time_offset_peak);
 }
 
-}  // namespace
+} // namespace
 
-extern "C" int he_result_to_json(const he_result *r, const he_result *all, size_t n_all,
-				 char *buf, size_t len)
+extern "C" int he_result_to_json(const he_result *r, const he_result *all, size_t n_all, char *buf,
+                                 size_t len)
 {
 	if (!r || !buf || len == 0) {
 		return -EINVAL;

@@ -3,10 +3,11 @@
 // across gaps and outside the hand stream.
 #include "pipeline.hh"
 
-namespace he {
+namespace he
+{
 
 Assoc associate(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye, double d,
-		double max_gap_s)
+                double max_gap_s)
 {
 	Assoc as;
 	as.hand.reserve(eye.size());
@@ -37,4 +38,4 @@ Movement assoc_movement(const Assoc &as, int i, int j)
 	return m;
 }
 
-}  // namespace he
+} // namespace he

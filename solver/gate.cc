@@ -8,7 +8,8 @@
 
 #include "pipeline.hh"
 
-namespace {
+namespace
+{
 
 // The dominant rotation axis within this angle of the optical axis means the
 // scope was only turned about its own axis (a forward-viewing scope's shaft
@@ -41,13 +42,13 @@ bool gate_motion(const he_solve_options &o, const he::MotionStats &ms, he_result
 	if (ms.axis_spread_deg < o.gate_min_axis_angle_deg) {
 		double c = std::fabs(ms.dominant_axis_eye.z());
 		const char *fmt =
-			c > std::cos(GATE_OWN_AXIS_DEG * M_PI / 180)
-				? "rotation about one axis only (the scope's own axis; axes spread "
-				  "%.1f deg, need %.0f deg): also tilt the scope sideways about a "
-				  "second axis"
-				: "rotation about one axis only (axes spread %.1f deg, need %.0f "
-				  "deg): rotate the scope about a second axis, e.g. about its own "
-				  "axis";
+		    c > std::cos(GATE_OWN_AXIS_DEG * M_PI / 180)
+		        ? "rotation about one axis only (the scope's own axis; axes spread "
+		          "%.1f deg, need %.0f deg): also tilt the scope sideways about a "
+		          "second axis"
+		        : "rotation about one axis only (axes spread %.1f deg, need %.0f "
+		          "deg): rotate the scope about a second axis, e.g. about its own "
+		          "axis";
 		reject(r, fmt, ms.axis_spread_deg, o.gate_min_axis_angle_deg);
 		return false;
 	}
@@ -86,9 +87,10 @@ void gate_fit(const he_solve_options &o, he_result *r)
 	}
 }
 
-}  // namespace
+} // namespace
 
-namespace he {
+namespace he
+{
 
 bool gate_motion_ok(const he_solve_options &o, const MotionStats &ms, he_result *r)
 {
@@ -106,4 +108,4 @@ void gate_apply(const he_solve_options &o, const MotionStats &ms, he_result *r)
 	gate_fit(o, r);
 }
 
-}  // namespace he
+} // namespace he

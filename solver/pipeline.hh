@@ -18,7 +18,8 @@
 #include "handeye.h"
 #include "methods.hh"
 
-namespace he {
+namespace he
+{
 
 // ------------------------------------------------------------- poses (tum.cc)
 
@@ -38,15 +39,15 @@ std::string check_stream(const he_pose *poses, size_t n, const char *what, doubl
 // Hand poses interpolated at the eye timestamps + d (linear + SLERP, refused
 // across gaps > max_gap_s or outside the hand stream).
 struct Assoc {
-	std::vector<Rigid> hand;   // T_tracker_marker(t_k + d)
-	std::vector<Rigid> eye;    // T_world_camera(t_k)
-	std::vector<double> t;     // t_k, eye clock
-	std::vector<int> eye_index;// index of the eye pose in the input stream
-	int refused = 0;           // eye poses without a hand pose
+	std::vector<Rigid> hand;    // T_tracker_marker(t_k + d)
+	std::vector<Rigid> eye;     // T_world_camera(t_k)
+	std::vector<double> t;      // t_k, eye clock
+	std::vector<int> eye_index; // index of the eye pose in the input stream
+	int refused = 0;            // eye poses without a hand pose
 };
 
 Assoc associate(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye, double d,
-		double max_gap_s);
+                double max_gap_s);
 
 // The relative movement between associated pairs i and j.
 Movement assoc_movement(const Assoc &as, int i, int j);
@@ -72,7 +73,7 @@ struct OffsetResult {
 // streams (rotation angles only: independent of scale and of both frames),
 // with a sub-sample peak.
 OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
-			     const OffsetOptions &opt);
+                             const OffsetOptions &opt);
 
 // ------------------------------------------------------------- selection
 
@@ -94,9 +95,9 @@ Selection select_consecutive(const Assoc &as, int max_pairs);
 // What the movements offer for the calibration (the gate's inputs).
 struct MotionStats {
 	int n = 0;
-	double median_rot_deg = 0;   // median hand rotation angle
-	double axis_spread_deg = 0;  // 2 atan sqrt(l2/l1) of the weighted axis scatter
-	double info_min = 0;         // smallest eigenvalue of mean (I - R_A)^T (I - R_A)
+	double median_rot_deg = 0;  // median hand rotation angle
+	double axis_spread_deg = 0; // 2 atan sqrt(l2/l1) of the weighted axis scatter
+	double info_min = 0;        // smallest eigenvalue of mean (I - R_A)^T (I - R_A)
 	Eigen::Vector3d dominant_axis_eye = Eigen::Vector3d::UnitZ(); // in the camera frame
 };
 
@@ -129,6 +130,6 @@ void gate_apply(const he_solve_options &o, const MotionStats &ms, he_result *r);
 // this reason is the one to act on).
 bool gate_motion_ok(const he_solve_options &o, const MotionStats &ms, he_result *r);
 
-}  // namespace he
+} // namespace he
 
 #endif

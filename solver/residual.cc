@@ -9,7 +9,8 @@
 
 #include "pipeline.hh"
 
-namespace {
+namespace
+{
 
 // Random relative movements averaged (the standard error of a mean of 500 is
 // under 5 % of the spread).
@@ -36,9 +37,10 @@ double median_of(std::vector<double> v)
 	return v[v.size() / 2];
 }
 
-}  // namespace
+} // namespace
 
-namespace he {
+namespace he
+{
 
 Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned seed)
 {
@@ -73,7 +75,8 @@ Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned 
 	for (double v : rot) {
 		dev.push_back(std::fabs(v - med));
 	}
-	double lim = std::max(RES_GROSS_FLOOR_DEG, med + RES_GROSS_SIGMAS * MAD_TO_SIGMA * median_of(dev));
+	double lim =
+	    std::max(RES_GROSS_FLOOR_DEG, med + RES_GROSS_SIGMAS * MAD_TO_SIGMA * median_of(dev));
 	double sr = 0, st = 0;
 	for (size_t k = 0; k < rot.size(); k++) {
 		if (rot[k] > lim) {
@@ -91,4 +94,4 @@ Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned 
 	return r;
 }
 
-}  // namespace he
+} // namespace he

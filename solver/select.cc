@@ -15,7 +15,8 @@
 
 #include "pipeline.hh"
 
-namespace {
+namespace
+{
 
 // Candidates looked at per selected movement (the codebook's cells hold about
 // this many each).
@@ -83,7 +84,8 @@ int drop_inconsistent(std::vector<Candidate> &c)
 	for (double v : e) {
 		dev.push_back(std::fabs(v - med));
 	}
-	double tol = std::max(VQ_CONSIST_FLOOR_RAD, VQ_CONSIST_SIGMAS * MAD_TO_SIGMA * median_of(dev));
+	double tol =
+	    std::max(VQ_CONSIST_FLOOR_RAD, VQ_CONSIST_SIGMAS * MAD_TO_SIGMA * median_of(dev));
 	std::vector<Candidate> keep;
 	for (size_t k = 0; k < c.size(); k++) {
 		if (std::fabs(e[k] - med) <= tol) {
@@ -160,9 +162,10 @@ std::vector<int> quantise(const std::vector<Candidate> &c, int k)
 	return cell;
 }
 
-}  // namespace
+} // namespace
 
-namespace he {
+namespace he
+{
 
 Selection select_vq(const Assoc &as, int max_pairs, unsigned seed)
 {
@@ -238,12 +241,14 @@ MotionStats motion_stats(const std::vector<Movement> &moves)
 	ms.median_rot_deg = median_of(ang) * 180 / M_PI;
 	ms.info_min = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(info).eigenvalues()(0);
 	if (wsum > 0) {
-		Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scat).eigenvalues();
-		ms.axis_spread_deg = 2 * std::atan(std::sqrt(std::max(0.0, ev(1)) / ev(2))) * 180 / M_PI;
+		Eigen::Vector3d ev =
+		    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scat).eigenvalues();
+		ms.axis_spread_deg =
+		    2 * std::atan(std::sqrt(std::max(0.0, ev(1)) / ev(2))) * 180 / M_PI;
 		Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> ee(scat_eye);
 		ms.dominant_axis_eye = ee.eigenvectors().col(2);
 	}
 	return ms;
 }
 
-}  // namespace he
+} // namespace he

@@ -15,7 +15,8 @@
 
 #include "pipeline.hh"
 
-namespace {
+namespace
+{
 
 // Interval length over which speeds are measured: long enough that the eye's
 // rotation noise (0.3 deg at 25 Hz would be 15 deg/s frame to frame) is
@@ -110,7 +111,7 @@ struct Corr {
 // Normalised cross-correlation of eye and hand speeds at offset d, over the
 // intervals not in block skip (-1: none).
 Corr correlate(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double d,
-	       double max_gap_s, int skip)
+               double max_gap_s, int skip)
 {
 	double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
 	int n = 0;
@@ -144,7 +145,7 @@ Corr correlate(const std::vector<he_pose> &hand, const std::vector<Interval> &iv
 
 // Golden-section maximisation of the correlation on [lo, hi].
 double golden_max(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double lo,
-		  double hi, double max_gap_s, int skip, int iters)
+                  double hi, double max_gap_s, int skip, int iters)
 {
 	const double g = (std::sqrt(5.0) - 1) / 2;
 	double a = lo, b = hi;
@@ -170,13 +171,13 @@ double golden_max(const std::vector<he_pose> &hand, const std::vector<Interval> 
 }
 
 // Jackknife standard deviation of the refined peak, leaving out one block.
-double jackknife_sigma(const std::vector<he_pose> &hand, const std::vector<Interval> &iv,
-		       double d, double max_gap_s)
+double jackknife_sigma(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double d,
+                       double max_gap_s)
 {
 	std::vector<double> ds;
 	for (int k = 0; k < OFS_JACKKNIFE_BLOCKS; k++) {
 		ds.push_back(golden_max(hand, iv, d - OFS_GRID_STEP_S, d + OFS_GRID_STEP_S,
-					max_gap_s, k, OFS_JACKKNIFE_ITERS));
+		                        max_gap_s, k, OFS_JACKKNIFE_ITERS));
 	}
 	double mean = 0, ss = 0;
 	for (double x : ds) {
@@ -189,12 +190,13 @@ double jackknife_sigma(const std::vector<he_pose> &hand, const std::vector<Inter
 	return std::sqrt((K - 1) / K * ss);
 }
 
-}  // namespace
+} // namespace
 
-namespace he {
+namespace he
+{
 
 OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
-			     const OffsetOptions &opt)
+                             const OffsetOptions &opt)
 {
 	OffsetResult r;
 	std::vector<Interval> iv = eye_intervals(eye, opt.max_gap_s);
@@ -216,12 +218,12 @@ OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector
 	}
 	if (best_ncc < OFS_MIN_PEAK) {
 		r.why = "the angular speeds of hand and eye do not correlate (is it the same "
-			"motion? move the scope with changing speed)";
+		        "motion? move the scope with changing speed)";
 		return r;
 	}
 	double d0 = opt.centre + best * OFS_GRID_STEP_S;
 	double d = golden_max(hand, iv, d0 - OFS_GRID_STEP_S, d0 + OFS_GRID_STEP_S, opt.max_gap_s,
-			      -1, OFS_GOLDEN_ITERS);
+	                      -1, OFS_GOLDEN_ITERS);
 	if (std::fabs(d - opt.centre) > opt.range) {
 		d = opt.centre + (d > opt.centre ? opt.range : -opt.range);
 	}
@@ -234,4 +236,4 @@ OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector
 	return r;
 }
 
-}  // namespace he
+} // namespace he

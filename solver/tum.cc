@@ -11,7 +11,8 @@
 
 #include "pipeline.hh"
 
-namespace {
+namespace
+{
 
 // A file quaternion whose norm is further than this from 1 is an error ("far
 // from unit norm"); closer ones are normalised. Files print 6-17 digits, so
@@ -113,9 +114,10 @@ const char *make_pose(const double v[TUM_FIELDS], he_pose *p)
 	return "";
 }
 
-}  // namespace
+} // namespace
 
-namespace he {
+namespace he
+{
 
 Eigen::Quaterniond pose_quat(const he_pose &p)
 {
@@ -147,25 +149,26 @@ std::string check_stream(const he_pose *poses, size_t n, const char *what, doubl
 			return buf;
 		}
 		if (i > 0 && !(p.t > poses[i - 1].t)) {
-			snprintf(buf, sizeof(buf), "%s pose %zu: timestamp does not increase", what, i);
+			snprintf(buf, sizeof(buf), "%s pose %zu: timestamp does not increase", what,
+			         i);
 			return buf;
 		}
 		double norm = std::sqrt(p.q[0] * p.q[0] + p.q[1] * p.q[1] + p.q[2] * p.q[2] +
-					p.q[3] * p.q[3]);
+		                        p.q[3] * p.q[3]);
 		if (std::fabs(norm - 1) > tol) {
-			snprintf(buf, sizeof(buf), "%s pose %zu: quaternion norm %.9g is not 1", what, i,
-				 norm);
+			snprintf(buf, sizeof(buf), "%s pose %zu: quaternion norm %.9g is not 1",
+			         what, i, norm);
 			return buf;
 		}
 	}
 	return "";
 }
 
-}  // namespace he
+} // namespace he
 
 // Reads the lines of an open file (see he_tum_read). Returns 0 or -errno.
-static int tum_read_stream(FILE *f, const char *path, he_pose **arr, size_t *n,
-			   size_t *dropped, char *err, size_t errlen)
+static int tum_read_stream(FILE *f, const char *path, he_pose **arr, size_t *n, size_t *dropped,
+                           char *err, size_t errlen)
 {
 	char *line = nullptr;
 	size_t linecap = 0, cap = 0;
@@ -207,7 +210,7 @@ cleanup:
 }
 
 extern "C" int he_tum_read(const char *path, he_pose **ret_poses, size_t *ret_n,
-			   size_t *ret_dropped, char *err, size_t errlen)
+                           size_t *ret_dropped, char *err, size_t errlen)
 {
 	he_pose *arr = nullptr;
 	size_t n = 0, dropped = 0;
@@ -252,7 +255,7 @@ cleanup:
 }
 
 extern "C" int he_tum_write(const char *path, const he_pose *poses, size_t n, const char *comment,
-			    char *err, size_t errlen)
+                            char *err, size_t errlen)
 {
 	if (!path || (!poses && n > 0)) {
 		set_err(err, errlen, "he_tum_write: NULL argument");
@@ -272,7 +275,7 @@ extern "C" int he_tum_write(const char *path, const he_pose *poses, size_t n, co
 		const he_pose &p = poses[i];
 		double sg = p.q[0] < 0 ? -1 : 1;
 		fprintf(f, "%.9f %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", p.t, p.p[0], p.p[1],
-			p.p[2], sg * p.q[1], sg * p.q[2], sg * p.q[3], sg * p.q[0]);
+		        p.p[2], sg * p.q[1], sg * p.q[2], sg * p.q[3], sg * p.q[0]);
 	}
 	if (ferror(f) | (fclose(f) != 0)) {
 		int e = errno ? errno : EIO;
@@ -283,7 +286,7 @@ extern "C" int he_tum_write(const char *path, const he_pose *poses, size_t n, co
 }
 
 extern "C" int he_interp_pose(const he_pose *traj, size_t n, double t, double max_gap_s,
-			      he_pose *ret_pose)
+                              he_pose *ret_pose)
 {
 	if (!traj || n == 0 || !ret_pose || !std::isfinite(t)) {
 		return -EINVAL;

@@ -47,10 +47,10 @@ static void load(struct eth *e, const char *name)
 	size_t dropped = 0;
 	snprintf(path, sizeof(path), ETH_DIR "/%s_hand.tum", name);
 	ck_assert_msg(he_tum_read(path, &e->hand, &e->nh, &dropped, err, sizeof(err)) == 0, "%s",
-		      err);
+	              err);
 	snprintf(path, sizeof(path), ETH_DIR "/%s_eye.tum", name);
 	ck_assert_msg(he_tum_read(path, &e->eye, &e->ne, &dropped, err, sizeof(err)) == 0, "%s",
-		      err);
+	              err);
 }
 
 static he_result run(const struct eth *e, int scale_estimate, double factor)
@@ -103,12 +103,13 @@ static void check_dataset(const char *name, double max_res_rot_deg, int gate_pas
 	he_result est1 = run(&e, 1, 1);
 	he_result est = run(&e, 1, EYE_FACTOR);
 	fprintf(stderr,
-		"%s: fixed %s res %.3f deg %.3f, d %.5f; x%.3f: scale*f %.5f (sigma %.5f) "
-		"rot diff %.4f deg (sigma %.4f), t diff %.2f mm (sigma %.2f), d %.5f\n",
-		name, fixed.method, fixed.residual_rot_deg, fixed.residual_trans_rel,
-		fixed.time_offset_s, EYE_FACTOR, est.scale_m_per_eye_unit * EYE_FACTOR,
-		est.sigma_scale_rel, synth_quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera),
-		est.sigma_rot_deg, tdiff_mm(&fixed, &est), est.sigma_trans_mm, est.time_offset_s);
+	        "%s: fixed %s res %.3f deg %.3f, d %.5f; x%.3f: scale*f %.5f (sigma %.5f) "
+	        "rot diff %.4f deg (sigma %.4f), t diff %.2f mm (sigma %.2f), d %.5f\n",
+	        name, fixed.method, fixed.residual_rot_deg, fixed.residual_trans_rel,
+	        fixed.time_offset_s, EYE_FACTOR, est.scale_m_per_eye_unit * EYE_FACTOR,
+	        est.sigma_scale_rel,
+	        synth_quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera), est.sigma_rot_deg,
+	        tdiff_mm(&fixed, &est), est.sigma_trans_mm, est.time_offset_s);
 
 	/* the metric run: residual at the data's level, the gate's verdict */
 	ck_assert_double_lt(fixed.residual_rot_deg, max_res_rot_deg);
@@ -122,26 +123,27 @@ static void check_dataset(const char *name, double max_res_rot_deg, int gate_pas
 
 	/* scale-equivariance of the whole pipeline */
 	ck_assert_double_eq_tol(est.scale_m_per_eye_unit * EYE_FACTOR, est1.scale_m_per_eye_unit,
-				EQUIV_TOL * est1.scale_m_per_eye_unit);
+	                        EQUIV_TOL * est1.scale_m_per_eye_unit);
 	ck_assert_double_lt(synth_quat_angle_deg(est.q_marker_camera, est1.q_marker_camera),
-			    EQUIV_TOL / DEG);
+	                    EQUIV_TOL / DEG);
 	ck_assert_double_lt(tdiff_mm(&est, &est1), EQUIV_TOL * 1e3);
 	ck_assert_double_eq_tol(est.time_offset_s, est1.time_offset_s, EQUIV_TOL);
 	ck_assert_double_eq_tol(est.residual_rot_deg, est1.residual_rot_deg,
-				EQUIV_TOL * 1e2 + 1e-3 * est1.residual_rot_deg);
+	                        EQUIV_TOL * 1e2 + 1e-3 * est1.residual_rot_deg);
 
 	/* consistency of the estimated-scale run with the metric run */
 	double ds = est.scale_m_per_eye_unit * EYE_FACTOR - 1;
 	ck_assert_msg(fabs(ds) < ETH_SCALE_TOL, "%s: scale x f = %g", name, 1 + ds);
 	double sr = sqrt(pow(fixed.sigma_rot_deg, 2) + pow(est.sigma_rot_deg, 2));
-	ck_assert_double_lt(synth_quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera), 3 * sr);
+	ck_assert_double_lt(synth_quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera),
+	                    3 * sr);
 	double st = sqrt(pow(fixed.sigma_trans_mm, 2) + pow(est.sigma_trans_mm, 2));
 	ck_assert_double_lt(tdiff_mm(&fixed, &est), 3 * st + fabs(ds) * eye_distance_m(&e) * 1e3);
 	double sd = sqrt(pow(fixed.sigma_time_offset_s, 2) + pow(est.sigma_time_offset_s, 2));
 	ck_assert_double_lt(fabs(fixed.time_offset_s - est.time_offset_s), 3 * sd);
 	/* the scale-free residuals do not depend on the scale */
 	ck_assert_double_eq_tol(est.residual_rot_deg, fixed.residual_rot_deg,
-				0.05 * fixed.residual_rot_deg);
+	                        0.05 * fixed.residual_rot_deg);
 	he_free(e.hand);
 	he_free(e.eye);
 }

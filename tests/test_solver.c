@@ -21,7 +21,6 @@
 #include "tests/support/synth.h"
 
 #define DEG (M_PI / 180)
-#define HANDEYE "build/bin/handeye"
 #define NOISE_HAND_ROT_DEG 0.05
 #define NOISE_HAND_POS_M 1e-4
 #define NOISE_EYE_ROT_DEG 0.3
@@ -86,9 +85,10 @@ static double trans_err_m(const struct streams *s, const he_result *r)
 
 START_TEST(test_method_names_and_defaults)
 {
-	const char *want[N_METHODS] = {"joint", "tsai", "park", "horaud", "daniilidis", "andreff",
-				       "dq-scale-sep", "horaud-scale-sep", "nonlin-eq7",
-				       "nonlin-eq15", "andreff-scale"};
+	const char *want[N_METHODS] = {
+	    "joint",      "tsai",        "park",         "horaud",
+	    "daniilidis", "andreff",     "dq-scale-sep", "horaud-scale-sep",
+	    "nonlin-eq7", "nonlin-eq15", "andreff-scale"};
 	const char *const *m = he_method_names();
 	for (int k = 0; k < N_METHODS; k++) {
 		ck_assert_ptr_nonnull(m[k]);
@@ -176,11 +176,11 @@ START_TEST(test_noise_free_exact)
 		he_result r = solve(&s, &o);
 		ck_assert_msg(r.status == HE_STATUS_OK, "%s: %s", o.method, r.reason);
 		ck_assert_msg(rot_err_deg(&s, &r) < 1e-9 / DEG, "%s: rot %g deg", o.method,
-			      rot_err_deg(&s, &r));
+		              rot_err_deg(&s, &r));
 		ck_assert_msg(trans_err_m(&s, &r) < 1e-9, "%s: trans %g m", o.method,
-			      trans_err_m(&s, &r));
+		              trans_err_m(&s, &r));
 		ck_assert_msg(fabs(r.scale_m_per_eye_unit / s.so.scale - 1) < 1e-9, "%s: scale %g",
-			      o.method, r.scale_m_per_eye_unit);
+		              o.method, r.scale_m_per_eye_unit);
 		ck_assert_double_eq_tol(r.residual_rot_deg, 0, 1e-7);
 	}
 	free_streams(&s);
@@ -206,9 +206,9 @@ START_TEST(test_time_offset_recovered)
 		he_result r = solve(&s, &o);
 		double err = r.time_offset_s - offsets[k];
 		ck_assert_msg(r.sigma_time_offset_s > 0 && r.sigma_time_offset_s < 0.005,
-			      "d %g: sigma %g", offsets[k], r.sigma_time_offset_s);
+		              "d %g: sigma %g", offsets[k], r.sigma_time_offset_s);
 		ck_assert_msg(fabs(err) < 4 * r.sigma_time_offset_s, "d %g: estimate %g (sigma %g)",
-			      offsets[k], r.time_offset_s, r.sigma_time_offset_s);
+		              offsets[k], r.time_offset_s, r.sigma_time_offset_s);
 		free_streams(&s);
 	}
 }
@@ -232,7 +232,7 @@ START_TEST(test_residual_matches_noise)
 	double sig = sqrt(2 * (pow(NOISE_EYE_ROT_DEG, 2) + pow(NOISE_HAND_ROT_DEG, 2)));
 	double want = 2 * sqrt(2 / M_PI) * sig;
 	ck_assert_msg(fabs(r.residual_rot_deg / want - 1) < 0.10, "residual %g deg, expected %g",
-		      r.residual_rot_deg, want);
+	              r.residual_rot_deg, want);
 	ck_assert_int_ge(r.residual_pairs, 450);
 	ck_assert_int_eq(r.status, HE_STATUS_OK);
 	free_streams(&s);
@@ -266,11 +266,11 @@ START_TEST(test_vq_beats_all)
 	ck_assert_int_eq(all.pairs_used, 200);
 	ck_assert_msg(all.status != HE_STATUS_FAILED, "all: %s", all.reason);
 	ck_assert_msg(vq.motion_info_min > 100 * all.motion_info_min, "info vq %g all %g",
-		      vq.motion_info_min, all.motion_info_min);
+	              vq.motion_info_min, all.motion_info_min);
 	ck_assert_msg(vq.motion_rot_deg > 10 * all.motion_rot_deg, "rot vq %g all %g",
-		      vq.motion_rot_deg, all.motion_rot_deg);
+	              vq.motion_rot_deg, all.motion_rot_deg);
 	ck_assert_msg(rot_err_deg(&s, &vq) < rot_err_deg(&s, &all), "err vq %g all %g",
-		      rot_err_deg(&s, &vq), rot_err_deg(&s, &all));
+	              rot_err_deg(&s, &vq), rot_err_deg(&s, &all));
 	free_streams(&s);
 }
 END_TEST
@@ -360,12 +360,12 @@ START_TEST(test_solve_all)
 	for (int k = 1; k < N_METHODS; k++) {
 		ck_assert_str_eq(res[k].method, he_method_names()[k]);
 		ck_assert_msg(res[k].status != HE_STATUS_FAILED, "%s: %s", res[k].method,
-			      res[k].reason);
+		              res[k].reason);
 		ck_assert_double_eq(res[k].time_offset_s, res[1].time_offset_s);
 		/* noise model, 12 s: every method within a degree and 5 % scale */
 		ck_assert_msg(rot_err_deg(&s, &res[k]) < 1, "%s", res[k].method);
 		ck_assert_msg(fabs(res[k].scale_m_per_eye_unit / s.so.scale - 1) < 0.05, "%s",
-			      res[k].method);
+		              res[k].method);
 	}
 	static char buf[1 << 16];
 	int len = he_result_to_json(&res[0], res, n, buf, sizeof(buf));
@@ -379,9 +379,22 @@ END_TEST
 
 /* ---------------------------------------------------------- handeye solve */
 
-/* Runs a shell command; returns the exit status, stdout in out (NUL-terminated). */
+/* The built tool: $B/bin/handeye (B as make test passes it, default build). */
+static char handeye_bin[512];
+
+/* Runs a shell command, "HANDEYE" at its start replaced by the tool; returns
+ * the exit status, stdout in out (NUL-terminated). */
 static int run(const char *cmd, char *out, size_t len)
 {
+	char full[2048];
+	if (!handeye_bin[0]) {
+		const char *b = getenv("B");
+		snprintf(handeye_bin, sizeof(handeye_bin), "%s/bin/handeye", b && *b ? b : "build");
+	}
+	if (!strncmp(cmd, "HANDEYE ", 8)) {
+		snprintf(full, sizeof(full), "%s %s", handeye_bin, cmd + 8);
+		cmd = full;
+	}
 	FILE *p = popen(cmd, "r");
 	ck_assert_ptr_nonnull(p);
 	size_t n = fread(out, 1, len - 1, p);
@@ -394,9 +407,9 @@ static void write_streams(const struct streams *s, const char *hand, const char 
 {
 	char err[256];
 	ck_assert_msg(he_tum_write(hand, s->hand, s->nh, "synthetic hand", err, sizeof(err)) == 0,
-		      "%s", err);
+	              "%s", err);
 	ck_assert_msg(he_tum_write(eye, s->eye, s->ne, "synthetic eye", err, sizeof(err)) == 0,
-		      "%s", err);
+	              "%s", err);
 }
 
 /* python3 checks that a file is one JSON object with the INTERFACES fields. */
@@ -404,16 +417,16 @@ static int json_ok(const char *path, const char *expr)
 {
 	char cmd[1024], out[256];
 	snprintf(cmd, sizeof(cmd),
-		 "/usr/bin/python3 -c 'import json,sys; r=json.load(open(\"%s\")); "
-		 "k=[\"status\",\"reason\",\"method\",\"T_marker_camera\",\"q_marker_camera\","
-		 "\"t_marker_camera_m\",\"scale_m_per_eye_unit\",\"time_offset_s\",\"residual\","
-		 "\"sigma\",\"pairs_used\",\"elapsed_ms\"]; "
-		 "assert all(x in r for x in k), r.keys(); "
-		 "assert set(r[\"residual\"]) >= {\"rot_deg\",\"trans_rel\"}; "
-		 "assert set(r[\"sigma\"]) >= {\"rot_deg\",\"trans_mm\"}; "
-		 "assert len(r[\"T_marker_camera\"]) == 4 and r[\"q_marker_camera\"][0] >= 0; "
-		 "assert %s' && echo OK",
-		 path, expr);
+	         "/usr/bin/python3 -c 'import json,sys; r=json.load(open(\"%s\")); "
+	         "k=[\"status\",\"reason\",\"method\",\"T_marker_camera\",\"q_marker_camera\","
+	         "\"t_marker_camera_m\",\"scale_m_per_eye_unit\",\"time_offset_s\",\"residual\","
+	         "\"sigma\",\"pairs_used\",\"elapsed_ms\"]; "
+	         "assert all(x in r for x in k), r.keys(); "
+	         "assert set(r[\"residual\"]) >= {\"rot_deg\",\"trans_rel\"}; "
+	         "assert set(r[\"sigma\"]) >= {\"rot_deg\",\"trans_mm\"}; "
+	         "assert len(r[\"T_marker_camera\"]) == 4 and r[\"q_marker_camera\"][0] >= 0; "
+	         "assert %s' && echo OK",
+	         path, expr);
 	return run(cmd, out, sizeof(out)) == 0 && !strncmp(out, "OK", 2);
 }
 
@@ -430,19 +443,20 @@ START_TEST(test_cli_exit_codes)
 	generate(&s);
 	write_streams(&s, h, e);
 	/* good: 0, JSON with the fields, status ok */
-	snprintf(cmd, sizeof(cmd), HANDEYE " solve --hand %s --eye %s --method dq-scale-sep > %s",
-		 h, e, j);
+	snprintf(cmd, sizeof(cmd), "HANDEYE solve --hand %s --eye %s --method dq-scale-sep > %s", h,
+	         e, j);
 	ck_assert_int_eq(run(cmd, out, sizeof(out)), 0);
-	ck_assert(json_ok(j, "r[\"status\"] == \"ok\" and abs(r[\"time_offset_s\"] - 0.2) < 0.005"));
+	ck_assert(
+	    json_ok(j, "r[\"status\"] == \"ok\" and abs(r[\"time_offset_s\"] - 0.2) < 0.005"));
 	/* --method all: "all" with every method */
-	snprintf(cmd, sizeof(cmd), HANDEYE " solve --hand %s --eye %s --method all > %s", h, e, j);
+	snprintf(cmd, sizeof(cmd), "HANDEYE solve --hand %s --eye %s --method all > %s", h, e, j);
 	ck_assert_int_le(run(cmd, out, sizeof(out)), 1);
 	ck_assert(json_ok(j, "len(r[\"all\"]) == 11 and r[\"all\"][1][\"method\"] == \"tsai\""));
 	/* fixed offset and scale flags are honoured */
 	snprintf(cmd, sizeof(cmd),
-		 HANDEYE " solve --hand %s --eye %s --method tsai --time-offset 0.2 --scale fixed "
-			 "--select all > %s",
-		 h, e, j);
+	         "HANDEYE solve --hand %s --eye %s --method tsai --time-offset 0.2 --scale fixed "
+	         "--select all > %s",
+	         h, e, j);
 	run(cmd, out, sizeof(out));
 	ck_assert(json_ok(j, "r[\"time_offset_s\"] == 0.2 and r[\"scale_m_per_eye_unit\"] == 1"));
 	free_streams(&s);
@@ -454,7 +468,7 @@ START_TEST(test_cli_exit_codes)
 	s.so.duration_s = 14;
 	generate(&s);
 	write_streams(&s, h, e);
-	snprintf(cmd, sizeof(cmd), HANDEYE " solve --hand %s --eye %s --method tsai > %s", h, e, j);
+	snprintf(cmd, sizeof(cmd), "HANDEYE solve --hand %s --eye %s --method tsai > %s", h, e, j);
 	ck_assert_int_eq(run(cmd, out, sizeof(out)), 1);
 	ck_assert(json_ok(j, "r[\"status\"] == \"rejected\" and \"axis\" in r[\"reason\"]"));
 	free_streams(&s);
@@ -463,23 +477,22 @@ START_TEST(test_cli_exit_codes)
 	FILE *f = fopen(e, "w");
 	fprintf(f, "# x\n1 0 0 0 0 0 0 1\n2 0 0 0 0 0 1\n");
 	fclose(f);
-	snprintf(cmd, sizeof(cmd), HANDEYE " solve --hand %s --eye %s 2>&1 >/dev/null", h, e);
+	snprintf(cmd, sizeof(cmd), "HANDEYE solve --hand %s --eye %s 2>&1 >/dev/null", h, e);
 	ck_assert_int_eq(run(cmd, out, sizeof(out)), 2);
 	char want[400];
 	snprintf(want, sizeof(want), "%s:3: ", e);
 	ck_assert_msg(strstr(out, want) != NULL, "stderr: %s", out);
 	ck_assert_ptr_eq(strchr(out, '\n'), out + strlen(out) - 1);
 	/* missing file, bad usage: 2 */
-	snprintf(cmd, sizeof(cmd), HANDEYE " solve --hand %s/none.tum --eye %s 2>&1", dir, e);
+	snprintf(cmd, sizeof(cmd), "HANDEYE solve --hand %s/none.tum --eye %s 2>&1", dir, e);
 	ck_assert_int_eq(run(cmd, out, sizeof(out)), 2);
 	ck_assert_ptr_nonnull(strstr(out, "none.tum"));
-	ck_assert_int_eq(run(HANDEYE " solve --hand x.tum 2>/dev/null", out, sizeof(out)), 2);
-	ck_assert_int_eq(run(HANDEYE " solve --hand a --eye b --method magic 2>/dev/null", out,
-			     sizeof(out)),
-			 2);
-	ck_assert_int_eq(run(HANDEYE " solve --hand a --eye b --time-offset soon 2>/dev/null", out,
-			     sizeof(out)),
-			 2);
+	ck_assert_int_eq(run("HANDEYE solve --hand x.tum 2>/dev/null", out, sizeof(out)), 2);
+	ck_assert_int_eq(
+	    run("HANDEYE solve --hand a --eye b --method magic 2>/dev/null", out, sizeof(out)), 2);
+	ck_assert_int_eq(
+	    run("HANDEYE solve --hand a --eye b --time-offset soon 2>/dev/null", out, sizeof(out)),
+	    2);
 	snprintf(cmd, sizeof(cmd), "rm -rf %s", dir);
 	ck_assert_int_eq(system(cmd), 0);
 }

@@ -57,14 +57,15 @@ END_TEST
 START_TEST(test_eye_streams_read)
 {
 	const char *files[] = {"prime_sense_1_eye.tum", "robot_arm_real_hand.tum",
-			       "robot_arm_real_eye.tum"};
+	                       "robot_arm_real_eye.tum"};
 	const size_t lines[] = {1533, 2817, 1703};
 	for (int k = 0; k < 3; k++) {
 		char path[256], err[256] = "";
 		snprintf(path, sizeof(path), ETH_DIR "/%s", files[k]);
 		he_pose *p = NULL;
 		size_t n = 0, dropped = 99;
-		ck_assert_msg(he_tum_read(path, &p, &n, &dropped, err, sizeof(err)) == 0, "%s", err);
+		ck_assert_msg(he_tum_read(path, &p, &n, &dropped, err, sizeof(err)) == 0, "%s",
+		              err);
 		ck_assert_uint_eq(n, lines[k]);
 		ck_assert_uint_eq(dropped, 0);
 		he_free(p);
@@ -82,7 +83,8 @@ static void expect_error(const char *text, int code, int line)
 	int rc = he_tum_read(path, &p, &n, &dropped, err, sizeof(err));
 	ck_assert_int_eq(rc, code);
 	snprintf(want, sizeof(want), "%s:%d: ", path, line);
-	ck_assert_msg(!strncmp(err, want, strlen(want)), "error '%s' does not start '%s'", err, want);
+	ck_assert_msg(!strncmp(err, want, strlen(want)), "error '%s' does not start '%s'", err,
+	              want);
 	/* outputs untouched on failure */
 	ck_assert_ptr_eq(p, (he_pose *)0x1);
 	ck_assert_uint_eq(n, 12345);
@@ -122,7 +124,7 @@ START_TEST(test_comments_and_normalisation)
 {
 	/* a trailing comment, blank lines, CRLF, a quaternion 1e-4 off unit norm */
 	const char *path = write_tmp("# c\n\n1 0 0 0 0 0 0 1.0001 # tail\r\n2 0 0 0 0 0 0 1\n"
-				     "2 5 5 5 0 0 0 1\n1.5 0 0 0 0 0 0 1\n");
+	                             "2 5 5 5 0 0 0 1\n1.5 0 0 0 0 0 0 1\n");
 	he_pose *p = NULL;
 	size_t n = 0, d = 0;
 	char err[256] = "";
@@ -138,9 +140,9 @@ END_TEST
 START_TEST(test_write_read_round_trip)
 {
 	he_pose in[3] = {
-		{0.5, {1, 2, 3}, {-0.5, 0.5, -0.5, 0.5}}, /* w < 0: written with w >= 0 */
-		{1.25, {-1e-3, 4e5, 0}, {0.8, 0.6, 0, 0}},
-		{2.125, {0.1, 0.2, 0.3}, {0, 0, 0, 1}},
+	    {0.5, {1, 2, 3}, {-0.5, 0.5, -0.5, 0.5}}, /* w < 0: written with w >= 0 */
+	    {1.25, {-1e-3, 4e5, 0}, {0.8, 0.6, 0, 0}},
+	    {2.125, {0.1, 0.2, 0.3}, {0, 0, 0, 1}},
 	};
 	char path[] = "/tmp/test_tum_rt_XXXXXX";
 	int fd = mkstemp(path);
@@ -156,7 +158,8 @@ START_TEST(test_write_read_round_trip)
 		double sg = in[i].q[0] < 0 ? -1 : 1;
 		ck_assert_double_eq_tol(out[i].t, in[i].t, 1e-9);
 		for (int k = 0; k < 3; k++) {
-			ck_assert_double_eq_tol(out[i].p[k], in[i].p[k], 1e-12 * (1 + fabs(in[i].p[k])));
+			ck_assert_double_eq_tol(out[i].p[k], in[i].p[k],
+			                        1e-12 * (1 + fabs(in[i].p[k])));
 		}
 		for (int k = 0; k < 4; k++) {
 			ck_assert_double_eq_tol(out[i].q[k], sg * in[i].q[k], 1e-15);
@@ -174,9 +177,9 @@ START_TEST(test_interpolation)
 	/* rotation about z: 0 deg at t=0, 90 deg at t=1, 90 deg at t=3 (a gap of 2 s) */
 	double c = cos(M_PI / 4), s = sin(M_PI / 4);
 	he_pose tr[3] = {
-		{0, {0, 0, 0}, {1, 0, 0, 0}},
-		{1, {1, 2, 0}, {c, 0, 0, s}},
-		{3, {3, 2, 0}, {c, 0, 0, s}},
+	    {0, {0, 0, 0}, {1, 0, 0, 0}},
+	    {1, {1, 2, 0}, {c, 0, 0, s}},
+	    {3, {3, 2, 0}, {c, 0, 0, s}},
 	};
 	he_pose r = {0};
 	ck_assert_int_eq(he_interp_pose(tr, 3, 0.25, 1.5, &r), 0);
@@ -194,7 +197,7 @@ START_TEST(test_interpolation)
 	ck_assert_int_eq(he_interp_pose(tr, 3, -0.01, 1.5, &r2), -ERANGE);
 	ck_assert_int_eq(he_interp_pose(tr, 3, 3.01, 1.5, &r2), -ERANGE);
 	ck_assert_int_eq(he_interp_pose(tr, 3, NAN, 1.5, &r2), -EINVAL);
-	ck_assert_double_eq(r2.t, 42); /* untouched on failure */
+	ck_assert_double_eq(r2.t, 42);                           /* untouched on failure */
 	ck_assert_int_eq(he_interp_pose(tr, 3, 2, 2.5, &r2), 0); /* a larger gap allowed */
 	ck_assert_double_eq_tol(r2.p[0], 2, 1e-15);
 }
@@ -205,8 +208,8 @@ START_TEST(test_interpolation_shortest_path)
 	/* q and -q are the same rotation: SLERP must not turn the long way round */
 	double c = cos(10 * DEG / 2), s = sin(10 * DEG / 2);
 	he_pose tr[2] = {
-		{0, {0, 0, 0}, {1, 0, 0, 0}},
-		{1, {0, 0, 0}, {-c, 0, -s, 0}},
+	    {0, {0, 0, 0}, {1, 0, 0, 0}},
+	    {1, {0, 0, 0}, {-c, 0, -s, 0}},
 	};
 	he_pose r;
 	ck_assert_int_eq(he_interp_pose(tr, 2, 0.5, 2, &r), 0);

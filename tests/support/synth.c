@@ -9,8 +9,8 @@
 
 #include "tests/support/synth.h"
 
-#define SYNTH_TERMS 3            /* sinusoids per component */
-#define SYNTH_FMIN_HZ 0.15       /* band of the motion */
+#define SYNTH_TERMS 3      /* sinusoids per component */
+#define SYNTH_FMIN_HZ 0.15 /* band of the motion */
 #define SYNTH_FMAX_HZ 0.7
 #define SYNTH_MARGIN_S 0.6       /* eye samples keep this far from the hand stream's ends */
 #define SYNTH_OUTLIER_MIN_DEG 10 /* gross eye errors: rotation 10-30 deg, 5 cm */
@@ -48,10 +48,10 @@ static double rng_gauss(struct rng *r)
 static void qmul(const double a[4], const double b[4], double r[4])
 {
 	double t[4] = {
-		a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-		a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-		a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-		a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+	    a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+	    a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+	    a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+	    a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
 	};
 	memcpy(r, t, sizeof(t));
 }
@@ -169,8 +169,9 @@ static void motion_at(const struct motion *m, double tau, he_pose *p)
 	double v[3], dq[4];
 	double amp = m->o->rot_amp_deg * DEG;
 	for (int c = 0; c < 3; c++) {
-		v[c] = m->o->motion == SYNTH_ONE_AXIS ? m->axis[c] * amp * series_at(&m->rot[0], tau)
-						      : amp * series_at(&m->rot[c], tau);
+		v[c] = m->o->motion == SYNTH_ONE_AXIS
+		           ? m->axis[c] * amp * series_at(&m->rot[0], tau)
+		           : amp * series_at(&m->rot[c], tau);
 		p->p[c] = (c == 2 ? 0.8 : 0.1) + m->o->pos_amp_m * series_at(&m->pos[c], tau);
 	}
 	qexp(v, dq);
@@ -200,7 +201,8 @@ static void make_outlier(he_pose *p, double scale, struct rng *r)
 	}
 	n = sqrt(n);
 	double ang = (SYNTH_OUTLIER_MIN_DEG +
-		      (SYNTH_OUTLIER_MAX_DEG - SYNTH_OUTLIER_MIN_DEG) * rng_uniform(r)) * DEG;
+	              (SYNTH_OUTLIER_MAX_DEG - SYNTH_OUTLIER_MIN_DEG) * rng_uniform(r)) *
+	             DEG;
 	for (int k = 0; k < 3; k++) {
 		v[k] *= ang / n;
 		p->p[k] += SYNTH_OUTLIER_POS_M / scale * rng_gauss(r);
@@ -211,7 +213,7 @@ static void make_outlier(he_pose *p, double scale, struct rng *r)
 
 /* The camera pose in the similarity frame S: T_world_camera (eye units). */
 static void eye_of_hand(const struct synth_opts *o, const double qs[4], const double ts[3],
-			const he_pose *h, he_pose *e)
+                        const he_pose *h, he_pose *e)
 {
 	double qtc[4], ttc[3], qsc[4], d[3];
 	qmul(h->q, o->X_q, qtc);
@@ -229,7 +231,7 @@ static void eye_of_hand(const struct synth_opts *o, const double qs[4], const do
 }
 
 int synth_make(const struct synth_opts *o, he_pose **ret_hand, size_t *ret_nh, he_pose **ret_eye,
-	       size_t *ret_ne)
+               size_t *ret_ne)
 {
 	if (!o || !(o->duration_s > 2 * SYNTH_MARGIN_S) || !(o->hand_hz > 0) || !(o->eye_hz > 0) ||
 	    !(o->scale > 0)) {

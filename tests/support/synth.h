@@ -50,7 +50,7 @@ void synth_defaults(struct synth_opts *o);
  * both allocated with malloc (free()). 0 or -ENOMEM / -EINVAL.
  */
 int synth_make(const struct synth_opts *o, he_pose **ret_hand, size_t *ret_nh, he_pose **ret_eye,
-	       size_t *ret_ne);
+               size_t *ret_ne);
 
 /* Angle in degrees between two unit quaternions [w x y z] (as rotations). */
 double synth_quat_angle_deg(const double a[4], const double b[4]);

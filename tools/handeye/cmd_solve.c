@@ -18,7 +18,7 @@
 
 struct solve_args {
 	const char *hand, *eye;
-	int all;              /* --method all */
+	int all; /* --method all */
 	he_solve_options opt;
 };
 
@@ -29,10 +29,11 @@ struct solve_input {
 
 static void solve_usage(FILE *f)
 {
-	fprintf(f, "usage: handeye solve --hand HAND.tum --eye EYE.tum [--method NAME|all]\n"
-		   "       [--time-offset auto|SECONDS] [--scale estimate|fixed] [--select vq|all]\n"
-		   "       [--scale-fixed M_PER_EYE_UNIT] [--max-pairs N] [--seed N]\n"
-		   "methods:");
+	fprintf(f,
+	        "usage: handeye solve --hand HAND.tum --eye EYE.tum [--method NAME|all]\n"
+	        "       [--time-offset auto|SECONDS] [--scale estimate|fixed] [--select vq|all]\n"
+	        "       [--scale-fixed M_PER_EYE_UNIT] [--max-pairs N] [--seed N]\n"
+	        "methods:");
 	for (const char *const *m = he_method_names(); *m; m++) {
 		fprintf(f, " %s", *m);
 	}
@@ -81,18 +82,21 @@ static int solve_flag(struct solve_args *a, const char *flag, const char *val)
 	} else if (!strcmp(flag, "--time-offset")) {
 		a->opt.time_offset_auto = !strcmp(val, "auto");
 		if (!a->opt.time_offset_auto && parse_double(val, &a->opt.time_offset_s) < 0) {
-			fprintf(stderr, "handeye solve: --time-offset '%s': not auto or seconds\n", val);
+			fprintf(stderr, "handeye solve: --time-offset '%s': not auto or seconds\n",
+			        val);
 			return -EINVAL;
 		}
 	} else if (!strcmp(flag, "--scale")) {
 		if (strcmp(val, "estimate") && strcmp(val, "fixed")) {
-			fprintf(stderr, "handeye solve: --scale '%s': not estimate or fixed\n", val);
+			fprintf(stderr, "handeye solve: --scale '%s': not estimate or fixed\n",
+			        val);
 			return -EINVAL;
 		}
 		a->opt.scale_estimate = !strcmp(val, "estimate");
 	} else if (!strcmp(flag, "--scale-fixed")) {
 		if (parse_double(val, &a->opt.scale_fixed) < 0 || !(a->opt.scale_fixed > 0)) {
-			fprintf(stderr, "handeye solve: --scale-fixed '%s': not a positive number\n", val);
+			fprintf(stderr,
+			        "handeye solve: --scale-fixed '%s': not a positive number\n", val);
 			return -EINVAL;
 		}
 	} else if (!strcmp(flag, "--select")) {
@@ -156,7 +160,7 @@ static int solve_read(const char *path, struct solve_input *in)
 
 /* Prints the result JSON with the input summary appended; 0 or -ENOSPC. */
 static int solve_print(const he_result *r, const he_result *all, size_t n_all,
-		       const struct solve_input *hand, const struct solve_input *eye)
+                       const struct solve_input *hand, const struct solve_input *eye)
 {
 	char *buf = malloc(SOLVE_JSON_BYTES);
 	if (!buf) {
@@ -177,7 +181,7 @@ static int solve_print(const he_result *r, const he_result *all, size_t n_all,
 
 /* Runs the solver; 0 with *ret / results filled, or -errno (message printed). */
 static int solve_run(const struct solve_args *a, const struct solve_input *hand,
-		     const struct solve_input *eye, he_result *ret, he_result *all, size_t *n_all)
+                     const struct solve_input *eye, he_result *ret, he_result *all, size_t *n_all)
 {
 	he_solver *s = he_solver_new(&a->opt);
 	int rc = 0;
@@ -187,7 +191,7 @@ static int solve_run(const struct solve_args *a, const struct solve_input *hand,
 	}
 	if (a->all) {
 		rc = he_solve_all(s, hand->poses, hand->n, eye->poses, eye->n, all,
-				  SOLVE_MAX_RESULTS, n_all);
+		                  SOLVE_MAX_RESULTS, n_all);
 		if (rc == 0 && *n_all > 0) {
 			*ret = all[0];
 		}
