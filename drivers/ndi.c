@@ -447,3 +447,123 @@ int ndi_rec_parse(char *line, struct ndi_rec_entry *ret)
 	ret->len = (size_t)n;
 	return 1;
 }
+
+static uint16_t le16(const uint8_t *p)
+{
+	return (uint16_t)(p[0] | p[1] << 8);
+}
+
+static uint32_t le32(const uint8_t *p)
+{
+	return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
+
+static double lef32(const uint8_t *p)
+{
+	uint32_t u = le32(p);
+	float f;
+
+	memcpy(&f, &u, sizeof(f));
+	return f;
+}
+
+int ndi_bx_frame_len(const uint8_t *buf, size_t len)
+{
+	if (len >= 1 && buf[0] != NDI_BX_START0) {
+		return -EBADMSG;
+	}
+	if (len >= 2 && buf[1] != NDI_BX_START1) {
+		return -EBADMSG;
+	}
+	if (len < NDI_BX_HEADER) {
+		return -EAGAIN;
+	}
+	size_t body = le16(buf + 2);
+	if (le16(buf + 4) != ndi_crc16(buf, 4) || body + NDI_BX_HEADER + 2 > NDI_MAX_REPLY) {
+		return -EBADMSG;
+	}
+	return (int)(NDI_BX_HEADER + body + 2);
+}
+
+#define BX_VALID 0x01
+#define BX_MISSING 0x02
+#define BX_DISABLED 0x04
+#define BX_FLOATS 8 /* Q0 Qx Qy Qz Tx Ty Tz error */
+
+/* One handle of a BX body at *p (before end). 0 or -EBADMSG. */
+static int bx_tool(const uint8_t **pp, const uint8_t *end, struct ndi_tool *t)
+{
+	const uint8_t *p = *pp;
+	double v[BX_FLOATS], n2 = 0;
+
+	memset(t, 0, sizeof(*t));
+	if (end - p < 2 || p[0] == 0) {
+		return -EBADMSG;
+	}
+	t->handle = p[0];
+	int st = p[1];
+	p += 2;
+	if (st == BX_DISABLED) {
+		t->state = NDI_TOOL_DISABLED;
+		*pp = p;
+		return 0;
+	}
+	if (st != BX_VALID && st != BX_MISSING) {
+		return -EBADMSG;
+	}
+	if (st == BX_VALID) {
+		if (end - p < 4 * BX_FLOATS) {
+			return -EBADMSG;
+		}
+		for (int k = 0; k < BX_FLOATS; k++, p += 4) {
+			v[k] = lef32(p);
+			if (!isfinite(v[k])) {
+				return -EBADMSG;
+			}
+		}
+		for (int k = 0; k < 4; k++) {
+			t->q[k] = v[k];
+			n2 += v[k] * v[k];
+		}
+		memcpy(t->t_mm, v + 4, sizeof(t->t_mm));
+		t->err_mm = v[7];
+		if (fabs(sqrt(n2) - 1.0) > NDI_QUAT_NORM_TOL || t->err_mm < 0) {
+			return -EBADMSG;
+		}
+	}
+	t->state = st == BX_VALID ? NDI_TOOL_OK : NDI_TOOL_MISSING;
+	if (end - p < 8) {
+		return -EBADMSG;
+	}
+	t->port_status = le32(p);
+	t->frame = le32(p + 4);
+	t->has_frame = 1;
+	*pp = p + 8;
+	return 0;
+}
+
+int ndi_parse_bx(const uint8_t *buf, size_t len, struct ndi_tx *ret)
+{
+	struct ndi_tx r;
+	int total = ndi_bx_frame_len(buf, len);
+
+	if (total < 0 || (size_t)total != len) {
+		return -EBADMSG;
+	}
+	const uint8_t *p = buf + NDI_BX_HEADER, *end = buf + len - 2;
+	if (le16(end) != ndi_crc16(p, (size_t)(end - p)) || end - p < 1 || p[0] > NDI_MAX_HANDLES) {
+		return -EBADMSG;
+	}
+	r.n = *p++;
+	for (int i = 0; i < r.n; i++) {
+		if (bx_tool(&p, end, &r.tools[i]) < 0) {
+			return -EBADMSG;
+		}
+	}
+	if (end - p != 2) {
+		return -EBADMSG;
+	}
+	r.system_status = le16(p);
+	*ret = r;
+	return 0;
+}

@@ -91,6 +91,27 @@ int ndi_parse_phsr(const char *body, size_t len, struct ndi_phsr *ret);
 int ndi_parse_tx(const char *body, size_t len, struct ndi_tx *ret);
 
 /*
+ * BX (binary) replies, option 0001: C4 A5, body length (2 bytes), header CRC
+ * (CRC16 of those 4 bytes), body, body CRC (all little-endian). Body: handle
+ * count (1), then per handle: handle (1), status (1: 1 valid, 2 missing,
+ * 4 disabled); valid: Q0 Qx Qy Qz Tx Ty Tz error as float32; valid and
+ * missing: port status (4), frame number (4); then system status (2).
+ */
+#define NDI_BX_HEADER 6 /* start sequence, length, header CRC */
+#define NDI_BX_START0 0xC4
+#define NDI_BX_START1 0xA5
+
+/*
+ * The total length of the BX frame starting at buf: -EAGAIN while fewer than
+ * NDI_BX_HEADER bytes are there, -EBADMSG for a bad start sequence, header
+ * CRC or a length over NDI_MAX_REPLY.
+ */
+int ndi_bx_frame_len(const uint8_t *buf, size_t len);
+
+/* Parses one complete BX option 0001 frame (body CRC checked). 0 or -EBADMSG. */
+int ndi_parse_bx(const uint8_t *buf, size_t len, struct ndi_tx *ret);
+
+/*
  * Formats a TX option 0001 reply body plus its CRC (no CR) for tx: the
  * device's side, for fakes and test vectors. Quaternion components must be in
  * [-1, 1], positions within +-9999.99 mm. Returns the length or -ENOSPC/-EINVAL.

@@ -132,8 +132,11 @@ static void play(struct ndi_fake *f, const struct timespec *got_cmd)
 		struct fake_entry *e = &f->e[f->i];
 		if (e->dir == '<') {
 			pace(f, e->t, got_cmd);
+			/* BX replies are binary frames; everything else ends in CR */
+			int bx = e->len > 1 && (unsigned char)e->text[0] == NDI_BX_START0 &&
+			         (unsigned char)e->text[1] == NDI_BX_START1;
 			if (write(f->master, e->text, e->len) < 0 ||
-			    write(f->master, "\r", 1) < 0) {
+			    (!bx && write(f->master, "\r", 1) < 0)) {
 				break;
 			}
 		} else if (!strcmp(e->text, "break")) {

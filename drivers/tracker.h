@@ -46,6 +46,7 @@ struct trk_config {
 	int ndi_baud;            /* ndi: rate to switch to after reset; 0: default */
 	double ndi_frame_hz;     /* ndi: frame rate, for frame number -> seconds; 0: default */
 	const char *ndi_record; /* ndi: write the serial conversation here (tracker.ndi), or NULL */
+	int ndi_bx;             /* ndi: poll with binary BX:0001 instead of TX:0001 */
 	double replay_speed;    /* pcap: 1 = recorded timing; 0 selects 1 */
 };
 

@@ -269,10 +269,20 @@ static void ndi_entry(struct ndi_pass *p, const struct ndi_rec_entry *e, int bod
 	int blen;
 
 	if (e->dir == '>') {
-		p->tx_pending = e->len >= 3 && !memcmp(e->text, "TX:", 3);
+		p->tx_pending =
+		    e->len >= 3 && (!memcmp(e->text, "TX:", 3) || !memcmp(e->text, "BX:", 3));
 		return;
 	}
 	if (e->dir != '<') {
+		return;
+	}
+	if (p->tx_pending && e->len > 0 && (unsigned char)e->text[0] == NDI_BX_START0) {
+		p->s->datagrams++;
+		if (ndi_parse_bx((const uint8_t *)e->text, e->len, &tx) < 0) {
+			p->s->bad++;
+			return;
+		}
+		ndi_tx_reply(p, &tx, e->t, body, tum);
 		return;
 	}
 	blen = ndi_check_reply(e->text, e->len);

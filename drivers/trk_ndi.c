@@ -73,6 +73,7 @@ struct trk_ndi {
 	char line[NDI_MAX_REPLY + 1];
 	size_t line_n;
 	int overflow;
+	int binary;           /* collecting a BX frame rather than a CR-terminated line */
 	struct ndi_phsr todo; /* handles to PINIT or PENA */
 	int todo_i;
 	int baud;              /* current host rate */
@@ -190,6 +191,7 @@ static void send_cmd(struct trk_ndi *n, enum step step, const char *text)
 static void go_break(struct trk_ndi *n)
 {
 	n->step = ST_BREAK;
+	n->binary = 0;
 	n->line_n = 0;
 	n->overflow = 0;
 	if (set_baud(n, NDI_START_BAUD) < 0) {
@@ -335,6 +337,51 @@ static void tx_samples(struct trk_ndi *n, const struct ndi_tx *tx, int64_t mono)
 	}
 }
 
+/* The polling command: TX (ASCII) or BX (binary), option 0001. */
+static const char *poll_cmd(const struct trk_ndi *n)
+{
+	return n->base.cfg.ndi_bx ? "BX:0001" : "TX:0001";
+}
+
+/* A complete BX frame (reply to a BX poll). */
+static void on_bx(struct trk_ndi *n, const char *frame, size_t len, int64_t mono)
+{
+	struct ndi_tx tx;
+
+	rec(n, '<', frame, len);
+	n->base.st.datagrams++;
+	if (ndi_parse_bx((const uint8_t *)frame, len, &tx) < 0) {
+		n->base.st.bad++;
+		retry(n);
+		return;
+	}
+	tx_samples(n, &tx, mono);
+	send_cmd(n, ST_TX, poll_cmd(n));
+}
+
+/*
+ * Adds one byte of a BX frame; 1 when the frame was handled (complete or
+ * refused), 0 while it needs more.
+ */
+static int bx_byte(struct trk_ndi *n, char c, int64_t mono)
+{
+	n->line[n->line_n++] = c;
+	int total = ndi_bx_frame_len((const uint8_t *)n->line, n->line_n);
+	if (total == -EAGAIN || (total > 0 && n->line_n < (size_t)total)) {
+		return 0;
+	}
+	if (total < 0) {
+		n->base.st.datagrams++;
+		n->base.st.bad++;
+		rec(n, '<', n->line, n->line_n);
+		tcflush(n->tty, TCIFLUSH); /* the rest of the frame is garbage */
+		retry(n);
+	} else {
+		on_bx(n, n->line, n->line_n, mono);
+	}
+	return 1;
+}
+
 /* An OKAY (or data) reply to the command of the current step. */
 static void on_reply(struct trk_ndi *n, const char *body, size_t len, int64_t mono)
 {
@@ -364,7 +411,7 @@ static void on_reply(struct trk_ndi *n, const char *body, size_t len, int64_t mo
 		next_handle(n);
 		return;
 	case ST_TSTART:
-		send_cmd(n, ST_TX, "TX:0001");
+		send_cmd(n, ST_TX, poll_cmd(n));
 		return;
 	case ST_TX:
 		n->base.st.datagrams++;
@@ -374,7 +421,7 @@ static void on_reply(struct trk_ndi *n, const char *body, size_t len, int64_t mo
 			return;
 		}
 		tx_samples(n, &tx, mono);
-		send_cmd(n, ST_TX, "TX:0001");
+		send_cmd(n, ST_TX, poll_cmd(n));
 		return;
 	default:
 		return;
@@ -427,6 +474,17 @@ static void on_line(struct trk_ndi *n, const char *line, size_t len, int64_t mon
 static void on_bytes(struct trk_ndi *n, const char *b, size_t len, int64_t mono)
 {
 	for (size_t i = 0; i < len && n->tty >= 0; i++) {
+		if (!n->binary && n->line_n == 0 && n->step == ST_TX && n->base.cfg.ndi_bx &&
+		    (unsigned char)b[i] == NDI_BX_START0) {
+			n->binary = 1;
+		}
+		if (n->binary) {
+			if (bx_byte(n, b[i], mono)) {
+				n->binary = 0;
+				n->line_n = 0;
+			}
+			continue;
+		}
 		if (b[i] == '\r') {
 			if (n->overflow) {
 				n->base.st.bad++;
