@@ -11,6 +11,7 @@
 #include <errno.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <pthread.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -34,6 +35,9 @@
 #define REC_PNG_COMPRESSION 1 /* fast: capture must keep up */
 #define REC_MAX_DURATION_S 86400.0
 #define REC_UDP_RCVBUF (4 << 20)
+#define REC_SLOTS 32   /* frames waiting for their PNG: ~1 s at 30 fps */
+#define REC_WRITERS 2  /* PNG writer threads (the machine has 2 cores) */
+#define REC_REAP_MS 50 /* longest poll wait: finished PNGs reach rgb.txt */
 
 struct rec_opts {
 	const char *session;
@@ -42,8 +46,38 @@ struct rec_opts {
 	double duration_s; /* 0: until stopped */
 };
 
+/*
+ * Frames are copied into a ring of slots and written as PNG by writer
+ * threads, so that the capture loop never waits for zlib; rgb.txt lines are
+ * written in order as slots complete. A frame that finds the ring full is
+ * dropped and counted (the capture must not stall).
+ */
+enum slot_state { SLOT_FREE, SLOT_FILLED, SLOT_WRITING, SLOT_DONE };
+
+struct slot {
+	enum slot_state state;
+	uint8_t *gray; /* width x height, allocated with the first frame */
+	int width, height;
+	double cam_ts;
+	int failed;
+};
+
+struct writers {
+	pthread_mutex_t lock;
+	pthread_cond_t work;
+	pthread_t th[REC_WRITERS];
+	int started;
+	int stop;
+	const char *session;
+	struct slot slots[REC_SLOTS];
+	unsigned head, n;       /* oldest slot, slots in use */
+	unsigned next, pending; /* next slot to hand to a writer, filled ones not handed */
+};
+
 struct recorder {
 	struct rec_opts o;
+	struct writers w;
+	uint64_t ring_full;
 	struct cam *cam;
 	pcapw *pcap;
 	FILE *rgb;
@@ -174,22 +208,126 @@ static int open_session(struct recorder *r)
 	return 0;
 }
 
-/* Writes every frame the camera has ready. */
+/* Writes one slot's PNG (in a writer thread, lock not held). */
+static int write_png(const char *session, const struct slot *sl)
+{
+	char path[REC_PATH];
+	snprintf(path, sizeof(path), "%s/rgb/%.6f.png", session, sl->cam_ts);
+	return imgconv_png_write_gray(path, sl->gray, sl->width, sl->height, sl->width,
+	                              REC_PNG_COMPRESSION);
+}
+
+static void *writer(void *arg)
+{
+	struct writers *w = arg;
+	pthread_mutex_lock(&w->lock);
+	for (;;) {
+		while (!w->stop && w->pending == 0) {
+			pthread_cond_wait(&w->work, &w->lock);
+		}
+		if (w->pending == 0) {
+			break; /* stopping and nothing left */
+		}
+		struct slot *sl = &w->slots[w->next];
+		w->next = (w->next + 1) % REC_SLOTS;
+		w->pending--;
+		sl->state = SLOT_WRITING;
+		pthread_mutex_unlock(&w->lock);
+		int failed = write_png(w->session, sl) < 0;
+		pthread_mutex_lock(&w->lock);
+		sl->failed = failed;
+		sl->state = SLOT_DONE;
+	}
+	pthread_mutex_unlock(&w->lock);
+	return NULL;
+}
+
+static int start_writers(struct writers *w, const char *session)
+{
+	w->session = session;
+	pthread_mutex_init(&w->lock, NULL);
+	pthread_cond_init(&w->work, NULL);
+	for (int i = 0; i < REC_WRITERS; i++) {
+		if (pthread_create(&w->th[i], NULL, writer, w) != 0) {
+			return -EAGAIN;
+		}
+		w->started++;
+	}
+	return 0;
+}
+
+/* Lets the writers finish what is queued and joins them. */
+static void stop_writers(struct writers *w)
+{
+	pthread_mutex_lock(&w->lock);
+	w->stop = 1;
+	pthread_cond_broadcast(&w->work);
+	pthread_mutex_unlock(&w->lock);
+	for (int i = 0; i < w->started; i++) {
+		pthread_join(w->th[i], NULL);
+	}
+	w->started = 0;
+}
+
+/* Appends finished slots to rgb.txt, oldest first, and frees them. */
+static void reap(struct recorder *r)
+{
+	struct writers *w = &r->w;
+	pthread_mutex_lock(&w->lock);
+	while (w->n > 0 && w->slots[w->head].state == SLOT_DONE) {
+		struct slot *sl = &w->slots[w->head];
+		if (sl->failed) {
+			r->png_errors++;
+		} else {
+			fprintf(r->rgb, "%.6f rgb/%.6f.png\n", sl->cam_ts, sl->cam_ts);
+			r->frames++;
+		}
+		sl->state = SLOT_FREE;
+		w->head = (w->head + 1) % REC_SLOTS;
+		w->n--;
+	}
+	pthread_mutex_unlock(&w->lock);
+}
+
+/* Copies a frame into the next free slot for the writers (or counts it). */
+static void enqueue(struct recorder *r, const struct cam_frame *f)
+{
+	struct writers *w = &r->w;
+	pthread_mutex_lock(&w->lock);
+	struct slot *sl = &w->slots[(w->head + w->n) % REC_SLOTS];
+	size_t need = (size_t)f->width * (size_t)f->height;
+	if (w->n == REC_SLOTS) {
+		r->ring_full++;
+		pthread_mutex_unlock(&w->lock);
+		return;
+	}
+	if (!sl->gray || (size_t)sl->width * (size_t)sl->height < need) {
+		free(sl->gray); /* first use, or a camera that came back larger */
+		sl->gray = malloc(need);
+	}
+	if (!sl->gray) {
+		r->png_errors++;
+		pthread_mutex_unlock(&w->lock);
+		return;
+	}
+	imgconv_grey_copy(f->gray, f->stride, f->width, f->height, sl->gray, f->width, 1);
+	sl->width = f->width;
+	sl->height = f->height;
+	sl->cam_ts = f->cam_ts;
+	sl->state = SLOT_FILLED;
+	w->n++;
+	w->pending++;
+	pthread_cond_signal(&w->work);
+	pthread_mutex_unlock(&w->lock);
+}
+
+/* Hands every frame the camera has ready to the writers. */
 static void on_camera(struct recorder *r)
 {
 	struct cam_frame f;
 	int rc;
 	while ((rc = cam_read(r->cam, &f)) == 1) {
-		char rel[64], path[REC_PATH];
-		snprintf(rel, sizeof(rel), "rgb/%.6f.png", f.cam_ts);
-		snprintf(path, sizeof(path), "%s/%s", r->o.session, rel);
-		if (imgconv_png_write_gray(path, f.gray, f.width, f.height, f.stride,
-		                           REC_PNG_COMPRESSION) < 0) {
-			r->png_errors++;
-			continue;
-		}
-		fprintf(r->rgb, "%.6f %s\n", f.cam_ts, rel);
-		r->frames++;
+		enqueue(r, &f);
 	}
 	if (rc == -ENODATA) {
 		r->camera_ended = 1;
@@ -258,12 +396,13 @@ static int run(struct recorder *r)
 	    {.fd = r->timer, .events = POLLIN},
 	};
 	while (!r->camera_ended || r->timer >= 0) {
-		if (poll(fds, r->timer >= 0 ? 4 : 3, -1) < 0 && errno != EINTR) {
+		if (poll(fds, r->timer >= 0 ? 4 : 3, REC_REAP_MS) < 0 && errno != EINTR) {
 			return -errno;
 		}
 		if (!r->camera_ended) {
 			on_camera(r); /* also when not readable: reopen ticks live there */
 		}
+		reap(r);
 		fds[0].fd = r->camera_ended ? -1 : cam_fd(r->cam);
 		int rc = on_udp(r);
 		if (rc < 0) {
@@ -282,14 +421,16 @@ static void print_summary(const struct recorder *r, int rc)
 	cam_stats(r->cam, &st);
 	printf(
 	    "{\"status\": \"%s\", \"session\": \"%s\", \"frames\": %llu, \"png_errors\": %llu, "
-	    "\"datagrams\": %llu, \"truncated_datagrams\": %llu, \"camera\": {\"backend\": \"%s\", "
+	    "\"dropped_writer_busy\": %llu, \"datagrams\": %llu, \"truncated_datagrams\": %llu, "
+	    "\"camera\": {\"backend\": \"%s\", "
 	    "\"frames\": %llu, \"drops\": %llu, \"errors\": %llu, \"bad\": %llu, \"lost\": %llu, "
 	    "\"reopens\": %llu}}\n",
 	    rc == 0 ? "ok" : "failed", r->o.session, (unsigned long long)r->frames,
-	    (unsigned long long)r->png_errors, (unsigned long long)r->datagrams,
-	    (unsigned long long)r->truncated, cam_backend(r->cam), (unsigned long long)st.frames,
-	    (unsigned long long)st.drops, (unsigned long long)st.errors, (unsigned long long)st.bad,
-	    (unsigned long long)st.lost, (unsigned long long)st.reopens);
+	    (unsigned long long)r->png_errors, (unsigned long long)r->ring_full,
+	    (unsigned long long)r->datagrams, (unsigned long long)r->truncated, cam_backend(r->cam),
+	    (unsigned long long)st.frames, (unsigned long long)st.drops,
+	    (unsigned long long)st.errors, (unsigned long long)st.bad, (unsigned long long)st.lost,
+	    (unsigned long long)st.reopens);
 }
 
 static void close_recorder(struct recorder *r)
@@ -305,6 +446,12 @@ static void close_recorder(struct recorder *r)
 		close(r->timer);
 	}
 	free(r->dgram);
+	if (r->w.started) {
+		stop_writers(&r->w);
+	}
+	for (int i = 0; i < REC_SLOTS; i++) {
+		free(r->w.slots[i].gray);
+	}
 }
 
 /* Opens camera, socket, session files. Returns 0 or an exit status. */
@@ -327,6 +474,10 @@ static int setup(struct recorder *r)
 	if (!r->dgram || open_control(r) < 0 || open_session(r) < 0) {
 		return HANDEYE_EXIT_USAGE;
 	}
+	if (start_writers(&r->w, r->o.session) < 0) {
+		fprintf(stderr, "handeye record: cannot start PNG writer threads\n");
+		return HANDEYE_EXIT_USAGE;
+	}
 	return 0;
 }
 
@@ -347,6 +498,8 @@ HANDEYE_COMMAND(record, "capture camera frames and tracker UDP into a session di
 		if (rc < 0) {
 			fprintf(stderr, "handeye record: %s\n", strerror(-rc));
 		}
+		stop_writers(&r.w); /* writes what is queued */
+		reap(&r);
 		int wrc = pcapw_close(r.pcap);
 		int frc = fclose(r.rgb);
 		r.pcap = NULL;
