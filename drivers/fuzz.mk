@@ -23,12 +23,17 @@ $(FUZZ_DIR)/seeds_dtrack/.made: tests/data/dtrack_session.tum
 	printf 'fr 1\r\nts2 1765497596 24831 1500\r\n6di 1 [1 2 0.125][4 5 6][1 0 0 0 1 0 0 0 1]\r\ngl 0\r\n' > $(@D)/inertial
 	touch $@
 
-$(FUZZ_DIR)/seeds_ndi/.made: tests/data/ndi_session.txt
+$(FUZZ_DIR)/seeds_ndi/.made: tests/data/ndi_session.txt tests/data/ndi_bx.txt
 	@mkdir -p $(@D)
 	awk '$$2 == "<" { s = $$3; gsub(/\\n/, "\n", s); n++; \
 	       f = sprintf("$(@D)/c%03d", n); printf "\000%s", s > f; close(f); \
 	       f = sprintf("$(@D)/t%03d", n); printf "\001%s", substr(s, 1, length(s) - 4) > f; close(f) } \
 	     $$2 == ">" { n++; f = sprintf("$(@D)/r%03d", n); printf "\004%s %s %s", $$1, $$2, $$3 > f; close(f) }' $<
+	/usr/bin/python3 -c 'import sys; \
+	  rows = [l.rstrip("\n").split(" ", 2) for l in open(sys.argv[1]) if not l.startswith("#")]; \
+	  bx = [r[2].encode().decode("unicode_escape").encode("latin-1") for r in rows if r[1] == "<"]; \
+	  [open("%s/b%03d" % (sys.argv[2], i), "wb").write(b"\x05" + b) for i, b in enumerate(bx) if b[:1] == b"\xc4"]' \
+	  tests/data/ndi_bx.txt $(@D)
 	touch $@
 
 fuzz: $(FUZZ_DIR)/fuzz_dtrack $(FUZZ_DIR)/fuzz_ndi $(FUZZ_DIR)/seeds_dtrack/.made $(FUZZ_DIR)/seeds_ndi/.made

@@ -354,6 +354,93 @@ START_TEST(ndireplay_backend)
 }
 END_TEST
 
+/* BX (binary) polling at 9600 baud against the fake answering ndi_bx.txt. */
+START_TEST(driver_bx_polling)
+{
+	static double gold[64][8];
+	static struct trk_sample s[64];
+	struct ndi_fake *fake = NULL;
+	struct ndi_fake_stats f;
+	struct trk_config cfg = {.body = 1, .ndi_baud = 9600, .ndi_frame_hz = 60.0, .ndi_bx = 1};
+	struct trk *t = NULL;
+	struct trk_stats st;
+	char link[64], spec[96];
+	int ng = load_tum("tests/data/ndi_bx.tum", gold, 64);
+	size_t got = 0;
+
+	snprintf(link, sizeof(link), "/tmp/test_ndi_bx.%d.tty", (int)getpid());
+	ck_assert_int_eq(ndi_fake_open("tests/data/ndi_bx.txt", link, 0, &fake), 0);
+	snprintf(spec, sizeof(spec), "ndi:%s", link);
+	ck_assert_int_eq(trk_open(spec, &cfg, &t), 0);
+	int64_t end = mono_ns() + 10000000000LL;
+	while (got < (size_t)ng && mono_ns() < end) {
+		struct pollfd p = {trk_fd(t), POLLIN, 0};
+		size_t k = 0;
+		poll(&p, 1, 50);
+		ck_assert_int_eq(trk_read(t, s + got, 64 - got, &k), 0);
+		got += k;
+	}
+	trk_stats(t, &st);
+	trk_close(t);
+	ndi_fake_stats(fake, &f);
+	ndi_fake_close(fake);
+	ck_assert_int_eq(f.mismatches, 0);
+	ck_assert_int_eq(ng, (int)json_num("tests/data/ndi_bx.json", "poses_written"));
+	ck_assert_uint_eq(got, (size_t)ng);
+	ck_assert_uint_eq(st.bad, json_num("tests/data/ndi_bx.json", "bad"));
+	ck_assert_uint_eq(st.duplicates, json_num("tests/data/ndi_bx.json", "duplicates_dropped"));
+	for (int i = 0; i < ng; i++) {
+		ck_assert_double_eq_tol(s[i].tracker_ts, gold[i][0], 1e-6);
+		for (int k = 0; k < 3; k++) {
+			ck_assert_double_eq_tol(s[i].p[k], gold[i][1 + k], 1e-6);
+		}
+		ck_assert_double_eq_tol(s[i].q[0], gold[i][7], 1e-8);
+		ck_assert_double_eq_tol(s[i].q[2], gold[i][5], 1e-8);
+		ck_assert_double_eq_tol(s[i].quality, 1.0 / 1.25, 1e-7);
+	}
+}
+END_TEST
+
+START_TEST(bx_malformed)
+{
+	static uint8_t fr[128];
+	struct ndi_tx tx;
+	size_t n = 0;
+
+	/* header + body: 1 handle, missing, status, frame; system status */
+	uint8_t body[] = {1, 5, 2, 0x71, 0, 0, 0, 0x10, 0, 0, 0, 0, 0};
+	fr[n++] = NDI_BX_START0;
+	fr[n++] = NDI_BX_START1;
+	fr[n++] = sizeof(body);
+	fr[n++] = 0;
+	uint16_t h = ndi_crc16(fr, 4);
+	fr[n++] = (uint8_t)h;
+	fr[n++] = (uint8_t)(h >> 8);
+	memcpy(fr + n, body, sizeof(body));
+	n += sizeof(body);
+	uint16_t c = ndi_crc16(body, sizeof(body));
+	fr[n++] = (uint8_t)c;
+	fr[n++] = (uint8_t)(c >> 8);
+	ck_assert_int_eq(ndi_bx_frame_len(fr, 3), -EAGAIN);
+	ck_assert_int_eq(ndi_bx_frame_len(fr, n), (int)n);
+	ck_assert_int_eq(ndi_parse_bx(fr, n, &tx), 0);
+	ck_assert_int_eq(tx.n, 1);
+	ck_assert_int_eq(tx.tools[0].state, NDI_TOOL_MISSING);
+	ck_assert_uint_eq(tx.tools[0].frame, 0x10);
+	ck_assert_int_eq(ndi_parse_bx(fr, n - 1, &tx), -EBADMSG); /* short */
+	fr[n - 1] ^= 1;
+	ck_assert_int_eq(ndi_parse_bx(fr, n, &tx), -EBADMSG); /* body CRC */
+	fr[n - 1] ^= 1;
+	fr[4] ^= 1;
+	ck_assert_int_eq(ndi_bx_frame_len(fr, n), -EBADMSG); /* header CRC */
+	fr[4] ^= 1;
+	fr[8] = 3; /* unknown handle status */
+	ck_assert_int_eq(ndi_parse_bx(fr, n, &tx), -EBADMSG);
+	fr[0] = 'E';
+	ck_assert_int_eq(ndi_bx_frame_len(fr, 1), -EBADMSG);
+}
+END_TEST
+
 START_TEST(decode_golden_recording)
 {
 	static double gold[256][8], got[256][8];
@@ -407,6 +494,8 @@ int main(void)
 	suite_add_tcase(s, tp);
 	tcase_add_test(td, driver_against_fake_device);
 	tcase_add_test(td, ndireplay_backend);
+	tcase_add_test(td, driver_bx_polling);
+	tcase_add_test(tp, bx_malformed);
 	tcase_add_test(td, decode_golden_recording);
 	tcase_add_test(td, open_errors);
 	tcase_set_timeout(td, 30);

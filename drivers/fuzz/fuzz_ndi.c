@@ -1,6 +1,7 @@
 /*
  * fuzz_ndi.c: libFuzzer target for the NDI reply parsers (make fuzz). The
- * first byte picks the parser: CRC check, TX, PHSR, ERROR, a recording line.
+ * first byte picks the parser: CRC check, TX, PHSR, ERROR, a recording line,
+ * a BX frame.
  * Nothing may read outside the input; an accepted TX reply must format back
  * to a reply that parses to the same tools.
  */
@@ -45,7 +46,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 	if (size < 1) {
 		return 0;
 	}
-	switch (data[0] % 5) {
+	switch (data[0] % 6) {
+	case 5:
+		if (ndi_parse_bx(data + 1, len, &tx) == 0) {
+			assert(tx.n >= 0 && tx.n <= NDI_MAX_HANDLES);
+			assert(ndi_bx_frame_len(data + 1, len) == (int)len);
+		}
+		break;
 	case 0:
 		assert(ndi_check_reply(body, len) >= -EBADMSG);
 		break;

@@ -30,6 +30,7 @@ Run: python3 tests/data/ndi_make.py (deterministic).
 import json
 import math
 import os
+import struct
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 HZ = 60.0
@@ -74,7 +75,19 @@ class Script:
 
     def add(self, d, text, dt=0.002):
         self.t += dt
-        esc = text.replace("\\", "\\\\").replace("\n", "\\n").replace("\r", "\\r")
+        esc = ""
+        for ch in text:
+            c = ord(ch)
+            if ch == "\\":
+                esc += "\\\\"
+            elif ch == "\n":
+                esc += "\\n"
+            elif ch == "\r":
+                esc += "\\r"
+            elif c < 0x20 or c > 0x7E:
+                esc += "\\x%02X" % c
+            else:
+                esc += ch
         self.lines.append("%.9f %s %s" % (self.t, d, esc))
 
     def exchange(self, c, *replies):
@@ -185,5 +198,89 @@ def main():
         f.write("\n")
 
 
+def crc16b(b):
+    c = 0
+    for ch in b:
+        c ^= ch
+        for _ in range(8):
+            c = (c >> 1) ^ 0xA001 if c & 1 else c >> 1
+    return c
+
+
+def bx_frame(k, frame, missing2, corrupt=False):
+    """A BX option 0001 reply: header, body (float32 little-endian), CRCs."""
+    q, p = pose(k)
+    body = struct.pack("<B", 2)
+    body += struct.pack("<BB8fII", 1, 1, *q, *p, 0.25, 0x31, frame)
+    if missing2:
+        body += struct.pack("<BBII", 2, 2, 0x71, frame)
+    else:
+        body += struct.pack("<BB8fII", 2, 1, 1, 0, 0, 0, 123.45, -5.0, -1500.0, 0.08, 0x31, frame)
+    body += struct.pack("<H", 0)
+    head = struct.pack("<BBH", 0xC4, 0xA5, len(body))
+    head += struct.pack("<H", crc16b(head))
+    crc = crc16b(body) ^ (0x0100 if corrupt else 0)
+    return (head + body + struct.pack("<H", crc)).decode("latin-1")
+
+
+def f32(v):
+    return struct.unpack("<f", struct.pack("<f", v))[0]
+
+
+def main_bx():
+    """ndi_bx.{txt,tum,json}: the same device polled with BX at 9600 baud."""
+    s = Script()
+    truth, expect = [], dict(datagrams=0, frames=0, poses_written=0, bad=0, duplicates_dropped=0,
+                             body=1)
+    s.add("!", "break")
+    s.add("<", reply("RESET"), dt=0.3)
+    s.exchange("INIT:", reply("OKAY"))
+    s.exchange("PHSR:02", reply("020100102001"))
+    s.exchange("PINIT:01", reply("OKAY"))
+    s.exchange("PINIT:02", reply("OKAY"))
+    s.exchange("PHSR:03", reply("020101102011"))
+    s.exchange("PENA:01D", reply("OKAY"))
+    s.exchange("PENA:02D", reply("OKAY"))
+    s.exchange("TSTART:", reply("OKAY"))
+    frame, k = 500, 0
+    for i in range(24):
+        dup = i > 0 and i % 8 == 0
+        if not dup:
+            frame += 1
+            k += 1
+        if i == 10:
+            s.exchange("BX:0001", bx_frame(k, frame, i % 5 == 3, corrupt=True))
+            expect["datagrams"] += 1
+            expect["bad"] += 1
+        s.exchange("BX:0001", bx_frame(k, frame, i % 5 == 3))
+        s.t += 1.0 / HZ - 0.004
+        expect["datagrams"] += 1
+        if dup:
+            expect["duplicates_dropped"] += 1
+            continue
+        expect["frames"] += 1
+        q, p = pose(k)
+        qf = [f32(v) for v in q]
+        n = math.sqrt(sum(v * v for v in qf))
+        truth.append((frame / HZ, [f32(v) / 1000 for v in p], [qf[1] / n, qf[2] / n, qf[3] / n, qf[0] / n]))
+    expect["poses_written"] = len(truth)
+    with open(os.path.join(HERE, "ndi_bx.txt"), "w") as f:
+        f.write("# NDI Combined API conversation polled with BX:0001 (binary replies), constructed\n"
+                "# by tests/data/ndi_make.py from the BX reply layout of the Combined API guide as\n"
+                "# ndicapi implements it (C4 A5, length, header CRC, body of float32 transforms,\n"
+                "# body CRC; little-endian). Not recorded from a device. 9600 baud (no COMM), 24\n"
+                "# polls, duplicates every 8th, poll 10 answered once with a corrupted body CRC.\n")
+        f.write("# frame_hz 60\n")
+        f.write("\n".join(s.lines) + "\n")
+    with open(os.path.join(HERE, "ndi_bx.tum"), "w") as f:
+        f.write("# expected decode of ndi_bx.txt (handle 1), written by ndi_make.py\n")
+        for ts, p, q in truth:
+            f.write("%.6f %.6f %.6f %.6f %.9f %.9f %.9f %.9f\n" % (ts, *p, *q))
+    with open(os.path.join(HERE, "ndi_bx.json"), "w") as f:
+        json.dump(expect, f, indent=1, sort_keys=True)
+        f.write("\n")
+
+
 if __name__ == "__main__":
     main()
+    main_bx()
