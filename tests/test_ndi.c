@@ -465,6 +465,22 @@ START_TEST(decode_golden_recording)
 		}
 	}
 	unlink(path);
+
+	/* the BX recording: binary replies escaped in the same format */
+	ng = load_tum("tests/data/ndi_bx.tum", gold, 256);
+	tum = fopen(path, "w");
+	ck_assert_int_eq(trk_decode("tests/data/ndi_bx.txt", 1, tum, &ds, err, sizeof(err)), 0);
+	fclose(tum);
+	ck_assert_uint_eq(ds.poses, json_num("tests/data/ndi_bx.json", "poses_written"));
+	ck_assert_uint_eq(ds.bad, json_num("tests/data/ndi_bx.json", "bad"));
+	ck_assert_uint_eq(ds.datagrams, json_num("tests/data/ndi_bx.json", "datagrams"));
+	ck_assert_int_eq(load_tum(path, got, 256), ng);
+	for (int i = 0; i < ng; i++) {
+		for (int k = 0; k < 8; k++) {
+			ck_assert_double_eq_tol(got[i][k], gold[i][k], 1e-6);
+		}
+	}
+	unlink(path);
 }
 END_TEST
 
