@@ -475,6 +475,7 @@ void Builder::finish(bool refine_intr)
 // (horizontal fields of view of about 150 down to 40 degrees).
 const double F_SCAN_MIN = 0.15, F_SCAN_MAX = 1.4;
 const int F_SCAN_STEPS = 10;
+const int F_SCAN_FRAMES = 45; // frames of the window the scan reconstructs (1.5 s at 30 fps)
 const double F_GUESS = 0.5; // x width: a wide endoscope-like lens (90 degrees)
 
 // Reconstructs the initial window with each candidate focal length held and
@@ -482,7 +483,7 @@ const double F_GUESS = 0.5; // x width: a wide endoscope-like lens (90 degrees)
 double scan_focal(const TrackSet &ts, const ReconOptions &o, int a, int b, int hi)
 {
 	double best_f = F_GUESS * ts.width, best = INFINITY;
-	int end = std::min(hi, b + (b - a));
+	int end = std::min(hi, std::max(b + (b - a), a + F_SCAN_FRAMES));
 	for (int i = 0; i < F_SCAN_STEPS; i++) {
 		double x = F_SCAN_MIN * std::pow(F_SCAN_MAX / F_SCAN_MIN, i / (F_SCAN_STEPS - 1.0));
 		Recon r;

@@ -9,6 +9,7 @@
 //   ate_pct     RMS camera-centre error after a Sim(3) (Umeyama) alignment
 //               to camera_truth.tum, percent of the true path length
 //   rot_deg     mean rotation error after that alignment
+//   rot_o_deg   the same with the alignment's rotation fitted on orientations
 //   cal_rot_deg, cal_mm   `handeye calibrate` against truth.json
 // Budget (DESIGN.md): SfM under 10 s for 200 frames on the 2-core machine.
 //
@@ -124,9 +125,12 @@ Eigen::Matrix3d R_of(const he_pose &p)
 	return Eigen::Quaterniond(p.q[0], p.q[1], p.q[2], p.q[3]).toRotationMatrix();
 }
 
-// ATE (percent of path) and mean rotation error after Sim(3) alignment.
+// ATE (percent of path) and mean rotation error after Sim(3) alignment;
+// rot_o with the alignment's rotation re-fitted on the orientations (the
+// chordal mean of R_true R_est^T): a pivoting (trocar) path leaves the
+// rotation of a position-only alignment ill-conditioned.
 bool trajectory_errors(const std::string &session, const std::string &est_path, double &ate,
-                       double &rot)
+                       double &rot, double &rot_o)
 {
 	std::vector<he_pose> truth = read_tum(session + "/camera_truth.tum");
 	std::vector<he_pose> est = read_tum(est_path);
@@ -155,7 +159,19 @@ bool trajectory_errors(const std::string &session, const std::string &est_path, 
 	for (size_t k = 1; k < truth.size(); k++) {
 		path += (Eigen::Vector3d(truth[k].p) - Eigen::Vector3d(truth[k - 1].p)).norm();
 	}
+	Eigen::Matrix3d M = Eigen::Matrix3d::Zero();
 	for (size_t k = 0; k < m.size(); k++) {
+		M += R_of(truth[m[k].second]) * R_of(est[m[k].first]).transpose();
+	}
+	Eigen::JacobiSVD<Eigen::Matrix3d> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+	Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+	D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
+	Eigen::Matrix3d Ro = svd.matrixU() * D * svd.matrixV().transpose();
+	double reo = 0;
+	for (size_t k = 0; k < m.size(); k++) {
+		Eigen::Matrix3d Eo =
+		    R_of(truth[m[k].second]).transpose() * Ro * R_of(est[m[k].first]);
+		reo += Eigen::AngleAxisd(Eo).angle() * 180 / M_PI;
 		Eigen::Vector3d p = S.block<3, 3>(0, 0) * A.col(k) + S.block<3, 1>(0, 3);
 		ss += (p - T.col(k)).squaredNorm();
 		Eigen::Matrix3d E =
@@ -164,6 +180,7 @@ bool trajectory_errors(const std::string &session, const std::string &est_path, 
 	}
 	ate = 100 * std::sqrt(ss / m.size()) / path;
 	rot = re / m.size();
+	rot_o = reo / m.size();
 	return true;
 }
 
@@ -193,13 +210,13 @@ void bench_sfm(const std::string &dir, const char *name, bool known)
 	double c0 = children_cpu_s(), t0 = now_s();
 	int rc = run(cmd, out);
 	double wall = now_s() - t0, cpu = children_cpu_s() - c0;
-	double ate = NAN, rot = NAN;
+	double ate = NAN, rot = NAN, rot_o = NAN;
 	if (rc == 0) {
-		trajectory_errors(dir, tum, ate, rot);
+		trajectory_errors(dir, tum, ate, rot, rot_o);
 	}
-	printf("%-10s %-9s %7.2f %6.2f %6.2f %4.0f/%-4.0f %8.4f %8.3f %7.1f", name,
+	printf("%-10s %-9s %7.2f %6.2f %6.2f %4.0f/%-4.0f %8.4f %8.3f %8.3f %7.1f", name,
 	       known ? "yaml" : "estimated", wall, json_num(out, "elapsed_ms") / 1000, cpu,
-	       json_num(out, "frames_registered"), json_num(out, "frames_in"), ate, rot,
+	       json_num(out, "frames_registered"), json_num(out, "frames_in"), ate, rot, rot_o,
 	       json_num(out, "fx_px"));
 }
 
@@ -238,9 +255,9 @@ int main(int argc, char **argv)
 	if (only) {
 		return 0;
 	}
-	printf("%-10s %-9s %7s %6s %6s %9s %8s %8s %7s %12s %8s\n", "session", "intrinsic",
-	       "wall_s", "sfm_s", "cpu_s", "frames", "ate_pct", "rot_deg", "fx_px", "cal_rot_deg",
-	       "cal_mm");
+	printf("%-10s %-9s %7s %6s %6s %9s %8s %8s %8s %7s %12s %8s\n", "session", "intrinsic",
+	       "wall_s", "sfm_s", "cpu_s", "frames", "ate_pct", "rot_deg", "rot_o_deg", "fx_px",
+	       "cal_rot_deg", "cal_mm");
 	for (auto &d : dirs) {
 		for (bool known : {true, false}) {
 			bench_sfm(d.first, d.second, known);

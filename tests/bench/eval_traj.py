@@ -8,7 +8,8 @@ camera_truth.tum (T_tracker_camera, metric, camera clock).
 
 Prints one JSON object: frames (matched), ate_rel_pct (RMS of the camera
 centres after a Sim(3) Umeyama alignment, percent of the true path length),
-rot_mean_deg (mean angle of R_true^T R_align R_est after alignment).
+rot_mean_deg (mean angle of R_true^T R_align R_est after alignment),
+rot_orient_deg (the same with R_align re-fitted on the orientations).
 """
 import json
 import sys
@@ -88,9 +89,17 @@ def main():
     for k in keys:
         M = truth[k][0].T @ R @ est[k][0]
         rot.append(np.degrees(np.arccos(np.clip((np.trace(M) - 1) / 2, -1, 1))))
+    # the alignment's rotation re-fitted on the orientations (chordal mean)
+    U, _, Vt = np.linalg.svd(sum(truth[k][0] @ est[k][0].T for k in keys))
+    Ro = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    roto = []
+    for k in keys:
+        M = truth[k][0].T @ Ro @ est[k][0]
+        roto.append(np.degrees(np.arccos(np.clip((np.trace(M) - 1) / 2, -1, 1))))
     print(json.dumps({"frames": len(keys), "frames_truth": len(allk),
                       "ate_rel_pct": 100 * ate / path, "ate_mm": 1000 * ate,
-                      "path_mm": 1000 * path, "rot_mean_deg": float(np.mean(rot))}))
+                      "path_mm": 1000 * path, "rot_mean_deg": float(np.mean(rot)),
+                      "rot_orient_deg": float(np.mean(roto))}))
 
 
 if __name__ == '__main__':

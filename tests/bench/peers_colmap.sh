@@ -69,7 +69,7 @@ run_colmap() {
 	echo "$(echo "$t1 - $t0" | bc) $best"
 }
 
-printf "%-22s %-10s %8s %6s %9s %8s\n" session method wall_s frames ate_pct rot_deg
+printf "%-22s %-12s %8s %6s %9s %8s %9s\n" session method wall_s frames ate_pct rot_deg rot_o_deg
 for s in "${sessions[@]}"; do
 	s=${s%/}
 	name=$(basename "$s")
@@ -81,7 +81,7 @@ for s in "${sessions[@]}"; do
 			js='{"frames": 0, "ate_rel_pct": null, "rot_mean_deg": null}'
 		fi
 		/usr/bin/python3 -c 'import json,sys; j=json.loads(sys.argv[1]); f=lambda v: "%.4f"%v if v is not None else "-"
-print("%-22s %-10s %8.1f %6d %9s %8s" % (sys.argv[2], "colmap-"+sys.argv[3], float(sys.argv[4]), j["frames"], f(j["ate_rel_pct"]), f(j["rot_mean_deg"])))' "$js" "$name" $mode "$secs"
+print("%-22s %-12s %8.1f %6d %9s %8s %9s" % (sys.argv[2], "colmap-"+sys.argv[3], float(sys.argv[4]), j["frames"], f(j["ate_rel_pct"]), f(j["rot_mean_deg"]), f(j.get("rot_orient_deg"))))' "$js" "$name" $mode "$secs"
 		# ours, same session, same intrinsics handling
 		flag=""; [ $mode = self ] && flag=--no-camera
 		t0=$(date +%s.%N)
@@ -89,6 +89,6 @@ print("%-22s %-10s %8.1f %6d %9s %8s" % (sys.argv[2], "colmap-"+sys.argv[3], flo
 		t1=$(date +%s.%N)
 		js=$(/usr/bin/python3 $eval_py "$s" "$work/$name-$mode.tum")
 		/usr/bin/python3 -c 'import json,sys; j=json.loads(sys.argv[1]); f=lambda v: "%.4f"%v if v is not None else "-"
-print("%-22s %-10s %8.1f %6d %9s %8s" % (sys.argv[2], "ours-"+sys.argv[3], float(sys.argv[4]), j["frames"], f(j["ate_rel_pct"]), f(j["rot_mean_deg"])))' "$js" "$name" $mode "$(echo "$t1 - $t0" | bc)"
+print("%-22s %-12s %8.1f %6d %9s %8s %9s" % (sys.argv[2], "ours-"+sys.argv[3], float(sys.argv[4]), j["frames"], f(j["ate_rel_pct"]), f(j["rot_mean_deg"]), f(j.get("rot_orient_deg"))))' "$js" "$name" $mode "$(echo "$t1 - $t0" | bc)"
 	done
 done
