@@ -93,7 +93,8 @@ struct Prepared {
 	he::MotionStats used;  // of the movements used
 	he::MotionStats probe; // of a vq selection (what the recording offers): gated
 	std::string fail;      // non-empty: no result can be computed, this is why
-	double t0_ms = 0;
+	double t0_ms = 0;      // start of the preparation
+	double prep_ms = 0;    // its duration (counted in every result's elapsed_ms)
 };
 
 void fail_result(he_result *r, const char *method, const std::string &why)
@@ -170,6 +171,7 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 	p->probe = he::motion_stats(vq.moves);
 	p->sel = o.select == HE_SELECT_ALL ? he::select_consecutive(p->as, o.max_pairs) : vq;
 	p->used = o.select == HE_SELECT_ALL ? he::motion_stats(p->sel.moves) : p->probe;
+	p->prep_ms = now_ms() - p->t0_ms;
 	return 0;
 }
 
@@ -438,7 +440,7 @@ void solve_one(const he_solve_options &o, const Prepared &p, const char *name, h
 			memcpy(r->reason, m.reason, sizeof(r->reason));
 		}
 	}
-	r->elapsed_ms = now_ms() - t0 + (p.t0_ms > 0 ? t0 - p.t0_ms : 0);
+	r->elapsed_ms = now_ms() - t0 + p.prep_ms;
 }
 
 bool options_valid(const he_solve_options &o)

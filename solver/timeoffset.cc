@@ -27,10 +27,10 @@ const double OFS_BASELINE_S = 0.12;
 // over 0.1 s wide, several steps, so the grid cannot step over it.
 const double OFS_GRID_STEP_S = 0.02;
 // Golden-section iterations: the bracket of 2 steps shrinks to
-// 0.04 s * 0.618^24 (< 0.4 us) for d, to 0.04 s * 0.618^15 (< 30 us, a tenth
-// of the smallest sigma seen) for the jackknife's leave-one-block-out estimates.
+// 0.04 s * 0.618^24 (< 0.4 us). The jackknife uses a 1 ms grid over the same
+// bracket with a parabolic peak (its error is far below the sigma it gives).
 const int OFS_GOLDEN_ITERS = 24;
-const int OFS_JACKKNIFE_ITERS = 15;
+const double OFS_JK_GRID_S = 0.001;
 // Blocks of the jackknife estimate of sigma (its own relative error is about
 // 1/sqrt(2 (K - 1)): 18 % at 16 blocks; 8 blocks left it too noisy).
 const int OFS_JACKKNIFE_BLOCKS = 16;
@@ -108,39 +108,77 @@ struct Corr {
 	int n = 0;
 };
 
+// Sums of a correlation over a set of intervals.
+struct Sums {
+	double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+	int n = 0;
+
+	void add(double x, double y)
+	{
+		sx += x;
+		sy += y;
+		sxx += x * x;
+		syy += y * y;
+		sxy += x * y;
+		n++;
+	}
+
+	void add(const Sums &o, double sign)
+	{
+		sx += sign * o.sx;
+		sy += sign * o.sy;
+		sxx += sign * o.sxx;
+		syy += sign * o.syy;
+		sxy += sign * o.sxy;
+		n += sign > 0 ? o.n : -o.n;
+	}
+
+	Corr corr() const
+	{
+		Corr c;
+		c.n = n;
+		if (n < OFS_MIN_INTERVALS) {
+			return c;
+		}
+		double vx = sxx - sx * sx / n, vy = syy - sy * sy / n;
+		if (vx > 0 && vy > 0) {
+			c.ncc = (sxy - sx * sy / n) / std::sqrt(vx * vy);
+		}
+		return c;
+	}
+};
+
+// Per-block sums of eye and hand speeds at offset d (intervals where the
+// hand cannot be interpolated at both ends are left out).
+std::vector<Sums> block_sums(const std::vector<he_pose> &hand, const std::vector<Interval> &iv,
+                             double d, double max_gap_s)
+{
+	std::vector<Sums> bs(OFS_JACKKNIFE_BLOCKS);
+	for (const Interval &x : iv) {
+		he_pose a, b;
+		if (he_interp_pose(hand.data(), hand.size(), x.t0 + d, max_gap_s, &a) != 0 ||
+		    he_interp_pose(hand.data(), hand.size(), x.t1 + d, max_gap_s, &b) != 0) {
+			continue;
+		}
+		double y = he::pose_quat(a).angularDistance(he::pose_quat(b)) / (x.t1 - x.t0);
+		bs[x.block].add(x.speed, y);
+	}
+	return bs;
+}
+
 // Normalised cross-correlation of eye and hand speeds at offset d, over the
 // intervals not in block skip (-1: none).
 Corr correlate(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double d,
                double max_gap_s, int skip)
 {
-	double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
-	int n = 0;
-	for (const Interval &x : iv) {
-		he_pose a, b;
-		if (x.block == skip ||
-		    he_interp_pose(hand.data(), hand.size(), x.t0 + d, max_gap_s, &a) != 0 ||
-		    he_interp_pose(hand.data(), hand.size(), x.t1 + d, max_gap_s, &b) != 0) {
-			continue;
+	std::vector<Sums> bs = block_sums(hand, iv, d, max_gap_s);
+	Sums t;
+	for (int k = 0; k < OFS_JACKKNIFE_BLOCKS; k++) {
+		if (k != skip) {
+			t.add(bs[k], 1);
 		}
-		double y = he::pose_quat(a).angularDistance(he::pose_quat(b)) / (x.t1 - x.t0);
-		sx += x.speed;
-		sy += y;
-		sxx += x.speed * x.speed;
-		syy += y * y;
-		sxy += x.speed * y;
-		n++;
 	}
-	Corr c;
-	c.n = n;
-	if (n < OFS_MIN_INTERVALS) {
-		return c;
-	}
-	double vx = sxx - sx * sx / n, vy = syy - sy * sy / n;
-	if (vx <= 0 || vy <= 0) {
-		return c;
-	}
-	c.ncc = (sxy - sx * sy / n) / std::sqrt(vx * vy);
-	return c;
+	return t.corr();
 }
 
 // Golden-section maximisation of the correlation on [lo, hi].
@@ -170,24 +208,47 @@ double golden_max(const std::vector<he_pose> &hand, const std::vector<Interval> 
 	return (a + b) / 2;
 }
 
-// Jackknife standard deviation of the refined peak, leaving out one block.
+// Jackknife standard deviation of the refined peak, leaving out one block:
+// the leave-one-out correlations of every block come from one pass of block
+// sums per point of a fine grid around d; each block's peak is the parabola
+// through its best grid point and the neighbours.
 double jackknife_sigma(const std::vector<he_pose> &hand, const std::vector<Interval> &iv, double d,
                        double max_gap_s)
 {
+	const int half = static_cast<int>(std::lround(OFS_GRID_STEP_S / OFS_JK_GRID_S));
+	const int K = OFS_JACKKNIFE_BLOCKS, m = 2 * half + 1;
+	std::vector<std::vector<double>> c(K, std::vector<double>(m, -2));
+	for (int i = 0; i < m; i++) {
+		std::vector<Sums> bs =
+		    block_sums(hand, iv, d + (i - half) * OFS_JK_GRID_S, max_gap_s);
+		Sums t;
+		for (const Sums &b : bs) {
+			t.add(b, 1);
+		}
+		for (int k = 0; k < K; k++) {
+			Sums l = t;
+			l.add(bs[k], -1);
+			c[k][i] = l.corr().ncc;
+		}
+	}
 	std::vector<double> ds;
-	for (int k = 0; k < OFS_JACKKNIFE_BLOCKS; k++) {
-		ds.push_back(golden_max(hand, iv, d - OFS_GRID_STEP_S, d + OFS_GRID_STEP_S,
-		                        max_gap_s, k, OFS_JACKKNIFE_ITERS));
+	for (int k = 0; k < K; k++) {
+		int i = static_cast<int>(std::max_element(c[k].begin(), c[k].end()) - c[k].begin());
+		double off = 0;
+		if (i > 0 && i < m - 1) {
+			double den = c[k][i - 1] - 2 * c[k][i] + c[k][i + 1];
+			off = den < 0 ? 0.5 * (c[k][i - 1] - c[k][i + 1]) / den : 0;
+		}
+		ds.push_back(d + (i - half + off) * OFS_JK_GRID_S);
 	}
 	double mean = 0, ss = 0;
 	for (double x : ds) {
-		mean += x / ds.size();
+		mean += x / K;
 	}
 	for (double x : ds) {
 		ss += (x - mean) * (x - mean);
 	}
-	double K = OFS_JACKKNIFE_BLOCKS;
-	return std::sqrt((K - 1) / K * ss);
+	return std::sqrt((K - 1.0) / K * ss);
 }
 
 } // namespace

@@ -15,6 +15,7 @@
 #define SOLVE_JSON_BYTES (256 * 1024)
 #define SOLVE_MAX_RESULTS 32
 #define SOLVE_ERR_BYTES 512
+#define SOLVE_MAX_PAIRS 100000 /* movements; the vq candidates are 8x this */
 
 struct solve_args {
 	const char *hand, *eye;
@@ -105,16 +106,20 @@ static int solve_flag(struct solve_args *a, const char *flag, const char *val)
 			return -EINVAL;
 		}
 		a->opt.select = !strcmp(val, "vq") ? HE_SELECT_VQ : HE_SELECT_ALL;
-	} else if (!strcmp(flag, "--max-pairs") || !strcmp(flag, "--seed")) {
-		if (parse_double(val, &v) < 0 || v < 2 || v > 1e6 || v != floor(v)) {
-			fprintf(stderr, "handeye solve: %s '%s': not an integer >= 2\n", flag, val);
+	} else if (!strcmp(flag, "--max-pairs")) {
+		if (parse_double(val, &v) < 0 || v < 2 || v > SOLVE_MAX_PAIRS || v != floor(v)) {
+			fprintf(stderr,
+			        "handeye solve: --max-pairs '%s': not an integer in 2..%d\n", val,
+			        SOLVE_MAX_PAIRS);
 			return -EINVAL;
 		}
-		if (!strcmp(flag, "--seed")) {
-			a->opt.seed = (unsigned)v;
-		} else {
-			a->opt.max_pairs = (int)v;
+		a->opt.max_pairs = (int)v;
+	} else if (!strcmp(flag, "--seed")) {
+		if (parse_double(val, &v) < 0 || v < 0 || v > 4294967295.0 || v != floor(v)) {
+			fprintf(stderr, "handeye solve: --seed '%s': not an integer >= 0\n", val);
+			return -EINVAL;
 		}
+		a->opt.seed = (unsigned)v;
 	} else {
 		fprintf(stderr, "handeye solve: unknown option '%s' (see --help)\n", flag);
 		return -EINVAL;
