@@ -50,7 +50,7 @@ e2e_conf() {
 	mkdir -p "$WORK/state"
 	{
 		printf '[camera]\nsource = %s\nintrinsics = %s/camera.yaml\n' "$CAMERA_SOURCE" "$s"
-		printf 'width = %s\nheight = %s\n' "$(e2e_size "$s" width)" "$(e2e_size "$s" height)"
+		printf "width = %s\nheight = %s\n" "$(e2e_size "$s" image_width)" "$(e2e_size "$s" image_height)"
 		printf '[tracker]\nsource = dtrack\nport = %d\nbind = 127.0.0.1\n' "$TRK_PORT"
 		printf '[lcm]\nurl = %s\nstatus_hz = 4\ncommand_rate = 20\ncommand_burst = 20\n' "$LCM_URL"
 		printf '[calibration]\nstate_dir = %s/state\nmin_window_s = 2\nwindow_s = 10\n' "$WORK"
