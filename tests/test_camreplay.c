@@ -220,6 +220,8 @@ END_TEST
 /* ---- handeye record: the replay camera plus a UDP sender on 127.0.0.1 ---- */
 
 #define REC_DATAGRAMS 30
+#define SPAWN_TRIES 50
+#define SPAWN_RETRY_US 100000
 #define REC_SPACING_US 15000
 
 extern char **environ;
@@ -255,7 +257,15 @@ static pid_t spawn_record(char **argv, const char *out)
 		/* the refusals' usage text is expected: keep the log readable */
 		posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
 	}
-	ck_assert_int_eq(posix_spawn(&pid, argv[0], &fa, NULL, argv, environ), 0);
+	int rc = ENOENT;
+	/* in a shared build tree the binary may be mid-relink for a moment */
+	for (int i = 0; i < SPAWN_TRIES && (rc == ENOENT || rc == ETXTBSY); i++) {
+		rc = posix_spawn(&pid, argv[0], &fa, NULL, argv, environ);
+		if (rc == ENOENT || rc == ETXTBSY) {
+			usleep(SPAWN_RETRY_US);
+		}
+	}
+	ck_assert_msg(rc == 0, "%s: %s", argv[0], strerror(rc));
 	posix_spawn_file_actions_destroy(&fa);
 	return pid;
 }
