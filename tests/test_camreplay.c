@@ -259,9 +259,9 @@ static pid_t spawn_record(char **argv, const char *out)
 	}
 	int rc = ENOENT;
 	/* in a shared build tree the binary may be mid-relink for a moment */
-	for (int i = 0; i < SPAWN_TRIES && (rc == ENOENT || rc == ETXTBSY); i++) {
+	for (int i = 0; i < SPAWN_TRIES && (rc == ENOENT || rc == ETXTBSY || rc == EACCES); i++) {
 		rc = posix_spawn(&pid, argv[0], &fa, NULL, argv, environ);
-		if (rc == ENOENT || rc == ETXTBSY) {
+		if (rc == ENOENT || rc == ETXTBSY || rc == EACCES) {
 			usleep(SPAWN_RETRY_US);
 		}
 	}
