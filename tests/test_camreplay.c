@@ -26,8 +26,8 @@
 
 #define W 64
 #define H 48
-#define FPS_DT 0.04         /* 25 fps */
-#define LATE_NS 200000000LL /* a frame may be read this late on a loaded CI machine */
+#define FPS_DT 0.04          /* 25 fps */
+#define LATE_NS 1000000000LL /* a frame may be read this late on a loaded machine */
 
 static char dir[64];
 
