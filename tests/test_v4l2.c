@@ -273,7 +273,8 @@ START_TEST(unplug_reopen)
 {
 	struct cam_config cfg = {.reopen_ms = 50};
 	struct v4l2_fake *fk = NULL;
-	struct cam *c = open_fake_hold(DATA "v4l2_unplug.rec", &cfg, &fk, 0);
+	/* hold: a slow (loaded) reader must not turn into sequence gaps here */
+	struct cam *c = open_fake_hold(DATA "v4l2_unplug.rec", &cfg, &fk, 1);
 	int fd = cam_fd(c);
 	struct got *g = calloc(1, sizeof(*g));
 	collect(c, fk, g);
