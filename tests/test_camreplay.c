@@ -357,8 +357,8 @@ START_TEST(record_replay_and_udp)
 	snprintf(json, sizeof(json), "%s/summary.json", dir);
 	int port = free_udp_port();
 	snprintf(port_s, sizeof(port_s), "%d", port);
-	char *argv[] = {exe,    "record",     out,   "--camera", spec, "--tracker-port",
-	                port_s, "--duration", "1.2", NULL};
+	char *argv[] = {exe,    "record",     out, "--camera", spec, "--tracker-port",
+	                port_s, "--duration", "3", NULL};
 	struct timespec t0;
 	clock_gettime(CLOCK_REALTIME, &t0);
 	pid_t pid = spawn_record(argv, json);
