@@ -551,7 +551,7 @@ static void hed_on_usb(struct hed *h)
 /* ---------------------------------------------------- status and timer */
 
 /* 1 if a stream delivered within stream_timeout_s (or we only just started). */
-static int hed_stream_alive(const struct hed *h, int which)
+int hed_stream_alive(const struct hed *h, int which)
 {
 	int64_t timeout = (int64_t)(h->cfg.stream_timeout_s * NS_PER_S);
 	const struct hed_stream *s = &h->s[which];

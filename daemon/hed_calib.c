@@ -417,7 +417,8 @@ void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const ch
 	const char *accepted_sender = "";
 	int64_t solving = st_solving(h->st);
 	int flowing = h->s[HED_CAM].samples > 0 && h->s[HED_TRK].samples > 0 &&
-		      !h->s[HED_CAM].dead && !h->s[HED_TRK].dead && !h->s[HED_CAM].eof;
+		      !h->s[HED_CAM].dead && !h->s[HED_TRK].dead && !h->s[HED_CAM].eof &&
+		      hed_stream_alive(h, HED_CAM) && hed_stream_alive(h, HED_TRK);
 
 	memset(&m, 0, sizeof(m));
 	m.utime = pub_utime_now();

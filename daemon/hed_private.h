@@ -123,6 +123,9 @@ void hed_restore(struct hed *h);
 /* hed_calib.c: publishes the status (answering command seq, 0 if periodic). */
 void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const char *outcome);
 
+/* hed.c: 1 if stream which (HED_CAM, HED_TRK) delivered within stream_timeout_s. */
+int hed_stream_alive(const struct hed *h, int which);
+
 /* hed.c: re-reads the configuration (SIGHUP, or after a solve). */
 void hed_reload(struct hed *h);
 

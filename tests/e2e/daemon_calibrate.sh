@@ -8,14 +8,17 @@
 #    5 x the reported sigma plus the simulation's per-pose noise floor);
 #  - a second "calibrate now" during the solve is refused (exit 1, reason);
 #  - status shows the calibration valid; SIGTERM stops cleanly (exit 0);
-#  - a restart reloads and republishes the persisted calibration.
+#  - a restart reloads and republishes the persisted calibration, also after
+#    SIGKILL; a damaged state file is refused (tests/test_persist.c kills a
+#    process at random instants inside the save itself);
+#  - reset answers, invalidates and removes the state file.
 set -u
 . "$(dirname "$0")/lib.bash"
 e2e_ports
 e2e_route || exit 1
 WORK=$ROOT/$B/e2e/work/calibrate.$$
 rm -rf "$WORK"; mkdir -p "$WORK"
-trap 'e2e_cleanup; rm -rf "$WORK"' EXIT
+trap 'e2e_cleanup; [ "${E2E_KEEP:-0}" = 1 ] || rm -rf "$WORK"' EXIT
 
 e2e_session good --seed 3 --duration 12 --fps 30 || exit 1
 CAMERA_SOURCE="replay:$SESSION"
@@ -76,6 +79,26 @@ e2e_ctl status > "$WORK/status2.json"
 e2e_expect "reloaded at start" [ "$(e2e_json "$WORK/status2.json" 'd["calibration"]["valid"]')" = True ]
 grep -q "reloaded from" "$WORK/daemon2.log"
 e2e_expect "reload logged" [ $? -eq 0 ]
+
+# SIGKILL (no clean stop, at whatever point the loop is): the state file is intact
+cp "$WORK/state/calibration.state" "$WORK/saved.state"
+kill -KILL "$DAEMON_PID"; wait "$DAEMON_PID" 2>/dev/null
+e2e_start "$WORK/handeyed.conf" "$WORK/daemon3.log"
+e2e_wait_ready || { cat "$WORK/daemon3.log"; exit 1; }
+e2e_ctl status > "$WORK/status3.json"
+e2e_expect "after SIGKILL the calibration reloads" \
+	[ "$(e2e_json "$WORK/status3.json" 'd["calibration"]["valid"]')" = True ]
+kill -KILL "$DAEMON_PID"; wait "$DAEMON_PID" 2>/dev/null
+# a damaged file (half of it) is refused with a message, never half-used
+head -c 700 "$WORK/saved.state" > "$WORK/state/calibration.state"
+e2e_start "$WORK/handeyed.conf" "$WORK/daemon4.log"
+e2e_wait_ready || { cat "$WORK/daemon4.log"; exit 1; }
+e2e_ctl status > "$WORK/status4.json"
+e2e_expect "damaged state file: no calibration" \
+	[ "$(e2e_json "$WORK/status4.json" 'd["calibration"]["valid"]')" = False ]
+grep -q "checksum line missing or wrong (file damaged); starting without a calibration" "$WORK/daemon4.log"
+e2e_expect "damaged state file reported" [ $? -eq 0 ]
+cp "$WORK/saved.state" "$WORK/state/calibration.state"
 e2e_ctl reset > "$WORK/reset.json"
 e2e_expect "reset answered" [ "$(e2e_json "$WORK/reset.json" 'd["command_outcome"]')" = done ]
 e2e_expect "reset invalidates" [ "$(e2e_json "$WORK/reset.json" 'd["calibration"]["valid"]')" = False ]
