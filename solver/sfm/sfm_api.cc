@@ -10,6 +10,7 @@
 #include <map>
 #include <new>
 #include <opencv2/core.hpp>
+#include <unistd.h>
 
 #include "handeye.h"
 #include "sfm/sfm.hh"
@@ -109,7 +110,8 @@ extern "C" int he_camera_read(const char *path, he_camera *ret_cam, char *err, s
 	}
 	try {
 		cv::FileStorage fs;
-		if (!fs.open(path, cv::FileStorage::READ)) {
+		// checked first: OpenCV would log a failed open on stderr
+		if (access(path, R_OK) != 0 || !fs.open(path, cv::FileStorage::READ)) {
 			set_err(err, errlen, "%s: cannot open%s", path, "");
 			return -ENOENT;
 		}
