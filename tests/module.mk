@@ -11,11 +11,11 @@ BENCH_BINS   := $(patsubst tests/bench/%,$(B)/bench/%,$(basename $(BENCH_SRCS)))
 
 $(B)/tests/%: $(B)/obj/tests/%.o $(SUPPORT_OBJS) $(ALL_LIBS)
 	@mkdir -p $(@D)
-	$(CXX) $(LDFLAGS) -o $@ $< $(SUPPORT_OBJS) $(LINK_LIBS) $(EXT_LIBS) $(CHECK_LIBS)
+	$(CXX) $(LDFLAGS) -o $@.$$$$.tmp $< $(SUPPORT_OBJS) $(LINK_LIBS) $(EXT_LIBS) $(CHECK_LIBS) && mv -f $@.$$$$.tmp $@
 
 $(B)/bench/%: $(B)/obj/tests/bench/%.o $(SUPPORT_OBJS) $(ALL_LIBS)
 	@mkdir -p $(@D)
-	$(CXX) $(LDFLAGS) -o $@ $< $(SUPPORT_OBJS) $(LINK_LIBS) $(EXT_LIBS)
+	$(CXX) $(LDFLAGS) -o $@.$$$$.tmp $< $(SUPPORT_OBJS) $(LINK_LIBS) $(EXT_LIBS) && mv -f $@.$$$$.tmp $@
 
 .PRECIOUS: $(B)/obj/tests/%.o $(B)/obj/tests/bench/%.o
 

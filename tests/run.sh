@@ -5,6 +5,7 @@
 # Arguments, if any, are substrings: only suites whose name matches run.
 set -u
 B=${B:-build}
+export B
 export CK_FORK=yes CK_VERBOSITY=${CK_VERBOSITY:-normal}
 cd "$(dirname "$0")/.." || exit 2
 passed=0 failed=0 broken=()

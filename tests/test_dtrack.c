@@ -656,12 +656,11 @@ END_TEST
 START_TEST(decode_tracker_cli)
 {
 	char cmd[512], out[64], line[2048] = "";
-	const char *bin = getenv("HANDEYE_BIN") ? getenv("HANDEYE_BIN") : "build/bin/handeye";
+	char bin[256];
+	snprintf(bin, sizeof(bin), "%s/bin/handeye", getenv("B") ? getenv("B") : "build");
 	FILE *p;
 
-	if (access(bin, X_OK) != 0) {
-		return; /* the tool is built by `make all`, which `make test` runs first */
-	}
+	ck_assert_msg(access(bin, X_OK) == 0, "%s not built (make all, which make test runs first)", bin);
 	snprintf(out, sizeof(out), "/tmp/test_dtrack_cli.%d.tum", (int)getpid());
 	snprintf(cmd, sizeof(cmd), "%s decode-tracker " SESSION ".pcap --body 0 -o %s", bin, out);
 	p = popen(cmd, "r");

@@ -418,17 +418,16 @@ END_TEST
 /* `handeye replay` over real UDP into the live dtrack backend (if the tool is built). */
 START_TEST(replay_cli_into_udp_backend)
 {
-	const char *bin = getenv("HANDEYE_BIN") ? getenv("HANDEYE_BIN") : "build/bin/handeye";
+	char bin[256];
+	snprintf(bin, sizeof(bin), "%s/bin/handeye", getenv("B") ? getenv("B") : "build");
 	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(0x7f000001)};
 	socklen_t sl = sizeof(sa);
 	static struct trk_sample s[400];
 	struct trk_stats st;
-	char cmd[256];
+	char cmd[1024];
 	size_t got = 0;
 
-	if (access(bin, X_OK) != 0) {
-		return; /* built by `make all`, which `make test` runs first */
-	}
+	ck_assert_msg(access(bin, X_OK) == 0, "%s not built (make all, which make test runs first)", bin);
 	int probe = socket(AF_INET, SOCK_DGRAM, 0);
 	ck_assert_int_eq(bind(probe, (struct sockaddr *)&sa, sizeof(sa)), 0);
 	ck_assert_int_eq(getsockname(probe, (struct sockaddr *)&sa, &sl), 0);

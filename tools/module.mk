@@ -16,4 +16,4 @@ $(B)/obj/tools/handeye/main.o: $(HANDEYE_CMDS)
 
 $(B)/bin/handeye: $(call objs,$(HANDEYE_SRCS)) $(ALL_LIBS)
 	@mkdir -p $(@D)
-	$(CXX) $(LDFLAGS) -o $@ $(call objs,$(HANDEYE_SRCS)) $(LINK_LIBS) $(EXT_LIBS)
+	$(CXX) $(LDFLAGS) -o $@.$$$$.tmp $(call objs,$(HANDEYE_SRCS)) $(LINK_LIBS) $(EXT_LIBS) && mv -f $@.$$$$.tmp $@
