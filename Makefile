@@ -26,7 +26,7 @@ WARN      = -Wall -Wextra -Werror -Wno-unused-parameter
 CPPFLAGS += -I. -Isolver -Idrivers -Idaemon -I$(B)/gen -I$(B)/gen/lcm -I/usr/include/eigen3 \
 	    -I/usr/include/opencv4 -D_GNU_SOURCE -DEIGEN_MPL2_ONLY
 CFLAGS   += -std=gnu11 $(OPT) -g $(WARN) -MMD -MP -pthread
-CXXFLAGS += -std=gnu++17 $(OPT) -g $(WARN) -Wno-sign-compare -MMD -MP -pthread
+CXXFLAGS += -std=gnu++17 $(OPT) -g $(WARN) -Wno-sign-compare -Wno-maybe-uninitialized -MMD -MP -pthread
 LDFLAGS  += -pthread
 
 ifeq ($(SAN),1)
@@ -55,6 +55,7 @@ BINS =
 
 .PHONY: all deps test bench bench-peers asan fuzz demo install clean format check-format
 # Objects made through pattern chains are kept (no intermediate-file deletion).
+# (-Wno-maybe-uninitialized above: GCC 12 false positives inside Eigen's fixed-size solvers.)
 .SECONDARY:
 all:
 
