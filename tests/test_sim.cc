@@ -675,6 +675,13 @@ START_TEST(bad_options_refused)
 	ck_assert(!err.empty());
 	struct stat st;
 	ck_assert_int_ne(stat(d.c_str(), &st), 0); // nothing written
+	// A directory with anything in it is not overwritten.
+	ck_assert_int_eq(mkdir(d.c_str(), 0777), 0);
+	FILE *f = fopen((d + "/notes.txt").c_str(), "w");
+	ck_assert_ptr_nonnull(f);
+	fclose(f);
+	ck_assert_int_eq(write_session(d, good, &s, &err), -EEXIST);
+	ck_assert_int_ne(stat((d + "/rgb").c_str(), &st), 0);
 	rmtree(d);
 }
 END_TEST

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <dirent.h>
 #include <mutex>
 #include <opencv2/imgcodecs.hpp>
 #include <sys/stat.h>
@@ -29,6 +30,7 @@ constexpr double kTissueSideMin = 0.20, kTissueSideMax = 0.45;
 constexpr int kPngCompression = 1; // fast: noisy frames hardly compress anyway
 constexpr double kMaxFps = 240, kMaxRate = 1000, kMaxDuration = 600;
 constexpr int kMaxFrames = 20000;
+constexpr uint64_t kFrameStartSpan = 1000000; // DTrack fr of the first datagram: seeded below
 // Salts of the independent random streams (all derived from the seed).
 constexpr uint64_t kSaltTiming = 0x7131, kSaltTrack = 0x7472, kSaltNoise = 0x6e6f;
 constexpr uint64_t kSaltTissue = 0x7469, kSaltStart = 0x7374;
@@ -43,13 +45,11 @@ MotionOptions motion_options(const SessionOptions &o)
 	return m;
 }
 
-// Rigid transform from a rotation vector and a translation.
-Rigid noise_pose(Splitmix &rng, double rot_sigma, double pos_sigma)
+// Three independent standard normal numbers.
+Eigen::Vector3d gauss3(Splitmix &rng)
 {
-	Rigid P;
-	P.R = expmap(Eigen::Vector3d(rng.normal(), rng.normal(), rng.normal()) * rot_sigma);
-	P.t = Eigen::Vector3d(rng.normal(), rng.normal(), rng.normal()) * pos_sigma;
-	return P;
+	double x = rng.normal(), y = rng.normal();
+	return Eigen::Vector3d(x, y, rng.normal());
 }
 
 // Camera exposures: regular instants, jittered stamps, Bernoulli drops.
@@ -83,10 +83,12 @@ void plan_track(Plan &p)
 	double leave = 1 / std::max(1.0, o.occlusion_burst_s * o.tracker_rate_hz);
 	double enter = o.occlusion < 1 ? leave * o.occlusion / (1 - o.occlusion) : 1;
 	bool occluded = rng.uniform() < o.occlusion;
+	uint32_t fr0 = (uint32_t)(hash64(o.seed ^ kSaltStart) % kFrameStartSpan);
+	Rigid X_inv = inverse(p.motion.X());
 	p.track.resize(n);
 	for (int j = 0; j < n; j++) {
 		PlanTrack &s = p.track[j];
-		s.frame = (uint32_t)(hash64(o.seed ^ kSaltStart) % 1000000) + (uint32_t)j;
+		s.frame = fr0 + (uint32_t)j;
 		s.tau = j / o.tracker_rate_hz;
 		s.ts_us = std::llround((p.start_s + s.tau) * 1e6);
 		double lat = o.net_latency_s - o.net_jitter_s +
@@ -96,17 +98,16 @@ void plan_track(Plan &p)
 			occluded = occluded ? !(rng.uniform() < leave) : rng.uniform() < enter;
 		}
 		s.visible = !occluded;
-		Rigid H = compose(compose(plan_camera(p, s.tau), inverse(p.motion.X())),
-		                  noise_pose(rng, o.hand_rot_sigma_deg * kDeg, 0));
-		H.t += noise_pose(rng, 0, o.hand_pos_sigma_m).t;
+		Rigid H = compose(plan_camera(p, s.tau), X_inv);
+		H.R = H.R * expmap(gauss3(rng) * (o.hand_rot_sigma_deg * kDeg));
+		H.t += gauss3(rng) * o.hand_pos_sigma_m;
 		s.T_tracker_marker = H;
 	}
 }
 
-// The tissue frame: the motion's scene frame (z into the scene, origin at
-// the focus) turned over so that z points towards the camera, shifted so
-// that the focus lies on the surface.
-Rigid tissue_placement(const Plan &p, const Tissue &tissue)
+} // namespace
+
+Rigid tissue_frame(const Plan &p, const Tissue &tissue)
 {
 	double h0 = 0;
 	tissue.height(0, 0, &h0);
@@ -115,8 +116,6 @@ Rigid tissue_placement(const Plan &p, const Tissue &tissue)
 	S.t = Eigen::Vector3d(0, 0, h0);
 	return compose(p.motion.scene().T_tracker_scene, S);
 }
-
-} // namespace
 
 Rigid plan_camera(const Plan &p, double tau)
 {
@@ -208,32 +207,34 @@ int render_frames(const std::string &dir, const Plan &p, const Tissue &tissue, s
 	n = std::max(1, n);
 	std::mutex mu;
 	int rc = 0;
+	auto fail = [&](const std::string &why) {
+		std::lock_guard<std::mutex> lock(mu);
+		if (rc == 0) {
+			rc = -EIO;
+			*err = why;
+		}
+	};
 	auto work = [&](int w) {
-		cv::Mat img;
-		const std::vector<int> png = {cv::IMWRITE_PNG_COMPRESSION, kPngCompression};
-		for (size_t k = w; k < p.frames.size(); k += n) {
-			const PlanFrame &f = p.frames[k];
-			if (!f.kept) {
-				continue;
-			}
-			uint64_t seed = hash64(p.opt.seed ^ kSaltNoise ^ hash64((uint64_t)f.index));
-			renderer.render(compose(T_tissue_tracker, f.T_tracker_camera), seed, &img,
-			                false);
-			std::string path = dir + "/" + frame_name(f);
-			bool ok = false;
-			try {
-				ok = cv::imwrite(path, img, png);
-			} catch (const cv::Exception &) {
-				ok = false;
-			}
-			if (!ok) {
-				std::lock_guard<std::mutex> lock(mu);
-				if (rc == 0) {
-					rc = -EIO;
-					*err = path + ": cannot write";
+		try {
+			cv::Mat img;
+			const std::vector<int> png = {cv::IMWRITE_PNG_COMPRESSION, kPngCompression};
+			for (size_t k = w; k < p.frames.size(); k += n) {
+				const PlanFrame &f = p.frames[k];
+				if (!f.kept) {
+					continue;
 				}
-				return;
+				uint64_t seed =
+				    hash64(p.opt.seed ^ kSaltNoise ^ hash64((uint64_t)f.index));
+				renderer.render(compose(T_tissue_tracker, f.T_tracker_camera), seed,
+				                &img, false);
+				std::string path = dir + "/" + frame_name(f);
+				if (!cv::imwrite(path, img, png)) {
+					fail(path + ": cannot write");
+					return;
+				}
 			}
+		} catch (const std::exception &e) { // cv::Exception, bad_alloc: end this worker
+			fail(std::string("rendering: ") + e.what());
 		}
 	};
 	std::vector<std::thread> pool;
@@ -247,22 +248,56 @@ int render_frames(const std::string &dir, const Plan &p, const Tissue &tissue, s
 	return rc;
 }
 
-// Creates dir (and dir/rgb) if missing; refuses a non-empty dir.
+// True if dir holds nothing but . and .. (false if it cannot be read).
+bool is_empty_dir(const std::string &dir)
+{
+	DIR *d = opendir(dir.c_str());
+	if (!d) {
+		return false;
+	}
+	bool empty = true;
+	for (struct dirent *e; empty && (e = readdir(d));) {
+		empty = !strcmp(e->d_name, ".") || !strcmp(e->d_name, "..");
+	}
+	closedir(d);
+	return empty;
+}
+
+// Creates dir (if missing) and dir/rgb; refuses a dir that is not empty.
 int prepare_dir(const std::string &dir, std::string *err)
 {
-	if (mkdir(dir.c_str(), 0777) != 0 && errno != EEXIST) {
+	if (mkdir(dir.c_str(), 0777) != 0) {
 		int e = errno;
-		*err = dir + ": " + strerror(e);
-		return -e;
+		if (e != EEXIST) {
+			*err = dir + ": " + strerror(e);
+			return -e;
+		}
+		if (!is_empty_dir(dir)) {
+			*err = dir + ": exists and is not an empty directory";
+			return -EEXIST;
+		}
 	}
 	std::string rgb = dir + "/rgb";
 	if (mkdir(rgb.c_str(), 0777) != 0) {
 		int e = errno;
-		*err = rgb + ": " +
-		       (e == EEXIST ? "exists (the session directory must be empty)" : strerror(e));
+		*err = rgb + ": " + strerror(e);
 		return -e;
 	}
 	return 0;
+}
+
+// The counts of what a plan writes.
+SessionSummary summarize(const Plan &p)
+{
+	SessionSummary s;
+	s.frames_exposed = (int)p.frames.size();
+	s.frames_written = (int)std::count_if(p.frames.begin(), p.frames.end(),
+	                                      [](const PlanFrame &f) { return f.kept; });
+	s.tracker_frames = (int)p.track.size();
+	s.tracker_occluded = (int)std::count_if(p.track.begin(), p.track.end(),
+	                                        [](const PlanTrack &t) { return !t.visible; });
+	s.tracker_start_s = p.start_s;
+	return s;
 }
 
 } // namespace
@@ -283,15 +318,8 @@ int write_session(const std::string &dir, const SessionOptions &o, SessionSummar
 	try {
 		Plan p(o);
 		Tissue tissue(p.tissue_opt);
-		p.T_tracker_tissue = tissue_placement(p, tissue);
-		SessionSummary s;
-		s.frames_exposed = (int)p.frames.size();
-		s.frames_written = (int)std::count_if(p.frames.begin(), p.frames.end(),
-		                                      [](const PlanFrame &f) { return f.kept; });
-		s.tracker_frames = (int)p.track.size();
-		s.tracker_occluded = (int)std::count_if(
-		    p.track.begin(), p.track.end(), [](const PlanTrack &t) { return !t.visible; });
-		s.tracker_start_s = p.start_s;
+		p.T_tracker_tissue = tissue_frame(p, tissue);
+		SessionSummary s = summarize(p);
 		if (s.frames_written < 2) {
 			*err = "fewer than 2 frames left after drops";
 			return -EINVAL;

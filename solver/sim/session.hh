@@ -116,6 +116,11 @@ struct Plan {
 	explicit Plan(const SessionOptions &o);
 };
 
+// The tissue frame in the tracker's: the motion's scene frame (z into the
+// scene, origin at the focus) turned over so that z points towards the
+// camera, shifted so that the focus lies on the tissue's surface.
+Rigid tissue_frame(const Plan &p, const Tissue &tissue);
+
 // The camera pose the renderer uses at instant tau (orientation frozen at
 // tau = 0 for a still session).
 Rigid plan_camera(const Plan &p, double tau);

@@ -61,13 +61,7 @@ void bench_render(int w, int h)
 	double t1 = now_s();
 	Renderer r(p.K, tissue, RenderOptions());
 	double t2 = now_s();
-	// The tissue frame as the session places it (see session.cc).
-	double h0 = 0;
-	tissue.height(0, 0, &h0);
-	Rigid S;
-	S.R = Eigen::Vector3d(1, -1, -1).asDiagonal();
-	S.t = Eigen::Vector3d(0, 0, h0);
-	Rigid T_tissue_tracker = inverse(compose(p.motion.scene().T_tracker_scene, S));
+	Rigid T_tissue_tracker = inverse(tissue_frame(p, tissue));
 	cv::Mat img;
 	double fps[2], cpu_ms = 0;
 	for (int par = 0; par < 2; par++) {
