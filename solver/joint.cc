@@ -53,6 +53,8 @@ constexpr double kRobustConverged = 1e-4; // s: robust rounds done (before rejec
 constexpr double kOffsetConverged = 1e-5; // s: re-linearisation done (<< sigma of d)
 constexpr int kAlternations = 20;         // rotation alternation steps
 constexpr int kCeresIterations = 50;
+constexpr double kCorrMaxSpan = 2.0;     // s: longest residual correlation looked for
+constexpr double kCorrSignificance = 2;  // autocorrelation noise level, in 1/sqrt(n)
 constexpr double kEivStep = 1e-5;        // rad / m: differences for the EIV correction
 constexpr double kCeresTolerance = 1e-9; // relative
 
@@ -417,44 +419,58 @@ void jacobian(const std::vector<Obs> &obs, const Mat6 &W, const State &s, Eigen:
 	}
 }
 
-// Lag (in eye frames) of the pairs (i < j) of residuals that share hand
-// samples (their smoothing windows overlap), -1 for the others.
-int pair_lag(const std::vector<Obs> &obs, size_t i, size_t j, double step)
+// Lag in eye frames between observations i <= j (at least 1 if i < j).
+int frame_lag(const std::vector<Obs> &obs, size_t i, size_t j, double step)
 {
-	if (obs[j].h.t_lo > obs[i].h.t_hi) {
-		return -1;
-	}
-	return (int)std::lround((obs[j].t - obs[i].t) / step);
+	int lag = (int)std::lround((obs[j].t - obs[i].t) / step);
+	return j > i ? std::max(1, lag) : 0;
 }
 
-// Cross-covariances C[lag] of the whitened residuals r (lag 0: covariance).
-std::map<int, Mat6> lag_covariances(const std::vector<Obs> &obs, const Eigen::VectorXd &r,
-                                    double step)
+// Cross-covariances C[lag] (lag 0..max_lag frames) of the whitened
+// residuals r; *ret_hand_lag: the largest lag of two observations whose hand
+// windows overlap (they share hand samples).
+std::vector<Mat6> lag_covariances(const std::vector<Obs> &obs, const Eigen::VectorXd &r,
+                                  double step, int max_lag, int *ret_hand_lag)
 {
-	std::map<int, Mat6> C;
-	std::map<int, int> cnt;
+	std::vector<Mat6> C(max_lag + 1, Mat6::Zero());
+	std::vector<int> cnt(max_lag + 1, 0);
 	size_t n = obs.size();
+	int hand_lag = 0;
 	for (size_t i = 0; i < n; i++) {
 		for (size_t j = i; j < n; j++) {
-			int lag = j == i ? 0 : pair_lag(obs, i, j, step);
-			if (lag < 0) {
+			int lag = frame_lag(obs, i, j, step);
+			if (lag > max_lag) {
 				break;
 			}
-			if (!C.count(lag)) {
-				C[lag] = Mat6::Zero();
+			if (obs[j].h.t_lo <= obs[i].h.t_hi) {
+				hand_lag = std::max(hand_lag, lag);
 			}
 			C[lag] += r.segment<6>(6 * i) * r.segment<6>(6 * j).transpose();
 			cnt[lag]++;
 		}
 	}
-	for (auto &kv : C) {
-		kv.second /= (double)cnt[kv.first];
+	for (int k = 0; k <= max_lag; k++) {
+		C[k] /= std::max(1, cnt[k]);
 	}
+	*ret_hand_lag = std::min(hand_lag, max_lag);
 	return C;
 }
 
+// How many lags enter the covariance: those sharing hand samples, then as
+// long as the residuals' autocorrelation trace(C_k)/trace(C_0) stays above
+// its noise level 2/sqrt(n) (slowly correlated eye errors, e.g. SfM drift).
+int correlated_lags(const std::vector<Mat6> &C, int hand_lag, size_t n)
+{
+	double noise = kCorrSignificance / std::sqrt((double)n), c0 = C[0].trace();
+	int L = hand_lag;
+	while (L + 1 < (int)C.size() && c0 > 0 && C[L + 1].trace() / c0 > noise) {
+		L++;
+	}
+	return L;
+}
+
 // Sandwich covariance of the active parameters: (J^T J)^-1 M (J^T J)^-1,
-// M = sum_i J_i^T C_0 J_i + sum over overlapping pairs of the lagged terms.
+// M = sum_i J_i^T C_0 J_i + the lagged terms of the correlated pairs.
 // Falls back to the plain part if the lagged one is not positive.
 bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
                 const std::vector<int> &active, Mat14 *ret, double *ret_inflation)
@@ -474,7 +490,10 @@ bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
 		gaps.push_back(obs[i].t - obs[i - 1].t);
 	}
 	double step = median(gaps);
-	std::map<int, Mat6> C = lag_covariances(obs, r, step);
+	int hand_lag = 0;
+	std::vector<Mat6> C =
+	    lag_covariances(obs, r, step, (int)std::lround(kCorrMaxSpan / step), &hand_lag);
+	int L = correlated_lags(C, hand_lag, n);
 	Eigen::MatrixXd meat0 = Eigen::MatrixXd::Zero(p, p), meat;
 	for (size_t i = 0; i < n; i++) {
 		meat0 += J.middleRows(6 * i, 6).transpose() * C[0] * J.middleRows(6 * i, 6);
@@ -482,8 +501,8 @@ bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
 	meat = meat0;
 	for (size_t i = 0; i < n; i++) {
 		for (size_t j = i + 1; j < n; j++) {
-			int lag = pair_lag(obs, i, j, step);
-			if (lag < 0) {
+			int lag = frame_lag(obs, i, j, step);
+			if (lag > L) {
 				break;
 			}
 			Eigen::MatrixXd x =
