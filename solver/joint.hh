@@ -68,8 +68,14 @@ struct JointResult {
 	std::vector<char> inlier_mask; // per eye pose: 1 used in the final fit
 };
 
-// Refines X, scale and offset from the raw streams, starting at init (an
-// estimate of one of the relative-movement methods, scale included).
+// Refines X, scale and offset from the raw streams (hand: T_tracker_marker,
+// tracker clock; eye: T_world_camera, camera clock; both with increasing
+// stamps), starting at init (an estimate of a relative-movement method; only
+// init.X.R is used as the start of the rotations, identity works too) and at
+// d = opt.offset_init, which the fit must be within ~0.1 s of. The result's
+// offset stays within offset_range of offset_init. Never throws; bad input
+// (NaN, unsorted stamps, too few poses, a still eye stream, no overlap) gives
+// ok = false and why.
 JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
                          const Estimate &init, const JointOptions &opt);
 
