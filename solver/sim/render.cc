@@ -125,8 +125,8 @@ struct Renderer::Impl {
 
 	void precompute();
 	void render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, int r0, int r1) const;
-	float shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
-	            Eigen::Vector3f *ret_bgr) const;
+	void shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
+	           Eigen::Vector3f *ret_bgr) const;
 };
 
 void Renderer::Impl::precompute()
@@ -168,15 +168,16 @@ void Renderer::Impl::precompute()
 	}
 }
 
-// Linear radiance at pixel k seen along d from o (scene frame); the albedo
-// is returned for the ambient term. Returns the light factor.
-float Renderer::Impl::shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
-                            Eigen::Vector3f *ret_bgr) const
+// Linear radiance (B, G, R) at pixel k seen along d from o (scene frame):
+// Lambert and Blinn-Phong under the light at the lens, inverse-square
+// falloff, the pixel's beam and vignetting gain, ambient light.
+void Renderer::Impl::shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
+                           Eigen::Vector3f *ret_bgr) const
 {
 	double t;
 	if (!scene->intersect(o, d, &t)) {
-		*ret_bgr = Eigen::Vector3f::Zero();
-		return 0;
+		*ret_bgr = Eigen::Vector3f::Zero(); // off the scene: dark
+		return;
 	}
 	Eigen::Vector3d p = o + t * d;
 	Eigen::Vector3d n = scene->normal(p.x(), p.y());
@@ -192,7 +193,6 @@ float Renderer::Impl::shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, 
 	}
 	float amb = (float)(opt.ambient * opt.exposure);
 	*ret_bgr = a * (diffuse + amb) + Eigen::Vector3f::Constant(spec);
-	return 1;
 }
 
 void Renderer::Impl::render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, int r0, int r1) const
