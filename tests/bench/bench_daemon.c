@@ -65,6 +65,27 @@ static double vm_mib(pid_t pid, const char *key)
 	return kb / 1024.0;
 }
 
+/* User + system CPU seconds of pid so far (all its threads), -1 if unknown. */
+static double cpu_s(pid_t pid)
+{
+	char path[64], buf[1024];
+	snprintf(path, sizeof(path), "/proc/%d/stat", (int)pid);
+	FILE *f = fopen(path, "r");
+	if (!f) {
+		return -1;
+	}
+	size_t n = fread(buf, 1, sizeof(buf) - 1, f);
+	fclose(f);
+	buf[n] = '\0';
+	const char *p = strrchr(buf, ')');
+	unsigned long ut = 0, st = 0;
+	/* after "pid (comm)": state ppid pgrp session tty tpgid flags minflt cminflt majflt cmajflt utime stime */
+	if (!p || sscanf(p + 2, "%*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %lu %lu", &ut, &st) != 2) {
+		return -1;
+	}
+	return (double)(ut + st) / (double)sysconf(_SC_CLK_TCK);
+}
+
 /* Waits for a status or result; returns the message kind received (0: none). */
 static int wait_message(struct pub *p, int64_t seq, const char *sender, double timeout_s,
 			handeye_result_t **ret_r, handeye_status_t **ret_s)
@@ -138,10 +159,20 @@ int main(void)
 	char sender[] = "bench_daemon";
 	handeye_command_t c = {.utime = pub_utime_now(), .seq = pub_utime_now(), .sender = sender,
 			       .action = HANDEYE_COMMAND_T_CALIBRATE, .window_s = WINDOW_S};
+	double cpu0 = cpu_s(d);
 	int64_t t0 = pub_mono_ns();
 	pub_command(p, &c);
 	int got = wait_message(p, c.seq, sender, RESULT_TIMEOUT_S, &res, NULL);
 	double latency = (double)(pub_mono_ns() - t0) * 1e-9;
+	double cpu = cpu_s(d) - cpu0;
+	double load = 0;
+	FILE *lf = fopen("/proc/loadavg", "r");
+	if (lf) {
+		if (fscanf(lf, "%lf", &load) != 1) {
+			load = 0;
+		}
+		fclose(lf);
+	}
 	char status[32] = "none";
 	double solve_ms = 0;
 	int frames = 0;
@@ -166,6 +197,8 @@ int main(void)
 	printf("| calibrate now -> HANDEYE_RESULT, %.0f s window (%d frames), status %s | %.2f s | < %.0f s | %s |\n",
 	       WINDOW_S, frames, status, latency, FLOOR_LATENCY_S, ok_lat ? "ok" : "MISSED");
 	printf("| of which SfM + hand-eye in the worker | %.2f s | | |\n", solve_ms / 1000.0);
+	printf("| daemon CPU time (all threads) meanwhile; machine load average | %.1f s; %.1f | | |\n",
+	       cpu, load);
 	printf("| camera frames dropped by the daemon during the solve | %lld | 0 | %s |\n",
 	       (long long)(drops1 - drops0), ok_drop ? "ok" : "MISSED");
 	printf("| resident memory before / after the solve (VmRSS) | %.0f / %.0f MiB | | |\n",
