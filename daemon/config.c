@@ -96,7 +96,7 @@ void cfg_defaults(struct cfg *c)
 	c->camera_width = 640;
 	c->camera_height = 480;
 	c->camera_fps = 30.0;
-	c->keep_fps = 30.0;
+	c->keep_fps = 15.0;
 	snprintf(c->tracker_source, sizeof(c->tracker_source), "dtrack");
 	c->tracker_port = 5000;
 	c->tracker_body = 0;

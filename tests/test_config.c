@@ -162,8 +162,8 @@ START_TEST(ring_capacities)
 {
 	struct cfg c;
 	cfg_defaults(&c);
-	/* (25 s window + 10 s margin) x 30 frames/s + 2 */
-	ck_assert_uint_eq(cfg_frame_capacity(&c), 1052);
+	/* (25 s window + 10 s margin) x 15 frames/s + 2 */
+	ck_assert_uint_eq(cfg_frame_capacity(&c), 527);
 	/* (25 + 10) s x 60 Hz x 1.25 jitter room + 16 */
 	ck_assert_uint_eq(cfg_pose_capacity(&c), 2641);
 	c.keep_fps = 15;
