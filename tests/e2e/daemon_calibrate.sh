@@ -55,8 +55,10 @@ cat "$WORK/result.json"
 /usr/bin/python3 "$ROOT/tests/e2e/compare.py" "$WORK/result.json" "$SESSION/truth.json"
 e2e_expect "result agrees with truth.json" [ $? -eq 0 ]
 e2e_expect "result is current" [ "$(e2e_json "$WORK/result.json" 'd["current"]')" = True ]
+# the window spans the 10 s asked for (at least the 90 % the daemon requires recorded),
+# stamped in the camera's clock (the session's rgb.txt times start at 11499 s)
 e2e_expect "window hardware timestamps in the camera clock" \
-	[ "$(e2e_json "$WORK/result.json" 'int(d["window"]["camera_ts"][1] - d["window"]["camera_ts"][0] + 0.5)')" = 10 ]
+	[ "$(e2e_json "$WORK/result.json" '9.0 <= d["window"]["camera_ts"][1] - d["window"]["camera_ts"][0] <= 10.0 and d["window"]["camera_ts"][0] > 11499')" = True ]
 
 grep -q "refused: a calibration is already running" "$WORK/daemon.log"
 e2e_expect "second calibrate during the solve refused" [ $? -eq 0 ]
