@@ -385,13 +385,18 @@ void solve_joint(const he_solve_options &o, const Prepared &p, he_result *r)
 {
 	double t0 = now_ms();
 	he::Estimate init;
+	he_result first;
 	for (const char *const *m = INIT_METHODS; *m; m++) {
 		solve_relative(o, p, *m, r, &init, false);
 		if (r->status != HE_STATUS_FAILED) {
 			break;
 		}
+		if (m == INIT_METHODS) {
+			first = *r;
+		}
 	}
 	if (r->status == HE_STATUS_FAILED) {
+		*r = first; /* the preferred initialiser's reason */
 		snprintf(r->method, sizeof(r->method), "%s", JOINT_NAME);
 		return;
 	}

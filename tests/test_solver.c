@@ -313,6 +313,7 @@ START_TEST(test_gate)
 	o.time_offset_s = 0.1;
 	r = solve(&s, &o);
 	ck_assert_int_ne(r.status, HE_STATUS_OK);
+	ck_assert_ptr_nonnull(strstr(r.reason, "axis"));
 	free_streams(&s);
 }
 END_TEST
