@@ -220,9 +220,12 @@ HANDEYE_COMMAND(solve, "extended hand-eye calibration of two TUM trajectories")
 	size_t n_all = 0;
 	int exit_code = HANDEYE_EXIT_USAGE;
 	int rc = solve_parse(argc, argv, &a);
-	if (rc != 0) {
-		solve_usage(rc > 0 ? stdout : stderr);
-		return rc > 0 ? HANDEYE_EXIT_OK : HANDEYE_EXIT_USAGE;
+	if (rc > 0) {
+		solve_usage(stdout);
+		return HANDEYE_EXIT_OK;
+	}
+	if (rc < 0) {
+		return HANDEYE_EXIT_USAGE; /* the one-line message is printed */
 	}
 	if (solve_read(a.hand, &hand) < 0 || solve_read(a.eye, &eye) < 0) {
 		goto cleanup;
