@@ -97,8 +97,10 @@ sleep 6
 e2e_ctl status > "$WORK/unplug_status.json"
 e2e_expect "daemon alive after the unplug" kill -0 "$DAEMON_PID"
 n=$(e2e_json "$WORK/unplug_status.json" 'd["samples"]["camera"]')
-echo "  frames received across the unplug: $n of $(grep -c '^frame' "$WORK/unplug.rec" 2>/dev/null || echo '?')"
-e2e_expect "frames resumed after the re-open (more than half arrived)" [ "$n" -gt 100 ]
+echo "  frames kept (keep_fps 15 of 30) across the unplug: $n of 90"
+# the unplug is after frame 90 (45 kept): more than 45 + 10 kept means the
+# driver re-opened and frames resumed
+e2e_expect "frames resumed after the re-open" [ "$n" -gt 55 ]
 e2e_ctl calibrate --wait --window 4 > "$WORK/unplug.json"; rc=$?
 e2e_expect "calibrate after the unplug is answered" [ "$rc" -le 1 ]
 kill -TERM "$DAEMON_PID"; wait "$DAEMON_PID"
