@@ -3,9 +3,10 @@
 //
 // A procedurally generated, tissue-like scene is ray-cast per pixel through
 // an endoscope-like camera:
-//  - Tissue: a height field z = h(x, y) in the tissue frame (metres), a shallow
-//    bowl (the camera looks into a cavity, down -z) with Gaussian bumps,
-//    sampled on a grid and interpolated bilinearly; an albedo texture over
+//  - Tissue: a height field z = h(x, y) in the tissue frame (metres): an
+//    analytic shallow bowl (the camera looks into a cavity, down -z) plus
+//    Gaussian bumps sampled on a grid and interpolated bilinearly, and a
+//    shading-only micro relief in the normals; an albedo texture over
 //    the same (x, y) plane, mottled multi-octave noise with dark branching
 //    vessels, with a mip pyramid for trilinear lookup. Everything is a
 //    function of the seed.
@@ -17,9 +18,9 @@
 //    Poisson-Gaussian sensor noise, gamma, 8-bit BGR output.
 //
 // Conventions: T_scene_camera maps camera coordinates (x right, y down,
-// z forward) into the scene frame. Functions that can fail return bool
-// (false leaves ret_* untouched); constructors validate their options and
-// throw std::invalid_argument on bad ones (the session layer catches).
+// z forward) into the tissue frame (the "scene" of the renderer). Functions that can fail return
+// bool (false leaves ret_* untouched); constructors validate their options and throw
+// std::invalid_argument on bad ones (the session layer catches).
 #ifndef HE_SIM_RENDER_HH
 #define HE_SIM_RENDER_HH
 
@@ -53,7 +54,7 @@ Intrinsics endoscope_intrinsics(int width, int height);
 bool project(const Intrinsics &K, const Eigen::Vector3d &p_cam, Eigen::Vector2d *ret_px);
 
 // Inverts the distortion: the normalised undistorted coordinates (x/z, y/z)
-// of the ray through pixel px, by Gauss-Newton to 1e-12. false if it does not
+// of the ray through pixel px, by Gauss-Newton to 1e-13. false if it does not
 // converge (outside the model's monotonic range).
 bool unproject(const Intrinsics &K, const Eigen::Vector2d &px, Eigen::Vector2d *ret_xn);
 
