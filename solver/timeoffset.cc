@@ -43,6 +43,9 @@ const double OFS_MIN_PEAK = 0.2;
 // outlier pose makes two spikes that would dominate the correlation).
 const double OFS_CLIP_SIGMAS = 6;
 const double MAD_TO_SIGMA = 1.4826;
+// Smallest detour that flags an eye pose as a gross outlier: 2 deg is over 4
+// sigma of the detour noise of the noise model (0.3 deg per axis per pose).
+const double OFS_DETOUR_FLOOR_RAD = 2.0 * M_PI / 180;
 
 struct Interval {
 	double t0, t1; // eye clock
@@ -50,9 +53,45 @@ struct Interval {
 	int block;     // jackknife block
 };
 
+double median_of(std::vector<double> v)
+{
+	if (v.empty()) {
+		return 0;
+	}
+	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+	return v[v.size() / 2];
+}
+
+// Gross outlier eye poses: the detour angle(k-1, k) + angle(k, k+1) -
+// angle(k-1, k+1) of a good pose is its rotation noise (smooth motion is
+// nearly a straight path); an outlier's is twice its error. Flagged above
+// median + OFS_CLIP_SIGMAS robust sigmas and OFS_DETOUR_FLOOR_RAD.
+std::vector<char> flag_outliers(const std::vector<he_pose> &eye)
+{
+	size_t n = eye.size();
+	std::vector<char> bad(n, 0);
+	std::vector<double> ex(n, 0), dev;
+	for (size_t k = 1; k + 1 < n; k++) {
+		Eigen::Quaterniond a = he::pose_quat(eye[k - 1]), b = he::pose_quat(eye[k]),
+		                   c = he::pose_quat(eye[k + 1]);
+		ex[k] = a.angularDistance(b) + b.angularDistance(c) - a.angularDistance(c);
+	}
+	double med = median_of(ex);
+	for (double v : ex) {
+		dev.push_back(std::fabs(v - med));
+	}
+	double lim =
+	    std::max(OFS_DETOUR_FLOOR_RAD, med + OFS_CLIP_SIGMAS * MAD_TO_SIGMA * median_of(dev));
+	for (size_t k = 1; k + 1 < n; k++) {
+		bad[k] = ex[k] > lim;
+	}
+	return bad;
+}
+
 // Eye intervals of at least OFS_BASELINE_S without a gap over max_gap_s.
 std::vector<Interval> eye_intervals(const std::vector<he_pose> &eye, double max_gap_s)
 {
+	std::vector<char> bad = flag_outliers(eye);
 	std::vector<Interval> iv;
 	size_t n = eye.size();
 	for (size_t k = 0; k + 1 < n; k++) {
@@ -65,7 +104,7 @@ std::vector<Interval> eye_intervals(const std::vector<he_pose> &eye, double max_
 			}
 			j++;
 		}
-		if (gap || j >= n) {
+		if (gap || j >= n || bad[k] || bad[j]) {
 			continue;
 		}
 		double ang = he::pose_quat(eye[k]).angularDistance(he::pose_quat(eye[j]));
@@ -75,15 +114,6 @@ std::vector<Interval> eye_intervals(const std::vector<he_pose> &eye, double max_
 		iv[i].block = static_cast<int>(i * OFS_JACKKNIFE_BLOCKS / iv.size());
 	}
 	return iv;
-}
-
-double median_of(std::vector<double> v)
-{
-	if (v.empty()) {
-		return 0;
-	}
-	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-	return v[v.size() / 2];
 }
 
 // Clips gross spikes of the eye speeds (robust median + k sigma).

@@ -214,6 +214,31 @@ START_TEST(test_time_offset_recovered)
 }
 END_TEST
 
+/* The same with 5 % gross outlier eye poses (10-30 deg): they are flagged by
+ * their detour angle before the correlation, so the offset stays within its
+ * sigma and under 5 ms. */
+START_TEST(test_time_offset_outliers)
+{
+	const double offsets[] = {-0.3, 0.25};
+	for (int k = 0; k < 2; k++) {
+		struct streams s;
+		make_streams(&s, 1, 40 + k, offsets[k]);
+		s.so.outlier_frac = 0.05;
+		generate(&s);
+		he_solve_options o;
+		he_solve_options_init(&o);
+		o.method = "tsai";
+		he_result r = solve(&s, &o);
+		double err = r.time_offset_s - offsets[k];
+		ck_assert_msg(r.sigma_time_offset_s < 0.005, "sigma %g", r.sigma_time_offset_s);
+		ck_assert_msg(fabs(err) < 4 * r.sigma_time_offset_s && fabs(err) < 0.005,
+		              "d %g: estimate %g (sigma %g)", offsets[k], r.time_offset_s,
+		              r.sigma_time_offset_s);
+		free_streams(&s);
+	}
+}
+END_TEST
+
 /*
  * The Sect. 5 residual measures what it should: with the noise model, the
  * rotation error of a relative movement is a 3-D Gaussian of per-axis
@@ -508,6 +533,7 @@ int main(void)
 	tcase_add_test(tc, test_malformed_input);
 	tcase_add_test(tc, test_noise_free_exact);
 	tcase_add_test(tc, test_time_offset_recovered);
+	tcase_add_test(tc, test_time_offset_outliers);
 	tcase_add_test(tc, test_residual_matches_noise);
 	tcase_add_test(tc, test_vq_beats_all);
 	tcase_add_test(tc, test_gate);
