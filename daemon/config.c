@@ -33,57 +33,69 @@ struct cfg_key {
 	double min, max;
 };
 
-#define KS(sec, key, field) {sec, key, CFG_STRING, offsetof(struct cfg, field), \
-			     sizeof(((struct cfg *)0)->field), 0, 0}
-#define KD(sec, key, field, lo, hi) {sec, key, CFG_DOUBLE, offsetof(struct cfg, field), 0, lo, hi}
-#define KI(sec, key, field, lo, hi) {sec, key, CFG_INT, offsetof(struct cfg, field), 0, lo, hi}
-#define KU(sec, key, field) {sec, key, CFG_USBID, offsetof(struct cfg, field), 0, 0, 0}
+#define KS(sec, key, field)                                                                        \
+	{                                                                                          \
+		sec, key, CFG_STRING, offsetof(struct cfg, field),                                 \
+		    sizeof(((struct cfg *)0)->field), 0, 0                                         \
+	}
+#define KD(sec, key, field, lo, hi)                                                                \
+	{                                                                                          \
+		sec, key, CFG_DOUBLE, offsetof(struct cfg, field), 0, lo, hi                       \
+	}
+#define KI(sec, key, field, lo, hi)                                                                \
+	{                                                                                          \
+		sec, key, CFG_INT, offsetof(struct cfg, field), 0, lo, hi                          \
+	}
+#define KU(sec, key, field)                                                                        \
+	{                                                                                          \
+		sec, key, CFG_USBID, offsetof(struct cfg, field), 0, 0, 0                          \
+	}
 
-#define CFG_MAX_SIDE 8192       /* largest frame side accepted (as CAM_MAX_SIDE) */
-#define CFG_MAX_RATE_HZ 2000.0  /* no camera or tracker of ours is faster */
-#define CFG_MAX_WINDOW_S 120.0  /* rings of longer windows would not fit in memory */
-#define CFG_MAX_BODY 31         /* DTRACK_MAX_BODIES - 1 */
+#define CFG_MAX_SIDE 8192      /* largest frame side accepted (as CAM_MAX_SIDE) */
+#define CFG_MAX_RATE_HZ 2000.0 /* no camera or tracker of ours is faster */
+#define CFG_MAX_WINDOW_S 120.0 /* rings of longer windows would not fit in memory */
+#define CFG_MAX_BODY 31        /* DTRACK_MAX_BODIES - 1 */
 
 static const struct cfg_key cfg_keys[] = {
-	KS("camera", "source", camera_source),
-	KS("camera", "intrinsics", camera_yaml),
-	{"camera", "format", CFG_FORMAT, offsetof(struct cfg, camera_format), 8, 0, 0},
-	KI("camera", "width", camera_width, 16, CFG_MAX_SIDE),
-	KI("camera", "height", camera_height, 16, CFG_MAX_SIDE),
-	KD("camera", "fps", camera_fps, 1.0, 240.0),
-	KD("camera", "keep_fps", keep_fps, 1.0, 240.0),
-	KS("tracker", "source", tracker_source),
-	KI("tracker", "port", tracker_port, 1, 65535),
-	KS("tracker", "multicast_group", tracker_group),
-	KS("tracker", "bind", tracker_bind),
-	KI("tracker", "body", tracker_body, 0, CFG_MAX_BODY),
-	KD("tracker", "rate_hz", tracker_rate_hz, 1.0, CFG_MAX_RATE_HZ),
-	KD("tracker", "min_quality", min_quality, 0.0, 1.0),
-	KD("tracker", "max_gap_s", max_gap_s, 0.001, 1.0),
-	KS("console", "footswitch", footswitch),
-	KI("console", "footswitch_byte", footswitch_byte, 0, 63),
-	KI("console", "footswitch_bit", footswitch_bit, 0, 7),
-	KI("console", "footswitch_active_low", footswitch_active_low, 0, 1),
-	KU("console", "camera_head", camera_head),
-	KS("lcm", "url", lcm_url),
-	KS("lcm", "command_channel", command_channel),
-	KS("lcm", "result_channel", result_channel),
-	KS("lcm", "status_channel", status_channel),
-	KD("lcm", "status_hz", status_hz, 1.0, 100.0),
-	KD("lcm", "command_rate", command_rate, 0.01, 100.0),
-	KD("lcm", "command_burst", command_burst, 1.0, 100.0),
-	KD("calibration", "window_s", window_s, 1.0, CFG_MAX_WINDOW_S),
-	KD("calibration", "min_window_s", min_window_s, 1.0, CFG_MAX_WINDOW_S),
-	KD("calibration", "max_window_s", max_window_s, 1.0, CFG_MAX_WINDOW_S),
-	KS("calibration", "method", method),
-	KS("calibration", "state_dir", state_dir),
-	KI("calibration", "seed", seed, 0, 2147483647),
-	KI("calibration", "sfm_threads", sfm_threads, 1, 16),
-	KD("calibration", "min_tracked_fraction", min_tracked_fraction, 0.0, 1.0),
-	KD("calibration", "time_offset_prior_s", time_offset_prior_s, -5.0, 5.0),
-	KD("calibration", "time_offset_range_s", time_offset_range_s, 0.01, 5.0),
-	KD("daemon", "stream_timeout_s", stream_timeout_s, 0.1, 3600.0),
-	KD("daemon", "solve_margin_s", solve_margin_s, 0.0, 120.0),
+    KS("camera", "source", camera_source),
+    KS("camera", "intrinsics", camera_yaml),
+    {"camera", "format", CFG_FORMAT, offsetof(struct cfg, camera_format), 8, 0, 0},
+    KI("camera", "width", camera_width, 16, CFG_MAX_SIDE),
+    KI("camera", "height", camera_height, 16, CFG_MAX_SIDE),
+    KD("camera", "fps", camera_fps, 1.0, 240.0),
+    KD("camera", "keep_fps", keep_fps, 1.0, 240.0),
+    KS("tracker", "source", tracker_source),
+    KI("tracker", "port", tracker_port, 1, 65535),
+    KS("tracker", "multicast_group", tracker_group),
+    KS("tracker", "bind", tracker_bind),
+    KI("tracker", "body", tracker_body, 0, CFG_MAX_BODY),
+    KD("tracker", "rate_hz", tracker_rate_hz, 1.0, CFG_MAX_RATE_HZ),
+    KD("tracker", "min_quality", min_quality, 0.0, 1.0),
+    KD("tracker", "max_gap_s", max_gap_s, 0.001, 1.0),
+    KS("console", "footswitch", footswitch),
+    KI("console", "footswitch_byte", footswitch_byte, 0, 63),
+    KI("console", "footswitch_bit", footswitch_bit, 0, 7),
+    KI("console", "footswitch_active_low", footswitch_active_low, 0, 1),
+    KU("console", "camera_head", camera_head),
+    KS("lcm", "url", lcm_url),
+    KS("lcm", "command_channel", command_channel),
+    KS("lcm", "result_channel", result_channel),
+    KS("lcm", "status_channel", status_channel),
+    KD("lcm", "status_hz", status_hz, 1.0, 100.0),
+    KD("lcm", "command_rate", command_rate, 0.01, 100.0),
+    KD("lcm", "command_burst", command_burst, 1.0, 100.0),
+    KD("calibration", "window_s", window_s, 1.0, CFG_MAX_WINDOW_S),
+    KD("calibration", "min_window_s", min_window_s, 1.0, CFG_MAX_WINDOW_S),
+    KD("calibration", "max_window_s", max_window_s, 1.0, CFG_MAX_WINDOW_S),
+    KS("calibration", "method", method),
+    KS("calibration", "state_dir", state_dir),
+    KI("calibration", "seed", seed, 0, 2147483647),
+    KI("calibration", "sfm_threads", sfm_threads, 1, 16),
+    KD("calibration", "min_tracked_fraction", min_tracked_fraction, 0.0, 1.0),
+    KD("calibration", "time_offset_prior_s", time_offset_prior_s, -5.0, 5.0),
+    KD("calibration", "time_offset_range_s", time_offset_range_s, 0.01, 5.0),
+    KD("daemon", "stream_timeout_s", stream_timeout_s, 0.1, 3600.0),
+    KD("daemon", "solve_margin_s", solve_margin_s, 0.0, 120.0),
 };
 
 #define CFG_NKEYS (sizeof(cfg_keys) / sizeof(cfg_keys[0]))
@@ -129,15 +141,15 @@ void cfg_defaults(struct cfg *c)
 /* Parse state shared by the reader and the handler. */
 struct cfg_parse {
 	struct cfg *c;
-	const char *name;     /* file name for messages */
-	const char *text;     /* cfg_load_string: remaining text */
-	FILE *f;              /* cfg_load: the file */
-	int line;             /* lines read so far = line of the current key */
-	int seen[CFG_NKEYS];  /* line where each key was set, 0 if not */
+	const char *name;    /* file name for messages */
+	const char *text;    /* cfg_load_string: remaining text */
+	FILE *f;             /* cfg_load: the file */
+	int line;            /* lines read so far = line of the current key */
+	int seen[CFG_NKEYS]; /* line where each key was set, 0 if not */
 	char *err;
 	size_t errlen;
 	int failed;
-	int fail_line;        /* line of the recorded error */
+	int fail_line; /* line of the recorded error */
 };
 
 /* Records the first error only ("NAME:LINE: what"). */
@@ -192,8 +204,8 @@ static int cfg_store(struct cfg_parse *p, const struct cfg_key *k, const char *v
 	switch (k->type) {
 	case CFG_STRING:
 		if (strlen(v) >= k->size) {
-			snprintf(msg, sizeof(msg), "[%s] %s: value longer than %zu bytes", k->section,
-				 k->name, k->size - 1);
+			snprintf(msg, sizeof(msg), "[%s] %s: value longer than %zu bytes",
+			         k->section, k->name, k->size - 1);
 			goto bad;
 		}
 		memcpy(field, v, strlen(v) + 1);
@@ -201,23 +213,26 @@ static int cfg_store(struct cfg_parse *p, const struct cfg_key *k, const char *v
 	case CFG_FORMAT:
 		if (strcmp(v, "auto") && strcmp(v, "GREY") && strcmp(v, "YUYV") &&
 		    strcmp(v, "MJPG")) {
-			snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not auto, GREY, YUYV or MJPG",
-				 k->section, k->name, v);
+			snprintf(msg, sizeof(msg),
+			         "[%s] %s: '%.64s' is not auto, GREY, YUYV or MJPG", k->section,
+			         k->name, v);
 			goto bad;
 		}
 		snprintf(field, k->size, "%s", v);
 		return 0;
 	case CFG_USBID:
 		if (cfg_parse_usbid(v, (struct cfg_usbid *)field) < 0) {
-			snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not VID:PID (4 hex digits each) or none",
-				 k->section, k->name, v);
+			snprintf(msg, sizeof(msg),
+			         "[%s] %s: '%.64s' is not VID:PID (4 hex digits each) or none",
+			         k->section, k->name, v);
 			goto bad;
 		}
 		return 0;
 	case CFG_DOUBLE:
 	case CFG_INT:
 		if (cfg_parse_double(v, &d) < 0 && !(k->type == CFG_INT && !strncmp(v, "0x", 2))) {
-			snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not a number", k->section, k->name, v);
+			snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not a number", k->section,
+			         k->name, v);
 			goto bad;
 		}
 		if (k->type == CFG_INT) {
@@ -225,15 +240,15 @@ static int cfg_store(struct cfg_parse *p, const struct cfg_key *k, const char *v
 			errno = 0;
 			long l = strtol(v, &end, 0);
 			if (*end != '\0' || errno == ERANGE) {
-				snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not an integer", k->section,
-					 k->name, v);
+				snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not an integer",
+				         k->section, k->name, v);
 				goto bad;
 			}
 			d = (double)l;
 		}
 		if (d < k->min || d > k->max) {
-			snprintf(msg, sizeof(msg), "[%s] %s: %.64s is outside [%g, %g]", k->section, k->name, v,
-				 k->min, k->max);
+			snprintf(msg, sizeof(msg), "[%s] %s: %.64s is outside [%g, %g]", k->section,
+			         k->name, v, k->min, k->max);
 			goto bad;
 		}
 		if (k->type == CFG_INT) {
@@ -261,8 +276,8 @@ static int cfg_handler(void *user, const char *section, const char *name, const 
 			continue;
 		}
 		if (p->seen[i]) {
-			snprintf(msg, sizeof(msg), "[%s] %s: set again (first on line %d)", section, name,
-				 p->seen[i]);
+			snprintf(msg, sizeof(msg), "[%s] %s: set again (first on line %d)", section,
+			         name, p->seen[i]);
 			cfg_error(p, p->line, msg);
 			return 0;
 		}
@@ -340,7 +355,7 @@ static void cfg_cross_check(struct cfg_parse *p)
 	}
 	if (!c->state_dir[0]) {
 		cfg_error(p, cfg_key_line(p, "calibration", "state_dir"),
-			  "[calibration] state_dir is empty");
+		          "[calibration] state_dir is empty");
 	}
 }
 
@@ -386,8 +401,7 @@ int cfg_load(const char *path, struct cfg *ret, char *err, size_t errlen)
 	return rc;
 }
 
-int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *err,
-		    size_t errlen)
+int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *err, size_t errlen)
 {
 	struct cfg c;
 	struct cfg_parse p = {.c = &c, .name = name, .text = text, .err = err, .errlen = errlen};

@@ -33,8 +33,8 @@ struct cfg {
 	char camera_format[8];           /* "auto", "GREY", "YUYV", "MJPG" */
 	int camera_width;                /* wanted and largest accepted frame size */
 	int camera_height;
-	double camera_fps;               /* expected frame rate */
-	double keep_fps;                 /* frames kept per second for SfM */
+	double camera_fps; /* expected frame rate */
+	double keep_fps;   /* frames kept per second for SfM */
 
 	/* [tracker] */
 	char tracker_source[CFG_STR_MAX]; /* trk_open() spec: dtrack, pcap:FILE, ndi:TTY */
@@ -47,37 +47,37 @@ struct cfg {
 	double max_gap_s;                 /* no interpolation across larger gaps */
 
 	/* [console] */
-	char footswitch[CFG_STR_MAX];     /* con_switch_open() spec: "hidapi:VVVV:PPPP",
-					     "replay:FILE", or "" / "none" */
-	int footswitch_byte;              /* report byte of the button */
-	int footswitch_bit;               /* bit 0..7 of the button in that byte */
-	int footswitch_active_low;        /* 1: the bit reads 0 while pressed */
-	struct cfg_usbid camera_head;     /* camera head whose re-mount invalidates, 0:0 = none */
+	char footswitch[CFG_STR_MAX]; /* con_switch_open() spec: "hidapi:VVVV:PPPP",
+	                                 "replay:FILE", or "" / "none" */
+	int footswitch_byte;          /* report byte of the button */
+	int footswitch_bit;           /* bit 0..7 of the button in that byte */
+	int footswitch_active_low;    /* 1: the bit reads 0 while pressed */
+	struct cfg_usbid camera_head; /* camera head whose re-mount invalidates, 0:0 = none */
 
 	/* [lcm] */
 	char lcm_url[CFG_STR_MAX];
 	char command_channel[64];
 	char result_channel[64];
 	char status_channel[64];
-	double status_hz;                 /* HANDEYE_STATUS rate, >= 1 */
-	double command_rate;              /* commands accepted per second (token bucket) */
-	double command_burst;             /* bucket depth */
+	double status_hz;     /* HANDEYE_STATUS rate, >= 1 */
+	double command_rate;  /* commands accepted per second (token bucket) */
+	double command_burst; /* bucket depth */
 
 	/* [calibration] */
-	double window_s;                  /* default window of "calibrate now" */
-	double min_window_s;              /* shortest window a command may ask for */
-	double max_window_s;              /* longest; sizes the rings */
-	char method[32];                  /* solver method, "" = the best */
-	char state_dir[CFG_STR_MAX];      /* where the valid calibration is persisted */
-	unsigned seed;                    /* solver and SfM seed */
-	int sfm_threads;                  /* bundle adjustment threads */
-	double min_tracked_fraction;      /* frames of the window that need a pose */
-	double time_offset_prior_s;       /* centre of the offset search, host clock */
-	double time_offset_range_s;       /* half width of the offset search */
+	double window_s;             /* default window of "calibrate now" */
+	double min_window_s;         /* shortest window a command may ask for */
+	double max_window_s;         /* longest; sizes the rings */
+	char method[32];             /* solver method, "" = the best */
+	char state_dir[CFG_STR_MAX]; /* where the valid calibration is persisted */
+	unsigned seed;               /* solver and SfM seed */
+	int sfm_threads;             /* bundle adjustment threads */
+	double min_tracked_fraction; /* frames of the window that need a pose */
+	double time_offset_prior_s;  /* centre of the offset search, host clock */
+	double time_offset_range_s;  /* half width of the offset search */
 
 	/* [daemon] */
-	double stream_timeout_s;          /* no sample for this long: stream stalled */
-	double solve_margin_s;            /* extra ring room for capture during a solve */
+	double stream_timeout_s; /* no sample for this long: stream stalled */
+	double solve_margin_s;   /* extra ring room for capture during a solve */
 };
 
 /* Fills c with the defaults (the values of daemon/handeyed.conf). */
@@ -91,8 +91,7 @@ void cfg_defaults(struct cfg *c);
 int cfg_load(const char *path, struct cfg *ret, char *err, size_t errlen);
 
 /* As cfg_load(), from a string; name is used in messages. */
-int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *err,
-		    size_t errlen);
+int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *err, size_t errlen);
 
 /* Capacity in frames of the frame ring for c (max window + margin, keep_fps). */
 size_t cfg_frame_capacity(const struct cfg *c);

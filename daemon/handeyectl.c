@@ -43,9 +43,9 @@ struct ctl {
 static void usage(FILE *f)
 {
 	fprintf(f, "usage: handeyectl [-c CONFIG | --url URL] [--timeout S] COMMAND\n"
-		   "  calibrate [--wait] [--window S]  calibrate now (--wait: print the result)\n"
-		   "  status                           print the daemon's status\n"
-		   "  reset                            forget the current calibration\n");
+	           "  calibrate [--wait] [--window S]  calibrate now (--wait: print the result)\n"
+	           "  status                           print the daemon's status\n"
+	           "  reset                            forget the current calibration\n");
 }
 
 /* Parses a positive number of seconds; -1 if it is not one. */
@@ -64,7 +64,8 @@ static int ctl_parse_command(struct ctl *c, int argc, char **argv)
 	}
 	const char *cmd = argv[optind++];
 	if (!strcmp(cmd, "status") || !strcmp(cmd, "reset")) {
-		c->action = !strcmp(cmd, "status") ? HANDEYE_COMMAND_T_STATUS : HANDEYE_COMMAND_T_RESET;
+		c->action =
+		    !strcmp(cmd, "status") ? HANDEYE_COMMAND_T_STATUS : HANDEYE_COMMAND_T_RESET;
 		return optind == argc ? 0 : -1;
 	}
 	if (strcmp(cmd, "calibrate")) {
@@ -90,11 +91,11 @@ static int ctl_parse_command(struct ctl *c, int argc, char **argv)
 static int ctl_args(struct ctl *c, int argc, char **argv)
 {
 	static const struct option opts[] = {
-		{"config", required_argument, NULL, 'c'},
-		{"url", required_argument, NULL, 'u'},
-		{"timeout", required_argument, NULL, 't'},
-		{"help", no_argument, NULL, 'h'},
-		{NULL, 0, NULL, 0},
+	    {"config", required_argument, NULL, 'c'},
+	    {"url", required_argument, NULL, 'u'},
+	    {"timeout", required_argument, NULL, 't'},
+	    {"help", no_argument, NULL, 'h'},
+	    {NULL, 0, NULL, 0},
 	};
 	char err[1024];
 	int o;
@@ -109,7 +110,9 @@ static int ctl_args(struct ctl *c, int argc, char **argv)
 		} else if (o == 't') {
 			c->timeout_s = ctl_seconds(optarg);
 			if (c->timeout_s < 0) {
-				fprintf(stderr, "handeyectl: --timeout needs a positive number of seconds\n");
+				fprintf(
+				    stderr,
+				    "handeyectl: --timeout needs a positive number of seconds\n");
 				return EXIT_USAGE;
 			}
 		} else if (o == 'h') {
@@ -174,7 +177,8 @@ static int ctl_check(struct ctl *c)
 	if (!pub_take_status(c->pub, &s)) {
 		return -1;
 	}
-	if (c->action != HANDEYE_COMMAND_T_CALIBRATE && ctl_ours(c, s->command_seq, s->command_sender)) {
+	if (c->action != HANDEYE_COMMAND_T_CALIBRATE &&
+	    ctl_ours(c, s->command_seq, s->command_sender)) {
 		return ctl_print_status(s);
 	}
 	if (c->action == HANDEYE_COMMAND_T_CALIBRATE && !c->wait &&
@@ -191,20 +195,20 @@ static int ctl_run(struct ctl *c)
 {
 	char err[512];
 	struct pub_channels ch = {
-		.command = c->cfg.command_channel,
-		.result = c->cfg.result_channel,
-		.status = c->cfg.status_channel,
+	    .command = c->cfg.command_channel,
+	    .result = c->cfg.result_channel,
+	    .status = c->cfg.status_channel,
 	};
 	if (pub_open(c->url, &ch, 1, &c->pub, err, sizeof(err)) < 0) {
 		fprintf(stderr, "handeyectl: %s\n", err);
 		return EXIT_USAGE;
 	}
 	handeye_command_t m = {
-		.utime = pub_utime_now(),
-		.seq = c->seq,
-		.sender = c->sender,
-		.action = (int8_t)c->action,
-		.window_s = c->window_s,
+	    .utime = pub_utime_now(),
+	    .seq = c->seq,
+	    .sender = c->sender,
+	    .action = (int8_t)c->action,
+	    .window_s = c->window_s,
 	};
 	if (pub_command(c->pub, &m) < 0) {
 		fprintf(stderr, "handeyectl: cannot publish on %s\n", ch.command);
@@ -221,9 +225,10 @@ static int ctl_run(struct ctl *c)
 			return rc;
 		}
 	}
-	printf("{\"status\": \"failed\", \"reason\": \"no answer from handeyed on %s within %.0f s\", "
-	       "\"command_seq\": %lld}\n",
-	       c->url, c->timeout_s, (long long)c->seq);
+	printf(
+	    "{\"status\": \"failed\", \"reason\": \"no answer from handeyed on %s within %.0f s\", "
+	    "\"command_seq\": %lld}\n",
+	    c->url, c->timeout_s, (long long)c->seq);
 	return EXIT_FAILED;
 }
 

@@ -19,18 +19,18 @@ enum { EXIT_OK = 0, EXIT_FAILED = 1, EXIT_USAGE = 2 };
 static void usage(FILE *f)
 {
 	fprintf(f, "usage: handeyed [-c CONFIG] [--check]\n"
-		   "  -c, --config FILE  configuration (default " HANDEYED_CONF ")\n"
-		   "      --check        read the configuration, report, and exit\n"
-		   "Signals: SIGTERM/SIGINT stop, SIGHUP reloads the configuration.\n");
+	           "  -c, --config FILE  configuration (default " HANDEYED_CONF ")\n"
+	           "      --check        read the configuration, report, and exit\n"
+	           "Signals: SIGTERM/SIGINT stop, SIGHUP reloads the configuration.\n");
 }
 
 int main(int argc, char **argv)
 {
 	static const struct option opts[] = {
-		{"config", required_argument, NULL, 'c'},
-		{"check", no_argument, NULL, 'k'},
-		{"help", no_argument, NULL, 'h'},
-		{NULL, 0, NULL, 0},
+	    {"config", required_argument, NULL, 'c'},
+	    {"check", no_argument, NULL, 'k'},
+	    {"help", no_argument, NULL, 'h'},
+	    {NULL, 0, NULL, 0},
 	};
 	const char *conf = HANDEYED_CONF;
 	int check = 0, c;

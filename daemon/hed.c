@@ -86,12 +86,12 @@ static int hed_open_camera(struct hed *h)
 {
 	char err[256] = "";
 	struct cam_config cc = {
-		.fourcc = hed_fourcc(h->cfg.camera_format),
-		.width = h->cfg.camera_width,
-		.height = h->cfg.camera_height,
-		.fps = (int)lround(h->cfg.camera_fps),
-		.err = err,
-		.err_len = sizeof(err),
+	    .fourcc = hed_fourcc(h->cfg.camera_format),
+	    .width = h->cfg.camera_width,
+	    .height = h->cfg.camera_height,
+	    .fps = (int)lround(h->cfg.camera_fps),
+	    .err = err,
+	    .err_len = sizeof(err),
 	};
 	int rc = cam_open(h->cfg.camera_source, &cc, &h->cam);
 	if (rc == -EINVAL) {
@@ -100,7 +100,7 @@ static int hed_open_camera(struct hed *h)
 	}
 	if (rc < 0) {
 		hed_log(LOG_WARNING, "camera '%s': %s (%s), retrying every %.0f s",
-			h->cfg.camera_source, err, strerror(-rc), HED_REOPEN_S);
+		        h->cfg.camera_source, err, strerror(-rc), HED_REOPEN_S);
 		h->cam = NULL;
 		h->s[HED_CAM].dead = 1;
 		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
@@ -116,10 +116,10 @@ static int hed_open_camera(struct hed *h)
 static int hed_open_tracker(struct hed *h)
 {
 	struct trk_config tc = {
-		.port = h->cfg.tracker_port,
-		.mcast_group = h->cfg.tracker_group[0] ? h->cfg.tracker_group : NULL,
-		.bind_addr = h->cfg.tracker_bind[0] ? h->cfg.tracker_bind : NULL,
-		.body = h->cfg.tracker_body,
+	    .port = h->cfg.tracker_port,
+	    .mcast_group = h->cfg.tracker_group[0] ? h->cfg.tracker_group : NULL,
+	    .bind_addr = h->cfg.tracker_bind[0] ? h->cfg.tracker_bind : NULL,
+	    .body = h->cfg.tracker_body,
 	};
 	int rc = trk_open(h->cfg.tracker_source, &tc, &h->trk);
 	if (rc == -EINVAL) {
@@ -127,15 +127,16 @@ static int hed_open_tracker(struct hed *h)
 		return rc;
 	}
 	if (rc < 0) {
-		hed_log(LOG_WARNING, "tracker '%s': %s, retrying every %.0f s", h->cfg.tracker_source,
-			strerror(-rc), HED_REOPEN_S);
+		hed_log(LOG_WARNING, "tracker '%s': %s, retrying every %.0f s",
+		        h->cfg.tracker_source, strerror(-rc), HED_REOPEN_S);
 		h->trk = NULL;
 		h->s[HED_TRK].dead = 1;
 		h->s[HED_TRK].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
 		return 0;
 	}
 	h->s[HED_TRK].dead = 0;
-	hed_log(LOG_INFO, "tracker '%s' open (body %d)", h->cfg.tracker_source, h->cfg.tracker_body);
+	hed_log(LOG_INFO, "tracker '%s' open (body %d)", h->cfg.tracker_source,
+	        h->cfg.tracker_body);
 	return 0;
 }
 
@@ -146,26 +147,28 @@ static void hed_open_console(struct hed *h)
 	const char *fs = h->cfg.footswitch;
 	if (fs[0] && strcmp(fs, "none")) {
 		struct con_switch_config sc = {
-			.report_byte = h->cfg.footswitch_byte,
-			.report_bit = h->cfg.footswitch_bit,
-			.active_low = h->cfg.footswitch_active_low,
-			.err = err,
-			.err_len = sizeof(err),
+		    .report_byte = h->cfg.footswitch_byte,
+		    .report_bit = h->cfg.footswitch_bit,
+		    .active_low = h->cfg.footswitch_active_low,
+		    .err = err,
+		    .err_len = sizeof(err),
 		};
 		int rc = con_switch_open(fs, &sc, &h->fsw);
 		if (rc < 0) {
 			h->fsw = NULL;
 			hed_log(LOG_WARNING, "foot switch '%s': %s (%s), ignoring it", fs, err,
-				strerror(-rc));
+			        strerror(-rc));
 		}
 	}
 	if (h->cfg.camera_head.vid || h->cfg.camera_head.pid) {
-		int rc = con_hotplug_open(h->cfg.camera_head.vid, h->cfg.camera_head.pid, &h->hotplug);
+		int rc =
+		    con_hotplug_open(h->cfg.camera_head.vid, h->cfg.camera_head.pid, &h->hotplug);
 		if (rc < 0) {
 			h->hotplug = NULL;
-			hed_log(LOG_WARNING, "camera head %04x:%04x: hotplug watch unavailable (%s), "
-					     "re-mounts will not be detected",
-				h->cfg.camera_head.vid, h->cfg.camera_head.pid, strerror(-rc));
+			hed_log(LOG_WARNING,
+			        "camera head %04x:%04x: hotplug watch unavailable (%s), "
+			        "re-mounts will not be detected",
+			        h->cfg.camera_head.vid, h->cfg.camera_head.pid, strerror(-rc));
 		}
 	}
 }
@@ -175,7 +178,7 @@ static int hed_alloc_rings(struct hed *h)
 {
 	size_t px = (size_t)h->cfg.camera_width * (size_t)h->cfg.camera_height;
 	size_t rec = (sizeof(struct pair_frame) + px + HED_FRAME_ALIGN - 1) / HED_FRAME_ALIGN *
-		     HED_FRAME_ALIGN;
+	             HED_FRAME_ALIGN;
 	size_t pcap = cfg_pose_capacity(&h->cfg);
 
 	h->frame_bytes = px;
@@ -207,9 +210,9 @@ static void hed_free_rings(struct hed *h)
 static int hed_open_services(struct hed *h, char *err, size_t errlen)
 {
 	struct pub_channels ch = {
-		.command = h->cfg.command_channel,
-		.result = h->cfg.result_channel,
-		.status = h->cfg.status_channel,
+	    .command = h->cfg.command_channel,
+	    .result = h->cfg.result_channel,
+	    .status = h->cfg.status_channel,
 	};
 	int rc = pub_open(h->cfg.lcm_url, &ch, 0, &h->pub, err, errlen);
 	if (rc < 0) {
@@ -224,7 +227,7 @@ static int hed_open_services(struct hed *h, char *err, size_t errlen)
 	if (access(h->cfg.state_dir, W_OK) < 0) {
 		rc = -errno;
 		snprintf(err, errlen, "state_dir %s: not writable: %s", h->cfg.state_dir,
-			 strerror(errno));
+		         strerror(errno));
 		return rc;
 	}
 	h->have_intrinsics = 0;
@@ -279,8 +282,8 @@ static int hed_arm_timer(struct hed *h)
 {
 	int64_t period = (int64_t)(NS_PER_S / h->cfg.status_hz);
 	struct itimerspec its = {
-		.it_interval = {period / NS_PER_S, period % NS_PER_S},
-		.it_value = {period / NS_PER_S, period % NS_PER_S},
+	    .it_interval = {period / NS_PER_S, period % NS_PER_S},
+	    .it_value = {period / NS_PER_S, period % NS_PER_S},
 	};
 	return timerfd_settime(h->tfd, 0, &its, NULL) < 0 ? -errno : 0;
 }
@@ -327,8 +330,9 @@ int hed_new(const char *config_path, struct hed **ret, char *err, size_t errlen)
 	h->st = st_new(&sc);
 	rc = h->st ? hed_alloc_rings(h) : -ENOMEM;
 	if (rc < 0) {
-		snprintf(err, errlen, "out of memory for rings of %.0f s (max_window_s + solve_margin_s)",
-			 h->cfg.max_window_s + h->cfg.solve_margin_s);
+		snprintf(err, errlen,
+		         "out of memory for rings of %.0f s (max_window_s + solve_margin_s)",
+		         h->cfg.max_window_s + h->cfg.solve_margin_s);
 		goto fail;
 	}
 	rc = hed_open_io(h, err, errlen);
@@ -375,13 +379,15 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 
 	if (f->width <= 0 || f->height <= 0 || px > h->frame_bytes || f->stride < f->width) {
 		s->bad++;
-		hed_log_once(h, HED_ONCE_CAM_SIZE, "camera frame %dx%d larger than the configured %dx%d, dropped",
-			     f->width, f->height, h->cfg.camera_width, h->cfg.camera_height);
+		hed_log_once(h, HED_ONCE_CAM_SIZE,
+		             "camera frame %dx%d larger than the configured %dx%d, dropped",
+		             f->width, f->height, h->cfg.camera_width, h->cfg.camera_height);
 		return;
 	}
 	if (s->samples > 0 && f->mono_ns <= s->last_mono_ns) {
 		s->bad++;
-		hed_log_once(h, HED_ONCE_CAM_ORDER, "camera timestamp went backwards, frame dropped");
+		hed_log_once(h, HED_ONCE_CAM_ORDER,
+		             "camera timestamp went backwards, frame dropped");
 		return;
 	}
 	if (f->mono_ns < h->next_keep_ns) {
@@ -390,8 +396,9 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	struct pair_frame *rec = ring_reserve(h->frames);
 	if (!rec) {
 		s->drops++;
-		hed_log_once(h, HED_ONCE_RING_FULL, "frame ring full while a solve holds it, frame dropped "
-						    "(raise solve_margin_s)");
+		hed_log_once(h, HED_ONCE_RING_FULL,
+		             "frame ring full while a solve holds it, frame dropped "
+		             "(raise solve_margin_s)");
 		return;
 	}
 	rec->mono_ns = f->mono_ns;
@@ -415,8 +422,8 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 /* Marks a stream's driver failed; it is reopened from the status timer. */
 static void hed_stream_failed(struct hed *h, int which, int rc)
 {
-	hed_log(LOG_ERR, "%s failed: %s; reopening in %.0f s", which == HED_CAM ? "camera" : "tracker",
-		strerror(-rc), HED_REOPEN_S);
+	hed_log(LOG_ERR, "%s failed: %s; reopening in %.0f s",
+	        which == HED_CAM ? "camera" : "tracker", strerror(-rc), HED_REOPEN_S);
 	if (which == HED_CAM) {
 		cam_close(h->cam);
 		h->cam = NULL;
@@ -460,12 +467,14 @@ static int hed_pose_ok(struct hed *h, const struct trk_sample *t)
 	if (!isfinite(t->p[0]) || !isfinite(t->p[1]) || !isfinite(t->p[2]) || !isfinite(qn) ||
 	    fabs(qn - 1.0) > 1e-3 || !isfinite(t->tracker_ts) || !isfinite(t->quality)) {
 		s->bad++;
-		hed_log_once(h, HED_ONCE_TRK_NAN, "tracker pose not finite or not a rotation, dropped");
+		hed_log_once(h, HED_ONCE_TRK_NAN,
+		             "tracker pose not finite or not a rotation, dropped");
 		return 0;
 	}
 	if (s->samples > 0 && t->mapped_mono_ns <= s->last_mono_ns) {
 		s->bad++;
-		hed_log_once(h, HED_ONCE_TRK_ORDER, "tracker time went backwards (clock reset?), pose dropped");
+		hed_log_once(h, HED_ONCE_TRK_ORDER,
+		             "tracker time went backwards (clock reset?), pose dropped");
 		return 0;
 	}
 	return 1;
@@ -505,7 +514,8 @@ static void hed_on_tracker(struct hed *h)
 			return;
 		}
 		for (size_t i = 0; i < n; i++) {
-			if (h->trk_buf[i].body == h->cfg.tracker_body && hed_pose_ok(h, &h->trk_buf[i])) {
+			if (h->trk_buf[i].body == h->cfg.tracker_body &&
+			    hed_pose_ok(h, &h->trk_buf[i])) {
 				hed_keep_pose(h, &h->trk_buf[i]);
 			}
 		}
@@ -582,7 +592,8 @@ static void hed_on_timer(struct hed *h)
 	}
 	for (int i = 0; i < 2; i++) {
 		struct hed_stream *s = &h->s[i];
-		s->rate_hz = (double)(s->samples - s->period_samples) / (period * (double)expirations);
+		s->rate_hz =
+		    (double)(s->samples - s->period_samples) / (period * (double)expirations);
 		s->period_samples = s->samples;
 	}
 	hed_reopen_due(h);
@@ -592,9 +603,9 @@ static void hed_on_timer(struct hed *h)
 	char msg[256];
 	const struct st_calib *cur = st_current(h->st);
 	snprintf(msg, sizeof(msg), "STATUS=camera %.1f fps%s, tracker %.1f Hz%s, %s%s",
-		 h->s[HED_CAM].rate_hz, cam_ok ? "" : " (stalled)", h->s[HED_TRK].rate_hz,
-		 trk_ok ? "" : " (stalled)", st_solving(h->st) >= 0 ? "solving, " : "",
-		 cur ? "calibration valid" : "no valid calibration");
+	         h->s[HED_CAM].rate_hz, cam_ok ? "" : " (stalled)", h->s[HED_TRK].rate_hz,
+	         trk_ok ? "" : " (stalled)", st_solving(h->st) >= 0 ? "solving, " : "",
+	         cur ? "calibration valid" : "no valid calibration");
 	sd_notify(0, msg);
 	if (cam_ok && trk_ok) {
 		sd_notify(0, "WATCHDOG=1");
@@ -613,8 +624,9 @@ void hed_reload(struct hed *h)
 	}
 	sd_notify(0, "RELOADING=1");
 	int resize = cfg_frame_capacity(&nc) != cfg_frame_capacity(&h->cfg) ||
-		     cfg_pose_capacity(&nc) != cfg_pose_capacity(&h->cfg) ||
-		     nc.camera_width != h->cfg.camera_width || nc.camera_height != h->cfg.camera_height;
+	             cfg_pose_capacity(&nc) != cfg_pose_capacity(&h->cfg) ||
+	             nc.camera_width != h->cfg.camera_width ||
+	             nc.camera_height != h->cfg.camera_height;
 	hed_close_io(h);
 	h->cfg = nc;
 	if (resize) {
@@ -662,9 +674,13 @@ static void hed_on_signal(struct hed *h)
 static int hed_pollset(struct hed *h, struct pollfd *fds)
 {
 	int fixed[HED_FIXED_FDS] = {
-		h->sfd, h->tfd, work_fd(h->work), h->pub ? pub_fd(h->pub) : -1,
-		h->cam ? cam_fd(h->cam) : -1, h->trk ? trk_fd(h->trk) : -1,
-		h->fsw ? con_switch_fd(h->fsw) : -1,
+	    h->sfd,
+	    h->tfd,
+	    work_fd(h->work),
+	    h->pub ? pub_fd(h->pub) : -1,
+	    h->cam ? cam_fd(h->cam) : -1,
+	    h->trk ? trk_fd(h->trk) : -1,
+	    h->fsw ? con_switch_fd(h->fsw) : -1,
 	};
 	for (int i = 0; i < HED_FIXED_FDS; i++) {
 		fds[i].fd = fixed[i];
@@ -714,7 +730,8 @@ int hed_run(struct hed *h)
 {
 	struct pollfd fds[HED_MAX_FDS];
 	sd_notify(0, "READY=1\nSTATUS=started");
-	hed_log(LOG_INFO, "running: LCM %s, commands on %s", h->cfg.lcm_url, h->cfg.command_channel);
+	hed_log(LOG_INFO, "running: LCM %s, commands on %s", h->cfg.lcm_url,
+	        h->cfg.command_channel);
 	while (!h->stop) {
 		int n = hed_pollset(h, fds);
 		int rc = poll(fds, (nfds_t)n, -1);

@@ -12,14 +12,14 @@
 #include "daemon/hed_private.h"
 #include "daemon/persist.h"
 
-#define HED_FILL_SLACK 0.9       /* a window counts as recorded when 90% is in the ring */
+#define HED_FILL_SLACK 0.9 /* a window counts as recorded when 90% is in the ring */
 #define HED_MIN_HAND_POSES 10
 #define NS_TO_S 1e-9
 
 /* Publishes a result message built from c (or none) with the given kind. */
 static void hed_publish_result(struct hed *h, const struct st_calib *c, const char *kind,
-			       const char *status, const char *reason, const char *note,
-			       int64_t seq, const char *sender)
+                               const char *status, const char *reason, const char *note,
+                               int64_t seq, const char *sender)
 {
 	handeye_result_t m;
 	const struct st_calib *cur = st_current(h->st);
@@ -29,8 +29,8 @@ static void hed_publish_result(struct hed *h, const struct st_calib *c, const ch
 	m.current_utime = cur ? cur->utime : 0;
 	int rc = pub_result(h->pub, &m);
 	if (rc < 0) {
-		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s", h->cfg.result_channel,
-			     strerror(-rc));
+		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s",
+		             h->cfg.result_channel, strerror(-rc));
 	}
 }
 
@@ -38,13 +38,13 @@ static void hed_publish_result(struct hed *h, const struct st_calib *c, const ch
 static void hed_refuse(struct hed *h, int64_t seq, const char *sender, const char *reason)
 {
 	hed_log(LOG_INFO, "calibrate (command %lld from %s) refused: %s", (long long)seq,
-		sender[0] ? sender : "?", reason);
+	        sender[0] ? sender : "?", reason);
 	hed_publish_result(h, NULL, "refused", "rejected", reason, "", seq, sender);
 }
 
 /* Mean of (mono - base) - (cam_ts - first cam_ts) over frames [first, end), seconds. */
 static double hed_camera_clock(const struct hed *h, uint64_t first, uint64_t end, int64_t base_ns,
-			       double *ret_ts_first, double *ret_ts_last)
+                               double *ret_ts_first, double *ret_ts_last)
 {
 	const struct pair_frame *f0 = ring_get(h->frames, first);
 	const struct pair_frame *f1 = ring_get(h->frames, end - 1);
@@ -83,8 +83,8 @@ static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_
  * Takes the last window_s of the rings, checks there is enough to work on,
  * and submits the job. 0, or -1 with why in reason.
  */
-static int hed_start(struct hed *h, int64_t seq, const char *sender, double window_s,
-		     char *reason, size_t len)
+static int hed_start(struct hed *h, int64_t seq, const char *sender, double window_s, char *reason,
+                     size_t len)
 {
 	const struct hed_stream *cs = &h->s[HED_CAM];
 	int64_t t1 = cs->last_mono_ns, t0 = t1 - (int64_t)(window_s * NS_PER_S);
@@ -95,56 +95,66 @@ static int hed_start(struct hed *h, int64_t seq, const char *sender, double wind
 	uint64_t first, end;
 
 	if (cs->samples == 0) {
-		snprintf(reason, len, "no video from the camera (%.120s): check the camera head and its cable",
-			 h->cfg.camera_source);
+		snprintf(reason, len,
+		         "no video from the camera (%.120s): check the camera head and its cable",
+		         h->cfg.camera_source);
 		return -1;
 	}
 	double stale_s = (double)(h->loop_ns - cs->last_rx_ns) * NS_TO_S;
 	if (stale_s > h->cfg.stream_timeout_s) {
-		snprintf(reason, len, "no video from the camera for %.1f s: check the camera head and "
-				      "its cable",
-			 stale_s);
+		snprintf(reason, len,
+		         "no video from the camera for %.1f s: check the camera head and "
+		         "its cable",
+		         stale_s);
 		return -1;
 	}
 	if (h->s[HED_TRK].samples == 0) {
-		snprintf(reason, len, "no poses of body %d from the tracker (%.100s) yet: check that it "
-				      "is on and sees the endoscope's marker",
-			 h->cfg.tracker_body, h->cfg.tracker_source);
+		snprintf(reason, len,
+		         "no poses of body %d from the tracker (%.100s) yet: check that it "
+		         "is on and sees the endoscope's marker",
+		         h->cfg.tracker_body, h->cfg.tracker_source);
 		return -1;
 	}
 	if ((double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S > h->cfg.stream_timeout_s) {
-		snprintf(reason, len, "no poses from the tracker for %.1f s: check that the tracker "
-				      "is on and sees the endoscope's marker",
-			 (double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S);
+		snprintf(reason, len,
+		         "no poses from the tracker for %.1f s: check that the tracker "
+		         "is on and sees the endoscope's marker",
+		         (double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S);
 		return -1;
 	}
 	const struct pair_frame *oldest = ring_get(h->frames, ring_tail(h->frames));
 	if ((double)(t1 - oldest->mono_ns) * NS_TO_S < HED_FILL_SLACK * window_s) {
-		snprintf(reason, len, "only %.1f s of video recorded so far: keep moving the scope and "
-				      "calibrate again in %.0f s",
-			 (double)(t1 - oldest->mono_ns) * NS_TO_S,
-			 ceil(window_s - (double)(t1 - oldest->mono_ns) * NS_TO_S));
+		snprintf(reason, len,
+		         "only %.1f s of video recorded so far: keep moving the scope and "
+		         "calibrate again in %.0f s",
+		         (double)(t1 - oldest->mono_ns) * NS_TO_S,
+		         ceil(window_s - (double)(t1 - oldest->mono_ns) * NS_TO_S));
 		return -1;
 	}
 	memset(m, 0, sizeof(*m));
 	pair_collect_poses(h->poses, t0 - margin, t1 + margin, t0, h->cfg.min_quality, hand, cap,
-			   &n_hand, &m->tracker_ts_first, &m->tracker_ts_last, &h->job_clock_trk_s);
+	                   &n_hand, &m->tracker_ts_first, &m->tracker_ts_last, &h->job_clock_trk_s);
 	if (n_hand < HED_MIN_HAND_POSES) {
-		snprintf(reason, len, "no tracked poses of body %d in the last %.0f s: make sure the "
-				      "tracker sees the endoscope's marker",
-			 h->cfg.tracker_body, window_s);
+		snprintf(reason, len,
+		         "no tracked poses of body %d in the last %.0f s: make sure the "
+		         "tracker sees the endoscope's marker",
+		         h->cfg.tracker_body, window_s);
 		return -1;
 	}
 	pair_frames(h->frames, t0, t1, t0, hand, n_hand, h->cfg.max_gap_s, &first, &end, &paired,
-		    &in_window);
-	if (paired < HED_MIN_FRAMES || (double)paired < h->cfg.min_tracked_fraction * (double)in_window) {
-		snprintf(reason, len, "the tracker saw the endoscope's marker in only %zu of %zu frames: "
-				      "keep the marker in the tracker's view while moving the scope",
-			 paired, in_window);
+	            &in_window);
+	if (paired < HED_MIN_FRAMES ||
+	    (double)paired < h->cfg.min_tracked_fraction * (double)in_window) {
+		snprintf(reason, len,
+		         "the tracker saw the endoscope's marker in only %zu of %zu frames: "
+		         "keep the marker in the tracker's view while moving the scope",
+		         paired, in_window);
 		return -1;
 	}
-	h->job_clock_cam_s = hed_camera_clock(h, first, end, t0, &m->camera_ts_first, &m->camera_ts_last);
-	const struct pair_frame *ff = ring_get(h->frames, first), *fl = ring_get(h->frames, end - 1);
+	h->job_clock_cam_s =
+	    hed_camera_clock(h, first, end, t0, &m->camera_ts_first, &m->camera_ts_last);
+	const struct pair_frame *ff = ring_get(h->frames, first),
+	                        *fl = ring_get(h->frames, end - 1);
 	m->mono_first_ns = ff->mono_ns;
 	m->mono_last_ns = fl->mono_ns;
 	m->frames_used = (int)(end - first);
@@ -162,9 +172,10 @@ static int hed_start(struct hed *h, int64_t seq, const char *sender, double wind
 	snprintf(h->job_sender, sizeof(h->job_sender), "%s", sender);
 	h->job_submit_ns = h->loop_ns;
 	h->job_cam_drops0 = h->s[HED_CAM].drops + h->cam_drv_drops;
-	hed_log(LOG_INFO, "calibrate (command %lld from %s): %.1f s window, %zu frames (%zu paired), "
-			  "%zu poses, solving",
-		(long long)seq, sender, window_s, (size_t)(end - first), paired, n_hand);
+	hed_log(LOG_INFO,
+	        "calibrate (command %lld from %s): %.1f s window, %zu frames (%zu paired), "
+	        "%zu poses, solving",
+	        (long long)seq, sender, window_s, (size_t)(end - first), paired, n_hand);
 	return 0;
 }
 
@@ -185,16 +196,17 @@ void hed_on_command(struct hed *h, const struct pub_command *c)
 	double window_s = 0;
 	const char *sender = c->sender_ok ? c->sender : NULL;
 	enum st_verdict v = st_command(h->st, c->action, c->seq, sender, c->window_s, c->rx_mono_ns,
-				       &window_s, reason, sizeof(reason));
+	                               &window_s, reason, sizeof(reason));
 	if (v == ST_IGNORE) {
 		hed_log_once(h, HED_ONCE_CMD_BAD, "duplicate command %lld from %s ignored",
-			     (long long)c->seq, c->sender);
+		             (long long)c->seq, c->sender);
 		return;
 	}
 	int is_status = c->action == ST_STATUS || c->action == ST_RESET;
 	if (v == ST_REFUSE) {
 		if (is_status) {
-			snprintf(h->status_outcome, sizeof(h->status_outcome), "refused: %s", reason);
+			snprintf(h->status_outcome, sizeof(h->status_outcome), "refused: %s",
+			         reason);
 			hed_publish_status(h, c->seq, c->sender, h->status_outcome);
 		} else {
 			hed_refuse(h, c->seq, c->sender, reason);
@@ -211,9 +223,10 @@ void hed_on_command(struct hed *h, const struct pub_command *c)
 		if (persist_remove(h->cfg.state_dir, err, sizeof(err)) < 0) {
 			hed_log(LOG_ERR, "reset: %s", err);
 		}
-		hed_log(LOG_INFO, "calibration reset (command %lld from %s)", (long long)c->seq, c->sender);
+		hed_log(LOG_INFO, "calibration reset (command %lld from %s)", (long long)c->seq,
+		        c->sender);
 		hed_publish_result(h, NULL, "reset", "failed", "calibration reset by command",
-				   "the previous calibration must no longer be used", 0, "");
+		                   "the previous calibration must no longer be used", 0, "");
 	}
 	hed_publish_status(h, c->seq, c->sender, "done");
 }
@@ -224,7 +237,7 @@ void hed_on_footswitch(struct hed *h, int64_t press_ns)
 	double window_s = 0;
 	int64_t seq = ++h->footswitch_seq;
 	enum st_verdict v = st_command(h->st, ST_CALIBRATE, seq, "footswitch", 0.0, press_ns,
-				       &window_s, reason, sizeof(reason));
+	                               &window_s, reason, sizeof(reason));
 	hed_log(LOG_INFO, "foot switch pressed");
 	if (v == ST_REFUSE) {
 		hed_refuse(h, seq, "footswitch", reason);
@@ -256,7 +269,7 @@ static void hed_job_calib(struct hed *h, const struct work_out *o, struct st_cal
 	 * base + (x - trk0) + D, so d_device = trk0 - cam0 + E - D + d_host. */
 	c->time_offset_host_s = o->result.time_offset_s;
 	c->r.time_offset_s = c->tracker_ts_first - c->camera_ts_first + h->job_clock_cam_s -
-			     h->job_clock_trk_s + o->result.time_offset_s;
+	                     h->job_clock_trk_s + o->result.time_offset_s;
 }
 
 static const char *const hed_status_names[] = {"ok", "rejected", "failed"};
@@ -279,19 +292,21 @@ void hed_on_work_done(struct hed *h)
 	hed_job_calib(h, &o, &c);
 	enum st_offer_outcome oc = st_offer(h->st, &c, note, sizeof(note));
 	if (oc == ST_ADOPTED && persist_save(h->cfg.state_dir, &c, err, sizeof(err)) < 0) {
-		hed_log(LOG_ERR, "%s; the calibration is in use but will not survive a restart", err);
+		hed_log(LOG_ERR, "%s; the calibration is in use but will not survive a restart",
+		        err);
 	}
 	if (oc == ST_NOT_VALID && st_current(h->st)) {
 		snprintf(note, sizeof(note), "the current calibration stays in use");
 	}
 	uint64_t drops = h->s[HED_CAM].drops + h->cam_drv_drops - h->job_cam_drops0;
-	hed_log(LOG_INFO, "calibration (command %lld): %s%s%s, %.0f ms, capture drops during the "
-			  "solve %llu%s%s",
-		(long long)c.command_seq, hed_status_name(c.r.status), c.r.reason[0] ? ": " : "",
-		c.r.reason, (double)(h->loop_ns - h->job_submit_ns) * 1e-6, (unsigned long long)drops,
-		note[0] ? "; " : "", note);
+	hed_log(LOG_INFO,
+	        "calibration (command %lld): %s%s%s, %.0f ms, capture drops during the "
+	        "solve %llu%s%s",
+	        (long long)c.command_seq, hed_status_name(c.r.status), c.r.reason[0] ? ": " : "",
+	        c.r.reason, (double)(h->loop_ns - h->job_submit_ns) * 1e-6,
+	        (unsigned long long)drops, note[0] ? "; " : "", note);
 	hed_publish_result(h, &c, "calibration", hed_status_name(c.r.status), c.r.reason, note,
-			   c.command_seq, c.command_sender);
+	                   c.command_seq, c.command_sender);
 	hed_publish_status(h, 0, "", "");
 	if (h->reload_pending) {
 		hed_reload(h);
@@ -304,11 +319,13 @@ void hed_on_usb_event(struct hed *h, const struct con_usb_event *e)
 	char why[ST_NOTE_MAX];
 	if (e->kind == CON_USB_LEFT) {
 		h->head_known = 0;
-		snprintf(why, sizeof(why), "camera head removed (USB %u-%u): calibrate again once it is "
-					   "mounted", e->bus, e->address);
+		snprintf(why, sizeof(why),
+		         "camera head removed (USB %u-%u): calibrate again once it is "
+		         "mounted",
+		         e->bus, e->address);
 	} else {
 		int changed = cur && cur->head_known &&
-			      (cur->head_bus != e->bus || cur->head_address != e->address);
+		              (cur->head_bus != e->bus || cur->head_address != e->address);
 		h->head_known = 1;
 		h->head_bus = e->bus;
 		h->head_address = e->address;
@@ -317,7 +334,8 @@ void hed_on_usb_event(struct hed *h, const struct con_usb_event *e)
 			return;
 		}
 		snprintf(why, sizeof(why), "camera head re-mounted%s (USB %u-%u): calibrate again",
-			 h->head_enumerated ? "" : " while handeyed was stopped", e->bus, e->address);
+		         h->head_enumerated ? "" : " while handeyed was stopped", e->bus,
+		         e->address);
 	}
 	h->head_enumerated = 1;
 	if (!cur) {
@@ -325,8 +343,10 @@ void hed_on_usb_event(struct hed *h, const struct con_usb_event *e)
 	}
 	hed_log(LOG_WARNING, "%s; the calibration is now invalid", why);
 	st_invalidate(h->st, why);
-	hed_publish_result(h, NULL, "invalidated", "failed", why, "the previous calibration must no "
-								  "longer be used", 0, "");
+	hed_publish_result(h, NULL, "invalidated", "failed", why,
+	                   "the previous calibration must no "
+	                   "longer be used",
+	                   0, "");
 }
 
 void hed_restore(struct hed *h)
@@ -342,9 +362,10 @@ void hed_restore(struct hed *h)
 		return;
 	}
 	st_restore(h->st, &c);
-	hed_log(LOG_INFO, "calibration of %lld reloaded from %s", (long long)c.utime, h->cfg.state_dir);
+	hed_log(LOG_INFO, "calibration of %lld reloaded from %s", (long long)c.utime,
+	        h->cfg.state_dir);
 	hed_publish_result(h, &c, "reloaded", hed_status_name(c.r.status), c.r.reason,
-			   "reloaded from the state directory at start", 0, "");
+	                   "reloaded from the state directory at start", 0, "");
 }
 
 /* Motion coverage and tracked fraction of the last window, for the status. */
@@ -358,12 +379,12 @@ static void hed_status_motion(struct hed *h, handeye_status_t *m)
 
 	if (h->s[HED_TRK].samples > 0) {
 		pair_collect_poses(h->poses, t0, t1, t0, h->cfg.min_quality, h->status_poses,
-				   h->status_cap, &n, NULL, NULL, NULL);
+		                   h->status_cap, &n, NULL, NULL, NULL);
 	}
 	if (n > 1) {
 		pair_motion(h->status_poses, n, HED_MOTION_STEP_S, &mo);
-		pair_frames(h->frames, t0, t1, t0, h->status_poses, n, h->cfg.max_gap_s, &first, &end,
-			    &paired, &in_window);
+		pair_frames(h->frames, t0, t1, t0, h->status_poses, n, h->cfg.max_gap_s, &first,
+		            &end, &paired, &in_window);
 	}
 	m->motion_rot_deg = mo.rot_deg;
 	m->motion_axis_spread_deg = mo.axis_spread_deg;
@@ -417,8 +438,8 @@ void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const ch
 	const char *accepted_sender = "";
 	int64_t solving = st_solving(h->st);
 	int flowing = h->s[HED_CAM].samples > 0 && h->s[HED_TRK].samples > 0 &&
-		      !h->s[HED_CAM].dead && !h->s[HED_TRK].dead && !h->s[HED_CAM].eof &&
-		      hed_stream_alive(h, HED_CAM) && hed_stream_alive(h, HED_TRK);
+	              !h->s[HED_CAM].dead && !h->s[HED_TRK].dead && !h->s[HED_CAM].eof &&
+	              hed_stream_alive(h, HED_CAM) && hed_stream_alive(h, HED_TRK);
 
 	memset(&m, 0, sizeof(m));
 	m.utime = pub_utime_now();
@@ -438,7 +459,7 @@ void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const ch
 	m.calibration_note = (char *)st_note(h->st);
 	int rc = pub_status(h->pub, &m);
 	if (rc < 0) {
-		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s", h->cfg.status_channel,
-			     strerror(-rc));
+		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s",
+		             h->cfg.status_channel, strerror(-rc));
 	}
 }

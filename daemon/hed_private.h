@@ -20,33 +20,39 @@
 
 #define HED_CAM 0
 #define HED_TRK 1
-#define HED_TRK_BATCH 64          /* tracker samples read per trk_read() */
-#define HED_CAM_BATCH 8           /* frames read per wake-up at most */
-#define HED_POSE_MARGIN_S 1.0     /* poses kept around the window for the offset search */
-#define HED_MIN_FRAMES 20         /* fewer paired frames: nothing to reconstruct */
-#define HED_REOPEN_S 2.0          /* retry interval for a camera/tracker that failed */
-#define HED_MOTION_STEP_S 0.5     /* movement length for the status's axis spread */
+#define HED_TRK_BATCH 64      /* tracker samples read per trk_read() */
+#define HED_CAM_BATCH 8       /* frames read per wake-up at most */
+#define HED_POSE_MARGIN_S 1.0 /* poses kept around the window for the offset search */
+#define HED_MIN_FRAMES 20     /* fewer paired frames: nothing to reconstruct */
+#define HED_REOPEN_S 2.0      /* retry interval for a camera/tracker that failed */
+#define HED_MOTION_STEP_S 0.5 /* movement length for the status's axis spread */
 #define NS_PER_S 1000000000LL
 
 /* Counters of one stream, and what the last status period saw. */
 struct hed_stream {
-	uint64_t samples;       /* accepted into the ring */
-	uint64_t drops;         /* lost by the daemon (ring full under a pin) */
-	uint64_t bad;           /* refused by the daemon (size, time order, NaN) */
-	uint64_t period_samples;/* samples at the previous status */
-	int64_t last_mono_ns;   /* newest sample's ring time */
-	int64_t last_rx_ns;     /* when it was received */
-	double last_hw_ts;      /* its device time */
+	uint64_t samples;        /* accepted into the ring */
+	uint64_t drops;          /* lost by the daemon (ring full under a pin) */
+	uint64_t bad;            /* refused by the daemon (size, time order, NaN) */
+	uint64_t period_samples; /* samples at the previous status */
+	int64_t last_mono_ns;    /* newest sample's ring time */
+	int64_t last_rx_ns;      /* when it was received */
+	double last_hw_ts;       /* its device time */
 	double rate_hz;
-	int dead;               /* the driver failed: reopen pending */
-	int64_t reopen_ns;      /* when to try again */
-	int eof;                /* a replay ended */
+	int dead;          /* the driver failed: reopen pending */
+	int64_t reopen_ns; /* when to try again */
+	int eof;           /* a replay ended */
 };
 
 /* "Log once": the first occurrence of each kind of problem is logged. */
 enum hed_once {
-	HED_ONCE_CAM_SIZE, HED_ONCE_CAM_ORDER, HED_ONCE_TRK_ORDER, HED_ONCE_TRK_NAN,
-	HED_ONCE_RING_FULL, HED_ONCE_CMD_BAD, HED_ONCE_PUBLISH, HED_ONCE_COUNT
+	HED_ONCE_CAM_SIZE,
+	HED_ONCE_CAM_ORDER,
+	HED_ONCE_TRK_ORDER,
+	HED_ONCE_TRK_NAN,
+	HED_ONCE_RING_FULL,
+	HED_ONCE_CMD_BAD,
+	HED_ONCE_PUBLISH,
+	HED_ONCE_COUNT
 };
 
 struct hed {
@@ -68,16 +74,16 @@ struct hed {
 	/* rings */
 	struct ring *frames;
 	struct ring *poses;
-	size_t frame_bytes;       /* pixels per frame slot */
-	int64_t next_keep_ns;     /* decimation to keep_fps */
+	size_t frame_bytes;   /* pixels per frame slot */
+	int64_t next_keep_ns; /* decimation to keep_fps */
 	struct trk_sample trk_buf[HED_TRK_BATCH];
-	he_pose *status_poses;    /* for the status's motion coverage */
+	he_pose *status_poses; /* for the status's motion coverage */
 	size_t status_cap;
 
 	/* loop */
-	int sfd, tfd;             /* signalfd, status timerfd */
+	int sfd, tfd; /* signalfd, status timerfd */
 	int stop, reload_pending;
-	int64_t loop_ns;          /* CLOCK_MONOTONIC right after the last wake-up */
+	int64_t loop_ns; /* CLOCK_MONOTONIC right after the last wake-up */
 	struct hed_stream s[2];
 	uint64_t cam_drv_drops, cam_drv_bad; /* from cam_stats, at the last status */
 	int once[HED_ONCE_COUNT];
@@ -89,7 +95,7 @@ struct hed {
 	double job_clock_cam_s;   /* mean(mono - cam_ts) over the window's frames */
 	double job_clock_trk_s;   /* mean(mapped - tracker_ts) over the window's poses */
 	int64_t job_submit_ns;
-	uint64_t job_cam_drops0;  /* camera drops when the job started */
+	uint64_t job_cam_drops0; /* camera drops when the job started */
 	int64_t footswitch_seq;
 
 	/* camera head (USB hotplug) */
@@ -105,7 +111,7 @@ void hed_log(int prio, const char *fmt, ...) __attribute__((format(printf, 2, 3)
 
 /* Logs a problem of a kind the first time only, with a note that more are counted. */
 void hed_log_once(struct hed *h, enum hed_once kind, const char *fmt, ...)
-	__attribute__((format(printf, 3, 4)));
+    __attribute__((format(printf, 3, 4)));
 
 /* hed_calib.c: commands from LCM and the foot switch. */
 void hed_on_command(struct hed *h, const struct pub_command *c);

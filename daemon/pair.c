@@ -12,12 +12,12 @@
 #define RAD_TO_DEG (180.0 / M_PI)
 
 int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, int64_t base_ns,
-		       double min_quality, he_pose *out, size_t cap, size_t *ret_n,
-		       double *ret_ts_first, double *ret_ts_last, double *ret_clock_s)
+                       double min_quality, he_pose *out, size_t cap, size_t *ret_n,
+                       double *ret_ts_first, double *ret_ts_last, double *ret_clock_s)
 {
 	uint64_t head = ring_head(poses);
 	uint64_t i = ring_lower_bound(poses, ring_tail(poses), head,
-				      offsetof(struct pair_pose, mono_ns), t0_ns);
+	                              offsetof(struct pair_pose, mono_ns), t0_ns);
 	size_t n = 0;
 	double first = 0, last = 0, clock_sum = 0;
 
@@ -60,12 +60,12 @@ int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, i
 }
 
 int pair_frames(const struct ring *frames, int64_t t0_ns, int64_t t1_ns, int64_t base_ns,
-		const he_pose *poses, size_t n_poses, double max_gap_s, uint64_t *ret_first,
-		uint64_t *ret_end, size_t *ret_paired, size_t *ret_in_window)
+                const he_pose *poses, size_t n_poses, double max_gap_s, uint64_t *ret_first,
+                uint64_t *ret_end, size_t *ret_paired, size_t *ret_in_window)
 {
 	uint64_t head = ring_head(frames);
 	uint64_t i = ring_lower_bound(frames, ring_tail(frames), head,
-				      offsetof(struct pair_frame, mono_ns), t0_ns);
+	                              offsetof(struct pair_frame, mono_ns), t0_ns);
 	uint64_t first = 0, end = 0;
 	size_t paired = 0, in_window = 0;
 	he_pose tmp;
@@ -127,8 +127,8 @@ static void pair_ranges(const he_pose *poses, size_t n, size_t stride, struct pa
 	for (size_t i = 0; i < n; i += stride) {
 		for (size_t j = i + stride; j < n; j += stride) {
 			double d = sqrt(pow(poses[j].p[0] - poses[i].p[0], 2) +
-					pow(poses[j].p[1] - poses[i].p[1], 2) +
-					pow(poses[j].p[2] - poses[i].p[2], 2));
+			                pow(poses[j].p[1] - poses[i].p[1], 2) +
+			                pow(poses[j].p[2] - poses[i].p[2], 2));
 			double a = pair_relative(poses[i].q, poses[j].q, ax) * RAD_TO_DEG;
 			m->trans_mm = fmax(m->trans_mm, d * 1000.0);
 			m->rot_deg = fmax(m->rot_deg, a);
@@ -151,14 +151,14 @@ void pair_motion(const he_pose *poses, size_t n, double step_s, struct pair_moti
 		}
 		if (j < n && n_axes < PAIR_MOTION_SAMPLES &&
 		    pair_relative(poses[i].q, poses[j].q, axes[n_axes]) * RAD_TO_DEG >
-			    PAIR_MIN_AXIS_ROT_DEG) {
+		        PAIR_MIN_AXIS_ROT_DEG) {
 			n_axes++;
 		}
 	}
 	for (size_t a = 0; a < n_axes; a++) {
 		for (size_t b = a + 1; b < n_axes; b++) {
 			double c = fabs(axes[a][0] * axes[b][0] + axes[a][1] * axes[b][1] +
-					axes[a][2] * axes[b][2]);
+			                axes[a][2] * axes[b][2]);
 			double ang = acos(fmin(1.0, c)) * RAD_TO_DEG;
 			m.axis_spread_deg = fmax(m.axis_spread_deg, ang);
 		}

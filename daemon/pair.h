@@ -35,10 +35,10 @@ struct pair_pose {
 
 /* The header of a frame in the frame ring; width*height gray bytes follow. */
 struct pair_frame {
-	int64_t mono_ns;    /* sort key */
-	double cam_ts;      /* camera clock, s */
+	int64_t mono_ns; /* sort key */
+	double cam_ts;   /* camera clock, s */
 	uint32_t sequence;
-	int width, height;  /* stride == width in the ring */
+	int width, height; /* stride == width in the ring */
 };
 
 /* Pixels of a ring frame record. */
@@ -58,8 +58,8 @@ static inline const uint8_t *pair_frame_pixels(const struct pair_frame *f)
  * ret_ts / ret_clock pointers may be NULL.
  */
 int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, int64_t base_ns,
-		       double min_quality, he_pose *out, size_t cap, size_t *ret_n,
-		       double *ret_ts_first, double *ret_ts_last, double *ret_clock_s);
+                       double min_quality, he_pose *out, size_t cap, size_t *ret_n,
+                       double *ret_ts_first, double *ret_ts_last, double *ret_clock_s);
 
 /*
  * Counts the frames with mono_ns in [t0_ns, t1_ns] that pair with a pose:
@@ -69,8 +69,8 @@ int pair_collect_poses(const struct ring *poses, int64_t t0_ns, int64_t t1_ns, i
  * number paired and in the window.
  */
 int pair_frames(const struct ring *frames, int64_t t0_ns, int64_t t1_ns, int64_t base_ns,
-		const he_pose *poses, size_t n_poses, double max_gap_s, uint64_t *ret_first,
-		uint64_t *ret_end, size_t *ret_paired, size_t *ret_in_window);
+                const he_pose *poses, size_t n_poses, double max_gap_s, uint64_t *ret_first,
+                uint64_t *ret_end, size_t *ret_paired, size_t *ret_in_window);
 
 /* Motion coverage of a pose sequence. */
 struct pair_motion {

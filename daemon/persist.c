@@ -44,7 +44,7 @@ static void persist_clean(char *out, size_t len, const char *s)
 
 /* Appends printf output at *off; -ENOSPC when it does not fit. */
 static int persist_put(char *buf, size_t len, size_t *off, const char *fmt, ...)
-	__attribute__((format(printf, 4, 5)));
+    __attribute__((format(printf, 4, 5)));
 static int persist_put(char *buf, size_t len, size_t *off, const char *fmt, ...)
 {
 	va_list ap;
@@ -68,33 +68,35 @@ int persist_format(const struct st_calib *c, char *buf, size_t len)
 	persist_clean(reason, sizeof(reason), r->reason);
 	persist_clean(method, sizeof(method), r->method);
 	persist_clean(sender, sizeof(sender), c->command_sender);
-	rc |= persist_put(buf, len, &off, "# handeyed calibration state; written atomically, do not edit\n"
-				       "[calibration]\nformat = %d\nstatus = %d\nreason = %s\nmethod = %s\n",
-			  PERSIST_FORMAT_VERSION, r->status, reason, method);
+	rc |= persist_put(buf, len, &off,
+	                  "# handeyed calibration state; written atomically, do not edit\n"
+	                  "[calibration]\nformat = %d\nstatus = %d\nreason = %s\nmethod = %s\n",
+	                  PERSIST_FORMAT_VERSION, r->status, reason, method);
 	for (int i = 0; i < 4; i++) {
 		rc |= persist_put(buf, len, &off, "T%d = %.17g %.17g %.17g %.17g\n", i,
-				  r->T_marker_camera[i][0], r->T_marker_camera[i][1],
-				  r->T_marker_camera[i][2], r->T_marker_camera[i][3]);
+		                  r->T_marker_camera[i][0], r->T_marker_camera[i][1],
+		                  r->T_marker_camera[i][2], r->T_marker_camera[i][3]);
 	}
+	rc |= persist_put(
+	    buf, len, &off,
+	    "q = %.17g %.17g %.17g %.17g\nt = %.17g %.17g %.17g\nscale = %.17g\n"
+	    "time_offset_s = %.17g %.17g\nresidual = %.17g %.17g\nsigma = %.17g %.17g %.17g %.17g\n"
+	    "pairs_used = %d\noutliers = %d\nelapsed_ms = %.17g\nt_window = %.17g %.17g\n",
+	    r->q_marker_camera[0], r->q_marker_camera[1], r->q_marker_camera[2],
+	    r->q_marker_camera[3], r->t_marker_camera_m[0], r->t_marker_camera_m[1],
+	    r->t_marker_camera_m[2], r->scale_m_per_eye_unit, r->time_offset_s,
+	    c->time_offset_host_s, r->residual_rot_deg, r->residual_trans_rel, r->sigma_rot_deg,
+	    r->sigma_trans_mm, r->sigma_scale_rel, r->sigma_time_offset_s, r->pairs_used,
+	    r->outliers, r->elapsed_ms, r->t_first, r->t_last);
 	rc |= persist_put(buf, len, &off,
-			  "q = %.17g %.17g %.17g %.17g\nt = %.17g %.17g %.17g\nscale = %.17g\n"
-			  "time_offset_s = %.17g %.17g\nresidual = %.17g %.17g\nsigma = %.17g %.17g %.17g %.17g\n"
-			  "pairs_used = %d\noutliers = %d\nelapsed_ms = %.17g\nt_window = %.17g %.17g\n",
-			  r->q_marker_camera[0], r->q_marker_camera[1], r->q_marker_camera[2],
-			  r->q_marker_camera[3], r->t_marker_camera_m[0], r->t_marker_camera_m[1],
-			  r->t_marker_camera_m[2], r->scale_m_per_eye_unit, r->time_offset_s, c->time_offset_host_s,
-			  r->residual_rot_deg, r->residual_trans_rel, r->sigma_rot_deg,
-			  r->sigma_trans_mm, r->sigma_scale_rel, r->sigma_time_offset_s, r->pairs_used,
-			  r->outliers, r->elapsed_ms, r->t_first, r->t_last);
-	rc |= persist_put(buf, len, &off,
-			  "utime = %lld\ncommand_seq = %lld\ncommand_sender = %s\n"
-			  "camera_ts = %.17g %.17g\ntracker_ts = %.17g %.17g\nmono_ns = %lld %lld\n"
-			  "frames = %d %d %d\nhead = %d %u %u\n",
-			  (long long)c->utime, (long long)c->command_seq, sender, c->camera_ts_first,
-			  c->camera_ts_last, c->tracker_ts_first, c->tracker_ts_last,
-			  (long long)c->mono_first_ns, (long long)c->mono_last_ns, c->frames_used,
-			  c->frames_registered, c->poses_used, c->head_known, c->head_bus,
-			  c->head_address);
+	                  "utime = %lld\ncommand_seq = %lld\ncommand_sender = %s\n"
+	                  "camera_ts = %.17g %.17g\ntracker_ts = %.17g %.17g\nmono_ns = %lld %lld\n"
+	                  "frames = %d %d %d\nhead = %d %u %u\n",
+	                  (long long)c->utime, (long long)c->command_seq, sender,
+	                  c->camera_ts_first, c->camera_ts_last, c->tracker_ts_first,
+	                  c->tracker_ts_last, (long long)c->mono_first_ns,
+	                  (long long)c->mono_last_ns, c->frames_used, c->frames_registered,
+	                  c->poses_used, c->head_known, c->head_bus, c->head_address);
 	return rc ? -ENOSPC : (int)off;
 }
 
@@ -142,7 +144,7 @@ int persist_save(const char *dir, const struct st_calib *c, char *err, size_t er
 	}
 	size_t n = (size_t)rc;
 	n += (size_t)snprintf(buf + n, sizeof(buf) - n, PERSIST_CRC_KEY "%08lx\n",
-			      persist_crc32(buf, n));
+	                      persist_crc32(buf, n));
 	snprintf(tmp, sizeof(tmp), "%s/%s", dir, PERSIST_TMP);
 	snprintf(path, sizeof(path), "%s/%s", dir, PERSIST_FILE);
 	step = "open";
@@ -192,17 +194,45 @@ fail:
 
 /* The keys of a state file, all required. */
 enum persist_key {
-	PK_FORMAT, PK_STATUS, PK_REASON, PK_METHOD, PK_T0, PK_T1, PK_T2, PK_T3, PK_Q, PK_T,
-	PK_SCALE, PK_OFFSET, PK_RESIDUAL, PK_SIGMA, PK_PAIRS, PK_OUTLIERS, PK_ELAPSED,
-	PK_TWINDOW, PK_UTIME, PK_SEQ, PK_SENDER, PK_CAMTS, PK_TRKTS, PK_MONO, PK_FRAMES, PK_HEAD,
+	PK_FORMAT,
+	PK_STATUS,
+	PK_REASON,
+	PK_METHOD,
+	PK_T0,
+	PK_T1,
+	PK_T2,
+	PK_T3,
+	PK_Q,
+	PK_T,
+	PK_SCALE,
+	PK_OFFSET,
+	PK_RESIDUAL,
+	PK_SIGMA,
+	PK_PAIRS,
+	PK_OUTLIERS,
+	PK_ELAPSED,
+	PK_TWINDOW,
+	PK_UTIME,
+	PK_SEQ,
+	PK_SENDER,
+	PK_CAMTS,
+	PK_TRKTS,
+	PK_MONO,
+	PK_FRAMES,
+	PK_HEAD,
 	PK_COUNT
 };
 
 static const char *const persist_keys[PK_COUNT] = {
-	"format", "status", "reason", "method", "T0", "T1", "T2", "T3", "q", "t", "scale",
-	"time_offset_s", "residual", "sigma", "pairs_used", "outliers", "elapsed_ms",
-	"t_window", "utime", "command_seq", "command_sender", "camera_ts", "tracker_ts",
-	"mono_ns", "frames", "head",
+    "format",    "status",      "reason",
+    "method",    "T0",          "T1",
+    "T2",        "T3",          "q",
+    "t",         "scale",       "time_offset_s",
+    "residual",  "sigma",       "pairs_used",
+    "outliers",  "elapsed_ms",  "t_window",
+    "utime",     "command_seq", "command_sender",
+    "camera_ts", "tracker_ts",  "mono_ns",
+    "frames",    "head",
 };
 
 struct persist_parse {
@@ -242,7 +272,10 @@ static int persist_store_numbers(struct st_calib *c, int k, const char *v)
 		return (sscanf(v, "%d", &i1) == 1 && i1 == PERSIST_FORMAT_VERSION) ? 0 : -1;
 	case PK_STATUS:
 		return sscanf(v, "%d", &r->status) == 1 ? 0 : -1;
-	case PK_T0: case PK_T1: case PK_T2: case PK_T3:
+	case PK_T0:
+	case PK_T1:
+	case PK_T2:
+	case PK_T3:
 		return persist_doubles(v, r->T_marker_camera[k - PK_T0], 4);
 	case PK_Q:
 		return persist_doubles(v, r->q_marker_camera, 4);
@@ -438,7 +471,8 @@ int persist_load(const char *dir, struct st_calib *ret, char *err, size_t errlen
 	covered = persist_check_crc(buf, (size_t)n);
 	if (covered < 0) {
 		if (err && errlen) {
-			snprintf(err, errlen, "%s: checksum line missing or wrong (file damaged)", path);
+			snprintf(err, errlen, "%s: checksum line missing or wrong (file damaged)",
+			         path);
 		}
 		return -EBADMSG;
 	}
@@ -448,7 +482,7 @@ int persist_load(const char *dir, struct st_calib *ret, char *err, size_t errlen
 	if (line != 0 || p.bad || p.seen != (1u << PK_COUNT) - 1) {
 		if (err && errlen) {
 			snprintf(err, errlen, "%s:%d: %s", path, line > 0 ? line : 0,
-				 line != 0 || p.bad ? "bad line" : "a key is missing");
+			         line != 0 || p.bad ? "bad line" : "a key is missing");
 		}
 		return -EBADMSG;
 	}

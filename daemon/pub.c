@@ -69,7 +69,7 @@ static void pub_on_command(const lcm_recv_buf_t *rbuf, const char *channel, void
 	}
 	if (rbuf->data_size > INT32_MAX ||
 	    handeye_command_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) !=
-		    (int)rbuf->data_size) {
+	        (int)rbuf->data_size) {
 		p->bad++;
 		return;
 	}
@@ -100,7 +100,7 @@ static void pub_on_result(const lcm_recv_buf_t *rbuf, const char *channel, void 
 	}
 	if (rbuf->data_size > INT32_MAX ||
 	    handeye_result_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) !=
-		    (int)rbuf->data_size) {
+	        (int)rbuf->data_size) {
 		p->bad++;
 		return;
 	}
@@ -122,7 +122,7 @@ static void pub_on_status(const lcm_recv_buf_t *rbuf, const char *channel, void 
 	}
 	if (rbuf->data_size > INT32_MAX ||
 	    handeye_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) !=
-		    (int)rbuf->data_size) {
+	        (int)rbuf->data_size) {
 		p->bad++;
 		return;
 	}
@@ -154,7 +154,7 @@ static int pub_subscribe(struct pub *p, int slot, const char *channel, lcm_msg_h
 }
 
 int pub_open(const char *url, const struct pub_channels *ch, int subscribe_results,
-	     struct pub **ret, char *err, size_t errlen)
+             struct pub **ret, char *err, size_t errlen)
 {
 	struct pub *p = calloc(1, sizeof(*p));
 	int rc = -ENOMEM;
@@ -171,8 +171,10 @@ int pub_open(const char *url, const struct pub_channels *ch, int subscribe_resul
 	}
 	p->lcm = lcm_create(url);
 	if (!p->lcm) {
-		snprintf(err, errlen, "LCM: cannot open '%s' (for udpm on loopback: "
-				      "ip route add 224.0.0.0/4 dev lo)", url ? url : "(default)");
+		snprintf(err, errlen,
+		         "LCM: cannot open '%s' (for udpm on loopback: "
+		         "ip route add 224.0.0.0/4 dev lo)",
+		         url ? url : "(default)");
 		rc = -EIO;
 		goto fail;
 	}
@@ -289,8 +291,8 @@ void pub_close(struct pub *p)
 }
 
 void pub_fill_result(handeye_result_t *m, const struct st_calib *c, const char *kind,
-		     const char *status, const char *reason, int64_t command_seq,
-		     const char *command_sender)
+                     const char *status, const char *reason, int64_t command_seq,
+                     const char *command_sender)
 {
 	memset(m, 0, sizeof(*m));
 	m->utime = pub_utime_now();
@@ -338,7 +340,7 @@ void pub_fill_result(handeye_result_t *m, const struct st_calib *c, const char *
 
 /* Appends printf output to buf at *off; sets *overflow when it does not fit. */
 static void pub_put(char *buf, size_t len, size_t *off, int *overflow, const char *fmt, ...)
-	__attribute__((format(printf, 5, 6)));
+    __attribute__((format(printf, 5, 6)));
 static void pub_put(char *buf, size_t len, size_t *off, int *overflow, const char *fmt, ...)
 {
 	va_list ap;
@@ -438,11 +440,11 @@ int pub_result_json(const handeye_result_t *m, char *buf, size_t len)
 	pub_put_string(buf, len, &off, &ovf, m->note);
 	pub_put(buf, len, &off, &ovf, ", \"time_offset_host_s\": ");
 	pub_put_num(buf, len, &off, &ovf, m->time_offset_host_s);
-	pub_put(buf, len, &off, &ovf, ", \"command_seq\": %lld, \"command_sender\": ",
-		(long long)m->command_seq);
+	pub_put(buf, len, &off, &ovf,
+	        ", \"command_seq\": %lld, \"command_sender\": ", (long long)m->command_seq);
 	pub_put_string(buf, len, &off, &ovf, m->command_sender);
 	pub_put(buf, len, &off, &ovf, ", \"utime\": %lld, \"current\": %s, \"current_utime\": %lld",
-		(long long)m->utime, m->current ? "true" : "false", (long long)m->current_utime);
+	        (long long)m->utime, m->current ? "true" : "false", (long long)m->current_utime);
 	pub_put(buf, len, &off, &ovf, ", \"window\": {\"camera_ts\": [");
 	pub_put_num(buf, len, &off, &ovf, m->camera_ts_first);
 	pub_put(buf, len, &off, &ovf, ", ");
@@ -452,16 +454,16 @@ int pub_result_json(const handeye_result_t *m, char *buf, size_t len)
 	pub_put(buf, len, &off, &ovf, ", ");
 	pub_put_num(buf, len, &off, &ovf, m->tracker_ts_last);
 	pub_put(buf, len, &off, &ovf,
-		"], \"mono_ns\": [%lld, %lld], \"frames_used\": %d, \"frames_registered\": %d, "
-		"\"poses_used\": %d}}",
-		(long long)m->mono_first_ns, (long long)m->mono_last_ns, m->frames_used,
-		m->frames_registered, m->poses_used);
+	        "], \"mono_ns\": [%lld, %lld], \"frames_used\": %d, \"frames_registered\": %d, "
+	        "\"poses_used\": %d}}",
+	        (long long)m->mono_first_ns, (long long)m->mono_last_ns, m->frames_used,
+	        m->frames_registered, m->poses_used);
 	return ovf ? -ENOSPC : (int)off;
 }
 
 /* Appends one per-stream pair as {"camera": a, "tracker": b}. */
-static void pub_put_pair(char *buf, size_t len, size_t *off, int *ovf, const char *name,
-			 double a, double b)
+static void pub_put_pair(char *buf, size_t len, size_t *off, int *ovf, const char *name, double a,
+                         double b)
 {
 	pub_put(buf, len, off, ovf, ", \"%s\": {\"camera\": ", name);
 	pub_put_num(buf, len, off, ovf, a);
@@ -477,19 +479,20 @@ int pub_status_json(const handeye_status_t *m, char *buf, size_t len)
 
 	pub_put(buf, len, &off, &ovf, "{\"state\": ");
 	pub_put_string(buf, len, &off, &ovf, m->state);
-	pub_put(buf, len, &off, &ovf, ", \"utime\": %lld, \"command_seq\": %lld, \"command_outcome\": ",
-		(long long)m->utime, (long long)m->command_seq);
+	pub_put(buf, len, &off, &ovf,
+	        ", \"utime\": %lld, \"command_seq\": %lld, \"command_outcome\": ",
+	        (long long)m->utime, (long long)m->command_seq);
 	pub_put_string(buf, len, &off, &ovf, m->command_outcome);
 	pub_put(buf, len, &off, &ovf, ", \"solving_seq\": %lld, \"last_accepted_seq\": %lld",
-		(long long)m->solving_seq, (long long)m->last_accepted_seq);
+	        (long long)m->solving_seq, (long long)m->last_accepted_seq);
 	pub_put_pair(buf, len, &off, &ovf, "rate_hz", m->rate_hz[0], m->rate_hz[1]);
 	pub_put_pair(buf, len, &off, &ovf, "samples", (double)m->samples[0], (double)m->samples[1]);
 	pub_put_pair(buf, len, &off, &ovf, "drops", (double)m->drops[0], (double)m->drops[1]);
 	pub_put_pair(buf, len, &off, &ovf, "bad", (double)m->bad[0], (double)m->bad[1]);
 	pub_put_pair(buf, len, &off, &ovf, "fill_s", m->fill_s[0], m->fill_s[1]);
 	pub_put_pair(buf, len, &off, &ovf, "last_hw_ts", m->last_hw_ts[0], m->last_hw_ts[1]);
-	pub_put(buf, len, &off, &ovf, ", \"commands_bad\": %lld, \"motion\": {\"rot_deg\": ",
-		(long long)m->commands_bad);
+	pub_put(buf, len, &off, &ovf,
+	        ", \"commands_bad\": %lld, \"motion\": {\"rot_deg\": ", (long long)m->commands_bad);
 	pub_put_num(buf, len, &off, &ovf, m->motion_rot_deg);
 	pub_put(buf, len, &off, &ovf, ", \"axis_spread_deg\": ");
 	pub_put_num(buf, len, &off, &ovf, m->motion_axis_spread_deg);
@@ -498,7 +501,7 @@ int pub_status_json(const handeye_status_t *m, char *buf, size_t len)
 	pub_put(buf, len, &off, &ovf, ", \"tracked_fraction\": ");
 	pub_put_num(buf, len, &off, &ovf, m->tracked_fraction);
 	pub_put(buf, len, &off, &ovf, "}, \"calibration\": {\"valid\": %s, \"age_s\": ",
-		m->calibration_valid ? "true" : "false");
+	        m->calibration_valid ? "true" : "false");
 	pub_put_num(buf, len, &off, &ovf, m->calibration_age_s);
 	pub_put(buf, len, &off, &ovf, ", \"method\": ");
 	pub_put_string(buf, len, &off, &ovf, m->calibration_method);

@@ -27,12 +27,12 @@
 extern "C" {
 #endif
 
-#define PUB_QUEUE 16         /* commands queued between two pub_handle() drains */
+#define PUB_QUEUE 16          /* commands queued between two pub_handle() drains */
 #define PUB_MAX_MESSAGE 65000 /* LCM udpm sends larger messages as fragments */
 
 /* A received command, copied out of LCM's buffer. */
 struct pub_command {
-	int64_t rx_mono_ns;  /* CLOCK_MONOTONIC when it was handled */
+	int64_t rx_mono_ns; /* CLOCK_MONOTONIC when it was handled */
 	int64_t utime;
 	int64_t seq;
 	int action;
@@ -56,7 +56,7 @@ struct pub_channels {
  * instead). NULL url: LCM's default. err gets a reason on failure.
  */
 int pub_open(const char *url, const struct pub_channels *ch, int subscribe_results,
-	     struct pub **ret, char *err, size_t errlen);
+             struct pub **ret, char *err, size_t errlen);
 
 /* LCM's descriptor for the poll loop (readable: call pub_handle()). */
 int pub_fd(const struct pub *p);
@@ -88,8 +88,8 @@ void pub_close(struct pub *p);
  * Strings point into c or the arguments: they must outlive m.
  */
 void pub_fill_result(handeye_result_t *m, const struct st_calib *c, const char *kind,
-		     const char *status, const char *reason, int64_t command_seq,
-		     const char *command_sender);
+                     const char *status, const char *reason, int64_t command_seq,
+                     const char *command_sender);
 
 /* The JSON of a result message (INTERFACES.md fields and the extras); length or -ENOSPC. */
 int pub_result_json(const handeye_result_t *m, char *buf, size_t len);

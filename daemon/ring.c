@@ -11,10 +11,10 @@
 struct ring {
 	size_t elem_size;
 	size_t capacity;
-	_Atomic uint64_t head;  /* release-stored by the producer at commit */
-	_Atomic uint64_t pin;   /* RING_NO_PIN or the oldest index the reader needs */
+	_Atomic uint64_t head; /* release-stored by the producer at commit */
+	_Atomic uint64_t pin;  /* RING_NO_PIN or the oldest index the reader needs */
 	_Atomic uint64_t dropped;
-	unsigned char *data;    /* capacity * elem_size bytes */
+	unsigned char *data; /* capacity * elem_size bytes */
 };
 
 struct ring *ring_new(size_t elem_size, size_t capacity)
@@ -128,7 +128,7 @@ uint64_t ring_dropped(const struct ring *r)
 }
 
 uint64_t ring_lower_bound(const struct ring *r, uint64_t lo, uint64_t hi, size_t key_off,
-			  int64_t key)
+                          int64_t key)
 {
 	while (lo < hi) {
 		uint64_t mid = lo + (hi - lo) / 2;

@@ -74,7 +74,7 @@ uint64_t ring_dropped(const struct ring *r);
  * pinned range only.
  */
 uint64_t ring_lower_bound(const struct ring *r, uint64_t lo, uint64_t hi, size_t key_off,
-			  int64_t key);
+                          int64_t key);
 
 #ifdef __cplusplus
 }

@@ -9,7 +9,7 @@
 
 #include "daemon/state.h"
 
-#define ST_RECENT 32       /* (sender, seq) pairs remembered for duplicates */
+#define ST_RECENT 32 /* (sender, seq) pairs remembered for duplicates */
 #define NS_PER_S 1e9
 
 struct st_seen {
@@ -19,16 +19,16 @@ struct st_seen {
 
 struct st {
 	struct st_config cfg;
-	double tokens;          /* token bucket */
-	int64_t tokens_ns;      /* when tokens was last brought up to date */
+	double tokens;     /* token bucket */
+	int64_t tokens_ns; /* when tokens was last brought up to date */
 	int bucket_started;
 	struct st_seen recent[ST_RECENT];
 	unsigned recent_next;
 	uint64_t bad;
-	int64_t solving_seq;    /* -1: idle */
+	int64_t solving_seq; /* -1: idle */
 	int64_t accepted_seq;
 	char accepted_sender[ST_SENDER_MAX];
-	int have;               /* cur holds a valid calibration */
+	int have; /* cur holds a valid calibration */
 	struct st_calib cur;
 	char note[ST_NOTE_MAX];
 };
@@ -122,7 +122,7 @@ static int st_sender_ok(const char *sender)
 
 /* Validates fields; 0 or writes the reason and returns -1. */
 static int st_validate(const struct st *s, int action, int64_t seq, const char *sender,
-		       double window_s, char *reason, size_t len)
+                       double window_s, char *reason, size_t len)
 {
 	if (action != ST_CALIBRATE && action != ST_STATUS && action != ST_RESET) {
 		snprintf(reason, len, "unknown action %d", action);
@@ -134,22 +134,22 @@ static int st_validate(const struct st *s, int action, int64_t seq, const char *
 	}
 	if (!st_sender_ok(sender)) {
 		snprintf(reason, len, "sender must be printable ASCII of at most %d bytes",
-			 ST_SENDER_MAX - 1);
+		         ST_SENDER_MAX - 1);
 		return -1;
 	}
 	if (action == ST_CALIBRATE && window_s != 0.0 &&
 	    (!isfinite(window_s) || window_s < s->cfg.min_window_s ||
 	     window_s > s->cfg.max_window_s)) {
 		snprintf(reason, len, "window must be between %.1f and %.1f s (or 0 for %.1f s)",
-			 s->cfg.min_window_s, s->cfg.max_window_s, s->cfg.window_s);
+		         s->cfg.min_window_s, s->cfg.max_window_s, s->cfg.window_s);
 		return -1;
 	}
 	return 0;
 }
 
 enum st_verdict st_command(struct st *s, int action, int64_t seq, const char *sender,
-			   double window_s, int64_t now_ns, double *ret_window_s, char *reason,
-			   size_t reason_len)
+                           double window_s, int64_t now_ns, double *ret_window_s, char *reason,
+                           size_t reason_len)
 {
 	reason[0] = '\0';
 	if (st_sender_ok(sender) && st_seen_before(s, seq, sender)) {
@@ -158,7 +158,8 @@ enum st_verdict st_command(struct st *s, int action, int64_t seq, const char *se
 	}
 	if (!st_take_token(s, now_ns)) {
 		s->bad++;
-		snprintf(reason, reason_len, "rate limited: at most %.3g commands/s", s->cfg.command_rate);
+		snprintf(reason, reason_len, "rate limited: at most %.3g commands/s",
+		         s->cfg.command_rate);
 		return ST_REFUSE;
 	}
 	if (st_validate(s, action, seq, sender, window_s, reason, reason_len) < 0) {
@@ -167,8 +168,8 @@ enum st_verdict st_command(struct st *s, int action, int64_t seq, const char *se
 	}
 	if (action == ST_CALIBRATE && s->solving_seq >= 0) {
 		snprintf(reason, reason_len,
-			 "a calibration is already running (command %lld): wait for its result",
-			 (long long)s->solving_seq);
+		         "a calibration is already running (command %lld): wait for its result",
+		         (long long)s->solving_seq);
 		return ST_REFUSE;
 	}
 	if (action == ST_CALIBRATE && ret_window_s) {
@@ -215,8 +216,7 @@ double st_score(const struct st *s, const struct st_calib *c)
 	return a > b ? a : b;
 }
 
-enum st_offer_outcome st_offer(struct st *s, const struct st_calib *c, char *note,
-			       size_t note_len)
+enum st_offer_outcome st_offer(struct st *s, const struct st_calib *c, char *note, size_t note_len)
 {
 	s->solving_seq = -1;
 	note[0] = '\0';
@@ -226,11 +226,12 @@ enum st_offer_outcome st_offer(struct st *s, const struct st_calib *c, char *not
 	if (s->have) {
 		double sn = st_score(s, c), sc = st_score(s, &s->cur);
 		if (sn > sc) {
-			snprintf(note, note_len,
-				 "kept the current calibration (sigma %.3f deg, %.2f mm), which is "
-				 "better than this one (sigma %.3f deg, %.2f mm); reset to discard it",
-				 s->cur.r.sigma_rot_deg, s->cur.r.sigma_trans_mm, c->r.sigma_rot_deg,
-				 c->r.sigma_trans_mm);
+			snprintf(
+			    note, note_len,
+			    "kept the current calibration (sigma %.3f deg, %.2f mm), which is "
+			    "better than this one (sigma %.3f deg, %.2f mm); reset to discard it",
+			    s->cur.r.sigma_rot_deg, s->cur.r.sigma_trans_mm, c->r.sigma_rot_deg,
+			    c->r.sigma_trans_mm);
 			return ST_KEPT_BETTER;
 		}
 	}

@@ -53,24 +53,24 @@ enum st_offer_outcome {
 
 /* A calibration with where it came from (what is persisted and published). */
 struct st_calib {
-	he_result r;                  /* the solver's result; r.time_offset_s is in the
-					 devices' clocks (see time_offset_host_s) */
-	double time_offset_host_s;    /* the offset as estimated on the host clock */
-	int64_t utime;                /* CLOCK_REALTIME when made, microseconds */
-	int64_t command_seq;          /* the command it answered (0: foot switch) */
+	he_result r;               /* the solver's result; r.time_offset_s is in the
+	                              devices' clocks (see time_offset_host_s) */
+	double time_offset_host_s; /* the offset as estimated on the host clock */
+	int64_t utime;             /* CLOCK_REALTIME when made, microseconds */
+	int64_t command_seq;       /* the command it answered (0: foot switch) */
 	char command_sender[ST_SENDER_MAX];
 	double camera_ts_first, camera_ts_last;   /* window, camera clock, s */
 	double tracker_ts_first, tracker_ts_last; /* window, tracker clock, s */
 	int64_t mono_first_ns, mono_last_ns;      /* window, CLOCK_MONOTONIC */
 	int frames_used, frames_registered, poses_used;
-	int head_known;               /* the camera head's USB position is known */
+	int head_known; /* the camera head's USB position is known */
 	uint8_t head_bus, head_address;
 };
 
 struct st_config {
-	double command_rate;   /* tokens per second */
-	double command_burst;  /* bucket depth */
-	double window_s;       /* default window */
+	double command_rate;  /* tokens per second */
+	double command_burst; /* bucket depth */
+	double window_s;      /* default window */
 	double min_window_s, max_window_s;
 	double sigma_rot_limit_deg; /* the quality gate's limits, for st_score() */
 	double sigma_trans_limit_mm;
@@ -95,8 +95,8 @@ void st_reconfigure(struct st *s, const struct st_config *cfg);
  * ST_IGNORE: a duplicate. ret_window_s may be NULL for other actions.
  */
 enum st_verdict st_command(struct st *s, int action, int64_t seq, const char *sender,
-			   double window_s, int64_t now_ns, double *ret_window_s, char *reason,
-			   size_t reason_len);
+                           double window_s, int64_t now_ns, double *ret_window_s, char *reason,
+                           size_t reason_len);
 
 /* Commands counted as bad so far (invalid, rate-limited, duplicate). */
 uint64_t st_commands_bad(const struct st *s);
@@ -114,8 +114,7 @@ int64_t st_last_accepted(const struct st *s, const char **ret_sender);
  * Ends the solve with its result c. Decides per the rule above; note gets a
  * sentence for the published result (why it was kept, or ""). Clears solving.
  */
-enum st_offer_outcome st_offer(struct st *s, const struct st_calib *c, char *note,
-			       size_t note_len);
+enum st_offer_outcome st_offer(struct st *s, const struct st_calib *c, char *note, size_t note_len);
 
 /* Installs a calibration reloaded from disk as the current one (if valid). */
 void st_restore(struct st *s, const struct st_calib *c);

@@ -24,9 +24,9 @@ struct work {
 	pthread_mutex_t lock;
 	pthread_cond_t cond;
 	int efd;
-	int pending;           /* a job is submitted, the thread has not taken it */
-	int busy;              /* submitted and not collected */
-	int done;              /* the thread finished it */
+	int pending; /* a job is submitted, the thread has not taken it */
+	int busy;    /* submitted and not collected */
+	int done;    /* the thread finished it */
 	atomic_int stop;
 	struct work_job job;
 	size_t n_hand;
@@ -65,11 +65,11 @@ static int work_feed(struct work *w, he_sfm *s)
 			continue;
 		}
 		he_image img = {
-			.t = (double)(f->mono_ns - j->base_ns) * NS_TO_S,
-			.width = f->width,
-			.height = f->height,
-			.stride = f->width,
-			.data = pair_frame_pixels(f),
+		    .t = (double)(f->mono_ns - j->base_ns) * NS_TO_S,
+		    .width = f->width,
+		    .height = f->height,
+		    .stride = f->width,
+		    .data = pair_frame_pixels(f),
 		};
 		if (he_sfm_add_frame(s, &img) == 0) {
 			w->out.frames_fed++;
@@ -105,9 +105,10 @@ static void work_run(struct work *w)
 	ring_pin(j->frames, RING_NO_PIN);
 	int rc = he_sfm_run(sfm, w->eye, w->eye_cap, &n_eye, &o->sfm);
 	if (rc < 0) {
-		snprintf(why, sizeof(why),
-			 "structure-from-motion failed (%.160s): aim at textured tissue, move slowly",
-			 o->sfm.message[0] ? o->sfm.message : he_sfm_errmsg(sfm));
+		snprintf(
+		    why, sizeof(why),
+		    "structure-from-motion failed (%.160s): aim at textured tissue, move slowly",
+		    o->sfm.message[0] ? o->sfm.message : he_sfm_errmsg(sfm));
 		work_fail(o, why);
 		goto out;
 	}
@@ -119,7 +120,7 @@ static void work_run(struct work *w)
 	rc = he_solve(solver, w->hand, w->n_hand, w->eye, n_eye, &o->result);
 	if (rc < 0) {
 		snprintf(why, sizeof(why), "hand-eye solve refused its input: %.200s",
-			 he_solver_errmsg(solver));
+		         he_solver_errmsg(solver));
 		work_fail(o, why);
 	}
 out:

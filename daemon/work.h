@@ -28,22 +28,22 @@ extern "C" {
 
 /* What a job needs besides the hand poses. */
 struct work_job {
-	struct ring *frames;  /* the frame ring (records: struct pair_frame + pixels) */
-	uint64_t first, end;  /* frames [first, end), first pinned by the caller */
-	int64_t base_ns;      /* time base of the hand poses and of the eye poses made */
+	struct ring *frames; /* the frame ring (records: struct pair_frame + pixels) */
+	uint64_t first, end; /* frames [first, end), first pinned by the caller */
+	int64_t base_ns;     /* time base of the hand poses and of the eye poses made */
 	he_solve_options solve;
 	he_sfm_options sfm;
-	he_camera camera;     /* intrinsics, if have_camera */
+	he_camera camera; /* intrinsics, if have_camera */
 	int have_camera;
 };
 
 /* What a job produced. */
 struct work_out {
-	he_result result;      /* status ok / rejected / failed, with reason */
+	he_result result; /* status ok / rejected / failed, with reason */
 	he_sfm_summary sfm;
-	int frames_fed;        /* frames given to he_sfm_add_frame and accepted */
-	int frames_refused;    /* frames he_sfm_add_frame refused (size, time) */
-	double elapsed_ms;     /* SfM + hand-eye wall time */
+	int frames_fed;     /* frames given to he_sfm_add_frame and accepted */
+	int frames_refused; /* frames he_sfm_add_frame refused (size, time) */
+	double elapsed_ms;  /* SfM + hand-eye wall time */
 };
 
 struct work;

@@ -53,12 +53,13 @@ START_TEST(values_are_read)
 {
 	struct cfg c;
 	char err[ERRLEN] = "";
-	const char *text = "; comment\n"
-			   "[camera]\nsource = replay:/tmp/s\nwidth = 320\nheight=240\nkeep_fps = 15\n"
-			   "[tracker]\nsource = pcap:/tmp/t.pcap\nbody = 3\nport = 0x1388\n"
-			   "[console]\ncamera_head = 0c45:6366\nfootswitch = hidapi:0c45:7403\n"
-			   "[lcm]\nurl = memq://\nstatus_hz = 5\n"
-			   "[calibration]\nwindow_s = 10\nmethod = dq-scale-sep\n";
+	const char *text =
+	    "; comment\n"
+	    "[camera]\nsource = replay:/tmp/s\nwidth = 320\nheight=240\nkeep_fps = 15\n"
+	    "[tracker]\nsource = pcap:/tmp/t.pcap\nbody = 3\nport = 0x1388\n"
+	    "[console]\ncamera_head = 0c45:6366\nfootswitch = hidapi:0c45:7403\n"
+	    "[lcm]\nurl = memq://\nstatus_hz = 5\n"
+	    "[calibration]\nwindow_s = 10\nmethod = dq-scale-sep\n";
 	int rc = cfg_load_string(text, "t.conf", &c, err, sizeof(err));
 	ck_assert_msg(rc == 0, "%s", err);
 	ck_assert_str_eq(c.camera_source, "replay:/tmp/s");
@@ -81,42 +82,49 @@ END_TEST
 START_TEST(unknown_key_names_line)
 {
 	expect_error("[camera]\nwidth = 320\nwidht = 320\n",
-		     "t.conf:3: unknown key 'widht' in section [camera]");
-	expect_error("[kamera]\nwidth = 320\n", "t.conf:2: unknown key 'width' in section [kamera]");
+	             "t.conf:3: unknown key 'widht' in section [camera]");
+	expect_error("[kamera]\nwidth = 320\n",
+	             "t.conf:2: unknown key 'width' in section [kamera]");
 	expect_error("width = 320\n", "t.conf:1: unknown key 'width' in section []");
 }
 END_TEST
 
 START_TEST(bad_values_name_line)
 {
-	expect_error("[camera]\n\n\nfps = fast\n", "t.conf:4: [camera] fps: 'fast' is not a number");
-	expect_error("[tracker]\nbody = 1.5\n", "t.conf:2: [tracker] body: '1.5' is not an integer");
+	expect_error("[camera]\n\n\nfps = fast\n",
+	             "t.conf:4: [camera] fps: 'fast' is not a number");
+	expect_error("[tracker]\nbody = 1.5\n",
+	             "t.conf:2: [tracker] body: '1.5' is not an integer");
 	expect_error("[tracker]\nbody = 40\n", "t.conf:2: [tracker] body: 40 is outside [0, 31]");
-	expect_error("[lcm]\nstatus_hz = 0.5\n", "t.conf:2: [lcm] status_hz: 0.5 is outside [1, 100]");
+	expect_error("[lcm]\nstatus_hz = 0.5\n",
+	             "t.conf:2: [lcm] status_hz: 0.5 is outside [1, 100]");
 	expect_error("[camera]\nformat = RGB3\n",
-		     "t.conf:2: [camera] format: 'RGB3' is not auto, GREY, YUYV or MJPG");
+	             "t.conf:2: [camera] format: 'RGB3' is not auto, GREY, YUYV or MJPG");
 	expect_error("[console]\ncamera_head = 46d:c52b\n",
-		     "t.conf:2: [console] camera_head: '46d:c52b' is not VID:PID (4 hex digits each) or none");
+	             "t.conf:2: [console] camera_head: '46d:c52b' is not VID:PID (4 hex digits "
+	             "each) or none");
 	expect_error("[calibration]\nwindow_s = nan\n",
-		     "t.conf:2: [calibration] window_s: 'nan' is not a number");
+	             "t.conf:2: [calibration] window_s: 'nan' is not a number");
 	expect_error("[calibration]\nwindow_s = 1e999\n",
-		     "t.conf:2: [calibration] window_s: '1e999' is not a number");
+	             "t.conf:2: [calibration] window_s: '1e999' is not a number");
 }
 END_TEST
 
 START_TEST(duplicate_and_syntax_name_line)
 {
 	expect_error("[camera]\nfps = 30\n[tracker]\n[camera]\nfps = 25\n",
-		     "t.conf:5: [camera] fps: set again (first on line 2)");
-	expect_error("[camera]\nfps 30\n", "t.conf:2: syntax error (expected [section] or key = value)");
-	expect_error("[camera\nfps = 30\n", "t.conf:1: syntax error (expected [section] or key = value)");
+	             "t.conf:5: [camera] fps: set again (first on line 2)");
+	expect_error("[camera]\nfps 30\n",
+	             "t.conf:2: syntax error (expected [section] or key = value)");
+	expect_error("[camera\nfps = 30\n",
+	             "t.conf:1: syntax error (expected [section] or key = value)");
 }
 END_TEST
 
 START_TEST(cross_checks_name_line)
 {
 	expect_error("[calibration]\nmax_window_s = 25\nwindow_s = 26\n",
-		     "t.conf:3: [calibration] needs min_window_s <= window_s <= max_window_s");
+	             "t.conf:3: [calibration] needs min_window_s <= window_s <= max_window_s");
 	expect_error("[camera]\nkeep_fps = 31\n", "t.conf:2: [camera] keep_fps is larger than fps");
 	expect_error("[camera]\nsource =\n", "t.conf:2: [camera] source is empty");
 }
@@ -150,7 +158,7 @@ START_TEST(failure_leaves_output_untouched)
 	char err[ERRLEN];
 	memset(&c, 0x5a, sizeof(c));
 	ck_assert_int_eq(cfg_load_string("[camera]\nwidth = 1\n", "t.conf", &c, err, sizeof(err)),
-			 -EINVAL);
+	                 -EINVAL);
 	unsigned char *p = (unsigned char *)&c;
 	for (size_t i = 0; i < sizeof(c); i++) {
 		ck_assert_uint_eq(p[i], 0x5a);

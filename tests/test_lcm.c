@@ -28,19 +28,21 @@ static char url[128];
 static void setup_udpm(void)
 {
 	int rc = system("ip route add 224.0.0.0/4 dev lo 2>/dev/null || "
-			"ip route show 224.0.0.0/4 | grep -q lo");
+	                "ip route show 224.0.0.0/4 | grep -q lo");
 	(void)rc;
 	snprintf(url, sizeof(url), "udpm://239.255.76.67:%d?ttl=0", 17000 + (int)(getpid() % 2000));
 }
 
 static const struct pub_channels chans = {
-	.command = "HANDEYE.CMD", .result = "HANDEYE_RESULT", .status = "HANDEYE_STATUS"};
+    .command = "HANDEYE.CMD", .result = "HANDEYE_RESULT", .status = "HANDEYE_STATUS"};
 
 static handeye_command_t command(int64_t seq, int action, const char *sender)
 {
-	handeye_command_t m = {
-		.utime = 123, .seq = seq, .sender = (char *)sender, .action = (int8_t)action,
-		.window_s = 12.5};
+	handeye_command_t m = {.utime = 123,
+	                       .seq = seq,
+	                       .sender = (char *)sender,
+	                       .action = (int8_t)action,
+	                       .window_s = 12.5};
 	return m;
 }
 
@@ -167,7 +169,7 @@ END_TEST
 
 /* A result with every string at the largest length the daemon produces. */
 static void big_result(handeye_result_t *m, struct st_calib *c, char *reason, char *note,
-		       char *sender)
+                       char *sender)
 {
 	memset(c, 0, sizeof(*c));
 	memset(c->r.method, 'm', sizeof(c->r.method) - 1);
@@ -215,11 +217,12 @@ static int python_json_check(const char *text, const char *keys)
 	ck_assert_int_ge(fd, 0);
 	ck_assert_int_eq(write(fd, text, strlen(text)), (ssize_t)strlen(text));
 	close(fd);
-	snprintf(cmd, sizeof(cmd),
-		 "/usr/bin/python3 -c 'import json,sys; d=json.load(open(\"%s\")); "
-		 "missing=[k for k in \"%s\".split() if k not in d]; "
-		 "print(\"missing:\", missing) if missing else None; sys.exit(1 if missing else 0)'",
-		 path, keys);
+	snprintf(
+	    cmd, sizeof(cmd),
+	    "/usr/bin/python3 -c 'import json,sys; d=json.load(open(\"%s\")); "
+	    "missing=[k for k in \"%s\".split() if k not in d]; "
+	    "print(\"missing:\", missing) if missing else None; sys.exit(1 if missing else 0)'",
+	    path, keys);
 	int rc = system(cmd);
 	unlink(path);
 	return rc;
@@ -237,12 +240,13 @@ START_TEST(json_has_every_field)
 	int n = pub_result_json(&m, buf, sizeof(buf));
 	ck_assert_int_gt(n, 0);
 	/* the INTERFACES.md result fields, then the daemon's */
-	ck_assert_int_eq(python_json_check(buf, "status reason method T_marker_camera q_marker_camera "
-						"t_marker_camera_m scale_m_per_eye_unit time_offset_s "
-						"residual sigma pairs_used elapsed_ms kind note "
-						"command_seq command_sender current window "
-						"time_offset_host_s"),
-			 0);
+	ck_assert_int_eq(python_json_check(buf,
+	                                   "status reason method T_marker_camera q_marker_camera "
+	                                   "t_marker_camera_m scale_m_per_eye_unit time_offset_s "
+	                                   "residual sigma pairs_used elapsed_ms kind note "
+	                                   "command_seq command_sender current window "
+	                                   "time_offset_host_s"),
+	                 0);
 	ck_assert_int_eq(pub_result_json(&m, buf, 100), -ENOSPC);
 	handeye_status_t s;
 	memset(&s, 0, sizeof(s));
@@ -255,8 +259,8 @@ START_TEST(json_has_every_field)
 	s.rate_hz[0] = 30;
 	ck_assert_int_gt(pub_status_json(&s, buf, sizeof(buf)), 0);
 	ck_assert_int_eq(python_json_check(buf, "state command_seq rate_hz drops bad fill_s motion "
-						"calibration commands_bad"),
-			 0);
+	                                        "calibration commands_bad"),
+	                 0);
 }
 END_TEST
 
@@ -275,8 +279,8 @@ START_TEST(client_receives_answers)
 	c.r.pairs_used = 12;
 	c.tracker_ts_first = 86399.75;
 	handeye_result_t m;
-	pub_fill_result(&m, &c, "calibration", "rejected", "rotate the scope about its own axis", 77,
-			"ctl:9");
+	pub_fill_result(&m, &c, "calibration", "rejected", "rotate the scope about its own axis",
+	                77, "ctl:9");
 	ck_assert_int_eq(pub_result(d, &m), 0);
 	handeye_status_t s;
 	memset(&s, 0, sizeof(s));
@@ -315,16 +319,16 @@ START_TEST(java_jar_for_spy)
 	}
 	ck_assert_msg(access(path, R_OK) == 0, "%s missing: run make", path);
 	snprintf(cmd, sizeof(cmd),
-		 "unzip -l '%s' | grep -c 'handeye/\\(command_t\\|result_t\\|status_t\\).class' "
-		 "| grep -qx 3",
-		 path);
+	         "unzip -l '%s' | grep -c 'handeye/\\(command_t\\|result_t\\|status_t\\).class' "
+	         "| grep -qx 3",
+	         path);
 	ck_assert_int_eq(system(cmd), 0);
 	/* the Java result_t has the fields of the .lcm (same source as the C) */
 	snprintf(cmd, sizeof(cmd),
-		 "javap -cp '/usr/share/java/lcm.jar:%s' handeye.result_t | "
-		 "grep -c 'public \\(double\\[\\]\\[\\] T_marker_camera\\|java.lang.String note\\|"
-		 "long command_seq\\|double tracker_ts_first\\);' | grep -qx 4",
-		 path);
+	         "javap -cp '/usr/share/java/lcm.jar:%s' handeye.result_t | "
+	         "grep -c 'public \\(double\\[\\]\\[\\] T_marker_camera\\|java.lang.String note\\|"
+	         "long command_seq\\|double tracker_ts_first\\);' | grep -qx 4",
+	         path);
 	ck_assert_int_eq(system(cmd), 0);
 }
 END_TEST

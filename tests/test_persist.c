@@ -176,7 +176,8 @@ START_TEST(damage_is_refused)
 	char *eol = strchr(line, '\n');
 	memmove(line, eol + 1, strlen(eol + 1) + 1);
 	m = (int)strlen(text);
-	m += snprintf(text + m, sizeof(text) - (size_t)m, "crc32 = %08lx\n", persist_crc32(text, (size_t)m));
+	m += snprintf(text + m, sizeof(text) - (size_t)m, "crc32 = %08lx\n",
+	              persist_crc32(text, (size_t)m));
 	write_state(text, (size_t)m);
 	ck_assert_int_eq(persist_load(dir, &b, err, sizeof(err)), -EBADMSG);
 	ck_assert(strstr(err, "a key is missing") != NULL);
@@ -185,7 +186,8 @@ START_TEST(damage_is_refused)
 	char *ver = strstr(text, "format = 1");
 	ver[9] = '2';
 	m = (int)strlen(text);
-	m += snprintf(text + m, sizeof(text) - (size_t)m, "crc32 = %08lx\n", persist_crc32(text, (size_t)m));
+	m += snprintf(text + m, sizeof(text) - (size_t)m, "crc32 = %08lx\n",
+	              persist_crc32(text, (size_t)m));
 	write_state(text, (size_t)m);
 	ck_assert_int_eq(persist_load(dir, &b, err, sizeof(err)), -EBADMSG);
 	remove_dir();
@@ -226,7 +228,8 @@ START_TEST(unwritable_dir)
 	struct st_calib a = sample(4);
 	int rc = persist_save("/nonexistent/state", &a, err, sizeof(err));
 	ck_assert_int_eq(rc, -ENOENT);
-	ck_assert_str_eq(err, "/nonexistent/state/calibration.state: open: No such file or directory");
+	ck_assert_str_eq(err,
+	                 "/nonexistent/state/calibration.state: open: No such file or directory");
 }
 END_TEST
 

@@ -138,7 +138,8 @@ static void *race_reader(void *arg)
 
 START_TEST(producer_consumer_race)
 {
-	struct race rc = {.r = ring_new(RACE_ELEM, 64), .first = 100, .end = 100 + RACE_RECORDS / 4};
+	struct race rc = {
+	    .r = ring_new(RACE_ELEM, 64), .first = 100, .end = 100 + RACE_RECORDS / 4};
 	pthread_t th;
 	uint64_t written = 0;
 	/* fill to just past the first record the reader wants, pin it, start reading */
@@ -197,9 +198,9 @@ START_TEST(collect_window)
 	size_t n = 0;
 	double a = 0, b = 0, clock = 0;
 	/* [2 s, 4 s] of the stream, base at 2 s */
-	ck_assert_int_eq(pair_collect_poses(r, t0 + 2 * NS, t0 + 4 * NS, t0 + 2 * NS, 0.5, out, 600, &n,
-					    &a, &b, &clock),
-			 0);
+	ck_assert_int_eq(pair_collect_poses(r, t0 + 2 * NS, t0 + 4 * NS, t0 + 2 * NS, 0.5, out, 600,
+	                                    &n, &a, &b, &clock),
+	                 0);
 	ck_assert_uint_eq(n, 121);
 	ck_assert_double_eq_tol(out[0].t, 0.0, 1e-9);
 	ck_assert_double_eq_tol(out[n - 1].t, 2.0, 1e-9);
@@ -211,13 +212,13 @@ START_TEST(collect_window)
 	struct pair_pose *p = ring_get(r, 150);
 	p->quality = 0.2;
 	pair_collect_poses(r, t0 + 2 * NS, t0 + 4 * NS, t0 + 2 * NS, 0.5, out, 600, &n, NULL, NULL,
-			   NULL);
+	                   NULL);
 	ck_assert_uint_eq(n, 120);
 	/* cap respected */
 	pair_collect_poses(r, t0, t0 + 9 * NS, t0, 0.5, out, 10, &n, NULL, NULL, NULL);
 	ck_assert_uint_eq(n, 10);
-	ck_assert_int_eq(pair_collect_poses(r, t0 + 2, t0 + 1, t0, 0.5, out, 10, &n, NULL, NULL, NULL),
-			 -EINVAL);
+	ck_assert_int_eq(
+	    pair_collect_poses(r, t0 + 2, t0 + 1, t0, 0.5, out, 10, &n, NULL, NULL, NULL), -EINVAL);
 	ring_free(r);
 }
 END_TEST
@@ -261,7 +262,7 @@ START_TEST(pairing_refuses_gaps)
 	ck_assert_uint_eq(paired, 100);
 	/* frames after the last pose (poses end at 9.983 s) do not pair */
 	pair_frames(frames, t0 + 5 * NS, t0 + 20 * NS, t0, out, n, 0.1, &first, &end, &paired,
-		    &in_window);
+	            &in_window);
 	ck_assert_uint_eq(in_window, 50);
 	ck_assert_uint_eq(paired, 50);
 	ck_assert_uint_eq(first, 50);

@@ -18,13 +18,13 @@
 static struct st_config test_cfg(void)
 {
 	struct st_config c = {
-		.command_rate = 2.0,
-		.command_burst = 3.0,
-		.window_s = 20.0,
-		.min_window_s = 3.0,
-		.max_window_s = 30.0,
-		.sigma_rot_limit_deg = 0.5,
-		.sigma_trans_limit_mm = 5.0,
+	    .command_rate = 2.0,
+	    .command_burst = 3.0,
+	    .window_s = 20.0,
+	    .min_window_s = 3.0,
+	    .max_window_s = 30.0,
+	    .sigma_rot_limit_deg = 0.5,
+	    .sigma_trans_limit_mm = 5.0,
 	};
 	return c;
 }
@@ -51,22 +51,30 @@ START_TEST(validation)
 	int64_t t = 0;
 	ck_assert_int_eq(st_command(s, 9, 1, "a", 0, t, &w, why, sizeof(why)), ST_REFUSE);
 	ck_assert_str_eq(why, "unknown action 9");
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 0, "a", 0, t, &w, why, sizeof(why)), ST_REFUSE);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 0, "a", 0, t, &w, why, sizeof(why)),
+	                 ST_REFUSE);
 	ck_assert_str_eq(why, "sequence number must be positive");
 	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 2, "bad\nname", 0, t, &w, why, sizeof(why)),
-			 ST_REFUSE);
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 3, NULL, 0, t, &w, why, sizeof(why)), ST_REFUSE);
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 4, "a", 2.0, t, &w, why, sizeof(why)), ST_REFUSE);
+	                 ST_REFUSE);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 3, NULL, 0, t, &w, why, sizeof(why)),
+	                 ST_REFUSE);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 4, "a", 2.0, t, &w, why, sizeof(why)),
+	                 ST_REFUSE);
 	ck_assert_str_eq(why, "window must be between 3.0 and 30.0 s (or 0 for 20.0 s)");
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 5, "a", NAN, t, &w, why, sizeof(why)), ST_REFUSE);
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 6, "a", 31.0, t, &w, why, sizeof(why)), ST_REFUSE);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 5, "a", NAN, t, &w, why, sizeof(why)),
+	                 ST_REFUSE);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 6, "a", 31.0, t, &w, why, sizeof(why)),
+	                 ST_REFUSE);
 	ck_assert(w == -1); /* untouched on refusal */
 	ck_assert_uint_eq(st_commands_bad(s), 7);
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 7, "a", 0, t, &w, why, sizeof(why)), ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 7, "a", 0, t, &w, why, sizeof(why)),
+	                 ST_ACCEPT);
 	ck_assert(w == 20.0);
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 8, "a", 12.5, t, &w, why, sizeof(why)), ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 8, "a", 12.5, t, &w, why, sizeof(why)),
+	                 ST_ACCEPT);
 	ck_assert(w == 12.5);
-	ck_assert_int_eq(st_command(s, ST_STATUS, 9, "a", 999, t, NULL, why, sizeof(why)), ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 9, "a", 999, t, NULL, why, sizeof(why)),
+	                 ST_ACCEPT);
 	ck_assert_uint_eq(st_commands_bad(s), 7);
 	st_free(s);
 }
@@ -81,27 +89,31 @@ START_TEST(rate_limit)
 	/* the burst (3) passes at once, the 4th is refused */
 	for (int i = 0; i < 3; i++) {
 		ck_assert_int_eq(st_command(s, ST_STATUS, seq++, "a", 0, t, NULL, why, sizeof(why)),
-				 ST_ACCEPT);
+		                 ST_ACCEPT);
 	}
-	ck_assert_int_eq(st_command(s, ST_STATUS, seq++, "a", 0, t, NULL, why, sizeof(why)), ST_REFUSE);
+	ck_assert_int_eq(st_command(s, ST_STATUS, seq++, "a", 0, t, NULL, why, sizeof(why)),
+	                 ST_REFUSE);
 	ck_assert_str_eq(why, "rate limited: at most 2 commands/s");
 	/* 2 tokens/s: after 0.4 s not yet one token, after 0.5 s one */
-	ck_assert_int_eq(st_command(s, ST_STATUS, seq++, "a", 0, t + 4 * NS / 10, NULL, why, sizeof(why)),
-			 ST_REFUSE);
-	ck_assert_int_eq(st_command(s, ST_STATUS, seq++, "a", 0, t + 5 * NS / 10, NULL, why, sizeof(why)),
-			 ST_ACCEPT);
+	ck_assert_int_eq(
+	    st_command(s, ST_STATUS, seq++, "a", 0, t + 4 * NS / 10, NULL, why, sizeof(why)),
+	    ST_REFUSE);
+	ck_assert_int_eq(
+	    st_command(s, ST_STATUS, seq++, "a", 0, t + 5 * NS / 10, NULL, why, sizeof(why)),
+	    ST_ACCEPT);
 	/* a long pause refills only up to the burst */
 	t += 100 * NS;
 	int ok = 0;
 	for (int i = 0; i < 10; i++) {
-		ok += st_command(s, ST_STATUS, seq++, "a", 0, t, NULL, why, sizeof(why)) == ST_ACCEPT;
+		ok +=
+		    st_command(s, ST_STATUS, seq++, "a", 0, t, NULL, why, sizeof(why)) == ST_ACCEPT;
 	}
 	ck_assert_int_eq(ok, 3);
 	/* a sustained flood of 50 commands/s over 10 s gets 2/s through (+ the burst) */
 	ok = 0;
 	for (int i = 0; i < 500; i++) {
-		ok += st_command(s, ST_STATUS, seq++, "a", 0, t + i * NS / 50, NULL, why, sizeof(why)) ==
-		      ST_ACCEPT;
+		ok += st_command(s, ST_STATUS, seq++, "a", 0, t + i * NS / 50, NULL, why,
+		                 sizeof(why)) == ST_ACCEPT;
 	}
 	ck_assert_int_ge(ok, 19);
 	ck_assert_int_le(ok, 21);
@@ -116,15 +128,18 @@ START_TEST(duplicates_answered_once)
 	struct st *s = st_new(&cfg);
 	char why[REASON];
 	double w;
-	ck_assert_int_eq(st_command(s, ST_STATUS, 42, "ctl:1", 0, 0, &w, why, sizeof(why)), ST_ACCEPT);
-	ck_assert_int_eq(st_command(s, ST_STATUS, 42, "ctl:1", 0, 0, &w, why, sizeof(why)), ST_IGNORE);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 42, "ctl:1", 0, 0, &w, why, sizeof(why)),
+	                 ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 42, "ctl:1", 0, 0, &w, why, sizeof(why)),
+	                 ST_IGNORE);
 	/* the same seq from another sender is another command */
-	ck_assert_int_eq(st_command(s, ST_STATUS, 42, "ctl:2", 0, 0, &w, why, sizeof(why)), ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 42, "ctl:2", 0, 0, &w, why, sizeof(why)),
+	                 ST_ACCEPT);
 	/* a refused command is not answered twice either */
 	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 43, "ctl:1", 1.0, 0, &w, why, sizeof(why)),
-			 ST_REFUSE);
+	                 ST_REFUSE);
 	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 43, "ctl:1", 1.0, 0, &w, why, sizeof(why)),
-			 ST_IGNORE);
+	                 ST_IGNORE);
 	st_free(s);
 }
 END_TEST
@@ -138,19 +153,23 @@ START_TEST(one_calibration_at_a_time)
 	const char *sender;
 	double w;
 	ck_assert_int_eq(st_solving(s), -1);
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 10, "ctl:1", 0, 0, &w, why, sizeof(why)), ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 10, "ctl:1", 0, 0, &w, why, sizeof(why)),
+	                 ST_ACCEPT);
 	st_solve_begin(s, 10, "ctl:1");
 	ck_assert_int_eq(st_solving(s), 10);
 	ck_assert_int_eq(st_last_accepted(s, &sender), 10);
 	ck_assert_str_eq(sender, "ctl:1");
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 11, "ctl:2", 0, 0, &w, why, sizeof(why)), ST_REFUSE);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 11, "ctl:2", 0, 0, &w, why, sizeof(why)),
+	                 ST_REFUSE);
 	ck_assert_str_eq(why, "a calibration is already running (command 10): wait for its result");
 	/* status and reset still work while solving */
-	ck_assert_int_eq(st_command(s, ST_STATUS, 12, "ctl:2", 0, 0, &w, why, sizeof(why)), ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 12, "ctl:2", 0, 0, &w, why, sizeof(why)),
+	                 ST_ACCEPT);
 	struct st_calib c = calib(0.1, 1.0, 1);
 	ck_assert_int_eq(st_offer(s, &c, note, sizeof(note)), ST_ADOPTED);
 	ck_assert_int_eq(st_solving(s), -1);
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 13, "ctl:2", 0, 0, &w, why, sizeof(why)), ST_ACCEPT);
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 13, "ctl:2", 0, 0, &w, why, sizeof(why)),
+	                 ST_ACCEPT);
 	st_free(s);
 }
 END_TEST
@@ -177,8 +196,9 @@ START_TEST(better_result_is_kept)
 	struct st_calib b = calib(0.1, 3.0, 200);
 	ck_assert_int_eq(st_offer(s, &b, note, sizeof(note)), ST_KEPT_BETTER);
 	ck_assert_int_eq(st_current(s)->utime, 100);
-	ck_assert_str_eq(note, "kept the current calibration (sigma 0.200 deg, 1.00 mm), which is better "
-			       "than this one (sigma 0.100 deg, 3.00 mm); reset to discard it");
+	ck_assert_str_eq(note,
+	                 "kept the current calibration (sigma 0.200 deg, 1.00 mm), which is better "
+	                 "than this one (sigma 0.100 deg, 3.00 mm); reset to discard it");
 	/* better (0.3): adopted */
 	struct st_calib c = calib(0.15, 1.5, 300);
 	ck_assert_int_eq(st_offer(s, &c, note, sizeof(note)), ST_ADOPTED);

@@ -32,7 +32,7 @@
 #include "drivers/pcapfile.h"
 
 #define EXPOSURE_FLOOR 2.0
-#define REC_S 3.0         /* length of the generated recording */
+#define REC_S 3.0 /* length of the generated recording */
 #define CAM_FPS 30
 #define TRK_HZ 60
 #define IMG_W 64
@@ -50,13 +50,15 @@ START_TEST(security_exposure)
 {
 	char line[512];
 	double level = -1;
-	FILE *p = popen("systemd-analyze security --offline=yes systemd/handeyed.service 2>&1", "r");
+	FILE *p =
+	    popen("systemd-analyze security --offline=yes systemd/handeyed.service 2>&1", "r");
 	ck_assert_ptr_nonnull(p);
 	int unsupported = 0;
 	while (fgets(line, sizeof(line), p)) {
 		const char *k = strstr(line, "Overall exposure level for handeyed.service: ");
 		if (k) {
-			level = strtod(k + strlen("Overall exposure level for handeyed.service: "), NULL);
+			level = strtod(k + strlen("Overall exposure level for handeyed.service: "),
+			               NULL);
 		}
 		if (strstr(line, "unrecognized option") || strstr(line, "Unknown command")) {
 			unsupported = 1;
@@ -90,11 +92,20 @@ static int unit_has(const char *want)
 START_TEST(unit_settings)
 {
 	static const char *const want[] = {
-		"Type=notify", "WatchdogSec=10", "Restart=on-failure", "User=handeyed",
-		"StateDirectory=handeyed", "DevicePolicy=closed", "DeviceAllow=char-video4linux rw",
-		"DeviceAllow=char-ttyUSB rw", "DeviceAllow=char-hidraw rw",
-		"DeviceAllow=char-usb_device rw", "IPAddressDeny=any", "IPAddressAllow=localhost",
-		"NoNewPrivileges=yes", "CapabilityBoundingSet=",
+	    "Type=notify",
+	    "WatchdogSec=10",
+	    "Restart=on-failure",
+	    "User=handeyed",
+	    "StateDirectory=handeyed",
+	    "DevicePolicy=closed",
+	    "DeviceAllow=char-video4linux rw",
+	    "DeviceAllow=char-ttyUSB rw",
+	    "DeviceAllow=char-hidraw rw",
+	    "DeviceAllow=char-usb_device rw",
+	    "IPAddressDeny=any",
+	    "IPAddressAllow=localhost",
+	    "NoNewPrivileges=yes",
+	    "CapabilityBoundingSet=",
 	};
 	for (size_t i = 0; i < sizeof(want) / sizeof(want[0]); i++) {
 		ck_assert_msg(unit_has(want[i]), "unit lacks '%s'", want[i]);
@@ -127,7 +138,8 @@ static void make_recording(const char *dir)
 	for (int i = 0; i < n; i++) {
 		for (int y = 0; y < IMG_H; y++) {
 			for (int x = 0; x < IMG_W; x++) {
-				img[y * IMG_W + x] = (uint8_t)(128 + 100 * sin(0.3 * (x + i) + 0.2 * y));
+				img[y * IMG_W + x] =
+				    (uint8_t)(128 + 100 * sin(0.3 * (x + i) + 0.2 * y));
 			}
 		}
 		snprintf(path, sizeof(path), "%s/rgb/%04d.png", dir, i);
@@ -156,10 +168,11 @@ static void make_recording(const char *dir)
 		b->R[0] = b->R[4] = b->R[8] = 1.0;
 		int len = dtrack_format(&f, dgram, sizeof(dgram));
 		ck_assert_int_gt(len, 0);
-		struct timespec ts = {1767225600 + i / TRK_HZ, (long)(i % TRK_HZ) * (1000000000L / TRK_HZ)};
+		struct timespec ts = {1767225600 + i / TRK_HZ,
+		                      (long)(i % TRK_HZ) * (1000000000L / TRK_HZ)};
 		ck_assert_int_eq(pcapw_write_udp(w, &ts, 0x0a000001, 40000, 0x7f000001, 5000, dgram,
-						 (size_t)len),
-				 0);
+		                                 (size_t)len),
+		                 0);
 	}
 	ck_assert_int_eq(pcapw_close(w), 0);
 }
@@ -224,10 +237,12 @@ START_TEST(notify_protocol)
 	make_recording(dir);
 	snprintf(conf, sizeof(conf), "%s/handeyed.conf", dir);
 	FILE *f = fopen(conf, "w");
-	fprintf(f, "[camera]\nsource = replay:%s\nwidth = %d\nheight = %d\n[tracker]\nsource = pcap:%s/tracker.pcap\n"
-		   "[lcm]\nurl = memq://\nstatus_hz = %d\n[calibration]\nstate_dir = %s/state\n"
-		   "[daemon]\nstream_timeout_s = %g\n",
-		dir, IMG_W, IMG_H, dir, STATUS_HZ, dir, STREAM_TIMEOUT_S);
+	fprintf(f,
+	        "[camera]\nsource = replay:%s\nwidth = %d\nheight = %d\n[tracker]\nsource = "
+	        "pcap:%s/tracker.pcap\n"
+	        "[lcm]\nurl = memq://\nstatus_hz = %d\n[calibration]\nstate_dir = %s/state\n"
+	        "[daemon]\nstream_timeout_s = %g\n",
+	        dir, IMG_W, IMG_H, dir, STATUS_HZ, dir, STREAM_TIMEOUT_S);
 	fclose(f);
 	struct notes n = {.fd = socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0)};
 	struct sockaddr_un sa = {.sun_family = AF_UNIX};

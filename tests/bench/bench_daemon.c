@@ -79,8 +79,10 @@ static double cpu_s(pid_t pid)
 	buf[n] = '\0';
 	const char *p = strrchr(buf, ')');
 	unsigned long ut = 0, st = 0;
-	/* after "pid (comm)": state ppid pgrp session tty tpgid flags minflt cminflt majflt cmajflt utime stime */
-	if (!p || sscanf(p + 2, "%*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %lu %lu", &ut, &st) != 2) {
+	/* after "pid (comm)": state ppid pgrp session tty tpgid flags minflt cminflt majflt cmajflt
+	 * utime stime */
+	if (!p ||
+	    sscanf(p + 2, "%*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %lu %lu", &ut, &st) != 2) {
 		return -1;
 	}
 	return (double)(ut + st) / (double)sysconf(_SC_CLK_TCK);
@@ -88,7 +90,7 @@ static double cpu_s(pid_t pid)
 
 /* Waits for a status or result; returns the message kind received (0: none). */
 static int wait_message(struct pub *p, int64_t seq, const char *sender, double timeout_s,
-			handeye_result_t **ret_r, handeye_status_t **ret_s)
+                        handeye_result_t **ret_r, handeye_status_t **ret_s)
 {
 	int64_t end = pub_mono_ns() + (int64_t)(timeout_s * 1e9);
 	while (pub_mono_ns() < end) {
@@ -97,7 +99,8 @@ static int wait_message(struct pub *p, int64_t seq, const char *sender, double t
 		    !strcmp((*ret_r)->command_sender, sender)) {
 			return 1;
 		}
-		if (ret_s && pub_take_status(p, ret_s) && (seq == 0 || (*ret_s)->command_seq == seq)) {
+		if (ret_s && pub_take_status(p, ret_s) &&
+		    (seq == 0 || (*ret_s)->command_seq == seq)) {
 			return 2;
 		}
 	}
@@ -114,19 +117,21 @@ int main(void)
 	if (system("ip route add 224.0.0.0/4 dev lo 2>/dev/null; true") != 0) {
 		return 1;
 	}
-	snprintf(cmd, sizeof(cmd), "test -f %s/truth.json || { rm -rf %s; mkdir -p %s/e2e/sessions && "
-				   "%s/bin/handeye simulate %s --seed 3 --duration %d --fps 30 > /dev/null; }",
-		 session, session, b, b, session, SESSION_S);
+	snprintf(cmd, sizeof(cmd),
+	         "test -f %s/truth.json || { rm -rf %s; mkdir -p %s/e2e/sessions && "
+	         "%s/bin/handeye simulate %s --seed 3 --duration %d --fps 30 > /dev/null; }",
+	         session, session, b, b, session, SESSION_S);
 	if (system(cmd) != 0) {
 		fprintf(stderr, "bench_daemon: cannot simulate %s\n", session);
 		return 1;
 	}
 	snprintf(conf, sizeof(conf), "%s/e2e/bench_daemon.conf", b);
-	snprintf(cmd, sizeof(cmd), "mkdir -p %s/e2e/bench_state && printf '[camera]\\nsource = replay:%s\\n"
-				   "intrinsics = %s/camera.yaml\\n[tracker]\\nport = %d\\nbind = 127.0.0.1\\n"
-				   "[lcm]\\nurl = %s\\n[calibration]\\nstate_dir = %s/e2e/bench_state\\n"
-				   "time_offset_range_s = 1.0\\nsfm_threads = 2\\n' > %s",
-		 b, session, session, trk, url, b, conf);
+	snprintf(cmd, sizeof(cmd),
+	         "mkdir -p %s/e2e/bench_state && printf '[camera]\\nsource = replay:%s\\n"
+	         "intrinsics = %s/camera.yaml\\n[tracker]\\nport = %d\\nbind = 127.0.0.1\\n"
+	         "[lcm]\\nurl = %s\\n[calibration]\\nstate_dir = %s/e2e/bench_state\\n"
+	         "time_offset_range_s = 1.0\\nsfm_threads = 2\\n' > %s",
+	         b, session, session, trk, url, b, conf);
 	if (system(cmd) != 0) {
 		return 1;
 	}
@@ -157,8 +162,11 @@ int main(void)
 	}
 	double rss_before = vm_mib(d, "VmRSS");
 	char sender[] = "bench_daemon";
-	handeye_command_t c = {.utime = pub_utime_now(), .seq = pub_utime_now(), .sender = sender,
-			       .action = HANDEYE_COMMAND_T_CALIBRATE, .window_s = WINDOW_S};
+	handeye_command_t c = {.utime = pub_utime_now(),
+	                       .seq = pub_utime_now(),
+	                       .sender = sender,
+	                       .action = HANDEYE_COMMAND_T_CALIBRATE,
+	                       .window_s = WINDOW_S};
 	double cpu0 = cpu_s(d);
 	int64_t t0 = pub_mono_ns();
 	pub_command(p, &c);
@@ -194,10 +202,12 @@ int main(void)
 	int ok_lat = got == 1 && latency < FLOOR_LATENCY_S;
 	int ok_drop = drops0 >= 0 && drops1 == drops0;
 	printf("| measure | value | floor | |\n|---|---|---|---|\n");
-	printf("| calibrate now -> HANDEYE_RESULT, %.0f s window (%d frames), status %s | %.2f s | < %.0f s | %s |\n",
+	printf("| calibrate now -> HANDEYE_RESULT, %.0f s window (%d frames), status %s | %.2f s | "
+	       "< %.0f s | %s |\n",
 	       WINDOW_S, frames, status, latency, FLOOR_LATENCY_S, ok_lat ? "ok" : "MISSED");
 	printf("| of which SfM + hand-eye in the worker | %.2f s | | |\n", solve_ms / 1000.0);
-	printf("| daemon CPU time (all threads) meanwhile; machine load average | %.1f s; %.1f | | |\n",
+	printf("| daemon CPU time (all threads) meanwhile; machine load average | %.1f s; %.1f | | "
+	       "|\n",
 	       cpu, load);
 	printf("| camera frames dropped by the daemon during the solve | %lld | 0 | %s |\n",
 	       (long long)(drops1 - drops0), ok_drop ? "ok" : "MISSED");
