@@ -97,6 +97,10 @@ int persist_format(const struct st_calib *c, char *buf, size_t len)
 	                  c->tracker_ts_last, (long long)c->mono_first_ns,
 	                  (long long)c->mono_last_ns, c->frames_used, c->frames_registered,
 	                  c->poses_used, c->head_known, c->head_bus, c->head_address);
+	rc |= persist_put(buf, len, &off, "solve_info = %d %d %.17g %.17g %.17g %d %.17g\n",
+			  r->residual_pairs, r->residual_excluded, r->motion_rot_deg,
+			  r->motion_axis_spread_deg, r->motion_info_min, r->hand_refused,
+			  r->time_offset_peak);
 	return rc ? -ENOSPC : (int)off;
 }
 
@@ -220,6 +224,7 @@ enum persist_key {
 	PK_MONO,
 	PK_FRAMES,
 	PK_HEAD,
+	PK_SOLVE_INFO,
 	PK_COUNT
 };
 
@@ -232,7 +237,7 @@ static const char *const persist_keys[PK_COUNT] = {
     "outliers",  "elapsed_ms",  "t_window",
     "utime",     "command_seq", "command_sender",
     "camera_ts", "tracker_ts",  "mono_ns",
-    "frames",    "head",
+    "frames",    "head",        "solve_info",
 };
 
 struct persist_parse {
@@ -351,6 +356,13 @@ static int persist_store_numbers(struct st_calib *c, int k, const char *v)
 		c->frames_used = i1;
 		c->frames_registered = i2;
 		c->poses_used = i3;
+		return 0;
+	case PK_SOLVE_INFO:
+		if (sscanf(v, "%d %d %lf %lf %lf %d %lf", &r->residual_pairs, &r->residual_excluded,
+			   &r->motion_rot_deg, &r->motion_axis_spread_deg, &r->motion_info_min,
+			   &r->hand_refused, &r->time_offset_peak) != 7) {
+			return -1;
+		}
 		return 0;
 	case PK_HEAD:
 		if (sscanf(v, "%d %u %u", &i1, &u1, &u2) != 3 || u1 > 255 || u2 > 255) {

@@ -327,6 +327,13 @@ void pub_fill_result(handeye_result_t *m, const struct st_calib *c, const char *
 	m->pairs_used = r->pairs_used;
 	m->outliers = r->outliers;
 	m->elapsed_ms = r->elapsed_ms;
+	m->residual_pairs = r->residual_pairs;
+	m->residual_excluded = r->residual_excluded;
+	m->motion_rot_deg = r->motion_rot_deg;
+	m->motion_axis_spread_deg = r->motion_axis_spread_deg;
+	m->motion_info_min = r->motion_info_min;
+	m->hand_refused = r->hand_refused;
+	m->time_offset_peak = r->time_offset_peak;
 	m->camera_ts_first = c->camera_ts_first;
 	m->camera_ts_last = c->camera_ts_last;
 	m->tracker_ts_first = c->tracker_ts_first;
@@ -419,6 +426,13 @@ int pub_result_json(const handeye_result_t *m, char *buf, size_t len)
 	r.pairs_used = m->pairs_used;
 	r.outliers = m->outliers;
 	r.elapsed_ms = m->elapsed_ms;
+	r.residual_pairs = m->residual_pairs;
+	r.residual_excluded = m->residual_excluded;
+	r.motion_rot_deg = m->motion_rot_deg;
+	r.motion_axis_spread_deg = m->motion_axis_spread_deg;
+	r.motion_info_min = m->motion_info_min;
+	r.hand_refused = m->hand_refused;
+	r.time_offset_peak = m->time_offset_peak;
 	r.t_first = m->camera_ts_first;
 	r.t_last = m->camera_ts_last;
 	n = he_result_to_json(&r, NULL, 0, buf, len);

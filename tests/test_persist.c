@@ -90,6 +90,13 @@ static struct st_calib sample(int k)
 	c.head_known = 1;
 	c.head_bus = 3;
 	c.head_address = (uint8_t)(7 + k);
+	r->residual_pairs = 500 - k;
+	r->residual_excluded = 2;
+	r->motion_rot_deg = 36.86 + k;
+	r->motion_axis_spread_deg = 71.5;
+	r->motion_info_min = 0.0123456789012345;
+	r->hand_refused = 4;
+	r->time_offset_peak = 0.97;
 	return c;
 }
 
