@@ -395,10 +395,14 @@ void solve_joint(const he_solve_options &o, const Prepared &p, he_result *r)
 			first = *r;
 		}
 	}
-	if (r->status == HE_STATUS_FAILED) {
-		*r = first; /* the preferred initialiser's reason */
-		snprintf(r->method, sizeof(r->method), "%s", JOINT_NAME);
-		return;
+	bool from_identity = r->status == HE_STATUS_FAILED;
+	if (from_identity) {
+		/* Every initialiser refused (e.g. a coarse offset far enough off
+		 * that the relative movements disagree). joint_refine only needs a
+		 * start rotation and converges from the identity; the gate below
+		 * still judges what it finds. */
+		init = he::Estimate{};
+		init.ok = true;
 	}
 	he::JointOptions jo;
 	jo.estimate_scale = o.scale_estimate;
@@ -409,6 +413,11 @@ void solve_joint(const he_solve_options &o, const Prepared &p, he_result *r)
 	jo.max_gap_s = o.max_gap_s;
 	jo.seed = o.seed;
 	he::JointResult jr = he::joint_refine(p.hand, p.eye, init, jo);
+	if (!jr.ok && from_identity) {
+		*r = first; /* the preferred initialiser's reason */
+		snprintf(r->method, sizeof(r->method), "%s", JOINT_NAME);
+		return;
+	}
 	if (!jr.ok) {
 		fail_result(r, JOINT_NAME, "joint refinement: " + jr.why);
 		return;

@@ -338,7 +338,10 @@ START_TEST(test_gate)
 	o.time_offset_s = 0.1;
 	r = solve(&s, &o);
 	ck_assert_int_ne(r.status, HE_STATUS_OK);
-	ck_assert_ptr_nonnull(strstr(r.reason, "axis"));
+	/* refused by the initialisers ("... second axis") or, when joint runs from
+	 * the identity, by the gate ("... record longer ... two axes") */
+	ck_assert_msg(strstr(r.reason, "axis") || strstr(r.reason, "axes"), "short: %d %s", r.status,
+	              r.reason);
 	free_streams(&s);
 }
 END_TEST
