@@ -87,7 +87,7 @@ struct TrackSet {
 
 struct TrackerOptions {
 	int max_features = 400;
-	int min_distance_px = 6;    // between corners
+	int min_distance_px = 10;    // between corners
 	int win = 21;                // KLT window, pixels
 	int levels = 3;              // pyramid levels above the base
 	double fb_max_px = 0.7;      // forward-backward disagreement allowed
