@@ -58,6 +58,31 @@ static void pub_regex_escape(const char *in, char *out, size_t len)
 	out[o] = '\0';
 }
 
+/*
+ * Defines T_decode_whole(rbuf, m): decodes a message of LCM type T that must
+ * fill the datagram exactly. 0, or -EBADMSG with nothing left allocated (a
+ * message that decodes but has trailing bytes is freed again).
+ */
+#define PUB_DEFINE_DECODE_WHOLE(T)                                                                 \
+	static int T##_decode_whole(const lcm_recv_buf_t *rbuf, T *m)                              \
+	{                                                                                          \
+		if (rbuf->data_size > INT32_MAX) {                                                 \
+			return -EBADMSG;                                                           \
+		}                                                                                  \
+		int used = T##_decode(rbuf->data, 0, (int)rbuf->data_size, m);                     \
+		if (used == (int)rbuf->data_size) {                                                \
+			return 0;                                                                  \
+		}                                                                                  \
+		if (used >= 0) {                                                                   \
+			T##_decode_cleanup(m);                                                     \
+		}                                                                                  \
+		return -EBADMSG;                                                                   \
+	}
+
+PUB_DEFINE_DECODE_WHOLE(handeye_command_t)
+PUB_DEFINE_DECODE_WHOLE(handeye_result_t)
+PUB_DEFINE_DECODE_WHOLE(handeye_status_t)
+
 /* LCM handler of the command channel: decode, check, queue. */
 static void pub_on_command(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
@@ -67,9 +92,7 @@ static void pub_on_command(const lcm_recv_buf_t *rbuf, const char *channel, void
 	if (strcmp(channel, p->ch_command)) {
 		return; /* the regex matched something else: not ours */
 	}
-	if (rbuf->data_size > INT32_MAX ||
-	    handeye_command_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) !=
-	        (int)rbuf->data_size) {
+	if (handeye_command_t_decode_whole(rbuf, &m) < 0) {
 		p->bad++;
 		return;
 	}
@@ -98,9 +121,7 @@ static void pub_on_result(const lcm_recv_buf_t *rbuf, const char *channel, void 
 	if (strcmp(channel, p->ch_result)) {
 		return;
 	}
-	if (rbuf->data_size > INT32_MAX ||
-	    handeye_result_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) !=
-	        (int)rbuf->data_size) {
+	if (handeye_result_t_decode_whole(rbuf, &m) < 0) {
 		p->bad++;
 		return;
 	}
@@ -120,9 +141,7 @@ static void pub_on_status(const lcm_recv_buf_t *rbuf, const char *channel, void 
 	if (strcmp(channel, p->ch_status)) {
 		return;
 	}
-	if (rbuf->data_size > INT32_MAX ||
-	    handeye_status_t_decode(rbuf->data, 0, (int)rbuf->data_size, &m) !=
-	        (int)rbuf->data_size) {
+	if (handeye_status_t_decode_whole(rbuf, &m) < 0) {
 		p->bad++;
 		return;
 	}

@@ -17,11 +17,19 @@ struct ring {
 	unsigned char *data; /* capacity * elem_size bytes */
 };
 
+/* Record alignment: that of max_align_t, which malloc's block has too. */
+#define RING_ALIGN _Alignof(max_align_t)
+
 struct ring *ring_new(size_t elem_size, size_t capacity)
 {
 	struct ring *r = NULL;
 
-	if (elem_size == 0 || capacity == 0 || capacity > SIZE_MAX / elem_size) {
+	if (elem_size == 0 || elem_size > SIZE_MAX - RING_ALIGN) {
+		return NULL;
+	}
+	/* Every record starts aligned for any type, whatever its size. */
+	elem_size = (elem_size + RING_ALIGN - 1) / RING_ALIGN * RING_ALIGN;
+	if (capacity == 0 || capacity > SIZE_MAX / elem_size) {
 		return NULL;
 	}
 	r = calloc(1, sizeof(*r));
