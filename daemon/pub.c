@@ -60,8 +60,11 @@ static void pub_regex_escape(const char *in, char *out, size_t len)
 
 /*
  * Defines T_decode_whole(rbuf, m): decodes a message of LCM type T that must
- * fill the datagram exactly. 0, or -EBADMSG with nothing left allocated (a
- * message that decodes but has trailing bytes is freed again).
+ * fill the datagram exactly. 0, or -EBADMSG with nothing left allocated.
+ * lcm-gen's decoders return early on a truncated field without freeing the
+ * strings decoded (or malloc'ed from a forged length) before it, so m starts
+ * zeroed and is cleaned up on every failure (our types hold only strings and
+ * fixed-size fields, whose cleanup is safe on a zeroed or partial message).
  */
 #define PUB_DEFINE_DECODE_WHOLE(T)                                                                 \
 	static int T##_decode_whole(const lcm_recv_buf_t *rbuf, T *m)                              \
@@ -69,13 +72,12 @@ static void pub_regex_escape(const char *in, char *out, size_t len)
 		if (rbuf->data_size > INT32_MAX) {                                                 \
 			return -EBADMSG;                                                           \
 		}                                                                                  \
+		memset(m, 0, sizeof(*m));                                                          \
 		int used = T##_decode(rbuf->data, 0, (int)rbuf->data_size, m);                     \
 		if (used == (int)rbuf->data_size) {                                                \
 			return 0;                                                                  \
 		}                                                                                  \
-		if (used >= 0) {                                                                   \
-			T##_decode_cleanup(m);                                                     \
-		}                                                                                  \
+		T##_decode_cleanup(m);                                                             \
 		return -EBADMSG;                                                                   \
 	}
 
