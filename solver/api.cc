@@ -18,6 +18,7 @@
 #include <random>
 #include <string>
 
+#include "capi.hh"
 #include "joint.hh"
 #include "pipeline.hh"
 
@@ -541,7 +542,7 @@ extern "C" int he_solve(he_solver *s, const he_pose *hand, size_t n_hand, const 
 	if (!s || !ret) {
 		return -EINVAL;
 	}
-	try {
+	return he::capi_guard(s->err, "internal error", [&]() {
 		s->err.clear();
 		Prepared p;
 		int rc = prepare(s->opt, hand, n_hand, eye, n_eye, &p, &s->err);
@@ -552,16 +553,7 @@ extern "C" int he_solve(he_solver *s, const he_pose *hand, size_t n_hand, const 
 		solve_one(s->opt, p, s->opt.method, &r);
 		*ret = r;
 		return 0;
-	} catch (const std::bad_alloc &) {
-		s->err = "out of memory";
-		return -ENOMEM;
-	} catch (const std::exception &e) {
-		s->err = std::string("internal error: ") + e.what();
-		return -EIO;
-	} catch (...) {
-		s->err = "internal error";
-		return -EIO;
-	}
+	});
 }
 
 extern "C" int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye,
@@ -570,7 +562,7 @@ extern "C" int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, co
 	if (!s || (!ret_results && cap) || !ret_n) {
 		return -EINVAL;
 	}
-	try {
+	return he::capi_guard(s->err, "internal error", [&]() {
 		s->err.clear();
 		Prepared p;
 		int rc = prepare(s->opt, hand, n_hand, eye, n_eye, &p, &s->err);
@@ -588,16 +580,7 @@ extern "C" int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, co
 		}
 		*ret_n = out.size();
 		return 0;
-	} catch (const std::bad_alloc &) {
-		s->err = "out of memory";
-		return -ENOMEM;
-	} catch (const std::exception &e) {
-		s->err = std::string("internal error: ") + e.what();
-		return -EIO;
-	} catch (...) {
-		s->err = "internal error";
-		return -EIO;
-	}
+	});
 }
 
 // ---------------------------------------------------------------- JSON

@@ -12,6 +12,7 @@
 #include <opencv2/core.hpp>
 #include <unistd.h>
 
+#include "capi.hh"
 #include "handeye.h"
 #include "sfm/sfm.hh"
 
@@ -257,7 +258,7 @@ extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
 	if (rc < 0) {
 		return rc;
 	}
-	try {
+	return he::capi_guard(s->err, "tracking failed", [&]() {
 		double t0 = now_ms();
 		cv::Mat view(img->height, img->width, CV_8UC1, const_cast<uint8_t *>(img->data),
 		             (size_t)img->stride);
@@ -267,15 +268,7 @@ extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
 		s->last_t = img->t;
 		s->track_ms += now_ms() - t0;
 		return 0;
-	} catch (const std::bad_alloc &) {
-		s->err = "out of memory";
-		return -ENOMEM;
-	} catch (const std::exception &e) {
-		s->err = std::string("tracking failed: ") + e.what();
-	} catch (...) {
-		s->err = "tracking failed";
-	}
-	return -EIO;
+	});
 }
 
 namespace
@@ -364,7 +357,7 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 	if (!s || !ret_n || (cap && !ret_poses)) {
 		return -EINVAL;
 	}
-	try {
+	return he::capi_guard(s->err, "reconstruction failed", [&]() {
 		double t0 = now_ms();
 		const he::sfm::TrackSet &ts = s->tracker->set();
 		he::sfm::ReconOptions ro;
@@ -406,15 +399,7 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		}
 		*ret_n = n;
 		return 0;
-	} catch (const std::bad_alloc &) {
-		s->err = "out of memory";
-		return -ENOMEM;
-	} catch (const std::exception &e) {
-		s->err = std::string("reconstruction failed: ") + e.what();
-	} catch (...) {
-		s->err = "reconstruction failed";
-	}
-	return -EIO;
+	});
 }
 
 extern "C" const char *he_sfm_frame_note(const he_sfm *s, size_t i)
