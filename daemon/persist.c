@@ -98,9 +98,9 @@ int persist_format(const struct st_calib *c, char *buf, size_t len)
 	                  (long long)c->mono_last_ns, c->frames_used, c->frames_registered,
 	                  c->poses_used, c->head_known, c->head_bus, c->head_address);
 	rc |= persist_put(buf, len, &off, "solve_info = %d %d %.17g %.17g %.17g %d %.17g\n",
-			  r->residual_pairs, r->residual_excluded, r->motion_rot_deg,
-			  r->motion_axis_spread_deg, r->motion_info_min, r->hand_refused,
-			  r->time_offset_peak);
+	                  r->residual_pairs, r->residual_excluded, r->motion_rot_deg,
+	                  r->motion_axis_spread_deg, r->motion_info_min, r->hand_refused,
+	                  r->time_offset_peak);
 	return rc ? -ENOSPC : (int)off;
 }
 
@@ -359,8 +359,8 @@ static int persist_store_numbers(struct st_calib *c, int k, const char *v)
 		return 0;
 	case PK_SOLVE_INFO:
 		if (sscanf(v, "%d %d %lf %lf %lf %d %lf", &r->residual_pairs, &r->residual_excluded,
-			   &r->motion_rot_deg, &r->motion_axis_spread_deg, &r->motion_info_min,
-			   &r->hand_refused, &r->time_offset_peak) != 7) {
+		           &r->motion_rot_deg, &r->motion_axis_spread_deg, &r->motion_info_min,
+		           &r->hand_refused, &r->time_offset_peak) != 7) {
 			return -1;
 		}
 		return 0;

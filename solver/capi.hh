@@ -9,13 +9,13 @@
 #include <new>
 #include <string>
 
-namespace he {
+namespace he
+{
 
 // Runs body() (which returns 0 or a negative errno value) and maps an escaping
 // exception to -ENOMEM ("out of memory") or -EIO ("WHAT: e.what()" / "WHAT"),
 // the message stored in err. Never throws.
-template <class F>
-int capi_guard(std::string &err, const char *what, F &&body) noexcept
+template <class F> int capi_guard(std::string &err, const char *what, F &&body) noexcept
 {
 	try {
 		return body();

@@ -54,20 +54,19 @@ void he_free(void *ptr);
  * Quaternions are normalised. On success *ret_poses (free with he_free) holds
  * *ret_n poses. An empty file (no pose) is -ENODATA.
  */
-int he_tum_read(const char *path, he_pose **ret_poses, size_t *ret_n,
-		size_t *ret_dropped, char *err, size_t errlen);
+int he_tum_read(const char *path, he_pose **ret_poses, size_t *ret_n, size_t *ret_dropped,
+                char *err, size_t errlen);
 
 /* Writes poses as a TUM file (w >= 0 printed as qx qy qz qw). */
-int he_tum_write(const char *path, const he_pose *poses, size_t n,
-		 const char *comment, char *err, size_t errlen);
+int he_tum_write(const char *path, const he_pose *poses, size_t n, const char *comment, char *err,
+                 size_t errlen);
 
 /*
  * Interpolates a trajectory (timestamps increasing) at time t: linear in
  * position, SLERP in rotation. Refused (-ERANGE) outside the trajectory, and
  * (-EAGAIN) when the two neighbouring samples are more than max_gap_s apart.
  */
-int he_interp_pose(const he_pose *traj, size_t n, double t, double max_gap_s,
-		   he_pose *ret_pose);
+int he_interp_pose(const he_pose *traj, size_t n, double t, double max_gap_s, he_pose *ret_pose);
 
 /* ---------------------------------------------------------------- solve */
 
@@ -111,32 +110,32 @@ void he_solve_options_init(he_solve_options *o);
 
 /* A calibration result: the fields of the result JSON of INTERFACES.md. */
 typedef struct he_result {
-	int status;                  /* enum he_status */
-	char reason[256];            /* empty when ok; else what to do about it */
-	char method[32];             /* method name */
-	double T_marker_camera[4][4];/* row-major homogeneous transform */
-	double q_marker_camera[4];   /* [w, x, y, z], w >= 0 */
-	double t_marker_camera_m[3]; /* metres */
+	int status;                   /* enum he_status */
+	char reason[256];             /* empty when ok; else what to do about it */
+	char method[32];              /* method name */
+	double T_marker_camera[4][4]; /* row-major homogeneous transform */
+	double q_marker_camera[4];    /* [w, x, y, z], w >= 0 */
+	double t_marker_camera_m[3];  /* metres */
 	double scale_m_per_eye_unit;
 	double time_offset_s;
-	double residual_rot_deg;     /* Sect. 5 error measure: mean rotation error */
-	double residual_trans_rel;   /* Sect. 5: mean relative translation error */
-	double sigma_rot_deg;        /* sqrt(trace(cov of rotation vector)), degrees */
-	double sigma_trans_mm;       /* sqrt(trace(cov of translation)), mm */
-	double sigma_scale_rel;      /* relative standard deviation of the scale, 0 if fixed */
-	double sigma_time_offset_s;  /* standard deviation of the offset, 0 if fixed */
-	int pairs_used;              /* relative movements (or absolute pairs) used */
-	int outliers;                /* eye poses/movements rejected as outliers */
-	double elapsed_ms;           /* wall time of the solve */
-	double t_first, t_last;      /* hardware (eye-clock) timestamps of the window used */
+	double residual_rot_deg;    /* Sect. 5 error measure: mean rotation error */
+	double residual_trans_rel;  /* Sect. 5: mean relative translation error */
+	double sigma_rot_deg;       /* sqrt(trace(cov of rotation vector)), degrees */
+	double sigma_trans_mm;      /* sqrt(trace(cov of translation)), mm */
+	double sigma_scale_rel;     /* relative standard deviation of the scale, 0 if fixed */
+	double sigma_time_offset_s; /* standard deviation of the offset, 0 if fixed */
+	int pairs_used;             /* relative movements (or absolute pairs) used */
+	int outliers;               /* eye poses/movements rejected as outliers */
+	double elapsed_ms;          /* wall time of the solve */
+	double t_first, t_last;     /* hardware (eye-clock) timestamps of the window used */
 	/* extensions (solver pipeline): what the data offered, how the residual was taken */
-	double motion_rot_deg;       /* median hand rotation of the movements used, degrees */
+	double motion_rot_deg;         /* median hand rotation of the movements used, degrees */
 	double motion_axis_spread_deg; /* spread of their rotation axes, 2 atan sqrt(l2/l1), deg */
-	double motion_info_min;      /* smallest eigenvalue of mean (I - R_A)^T (I - R_A) */
-	int residual_pairs;          /* random relative movements in the residual means */
-	int residual_excluded;       /* gross outlier movements left out of them */
-	int hand_refused;            /* eye poses without a hand pose (gap, outside) */
-	double time_offset_peak;     /* auto: angular-speed correlation at the offset, else 0 */
+	double motion_info_min;        /* smallest eigenvalue of mean (I - R_A)^T (I - R_A) */
+	int residual_pairs;            /* random relative movements in the residual means */
+	int residual_excluded;         /* gross outlier movements left out of them */
+	int hand_refused;              /* eye poses without a hand pose (gap, outside) */
+	double time_offset_peak;       /* auto: angular-speed correlation at the offset, else 0 */
 } he_result;
 
 /* The method names he_solve accepts, NULL-terminated; the first is the best method. */
@@ -161,16 +160,16 @@ const char *he_solver_errmsg(const he_solver *s);
  * can be produced (its status may be rejected or failed, with a reason);
  * -EINVAL for malformed input (NaN, unsorted, bad quaternion).
  */
-int he_solve(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye,
-	     size_t n_eye, he_result *ret);
+int he_solve(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye, size_t n_eye,
+             he_result *ret);
 
 /*
  * Runs every method of he_method_names() on the same associated data; fills
  * up to cap results (in that order) and *ret_n. The time offset and the
  * selection are shared, found once.
  */
-int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye,
-		 size_t n_eye, he_result *ret_results, size_t cap, size_t *ret_n);
+int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose *eye, size_t n_eye,
+                 he_result *ret_results, size_t cap, size_t *ret_n);
 
 /*
  * Writes r as the result JSON of INTERFACES.md into buf (NUL-terminated).
@@ -178,16 +177,16 @@ int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose
  * Returns the length written, or -ENOSPC if buf is too small.
  */
 int he_result_to_json(const he_result *r, const he_result *all, size_t n_all, char *buf,
-		      size_t len);
+                      size_t len);
 
 /* ------------------------------------------------------------------ sfm */
 
 /* Pinhole camera with OpenCV's distortion model. */
 typedef struct he_camera {
-	int width, height;       /* pixels */
-	double fx, fy, cx, cy;   /* pixels; (0,0) is the centre of the first pixel */
-	double dist[8];          /* k1 k2 p1 p2 k3 k4 k5 k6 (OpenCV order) */
-	int n_dist;              /* how many of dist are used (0, 4, 5 or 8) */
+	int width, height;     /* pixels */
+	double fx, fy, cx, cy; /* pixels; (0,0) is the centre of the first pixel */
+	double dist[8];        /* k1 k2 p1 p2 k3 k4 k5 k6 (OpenCV order) */
+	int n_dist;            /* how many of dist are used (0, 4, 5 or 8) */
 } he_camera;
 
 /*
@@ -198,18 +197,18 @@ int he_camera_read(const char *path, he_camera *ret_cam, char *err, size_t errle
 
 /* One 8-bit grayscale frame. The library copies what it keeps. */
 typedef struct he_image {
-	double t;              /* camera timestamp, seconds */
-	int width, height;     /* pixels */
-	int stride;            /* bytes per row */
+	double t;          /* camera timestamp, seconds */
+	int width, height; /* pixels */
+	int stride;        /* bytes per row */
 	const uint8_t *data;
 } he_image;
 
 /* Options of the structure-from-motion pipeline. Initialise with he_sfm_options_init(). */
 typedef struct he_sfm_options {
-	int max_features;      /* corners tracked at once; default 400 */
-	int max_frames;        /* capacity of frames added; default 1200 */
+	int max_features; /* corners tracked at once; default 400 */
+	int max_frames;   /* capacity of frames added; default 1200 */
 	unsigned seed;
-	int threads;           /* worker threads for bundle adjustment; default 2 */
+	int threads; /* worker threads for bundle adjustment; default 2 */
 } he_sfm_options;
 
 void he_sfm_options_init(he_sfm_options *o);
@@ -218,18 +217,18 @@ void he_sfm_options_init(he_sfm_options *o);
 typedef struct he_sfm_summary {
 	int frames_in;
 	int frames_registered;
-	int tracks;              /* feature tracks made */
-	int points;              /* 3-D points in the final reconstruction */
-	double reproj_rms_px;    /* final bundle adjustment RMS reprojection error */
-	int intrinsics_known;    /* 1: from camera.yaml; 0: estimated */
-	double fx_estimated;     /* focal length used/estimated, pixels */
+	int tracks;           /* feature tracks made */
+	int points;           /* 3-D points in the final reconstruction */
+	double reproj_rms_px; /* final bundle adjustment RMS reprojection error */
+	int intrinsics_known; /* 1: from camera.yaml; 0: estimated */
+	double fx_estimated;  /* focal length used/estimated, pixels */
 	double elapsed_ms;
-	char message[256];       /* which frames were not registered and why, or a failure */
+	char message[256]; /* which frames were not registered and why, or a failure */
 	/* extensions (sfm engineer) */
 	double k1_estimated, k2_estimated; /* radial distortion estimated without camera.yaml */
-	double track_ms;         /* feature tracking time spent in he_sfm_add_frame */
-	int init_frames[2];      /* the initial keyframe pair */
-	int observations;        /* 2-D observations used by the final bundle adjustment */
+	double track_ms;                   /* feature tracking time spent in he_sfm_add_frame */
+	int init_frames[2];                /* the initial keyframe pair */
+	int observations; /* 2-D observations used by the final bundle adjustment */
 } he_sfm_summary;
 
 typedef struct he_sfm he_sfm;
@@ -253,7 +252,7 @@ int he_sfm_add_frame(he_sfm *s, const he_image *img);
  * reconstructed (summary.message says why).
  */
 int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret_n,
-	       he_sfm_summary *ret_summary);
+               he_sfm_summary *ret_summary);
 
 /*
  * After he_sfm_run: "" if frame i (0-based, in the order added) was

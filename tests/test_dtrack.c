@@ -660,7 +660,8 @@ START_TEST(decode_tracker_cli)
 	snprintf(bin, sizeof(bin), "%s/bin/handeye", getenv("B") ? getenv("B") : "build");
 	FILE *p;
 
-	ck_assert_msg(access(bin, X_OK) == 0, "%s not built (make all, which make test runs first)", bin);
+	ck_assert_msg(access(bin, X_OK) == 0, "%s not built (make all, which make test runs first)",
+	              bin);
 	snprintf(out, sizeof(out), "/tmp/test_dtrack_cli.%d.tum", (int)getpid());
 	snprintf(cmd, sizeof(cmd), "%s decode-tracker " SESSION ".pcap --body 0 -o %s", bin, out);
 	p = popen(cmd, "r");

@@ -427,7 +427,8 @@ START_TEST(replay_cli_into_udp_backend)
 	char cmd[1024];
 	size_t got = 0;
 
-	ck_assert_msg(access(bin, X_OK) == 0, "%s not built (make all, which make test runs first)", bin);
+	ck_assert_msg(access(bin, X_OK) == 0, "%s not built (make all, which make test runs first)",
+	              bin);
 	int probe = socket(AF_INET, SOCK_DGRAM, 0);
 	ck_assert_int_eq(bind(probe, (struct sockaddr *)&sa, sizeof(sa)), 0);
 	ck_assert_int_eq(getsockname(probe, (struct sockaddr *)&sa, &sl), 0);

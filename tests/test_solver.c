@@ -340,8 +340,8 @@ START_TEST(test_gate)
 	ck_assert_int_ne(r.status, HE_STATUS_OK);
 	/* refused by the initialisers ("... second axis") or, when joint runs from
 	 * the identity, by the gate ("... record longer ... two axes") */
-	ck_assert_msg(strstr(r.reason, "axis") || strstr(r.reason, "axes"), "short: %d %s", r.status,
-	              r.reason);
+	ck_assert_msg(strstr(r.reason, "axis") || strstr(r.reason, "axes"), "short: %d %s",
+	              r.status, r.reason);
 	free_streams(&s);
 }
 END_TEST

@@ -476,7 +476,7 @@ void Builder::finish(bool refine_intr)
 const double F_SCAN_MIN = 0.15, F_SCAN_MAX = 1.4;
 const int F_SCAN_STEPS = 10;
 const int F_SCAN_FRAMES = 45; // frames of the window the scan reconstructs (1.5 s at 30 fps)
-const double F_GUESS = 0.5; // x width: a wide endoscope-like lens (90 degrees)
+const double F_GUESS = 0.5;   // x width: a wide endoscope-like lens (90 degrees)
 
 // Reconstructs the initial window with each candidate focal length held and
 // keeps the one with the lowest reprojection error.

@@ -21,7 +21,7 @@ static const struct command commands[] = {
 #define X(name, help) {#name, help, handeye_cmd_##name},
 #include "handeye_commands.h"
 #undef X
-	{NULL, NULL, NULL},
+    {NULL, NULL, NULL},
 };
 
 /* Compares a typed command with a table name, '-' matching '_'. */
