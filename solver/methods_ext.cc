@@ -323,11 +323,14 @@ bool eq7_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions 
 	return true;
 }
 
-} // namespace
+// The paper's Sect. 5 recipe shared by (7) and (15): start at dq-scale-sep,
+// run the nonlinear step (which refines the scale), then re-estimate R, t by
+// the linear DQ method at that scale.
+using NonlinearStep = bool (*)(Prepared *, const Rigid &, double *, const MethodOptions &,
+                               std::string *);
 
-// nonlin-eq7: (7) over q, t, s with the norm penalty, started at
-// dq-scale-sep; then R, t re-estimated by the linear DQ method at that scale.
-Estimate method_nonlin_eq7(const std::vector<Movement> &m, const MethodOptions &o)
+Estimate nonlinear_from_dq_scale_sep(const std::vector<Movement> &m, const MethodOptions &o,
+                                     NonlinearStep step)
 {
 	Estimate e;
 	Prepared p;
@@ -335,10 +338,19 @@ Estimate method_nonlin_eq7(const std::vector<Movement> &m, const MethodOptions &
 	double s;
 	if (!check_options(o, &e.why) || !prepare(m, false, 1.0, &p, &e.why) ||
 	    !scale_separated(p, &X0, &s, &e.why) || !daniilidis_solve(p, s, &X0, &e.why) ||
-	    !eq7_nonlinear(&p, X0, &s, o, &e.why)) {
+	    !step(&p, X0, &s, o, &e.why)) {
 		return e;
 	}
 	return finish_dq(p, s);
+}
+
+} // namespace
+
+// nonlin-eq7: (7) over q, t, s with the norm penalty, started at
+// dq-scale-sep; then R, t re-estimated by the linear DQ method at that scale.
+Estimate method_nonlin_eq7(const std::vector<Movement> &m, const MethodOptions &o)
+{
+	return nonlinear_from_dq_scale_sep(m, o, eq7_nonlinear);
 }
 
 namespace
@@ -392,16 +404,7 @@ bool eq15_nonlinear(Prepared *p, const Rigid &X0, double *s, const MethodOptions
 // method at the scale |x_nd|.
 Estimate method_nonlin_eq15(const std::vector<Movement> &m, const MethodOptions &o)
 {
-	Estimate e;
-	Prepared p;
-	Rigid X0;
-	double s;
-	if (!check_options(o, &e.why) || !prepare(m, false, 1.0, &p, &e.why) ||
-	    !scale_separated(p, &X0, &s, &e.why) || !daniilidis_solve(p, s, &X0, &e.why) ||
-	    !eq15_nonlinear(&p, X0, &s, o, &e.why)) {
-		return e;
-	}
-	return finish_dq(p, s);
+	return nonlinear_from_dq_scale_sep(m, o, eq15_nonlinear);
 }
 
 // andreff-scale: Andreff 2001's linear formulation with the scale, unknowns
