@@ -108,6 +108,7 @@ static int hed_open_camera(struct hed *h)
 	}
 	h->s[HED_CAM].dead = 0;
 	h->s[HED_CAM].eof = 0;
+	cam_skip_until(h->cam, h->next_keep_ns);
 	hed_log(LOG_INFO, "camera '%s' open (%s)", h->cfg.camera_source, cam_backend(h->cam));
 	return 0;
 }
@@ -241,9 +242,26 @@ static int hed_open_services(struct hed *h, char *err, size_t errlen)
 	return 0;
 }
 
+/* Logs the camera driver's counters as it is closed (HANDEYE_STATUS has no
+ * field for the frames it skipped undecoded for keep_fps). */
+static void hed_log_camera_counters(struct hed *h, const char *why)
+{
+	struct cam_stats cs;
+	cam_stats(h->cam, &cs);
+	hed_log(LOG_INFO,
+	        "camera %s: %llu frames decoded, %llu skipped undecoded (keep_fps %g), "
+	        "%llu drops, %llu errors, %llu bad",
+	        why, (unsigned long long)cs.frames, (unsigned long long)cs.skipped, h->cfg.keep_fps,
+	        (unsigned long long)cs.drops, (unsigned long long)cs.errors,
+	        (unsigned long long)cs.bad);
+}
+
 /* Closes devices and LCM (not the rings, the worker or the state). */
 static void hed_close_io(struct hed *h)
 {
+	if (h->cam) {
+		hed_log_camera_counters(h, "closed");
+	}
 	cam_close(h->cam);
 	h->cam = NULL;
 	trk_close(h->trk);
@@ -417,6 +435,7 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	s->last_rx_ns = h->loop_ns;
 	s->last_hw_ts = f->cam_ts;
 	h->next_keep_ns = f->mono_ns + (int64_t)(HED_KEEP_SLACK * NS_PER_S / h->cfg.keep_fps);
+	cam_skip_until(h->cam, h->next_keep_ns); /* the driver need not decode the rest */
 }
 
 /* Marks a stream's driver failed; it is reopened from the status timer. */
@@ -425,6 +444,7 @@ static void hed_stream_failed(struct hed *h, int which, int rc)
 	hed_log(LOG_ERR, "%s failed: %s; reopening in %.0f s",
 	        which == HED_CAM ? "camera" : "tracker", strerror(-rc), HED_REOPEN_S);
 	if (which == HED_CAM) {
+		hed_log_camera_counters(h, "closed");
 		cam_close(h->cam);
 		h->cam = NULL;
 	} else {
@@ -445,7 +465,7 @@ static void hed_on_camera(struct hed *h)
 			return;
 		}
 		if (rc == -ENODATA) {
-			hed_log(LOG_INFO, "camera replay ended");
+			hed_log_camera_counters(h, "replay ended");
 			h->s[HED_CAM].eof = 1;
 			cam_close(h->cam);
 			h->cam = NULL;

@@ -81,7 +81,25 @@ int cam_fd(const struct cam *c)
 
 int cam_read(struct cam *c, struct cam_frame *ret)
 {
-	return c->ops->read(c, ret);
+	int rc = c->ops->read(c, ret);
+	if (rc == 1) {
+		c->last_mono_ns = ret->mono_ns;
+	}
+	return rc;
+}
+
+void cam_skip_until(struct cam *c, int64_t mono_ns)
+{
+	c->skip_until_ns = mono_ns;
+}
+
+int cam_skip(struct cam *c, int64_t mono_ns)
+{
+	if (mono_ns >= c->skip_until_ns || mono_ns < c->last_mono_ns) {
+		return 0;
+	}
+	c->stats.skipped++;
+	return 1;
 }
 
 void cam_stats(const struct cam *c, struct cam_stats *ret)

@@ -24,6 +24,8 @@ struct cam {
 	const struct cam_ops *ops;
 	int fd; /* what cam_fd() returns */
 	struct cam_stats stats;
+	int64_t skip_until_ns; /* cam_skip_until(): 0 skips nothing */
+	int64_t last_mono_ns;  /* mono_ns of the last frame cam_read() returned */
 	char last_error[CAM_ERROR_LEN];
 };
 
@@ -37,6 +39,13 @@ void cam_note(struct cam *c, const char *fmt, ...) __attribute__((format(printf,
 /* Writes an open failure's reason to cfg->err, if set. */
 void cam_open_error(const struct cam_config *cfg, const char *fmt, ...)
     __attribute__((format(printf, 2, 3)));
+
+/*
+ * 1 if a frame of this mono_ns falls before the cam_skip_until() time (and
+ * not before the last frame returned): it is then counted in stats.skipped
+ * and the backend requeues it undecoded.
+ */
+int cam_skip(struct cam *c, int64_t mono_ns);
 
 /* CLOCK_MONOTONIC now, ns. */
 int64_t cam_now_ns(void);

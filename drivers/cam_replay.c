@@ -5,8 +5,10 @@
  * cam_open(); cam_fd() is a timerfd armed for the next due frame. A frame
  * whose PNG is missing, corrupt or of another size than the first is
  * counted in errors and skipped (its index is then missing from the
- * sequence). rgb.txt lines whose timestamp does not increase are dropped and
- * counted too; a line that does not parse fails cam_open() naming the line.
+ * sequence). A frame due before the cam_skip_until() time is counted in
+ * skipped without reading its PNG. rgb.txt lines whose timestamp does not
+ * increase are dropped and counted too; a line that does not parse fails
+ * cam_open() naming the line.
  */
 #include <errno.h>
 #include <limits.h>
@@ -235,6 +237,9 @@ static int replay_read(struct cam *c, struct cam_frame *ret)
 	int64_t now = cam_now_ns();
 	while (r->idx < r->n && due_ns(r, r->idx) <= now) {
 		size_t i = r->idx++;
+		if (cam_skip(c, due_ns(r, i))) {
+			continue; /* before the consumer's next keep: PNG not read */
+		}
 		if (load(r, i) < 0) {
 			c->stats.errors++;
 			continue;

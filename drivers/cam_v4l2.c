@@ -5,7 +5,9 @@
  * gray (GREY without a copy, YUYV by taking Y, MJPEG through turbojpeg) in a
  * buffer allocated at open. Sequence gaps are drops, V4L2_BUF_FLAG_ERROR
  * buffers and impossible bytesused values are requeued and counted, ENODEV
- * (unplug) closes the device and reopens it every reopen_ms.
+ * (unplug) closes the device and reopens it every reopen_ms. Frames before
+ * the cam_skip_until() time are requeued undecoded (after the sequence,
+ * error and bytesused checks, which cost nothing).
  *
  * cam_fd() is an epoll fd holding the device fd and a retry timerfd, so it
  * stays the same across reopens.
@@ -366,17 +368,23 @@ static void track_sequence(struct v4l2_cam *v, uint32_t seq)
 	v->last_seq = seq;
 }
 
-/* Decodes buffer b into a frame. Returns 0, or -EBADMSG for a bad payload. */
-static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_frame *f)
+/* 1 if buffer b's bytesused is possible (0 noted: requeue it as bad). */
+static int payload_ok(struct v4l2_cam *v, const struct v4l2_buffer *b)
 {
-	const uint8_t *src = v->bufs[b->index].start;
 	size_t len = v->bufs[b->index].length;
 	if (b->bytesused > len || (v->sizeimage && b->bytesused < v->sizeimage) ||
 	    b->bytesused == 0) {
 		cam_note(&v->base, "%s: buffer %u: bytesused %u (buffer %zu, frame %zu), requeued",
 		         v->path, b->index, b->bytesused, len, v->sizeimage);
-		return -EBADMSG;
+		return 0;
 	}
+	return 1;
+}
+
+/* Decodes buffer b (payload_ok) into a frame. Returns 0, or -EBADMSG. */
+static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_frame *f)
+{
+	const uint8_t *src = v->bufs[b->index].start;
 	f->width = v->width / v->scale;
 	f->height = v->height / v->scale;
 	f->fourcc = v->fourcc;
@@ -406,13 +414,23 @@ static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_fr
 	return rc;
 }
 
-/* Fills the frame's timestamps from the buffer. */
-static void stamp(const struct v4l2_buffer *b, struct cam_frame *f)
+/*
+ * The frame's CLOCK_MONOTONIC time: the buffer's timestamp if the device
+ * says it is monotonic, else now (taken once, before any decoding, so that
+ * the skip decision and the frame see the same time).
+ */
+static int64_t frame_mono_ns(const struct v4l2_buffer *b)
 {
 	int64_t t =
 	    (int64_t)b->timestamp.tv_sec * NS_PER_S + (int64_t)b->timestamp.tv_usec * NS_PER_US;
 	int mono = (b->flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
-	f->mono_ns = mono ? t : cam_now_ns();
+	return mono ? t : cam_now_ns();
+}
+
+/* Fills the frame's timestamps from the buffer and its frame_mono_ns(). */
+static void stamp(const struct v4l2_buffer *b, int64_t mono_ns, struct cam_frame *f)
+{
+	f->mono_ns = mono_ns;
 	f->cam_ts = (double)b->timestamp.tv_sec + (double)b->timestamp.tv_usec * 1e-6;
 	f->sequence = b->sequence;
 	f->ts_source = (b->flags & V4L2_BUF_FLAG_TSTAMP_SRC_MASK) == V4L2_BUF_FLAG_TSTAMP_SRC_SOE
@@ -443,12 +461,20 @@ static int dequeue_one(struct v4l2_cam *v, struct cam_frame *ret, int *again)
 		         b.sequence);
 		return queue(v, b.index);
 	}
+	if (!payload_ok(v, &b)) {
+		v->base.stats.bad++;
+		return queue(v, b.index);
+	}
+	int64_t mono_ns = frame_mono_ns(&b);
+	if (cam_skip(&v->base, mono_ns)) {
+		return queue(v, b.index); /* before the consumer's next keep: not decoded */
+	}
 	struct cam_frame f;
 	if (decode(v, &b, &f) < 0) {
 		v->base.stats.bad++;
 		return queue(v, b.index);
 	}
-	stamp(&b, &f);
+	stamp(&b, mono_ns, &f);
 	if (f.gray == v->bufs[b.index].start) {
 		v->held = (int)b.index;
 	} else {

@@ -82,6 +82,8 @@ struct cam_stats {
 	                     payload that does not decode */
 	uint64_t lost;    /* times the device went away (ENODEV) */
 	uint64_t reopens; /* successful reopens after that */
+	uint64_t skipped; /* frames requeued undecoded before the cam_skip_until()
+	                     time (not frames, not drops) */
 };
 
 /*
@@ -108,6 +110,20 @@ int cam_fd(const struct cam *c);
  * The previous frame's pixels become invalid.
  */
 int cam_read(struct cam *c, struct cam_frame *ret);
+
+/*
+ * A hint from a consumer that decimates: frames whose mono_ns (as cam_read()
+ * would report it, known before the payload is decoded) is earlier than
+ * mono_ns are requeued without being decoded and counted in
+ * cam_stats.skipped, not in frames, drops or bad. Sequence numbers and drops
+ * are tracked as before (a skipped frame is no gap), and error buffers and
+ * impossible bytesused values are still counted in errors and bad (v4l2); a
+ * replay frame in the window is not read from disk. A frame stamped earlier
+ * than the last frame returned is never skipped (a clock that went back is
+ * the consumer's to see). 0 (the default after cam_open) skips nothing; the
+ * time holds until changed, also across an unplug's reopen.
+ */
+void cam_skip_until(struct cam *c, int64_t mono_ns);
 
 /* Counters since cam_open(). */
 void cam_stats(const struct cam *c, struct cam_stats *ret);

@@ -156,6 +156,58 @@ START_TEST(timeline_and_bad_frames)
 }
 END_TEST
 
+/*
+ * cam_skip_until on the session above: after frame 0, skip 5.5 frame
+ * periods. 1..5 are skipped without reading their PNG (the missing 3 and
+ * the corrupt 5 are skipped, not errors); 6 decodes, the mis-sized 7 is an
+ * error, 8 and 9 decode.
+ */
+START_TEST(skip_until)
+{
+	make_session();
+	char spec[96], err[160] = "";
+	struct cam_config cfg = {.err = err, .err_len = sizeof(err)};
+	struct cam *c = NULL;
+	snprintf(spec, sizeof(spec), "replay:%s", dir);
+	ck_assert_msg(cam_open(spec, &cfg, &c) == 0, "%s", err);
+	int got[10], n = 0;
+	for (;;) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		ck_assert_int_eq(poll(&p, 1, 2000), 1);
+		struct cam_frame f;
+		int rc = cam_read(c, &f);
+		if (rc == -ENODATA) {
+			break;
+		}
+		ck_assert_int_ge(rc, 0);
+		if (rc == 0) {
+			continue;
+		}
+		ck_assert_int_lt(n, 10);
+		got[n++] = (int)f.sequence;
+		for (int i = 0; i < W * H; i++) {
+			ck_assert_uint_eq(f.gray[(i / W) * f.stride + i % W],
+			                  pix(i % W, i / W, (int)f.sequence));
+		}
+		if (f.sequence == 0) {
+			cam_skip_until(c, f.mono_ns + (int64_t)(5.5 * FPS_DT * 1e9));
+		}
+	}
+	const int want[] = {0, 6, 8, 9};
+	ck_assert_int_eq(n, 4);
+	for (int i = 0; i < 4; i++) {
+		ck_assert_int_eq(got[i], want[i]);
+	}
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.frames, 4);
+	ck_assert_uint_eq(st.skipped, 5);
+	ck_assert_uint_eq(st.errors, 2); /* the mis-sized 7 + the dropped line */
+	cam_close(c);
+	cleanup();
+}
+END_TEST
+
 static int open_with_index(const char *text, char *err, size_t len)
 {
 	char p[128], spec[96];
@@ -394,6 +446,7 @@ int main(void)
 	TCase *t = tcase_create("replay");
 	tcase_set_timeout(t, 20);
 	tcase_add_test(t, timeline_and_bad_frames);
+	tcase_add_test(t, skip_until);
 	tcase_add_test(t, bad_sessions);
 	tcase_add_test(t, png_shim);
 	tcase_add_test(t, record_replay_and_udp);

@@ -301,6 +301,125 @@ START_TEST(unplug_reopen)
 }
 END_TEST
 
+/*
+ * Reads a recording to its end; after the frame of sequence at_seq[k] it sets
+ * cam_skip_until(that frame's mono_ns + skip_ms[k]), as a decimating
+ * consumer does. Decoded pixels are checked against the pattern.
+ */
+static void collect_skipping(struct cam *c, struct v4l2_fake *fk, struct got *g,
+                             const uint32_t *at_seq, const int *skip_ms, int n_skips,
+                             double max_rms)
+{
+	int64_t end = now_ms() + WAIT_MS;
+	struct v4l2_fake_stats fs;
+	while (now_ms() < end) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		poll(&p, 1, 50);
+		struct cam_frame f;
+		int rc = cam_read(c, &f);
+		ck_assert_int_ge(rc, 0);
+		if (rc == 1) {
+			ck_assert_int_lt(g->n, MAX_GOT);
+			g->seq[g->n] = f.sequence;
+			g->mono_ns[g->n] = f.mono_ns;
+			g->rms[g->n] = frame_rms(&f);
+			ck_assert_msg(g->rms[g->n] <= max_rms, "seq %u: %.2f RMS", f.sequence,
+			              g->rms[g->n]);
+			g->n++;
+			for (int k = 0; k < n_skips; k++) {
+				if (f.sequence == at_seq[k]) {
+					cam_skip_until(c, f.mono_ns + skip_ms[k] * 1000000LL);
+				}
+			}
+			continue;
+		}
+		v4l2_fake_stats(fk, &fs);
+		if (rc == 0 && fs.finished && p.revents == 0) {
+			return;
+		}
+	}
+	ck_abort_msg("recording not finished in %d ms", WAIT_MS);
+}
+
+static void expect_seqs(const struct got *g, const uint32_t *want, int n)
+{
+	ck_assert_int_eq(g->n, n);
+	for (int i = 0; i < n; i++) {
+		ck_assert_uint_eq(g->seq[i], want[i]);
+	}
+}
+
+/*
+ * cam_skip_until on v4l2_mjpg.rec (30 fps; 3 corrupt, 7 mis-sized, 11 an
+ * error buffer, 12 missing). After frame 0 skip 150 ms: 1..4 are skipped,
+ * the corrupt 3 among them is never decoded (skipped, not bad); 5 decodes.
+ * After frame 10 skip 120 ms: the error buffer 11 is still an error, the
+ * gap at 12 still a drop, 13 (100 ms) is skipped, 14 (133 ms) decodes.
+ */
+START_TEST(skip_until_mjpeg)
+{
+	struct cam_config cfg = {0};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(DATA "v4l2_mjpg.rec", &cfg, &fk);
+	struct got *g = calloc(1, sizeof(*g));
+	const uint32_t at[] = {0, 10};
+	const int ms[] = {150, 120};
+	collect_skipping(c, fk, g, at, ms, 2, jpeg_rms_bound(JPEG_QUALITY));
+	const uint32_t want[] = {0, 5, 6, 8, 9, 10, 14, 15};
+	expect_seqs(g, want, 8);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.frames, 8);
+	ck_assert_uint_eq(st.skipped, 5); /* 1, 2, 3, 4, 13 */
+	ck_assert_uint_eq(st.bad, 1);     /* 7; 3 was skipped */
+	ck_assert_uint_eq(st.errors, 1);
+	ck_assert_uint_eq(st.drops, 1);
+	ck_assert_uint_eq(st.frames + st.skipped + st.bad + st.errors + st.drops, 16);
+	struct v4l2_fake_stats fs;
+	v4l2_fake_stats(fk, &fs);
+	ck_assert_uint_eq(fs.misuse, 0);
+	/* 0 skips nothing again: a second pass through the same stream is whole */
+	cam_skip_until(c, 0);
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.skipped, 5);
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
+/*
+ * GREY is lent zero-copy: skipped buffers go straight back, the lent one at
+ * the next read, and the fake sees no misuse (no double QBUF). 4 has an
+ * impossible bytesused: counted bad even inside the window (the check costs
+ * nothing). Pixels after the window are exact.
+ */
+START_TEST(skip_until_grey_zero_copy)
+{
+	struct cam_config cfg = {0};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(DATA "v4l2_grey.rec", &cfg, &fk);
+	struct got *g = calloc(1, sizeof(*g));
+	const uint32_t at[] = {0, 6};
+	const int ms[] = {150, 50};
+	collect_skipping(c, fk, g, at, ms, 2, 0.0);
+	const uint32_t want[] = {0, 5, 6, 8, 10, 11, 12, 13, 14, 15};
+	expect_seqs(g, want, 10);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.skipped, 4); /* 1, 2, 3, 7 */
+	ck_assert_uint_eq(st.bad, 1);
+	ck_assert_uint_eq(st.drops, 1); /* the recorded gap at 9 */
+	struct v4l2_fake_stats fs;
+	v4l2_fake_stats(fk, &fs);
+	ck_assert_uint_eq(fs.misuse, 0);
+	ck_assert_uint_eq(fs.no_buffer, 0);
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
 /* downscale: YUYV by 2x2 averages of Y (exact), MJPEG in the DCT domain. */
 START_TEST(downscale)
 {
@@ -444,6 +563,35 @@ START_TEST(copied_timestamps_and_no_streaming)
 	ck_assert_ptr_nonnull(strstr(err, "not a streaming video capture device"));
 	v4l2_fake_free(fk);
 	unlink(path2);
+}
+END_TEST
+
+/*
+ * Buffers not on CLOCK_MONOTONIC: the skip is decided on the read time, the
+ * same time the frame would carry, so a window reaching past the time the
+ * test may take skips the other three (recorded 10 ms apart).
+ */
+START_TEST(skip_until_copied_timestamps)
+{
+	char path[] = "/tmp/test_v4l2_skipcopy_XXXXXX";
+	small_recording(path, "timestamp copy\n");
+	struct cam_config cfg = {0};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(path, &cfg, &fk);
+	struct got *g = calloc(1, sizeof(*g));
+	const uint32_t at[] = {0};
+	const int ms[] = {1000 + WAIT_MS};
+	collect_skipping(c, fk, g, at, ms, 1, 1e9);
+	ck_assert_int_eq(g->n, 1);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.frames, 1);
+	ck_assert_uint_eq(st.skipped, 3);
+	ck_assert_uint_eq(st.drops, 0);
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+	unlink(path);
 }
 END_TEST
 
@@ -639,6 +787,9 @@ static Suite *suite(void)
 	tcase_add_test(t, stalled_reader_drops);
 	tcase_add_test(t, unplug_reopen);
 	tcase_add_test(t, downscale);
+	tcase_add_test(t, skip_until_mjpeg);
+	tcase_add_test(t, skip_until_grey_zero_copy);
+	tcase_add_test(t, skip_until_copied_timestamps);
 	tcase_add_test(t, mjpeg_hostile_frames);
 	tcase_add_test(t, sequence_wrap_and_settled_size);
 	tcase_add_test(t, copied_timestamps_and_no_streaming);
