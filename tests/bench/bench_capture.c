@@ -236,17 +236,18 @@ static void consume(struct cam *c, struct consumer *k, const struct cam_frame *f
 	cam_skip_until(c, k->next_keep_ns);
 }
 
-/* Drains camera and tracker once. */
-static void drain(struct cam *c, struct trk *t, struct consumer *k, struct result *r)
+/* Drains what poll found readable (fds: camera, tracker), as hed's loop. */
+static void drain(struct cam *c, struct trk *t, const struct pollfd *fds, struct consumer *k,
+                  struct result *r)
 {
 	struct cam_frame f;
 	struct trk_sample smp[64];
 	size_t n = 0;
-	while (cam_read(c, &f) == 1) {
+	while (fds[0].revents && cam_read(c, &f) == 1) {
 		consume(c, k, &f);
 		r->frames++;
 	}
-	while (trk_read(t, smp, 64, &n) == 0 && n > 0) {
+	while (fds[1].revents && trk_read(t, smp, 64, &n) == 0 && n > 0) {
 		r->samples += n;
 	}
 }
@@ -297,7 +298,7 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 		if (start && now - start >= WINDOW_S) {
 			break;
 		}
-		drain(c, t, &k, start ? r : &warm);
+		drain(c, t, fds, &k, start ? r : &warm);
 	}
 	counting = 0;
 	double cpu = thread_cpu_s() - cpu0, wall = now_s() - start;
