@@ -150,6 +150,33 @@ struct trk_decode_summary {
 int trk_decode(const char *path, int body, FILE *tum, struct trk_decode_summary *ret, char *err,
                size_t errlen);
 
+/* One frame of a recording, as trk_decode_each() hands it over. */
+struct trk_decode_frame {
+	double capture_s;  /* pcap: the packet's capture time (s since the epoch, as in the
+	                      file); NDI: the recording's host time of the reply */
+	double tracker_ts; /* device time, s (DTrack ts unwrapped across midnight) */
+	int has_pose;      /* 1: the body was tracked and its time increased; the pose
+	                      below is valid and is what trk_decode writes to TUM */
+	double p[3];       /* position, metres */
+	double q[4];       /* unit quaternion w, x, y, z (w >= 0 for DTrack) */
+	double quality;    /* DTrack 0..1; NDI 1 / (1 + RMS fit error in mm), as trk_read */
+};
+
+/* Called for each frame that has a device time, after the duplicate filter. */
+typedef void (*trk_decode_fn)(void *ctx, const struct trk_decode_frame *f);
+
+/*
+ * trk_decode with the frames handed to fn (with ctx) instead of written:
+ * every good frame with a device time, in file order, has_pose telling which
+ * ones trk_decode would write (the others had the body absent or untracked,
+ * or a device time that did not increase). fn may be NULL (count only). The
+ * summary and the returns are trk_decode's. fn is called in the final pass
+ * only (not while the busiest body is looked for); an NDI recording that
+ * fails at a malformed line has shown fn the frames before it.
+ */
+int trk_decode_each(const char *path, int body, trk_decode_fn fn, void *ctx,
+                    struct trk_decode_summary *ret, char *err, size_t errlen);
+
 /* Rotation matrix (row-major) to a unit quaternion w, x, y, z with w >= 0. */
 void trk_quat_from_R(const double R[9], double ret_q[4]);
 

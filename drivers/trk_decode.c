@@ -1,7 +1,8 @@
 /*
  * trk_decode.c: offline decoding of tracker recordings to TUM trajectories
- * (`handeye decode-tracker`), with the same parsing, duplicate rule and
- * midnight unwrapping as the live drivers.
+ * (`handeye decode-tracker`) or to a callback (trk_decode_each, for
+ * `handeye calibrate`), with the same parsing, duplicate rule and midnight
+ * unwrapping as the live drivers.
  */
 #include <errno.h>
 #include <stdio.h>
@@ -50,19 +51,31 @@ static int most_tracked(const struct body_tally *b)
 	return best;
 }
 
-/* Writes one TUM line: ts tx ty tz qx qy qz qw (metres). */
-static void write_tum(FILE *tum, double ts, const struct dtrack_body *b)
+/* trk_decode's callback: one TUM line "ts tx ty tz qx qy qz qw" (metres) a pose. */
+static void write_tum(void *ctx, const struct trk_decode_frame *f)
 {
-	double q[4];
+	if (f->has_pose) {
+		fprintf((FILE *)ctx, "%.6f %.6f %.6f %.6f %.9f %.9f %.9f %.9f\n", f->tracker_ts,
+		        f->p[0], f->p[1], f->p[2], f->q[1], f->q[2], f->q[3], f->q[0]);
+	}
+}
 
-	trk_quat_from_R(b->R, q);
-	fprintf(tum, "%.6f %.6f %.6f %.6f %.9f %.9f %.9f %.9f\n", ts, b->pos_mm[0] / TRK_MM_PER_M,
-	        b->pos_mm[1] / TRK_MM_PER_M, b->pos_mm[2] / TRK_MM_PER_M, q[1], q[2], q[3], q[0]);
+/* A DTrack body's pose into a frame (metres, quaternion). */
+static void dt_pose(const struct dtrack_body *b, struct trk_decode_frame *out)
+{
+	out->has_pose = 1;
+	for (int k = 0; k < 3; k++) {
+		out->p[k] = b->pos_mm[k] / TRK_MM_PER_M;
+	}
+	trk_quat_from_R(b->R, out->q);
+	out->quality = b->quality;
 }
 
 /* State of one decoding pass over DTrack datagrams. */
 struct dt_pass {
 	struct trk_decode_summary *s;
+	trk_decode_fn fn; /* NULL: count only */
+	void *ctx;
 	struct body_tally bodies;
 	struct tmap_unwrap unwrap;
 	int have_frame, have_pose;
@@ -70,14 +83,14 @@ struct dt_pass {
 	double last_ts;
 };
 
-/* One datagram of the second pass: counts, filters, writes. */
-static void dt_datagram(struct dt_pass *p, const uint8_t *buf, size_t len, int body, FILE *tum)
+/* One datagram (captured at capture_s): counts, filters, hands it to p->fn. */
+static void dt_datagram(struct dt_pass *p, const struct pcap_udp *u, int body)
 {
 	struct trk_decode_summary *s = p->s;
 	struct dtrack_frame f;
 
 	s->datagrams++;
-	if (dtrack_parse((const char *)buf, len, &f) < 0) {
+	if (dtrack_parse((const char *)u->payload, u->len, &f) < 0) {
 		s->bad++;
 		return;
 	}
@@ -100,24 +113,26 @@ static void dt_datagram(struct dt_pass *p, const uint8_t *buf, size_t len, int b
 		s->no_ts++;
 		return;
 	}
-	double ts = tmap_unwrap(&p->unwrap, f.ts);
+	struct trk_decode_frame out = {
+	    .capture_s = (double)u->ts.tv_sec + 1e-9 * (double)u->ts.tv_nsec,
+	    .tracker_ts = tmap_unwrap(&p->unwrap, f.ts),
+	};
 	const struct dtrack_body *b = dtrack_find_body(&f, body);
 	if (b == NULL || b->quality < 0) {
 		s->frames_without_body++;
-		return;
-	}
-	if (p->have_pose && !(ts > p->last_ts)) {
+	} else if (p->have_pose && !(out.tracker_ts > p->last_ts)) {
 		s->not_increasing++;
-		return;
+	} else {
+		if (!p->have_pose) {
+			s->first_ts = out.tracker_ts;
+		}
+		p->have_pose = 1;
+		p->last_ts = s->last_ts = out.tracker_ts;
+		s->poses++;
+		dt_pose(b, &out);
 	}
-	if (!p->have_pose) {
-		s->first_ts = ts;
-	}
-	p->have_pose = 1;
-	p->last_ts = s->last_ts = ts;
-	s->poses++;
-	if (tum != NULL) {
-		write_tum(tum, ts, b);
+	if (p->fn != NULL) {
+		p->fn(p->ctx, &out);
 	}
 }
 
@@ -125,8 +140,7 @@ static void dt_datagram(struct dt_pass *p, const uint8_t *buf, size_t len, int b
  * One pass over a capture file; body < 0 only tallies bodies. Returns 0, or
  * -ENOENT if it cannot be opened (err filled).
  */
-static int dt_pass_file(const char *path, int body, FILE *tum, struct dt_pass *p, char *err,
-                        size_t errlen)
+static int dt_pass_file(const char *path, int body, struct dt_pass *p, char *err, size_t errlen)
 {
 	pcapr *r = pcapr_open(path, err, errlen);
 	struct pcap_udp u;
@@ -143,7 +157,7 @@ static int dt_pass_file(const char *path, int body, FILE *tum, struct dt_pass *p
 			p->s->truncated = 1;
 			break;
 		}
-		dt_datagram(p, u.payload, u.len, body, tum);
+		dt_datagram(p, &u, body);
 	}
 	p->s->skipped_packets = pcapr_skipped(r);
 	pcapr_close(r);
@@ -151,8 +165,8 @@ static int dt_pass_file(const char *path, int body, FILE *tum, struct dt_pass *p
 }
 
 /* Runs the passes over a DTrack capture. */
-static int decode_pcap(const char *path, int body, FILE *tum, struct trk_decode_summary *ret,
-                       char *err, size_t errlen)
+static int decode_pcap(const char *path, int body, trk_decode_fn fn, void *ctx,
+                       struct trk_decode_summary *ret, char *err, size_t errlen)
 {
 	static struct dt_pass p; /* the tally is big-ish; decoding is not reentrant-critical */
 	struct trk_decode_summary s;
@@ -163,7 +177,7 @@ static int decode_pcap(const char *path, int body, FILE *tum, struct trk_decode_
 		memset(&s, 0, sizeof(s));
 		p.s = &s;
 		tmap_unwrap_init(&p.unwrap);
-		if ((r = dt_pass_file(path, -1, NULL, &p, err, errlen)) < 0) {
+		if ((r = dt_pass_file(path, -1, &p, err, errlen)) < 0) {
 			return r;
 		}
 		body = most_tracked(&p.bodies);
@@ -171,8 +185,10 @@ static int decode_pcap(const char *path, int body, FILE *tum, struct trk_decode_
 	memset(&p, 0, sizeof(p));
 	memset(&s, 0, sizeof(s));
 	p.s = &s;
+	p.fn = fn;
+	p.ctx = ctx;
 	tmap_unwrap_init(&p.unwrap);
-	if ((r = dt_pass_file(path, body, tum, &p, err, errlen)) < 0) {
+	if ((r = dt_pass_file(path, body, &p, err, errlen)) < 0) {
 		return r;
 	}
 	s.format = "pcap";
@@ -187,6 +203,8 @@ static int decode_pcap(const char *path, int body, FILE *tum, struct trk_decode_
 /* State of one pass over an NDI serial recording. */
 struct ndi_pass {
 	struct trk_decode_summary *s;
+	trk_decode_fn fn; /* NULL: count only */
+	void *ctx;
 	struct body_tally bodies;
 	double hz;
 	int tx_pending; /* the last command was a TX */
@@ -196,20 +214,25 @@ struct ndi_pass {
 	double last_ts, last_t; /* last pose: device time and host time */
 };
 
-/* Writes one TUM line from an NDI tool. */
-static void write_tum_ndi(FILE *tum, double ts, const struct ndi_tool *t)
+/* An NDI tool's pose into a frame (metres, unit quaternion with w >= 0). */
+static void ndi_pose(const struct ndi_tool *t, struct trk_decode_frame *out)
 {
 	double n =
 	    sqrt(t->q[0] * t->q[0] + t->q[1] * t->q[1] + t->q[2] * t->q[2] + t->q[3] * t->q[3]);
 	double sgn = t->q[0] < 0 ? -1.0 : 1.0;
 
-	fprintf(tum, "%.6f %.6f %.6f %.6f %.9f %.9f %.9f %.9f\n", ts, t->t_mm[0] / TRK_MM_PER_M,
-	        t->t_mm[1] / TRK_MM_PER_M, t->t_mm[2] / TRK_MM_PER_M, sgn * t->q[1] / n,
-	        sgn * t->q[2] / n, sgn * t->q[3] / n, sgn * t->q[0] / n);
+	out->has_pose = 1;
+	for (int k = 0; k < 3; k++) {
+		out->p[k] = t->t_mm[k] / TRK_MM_PER_M;
+	}
+	for (int k = 0; k < 4; k++) {
+		out->q[k] = sgn * t->q[k] / n;
+	}
+	out->quality = 1.0 / (1.0 + t->err_mm);
 }
 
 /* A TX reply (CRC checked) of the recording at host time t. */
-static void ndi_tx_reply(struct ndi_pass *p, const struct ndi_tx *tx, double t, int body, FILE *tum)
+static void ndi_tx_reply(struct ndi_pass *p, const struct ndi_tx *tx, double t, int body)
 {
 	struct trk_decode_summary *s = p->s;
 	const struct ndi_tool *tool = NULL;
@@ -241,29 +264,28 @@ static void ndi_tx_reply(struct ndi_pass *p, const struct ndi_tx *tx, double t, 
 		p->epoch = p->last_ts + (t - p->last_t) - frame / p->hz;
 	}
 	p->new_epoch = 0;
-	double ts = p->epoch + frame / p->hz;
+	struct trk_decode_frame out = {.capture_s = t, .tracker_ts = p->epoch + frame / p->hz};
 	if (tool == NULL) {
 		s->frames_without_body++;
-		return;
-	}
-	if (p->have_pose && !(ts > p->last_ts)) {
+	} else if (p->have_pose && !(out.tracker_ts > p->last_ts)) {
 		s->not_increasing++;
-		return;
+	} else {
+		if (!p->have_pose) {
+			s->first_ts = out.tracker_ts;
+		}
+		p->have_pose = 1;
+		p->last_ts = s->last_ts = out.tracker_ts;
+		p->last_t = t;
+		s->poses++;
+		ndi_pose(tool, &out);
 	}
-	if (!p->have_pose) {
-		s->first_ts = ts;
-	}
-	p->have_pose = 1;
-	p->last_ts = s->last_ts = ts;
-	p->last_t = t;
-	s->poses++;
-	if (tum != NULL) {
-		write_tum_ndi(tum, ts, tool);
+	if (p->fn != NULL) {
+		p->fn(p->ctx, &out);
 	}
 }
 
 /* One entry of the recording. */
-static void ndi_entry(struct ndi_pass *p, const struct ndi_rec_entry *e, int body, FILE *tum)
+static void ndi_entry(struct ndi_pass *p, const struct ndi_rec_entry *e, int body)
 {
 	struct ndi_tx tx;
 	int blen;
@@ -282,7 +304,7 @@ static void ndi_entry(struct ndi_pass *p, const struct ndi_rec_entry *e, int bod
 			p->s->bad++;
 			return;
 		}
-		ndi_tx_reply(p, &tx, e->t, body, tum);
+		ndi_tx_reply(p, &tx, e->t, body);
 		return;
 	}
 	blen = ndi_check_reply(e->text, e->len);
@@ -300,12 +322,11 @@ static void ndi_entry(struct ndi_pass *p, const struct ndi_rec_entry *e, int bod
 		p->s->bad++;
 		return;
 	}
-	ndi_tx_reply(p, &tx, e->t, body, tum);
+	ndi_tx_reply(p, &tx, e->t, body);
 }
 
 /* One pass over the recording; -EIO with err for a malformed line. */
-static int ndi_pass_file(const char *path, int body, FILE *tum, struct ndi_pass *p, char *err,
-                         size_t errlen)
+static int ndi_pass_file(const char *path, int body, struct ndi_pass *p, char *err, size_t errlen)
 {
 	static char line[4 * NDI_MAX_REPLY + 64];
 	FILE *f = fopen(path, "r");
@@ -330,7 +351,7 @@ static int ndi_pass_file(const char *path, int body, FILE *tum, struct ndi_pass 
 			break;
 		}
 		if (k > 0) {
-			ndi_entry(p, &e, body, tum);
+			ndi_entry(p, &e, body);
 		}
 	}
 	fclose(f);
@@ -338,8 +359,8 @@ static int ndi_pass_file(const char *path, int body, FILE *tum, struct ndi_pass 
 }
 
 /* Runs the passes over an NDI recording. */
-static int decode_ndi(const char *path, int body, FILE *tum, struct trk_decode_summary *ret,
-                      char *err, size_t errlen)
+static int decode_ndi(const char *path, int body, trk_decode_fn fn, void *ctx,
+                      struct trk_decode_summary *ret, char *err, size_t errlen)
 {
 	static struct ndi_pass p;
 	struct trk_decode_summary s;
@@ -349,7 +370,7 @@ static int decode_ndi(const char *path, int body, FILE *tum, struct trk_decode_s
 		memset(&p, 0, sizeof(p));
 		memset(&s, 0, sizeof(s));
 		p.s = &s;
-		if ((r = ndi_pass_file(path, -1, NULL, &p, err, errlen)) < 0) {
+		if ((r = ndi_pass_file(path, -1, &p, err, errlen)) < 0) {
 			return r;
 		}
 		body = most_tracked(&p.bodies);
@@ -357,7 +378,9 @@ static int decode_ndi(const char *path, int body, FILE *tum, struct trk_decode_s
 	memset(&p, 0, sizeof(p));
 	memset(&s, 0, sizeof(s));
 	p.s = &s;
-	if ((r = ndi_pass_file(path, body, tum, &p, err, errlen)) < 0) {
+	p.fn = fn;
+	p.ctx = ctx;
+	if ((r = ndi_pass_file(path, body, &p, err, errlen)) < 0) {
 		return r;
 	}
 	s.format = "ndi";
@@ -384,15 +407,15 @@ static int looks_like_ndi(FILE *f)
 	return 0;
 }
 
-int trk_decode(const char *path, int body, FILE *tum, struct trk_decode_summary *ret, char *err,
-               size_t errlen)
+int trk_decode_each(const char *path, int body, trk_decode_fn fn, void *ctx,
+                    struct trk_decode_summary *ret, char *err, size_t errlen)
 {
 	char perr[256];
 	pcapr *probe = pcapr_open(path, perr, sizeof(perr));
 
 	if (probe != NULL) {
 		pcapr_close(probe);
-		return decode_pcap(path, body, tum, ret, err, errlen);
+		return decode_pcap(path, body, fn, ctx, ret, err, errlen);
 	}
 	FILE *f = fopen(path, "r");
 	if (f == NULL) {
@@ -402,8 +425,14 @@ int trk_decode(const char *path, int body, FILE *tum, struct trk_decode_summary 
 	int ndi = looks_like_ndi(f);
 	fclose(f);
 	if (ndi) {
-		return decode_ndi(path, body, tum, ret, err, errlen);
+		return decode_ndi(path, body, fn, ctx, ret, err, errlen);
 	}
 	snprintf(err, errlen, "%s: neither a capture file (%s) nor a serial recording", path, perr);
 	return -EIO;
+}
+
+int trk_decode(const char *path, int body, FILE *tum, struct trk_decode_summary *ret, char *err,
+               size_t errlen)
+{
+	return trk_decode_each(path, body, tum != NULL ? write_tum : NULL, tum, ret, err, errlen);
 }

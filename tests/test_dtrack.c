@@ -19,6 +19,7 @@
 #include <unistd.h>
 
 #include "drivers/dtrack.h"
+#include "drivers/pcapfile.h"
 #include "drivers/tracker.h"
 
 #define DEG (M_PI / 180.0)
@@ -629,6 +630,73 @@ START_TEST(decode_golden_session)
 }
 END_TEST
 
+/* What trk_decode_each handed over. */
+struct each_log {
+	FILE *tum;           /* has_pose frames as TUM lines */
+	double capture[512]; /* capture_s of every frame */
+	size_t n, with_pose, bad_quality;
+};
+
+static void each_frame(void *ctx, const struct trk_decode_frame *f)
+{
+	struct each_log *l = ctx;
+	if (l->n < sizeof(l->capture) / sizeof(l->capture[0])) {
+		l->capture[l->n] = f->capture_s;
+	}
+	l->n++;
+	if (!f->has_pose) {
+		return;
+	}
+	l->with_pose++;
+	l->bad_quality += !(f->quality >= 0 && f->quality <= 1);
+	fprintf(l->tum, "%.6f %.6f %.6f %.6f %.9f %.9f %.9f %.9f\n", f->tracker_ts, f->p[0],
+	        f->p[1], f->p[2], f->q[1], f->q[2], f->q[3], f->q[0]);
+}
+
+/*
+ * trk_decode_each (handeye calibrate's decoder): the frames with a pose are
+ * the golden TUM; every frame with a device time is handed over once (the
+ * others were untracked or not increasing); the capture times are those of
+ * the capture file's packets, in order (read back here with pcapr).
+ */
+START_TEST(decode_each_capture_times)
+{
+	struct trk_decode_summary s, plain;
+	char err[256];
+	static struct each_log l;
+	l.tum = tmpfile();
+	ck_assert_int_eq(trk_decode_each(SESSION ".pcap", 0, each_frame, &l, &s, err, sizeof(err)),
+	                 0);
+	ck_assert_int_eq(trk_decode(SESSION ".pcap", 0, NULL, &plain, err, sizeof(err)), 0);
+	ck_assert_uint_eq(s.poses, plain.poses);
+	ck_assert_uint_eq(s.frames, plain.frames);
+	ck_assert_uint_eq(l.with_pose, s.poses);
+	ck_assert_uint_eq(l.n, s.frames - s.no_ts);
+	ck_assert_uint_eq(l.n - l.with_pose, s.frames_without_body + s.not_increasing);
+	ck_assert_uint_eq(l.bad_quality, 0);
+	ck_assert_int_eq(compare_tum(l.tum, SESSION ".tum"), (int)s.poses);
+	fclose(l.tum);
+	ck_assert_uint_le(l.n, sizeof(l.capture) / sizeof(l.capture[0]));
+	pcapr *r = pcapr_open(SESSION ".pcap", err, sizeof(err));
+	ck_assert_ptr_nonnull(r);
+	struct pcap_udp u;
+	size_t k = 0;
+	int rc;
+	while (k < l.n && (rc = pcapr_next_udp(r, &u)) != 0) {
+		if (rc < 0) {
+			continue;
+		}
+		double t = (double)u.ts.tv_sec + 1e-9 * (double)u.ts.tv_nsec;
+		k += t == l.capture[k];
+	}
+	pcapr_close(r);
+	ck_assert_uint_eq(k, l.n); /* a subsequence of the packets' times */
+	ck_assert(l.capture[l.n - 1] > l.capture[0]);
+	ck_assert_int_eq(trk_decode_each(SESSION ".pcap", 0, NULL, NULL, &s, err, sizeof(err)), 0);
+	ck_assert_uint_eq(s.poses, plain.poses);
+}
+END_TEST
+
 START_TEST(decode_bad_inputs)
 {
 	struct trk_decode_summary s;
@@ -720,6 +788,7 @@ int main(void)
 	TCase *td = tcase_create("decode");
 	tcase_add_test(td, decode_golden_session);
 	tcase_add_test(td, decode_bad_inputs);
+	tcase_add_test(td, decode_each_capture_times);
 	tcase_add_test(td, decode_tracker_cli);
 	tcase_set_timeout(td, 30);
 	suite_add_tcase(s, td);
