@@ -20,8 +20,6 @@
 #include <sys/stat.h>
 #include <vector>
 
-#include "drivers/dtrack.h"
-#include "drivers/pcapfile.h"
 #include "drivers/tracker.h"
 #include "handeye.h"
 #include "tools/handeye/cmd.h"
@@ -31,8 +29,6 @@ namespace
 
 const size_t ERR_BYTES = 512;
 const size_t JSON_BYTES = 256 * 1024;
-const double SECONDS_PER_DAY = 86400;
-const double MM_PER_M = 1000;
 const int MAX_THREADS = 64;
 
 bool exists(const std::string &p)
@@ -399,115 +395,42 @@ struct Hand {
 	std::string error;
 };
 
-// The body id tracked in the most frames (lowest on a tie).
-int busiest_body(const std::vector<dtrack_frame> &frames)
+// trk_decode_each's frames into h: every frame's tracker ts minus its capture
+// time (for the time prior), a pose for each frame with one.
+void hand_frame(void *ctx, const trk_decode_frame *f)
 {
-	std::vector<std::pair<int, int>> count; // (id, frames)
-	for (const dtrack_frame &f : frames) {
-		for (int i = 0; i < f.n_bodies; i++) {
-			if (f.bodies[i].quality < 0) {
-				continue;
-			}
-			auto it = std::find_if(count.begin(), count.end(),
-			                       [&](auto &c) { return c.first == f.bodies[i].id; });
-			if (it == count.end()) {
-				count.push_back({f.bodies[i].id, 1});
-			} else {
-				it->second++;
-			}
-		}
-	}
-	int best = -1, n = 0;
-	for (auto &c : count) {
-		if (c.second > n || (c.second == n && c.first < best)) {
-			best = c.first;
-			n = c.second;
-		}
-	}
-	return best;
-}
-
-// Appends the body's pose of frame f at unwrapped time t (metres, quaternion).
-void add_pose(Hand &h, const dtrack_frame &f, double t)
-{
-	for (int i = 0; i < f.n_bodies; i++) {
-		const dtrack_body &b = f.bodies[i];
-		if (b.id != h.body) {
-			continue;
-		}
-		if (b.quality < 0) {
-			break;
-		}
-		he_pose p;
-		p.t = t;
-		for (int k = 0; k < 3; k++) {
-			p.p[k] = b.pos_mm[k] / MM_PER_M;
-		}
-		trk_quat_from_R(b.R, p.q);
-		if (!h.poses.empty() && t <= h.poses.back().t) {
-			h.dropped++;
-			return;
-		}
-		h.poses.push_back(p);
+	Hand &h = *static_cast<Hand *>(ctx);
+	h.ts_minus_capture.push_back(f->tracker_ts - f->capture_s);
+	if (!f->has_pose) {
 		return;
 	}
-	h.without_body++;
+	he_pose p;
+	p.t = f->tracker_ts;
+	std::copy(f->p, f->p + 3, p.p);
+	std::copy(f->q, f->q + 4, p.q);
+	h.poses.push_back(p);
 }
 
-// Decodes tracker.pcap: DTrack datagrams (dtrack_parse over pcapr), ts
-// unwrapped across midnight, repeated frame counters and untracked bodies
-// dropped and counted.
+// Decodes tracker.pcap with drivers/trk_decode.c (the DTrack parser,
+// duplicate rule and midnight unwrapping of the live driver, as
+// `handeye decode-tracker`), for the body tracked in the most frames.
 bool read_pcap(const std::string &path, Hand &h)
 {
 	char err[ERR_BYTES];
-	pcapr *r = pcapr_open(path.c_str(), err, sizeof(err));
-	if (!r) {
+	trk_decode_summary s;
+	if (trk_decode_each(path.c_str(), -1, hand_frame, &h, &s, err, sizeof(err)) < 0) {
 		h.error = err;
 		return false;
 	}
-	std::vector<dtrack_frame> frames;
-	std::vector<double> capture;
-	struct pcap_udp u;
-	int rc;
-	bool have_last = false;
-	uint32_t last_fr = 0;
-	while ((rc = pcapr_next_udp(r, &u)) != 0) {
-		if (rc == -EBADMSG) {
-			continue;
-		}
-		if (rc < 0) {
-			h.error = path + ": broken capture file";
-			pcapr_close(r);
-			return false;
-		}
-		h.datagrams++;
-		dtrack_frame f;
-		if (dtrack_parse((const char *)u.payload, u.len, &f) < 0 || !f.has_ts) {
-			h.bad++;
-			continue;
-		}
-		if (have_last && f.frame == last_fr) {
-			h.dropped++;
-			continue;
-		}
-		have_last = true;
-		last_fr = f.frame;
-		frames.push_back(f);
-		capture.push_back(u.ts.tv_sec + 1e-9 * u.ts.tv_nsec);
+	if (strcmp(s.format, "pcap") != 0 || s.truncated) {
+		h.error = path + (s.truncated ? ": broken capture file" : ": not a capture file");
+		return false;
 	}
-	pcapr_close(r);
-	h.body = busiest_body(frames);
-	double day = 0, prev = -INFINITY;
-	for (size_t i = 0; i < frames.size(); i++) {
-		double ts = frames[i].ts + day;
-		if (ts < prev - SECONDS_PER_DAY / 2) { // wrapped at midnight
-			day += SECONDS_PER_DAY;
-			ts += SECONDS_PER_DAY;
-		}
-		prev = ts;
-		h.ts_minus_capture.push_back(ts - capture[i]);
-		add_pose(h, frames[i], ts);
-	}
+	h.body = s.body;
+	h.datagrams = s.datagrams;
+	h.bad = s.bad + s.no_ts;
+	h.without_body = s.frames_without_body;
+	h.dropped = s.duplicates + s.not_increasing;
 	h.source = "tracker.pcap";
 	if (h.poses.empty()) {
 		h.error = path + ": no tracked poses of any body";
