@@ -710,6 +710,20 @@ void json_fields(JsonOut &j, const he_result &r)
 	j.num(r.motion_info_min);
 	j.put("}, \"hand_refused\": %d, \"time_offset_peak\": ", r.hand_refused);
 	j.num(r.time_offset_peak);
+	if (r.refined || r.refine_note[0]) {
+		j.put(", \"refine\": {\"applied\": %s, \"note\": ", r.refined ? "true" : "false");
+		j.str(r.refine_note);
+		j.put(", \"shift_deg\": ");
+		j.num(r.refine_shift_deg);
+		j.put(", \"shift_mm\": ");
+		j.num(r.refine_shift_mm);
+		j.put(", \"rms_px\": ");
+		j.num(r.refine_rms_px);
+		j.put(", \"f_px\": ");
+		j.num(r.refine_f_px);
+		j.put(", \"frames\": %d, \"observations\": %d}", r.refine_frames,
+		      r.refine_observations);
+	}
 }
 
 } // namespace

@@ -136,6 +136,15 @@ typedef struct he_result {
 	int residual_excluded;         /* gross outlier movements left out of them */
 	int hand_refused;              /* eye poses without a hand pose (gap, outside) */
 	double time_offset_peak;       /* auto: angular-speed correlation at the offset, else 0 */
+	/* extensions (he_sfm_refine): the tracker-aided bundle adjustment */
+	int refined;             /* 1: X, scale and sigma are from he_sfm_refine */
+	char refine_note[128];   /* why it was not applied ("" if applied or not run) */
+	double refine_shift_deg; /* rotation between the he_solve X and the refined one */
+	double refine_shift_mm;  /* translation between them */
+	double refine_rms_px;    /* reprojection RMS of the inlier observations */
+	double refine_f_px;      /* focal length after it (estimated intrinsics: refined) */
+	int refine_frames;       /* frames tied to the tracker */
+	int refine_observations; /* image observations used */
 } he_result;
 
 /* The method names he_solve accepts, NULL-terminated; the first is the best method. */
@@ -260,6 +269,26 @@ int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret_n,
  * until the next he_sfm_run or he_sfm_free.
  */
 const char *he_sfm_frame_note(const he_sfm *s, size_t i);
+
+/*
+ * Tracker-aided bundle adjustment of a hand-eye result r (he_solve on the
+ * poses of the last he_sfm_run of s, status ok or rejected; a failed one is
+ * left alone). Every registered frame's camera is tied to the tracker:
+ * T_tracker_camera(i) = H(t_i + d) Exp(e_i) X, H the hand stream
+ * (T_tracker_marker, tracker clock) interpolated at r's time offset d,
+ * refused across gaps over max_gap_s; e_i the hand pose's error with a
+ * Gaussian prior of the tracker's noise, estimated from the hand stream's
+ * second differences. X, the e_i, the scene points (metric, tracker frame)
+ * and, when the intrinsics are estimated, f, k1, k2 are adjusted on the
+ * image observations (Huber loss, outliers dropped at the 99 % bound of the
+ * noise found). On success r's X, q, t, scale and sigma (covariance of X from
+ * the adjustment) are replaced, r->refined = 1 and the refine_* fields are
+ * set; if the adjusted X disagrees with r's beyond 5 combined sigmas, or the
+ * adjustment fails, r keeps its values and r->refine_note says why. Status
+ * and reason are not changed. Returns 0 (refined or noted), -EINVAL for bad
+ * arguments, -ENODATA if s holds no reconstruction.
+ */
+int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, double max_gap_s, he_result *r);
 
 #ifdef __cplusplus
 }

@@ -21,6 +21,7 @@
 #define HE_SFM_HH
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -244,6 +245,57 @@ struct Recon {
 // Returns false (message set) if no initial pair could be found.
 bool reconstruct(const TrackSet &ts, const he_camera *intr_known, const ReconOptions &o,
                  Recon &ret);
+
+// ------------------------------------------------------------ tracker-aided adjustment
+
+// A hand pose's body velocity: d/dt of H^-1 H(t) as [rotation; translation] (rad/s, m/s),
+// in the parametrisation hand_bundle perturbs poses with.
+typedef Eigen::Matrix<double, 6, 1> Twist;
+
+struct HandBAOptions {
+	double hand_sigma_rot_rad = 1e-3; // tracker noise of one hand pose: rotation
+	double hand_sigma_pos_m = 1e-4;   // and position (the prior of its error)
+	double frame_sigma_s = 1e-3;      // jitter of a frame's timestamp
+	bool refine_intrinsics = true;    // estimated model: f, k1, k2 free
+	int max_frames = 100;             // frames tied (an even subset of the registered ones)
+	int threads = 2;
+};
+
+struct HandBAResult {
+	bool ok = false;
+	std::string why;
+	Eigen::Isometry3d X = Eigen::Isometry3d::Identity(); // T_marker_camera, metres
+	Eigen::Matrix<double, 6, 6> cov_X =
+	    Eigen::Matrix<double, 6, 6>::Zero(); // [rotation error vector (rad), t (m)]
+	double scale = 0;                        // metres per SfM unit, refitted
+	double offset_correction_s = 0;          // to add to the time offset
+	double sigma_px = 0;                     // observation noise found
+	double rms_px = 0;                       // of the inlier observations
+	double f = 0, k1 = 0, k2 = 0;            // estimated intrinsics after the solve
+	int frames = 0, observations = 0, iterations = 0;
+};
+
+// Noise of a pose stream (per axis: rotation in rad, position in m) from
+// its second differences (each sample against the interpolation of its
+// neighbours, median-based); samples farther than max_gap_s apart are not
+// compared. Zeros if fewer than a handful of triples exist.
+void pose_stream_noise(const he_pose *p, size_t n, double max_gap_s, double &ret_rot_rad,
+                       double &ret_pos_m);
+
+// Tracker-aided bundle adjustment: frame i's camera is H_i Exp(e_i) X (hand
+// pose at the frame's time where has_hand[i], its error e_i with a Gaussian
+// prior of opt's tracker noise, plus a time error tau_i of the frame (prior
+// frame_sigma_s) and a common offset correction along twist[i]); X, the e_i and the points (metric,
+// tracker frame) are adjusted on r's observations, starting from X0 and scale0 (a hand-eye result
+// on r's cameras). Frames without a hand pose are left out.
+HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<char> &has_hand,
+                         const std::vector<Eigen::Isometry3d> &hand,
+                         const std::vector<Twist> &twist, const Eigen::Isometry3d &X0,
+                         double scale0, const HandBAOptions &opt);
+
+// Jitter of a frame clock from its stamps: the robust spread of the frame
+// intervals near the typical one (a drop makes a longer one), / sqrt 2.
+double stamp_jitter(const std::vector<double> &t);
 
 } // namespace sfm
 } // namespace he

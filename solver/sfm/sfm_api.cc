@@ -145,6 +145,8 @@ struct he_sfm {
 	int width = 0, height = 0;
 	double last_t = -INFINITY;
 	double track_ms = 0;
+	he::sfm::Recon recon; // of the last he_sfm_run (for he_sfm_refine)
+	bool have_recon = false;
 };
 
 extern "C" void he_sfm_options_init(he_sfm_options *o)
@@ -383,6 +385,8 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		if (ret_summary) {
 			*ret_summary = sum;
 		}
+		s->recon = r;
+		s->have_recon = ok && r.n_registered > 0;
 		if (!ok || r.n_registered == 0) {
 			s->err = r.message;
 			return -ENODATA;
@@ -408,4 +412,157 @@ extern "C" const char *he_sfm_frame_note(const he_sfm *s, size_t i)
 		return nullptr;
 	}
 	return s->notes[i].c_str();
+}
+
+namespace
+{
+
+const double REFINE_MAX_SIGMAS = 5;     // refined X this far from he_solve's: not applied
+const double HAND_MIN_SIGMA_RAD = 1e-5; // floors of the tracker noise prior (a noise-free
+const double HAND_MIN_SIGMA_M = 1e-6;   // stream would otherwise pin the poses exactly)
+const double FRAME_MIN_SIGMA_S = 1e-5;  // floor of the frame stamp jitter prior
+const double TWIST_H_S = 0.005;         // half step of the hand velocity's central difference
+
+void note(he_result *r, const std::string &why)
+{
+	snprintf(r->refine_note, sizeof(r->refine_note), "%s", why.c_str());
+}
+
+Eigen::Isometry3d iso_of(const double T[4][4])
+{
+	Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+	for (int a = 0; a < 3; a++) {
+		for (int b = 0; b < 3; b++) {
+			X.linear()(a, b) = T[a][b];
+		}
+		X.translation()[a] = T[a][3];
+	}
+	return X;
+}
+
+Eigen::Isometry3d iso_of(const he_pose &p)
+{
+	Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+	X.linear() =
+	    Eigen::Quaterniond(p.q[0], p.q[1], p.q[2], p.q[3]).normalized().toRotationMatrix();
+	X.translation() = Eigen::Vector3d(p.p[0], p.p[1], p.p[2]);
+	return X;
+}
+
+// Writes X into r's T, q, t.
+void put_X(he_result *r, const Eigen::Isometry3d &X)
+{
+	Eigen::Quaterniond q(X.linear());
+	q.normalize();
+	if (q.w() < 0) {
+		q.coeffs() *= -1;
+	}
+	for (int a = 0; a < 4; a++) {
+		for (int b = 0; b < 4; b++) {
+			r->T_marker_camera[a][b] =
+			    a < 3 ? (b < 3 ? X.linear()(a, b) : X.translation()[a])
+			          : (b == 3 ? 1.0 : 0.0);
+		}
+	}
+	r->q_marker_camera[0] = q.w();
+	r->q_marker_camera[1] = q.x();
+	r->q_marker_camera[2] = q.y();
+	r->q_marker_camera[3] = q.z();
+	for (int a = 0; a < 3; a++) {
+		r->t_marker_camera_m[a] = X.translation()[a];
+	}
+}
+
+} // namespace
+
+extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, double max_gap_s,
+                             he_result *r)
+{
+	if (!s || !r || (n_hand && !hand) || !(max_gap_s > 0)) {
+		return -EINVAL;
+	}
+	if (!s->have_recon) {
+		return -ENODATA;
+	}
+	r->refined = 0;
+	r->refine_note[0] = '\0';
+	if (r->status == HE_STATUS_FAILED) {
+		note(r, "not run: the hand-eye solve failed");
+		return 0;
+	}
+	return he::capi_guard(s->err, "tracker-aided adjustment failed", [&]() {
+		const he::sfm::TrackSet &ts = s->tracker->set();
+		size_t nf = s->recon.cams.size();
+		std::vector<char> has(nf, 0);
+		std::vector<Eigen::Isometry3d> H(nf, Eigen::Isometry3d::Identity());
+		std::vector<he::sfm::Twist> V(nf, he::sfm::Twist::Zero());
+		for (size_t i = 0; i < nf && i < ts.stamps.size(); i++) {
+			double t = ts.stamps[i] + r->time_offset_s;
+			he_pose hp, ha, hb;
+			if (he_interp_pose(hand, n_hand, t, max_gap_s, &hp) == 0) {
+				has[i] = 1;
+				H[i] = iso_of(hp);
+			}
+			if (has[i] &&
+			    he_interp_pose(hand, n_hand, t - TWIST_H_S, max_gap_s, &ha) == 0 &&
+			    he_interp_pose(hand, n_hand, t + TWIST_H_S, max_gap_s, &hb) == 0) {
+				Eigen::Isometry3d D = iso_of(ha).inverse() * iso_of(hb);
+				Eigen::AngleAxisd w(D.linear());
+				V[i].head<3>() = H[i].linear().transpose() * iso_of(ha).linear() *
+				                 (w.angle() * w.axis()) / (2 * TWIST_H_S);
+				V[i].tail<3>() =
+				    H[i].linear().transpose() *
+				    (iso_of(hb).translation() - iso_of(ha).translation()) /
+				    (2 * TWIST_H_S);
+			}
+		}
+		he::sfm::HandBAOptions o;
+		double sr = 0, sp = 0;
+		he::sfm::pose_stream_noise(hand, n_hand, max_gap_s, sr, sp);
+		o.hand_sigma_rot_rad = std::max(sr, HAND_MIN_SIGMA_RAD);
+		o.hand_sigma_pos_m = std::max(sp, HAND_MIN_SIGMA_M);
+		o.frame_sigma_s = std::max(he::sfm::stamp_jitter(ts.stamps), FRAME_MIN_SIGMA_S);
+		o.threads = s->opt.threads;
+		if (getenv("HE_SFM_VERBOSE")) {
+			fprintf(
+			    stderr,
+			    "refine: hand noise %.4f deg, %.4f mm per axis; frame jitter %.3f ms\n",
+			    sr * 180 / M_PI, sp * 1e3, o.frame_sigma_s * 1e3);
+		}
+		Eigen::Isometry3d X0 = iso_of(r->T_marker_camera);
+		he::sfm::HandBAResult b =
+		    he::sfm::hand_bundle(ts, s->recon, has, H, V, X0, r->scale_m_per_eye_unit, o);
+		if (!b.ok) {
+			note(r, b.why);
+			return 0;
+		}
+		Eigen::AngleAxisd dR(b.X.linear() * X0.linear().transpose());
+		double shift_deg = dR.angle() * 180 / M_PI;
+		double shift_mm = (b.X.translation() - X0.translation()).norm() * 1e3;
+		double sig_rot = std::sqrt(b.cov_X.topLeftCorner<3, 3>().trace()) * 180 / M_PI;
+		double sig_mm = std::sqrt(b.cov_X.bottomRightCorner<3, 3>().trace()) * 1e3;
+		r->refine_shift_deg = shift_deg;
+		r->refine_shift_mm = shift_mm;
+		r->refine_rms_px = b.rms_px;
+		r->refine_f_px = s->recon.intr.known ? s->recon.intr.cam.fx : b.f;
+		r->refine_frames = b.frames;
+		r->refine_observations = b.observations;
+		double lim_deg = REFINE_MAX_SIGMAS * std::hypot(sig_rot, r->sigma_rot_deg);
+		double lim_mm = REFINE_MAX_SIGMAS * std::hypot(sig_mm, r->sigma_trans_mm);
+		if (shift_deg > lim_deg || shift_mm > lim_mm) {
+			char why[128];
+			snprintf(why, sizeof(why),
+			         "not applied: it moved X by %.2f deg, %.2f mm (more than 5 sigma)",
+			         shift_deg, shift_mm);
+			note(r, why);
+			return 0;
+		}
+		put_X(r, b.X);
+		r->scale_m_per_eye_unit = b.scale;
+		r->time_offset_s += b.offset_correction_s;
+		r->sigma_rot_deg = sig_rot;
+		r->sigma_trans_mm = sig_mm;
+		r->refined = 1;
+		return 0;
+	});
 }

@@ -68,9 +68,11 @@ struct SfmRun {
 	int frames_dropped = 0; // rgb.txt lines whose time did not increase
 	std::vector<std::pair<double, std::string>> unregistered; // (t, why)
 	std::vector<double> stamps;
-	int channel = -1;    // colour frames: the channel tracked (BGR index)
-	std::string error;   // unreadable input (exit 2)
-	std::string failure; // reconstruction failed (exit 1)
+	int channel = -1;       // colour frames: the channel tracked (BGR index)
+	bool refine = true;     // calibrate: tracker-aided bundle adjustment (he_sfm_refine)
+	he_sfm *keep = nullptr; // calibrate: the reconstruction, kept for he_sfm_refine
+	std::string error;      // unreadable input (exit 2)
+	std::string failure;    // reconstruction failed (exit 1)
 };
 
 // Reads rgb.txt ("timestamp path", '#' comments) into (line, t, path).
@@ -225,7 +227,7 @@ bool load_camera(SfmRun &r)
 
 // Runs SfM on a session. false with r.error for unreadable input; true
 // otherwise (r.failure set if nothing could be reconstructed).
-bool run_sfm(SfmRun &r)
+bool run_sfm(SfmRun &r, bool keep = false)
 {
 	std::vector<FrameRef> frames;
 	if (!load_camera(r) || !read_rgb_txt(r, frames)) {
@@ -261,7 +263,11 @@ bool run_sfm(SfmRun &r)
 			}
 		}
 	}
-	he_sfm_free(s);
+	if (keep && ok && r.failure.empty()) {
+		r.keep = s;
+	} else {
+		he_sfm_free(s);
+	}
 	return ok;
 }
 
@@ -314,6 +320,8 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 			*out = argv[++i];
 		} else if (a == "--no-camera") {
 			r.use_camera = false;
+		} else if (a == "--no-refine" && !out) {
+			r.refine = false;
 		} else if (a == "--features" && has &&
 		           parse_int(argv[i + 1], 8, 5000, r.features)) {
 			i++;
@@ -501,10 +509,11 @@ double time_prior(const Hand &h, const std::vector<he_pose> &eye, const char **r
 }
 
 const char *CAL_USAGE =
-    "usage: handeye calibrate SESSION [--no-camera] [--features N] [--threads N]\n"
+    "usage: handeye calibrate SESSION [--no-camera] [--no-refine] [--features N] [--threads N]\n"
     "  tracker.pcap (else hand.tum) -> hand poses; rgb.txt frames -> SfM; he_solve with\n"
     "  the time offset searched around a prior from the recordings' stamps and the scale\n"
-    "  estimated. Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n";
+    "  estimated; then the tracker-aided bundle adjustment (he_sfm_refine; --no-refine:\n"
+    "  skip it). Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n";
 
 // Prints the result JSON with the pipeline's own members appended.
 void print_result(const he_result &res, const SfmRun &r, const Hand &h, double prior,
@@ -538,7 +547,7 @@ HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + S
 		fprintf(stderr, "handeye calibrate: %s\n", h.error.c_str());
 		return HANDEYE_EXIT_USAGE;
 	}
-	if (!run_sfm(r)) {
+	if (!run_sfm(r, true)) {
 		fprintf(stderr, "handeye calibrate: %s\n", r.error.c_str());
 		return HANDEYE_EXIT_USAGE;
 	}
@@ -570,6 +579,11 @@ HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + S
 		snprintf(res.reason, sizeof(res.reason), "%s", he_solver_errmsg(s));
 	}
 	he_solver_free(s);
+	if (r.keep && r.refine &&
+	    he_sfm_refine(r.keep, h.poses.data(), h.poses.size(), o.max_gap_s, &res) < 0) {
+		snprintf(res.refine_note, sizeof(res.refine_note), "%s", he_sfm_errmsg(r.keep));
+	}
+	he_sfm_free(r.keep);
 	print_result(res, r, h, prior, how);
 	return res.status == HE_STATUS_OK ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
 }

@@ -1,0 +1,698 @@
+// handba.cc: tracker-aided bundle adjustment of a hand-eye result (see
+// sfm.hh, hand_bundle).
+//
+// The reconstruction's cameras are replaced by the tracker's: frame i is seen
+// from T_tracker_camera(i) = H_i Exp(e_i) X, H_i the hand pose at the frame's
+// time, e_i that pose's error (a prior from the tracker's noise), X the
+// calibration. The image observations then constrain X directly: one R_X
+// for every frame, instead of one orientation per frame that trades against
+// its position (the bas-relief ambiguity of a narrow-depth scene, which is
+// what limits a pivoting endoscope's SfM orientations). The scene points
+// become metric, in the tracker frame.
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+#include <climits>
+#include <map>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+
+#include "sfm/sfm.hh"
+
+namespace he
+{
+namespace sfm
+{
+
+namespace
+{
+
+const double RAYLEIGH_MEDIAN = 1.1774100225154747; // median of a 2-D unit Gaussian's norm
+const double HUBER_WHITENED = 3.0348;              // sqrt(chi2_2dof_99): Huber knee, in sigmas
+const double OUTLIER_WHITENED = 3.0348;            // the same bound drops observations
+const double SIGMA_MIN_PX = 0.05;                  // floor of the observation noise estimate
+const int MIN_VIEWS = 3;                           // a point needs this many tied views
+const int MIN_FRAMES = 10;                         // tied frames needed at all
+const int MAX_ITERATIONS = 50;
+const double FUNCTION_TOL = 1e-7;
+const double OFFSET_PRIOR_S = 0.01; // weak prior of the common offset correction
+
+// Reprojection of point P (tracker frame) in frame i's camera, whitened by
+// the observation noise. Known intrinsics: normalised observations scaled
+// to pixels by fx, fy; estimated: pixels from the centre with [f, k1, k2].
+struct TiedResidual {
+	TiedResidual(const Eigen::Matrix3d &RH, const Eigen::Vector3d &pH, const Twist &xi,
+	             const BAObs &o, const Intrinsics &in, double sigma_px)
+	    : pH(pH), xi(xi), known(in.known), fx(in.known ? in.cam.fx : 1),
+	      fy(in.known ? in.cam.fy : 1), inv_sigma(1 / sigma_px)
+	{
+		Eigen::Matrix3d RHt = RH.transpose();
+		for (int r = 0; r < 3; r++) {
+			for (int c = 0; c < 3; c++) {
+				RHt_[3 * r + c] = RHt(r, c);
+			}
+		}
+		obs[0] = known ? o.n[0] : o.px[0];
+		obs[1] = known ? o.n[1] : o.px[1];
+	}
+
+	// p_cam = R_X^T (R_e^T (R_H^T (P - p_H) - t_e) - t_X), with the hand
+	// pose's error e = e_pose + (tau_frame + dd) xi (its own error, and the
+	// frame's time error and the common offset correction along the hand's
+	// body velocity xi, to first order)
+	template <typename T>
+	bool camera_point(const T *xaa, const T *xt, const T *ep, const T *dd, const T *P,
+	                  T *pc) const
+	{
+		T e[6];
+		for (int j = 0; j < 6; j++) {
+			e[j] = ep[j] + (ep[6] + dd[0]) * T(xi[j]);
+		}
+		T d[3] = {P[0] - T(pH[0]), P[1] - T(pH[1]), P[2] - T(pH[2])};
+		T d1[3];
+		for (int r = 0; r < 3; r++) {
+			d1[r] = T(RHt_[3 * r]) * d[0] + T(RHt_[3 * r + 1]) * d[1] +
+			        T(RHt_[3 * r + 2]) * d[2] - e[3 + r];
+		}
+		T me[3] = {-e[0], -e[1], -e[2]};
+		T d2[3];
+		ceres::AngleAxisRotatePoint(me, d1, d2);
+		d2[0] -= xt[0];
+		d2[1] -= xt[1];
+		d2[2] -= xt[2];
+		T mx[3] = {-xaa[0], -xaa[1], -xaa[2]};
+		ceres::AngleAxisRotatePoint(mx, d2, pc);
+		return true;
+	}
+
+	template <typename T>
+	bool operator()(const T *xaa, const T *xt, const T *e, const T *dd, const T *P, const T *k,
+	                T *res) const
+	{
+		T pc[3];
+		camera_point(xaa, xt, e, dd, P, pc);
+		T x = pc[0] / pc[2], y = pc[1] / pc[2];
+		if (known) {
+			res[0] = T(fx * inv_sigma) * (x - T(obs[0]));
+			res[1] = T(fy * inv_sigma) * (y - T(obs[1]));
+			return true;
+		}
+		T r2 = x * x + y * y;
+		T s = k[0] * (T(1) + k[1] * r2 + k[2] * r2 * r2);
+		res[0] = T(inv_sigma) * (s * x - T(obs[0]));
+		res[1] = T(inv_sigma) * (s * y - T(obs[1]));
+		return true;
+	}
+
+	Eigen::Vector3d pH;
+	Twist xi;
+	double RHt_[9];
+	bool known;
+	double fx, fy, inv_sigma;
+	double obs[2];
+};
+
+// The prior of one frame's errors: hand rotation, position, frame time; whitened.
+struct HandPrior {
+	HandPrior(double sr, double sp, double st) : ir(1 / sr), ip(1 / sp), it(1 / st)
+	{
+	}
+	template <typename T> bool operator()(const T *e, T *res) const
+	{
+		for (int i = 0; i < 3; i++) {
+			res[i] = T(ir) * e[i];
+			res[3 + i] = T(ip) * e[3 + i];
+		}
+		res[6] = T(it) * e[6];
+		return true;
+	}
+	double ir, ip, it;
+};
+
+// A weak prior holding the common offset correction where the motion does not.
+struct OffsetPrior {
+	template <typename T> bool operator()(const T *dd, T *res) const
+	{
+		res[0] = dd[0] / T(OFFSET_PRIOR_S);
+		return true;
+	}
+};
+
+Eigen::Matrix3d project_so3(const Eigen::Matrix3d &M)
+{
+	Eigen::JacobiSVD<Eigen::Matrix3d> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+	Eigen::Matrix3d U = svd.matrixU(), V = svd.matrixV();
+	if ((U * V.transpose()).determinant() < 0) {
+		U.col(2) *= -1;
+	}
+	return U * V.transpose();
+}
+
+// One tied observation: which frame, point and track observation.
+struct Tied {
+	BAObs o;
+	int track = 0;
+	bool in = true; // not (yet) an outlier
+};
+
+// T_world_camera (SfM) of a reconstruction camera: R, centre.
+void world_camera(const Cam &c, Eigen::Matrix3d &R, Eigen::Vector3d &ctr)
+{
+	R = cam_R(c).transpose();
+	ctr = cam_center(c);
+}
+
+// Similarity tracker <- SfM world from the tied frames: rotation from the
+// orientations (chordal mean), translation from the centres at scale s.
+void similarity(const Recon &r, const std::vector<char> &tied,
+                const std::vector<Eigen::Isometry3d> &C, double s, Eigen::Matrix3d &ret_R,
+                Eigen::Vector3d &ret_t)
+{
+	Eigen::Matrix3d M = Eigen::Matrix3d::Zero();
+	for (size_t i = 0; i < tied.size(); i++) {
+		if (tied[i]) {
+			Eigen::Matrix3d RE;
+			Eigen::Vector3d cE;
+			world_camera(r.cams[i], RE, cE);
+			M += C[i].linear() * RE.transpose();
+		}
+	}
+	ret_R = project_so3(M);
+	Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+	int n = 0;
+	for (size_t i = 0; i < tied.size(); i++) {
+		if (tied[i]) {
+			Eigen::Matrix3d RE;
+			Eigen::Vector3d cE;
+			world_camera(r.cams[i], RE, cE);
+			sum += C[i].translation() - s * ret_R * cE;
+			n++;
+		}
+	}
+	ret_t = sum / std::max(n, 1);
+}
+
+// Noise of the whitened residuals from their median norm (robust), pixels.
+double robust_sigma(std::vector<double> e)
+{
+	if (e.empty()) {
+		return SIGMA_MIN_PX;
+	}
+	std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
+	return std::max(SIGMA_MIN_PX, e[e.size() / 2] / RAYLEIGH_MEDIAN);
+}
+
+// The rigid motion of a pose error [angle-axis; translation].
+Eigen::Isometry3d pose_of_error(const Twist &e)
+{
+	Eigen::Isometry3d E = Eigen::Isometry3d::Identity();
+	Eigen::Vector3d w = e.head<3>();
+	double a = w.norm();
+	if (a > 0) {
+		E.linear() = Eigen::AngleAxisd(a, w / a).toRotationMatrix();
+	}
+	E.translation() = e.tail<3>();
+	return E;
+}
+
+Eigen::Quaterniond quat_of(const he_pose &p)
+{
+	return Eigen::Quaterniond(p.q[0], p.q[1], p.q[2], p.q[3]).normalized();
+}
+
+// Upper 99 % quantile of chi-square with dof degrees (Wilson-Hilferty).
+double chi2_99(double dof)
+{
+	const double Z99 = 2.3263478740408408;
+	double a = 2 / (9 * dof);
+	double c = 1 - a + Z99 * std::sqrt(a);
+	return dof * c * c * c;
+}
+
+// Drops every observation of a track whose whitened residuals together
+// exceed the 99 % chi-square bound of its degrees of freedom (2 per
+// observation, 3 taken by the point): a feature that slid on the surface
+// (a highlight, an occluding edge) rather than single bad observations.
+template <class F> void drop_inconsistent_tracks(std::vector<Tied> &obs, size_t n_tracks, F white)
+{
+	std::vector<double> ss(n_tracks, 0);
+	std::vector<int> n(n_tracks, 0);
+	for (const Tied &o : obs) {
+		if (o.in) {
+			double x = white(o);
+			ss[o.track] += x * x;
+			n[o.track]++;
+		}
+	}
+	for (Tied &o : obs) {
+		int dof = 2 * n[o.track] - 3;
+		if (o.in && dof > 0 && ss[o.track] > chi2_99(dof)) {
+			o.in = false;
+		}
+	}
+}
+
+// Residual blocks of a problem with the cluster (a track, or one prior)
+// each belongs to and its residual count.
+struct Clusters {
+	std::vector<ceres::ResidualBlockId> ids;
+	std::vector<int> of;
+	std::vector<int> rows;
+};
+
+// Cluster-robust (sandwich) covariance of the first 6 parameters of blocks
+// (X's angle-axis and translation): H^-1 (sum_c g_c g_c^T) H^-1 with H = J^T J
+// and g_c = J_c^T r_c summed over the residuals of cluster c. Observations of
+// one track share its KLT drift, so they are not independent; treating the
+// track as the unit keeps sigma honest. False if H cannot be factored.
+bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &blocks,
+                        const Clusters &cl, Eigen::Matrix<double, 6, 6> &ret)
+{
+	const double DAMPING = 1e-9; // relative to H's mean diagonal: keeps weak points factorable
+	ceres::Problem::EvaluateOptions eo;
+	eo.parameter_blocks = blocks;
+	eo.residual_blocks = cl.ids;
+	double cost = 0;
+	std::vector<double> res;
+	ceres::CRSMatrix jc;
+	if (!prob.Evaluate(eo, &cost, &res, nullptr, &jc)) {
+		return false;
+	}
+	typedef Eigen::SparseMatrix<double, Eigen::RowMajor> SpR;
+	std::vector<Eigen::Triplet<double>> tr;
+	tr.reserve(jc.values.size());
+	for (int r = 0; r < jc.num_rows; r++) {
+		for (int q = jc.rows[r]; q < jc.rows[r + 1]; q++) {
+			tr.emplace_back(r, jc.cols[q], jc.values[q]);
+		}
+	}
+	SpR J(jc.num_rows, jc.num_cols);
+	J.setFromTriplets(tr.begin(), tr.end());
+	Eigen::SparseMatrix<double> H = (J.transpose() * J).pruned();
+	double mean_diag = H.diagonal().mean();
+	for (int c = 0; c < H.cols(); c++) {
+		H.coeffRef(c, c) += DAMPING * mean_diag;
+	}
+	Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(H);
+	if (ldlt.info() != Eigen::Success) {
+		return false;
+	}
+	Eigen::MatrixXd E = Eigen::MatrixXd::Zero(H.cols(), 6);
+	for (int c = 0; c < 6; c++) {
+		E(c, c) = 1;
+	}
+	Eigen::MatrixXd Z = ldlt.solve(E); // columns of H^-1 for X
+	if (ldlt.info() != Eigen::Success || !Z.allFinite()) {
+		return false;
+	}
+	Eigen::MatrixXd B = J * Z; // rows: d X / d residual
+	std::map<int, Eigen::Matrix<double, 6, 1>> g;
+	size_t row = 0;
+	for (size_t b = 0; b < cl.ids.size(); b++) {
+		Eigen::Matrix<double, 6, 1> &u =
+		    g.try_emplace(cl.of[b], Eigen::Matrix<double, 6, 1>::Zero()).first->second;
+		for (int k = 0; k < cl.rows[b]; k++, row++) {
+			u += B.row(row).transpose() * res[row];
+		}
+	}
+	ret.setZero();
+	for (const auto &kv : g) {
+		ret += kv.second * kv.second.transpose();
+	}
+	return ret.allFinite();
+}
+
+} // namespace
+
+void pose_stream_noise(const he_pose *p, size_t n, double max_gap_s, double &ret_rot_rad,
+                       double &ret_pos_m)
+{
+	const double CHI2_3DOF_MEDIAN = 2.3659738843753377; // median of chi-square, 3 dof
+	const double MAX_UNEVEN = 0.25;                     // spacing ratio of a usable triple
+	const size_t MIN_TRIPLES = 8;
+	std::vector<double> rr, rp;
+	for (size_t i = 1; i + 1 < n; i++) {
+		double d0 = p[i].t - p[i - 1].t, d1 = p[i + 1].t - p[i].t;
+		if (!(d0 > 0 && d1 > 0) || d0 > max_gap_s || d1 > max_gap_s ||
+		    std::fabs(d0 - d1) > MAX_UNEVEN * std::max(d0, d1)) {
+			continue;
+		}
+		double w = d0 / (d0 + d1); // weight of the later neighbour
+		double var_gain = 1 + w * w + (1 - w) * (1 - w);
+		Eigen::Vector3d pa(p[i - 1].p), pb(p[i + 1].p), pi(p[i].p);
+		rp.push_back((pi - ((1 - w) * pa + w * pb)).squaredNorm() / var_gain);
+		Eigen::Quaterniond qi = quat_of(p[i]);
+		Eigen::Quaterniond qm = quat_of(p[i - 1]).slerp(w, quat_of(p[i + 1]));
+		Eigen::AngleAxisd d(qi.inverse() * qm);
+		rr.push_back(d.angle() * d.angle() / var_gain);
+	}
+	ret_rot_rad = ret_pos_m = 0;
+	if (rr.size() < MIN_TRIPLES) {
+		return;
+	}
+	auto med = [](std::vector<double> &v) {
+		std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+		return v[v.size() / 2];
+	};
+	ret_rot_rad = std::sqrt(med(rr) / CHI2_3DOF_MEDIAN);
+	ret_pos_m = std::sqrt(med(rp) / CHI2_3DOF_MEDIAN);
+}
+
+double stamp_jitter(const std::vector<double> &t)
+{
+	const double MAD_TO_SIGMA = 1.4826;
+	const double NEAR_TYPICAL = 0.5; // intervals within this fraction of the median
+	const size_t MIN_INTERVALS = 8;
+	std::vector<double> d;
+	for (size_t i = 1; i < t.size(); i++) {
+		d.push_back(t[i] - t[i - 1]);
+	}
+	if (d.size() < MIN_INTERVALS) {
+		return 0;
+	}
+	auto med = [](std::vector<double> v) {
+		std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+		return v[v.size() / 2];
+	};
+	double m = med(d);
+	std::vector<double> dev;
+	for (double x : d) {
+		if (std::fabs(x - m) <= NEAR_TYPICAL * m) {
+			dev.push_back(std::fabs(x - m));
+		}
+	}
+	if (dev.size() < MIN_INTERVALS) {
+		return 0;
+	}
+	return MAD_TO_SIGMA * med(dev) / std::sqrt(2.0);
+}
+
+HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<char> &has_hand,
+                         const std::vector<Eigen::Isometry3d> &hand,
+                         const std::vector<Twist> &twist, const Eigen::Isometry3d &X0,
+                         double scale0, const HandBAOptions &opt)
+{
+	HandBAResult out;
+	size_t nf = r.cams.size();
+	std::vector<char> tied(nf, 0);
+	int n_tied = 0, n_usable = 0;
+	for (size_t i = 0; i < nf; i++) {
+		n_usable += i < r.registered.size() && r.registered[i] && i < has_hand.size() &&
+		            has_hand[i];
+	}
+	// neighbouring frames see nearly the same thing: an even subset of at
+	// most max_frames keeps the cost bounded (every frame if fewer)
+	double stride = std::max(1.0, (double)n_usable / std::max(opt.max_frames, MIN_FRAMES));
+	double next = 0;
+	for (size_t i = 0, u = 0; i < nf; i++) {
+		if (i < r.registered.size() && r.registered[i] && i < has_hand.size() &&
+		    has_hand[i]) {
+			if (u + 1e-9 >= next) {
+				tied[i] = 1;
+				n_tied++;
+				next += stride;
+			}
+			u++;
+		}
+	}
+	if (n_tied < MIN_FRAMES) {
+		out.why = "too few registered frames with a hand pose";
+		return out;
+	}
+	// cameras predicted by the tracker and X0; SfM world -> tracker
+	std::vector<Eigen::Isometry3d> C(nf, Eigen::Isometry3d::Identity());
+	for (size_t i = 0; i < nf; i++) {
+		if (tied[i]) {
+			C[i] = hand[i] * X0;
+		}
+	}
+	Eigen::Matrix3d RG;
+	Eigen::Vector3d tG;
+	similarity(r, tied, C, scale0, RG, tG);
+
+	// observations of reconstructed points in tied frames; metric points
+	Intrinsics in = r.intr;
+	double cx = in.known ? in.cam.cx : in.cx, cy = in.known ? in.cam.cy : in.cy;
+	std::vector<Eigen::Vector3d> P(r.points.size());
+	for (size_t k = 0; k < r.points.size(); k++) {
+		P[k] = scale0 * RG * r.points[k] + tG;
+	}
+	std::vector<Tied> obs;
+	std::vector<int> views(r.points.size(), 0);
+	for (size_t tr = 0; tr < ts.tracks.size() && tr < r.track_point.size(); tr++) {
+		int pt = r.track_point[tr];
+		if (pt < 0) {
+			continue;
+		}
+		const Track &t = ts.tracks[tr];
+		std::vector<cv::Point2d> nrm;
+		in.normalize(t.px, nrm);
+		for (int f = t.first; f <= t.last(); f++) {
+			if (f >= (int)nf || !tied[f]) {
+				continue;
+			}
+			Tied o;
+			o.track = (int)tr;
+			o.o.cam = f;
+			o.o.point = pt;
+			o.o.n[0] = nrm[f - t.first].x;
+			o.o.n[1] = nrm[f - t.first].y;
+			o.o.px[0] = t.px[f - t.first].x - cx;
+			o.o.px[1] = t.px[f - t.first].y - cy;
+			obs.push_back(o);
+			views[pt]++;
+		}
+	}
+
+	double xaa[3], xt[3];
+	Eigen::AngleAxisd ax(X0.linear());
+	Eigen::Vector3d v = ax.angle() * ax.axis();
+	for (int i = 0; i < 3; i++) {
+		xaa[i] = v[i];
+		xt[i] = X0.translation()[i];
+	}
+	std::vector<std::array<double, 7>> e(nf, std::array<double, 7>{0, 0, 0, 0, 0, 0, 0});
+	double dd[1] = {0};
+	double k[3] = {in.f, in.k1, in.k2};
+
+	// the observation noise: from the residuals at the start
+	auto residual_px = [&](const Tied &o, double sigma) -> double {
+		TiedResidual f(hand[o.o.cam].linear(), hand[o.o.cam].translation(), twist[o.o.cam],
+		               o.o, in, sigma);
+		double res[2], pc[3];
+		f.camera_point(xaa, xt, e[o.o.cam].data(), dd, P[o.o.point].data(), pc);
+		if (!(pc[2] > 0)) {
+			return INFINITY;
+		}
+		f(xaa, xt, e[o.o.cam].data(), dd, P[o.o.point].data(), k, res);
+		return sigma * std::hypot(res[0], res[1]);
+	};
+	std::vector<double> err;
+	double sigma_px = 0;
+	const int ROUNDS = 3; // solve, drop outliers of the noise found, solve again
+	ceres::Solver::Summary sum;
+	for (int round = 0; round < ROUNDS; round++) {
+		err.clear();
+		for (const Tied &o : obs) {
+			if (o.in) {
+				double x = residual_px(o, 1);
+				if (std::isfinite(x)) {
+					err.push_back(x);
+				}
+			}
+		}
+		sigma_px = robust_sigma(err);
+		for (Tied &o : obs) {
+			o.in = o.in && residual_px(o, 1) <=
+			                   OUTLIER_WHITENED * sigma_px * (round == 0 ? 3.0 : 1.0);
+		}
+		if (round > 0) {
+			drop_inconsistent_tracks(obs, ts.tracks.size(), [&](const Tied &o) {
+				return residual_px(o, sigma_px);
+			});
+		}
+		std::fill(views.begin(), views.end(), 0);
+		for (const Tied &o : obs) {
+			views[o.o.point] += o.in;
+		}
+		ceres::Problem prob;
+		std::vector<char> cam_in(nf, 0);
+		std::vector<char> pt_in(P.size(), 0);
+		int n_res = 0;
+		Clusters cl;
+		for (const Tied &o : obs) {
+			if (!o.in || views[o.o.point] < MIN_VIEWS) {
+				continue;
+			}
+			auto *cost =
+			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 1, 3, 3>(
+			        new TiedResidual(hand[o.o.cam].linear(),
+			                         hand[o.o.cam].translation(), twist[o.o.cam], o.o,
+			                         in, sigma_px));
+			cl.ids.push_back(prob.AddResidualBlock(
+			    cost, new ceres::HuberLoss(HUBER_WHITENED), xaa, xt, e[o.o.cam].data(),
+			    dd, P[o.o.point].data(), k));
+			cl.of.push_back(o.track);
+			cl.rows.push_back(2);
+			cam_in[o.o.cam] = 1;
+			pt_in[o.o.point] = 1;
+			n_res++;
+		}
+		int n_cams = 0;
+		for (size_t i = 0; i < nf; i++) {
+			if (cam_in[i]) {
+				cl.ids.push_back(prob.AddResidualBlock(
+				    new ceres::AutoDiffCostFunction<HandPrior, 7, 7>(
+				        new HandPrior(opt.hand_sigma_rot_rad, opt.hand_sigma_pos_m,
+				                      opt.frame_sigma_s)),
+				    nullptr, e[i].data()));
+				cl.of.push_back(-1 - (int)i);
+				cl.rows.push_back(7);
+				n_cams++;
+			}
+		}
+		if (n_cams < MIN_FRAMES || n_res == 0) {
+			out.why = "too few tied frames observe the reconstructed points";
+			return out;
+		}
+		cl.ids.push_back(prob.AddResidualBlock(
+		    new ceres::AutoDiffCostFunction<OffsetPrior, 1, 1>(new OffsetPrior), nullptr,
+		    dd));
+		cl.of.push_back(INT32_MIN);
+		cl.rows.push_back(1);
+		if (in.known || !opt.refine_intrinsics) {
+			prob.SetParameterBlockConstant(k);
+		}
+		ceres::Solver::Options so;
+		so.linear_solver_type = ceres::SPARSE_SCHUR;
+		so.max_num_iterations = MAX_ITERATIONS;
+		so.num_threads = opt.threads;
+		so.function_tolerance = FUNCTION_TOL;
+		ceres::Solve(so, &prob, &sum);
+		if (getenv("HE_SFM_VERBOSE")) {
+			fprintf(stderr,
+			        "hand-ba round %d: sigma %.3f px, %d obs, %d cams, %d it, cost "
+			        "%.1f -> %.1f\n",
+			        round, sigma_px, n_res, n_cams, (int)sum.iterations.size(),
+			        sum.initial_cost, sum.final_cost);
+		}
+		if (!sum.IsSolutionUsable()) {
+			out.why = "bundle adjustment did not converge: " + sum.message;
+			return out;
+		}
+		if (round + 1 < ROUNDS) {
+			continue;
+		}
+		// covariance of X: cluster-robust (tracks are the clusters)
+		std::vector<double *> blocks = {xaa, xt, dd};
+		if (!in.known && opt.refine_intrinsics) {
+			blocks.push_back(k);
+		}
+		for (size_t i = 0; i < nf; i++) {
+			if (cam_in[i]) {
+				blocks.push_back(e[i].data());
+			}
+		}
+		for (size_t j = 0; j < P.size(); j++) {
+			if (pt_in[j]) {
+				blocks.push_back(P[j].data());
+			}
+		}
+		if (!cluster_covariance(prob, blocks, cl, out.cov_X)) {
+			out.why =
+			    "the calibration is not determined by the observations (covariance)";
+			return out;
+		}
+		out.observations = n_res;
+		out.frames = n_cams;
+	}
+
+	// the result; the scale refitted from the SfM centres to the tied ones
+	out.X = Eigen::Isometry3d::Identity();
+	Eigen::Vector3d vx(xaa[0], xaa[1], xaa[2]);
+	double ang = vx.norm();
+	out.X.linear() = ang > 0 ? Eigen::AngleAxisd(ang, vx / ang).toRotationMatrix()
+	                         : Eigen::Matrix3d::Identity();
+	out.X.translation() = Eigen::Vector3d(xt[0], xt[1], xt[2]);
+	// the covariance is of the angle-axis vector; near the identity that is
+	// the rotation error vector, elsewhere mapped by the right Jacobian: the
+	// rotation error of a perturbed aa is J_r(aa) d(aa)
+	Eigen::Matrix3d Jr = Eigen::Matrix3d::Identity();
+	if (ang > 1e-9) {
+		Eigen::Vector3d a = vx / ang;
+		Eigen::Matrix3d A;
+		A << 0, -a[2], a[1], a[2], 0, -a[0], -a[1], a[0], 0;
+		Jr = Eigen::Matrix3d::Identity() - (1 - std::cos(ang)) / ang * A +
+		     (ang - std::sin(ang)) / ang * A * A;
+	}
+	Eigen::Matrix<double, 6, 6> J = Eigen::Matrix<double, 6, 6>::Identity();
+	J.topLeftCorner<3, 3>() = Jr;
+	out.cov_X = J * out.cov_X * J.transpose();
+
+	std::vector<Eigen::Isometry3d> Cn(nf, Eigen::Isometry3d::Identity());
+	Eigen::Vector3d mC = Eigen::Vector3d::Zero(), mE = Eigen::Vector3d::Zero();
+	for (size_t i = 0; i < nf; i++) {
+		if (tied[i]) {
+			Twist et;
+			for (int j = 0; j < 6; j++) {
+				et[j] = e[i][j] + (e[i][6] + dd[0]) * twist[i][j];
+			}
+			Cn[i] = hand[i] * pose_of_error(et) * out.X;
+		}
+	}
+	similarity(r, tied, Cn, scale0, RG, tG);
+	double num = 0, den = 0;
+	int n = 0;
+	for (size_t i = 0; i < nf; i++) {
+		if (tied[i]) {
+			Eigen::Matrix3d RE;
+			Eigen::Vector3d cE;
+			world_camera(r.cams[i], RE, cE);
+			mC += Cn[i].translation();
+			mE += cE;
+			n++;
+		}
+	}
+	mC /= n;
+	mE /= n;
+	for (size_t i = 0; i < nf; i++) {
+		if (tied[i]) {
+			Eigen::Matrix3d RE;
+			Eigen::Vector3d cE;
+			world_camera(r.cams[i], RE, cE);
+			num += (Cn[i].translation() - mC).dot(RG * (cE - mE));
+			den += (cE - mE).squaredNorm();
+		}
+	}
+	out.scale = den > 0 && num > 0 ? num / den : scale0;
+	out.offset_correction_s = dd[0];
+	out.sigma_px = sigma_px;
+	err.clear();
+	for (const Tied &o : obs) {
+		if (o.in) {
+			double x = residual_px(o, 1);
+			if (std::isfinite(x)) {
+				err.push_back(x * x);
+			}
+		}
+	}
+	double ss = 0;
+	for (double x : err) {
+		ss += x;
+	}
+	out.rms_px = err.empty() ? 0 : std::sqrt(ss / err.size());
+	out.f = k[0];
+	out.k1 = k[1];
+	out.k2 = k[2];
+	out.iterations = (int)sum.iterations.size();
+	out.ok = true;
+	return out;
+}
+
+} // namespace sfm
+} // namespace he
