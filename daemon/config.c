@@ -91,6 +91,7 @@ static const struct cfg_key cfg_keys[] = {
     KS("calibration", "state_dir", state_dir),
     KI("calibration", "seed", seed, 0, 2147483647),
     KI("calibration", "sfm_threads", sfm_threads, 1, 16),
+    KI("calibration", "refine", refine, 0, 1),
     KD("calibration", "min_tracked_fraction", min_tracked_fraction, 0.0, 1.0),
     KD("calibration", "time_offset_prior_s", time_offset_prior_s, -5.0, 5.0),
     KD("calibration", "time_offset_range_s", time_offset_range_s, 0.01, 5.0),
@@ -131,6 +132,7 @@ void cfg_defaults(struct cfg *c)
 	snprintf(c->state_dir, sizeof(c->state_dir), "/var/lib/handeyed");
 	c->seed = 1;
 	c->sfm_threads = 1;
+	c->refine = 1;
 	c->min_tracked_fraction = 0.5;
 	c->time_offset_prior_s = 0.0;
 	c->time_offset_range_s = 0.5;

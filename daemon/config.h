@@ -71,6 +71,7 @@ struct cfg {
 	char state_dir[CFG_STR_MAX]; /* where the valid calibration is persisted */
 	unsigned seed;               /* solver and SfM seed */
 	int sfm_threads;             /* bundle adjustment threads */
+	int refine;                  /* 1: tracker-aided bundle adjustment after the solve */
 	double min_tracked_fraction; /* frames of the window that need a pose */
 	double time_offset_prior_s;  /* centre of the offset search, host clock */
 	double time_offset_range_s;  /* half width of the offset search */

@@ -77,6 +77,7 @@ static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_
 	}
 	job->camera = h->intrinsics;
 	job->have_camera = h->have_intrinsics;
+	job->refine = h->cfg.refine;
 }
 
 /*

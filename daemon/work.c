@@ -122,6 +122,13 @@ static void work_run(struct work *w)
 		snprintf(why, sizeof(why), "hand-eye solve refused its input: %.200s",
 		         he_solver_errmsg(solver));
 		work_fail(o, why);
+		goto out;
+	}
+	/* the tracker-aided bundle adjustment; on any failure the solve's result stands */
+	if (j->refine &&
+	    he_sfm_refine(sfm, w->hand, w->n_hand, j->solve.max_gap_s, &o->result) < 0) {
+		snprintf(o->result.refine_note, sizeof(o->result.refine_note), "%.120s",
+		         he_sfm_errmsg(sfm));
 	}
 out:
 	ring_pin(j->frames, RING_NO_PIN);

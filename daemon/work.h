@@ -35,6 +35,7 @@ struct work_job {
 	he_sfm_options sfm;
 	he_camera camera; /* intrinsics, if have_camera */
 	int have_camera;
+	int refine; /* run he_sfm_refine after he_solve */
 };
 
 /* What a job produced. */

@@ -1,0 +1,303 @@
+// test_handba.cc: Check suite of the tracker-aided bundle adjustment
+// (solver/sfm/handba.cc: hand_bundle, pose_stream_noise, stamp_jitter) on
+// synthetic scenes with known truth.
+//
+// The scene: a tracked marker moving with pivots and roll, the camera at
+// X_true from it, surface points 4-9 cm in front of the camera, each seen
+// by a track over the frames where it projects inside the image, pixel
+// noise NOISE_PX. The "SfM" handed to hand_bundle is the truth in a scaled,
+// rotated world with per-camera orientation errors (what an SfM delivers);
+// the start X0 is off by START_DEG / START_MM. The adjustment must land
+// within K_SIGMA of its own sigma of the truth (a 3-dof error beyond 4
+// sigma of its trace has probability < 0.1 %), closer than it started, with
+// a sigma that is not vacuous (< SIGMA_MAX_DEG), the scale within 1 % and
+// the pixel noise found within 20 %.
+#include <Eigen/Geometry>
+#include <check.h>
+#include <cmath>
+#include <random>
+
+#include "sfm/sfm.hh"
+
+using he::sfm::Cam;
+using he::sfm::HandBAOptions;
+using he::sfm::HandBAResult;
+using he::sfm::Recon;
+using he::sfm::Track;
+using he::sfm::TrackSet;
+using he::sfm::Twist;
+
+namespace
+{
+
+const int W = 640, H = 480;
+const double F = 400;
+const int FRAMES = 60;
+const double FPS = 30;
+const double NOISE_PX = 0.5;
+const double SFM_ROT_ERR_DEG = 0.2; // orientation error per SfM camera
+const double START_DEG = 0.5, START_MM = 2;
+const double K_SIGMA = 4;
+const double SIGMA_MAX_DEG = 0.3;
+const double WORLD_SCALE = 37.0; // SfM units per metre
+
+Eigen::Isometry3d pose(const Eigen::Vector3d &aa, const Eigen::Vector3d &t)
+{
+	Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+	if (aa.norm() > 0) {
+		T.linear() = Eigen::AngleAxisd(aa.norm(), aa.normalized()).toRotationMatrix();
+	}
+	T.translation() = t;
+	return T;
+}
+
+double rot_deg(const Eigen::Matrix3d &A, const Eigen::Matrix3d &B)
+{
+	return Eigen::AngleAxisd(A * B.transpose()).angle() * 180 / M_PI;
+}
+
+struct Scene {
+	Eigen::Isometry3d X; // T_marker_camera
+	std::vector<Eigen::Isometry3d> hand;
+	std::vector<Twist> twist;
+	TrackSet ts;
+	Recon r;
+};
+
+// Hand poses: pivots of +-12 deg about two axes and a roll, 0.25 m from a point
+// that moves by a few cm.
+Eigen::Isometry3d hand_at(double t)
+{
+	Eigen::Vector3d aa(0.21 * std::sin(2.1 * t), 0.21 * std::sin(1.3 * t + 1),
+	                   0.3 * std::sin(0.9 * t));
+	// the pivot moves too (a pure pivot leaves the camera's distance from it
+	// and the scale ambiguous: the scene scales about the pivot unseen)
+	Eigen::Vector3d c(0.1 + 0.02 * std::sin(1.7 * t), -0.05 + 0.02 * std::sin(2.3 * t),
+	                  1.2 + 0.03 * std::sin(1.1 * t));
+	Eigen::Isometry3d piv = pose(aa, c);
+	return piv * pose(Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, -0.25));
+}
+
+Scene make_scene(unsigned seed, double hand_noise_deg)
+{
+	std::mt19937 rng(seed);
+	std::normal_distribution<double> g(0, 1);
+	std::uniform_real_distribution<double> u(0, 1);
+	Scene s;
+	s.X = pose(Eigen::Vector3d(2.9, 0.3, -0.2), Eigen::Vector3d(0.03, -0.02, -0.2));
+	std::vector<Eigen::Isometry3d> C(FRAMES);
+	for (int i = 0; i < FRAMES; i++) {
+		double t = i / FPS;
+		Eigen::Isometry3d Hi = hand_at(t);
+		C[i] = Hi * s.X;
+		// the measured hand: tracker noise
+		Eigen::Vector3d n(g(rng), g(rng), g(rng));
+		s.hand.push_back(Hi *
+		                 pose(n * hand_noise_deg * M_PI / 180, Eigen::Vector3d::Zero()));
+		const double h = 1e-4;
+		Eigen::Isometry3d D = hand_at(t - h).inverse() * hand_at(t + h);
+		Eigen::AngleAxisd w(D.linear());
+		Twist v;
+		v.head<3>() = w.angle() * w.axis() / (2 * h);
+		v.tail<3>() = D.translation() / (2 * h);
+		s.twist.push_back(v);
+		s.ts.stamps.push_back(t);
+	}
+	s.ts.width = W;
+	s.ts.height = H;
+	s.ts.frame_tracks.assign(FRAMES, {});
+	std::vector<Eigen::Vector3d> P;
+	const int SPAWN_EVERY = 4, SPAWN = 40;
+	for (int f0 = 0; f0 < FRAMES; f0 += SPAWN_EVERY) {
+		for (int k = 0; k < SPAWN; k++) {
+			double z = 0.04 + 0.05 * u(rng);
+			Eigen::Vector3d pc((u(rng) * W - W / 2.0) / F * z,
+			                   (u(rng) * H - H / 2.0) / F * z, z);
+			Eigen::Vector3d Pw = C[f0] * pc;
+			Track tr;
+			tr.first = f0;
+			for (int f = f0; f < FRAMES; f++) {
+				Eigen::Vector3d q = C[f].inverse() * Pw;
+				double x = F * q.x() / q.z() + W / 2.0 + NOISE_PX * g(rng);
+				double y = F * q.y() / q.z() + H / 2.0 + NOISE_PX * g(rng);
+				if (q.z() <= 0 || x < 0 || y < 0 || x > W - 1 || y > H - 1) {
+					break;
+				}
+				tr.px.push_back(cv::Point2f((float)x, (float)y));
+			}
+			if (tr.px.size() < 3) {
+				continue;
+			}
+			for (int f = tr.first; f <= tr.last(); f++) {
+				s.ts.frame_tracks[f].push_back((int)s.ts.tracks.size());
+			}
+			s.r.track_point.push_back((int)P.size());
+			s.ts.tracks.push_back(tr);
+			P.push_back(Pw);
+		}
+	}
+	// the SfM's world: rotated, shifted, WORLD_SCALE units per metre
+	Eigen::Isometry3d G =
+	    pose(Eigen::Vector3d(1.0, 0.4, -0.7), Eigen::Vector3d(0.2, 0.1, -1.0));
+	he_camera cam{};
+	cam.width = W;
+	cam.height = H;
+	cam.fx = cam.fy = F;
+	cam.cx = W / 2.0;
+	cam.cy = H / 2.0;
+	s.r.intr = he::sfm::intrinsics_known(cam);
+	for (int i = 0; i < FRAMES; i++) {
+		Eigen::Isometry3d E = G * C[i]; // world <- camera, metres
+		Eigen::Vector3d n(g(rng), g(rng), g(rng));
+		E.linear() =
+		    E.linear() *
+		    pose(n * SFM_ROT_ERR_DEG * M_PI / 180, Eigen::Vector3d::Zero()).linear();
+		E.translation() *= WORLD_SCALE;
+		s.r.cams.push_back(he::sfm::cam_from_Rt(E.linear().transpose(),
+		                                        -E.linear().transpose() * E.translation()));
+		s.r.registered.push_back(1);
+	}
+	for (const Eigen::Vector3d &p : P) {
+		s.r.points.push_back(WORLD_SCALE * (G * p));
+	}
+	s.r.n_registered = FRAMES;
+	return s;
+}
+
+HandBAResult run(const Scene &s, const Eigen::Isometry3d &X0, double hand_noise_deg)
+{
+	HandBAOptions o;
+	o.hand_sigma_rot_rad = std::max(hand_noise_deg, 1e-3) * M_PI / 180;
+	o.hand_sigma_pos_m = 1e-6;
+	o.frame_sigma_s = 1e-5;
+	std::vector<char> has(FRAMES, 1);
+	return he::sfm::hand_bundle(s.ts, s.r, has, s.hand, s.twist, X0, 1 / WORLD_SCALE, o);
+}
+
+} // namespace
+
+// From a start half a degree and 2 mm off, to the truth within its sigma.
+START_TEST(test_hand_bundle_recovers_X)
+{
+	for (unsigned seed = 1; seed <= 3; seed++) {
+		for (double hn : {0.0, 0.05}) {
+			Scene s = make_scene(seed, hn);
+			Eigen::Isometry3d X0 = s.X * pose(Eigen::Vector3d(1, 1, 0).normalized() *
+			                                      START_DEG * M_PI / 180,
+			                                  Eigen::Vector3d(START_MM, 0, 0) * 1e-3);
+			HandBAResult b = run(s, X0, hn);
+			ck_assert_msg(b.ok, "seed %u: %s", seed, b.why.c_str());
+			double er = rot_deg(b.X.linear(), s.X.linear());
+			double et = (b.X.translation() - s.X.translation()).norm() * 1e3;
+			double sr = std::sqrt(b.cov_X.topLeftCorner<3, 3>().trace()) * 180 / M_PI;
+			double st = std::sqrt(b.cov_X.bottomRightCorner<3, 3>().trace()) * 1e3;
+			fprintf(
+			    stderr,
+			    "hand_bundle seed %u noise %.2f: %.4f deg (sigma %.4f), %.3f mm (sigma "
+			    "%.3f), scale %.4f, %d obs, %.2f px\n",
+			    seed, hn, er, sr, et, st, b.scale * WORLD_SCALE, b.observations,
+			    b.sigma_px);
+			ck_assert_msg(er < K_SIGMA * sr, "rotation %.4f deg, sigma %.4f", er, sr);
+			ck_assert_msg(er < START_DEG && et < START_MM, "no better than the start");
+			ck_assert_msg(et < K_SIGMA * st, "translation %.3f mm, sigma %.3f", et, st);
+			ck_assert_msg(sr > 0 && sr < SIGMA_MAX_DEG, "sigma %.4f deg", sr);
+			ck_assert_msg(std::fabs(b.scale * WORLD_SCALE - 1) < 0.01, "scale %.4f",
+			              b.scale * WORLD_SCALE);
+			ck_assert_msg(std::fabs(b.sigma_px - NOISE_PX) < 0.2 * NOISE_PX,
+			              "noise %.3f px", b.sigma_px);
+		}
+	}
+}
+END_TEST
+
+// Too few frames tied to the tracker: refused with a reason.
+START_TEST(test_hand_bundle_refuses_without_hand)
+{
+	Scene s = make_scene(1, 0);
+	HandBAOptions o;
+	std::vector<char> has(FRAMES, 0);
+	for (int i = 0; i < 5; i++) {
+		has[i] = 1;
+	}
+	HandBAResult b = he::sfm::hand_bundle(s.ts, s.r, has, s.hand, s.twist, s.X, 1, o);
+	ck_assert(!b.ok);
+	ck_assert(!b.why.empty());
+}
+END_TEST
+
+// The noise of a 60 Hz pose stream from its second differences.
+START_TEST(test_pose_stream_noise)
+{
+	std::mt19937 rng(7);
+	std::normal_distribution<double> g(0, 1);
+	const double SR_DEG = 0.05, SP_MM = 0.1, RATE = 60;
+	std::vector<he_pose> p;
+	for (int i = 0; i < 600; i++) {
+		double t = i / RATE;
+		Eigen::Isometry3d Hi = hand_at(t);
+		Eigen::Vector3d n(g(rng), g(rng), g(rng)), m(g(rng), g(rng), g(rng));
+		Hi = Hi * pose(n * SR_DEG * M_PI / 180, Eigen::Vector3d::Zero());
+		Hi.translation() += m * SP_MM * 1e-3;
+		Eigen::Quaterniond q(Hi.linear());
+		he_pose hp;
+		hp.t = t;
+		for (int k = 0; k < 3; k++) {
+			hp.p[k] = Hi.translation()[k];
+		}
+		hp.q[0] = q.w();
+		hp.q[1] = q.x();
+		hp.q[2] = q.y();
+		hp.q[3] = q.z();
+		p.push_back(hp);
+	}
+	double sr = 0, sp = 0;
+	he::sfm::pose_stream_noise(p.data(), p.size(), 0.1, sr, sp);
+	ck_assert_msg(std::fabs(sr * 180 / M_PI / SR_DEG - 1) < 0.15, "rot %.4f deg",
+	              sr * 180 / M_PI);
+	ck_assert_msg(std::fabs(sp * 1e3 / SP_MM - 1) < 0.15, "pos %.4f mm", sp * 1e3);
+	he::sfm::pose_stream_noise(p.data(), 3, 0.1, sr, sp);
+	ck_assert(sr == 0 && sp == 0);
+}
+END_TEST
+
+// Frame stamp jitter from the intervals, drops (double intervals) ignored.
+START_TEST(test_stamp_jitter)
+{
+	std::mt19937 rng(3);
+	std::normal_distribution<double> g(0, 1);
+	const double J = 0.0005;
+	std::vector<double> t;
+	for (int i = 0; i < 400; i++) {
+		if (i % 50 == 7) {
+			continue; // a dropped frame
+		}
+		t.push_back(i / 30.0 + J * g(rng));
+	}
+	double j = he::sfm::stamp_jitter(t);
+	ck_assert_msg(std::fabs(j / J - 1) < 0.2, "jitter %.3f ms", j * 1e3);
+	ck_assert(he::sfm::stamp_jitter(std::vector<double>{0, 1, 2}) == 0);
+}
+END_TEST
+
+static Suite *handba_suite(void)
+{
+	Suite *s = suite_create("handba");
+	TCase *t = tcase_create("handba");
+	tcase_set_timeout(t, 120);
+	tcase_add_test(t, test_hand_bundle_recovers_X);
+	tcase_add_test(t, test_hand_bundle_refuses_without_hand);
+	tcase_add_test(t, test_pose_stream_noise);
+	tcase_add_test(t, test_stamp_jitter);
+	suite_add_tcase(s, t);
+	return s;
+}
+
+int main(void)
+{
+	SRunner *sr = srunner_create(handba_suite());
+	srunner_set_fork_status(sr, CK_FORK);
+	srunner_run_all(sr, CK_NORMAL);
+	int failed = srunner_ntests_failed(sr);
+	srunner_free(sr);
+	return failed ? 1 : 0;
+}
