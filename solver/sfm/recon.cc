@@ -53,6 +53,10 @@ class Builder
 	bool find_pair(int lo, int hi, int &ret_a, int &ret_b, std::string &why);
 	bool start(int a, int b);
 	void extend(int lo, int hi, bool refine_intr);
+	int bridged() const
+	{
+		return bridged_;
+	}
 	void finish(bool refine_intr);
 
       private:
@@ -66,7 +70,9 @@ class Builder
 		return thresh_px() / r_.intr.focal();
 	}
 	bool register_frame(int k, int nb);
-	void triangulate_frame(int k);
+	bool bridge(int k, int nb);
+	void triangulate_frame(int k, double min_angle_deg);
+	void add_keyframe(int k, bool refine_intr);
 	void collect(const std::vector<char> &cam_used, BAProblem &p);
 	void adjust(const std::vector<int> &free_cams, int iters, bool refine_intr);
 	void filter_outliers(const BAProblem &p);
@@ -90,6 +96,7 @@ class Builder
 	int last_global_ = 0;
 	double sigma_px_;
 	int gauge_ = -1;
+	int bridged_ = 0; // frames registered only after bridging
 };
 
 void Builder::normalize_all()
@@ -221,10 +228,10 @@ bool Builder::register_frame(int k, int nb)
 
 // Triangulates the tracks of frame k that have no point yet, from k and the
 // registered frame of the track furthest from it, if their rays meet at
-// min_tri_angle_deg or more; every registered view must agree with it.
-void Builder::triangulate_frame(int k)
+// min_angle_deg or more; every registered view must agree with it.
+void Builder::triangulate_frame(int k, double min_angle_deg)
 {
-	double min_angle = o_.min_tri_angle_deg * M_PI / 180;
+	double min_angle = min_angle_deg * M_PI / 180;
 	for (int tr : ts_.frame_tracks[k]) {
 		if (r_.track_point[tr] >= 0 || retired_[tr]) {
 			continue;
@@ -391,9 +398,60 @@ void Builder::adjust(const std::vector<int> &free_cams, int iters, bool refine_i
 	}
 }
 
+// Frame k (registered) becomes a keyframe: its new tracks are triangulated
+// and the windowed or global adjustment runs when due.
+void Builder::add_keyframe(int k, bool refine_intr)
+{
+	key_[k] = 1;
+	order_.push_back(k);
+	triangulate_frame(k, o_.min_tri_angle_deg);
+	int n = (int)order_.size();
+	if (n >= o_.global_growth * last_global_) {
+		std::vector<int> all(order_.begin(), order_.end());
+		adjust(all, GLOBAL_BA_ITERS, refine_intr && n >= MIN_FRAMES_INTRINSICS);
+		last_global_ = n;
+		since_local_ = 0;
+	} else if (++since_local_ >= o_.local_every) {
+		int w = std::min(n, o_.local_window);
+		std::vector<int> win(order_.end() - w, order_.end());
+		adjust(win, LOCAL_BA_ITERS, false);
+		since_local_ = 0;
+	}
+}
+
+// Before frame k is given up: nb (the registered neighbour it was resected
+// from) becomes a keyframe and triangulates its tracks down to the bridging
+// parallax, the window is adjusted, and k is resected once more.
+bool Builder::bridge(int k, int nb)
+{
+	if (!(o_.bridge_tri_angle_deg > 0)) {
+		return false;
+	}
+	if (!key_[nb]) {
+		key_[nb] = 1;
+		order_.push_back(nb);
+	}
+	size_t before = r_.points.size();
+	triangulate_frame(nb, o_.bridge_tri_angle_deg);
+	if (r_.points.size() == before) {
+		return false;
+	}
+	int w = std::min((int)order_.size(), o_.local_window);
+	std::vector<int> win(order_.end() - w, order_.end());
+	adjust(win, LOCAL_BA_ITERS, false);
+	since_local_ = 0;
+	if (!register_frame(k, nb)) {
+		return false;
+	}
+	bridged_++;
+	return true;
+}
+
 // Registers the frames b+1..hi forward and a-1..lo backward of the initial
 // pair (and those between it), each from its neighbour; windowed and
-// global adjustments as the reconstruction grows.
+// global adjustments as the reconstruction grows. Forward, the chain ends
+// after chain_gap consecutive frames that cannot be registered (the caller
+// re-initialises after it); backward every frame down to lo is tried.
 void Builder::extend(int lo, int hi, bool refine_intr)
 {
 	std::vector<std::pair<int, int>> plan; // (frame, neighbour direction)
@@ -405,11 +463,15 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 	for (int k = r_.init_a - 1; k >= lo; k--) {
 		plan.push_back({k, +1});
 	}
-	int last_key = r_.init_a, last_dir = -1;
+	int last_key = r_.init_a, last_dir = -1, failed = 0;
 	for (auto [k, dir] : plan) {
 		if (dir != last_dir) {
 			last_key = r_.init_a;
 			last_dir = dir;
+			failed = 0;
+		}
+		if (dir < 0 && o_.reinit && failed >= o_.chain_gap) {
+			continue; // chain broken: left to the next segment
 		}
 		if (k == r_.init_b + 1) {
 			last_key = r_.init_b;
@@ -421,28 +483,16 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 		if (nb < lo || nb > hi) {
 			nb = order_.back();
 		}
-		if (!register_frame(k, nb)) {
+		if (!register_frame(k, nb) && !bridge(k, nb)) {
+			failed += k > r_.init_b;
 			continue;
 		}
+		failed = 0;
 		if (std::abs(k - last_key) < o_.key_step && k != hi && k != lo) {
 			continue;
 		}
-		key_[k] = 1;
 		last_key = k;
-		order_.push_back(k);
-		triangulate_frame(k);
-		int n = (int)order_.size();
-		if (n >= o_.global_growth * last_global_) {
-			std::vector<int> all(order_.begin(), order_.end());
-			adjust(all, GLOBAL_BA_ITERS, refine_intr && n >= MIN_FRAMES_INTRINSICS);
-			last_global_ = n;
-			since_local_ = 0;
-		} else if (++since_local_ >= o_.local_every) {
-			int w = std::min(n, o_.local_window);
-			std::vector<int> win(order_.end() - w, order_.end());
-			adjust(win, LOCAL_BA_ITERS, false);
-			since_local_ = 0;
-		}
+		add_keyframe(k, refine_intr);
 	}
 }
 
@@ -506,8 +556,91 @@ double scan_focal(const TrackSet &ts, const ReconOptions &o, int a, int b, int h
 	return best_f;
 }
 
+// One segment of the registration chain: its own reconstruction.
+struct Segment {
+	Recon r;
+	int first = -1, last = -1; // first and last registered frame
+};
+
+const int PAIR_SPAN = INIT_MAX_START * INIT_START_STEP; // frames find_pair's starts cover
+
+// Reconstructs the segment whose initial pair (a, b) find_pair found in
+// [lo, hi], with intrinsics in (estimated: refined, written back for the next
+// segment, it is the same camera).
+void build_segment(const TrackSet &ts, const ReconOptions &o, Intrinsics &in, bool known, int lo,
+                   int hi, int a, int b, Segment &ret)
+{
+	Builder bl(ts, o, in, ret.r);
+	if (!bl.start(a, b)) {
+		return;
+	}
+	bl.extend(lo, hi, !known);
+	bl.finish(!known);
+	if (!known) {
+		in = ret.r.intr;
+	}
+	for (int k = lo; k <= hi; k++) {
+		if (ret.r.registered[k]) {
+			ret.last = k;
+			ret.first = ret.first < 0 ? k : ret.first;
+		}
+	}
+	if (o.verbose) {
+		fprintf(stderr, "segment %d-%d: %d registered, %d by bridging\n", ret.first,
+		        ret.last, ret.r.n_registered, bl.bridged());
+	}
+}
+
+// "frames F-L" of a segment, for the notes.
+std::string span(int first, int last)
+{
+	return "frames " + std::to_string(first) + "-" + std::to_string(last);
+}
+
+// The segment with the most registered frames (ties: the earlier) becomes
+// ret; frames registered in another segment and frames no segment could
+// register are noted (the first segment that tried a frame gives its why).
+void pick_segment(std::vector<Segment> &segs, const std::vector<std::string> &skipped, Recon &ret)
+{
+	size_t best = 0;
+	for (size_t i = 1; i < segs.size(); i++) {
+		if (segs[i].r.n_registered > segs[best].r.n_registered) {
+			best = i;
+		}
+	}
+	std::vector<std::string> why = segs[best].r.why_not;
+	for (size_t f = 0; f < why.size(); f++) {
+		if (segs[best].r.registered[f]) {
+			continue;
+		}
+		for (size_t i = 0; i < segs.size(); i++) {
+			if (i != best && segs[i].r.registered[f]) {
+				why[f] = "in another reconstruction segment (" +
+				         span(segs[i].first, segs[i].last) + "), not returned";
+			}
+		}
+		for (size_t i = 0; i < segs.size() && why[f].empty(); i++) {
+			why[f] = segs[i].r.why_not[f];
+		}
+		if (why[f].empty()) {
+			why[f] = skipped[f];
+		}
+	}
+	ret = std::move(segs[best].r);
+	ret.why_not = why;
+	ret.segment = (int)best;
+	for (const Segment &sg : segs) {
+		ret.segments.push_back({sg.first, sg.last});
+		ret.segment_registered.push_back(sg.r.n_registered);
+	}
+}
+
 } // namespace
 
+// Segments: a pair is sought from frame lo on (find_pair's starts cover
+// PAIR_SPAN frames; if none, lo moves on by that much), its segment is built,
+// and lo moves past the segment's last registered frame, until the frames
+// are used up (o.reinit false: the first segment only).
 bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions &o, Recon &ret)
 {
 	int nf = (int)ts.frame_tracks.size();
@@ -517,26 +650,49 @@ bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions 
 	}
 	Intrinsics in = known ? intrinsics_known(*known)
 	                      : intrinsics_estimated(ts.width, ts.height, F_GUESS * ts.width);
-	int a = -1, b = -1;
-	std::string why;
-	{
+	std::vector<Segment> segs;
+	std::vector<std::string> skipped(nf, "");
+	std::string first_why;
+	for (int lo = 0; lo < nf - 1;) {
+		int a = -1, b = -1;
+		std::string why;
 		Recon probe;
-		Builder bl(ts, o, in, probe);
-		if (!bl.find_pair(0, nf - 1, a, b, why)) {
-			ret = probe;
-			ret.message = why;
-			return false;
+		Builder pb(ts, o, in, probe);
+		if (!pb.find_pair(lo, nf - 1, a, b, why)) {
+			if (first_why.empty()) {
+				first_why = why;
+				ret = probe;
+			}
+			int next = o.reinit ? std::min(nf, lo + PAIR_SPAN) : nf;
+			for (int k = lo; k < next; k++) {
+				skipped[k] =
+				    "no initial pair from frame " + std::to_string(lo) + ": " + why;
+			}
+			lo = next;
+			continue;
+		}
+		if (!known && segs.empty()) {
+			in = intrinsics_estimated(ts.width, ts.height,
+			                          scan_focal(ts, o, a, b, nf - 1));
+		}
+		Segment sg;
+		build_segment(ts, o, in, known != nullptr, lo, nf - 1, a, b, sg);
+		if (sg.last < 0) { // the pair's start failed: seek past it
+			first_why = first_why.empty() ? sg.r.message : first_why;
+			lo = b;
+			continue;
+		}
+		lo = sg.last + 1;
+		segs.push_back(std::move(sg));
+		if (!o.reinit) {
+			break;
 		}
 	}
-	if (!known) {
-		in = intrinsics_estimated(ts.width, ts.height, scan_focal(ts, o, a, b, nf - 1));
-	}
-	Builder bl(ts, o, in, ret);
-	if (!bl.start(a, b)) {
+	if (segs.empty()) {
+		ret.message = first_why;
 		return false;
 	}
-	bl.extend(0, nf - 1, !known);
-	bl.finish(!known);
+	pick_segment(segs, skipped, ret);
 	return true;
 }
 

@@ -224,6 +224,15 @@ struct ReconOptions {
 	int threads = 2;
 	unsigned seed = 1;
 	bool verbose = false;
+	// Re-initialisation (see reconstruct): the chain of registrations counts as
+	// broken after chain_gap consecutive frames that cannot be resected; then a
+	// new pair is sought after the break and that segment reconstructed too.
+	bool reinit = true;
+	int chain_gap = 5;
+	// Bridging: before a frame is given up, the last registered frame becomes a
+	// keyframe and triangulates its tracks down to this parallax, then the frame
+	// is resected once more (0: no bridging).
+	double bridge_tri_angle_deg = 0;
 };
 
 // A reconstruction of a track set.
@@ -239,6 +248,13 @@ struct Recon {
 	int n_registered = 0;
 	int init_a = -1, init_b = -1;
 	std::string message; // failure or the note on unregistered frames
+	// Segments of the registration chain (first, last registered frame), each
+	// its own similarity frame; this Recon holds segment `segment` (the one
+	// with the most registered frames, ties: the earlier) and why_not of the
+	// others' frames says so.
+	std::vector<std::pair<int, int>> segments;
+	std::vector<int> segment_registered; // per segment: frames registered
+	int segment = -1;
 };
 
 // Runs the incremental reconstruction. intr_known == nullptr: estimated.

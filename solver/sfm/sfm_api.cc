@@ -1,6 +1,7 @@
 // sfm_api.cc: the he_sfm_* and he_camera_read part of handeye.h over the
 // C++ pipeline of sfm.hh. No exception crosses this API.
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -276,18 +277,20 @@ extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
 namespace
 {
 
-// "frames 3-5: why; frame 9: why" for the unregistered frames, within cap.
-std::string note_summary(const std::vector<std::string> &why, const std::vector<char> &reg)
+// "frames 3-5: why; frame 9: why" for the unregistered frames that are not
+// in another segment (skip; the segment list names those).
+std::string note_summary(const std::vector<std::string> &why, const std::vector<char> &reg,
+                         const std::vector<char> &skip)
 {
 	std::string out;
 	size_t n = why.size();
 	for (size_t i = 0; i < n;) {
-		if (reg[i]) {
+		if (reg[i] || skip[i]) {
 			i++;
 			continue;
 		}
 		size_t j = i;
-		while (j + 1 < n && !reg[j + 1] && why[j + 1] == why[i]) {
+		while (j + 1 < n && !reg[j + 1] && !skip[j + 1] && why[j + 1] == why[i]) {
 			j++;
 		}
 		char b[64];
@@ -299,7 +302,30 @@ std::string note_summary(const std::vector<std::string> &why, const std::vector<
 		out += (out.empty() ? "" : "; ") + std::string(b) + why[i];
 		i = j + 1;
 	}
-	return out.empty() ? "all frames registered" : "not registered: " + out;
+	if (out.empty()) {
+		bool any = std::find(skip.begin(), skip.end(), 1) != skip.end();
+		return any ? "every other frame is in a segment" : "all frames registered";
+	}
+	return "not registered: " + out;
+}
+
+// "chain broken, 2 reconstruction segments: frames 0-60 (61 registered),
+// frames 61-199 (139 registered, returned); " or "" for one segment.
+std::string segment_summary(const he::sfm::Recon &r)
+{
+	if (r.segments.size() < 2) {
+		return "";
+	}
+	std::string out =
+	    "chain broken, " + std::to_string(r.segments.size()) + " reconstruction segments: ";
+	for (size_t i = 0; i < r.segments.size(); i++) {
+		char b[96];
+		snprintf(b, sizeof(b), "%sframes %d-%d (%d registered%s)", i ? ", " : "",
+		         r.segments[i].first, r.segments[i].second, r.segment_registered[i],
+		         (int)i == r.segment ? ", returned" : "");
+		out += b;
+	}
+	return out + "; ";
 }
 
 // T_world_camera of a world->camera camera, as a he_pose.
@@ -372,13 +398,19 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		s->notes.assign(nf, "");
 		r.registered.resize(nf, 0);
 		r.why_not.resize(nf, "not reached");
+		std::vector<char> other(nf, 0); // registered in a segment not returned
 		for (size_t i = 0; i < nf; i++) {
 			if (!r.registered[i]) {
 				s->notes[i] = r.why_not[i].empty() ? "not reached" : r.why_not[i];
 			}
+			for (size_t g = 0; g < r.segments.size(); g++) {
+				other[i] |= (int)g != r.segment && (int)i >= r.segments[g].first &&
+				            (int)i <= r.segments[g].second && !r.registered[i];
+			}
 		}
 		if (ok) {
-			r.message = note_summary(s->notes, r.registered);
+			r.message =
+			    segment_summary(r) + note_summary(s->notes, r.registered, other);
 		}
 		he_sfm_summary sum;
 		fill_summary(s, r, now_ms() - t0, sum);
