@@ -10,11 +10,16 @@
 //               to camera_truth.tum, percent of the true path length
 //   rot_deg     mean rotation error after that alignment
 //   rot_o_deg   the same with the alignment's rotation fitted on orientations
-//   cal_rot_deg, cal_mm   `handeye calibrate` against truth.json
+//   cal_rot, cal_mm  `handeye calibrate` against truth.json (with the
+//               tracker-aided adjustment), cal_s its wall time; j_rot, j_mm
+//               the same with --no-refine (the joint solve on the SfM poses)
+// then `handeye calibrate` on seeds SEED_FIRST..SEED_LAST of both motions,
+// with medians, maxima, how many meet issue 3's floor, and RMS(err/sigma).
 // Budget (DESIGN.md): SfM under 10 s for 200 frames on the 2-core machine.
 //
 //   bench_sfm [--sessions-only]
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -41,6 +46,9 @@ const SessionSpec SESSIONS[] = {
     {"trocar-s2", "--seed 2 --frames 200 --motion trocar"},
 };
 const size_t OUT_BYTES = 1 << 20;
+const int SEED_FIRST = 3, SEED_LAST = 8; // the calibrate-only seeds
+const double FLOOR_ROT_DEG = 0.3;        // issue 3: calibrate within 0.3 deg, 2 mm
+const double FLOOR_MM = 2.0;
 const double MATCH_S = 1e-4; // timestamps of the same frame agree to this
 
 std::string B()
@@ -220,22 +228,118 @@ void bench_sfm(const std::string &dir, const char *name, bool known)
 	       json_num(out, "fx_px"));
 }
 
-void bench_calibrate(const std::string &dir, bool known)
+// One `handeye calibrate` against truth.json.
+struct Cal {
+	bool have = false;
+	int rc = -1;
+	double rot = NAN, mm = NAN, sig_rot = NAN, sig_mm = NAN, wall = NAN;
+	bool refined = false;
+};
+
+Cal calibrate(const std::string &dir, bool known, bool refine)
 {
+	Cal c;
 	std::string out, truth;
-	std::string cmd =
-	    B() + "/bin/handeye calibrate " + dir + (known ? "" : " --no-camera") + " 2>/dev/null";
-	int rc = run(cmd, out);
+	std::string cmd = B() + "/bin/handeye calibrate " + dir + (known ? "" : " --no-camera") +
+	                  (refine ? "" : " --no-refine") + " 2>/dev/null";
+	double t0 = now_s();
+	c.rc = run(cmd, out);
+	c.wall = now_s() - t0;
 	run("cat " + dir + "/truth.json", truth);
 	Eigen::Matrix4d T, X;
 	if (!json_mat4(out, "T_marker_camera", T) || !json_mat4(truth, "T_marker_camera", X)) {
-		printf(" %12s %8s  exit %d\n", "-", "-", rc);
-		return;
+		return c;
 	}
 	Eigen::Matrix3d E = T.block<3, 3>(0, 0).transpose() * X.block<3, 3>(0, 0);
-	double er = Eigen::AngleAxisd(E).angle() * 180 / M_PI;
-	double et = 1000 * (T.block<3, 1>(0, 3) - X.block<3, 1>(0, 3)).norm();
-	printf(" %12.3f %8.2f  %s\n", er, et, rc == 0 ? "ok" : "rejected/failed");
+	c.rot = Eigen::AngleAxisd(E).angle() * 180 / M_PI;
+	c.mm = 1000 * (T.block<3, 1>(0, 3) - X.block<3, 1>(0, 3)).norm();
+	size_t sg = out.find("\"sigma\":");
+	c.sig_rot = json_num(out, "rot_deg", sg);
+	c.sig_mm = json_num(out, "trans_mm", sg);
+	c.refined = out.find("\"applied\": true") != std::string::npos;
+	c.have = true;
+	return c;
+}
+
+void print_cal(const Cal &c)
+{
+	if (!c.have) {
+		printf(" %8s %7s %6s", "-", "-", "exit");
+		return;
+	}
+	printf(" %8.3f %7.2f %6s", c.rot, c.mm, c.rc == 0 ? "ok" : "rej");
+}
+
+void bench_calibrate(const std::string &dir, bool known)
+{
+	Cal r = calibrate(dir, known, true), j = calibrate(dir, known, false);
+	print_cal(r);
+	printf(" %6.1f", r.wall);
+	print_cal(j);
+	printf("\n");
+}
+
+double median(std::vector<double> v)
+{
+	if (v.empty()) {
+		return NAN;
+	}
+	std::sort(v.begin(), v.end());
+	return v[v.size() / 2];
+}
+
+// Seeds beyond the two sessions above: `handeye calibrate` (camera.yaml)
+// with and without the tracker-aided adjustment, per motion kind.
+void bench_calibrate_seeds()
+{
+	printf("\n`handeye calibrate` with camera.yaml on more seeds (200 frames each):\n");
+	printf("%-11s %8s %7s %8s %8s %6s %8s %7s\n", "session", "rot_deg", "mm", "sig_rot",
+	       "sig_mm", "wall_s", "j_rot", "j_mm");
+	for (const char *motion : {"free", "trocar"}) {
+		std::vector<double> rr, rm, jr, jm, z;
+		int ok_floor = 0, n = 0;
+		for (int seed = SEED_FIRST; seed <= SEED_LAST; seed++) {
+			char name[32], flags[96];
+			snprintf(name, sizeof(name), "%s-s%d", motion, seed);
+			snprintf(flags, sizeof(flags), "--seed %d --frames 200 --motion %s", seed,
+			         motion);
+			SessionSpec spec = {name, flags};
+			std::string dir;
+			if (!make_session(spec, dir)) {
+				printf("%-11s cannot simulate\n", name);
+				continue;
+			}
+			Cal r = calibrate(dir, true, true), j = calibrate(dir, true, false);
+			printf("%-11s %8.3f %7.2f %8.3f %8.2f %6.1f %8.3f %7.2f %s\n", name, r.rot,
+			       r.mm, r.sig_rot, r.sig_mm, r.wall, j.rot, j.mm,
+			       r.refined ? "" : "(refine not applied)");
+			if (!r.have || !j.have) {
+				continue;
+			}
+			n++;
+			rr.push_back(r.rot);
+			rm.push_back(r.mm);
+			jr.push_back(j.rot);
+			jm.push_back(j.mm);
+			z.push_back(r.rot / r.sig_rot);
+			z.push_back(r.mm / r.sig_mm);
+			ok_floor += r.rc == 0 && r.rot <= FLOOR_ROT_DEG && r.mm <= FLOOR_MM;
+		}
+		double zz = 0;
+		for (double x : z) {
+			zz += x * x;
+		}
+		printf(
+		    "%-11s median %.3f deg %.2f mm, max %.3f deg %.2f mm (joint alone: median "
+		    "%.3f deg %.2f mm, max %.3f deg); within %.1f deg / %.0f mm and ok: %d of %d; "
+		    "RMS(err/sigma) %.2f\n",
+		    motion, median(rr), median(rm),
+		    rr.empty() ? NAN : *std::max_element(rr.begin(), rr.end()),
+		    rm.empty() ? NAN : *std::max_element(rm.begin(), rm.end()), median(jr),
+		    median(jm), jr.empty() ? NAN : *std::max_element(jr.begin(), jr.end()),
+		    FLOOR_ROT_DEG, FLOOR_MM, ok_floor, n,
+		    z.empty() ? NAN : std::sqrt(zz / z.size()));
+	}
 }
 
 } // namespace
@@ -255,14 +359,15 @@ int main(int argc, char **argv)
 	if (only) {
 		return 0;
 	}
-	printf("%-10s %-9s %7s %6s %6s %9s %8s %8s %8s %7s %12s %8s\n", "session", "intrinsic",
-	       "wall_s", "sfm_s", "cpu_s", "frames", "ate_pct", "rot_deg", "rot_o_deg", "fx_px",
-	       "cal_rot_deg", "cal_mm");
+	printf("%-10s %-9s %7s %6s %6s %9s %8s %8s %8s %7s %8s %7s %6s %6s %8s %7s %6s\n",
+	       "session", "intrinsic", "wall_s", "sfm_s", "cpu_s", "frames", "ate_pct", "rot_deg",
+	       "rot_o_deg", "fx_px", "cal_rot", "cal_mm", "", "cal_s", "j_rot", "j_mm", "");
 	for (auto &d : dirs) {
 		for (bool known : {true, false}) {
 			bench_sfm(d.first, d.second, known);
 			bench_calibrate(d.first, known);
 		}
 	}
+	bench_calibrate_seeds();
 	return 0;
 }
