@@ -420,19 +420,19 @@ void Builder::add_keyframe(int k, bool refine_intr)
 }
 
 // Before frame k is given up: nb (the registered neighbour it was resected
-// from) becomes a keyframe and triangulates its tracks down to the bridging
-// parallax, the window is adjusted, and k is resected once more.
+// from; between keyframes its tracks were not triangulated) becomes a
+// keyframe and triangulates them, the window is adjusted, and k is resected
+// once more. (A lower parallax threshold here made no difference: the
+// points missing at a break are those of the frames since the last keyframe.)
 bool Builder::bridge(int k, int nb)
 {
-	if (!(o_.bridge_tri_angle_deg > 0)) {
+	if (!o_.bridge || key_[nb]) {
 		return false;
 	}
-	if (!key_[nb]) {
-		key_[nb] = 1;
-		order_.push_back(nb);
-	}
+	key_[nb] = 1;
+	order_.push_back(nb);
 	size_t before = r_.points.size();
-	triangulate_frame(nb, o_.bridge_tri_angle_deg);
+	triangulate_frame(nb, o_.min_tri_angle_deg);
 	if (r_.points.size() == before) {
 		return false;
 	}

@@ -229,10 +229,10 @@ struct ReconOptions {
 	// new pair is sought after the break and that segment reconstructed too.
 	bool reinit = true;
 	int chain_gap = 5;
-	// Bridging: before a frame is given up, the last registered frame becomes a
-	// keyframe and triangulates its tracks down to this parallax, then the frame
-	// is resected once more (0: no bridging).
-	double bridge_tri_angle_deg = 0;
+	// Bridging: before a frame is given up, the registered frame it was resected
+	// from becomes a keyframe (triangulates its tracks, windowed adjustment),
+	// then the frame is resected once more.
+	bool bridge = true;
 };
 
 // A reconstruction of a track set.

@@ -392,9 +392,6 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		ro.threads = s->opt.threads;
 		ro.seed = s->opt.seed;
 		ro.verbose = getenv("HE_SFM_VERBOSE") != nullptr;
-		if (getenv("HE_SFM_BRIDGE_DEG")) { // H10EXPERIMENT
-			ro.bridge_tri_angle_deg = atof(getenv("HE_SFM_BRIDGE_DEG"));
-		}
 		he::sfm::Recon r;
 		bool ok = he::sfm::reconstruct(ts, s->has_cam ? &s->cam : nullptr, ro, r);
 		size_t nf = ts.frame_tracks.size();
