@@ -559,6 +559,73 @@ START_TEST(test_reconstruct_still)
 }
 END_TEST
 
+// Two sessions with a run of blank frames between them, in one track set:
+// no track crosses the cut, so the chain of registrations breaks there. The
+// reconstruction re-initialises after it, returns the longer segment with
+// every one of its frames registered (to the accuracy of the single-session
+// test) and notes the other frames; without re-initialisation only the
+// first session is reconstructed.
+START_TEST(test_reconstruct_broken_chain)
+{
+	const int NA = 50, BLANK = 10, NB = 70, N = NA + BLANK + NB;
+	Scene a = make_scene(NA, 1500, true, SEED), b = make_scene(NB, 1500, true, SEED + 1);
+	TrackSet ta = make_tracks(a, SIGMA_PX, 0.02, SEED),
+	         tb = make_tracks(b, SIGMA_PX, 0.02, SEED);
+	Scene s = b; // truth of every frame (the first session's frames are not compared)
+	s.cams.insert(s.cams.begin(), NA + BLANK, Cam());
+	TrackSet ts = ta;
+	ts.frame_tracks.resize(N);
+	for (int k = NA; k < N; k++) {
+		ts.stamps.push_back(k / 30.0);
+	}
+	for (size_t i = 0; i < tb.tracks.size(); i++) {
+		Track t = tb.tracks[i];
+		t.first += NA + BLANK;
+		for (int k = t.first; k <= t.last(); k++) {
+			ts.frame_tracks[k].push_back((int)ts.tracks.size());
+		}
+		ts.tracks.push_back(t);
+	}
+	ReconOptions o;
+	Recon r;
+	ck_assert_msg(reconstruct(ts, &a.cam, o, r), "%s", r.message.c_str());
+	fprintf(stderr, "broken chain: %s\n", r.message.c_str());
+	ck_assert_int_eq((int)r.segments.size(), 2);
+	ck_assert_int_eq(r.segment, 1);
+	ck_assert(r.segments[0] == std::make_pair(0, NA - 1));
+	ck_assert(r.segments[1] == std::make_pair(NA + BLANK, N - 1));
+	ck_assert_int_eq(r.n_registered, NB);
+	ck_assert_int_eq(r.segment_registered[0], NA);
+	double ate, rot;
+	int n;
+	align_errors(s, r, ate, rot, n);
+	ck_assert_int_eq(n, NB);
+	ck_assert_msg(ate < 0.005, "ATE %.4f %% of the path", 100 * ate);
+	ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg", rot);
+	char seg_a[32], seg_b[32];
+	snprintf(seg_a, sizeof(seg_a), "frames 0-%d", NA - 1);
+	snprintf(seg_b, sizeof(seg_b), "frames %d-%d", NA + BLANK, N - 1);
+	ck_assert_msg(strstr(r.message.c_str(), seg_a) && strstr(r.message.c_str(), seg_b),
+	              "message: %s", r.message.c_str());
+	for (int k = 0; k < NA; k++) {
+		ck_assert_msg(!r.registered[k] &&
+		                  strstr(r.why_not[k].c_str(), "another reconstruction "
+		                                               "segment (frames 0-"),
+		              "frame %d: %s", k, r.why_not[k].c_str());
+	}
+	for (int k = NA; k < NA + BLANK; k++) {
+		ck_assert_msg(!r.registered[k] && !r.why_not[k].empty() &&
+		                  !strstr(r.why_not[k].c_str(), "segment"),
+		              "frame %d: %s", k, r.why_not[k].c_str());
+	}
+	o.reinit = false;
+	Recon r1;
+	ck_assert(reconstruct(ts, &a.cam, o, r1));
+	ck_assert_int_eq(r1.n_registered, NA);
+	ck_assert_int_eq((int)r1.segments.size(), 1);
+}
+END_TEST
+
 // ------------------------------------------------------------ C API
 
 START_TEST(test_api_frames)
@@ -660,6 +727,7 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_reconstruct_known);
 	tcase_add_test(t, test_reconstruct_estimated);
 	tcase_add_test(t, test_reconstruct_still);
+	tcase_add_test(t, test_reconstruct_broken_chain);
 	suite_add_tcase(s, t);
 	t = tcase_create("api");
 	tcase_add_test(t, test_api_frames);

@@ -597,6 +597,23 @@ std::string span(int first, int last)
 	return "frames " + std::to_string(first) + "-" + std::to_string(last);
 }
 
+// "chain broken, 2 reconstruction segments: frames 0-60 (61 registered),
+// frames 61-199 (139 registered, returned)", or "" for one segment.
+std::string segment_summary(const Recon &r)
+{
+	if (r.segments.size() < 2) {
+		return "";
+	}
+	std::string out =
+	    "chain broken, " + std::to_string(r.segments.size()) + " reconstruction segments: ";
+	for (size_t i = 0; i < r.segments.size(); i++) {
+		out += (i ? ", " : "") + span(r.segments[i].first, r.segments[i].second) + " (" +
+		       std::to_string(r.segment_registered[i]) + " registered" +
+		       ((int)i == r.segment ? ", returned)" : ")");
+	}
+	return out;
+}
+
 // The segment with the most registered frames (ties: the earlier) becomes
 // ret; frames registered in another segment and frames no segment could
 // register are noted (the first segment that tried a frame gives its why).
@@ -633,6 +650,7 @@ void pick_segment(std::vector<Segment> &segs, const std::vector<std::string> &sk
 		ret.segments.push_back({sg.first, sg.last});
 		ret.segment_registered.push_back(sg.r.n_registered);
 	}
+	ret.message = segment_summary(ret);
 }
 
 } // namespace

@@ -309,25 +309,6 @@ std::string note_summary(const std::vector<std::string> &why, const std::vector<
 	return "not registered: " + out;
 }
 
-// "chain broken, 2 reconstruction segments: frames 0-60 (61 registered),
-// frames 61-199 (139 registered, returned); " or "" for one segment.
-std::string segment_summary(const he::sfm::Recon &r)
-{
-	if (r.segments.size() < 2) {
-		return "";
-	}
-	std::string out =
-	    "chain broken, " + std::to_string(r.segments.size()) + " reconstruction segments: ";
-	for (size_t i = 0; i < r.segments.size(); i++) {
-		char b[96];
-		snprintf(b, sizeof(b), "%sframes %d-%d (%d registered%s)", i ? ", " : "",
-		         r.segments[i].first, r.segments[i].second, r.segment_registered[i],
-		         (int)i == r.segment ? ", returned" : "");
-		out += b;
-	}
-	return out + "; ";
-}
-
 // T_world_camera of a world->camera camera, as a he_pose.
 he_pose pose_of(const he::sfm::Cam &c, double t)
 {
@@ -409,8 +390,9 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 			}
 		}
 		if (ok) {
-			r.message =
-			    segment_summary(r) + note_summary(s->notes, r.registered, other);
+			// reconstruct's message: the segments, if the chain broke
+			r.message = (r.message.empty() ? "" : r.message + "; ") +
+			            note_summary(s->notes, r.registered, other);
 		}
 		he_sfm_summary sum;
 		fill_summary(s, r, now_ms() - t0, sum);
