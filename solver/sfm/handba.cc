@@ -12,6 +12,7 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 #include <Eigen/Geometry>
+#include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
@@ -261,15 +262,18 @@ template <class F> void drop_inconsistent_tracks(std::vector<Tied> &obs, size_t 
 // each belongs to and its residual count.
 struct Clusters {
 	std::vector<ceres::ResidualBlockId> ids;
-	std::vector<int> of;
+	std::vector<int> of;  // track (observations) or a unique negative id (priors)
+	std::vector<int> of2; // frame (observations) or the same unique id
 	std::vector<int> rows;
 };
 
 // Cluster-robust (sandwich) covariance of the first 6 parameters of blocks
 // (X's angle-axis and translation): H^-1 (sum_c g_c g_c^T) H^-1 with H = J^T J
 // and g_c = J_c^T r_c summed over the residuals of cluster c. Observations of
-// one track share its KLT drift, so they are not independent; treating the
-// track as the unit keeps sigma honest. False if H cannot be factored.
+// one track share its KLT drift, and observations of one frame share what
+// the frame got wrong (its exposure, the glare of that instant), so neither
+// are independent; clustering two-way by track and by frame keeps sigma
+// honest. False if H cannot be factored.
 bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &blocks,
                         const Clusters &cl, Eigen::Matrix<double, 6, 6> &ret)
 {
@@ -311,18 +315,37 @@ bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &block
 		return false;
 	}
 	Eigen::MatrixXd B = J * Z; // rows: d X / d residual
-	std::map<int, Eigen::Matrix<double, 6, 1>> g;
+	// two-way clustering (Cameron, Gelbach & Miller 2011): by track, plus by
+	// frame, minus each observation once (counted in both)
+	typedef Eigen::Matrix<double, 6, 1> V6;
+	std::map<int, V6> g_track, g_frame;
+	Eigen::Matrix<double, 6, 6> single = Eigen::Matrix<double, 6, 6>::Zero();
 	size_t row = 0;
 	for (size_t b = 0; b < cl.ids.size(); b++) {
-		Eigen::Matrix<double, 6, 1> &u =
-		    g.try_emplace(cl.of[b], Eigen::Matrix<double, 6, 1>::Zero()).first->second;
+		V6 u = V6::Zero();
 		for (int k = 0; k < cl.rows[b]; k++, row++) {
 			u += B.row(row).transpose() * res[row];
 		}
+		g_track.try_emplace(cl.of[b], V6::Zero()).first->second += u;
+		g_frame.try_emplace(cl.of2[b], V6::Zero()).first->second += u;
+		single += u * u.transpose();
 	}
-	ret.setZero();
-	for (const auto &kv : g) {
+	ret = -single;
+	for (const auto &kv : g_track) {
 		ret += kv.second * kv.second.transpose();
+	}
+	for (const auto &kv : g_frame) {
+		ret += kv.second * kv.second.transpose();
+	}
+	// the two-way sum need not be positive definite: clip at the
+	// track-clustered one's eigenvalues from below
+	Eigen::Matrix<double, 6, 6> one_way = Eigen::Matrix<double, 6, 6>::Zero();
+	for (const auto &kv : g_track) {
+		one_way += kv.second * kv.second.transpose();
+	}
+	Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> es(ret);
+	if (es.eigenvalues().minCoeff() < 0) {
+		ret = one_way;
 	}
 	return ret.allFinite();
 }
@@ -538,6 +561,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 			    cost, new ceres::HuberLoss(HUBER_WHITENED), xaa, xt, e[o.o.cam].data(),
 			    dd, P[o.o.point].data(), k));
 			cl.of.push_back(o.track);
+			cl.of2.push_back(o.o.cam);
 			cl.rows.push_back(2);
 			cam_in[o.o.cam] = 1;
 			pt_in[o.o.point] = 1;
@@ -552,6 +576,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 				                      opt.frame_sigma_s)),
 				    nullptr, e[i].data()));
 				cl.of.push_back(-1 - (int)i);
+				cl.of2.push_back(-1 - (int)i);
 				cl.rows.push_back(7);
 				n_cams++;
 			}
@@ -564,6 +589,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		    new ceres::AutoDiffCostFunction<OffsetPrior, 1, 1>(new OffsetPrior), nullptr,
 		    dd));
 		cl.of.push_back(INT32_MIN);
+		cl.of2.push_back(INT32_MIN);
 		cl.rows.push_back(1);
 		if (in.known || !opt.refine_intrinsics) {
 			prob.SetParameterBlockConstant(k);
