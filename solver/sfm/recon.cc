@@ -2,6 +2,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <numeric>
 
 #include "sfm/sfm.hh"
@@ -77,6 +78,8 @@ class Builder
 	void adjust(const std::vector<int> &free_cams, int iters, bool refine_intr);
 	void filter_outliers(const BAProblem &p);
 	void reresect_others();
+	int merge_revisits();
+	double track_rms_px(int tr, const Eigen::Vector3d &X) const;
 	Eigen::Vector2d n_of(int tr, int frame) const
 	{
 		const cv::Point2d &q = nrm_[tr][frame - ts_.tracks[tr].first];
@@ -293,6 +296,7 @@ void Builder::collect(const std::vector<char> &cam_used, BAProblem &p)
 			BAObs o;
 			o.cam = f;
 			o.point = pt;
+			o.track = (int)tr;
 			o.n[0] = nrm_[tr][i].x;
 			o.n[1] = nrm_[tr][i].y;
 			o.px[0] = t.px[i].x - cx;
@@ -326,7 +330,7 @@ void Builder::filter_outliers(const BAProblem &p)
 	}
 	for (size_t i = 0; i < p.obs.size(); i++) {
 		if (!(err[i] <= lim)) {
-			int tr = point_track[p.obs[i].point];
+			int tr = p.obs[i].track >= 0 ? p.obs[i].track : point_track[p.obs[i].point];
 			bad_[tr][p.obs[i].cam - ts_.tracks[tr].first] = 1;
 		}
 	}
@@ -497,6 +501,95 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 }
 
 // The frames between keyframes, resected again on the final points.
+// RMS reprojection error (pixels) of point X over track tr's good
+// observations in registered keyframes; INFINITY if it has none.
+double Builder::track_rms_px(int tr, const Eigen::Vector3d &X) const
+{
+	const Track &t = ts_.tracks[tr];
+	double ss = 0;
+	int n = 0;
+	for (int f = t.first; f <= t.last(); f++) {
+		if (!r_.registered[f] || !key_[f] || bad_[tr][f - t.first]) {
+			continue;
+		}
+		Eigen::Vector2d q;
+		if (!project(r_.cams[f], X, q)) {
+			return INFINITY;
+		}
+		ss += (q - n_of(tr, f)).squaredNorm();
+		n++;
+	}
+	return n ? std::sqrt(ss / n) * r_.intr.focal() : INFINITY;
+}
+
+// Loop closure for a hand-held scope that sweeps back and forth: a surface
+// point seen again after its track died gets a new, unrelated track, and the
+// two reconstructed points drift apart with the KLT drift between them. Two
+// tracks with disjoint frame spans whose points are each other's best match
+// (each point reprojects onto the other track's observations within the 99 %
+// bound of the noise, every other candidate at least twice as far off) are
+// made one point. Returns how many tracks were merged.
+int Builder::merge_revisits()
+{
+	const double UNIQUE = 2.0;        // the runner-up must be this much worse
+	const double PRETEST_GATES = 4.0; // image distance at a's last view, in gates
+	std::vector<int> trs;
+	for (size_t tr = 0; tr < ts_.tracks.size(); tr++) {
+		if (r_.track_point[tr] >= 0) {
+			trs.push_back((int)tr);
+		}
+	}
+	double gate = thresh_px();
+	// candidates by 3-D distance: within the gate at the point's depth
+	std::vector<int> best(ts_.tracks.size(), -1);
+	std::vector<double> best_e(ts_.tracks.size(), INFINITY),
+	    second(ts_.tracks.size(), INFINITY);
+	for (size_t i = 0; i < trs.size(); i++) {
+		int a = trs[i];
+		const Track &ta = ts_.tracks[a];
+		const Eigen::Vector3d &Xa = r_.points[r_.track_point[a]];
+		for (size_t j = 0; j < trs.size(); j++) {
+			int b = trs[j];
+			const Track &tb = ts_.tracks[b];
+			if (tb.first <= ta.last() || r_.track_point[a] == r_.track_point[b]) {
+				continue; // b must start after a ended
+			}
+			const Eigen::Vector3d &Xb = r_.points[r_.track_point[b]];
+			// cheap pre-test: the two points within a few gates at a's last view
+			Eigen::Vector2d qa, qb;
+			const Cam &c = r_.cams[ta.last()];
+			if (!r_.registered[ta.last()] || !project(c, Xa, qa) ||
+			    !project(c, Xb, qb) ||
+			    (qa - qb).norm() * r_.intr.focal() > PRETEST_GATES * gate) {
+				continue;
+			}
+			double e = std::max(track_rms_px(b, Xa), track_rms_px(a, Xb));
+			for (int k : {a, b}) {
+				int other = k == a ? b : a;
+				if (e < best_e[k]) {
+					second[k] = best_e[k];
+					best_e[k] = e;
+					best[k] = other;
+				} else if (e < second[k]) {
+					second[k] = e;
+				}
+			}
+		}
+	}
+	int merged = 0;
+	for (int a : trs) {
+		int b = best[a];
+		if (b < 0 || best[b] != a || ts_.tracks[b].first <= ts_.tracks[a].last() ||
+		    !(best_e[a] <= gate) || second[a] < UNIQUE * best_e[a] ||
+		    second[b] < UNIQUE * best_e[b] || r_.track_point[a] == r_.track_point[b]) {
+			continue;
+		}
+		r_.track_point[b] = r_.track_point[a];
+		merged++;
+	}
+	return merged;
+}
+
 void Builder::reresect_others()
 {
 	for (size_t k = 0; k < r_.cams.size(); k++) {
@@ -516,6 +609,15 @@ void Builder::finish(bool refine_intr)
 {
 	std::vector<int> all(order_.begin(), order_.end());
 	adjust(all, FINAL_BA_ITERS, refine_intr);
+	if (o_.merge_revisits) {
+		int m = merge_revisits();
+		if (o_.verbose) {
+			fprintf(stderr, "merged %d revisiting tracks\n", m);
+		}
+		if (m > 0) {
+			adjust(all, FINAL_BA_ITERS, refine_intr);
+		}
+	}
 	adjust(all, FINAL_BA_ITERS, false);
 	reresect_others();
 	r_.n_registered = n_registered_;

@@ -180,8 +180,9 @@ Resect resect(const std::vector<Eigen::Vector3d> &X, const std::vector<Eigen::Ve
 // One observation of a point in a camera, for bundle_adjust.
 struct BAObs {
 	int cam, point;
-	double n[2];  // normalised (known intrinsics)
-	double px[2]; // pixels relative to the image centre (estimated intrinsics)
+	double n[2];    // normalised (known intrinsics)
+	double px[2];   // pixels relative to the image centre (estimated intrinsics)
+	int track = -1; // the track it comes from (several tracks may share a point)
 };
 
 struct BAProblem {
@@ -218,6 +219,7 @@ struct ReconOptions {
 	double min_tri_angle_deg = 1.5; // a point is triangulated above this parallax
 	int min_resect_inliers = 15;
 	int key_step = 3;           // every so many registered frames is a keyframe
+	bool merge_revisits = true; // join tracks of a surface point seen again (loop closure)
 	int local_window = 8;       // keyframes in the windowed bundle adjustment
 	int local_every = 4;        // windowed adjustment every so many new frames
 	double global_growth = 1.5; // global adjustment when registered frames grow so
