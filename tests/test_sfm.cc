@@ -10,6 +10,8 @@
 #include <Eigen/Geometry>
 #include <cerrno>
 #include <cmath>
+#include <map>
+#include <set>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -526,6 +528,90 @@ END_TEST
 // camera of the estimated model: centred principal point, k1 = -0.28,
 // k2 = 0.09, k3 = 0 which our k1 k2 model holds). The bounds are those of
 // the known case times 4: f is a free parameter correlated with depth.
+// Tracks that die and restart on the same surface point (make_tracks'
+// p_die) are merged into one point, and never two different points: each
+// merged track's observations are all within 5 sigma of the shared true
+// point's projections.
+START_TEST(test_reconstruct_merges_revisits)
+{
+	Scene s = make_scene(120, 1500, true, SEED);
+	TrackSet ts = make_tracks(s, SIGMA_PX, 0.05, SEED);
+	ReconOptions o;
+	Recon r;
+	ck_assert_msg(reconstruct(ts, &s.cam, o, r), "%s", r.message.c_str());
+	// the true point of each track: the one it was made from (nearest projection)
+	auto truth_of = [&](const Track &t) {
+		int best = -1;
+		double bd = INFINITY;
+		for (size_t i = 0; i < s.X.size(); i++) {
+			double d = 0;
+			for (size_t k = 0; k < t.px.size(); k++) {
+				cv::Point2f p;
+				if (!pixel(s.cam, s.cams[t.first + k], s.X[i], p)) {
+					d = INFINITY;
+					break;
+				}
+				d = std::max(d,
+				             (double)std::hypot(p.x - t.px[k].x, p.y - t.px[k].y));
+			}
+			if (d < bd) {
+				bd = d;
+				best = (int)i;
+			}
+		}
+		return bd < 5 * SIGMA_PX ? best : -1;
+	};
+	std::map<int, std::vector<int>> by_point;
+	for (size_t tr = 0; tr < ts.tracks.size(); tr++) {
+		if (r.track_point[tr] >= 0) {
+			by_point[r.track_point[tr]].push_back((int)tr);
+		}
+	}
+	int shared = 0;
+	for (const auto &kv : by_point) {
+		if (kv.second.size() < 2) {
+			continue;
+		}
+		int x0 = truth_of(ts.tracks[kv.second[0]]);
+		for (int tr : kv.second) {
+			int x1 = truth_of(ts.tracks[tr]);
+			ck_assert(x0 >= 0 && x1 >= 0);
+			// two true points that no view of either track tells apart are one
+			double apart = 0;
+			for (int k : {kv.second[0], tr}) {
+				const Track &t = ts.tracks[k];
+				for (int f = t.first; f <= t.last(); f++) {
+					cv::Point2f p0, p1;
+					pixel(s.cam, s.cams[f], s.X[x0], p0);
+					pixel(s.cam, s.cams[f], s.X[x1], p1);
+					apart = std::max(
+					    apart, (double)std::hypot(p0.x - p1.x, p0.y - p1.y));
+				}
+			}
+			ck_assert_msg(x1 == x0 || apart < 3 * SIGMA_PX,
+			              "tracks of different points merged: track %d (frames %d-%d, "
+			              "point %d) vs track %d (frames %d-%d, point %d)",
+			              kv.second[0], ts.tracks[kv.second[0]].first,
+			              ts.tracks[kv.second[0]].last(), x0, tr, ts.tracks[tr].first,
+			              ts.tracks[tr].last(), truth_of(ts.tracks[tr]));
+		}
+		shared += (int)kv.second.size() - 1;
+	}
+	fprintf(stderr, "merge: %d tracks joined to an earlier track's point\n", shared);
+	ck_assert_msg(shared >= 20, "only %d revisits merged", shared);
+	o.merge_revisits = false;
+	Recon r0;
+	ck_assert(reconstruct(ts, &s.cam, o, r0));
+	std::set<int> distinct;
+	for (int p : r0.track_point) {
+		if (p >= 0) {
+			ck_assert_msg(!distinct.count(p), "a point shared without merging");
+			distinct.insert(p);
+		}
+	}
+}
+END_TEST
+
 START_TEST(test_reconstruct_estimated)
 {
 	Scene s = make_scene(120, 1500, true, SEED, true);
@@ -725,6 +811,7 @@ static Suite *sfm_suite(void)
 	t = tcase_create("reconstruction");
 	tcase_set_timeout(t, 120);
 	tcase_add_test(t, test_reconstruct_known);
+	tcase_add_test(t, test_reconstruct_merges_revisits);
 	tcase_add_test(t, test_reconstruct_estimated);
 	tcase_add_test(t, test_reconstruct_still);
 	tcase_add_test(t, test_reconstruct_broken_chain);

@@ -79,6 +79,7 @@ class Builder
 	void filter_outliers(const BAProblem &p);
 	void reresect_others();
 	int merge_revisits();
+	double joint_rms_px(int a, int b) const;
 	double track_rms_px(int tr, const Eigen::Vector3d &X) const;
 	Eigen::Vector2d n_of(int tr, int frame) const
 	{
@@ -522,13 +523,42 @@ double Builder::track_rms_px(int tr, const Eigen::Vector3d &X) const
 	return n ? std::sqrt(ss / n) * r_.intr.focal() : INFINITY;
 }
 
+// One point triangulated from the good keyframe observations of tracks a
+// and b together: the worse of its RMS reprojection errors over either
+// track (pixels); INFINITY if either has too few views to tell.
+double Builder::joint_rms_px(int a, int b) const
+{
+	const int MIN_VIEWS_EACH = 3; // a short track's point is free along its ray
+	std::vector<Cam> cams;
+	std::vector<Eigen::Vector2d> obs;
+	for (int tr : {a, b}) {
+		const Track &t = ts_.tracks[tr];
+		int n = 0;
+		for (int f = t.first; f <= t.last(); f++) {
+			if (r_.registered[f] && key_[f] && !bad_[tr][f - t.first]) {
+				cams.push_back(r_.cams[f]);
+				obs.push_back(n_of(tr, f));
+				n++;
+			}
+		}
+		if (n < MIN_VIEWS_EACH) {
+			return INFINITY;
+		}
+	}
+	Eigen::Vector3d X;
+	if (!triangulate(cams, obs, X)) {
+		return INFINITY;
+	}
+	return std::max(track_rms_px(a, X), track_rms_px(b, X));
+}
+
 // Loop closure for a hand-held scope that sweeps back and forth: a surface
 // point seen again after its track died gets a new, unrelated track, and the
 // two reconstructed points drift apart with the KLT drift between them. Two
-// tracks with disjoint frame spans whose points are each other's best match
-// (each point reprojects onto the other track's observations within the 99 %
-// bound of the noise, every other candidate at least twice as far off) are
-// made one point. Returns how many tracks were merged.
+// tracks with disjoint frame spans that are each other's best match (one
+// point triangulated from both reprojects onto each within the 99 % bound of
+// the noise, every other candidate at least twice as far off) are made one
+// point. Returns how many tracks were merged.
 int Builder::merge_revisits()
 {
 	const double UNIQUE = 2.0;        // the runner-up must be this much worse
@@ -563,7 +593,7 @@ int Builder::merge_revisits()
 			    (qa - qb).norm() * r_.intr.focal() > PRETEST_GATES * gate) {
 				continue;
 			}
-			double e = std::max(track_rms_px(b, Xa), track_rms_px(a, Xb));
+			double e = joint_rms_px(a, b);
 			for (int k : {a, b}) {
 				int other = k == a ? b : a;
 				if (e < best_e[k]) {
