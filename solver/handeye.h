@@ -283,10 +283,12 @@ const char *he_sfm_frame_note(const he_sfm *s, size_t i);
  * image observations (Huber loss, outliers dropped at the 99 % bound of the
  * noise found). On success r's X, q, t, scale and sigma (covariance of X from
  * the adjustment) are replaced, r->refined = 1 and the refine_* fields are
- * set; if the adjusted X disagrees with r's beyond 5 combined sigmas, or the
- * adjustment fails, r keeps its values and r->refine_note says why. Status
- * and reason are not changed. Returns 0 (refined or noted), -EINVAL for bad
- * arguments, -ENODATA if s holds no reconstruction.
+ * set; if the adjustment fails, r keeps its values and r->refine_note says
+ * why; if the adjusted X disagrees with r's beyond 5 combined sigmas, r keeps
+ * its values, the note says so, and an ok result becomes rejected with the
+ * reason (two estimates from the same data that disagree: neither is
+ * trusted). Returns 0 (refined or noted), -EINVAL for bad arguments,
+ * -ENODATA if s holds no reconstruction.
  */
 int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, double max_gap_s, he_result *r);
 

@@ -15,7 +15,16 @@
 #include <Eigen/Geometry>
 #include <check.h>
 #include <cmath>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
 #include <random>
+#include <sstream>
+#include <unistd.h>
+
+#include "handeye.h"
+#include "sim/session.hh"
 
 #include "sfm/sfm.hh"
 
@@ -279,6 +288,95 @@ START_TEST(test_stamp_jitter)
 }
 END_TEST
 
+// The C API on a rendered session: he_sfm_run, he_solve, then
+// he_sfm_refine applies (refined, status kept); a solve result whose X is
+// turned by WRONG_DEG (what a distorted SfM does to the solve) is not
+// replaced, and an ok status becomes rejected with the disagreement as the
+// reason; bad arguments and a handle without a reconstruction are refused.
+START_TEST(test_refine_api)
+{
+	const double WRONG_DEG = 3;
+	char tmpl[] = "/tmp/test_handba_XXXXXX";
+	ck_assert_ptr_nonnull(mkdtemp(tmpl));
+	std::string dir = std::string(tmpl) + "/s";
+	he::sim::SessionOptions so;
+	so.seed = 3;
+	so.frames = 75;
+	so.motion = he::sim::MotionKind::free;
+	std::string err;
+	he::sim::SessionSummary sum;
+	ck_assert_msg(he::sim::write_session(dir, so, &sum, &err) == 0, "%s", err.c_str());
+	he_camera cam;
+	char e[256];
+	ck_assert_int_eq(he_camera_read((dir + "/camera.yaml").c_str(), &cam, e, sizeof(e)), 0);
+	he_pose *hand = nullptr;
+	size_t n_hand = 0, dropped = 0;
+	ck_assert_int_eq(
+	    he_tum_read((dir + "/hand.tum").c_str(), &hand, &n_hand, &dropped, e, sizeof(e)), 0);
+	he_sfm *sfm = he_sfm_new(nullptr, &cam);
+	ck_assert_ptr_nonnull(sfm);
+	he_result r{};
+	ck_assert_int_eq(he_sfm_refine(sfm, hand, n_hand, 0.1, &r), -ENODATA);
+	ck_assert_int_eq(he_sfm_refine(nullptr, hand, n_hand, 0.1, &r), -EINVAL);
+	ck_assert_int_eq(he_sfm_refine(sfm, hand, n_hand, 0, &r), -EINVAL);
+	std::ifstream rgb(dir + "/rgb.txt");
+	std::string line;
+	while (std::getline(rgb, line)) {
+		if (line.empty() || line[0] == '#') {
+			continue;
+		}
+		std::istringstream ls(line);
+		double t;
+		std::string path;
+		ls >> t >> path;
+		cv::Mat bgr = cv::imread(dir + "/" + path), red;
+		ck_assert(!bgr.empty());
+		cv::extractChannel(bgr, red, 2);
+		he_image im{t, red.cols, red.rows, (int)red.step, red.data};
+		ck_assert_int_eq(he_sfm_add_frame(sfm, &im), 0);
+	}
+	std::vector<he_pose> eye(so.frames);
+	size_t n_eye = 0;
+	ck_assert_int_eq(he_sfm_run(sfm, eye.data(), eye.size(), &n_eye, nullptr), 0);
+	he_solve_options o;
+	he_solve_options_init(&o);
+	he_solver *sv = he_solver_new(&o);
+	ck_assert_int_eq(he_solve(sv, hand, n_hand, eye.data(), n_eye, &r), 0);
+	he_solver_free(sv);
+	ck_assert_msg(r.status == HE_STATUS_OK, "%s", r.reason);
+	he_result wrong = r;
+	ck_assert_int_eq(he_sfm_refine(sfm, hand, n_hand, 0.1, &r), 0);
+	ck_assert_msg(r.refined == 1, "%s", r.refine_note);
+	ck_assert_int_eq(r.status, HE_STATUS_OK);
+	ck_assert(r.refine_frames >= 10 && r.refine_observations > 0 && r.sigma_rot_deg > 0);
+	// X turned by WRONG_DEG about its own x axis
+	Eigen::Matrix3d R;
+	for (int a = 0; a < 3; a++) {
+		for (int b = 0; b < 3; b++) {
+			R(a, b) = wrong.T_marker_camera[a][b];
+		}
+	}
+	R = R *
+	    Eigen::AngleAxisd(WRONG_DEG * M_PI / 180, Eigen::Vector3d::UnitX()).toRotationMatrix();
+	for (int a = 0; a < 3; a++) {
+		for (int b = 0; b < 3; b++) {
+			wrong.T_marker_camera[a][b] = R(a, b);
+		}
+	}
+	double before[4][4];
+	memcpy(before, wrong.T_marker_camera, sizeof(before));
+	ck_assert_int_eq(he_sfm_refine(sfm, hand, n_hand, 0.1, &wrong), 0);
+	ck_assert_int_eq(wrong.refined, 0);
+	ck_assert_msg(strstr(wrong.refine_note, "not applied"), "%s", wrong.refine_note);
+	ck_assert_int_eq(wrong.status, HE_STATUS_REJECTED);
+	ck_assert_msg(strstr(wrong.reason, "disagree"), "%s", wrong.reason);
+	ck_assert(memcmp(before, wrong.T_marker_camera, sizeof(before)) == 0);
+	he_sfm_free(sfm);
+	he_free(hand);
+	ck_assert_int_eq(system(("rm -rf '" + std::string(tmpl) + "'").c_str()), 0);
+}
+END_TEST
+
 static Suite *handba_suite(void)
 {
 	Suite *s = suite_create("handba");
@@ -288,6 +386,7 @@ static Suite *handba_suite(void)
 	tcase_add_test(t, test_hand_bundle_refuses_without_hand);
 	tcase_add_test(t, test_pose_stream_noise);
 	tcase_add_test(t, test_stamp_jitter);
+	tcase_add_test(t, test_refine_api);
 	suite_add_tcase(s, t);
 	return s;
 }

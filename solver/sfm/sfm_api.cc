@@ -569,6 +569,21 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 			         "not applied: it moved X by %.2f deg, %.2f mm (more than 5 sigma)",
 			         shift_deg, shift_mm);
 			note(r, why);
+			// two estimates from the same data that disagree beyond their
+			// uncertainties: neither is publishable
+			if (r->status == HE_STATUS_OK) {
+				r->status = HE_STATUS_REJECTED;
+				snprintf(
+				    r->reason, sizeof(r->reason),
+				    "the image observations tied to the tracker disagree with the "
+				    "solve by %.2f deg, %.1f mm (beyond 5 sigma): the eye poses "
+				    "are "
+				    "distorted%s",
+				    shift_deg, shift_mm,
+				    s->recon.intr.known
+				        ? "; record again with slower, wider motion"
+				        : " (focal length estimated: give camera.yaml)");
+			}
 			return 0;
 		}
 		put_X(r, b.X);
