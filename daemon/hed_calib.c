@@ -300,12 +300,21 @@ void hed_on_work_done(struct hed *h)
 		snprintf(note, sizeof(note), "the current calibration stays in use");
 	}
 	uint64_t drops = h->s[HED_CAM].drops + h->cam_drv_drops - h->job_cam_drops0;
+	char refine[200] = "";
+	if (c.r.refined) {
+		snprintf(refine, sizeof(refine),
+		         "; tracker-aided adjustment applied (%d frames, moved %.2f deg, %.2f mm)",
+		         c.r.refine_frames, c.r.refine_shift_deg, c.r.refine_shift_mm);
+	} else if (c.r.refine_note[0]) {
+		snprintf(refine, sizeof(refine), "; tracker-aided adjustment %.150s",
+		         c.r.refine_note);
+	}
 	hed_log(LOG_INFO,
 	        "calibration (command %lld): %s%s%s, %.0f ms, capture drops during the "
-	        "solve %llu%s%s",
+	        "solve %llu%s%s%s",
 	        (long long)c.command_seq, hed_status_name(c.r.status), c.r.reason[0] ? ": " : "",
 	        c.r.reason, (double)(h->loop_ns - h->job_submit_ns) * 1e-6,
-	        (unsigned long long)drops, note[0] ? "; " : "", note);
+	        (unsigned long long)drops, refine, note[0] ? "; " : "", note);
 	hed_publish_result(h, &c, "calibration", hed_status_name(c.r.status), c.r.reason, note,
 	                   c.command_seq, c.command_sender);
 	hed_publish_status(h, 0, "", "");

@@ -12,9 +12,9 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 #include <Eigen/Geometry>
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
-#include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 #include <climits>
 #include <map>
@@ -39,7 +39,8 @@ const double OUTLIER_WHITENED = 3.0348;            // the same bound drops obser
 const double SIGMA_MIN_PX = 0.05;                  // floor of the observation noise estimate
 const int MIN_VIEWS = 3;                           // a point needs this many tied views
 const int MIN_FRAMES = 10;                         // tied frames needed at all
-const int MAX_ITERATIONS = 50;
+const int MAX_ITERATIONS = 50;                     // the first round, from the solve's X
+const int REFINE_ITERATIONS = 15;                  // later rounds start converged
 const double FUNCTION_TOL = 1e-7;
 const double OFFSET_PRIOR_S = 0.01; // weak prior of the common offset correction
 
@@ -267,6 +268,71 @@ struct Clusters {
 	std::vector<int> rows;
 };
 
+// The first 6 columns of H^-1 (H = J^T J, its last n_points 3x3 diagonal
+// blocks the scene points): the points are eliminated (Schur complement on
+// the camera, X and offset parameters, a few hundred), as bundle adjusters
+// do, instead of factoring all of H. False if H cannot be inverted.
+bool x_columns_of_inverse(const Eigen::SparseMatrix<double> &H, size_t n_points,
+                          Eigen::MatrixXd &ret_Z)
+{
+	const double DAMPING = 1e-9; // relative to the mean diagonal: keeps weak points invertible
+	int n = (int)H.cols(), na = n - 3 * (int)n_points;
+	if (na < 6) {
+		return false;
+	}
+	double damp = DAMPING * H.diagonal().mean();
+	Eigen::MatrixXd S = Eigen::MatrixXd::Zero(na, na);
+	std::vector<Eigen::Matrix3d> Cinv(n_points);
+	std::vector<std::vector<std::pair<int, Eigen::RowVector3d>>> Bj(n_points);
+	for (int c = 0; c < n; c++) {
+		for (Eigen::SparseMatrix<double>::InnerIterator it(H, c); it; ++it) {
+			int r = (int)it.row();
+			if (c < na && r < na) {
+				S(r, c) += it.value();
+			} else if (c >= na && r < na) { // B: rows of A's parameters, point columns
+				int j = (c - na) / 3;
+				if (Bj[j].empty() || Bj[j].back().first != r) {
+					Bj[j].push_back({r, Eigen::RowVector3d::Zero()});
+				}
+				Bj[j].back().second[(c - na) % 3] = it.value();
+			} else if (c >= na && r >= na && (r - na) / 3 == (c - na) / 3) {
+				Cinv[(c - na) / 3]((r - na) % 3, (c - na) % 3) = it.value();
+			}
+		}
+	}
+	for (size_t j = 0; j < n_points; j++) {
+		Eigen::Matrix3d C = Cinv[j] + damp * Eigen::Matrix3d::Identity();
+		Cinv[j] = C.inverse();
+		if (!Cinv[j].allFinite()) {
+			return false;
+		}
+		for (const auto &a : Bj[j]) {
+			Eigen::RowVector3d ac = a.second * Cinv[j];
+			for (const auto &b : Bj[j]) {
+				S(a.first, b.first) -= ac.dot(b.second);
+			}
+		}
+	}
+	S.diagonal().array() += damp;
+	Eigen::LDLT<Eigen::MatrixXd> ldlt(S);
+	if (ldlt.info() != Eigen::Success) {
+		return false;
+	}
+	Eigen::MatrixXd E = Eigen::MatrixXd::Zero(na, 6);
+	E.topLeftCorner<6, 6>().setIdentity();
+	Eigen::MatrixXd ZA = ldlt.solve(E);
+	ret_Z = Eigen::MatrixXd::Zero(n, 6);
+	ret_Z.topRows(na) = ZA;
+	for (size_t j = 0; j < n_points; j++) { // z_C = -C^-1 B^T z_A
+		Eigen::Matrix<double, 3, 6> bt = Eigen::Matrix<double, 3, 6>::Zero();
+		for (const auto &a : Bj[j]) {
+			bt += a.second.transpose() * ZA.row(a.first);
+		}
+		ret_Z.middleRows(na + 3 * j, 3) = -Cinv[j] * bt;
+	}
+	return ret_Z.allFinite();
+}
+
 // Cluster-robust (sandwich) covariance of the first 6 parameters of blocks
 // (X's angle-axis and translation): H^-1 (sum_c g_c g_c^T) H^-1 with H = J^T J
 // and g_c = J_c^T r_c summed over the residuals of cluster c. Observations of
@@ -274,10 +340,9 @@ struct Clusters {
 // the frame got wrong (its exposure, the glare of that instant), so neither
 // are independent; clustering two-way by track and by frame keeps sigma
 // honest. False if H cannot be factored.
-bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &blocks,
+bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &blocks, size_t n_points,
                         const Clusters &cl, Eigen::Matrix<double, 6, 6> &ret)
 {
-	const double DAMPING = 1e-9; // relative to H's mean diagonal: keeps weak points factorable
 	ceres::Problem::EvaluateOptions eo;
 	eo.parameter_blocks = blocks;
 	eo.residual_blocks = cl.ids;
@@ -297,21 +362,10 @@ bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &block
 	}
 	SpR J(jc.num_rows, jc.num_cols);
 	J.setFromTriplets(tr.begin(), tr.end());
-	Eigen::SparseMatrix<double> H = (J.transpose() * J).pruned();
-	double mean_diag = H.diagonal().mean();
-	for (int c = 0; c < H.cols(); c++) {
-		H.coeffRef(c, c) += DAMPING * mean_diag;
-	}
-	Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(H);
-	if (ldlt.info() != Eigen::Success) {
-		return false;
-	}
-	Eigen::MatrixXd E = Eigen::MatrixXd::Zero(H.cols(), 6);
-	for (int c = 0; c < 6; c++) {
-		E(c, c) = 1;
-	}
-	Eigen::MatrixXd Z = ldlt.solve(E); // columns of H^-1 for X
-	if (ldlt.info() != Eigen::Success || !Z.allFinite()) {
+	Eigen::SparseMatrix<double> Jc(J);
+	Eigen::SparseMatrix<double> H = Jc.transpose() * Jc;
+	Eigen::MatrixXd Z;
+	if (!x_columns_of_inverse(H, n_points, Z)) {
 		return false;
 	}
 	Eigen::MatrixXd B = J * Z; // rows: d X / d residual
@@ -596,7 +650,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		}
 		ceres::Solver::Options so;
 		so.linear_solver_type = ceres::SPARSE_SCHUR;
-		so.max_num_iterations = MAX_ITERATIONS;
+		so.max_num_iterations = round == 0 ? MAX_ITERATIONS : REFINE_ITERATIONS;
 		so.num_threads = opt.threads;
 		so.function_tolerance = FUNCTION_TOL;
 		ceres::Solve(so, &prob, &sum);
@@ -624,12 +678,14 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 				blocks.push_back(e[i].data());
 			}
 		}
+		size_t n_pts = 0;
 		for (size_t j = 0; j < P.size(); j++) {
 			if (pt_in[j]) {
 				blocks.push_back(P[j].data());
+				n_pts++;
 			}
 		}
-		if (!cluster_covariance(prob, blocks, cl, out.cov_X)) {
+		if (!cluster_covariance(prob, blocks, n_pts, cl, out.cov_X)) {
 			out.why =
 			    "the calibration is not determined by the observations (covariance)";
 			return out;

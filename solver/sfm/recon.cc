@@ -23,6 +23,7 @@ const int INIT_MIN_FLOW_PX = 8; // median flow before a pair is tried at all
 const int INIT_MAX_START = 5;   // first frames tried as the pair's first view
 const int INIT_START_STEP = 10; // frames between them
 const int FINAL_BA_ITERS = 50;
+const int MERGE_BA_ITERS = 15; // after merging revisits: from a converged start
 const int GLOBAL_BA_ITERS = 20;
 const int LOCAL_BA_ITERS = 8;
 const int MIN_FRAMES_INTRINSICS = 8; // registered frames before f, k1, k2 are freed
@@ -574,23 +575,37 @@ int Builder::merge_revisits()
 	std::vector<int> best(ts_.tracks.size(), -1);
 	std::vector<double> best_e(ts_.tracks.size(), INFINITY),
 	    second(ts_.tracks.size(), INFINITY);
+	// tracks by first frame, so that the candidates b of a (starting after a
+	// ended) are a suffix
+	std::sort(trs.begin(), trs.end(),
+	          [&](int x, int y) { return ts_.tracks[x].first < ts_.tracks[y].first; });
+	double lim_n = PRETEST_GATES * gate / r_.intr.focal();
 	for (size_t i = 0; i < trs.size(); i++) {
 		int a = trs[i];
 		const Track &ta = ts_.tracks[a];
-		const Eigen::Vector3d &Xa = r_.points[r_.track_point[a]];
-		for (size_t j = 0; j < trs.size(); j++) {
+		if (!r_.registered[ta.last()]) {
+			continue;
+		}
+		const Cam &c = r_.cams[ta.last()];
+		Eigen::Matrix3d R = cam_R(c);
+		Eigen::Vector3d t(c.t[0], c.t[1], c.t[2]);
+		Eigen::Vector3d pa = R * r_.points[r_.track_point[a]] + t;
+		if (!(pa.z() > 0)) {
+			continue;
+		}
+		Eigen::Vector2d qa = pa.head<2>() / pa.z();
+		size_t j0 =
+		    std::upper_bound(trs.begin(), trs.end(), ta.last(),
+		                     [&](int f, int y) { return f < ts_.tracks[y].first; }) -
+		    trs.begin();
+		for (size_t j = j0; j < trs.size(); j++) {
 			int b = trs[j];
-			const Track &tb = ts_.tracks[b];
-			if (tb.first <= ta.last() || r_.track_point[a] == r_.track_point[b]) {
-				continue; // b must start after a ended
+			if (r_.track_point[a] == r_.track_point[b]) {
+				continue;
 			}
-			const Eigen::Vector3d &Xb = r_.points[r_.track_point[b]];
 			// cheap pre-test: the two points within a few gates at a's last view
-			Eigen::Vector2d qa, qb;
-			const Cam &c = r_.cams[ta.last()];
-			if (!r_.registered[ta.last()] || !project(c, Xa, qa) ||
-			    !project(c, Xb, qb) ||
-			    (qa - qb).norm() * r_.intr.focal() > PRETEST_GATES * gate) {
+			Eigen::Vector3d pb = R * r_.points[r_.track_point[b]] + t;
+			if (!(pb.z() > 0) || (pb.head<2>() / pb.z() - qa).norm() > lim_n) {
 				continue;
 			}
 			double e = joint_rms_px(a, b);
@@ -645,7 +660,7 @@ void Builder::finish(bool refine_intr)
 			fprintf(stderr, "merged %d revisiting tracks\n", m);
 		}
 		if (m > 0) {
-			adjust(all, FINAL_BA_ITERS, refine_intr);
+			adjust(all, MERGE_BA_ITERS, refine_intr);
 		}
 	}
 	adjust(all, FINAL_BA_ITERS, false);

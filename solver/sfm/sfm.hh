@@ -275,7 +275,7 @@ struct HandBAOptions {
 	double hand_sigma_pos_m = 1e-4;   // and position (the prior of its error)
 	double frame_sigma_s = 1e-3;      // jitter of a frame's timestamp
 	bool refine_intrinsics = true;    // estimated model: f, k1, k2 free
-	int max_frames = 100;             // frames tied (an even subset of the registered ones)
+	int max_frames = 60;              // frames tied (an even subset of the registered ones)
 	int threads = 2;
 };
 
