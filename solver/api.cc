@@ -280,27 +280,6 @@ void bootstrap_sigma(const he_solve_options &o, const Prepared &p, const he::Met
 	r->sigma_scale_rel = o.scale_estimate ? std::sqrt(cs / ok) : 0;
 }
 
-// Fills the transform fields of r from X.
-void set_transform(he_result *r, const he::Rigid &X)
-{
-	for (int i = 0; i < 3; i++) {
-		for (int j = 0; j < 3; j++) {
-			r->T_marker_camera[i][j] = X.R(i, j);
-		}
-		r->T_marker_camera[i][3] = X.t(i);
-		r->T_marker_camera[3][i] = 0;
-		r->t_marker_camera_m[i] = X.t(i);
-	}
-	r->T_marker_camera[3][3] = 1;
-	Eigen::Quaterniond q(X.R);
-	q.normalize();
-	double sg = q.w() < 0 ? -1 : 1;
-	r->q_marker_camera[0] = sg * q.w();
-	r->q_marker_camera[1] = sg * q.x();
-	r->q_marker_camera[2] = sg * q.y();
-	r->q_marker_camera[3] = sg * q.z();
-}
-
 // Everything of a computed result but sigma, offset and the method; the
 // gate runs after sigma is known.
 void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc &as,
@@ -320,7 +299,7 @@ void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc
 	r->motion_axis_spread_deg = p.used.axis_spread_deg;
 	r->motion_info_min = p.used.info_min;
 	r->time_offset_peak = p.peak;
-	set_transform(r, X);
+	he::result_set_transform(r, X);
 	if (res.pairs == 0) {
 		r->status = HE_STATUS_FAILED;
 		snprintf(r->reason, sizeof(r->reason),

@@ -29,6 +29,9 @@ Eigen::Quaterniond pose_quat(const he_pose &p);
 // A he_pose as a rigid transform.
 Rigid pose_rigid(const he_pose &p);
 
+// Fills r's T_marker_camera, q_marker_camera (w >= 0) and t_marker_camera_m from X.
+void result_set_transform(he_result *r, const Rigid &X);
+
 // Checks a stream before it reaches Eigen or Ceres: finite values, strictly
 // increasing timestamps, quaternions within tol of unit norm. Returns "" if
 // fine, else what is wrong ("eye pose 17: timestamp does not increase").

@@ -132,6 +132,26 @@ Rigid pose_rigid(const he_pose &p)
 	return r;
 }
 
+void result_set_transform(he_result *r, const Rigid &X)
+{
+	for (int i = 0; i < 3; i++) {
+		for (int j = 0; j < 3; j++) {
+			r->T_marker_camera[i][j] = X.R(i, j);
+		}
+		r->T_marker_camera[i][3] = X.t(i);
+		r->T_marker_camera[3][i] = 0;
+		r->t_marker_camera_m[i] = X.t(i);
+	}
+	r->T_marker_camera[3][3] = 1;
+	Eigen::Quaterniond q(X.R);
+	q.normalize();
+	double sg = q.w() < 0 ? -1 : 1;
+	r->q_marker_camera[0] = sg * q.w();
+	r->q_marker_camera[1] = sg * q.x();
+	r->q_marker_camera[2] = sg * q.y();
+	r->q_marker_camera[3] = sg * q.z();
+}
+
 std::string check_stream(const he_pose *poses, size_t n, const char *what, double tol)
 {
 	char buf[160];

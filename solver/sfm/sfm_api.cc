@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include "capi.hh"
+#include "pipeline.hh"
 #include "handeye.h"
 #include "sfm/sfm.hh"
 
@@ -456,35 +457,20 @@ Eigen::Isometry3d iso_of(const double T[4][4])
 
 Eigen::Isometry3d iso_of(const he_pose &p)
 {
+	he::Rigid g = he::pose_rigid(p);
 	Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
-	X.linear() =
-	    Eigen::Quaterniond(p.q[0], p.q[1], p.q[2], p.q[3]).normalized().toRotationMatrix();
-	X.translation() = Eigen::Vector3d(p.p[0], p.p[1], p.p[2]);
+	X.linear() = g.R;
+	X.translation() = g.t;
 	return X;
 }
 
 // Writes X into r's T, q, t.
 void put_X(he_result *r, const Eigen::Isometry3d &X)
 {
-	Eigen::Quaterniond q(X.linear());
-	q.normalize();
-	if (q.w() < 0) {
-		q.coeffs() *= -1;
-	}
-	for (int a = 0; a < 4; a++) {
-		for (int b = 0; b < 4; b++) {
-			r->T_marker_camera[a][b] =
-			    a < 3 ? (b < 3 ? X.linear()(a, b) : X.translation()[a])
-			          : (b == 3 ? 1.0 : 0.0);
-		}
-	}
-	r->q_marker_camera[0] = q.w();
-	r->q_marker_camera[1] = q.x();
-	r->q_marker_camera[2] = q.y();
-	r->q_marker_camera[3] = q.z();
-	for (int a = 0; a < 3; a++) {
-		r->t_marker_camera_m[a] = X.translation()[a];
-	}
+	he::Rigid g;
+	g.R = X.linear();
+	g.t = X.translation();
+	he::result_set_transform(r, g);
 }
 
 } // namespace
