@@ -524,10 +524,6 @@ START_TEST(test_reconstruct_known)
 }
 END_TEST
 
-// Without camera.yaml: focal length and radial distortion estimated (a
-// camera of the estimated model: centred principal point, k1 = -0.28,
-// k2 = 0.09, k3 = 0 which our k1 k2 model holds). The bounds are those of
-// the known case times 4: f is a free parameter correlated with depth.
 // Tracks that die and restart on the same surface point (make_tracks'
 // p_die) are merged into one point, and never two different points: each
 // merged track's observations are all within 5 sigma of the shared true
@@ -612,6 +608,10 @@ START_TEST(test_reconstruct_merges_revisits)
 }
 END_TEST
 
+// Without camera.yaml: focal length and radial distortion estimated (a
+// camera of the estimated model: centred principal point, k1 = -0.28,
+// k2 = 0.09, k3 = 0 which our k1 k2 model holds). The bounds are those of
+// the known case times 4: f is a free parameter correlated with depth.
 START_TEST(test_reconstruct_estimated)
 {
 	Scene s = make_scene(120, 1500, true, SEED, true);
