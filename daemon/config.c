@@ -9,12 +9,14 @@
 #include <errno.h>
 #include <ini.h>
 #include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
 
 #include "daemon/config.h"
+#include "drivers/camera.h"
 
 enum cfg_type {
 	CFG_STRING, /* char[size] */
@@ -22,6 +24,7 @@ enum cfg_type {
 	CFG_INT,    /* int in [min, max] (decimal or 0x hex) */
 	CFG_USBID,  /* "VVVV:PPPP" hex, or "none" */
 	CFG_FORMAT, /* camera pixel format name */
+	CFG_DOWNSCALE, /* "auto" (CFG_DOWNSCALE_AUTO) or 1, 2, 4, 8 */
 };
 
 struct cfg_key {
@@ -62,6 +65,7 @@ static const struct cfg_key cfg_keys[] = {
     {"camera", "format", CFG_FORMAT, offsetof(struct cfg, camera_format), 8, 0, 0},
     KI("camera", "width", camera_width, 16, CFG_MAX_SIDE),
     KI("camera", "height", camera_height, 16, CFG_MAX_SIDE),
+    {"camera", "downscale", CFG_DOWNSCALE, offsetof(struct cfg, camera_downscale), 0, 0, 0},
     KD("camera", "fps", camera_fps, 1.0, 240.0),
     KD("camera", "keep_fps", keep_fps, 1.0, 240.0),
     KS("tracker", "source", tracker_source),
@@ -108,6 +112,7 @@ void cfg_defaults(struct cfg *c)
 	snprintf(c->camera_format, sizeof(c->camera_format), "auto");
 	c->camera_width = 640;
 	c->camera_height = 480;
+	c->camera_downscale = CFG_DOWNSCALE_AUTO;
 	c->camera_fps = 30.0;
 	c->keep_fps = 15.0;
 	snprintf(c->tracker_source, sizeof(c->tracker_source), "dtrack");
@@ -196,6 +201,19 @@ static int cfg_parse_usbid(const char *v, struct cfg_usbid *ret)
 	return 0;
 }
 
+static int cfg_parse_downscale(const char *v, int *ret)
+{
+	if (!strcmp(v, "auto")) {
+		*ret = CFG_DOWNSCALE_AUTO;
+		return 0;
+	}
+	if (!strcmp(v, "1") || !strcmp(v, "2") || !strcmp(v, "4") || !strcmp(v, "8")) {
+		*ret = v[0] - '0';
+		return 0;
+	}
+	return -EINVAL;
+}
+
 /* Stores value v for key k into p->c; returns 0 or writes an error. */
 static int cfg_store(struct cfg_parse *p, const struct cfg_key *k, const char *v)
 {
@@ -221,6 +239,13 @@ static int cfg_store(struct cfg_parse *p, const struct cfg_key *k, const char *v
 			goto bad;
 		}
 		snprintf(field, k->size, "%s", v);
+		return 0;
+	case CFG_DOWNSCALE:
+		if (cfg_parse_downscale(v, (int *)field) < 0) {
+			snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not auto, 1, 2, 4 or 8",
+			         k->section, k->name, v);
+			goto bad;
+		}
 		return 0;
 	case CFG_USBID:
 		if (cfg_parse_usbid(v, (struct cfg_usbid *)field) < 0) {
@@ -345,6 +370,15 @@ static void cfg_cross_check(struct cfg_parse *p)
 	if (c->keep_fps > c->camera_fps) {
 		cfg_error(p, lk > lf ? lk : lf, "[camera] keep_fps is larger than fps");
 	}
+	int ld = cfg_key_line(p, "camera", "downscale");
+	int lwh = cfg_key_line(p, "camera", "width");
+	int lh = cfg_key_line(p, "camera", "height");
+	lwh = lwh > lh ? lwh : lh;
+	if (c->camera_downscale != CFG_DOWNSCALE_AUTO &&
+	    (c->camera_width % c->camera_downscale || c->camera_height % c->camera_downscale)) {
+		cfg_error(p, ld > lwh ? ld : lwh,
+		          "[camera] downscale does not divide width and height");
+	}
 	if (!c->camera_source[0]) {
 		cfg_error(p, cfg_key_line(p, "camera", "source"), "[camera] source is empty");
 	}
@@ -415,6 +449,66 @@ int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *e
 size_t cfg_frame_capacity(const struct cfg *c)
 {
 	return (size_t)ceil((c->max_window_s + c->solve_margin_s) * c->keep_fps) + 2;
+}
+
+int cfg_downscale_for(const struct cfg *c, int width, int height)
+{
+	if (c->camera_downscale != CFG_DOWNSCALE_AUTO) {
+		return c->camera_downscale;
+	}
+	return cam_downscale_auto(width, height, CFG_SFM_MIN_WIDTH);
+}
+
+size_t cfg_frame_pixels(const struct cfg *c)
+{
+	int s = cfg_downscale_for(c, c->camera_width, c->camera_height);
+	return (size_t)(c->camera_width / s) * (size_t)(c->camera_height / s);
+}
+
+/* Writes the one-line reason of a failure to err. */
+static void cfg_say(char *err, size_t errlen, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+static void cfg_say(char *err, size_t errlen, const char *fmt, ...)
+{
+	va_list ap;
+	if (!err || !errlen) {
+		return;
+	}
+	va_start(ap, fmt);
+	vsnprintf(err, errlen, fmt, ap);
+	va_end(ap);
+}
+
+int cfg_intrinsics_for(const he_camera *yaml, int full_width, int full_height, int scale,
+                       he_camera *ret, char *err, size_t errlen)
+{
+	if (scale != 1 && scale != 2 && scale != 4 && scale != 8) {
+		cfg_say(err, errlen, "downscale %d is not 1, 2, 4 or 8", scale);
+		return -EINVAL;
+	}
+	int w = full_width / scale, h = full_height / scale;
+	if (yaml->width == w && yaml->height == h) {
+		*ret = *yaml; /* already for the delivered size (also scale 1) */
+		return 0;
+	}
+	if (yaml->width != full_width || yaml->height != full_height) {
+		cfg_say(err, errlen,
+		        "intrinsics are for %dx%d, but the camera delivers %dx%d (%dx%d / %d): "
+		        "calibrate the camera at its size",
+		        yaml->width, yaml->height, w, h, full_width, full_height, scale);
+		return -EINVAL;
+	}
+	he_camera k = *yaml;
+	double s = (double)scale;
+	k.width = w;
+	k.height = h;
+	k.fx = yaml->fx / s;
+	k.fy = yaml->fy / s;
+	k.cx = (yaml->cx + 0.5) / s - 0.5;
+	k.cy = (yaml->cy + 0.5) / s - 0.5;
+	*ret = k;
+	return 0;
 }
 
 size_t cfg_pose_capacity(const struct cfg *c)

@@ -14,11 +14,21 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "solver/handeye.h"
+
 #ifdef __cplusplus
 extern "C" {
 #endif
 
 #define CFG_STR_MAX 256 /* longest string value, with its NUL */
+#define CFG_DOWNSCALE_AUTO 0 /* [camera] downscale = auto */
+/*
+ * [camera] downscale = auto keeps the delivered width at least this: SfM's
+ * working width (its feature detector, KLT window and noise thresholds are
+ * tuned and benchmarked on 640x480 frames; more pixels cost solve time and
+ * ring memory, fewer lose features).
+ */
+#define CFG_SFM_MIN_WIDTH 640
 
 /* A USB vendor:product pair; vid = pid = 0 means "none configured". */
 struct cfg_usbid {
@@ -33,6 +43,7 @@ struct cfg {
 	char camera_format[8];           /* "auto", "GREY", "YUYV", "MJPG" */
 	int camera_width;                /* wanted and largest accepted frame size */
 	int camera_height;
+	int camera_downscale; /* 1, 2, 4, 8, or CFG_DOWNSCALE_AUTO */
 	double camera_fps; /* expected frame rate */
 	double keep_fps;   /* frames kept per second for SfM */
 
@@ -96,6 +107,29 @@ int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *e
 
 /* Capacity in frames of the frame ring for c (max window + margin, keep_fps). */
 size_t cfg_frame_capacity(const struct cfg *c);
+
+/*
+ * The downscale factor for frames of width x height from the device: c's
+ * fixed factor, or for auto the largest of 8, 4, 2 that divides both and
+ * keeps the width >= CFG_SFM_MIN_WIDTH, else 1 (cam_downscale_auto).
+ * 640x480 -> 1, 1280x720 -> 2, 1920x1080 -> 2, 3840x2160 -> 4.
+ */
+int cfg_downscale_for(const struct cfg *c, int width, int height);
+
+/* Pixels of one delivered frame at the configured size (sizes a frame ring slot). */
+size_t cfg_frame_pixels(const struct cfg *c);
+
+/*
+ * The intrinsics for the solver when frames of full_width x full_height are
+ * delivered downscaled by scale: yaml (camera.yaml) is taken as the full
+ * size's and scaled (fx, fy / scale; c' = (c + 0.5) / scale - 0.5, OpenCV's
+ * pixel-centre convention, an output pixel covering scale input pixels;
+ * distortion unchanged), or used as it is if it already has the delivered
+ * size. Returns 0 and *ret, or -EINVAL (sizes match neither, bad scale) with
+ * a one-line reason in err; *ret untouched on failure.
+ */
+int cfg_intrinsics_for(const he_camera *yaml, int full_width, int full_height, int scale,
+                       he_camera *ret, char *err, size_t errlen);
 
 /* Capacity in poses of the pose ring for c (max window + margin, tracker rate). */
 size_t cfg_pose_capacity(const struct cfg *c);

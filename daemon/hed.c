@@ -23,6 +23,9 @@
 #define HED_MAX_FDS (HED_FIXED_FDS + CON_MAX_POLLFDS)
 #define HED_FRAME_ALIGN 64
 #define HED_KEEP_SLACK 0.9 /* keep a frame once 90% of the keep period passed */
+#define HED_XSTR(x) #x
+#define HED_STR(x) HED_XSTR(x)
+#define HED_MIB (1024.0 * 1024.0)
 
 void hed_log(int prio, const char *fmt, ...)
 {
@@ -81,21 +84,76 @@ static uint32_t hed_fourcc(const char *name)
 	       (uint32_t)name[3] << 24;
 }
 
-/* Opens the camera; -EINVAL (bad spec) is fatal, other failures are retried. */
-static int hed_open_camera(struct hed *h)
+/* Why the delivered size has the factor it has, for the log line. */
+static const char *hed_downscale_why(const struct hed *h)
+{
+	if (h->cfg.camera_downscale != CFG_DOWNSCALE_AUTO) {
+		return "as configured";
+	}
+	return "auto: the largest of 8, 4, 2 dividing the size that keeps the width >= " HED_STR(
+	    CFG_SFM_MIN_WIDTH) " for SfM, else 1";
+}
+
+/* The log line of a camera open: device size, delivered size, factor and why. */
+static void hed_log_camera_open(const struct hed *h)
+{
+	const struct cam_geometry *g = &h->cam_geom;
+	int scaled = h->have_intrinsics && g->scale > 1 && h->intrinsics_file.width != g->width;
+	hed_log(LOG_INFO, "camera '%s' open (%s): %dx%d, delivered %dx%d (downscale %d, %s)%s",
+	        h->cfg.camera_source, cam_backend(h->cam), g->device_width, g->device_height,
+	        g->width, g->height, g->scale, hed_downscale_why(h),
+	        scaled ? "; intrinsics scaled to it" : "");
+}
+
+/*
+ * Checks what the camera delivers against the frame ring and the
+ * intrinsics, and sets h->intrinsics for the delivered size. 0, or -EINVAL
+ * with the reason in err.
+ */
+static int hed_camera_fits(struct hed *h, const struct cam_geometry *g, char *err, size_t errlen)
+{
+	if ((size_t)g->width * (size_t)g->height > h->frame_bytes || g->width > h->cfg.camera_width ||
+	    g->height > h->cfg.camera_height) {
+		snprintf(err, errlen,
+		         "it delivers %dx%d (%dx%d / %d), more than the frame ring holds for "
+		         "[camera] width x height %dx%d: configure the device's size there",
+		         g->width, g->height, g->device_width, g->device_height, g->scale,
+		         h->cfg.camera_width, h->cfg.camera_height);
+		return -EINVAL;
+	}
+	if (!h->have_intrinsics) {
+		return 0;
+	}
+	return cfg_intrinsics_for(&h->intrinsics_file, g->device_width, g->device_height, g->scale,
+	                          &h->intrinsics, err, errlen);
+}
+
+/*
+ * Opens the camera; -EINVAL (bad spec; delivered size that does not fit the
+ * ring or the intrinsics) is fatal at start and written to err; other
+ * failures are retried.
+ */
+static int hed_open_camera(struct hed *h, char *ret_err, size_t errlen)
 {
 	char err[256] = "";
+	int fixed = h->cfg.camera_downscale != CFG_DOWNSCALE_AUTO;
 	struct cam_config cc = {
 	    .fourcc = hed_fourcc(h->cfg.camera_format),
 	    .width = h->cfg.camera_width,
 	    .height = h->cfg.camera_height,
 	    .fps = (int)lround(h->cfg.camera_fps),
+	    .downscale = fixed ? h->cfg.camera_downscale : CAM_DOWNSCALE_AUTO,
+	    .min_width = CFG_SFM_MIN_WIDTH,
 	    .err = err,
 	    .err_len = sizeof(err),
 	};
 	int rc = cam_open(h->cfg.camera_source, &cc, &h->cam);
 	if (rc == -EINVAL) {
 		hed_log(LOG_ERR, "camera '%s': %s", h->cfg.camera_source, err);
+		snprintf(ret_err, errlen, "camera '%s': %s", h->cfg.camera_source, err);
+		h->cam = NULL;
+		h->s[HED_CAM].dead = 1; /* fatal at start; later, retried as below */
+		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
 		return rc;
 	}
 	if (rc < 0) {
@@ -106,10 +164,22 @@ static int hed_open_camera(struct hed *h)
 		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
 		return 0;
 	}
+	cam_geometry(h->cam, &h->cam_geom);
+	const struct cam_geometry *g = &h->cam_geom;
+	rc = hed_camera_fits(h, g, err, sizeof(err));
+	if (rc < 0) {
+		hed_log(LOG_ERR, "camera '%s': %s", h->cfg.camera_source, err);
+		snprintf(ret_err, errlen, "camera '%s': %s", h->cfg.camera_source, err);
+		cam_close(h->cam);
+		h->cam = NULL;
+		h->s[HED_CAM].dead = 1; /* a later reopen may find it reconfigured */
+		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+		return rc;
+	}
 	h->s[HED_CAM].dead = 0;
 	h->s[HED_CAM].eof = 0;
 	cam_skip_until(h->cam, h->next_keep_ns);
-	hed_log(LOG_INFO, "camera '%s' open (%s)", h->cfg.camera_source, cam_backend(h->cam));
+	hed_log_camera_open(h);
 	return 0;
 }
 
@@ -177,7 +247,7 @@ static void hed_open_console(struct hed *h)
 /* Allocates the rings and buffers for the configuration (all memory, now). */
 static int hed_alloc_rings(struct hed *h)
 {
-	size_t px = (size_t)h->cfg.camera_width * (size_t)h->cfg.camera_height;
+	size_t px = cfg_frame_pixels(&h->cfg); /* the delivered size, not the device's */
 	size_t rec = (sizeof(struct pair_frame) + px + HED_FRAME_ALIGN - 1) / HED_FRAME_ALIGN *
 	             HED_FRAME_ALIGN;
 	size_t pcap = cfg_pose_capacity(&h->cfg);
@@ -191,6 +261,11 @@ static int hed_alloc_rings(struct hed *h)
 	if (!h->frames || !h->poses || !h->work || !h->status_poses) {
 		return -ENOMEM;
 	}
+	int s = cfg_downscale_for(&h->cfg, h->cfg.camera_width, h->cfg.camera_height);
+	hed_log(LOG_INFO, "frame ring: %zu frames of %dx%d (%dx%d / %d), %.0f MiB",
+	        cfg_frame_capacity(&h->cfg), h->cfg.camera_width / s, h->cfg.camera_height / s,
+	        h->cfg.camera_width, h->cfg.camera_height, s,
+	        (double)(rec * cfg_frame_capacity(&h->cfg)) / HED_MIB);
 	return 0;
 }
 
@@ -233,10 +308,11 @@ static int hed_open_services(struct hed *h, char *err, size_t errlen)
 	}
 	h->have_intrinsics = 0;
 	if (h->cfg.camera_yaml[0]) {
-		rc = he_camera_read(h->cfg.camera_yaml, &h->intrinsics, err, errlen);
+		rc = he_camera_read(h->cfg.camera_yaml, &h->intrinsics_file, err, errlen);
 		if (rc < 0) {
 			return rc;
 		}
+		h->intrinsics = h->intrinsics_file; /* scaled when the camera opens */
 		h->have_intrinsics = 1;
 	}
 	return 0;
@@ -281,9 +357,8 @@ static int hed_open_io(struct hed *h, char *err, size_t errlen)
 	if (rc < 0) {
 		return rc;
 	}
-	rc = hed_open_camera(h);
+	rc = hed_open_camera(h, err, errlen);
 	if (rc < 0) {
-		snprintf(err, errlen, "camera source '%s' is not valid", h->cfg.camera_source);
 		return rc;
 	}
 	rc = hed_open_tracker(h);
@@ -395,11 +470,13 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	struct hed_stream *s = &h->s[HED_CAM];
 	size_t px = (size_t)f->width * (size_t)f->height;
 
-	if (f->width <= 0 || f->height <= 0 || px > h->frame_bytes || f->stride < f->width) {
+	if (f->width <= 0 || f->height <= 0 || px > h->frame_bytes || f->stride < f->width ||
+	    f->width != h->cam_geom.width || f->height != h->cam_geom.height) {
 		s->bad++;
 		hed_log_once(h, HED_ONCE_CAM_SIZE,
-		             "camera frame %dx%d larger than the configured %dx%d, dropped",
-		             f->width, f->height, h->cfg.camera_width, h->cfg.camera_height);
+		             "camera frame %dx%d is not the %dx%d it was opened with "
+		             "(or larger than the ring's slot), dropped",
+		             f->width, f->height, h->cam_geom.width, h->cam_geom.height);
 		return;
 	}
 	if (s->samples > 0 && f->mono_ns <= s->last_mono_ns) {
@@ -595,7 +672,8 @@ int hed_stream_alive(const struct hed *h, int which)
 static void hed_reopen_due(struct hed *h)
 {
 	if (h->s[HED_CAM].dead && h->loop_ns >= h->s[HED_CAM].reopen_ns) {
-		hed_open_camera(h);
+		char err[512];
+		hed_open_camera(h, err, sizeof(err)); /* logged there; retried if it failed */
 	}
 	if (h->s[HED_TRK].dead && h->loop_ns >= h->s[HED_TRK].reopen_ns) {
 		hed_open_tracker(h);
@@ -646,7 +724,8 @@ void hed_reload(struct hed *h)
 	int resize = cfg_frame_capacity(&nc) != cfg_frame_capacity(&h->cfg) ||
 	             cfg_pose_capacity(&nc) != cfg_pose_capacity(&h->cfg) ||
 	             nc.camera_width != h->cfg.camera_width ||
-	             nc.camera_height != h->cfg.camera_height;
+	             nc.camera_height != h->cfg.camera_height ||
+	             cfg_frame_pixels(&nc) != cfg_frame_pixels(&h->cfg);
 	hed_close_io(h);
 	h->cfg = nc;
 	if (resize) {

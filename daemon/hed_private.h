@@ -68,8 +68,10 @@ struct hed {
 	struct pub *pub;
 	struct work *work;
 	struct st *st;
-	he_camera intrinsics;
+	he_camera intrinsics;      /* for the solver: at the delivered frame size */
+	he_camera intrinsics_file; /* as read from [camera] intrinsics */
 	int have_intrinsics;
+	struct cam_geometry cam_geom; /* of the camera's last open */
 
 	/* rings */
 	struct ring *frames;

@@ -102,6 +102,26 @@ int cam_skip(struct cam *c, int64_t mono_ns)
 	return 1;
 }
 
+void cam_geometry(const struct cam *c, struct cam_geometry *ret)
+{
+	*ret = c->geom;
+}
+
+int cam_downscale_auto(int width, int height, int min_width)
+{
+	static const int factors[] = {8, 4, 2};
+	if (width <= 0 || height <= 0 || min_width <= 0) {
+		return 1;
+	}
+	for (size_t i = 0; i < sizeof(factors) / sizeof(factors[0]); i++) {
+		int s = factors[i];
+		if (width % s == 0 && height % s == 0 && width / s >= min_width) {
+			return s;
+		}
+	}
+	return 1;
+}
+
 void cam_stats(const struct cam *c, struct cam_stats *ret)
 {
 	*ret = c->stats;

@@ -26,6 +26,7 @@ struct cam {
 	struct cam_stats stats;
 	int64_t skip_until_ns; /* cam_skip_until(): 0 skips nothing */
 	int64_t last_mono_ns;  /* mono_ns of the last frame cam_read() returned */
+	struct cam_geometry geom; /* cam_geometry(): set by the backend at open */
 	char last_error[CAM_ERROR_LEN];
 };
 

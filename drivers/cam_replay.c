@@ -8,7 +8,8 @@
  * sequence). A frame due before the cam_skip_until() time is counted in
  * skipped without reading its PNG. rgb.txt lines whose timestamp does not
  * increase are dropped and counted too; a line that does not parse fails
- * cam_open() naming the line.
+ * cam_open() naming the line. With a downscale, frames are block averages
+ * of scale x scale pixels (as the V4L2 backend does for raw formats).
  */
 #include <errno.h>
 #include <limits.h>
@@ -38,7 +39,9 @@ struct replay_cam {
 	char *text;          /* rgb.txt, NUL-separated in place */
 	struct entry *e;
 	size_t n, idx;
-	int width, height;
+	int width, height; /* of the PNGs */
+	int scale;         /* delivered frames are width/scale x height/scale */
+	uint8_t *full;     /* the PNG before downscaling (scale > 1 only) */
 	uint8_t *gray;
 	int64_t start_ns;
 	int ended;
@@ -196,6 +199,32 @@ static int pick_size(struct replay_cam *r, const struct cam_config *cfg)
 	return -EBADMSG;
 }
 
+/* The downscale factor (cfg's, or auto for the frame size) and the geometry. */
+static int pick_scale(struct replay_cam *r, const struct cam_config *cfg)
+{
+	int s = cfg->downscale == 0 ? 1 : cfg->downscale;
+	if (s == CAM_DOWNSCALE_AUTO && cfg->min_width > 0) {
+		s = cam_downscale_auto(r->width, r->height, cfg->min_width);
+	}
+	if (s != 1 && s != 2 && s != 4 && s != 8) {
+		cam_open_error(cfg, "downscale %d: must be 1, 2, 4, 8 or auto with min_width > 0",
+		               cfg->downscale);
+		return -EINVAL;
+	}
+	if (r->width % s || r->height % s) {
+		cam_open_error(cfg, "%s: %dx%d is not divisible by downscale %d", r->dir, r->width,
+		               r->height, s);
+		return -EINVAL;
+	}
+	r->scale = s;
+	r->base.geom = (struct cam_geometry){.device_width = r->width,
+	                                     .device_height = r->height,
+	                                     .scale = s,
+	                                     .width = r->width / s,
+	                                     .height = r->height / s};
+	return 0;
+}
+
 static int64_t due_ns(const struct replay_cam *r, size_t i)
 {
 	return r->start_ns + (int64_t)((r->e[i].t - r->e[0].t) * (double)NS_PER_S + 0.5);
@@ -212,11 +241,16 @@ static void arm(struct replay_cam *r)
 	timerfd_settime(r->base.fd, TFD_TIMER_ABSTIME, &its, NULL);
 }
 
-/* Loads frame i into r->gray. */
+/* Loads frame i into r->gray (through r->full when downscaling). */
 static int load(struct replay_cam *r, size_t i)
 {
 	frame_path(r, i);
-	int rc = imgconv_png_read_gray(r->path, r->gray, r->width, r->height, r->width);
+	uint8_t *dst = r->scale > 1 ? r->full : r->gray;
+	int rc = imgconv_png_read_gray(r->path, dst, r->width, r->height, r->width);
+	if (rc == 0 && r->scale > 1) {
+		imgconv_grey_copy(r->full, r->width, r->width, r->height, r->gray,
+		                  r->width / r->scale, r->scale);
+	}
 	if (rc == -ERANGE) {
 		cam_note(&r->base, "%s: not %dx%d like the session, skipped", r->path, r->width,
 		         r->height);
@@ -247,9 +281,9 @@ static int replay_read(struct cam *c, struct cam_frame *ret)
 		*ret = (struct cam_frame){.mono_ns = due_ns(r, i),
 		                          .cam_ts = r->e[i].t,
 		                          .sequence = (uint32_t)i,
-		                          .width = r->width,
-		                          .height = r->height,
-		                          .stride = r->width,
+		                          .width = r->width / r->scale,
+		                          .height = r->height / r->scale,
+		                          .stride = r->width / r->scale,
 		                          .gray = r->gray,
 		                          .ts_source = CAM_TS_UNKNOWN,
 		                          .fourcc = 0};
@@ -276,6 +310,7 @@ static void replay_close(struct cam *c)
 		close(r->base.fd);
 	}
 	free(r->gray);
+	free(r->full);
 	free(r->e);
 	free(r->text);
 	free(r);
@@ -298,9 +333,12 @@ static int replay_open(const char *arg, const struct cam_config *cfg, struct cam
 	rc = rc < 0 ? rc : load_text(r, cfg);
 	rc = rc < 0 ? rc : parse_index(r, cfg);
 	rc = rc < 0 ? rc : pick_size(r, cfg);
+	rc = rc < 0 ? rc : pick_scale(r, cfg);
 	if (rc == 0) {
-		r->gray = malloc((size_t)r->width * (size_t)r->height);
-		rc = r->gray ? 0 : -ENOMEM;
+		size_t px = (size_t)r->width * (size_t)r->height;
+		r->gray = malloc(px / ((size_t)r->scale * (size_t)r->scale));
+		r->full = r->scale > 1 ? malloc(px) : NULL;
+		rc = r->gray && (r->scale == 1 || r->full) ? 0 : -ENOMEM;
 	}
 	if (rc < 0) {
 		replay_close(&r->base);

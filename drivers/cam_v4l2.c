@@ -52,7 +52,8 @@ struct v4l2_cam {
 	int held; /* buffer lent to the caller (GREY), or -1 */
 	uint32_t fourcc;
 	int width, height; /* the device's frame size */
-	int scale;         /* cfg.downscale: frames are width/scale x height/scale */
+	int scale;         /* frames are width/scale x height/scale; 0: auto, not
+	                      decided yet (at the first S_FMT) */
 	uint32_t bytesperline;
 	size_t sizeimage;
 	uint8_t *gray; /* decode target (YUYV, MJPEG) */
@@ -135,11 +136,20 @@ static int check_format(struct v4l2_cam *v, const struct v4l2_pix_format *p, uin
 		v->bytesperline = p->width * bpp; /* drivers may leave it 0 */
 	}
 	v->sizeimage = want == V4L2_PIX_FMT_MJPEG ? 0 : (size_t)v->bytesperline * p->height;
+	if (v->scale == 0) {
+		v->scale = cam_downscale_auto(v->width, v->height, v->cfg.min_width);
+	}
 	if (v->width % v->scale || v->height % v->scale) {
 		cam_open_error(&v->cfg, "%s: %dx%d is not divisible by downscale %d", v->path,
 		               v->width, v->height, v->scale);
 		return -EINVAL;
 	}
+	v->base.geom = (struct cam_geometry){.device_width = v->width,
+	                                     .device_height = v->height,
+	                                     .scale = v->scale,
+	                                     .width = v->width / v->scale,
+	                                     .height = v->height / v->scale,
+	                                     .fourcc = v->fourcc};
 	return 0;
 }
 
@@ -571,9 +581,12 @@ static int v4l2_new(const char *path, const struct cam_config *cfg, const struct
 	}
 	v->cfg.n_buffers = v->cfg.n_buffers > CAM_MAX_BUFFERS ? CAM_MAX_BUFFERS : v->cfg.n_buffers;
 	v->cfg.reopen_ms = v->cfg.reopen_ms > 0 ? v->cfg.reopen_ms : CAM_DEFAULT_REOPEN_MS;
-	v->scale = v->cfg.downscale > 0 ? v->cfg.downscale : 1;
-	if (v->scale != 1 && v->scale != 2 && v->scale != 4 && v->scale != 8) {
-		cam_open_error(cfg, "downscale %d: must be 1, 2, 4 or 8", v->scale);
+	v->scale = v->cfg.downscale == 0 ? 1 : v->cfg.downscale;
+	if (v->scale == CAM_DOWNSCALE_AUTO && v->cfg.min_width > 0) {
+		v->scale = 0; /* decided when the device has settled on a size */
+	} else if (v->scale != 1 && v->scale != 2 && v->scale != 4 && v->scale != 8) {
+		cam_open_error(cfg, "downscale %d: must be 1, 2, 4, 8 or auto with min_width > 0",
+		               v->cfg.downscale);
 		free(v);
 		return -EINVAL;
 	}

@@ -60,14 +60,22 @@ struct cam_config {
 	int n_buffers; /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
 	int reopen_ms; /* retry interval after the device went away,
 	                  0: CAM_DEFAULT_REOPEN_MS */
-	int downscale; /* v4l2: deliver frames 1/downscale the size (1, 2, 4
-	                  or 8; 0 is 1): MJPEG in the DCT domain, raw formats
-	                  by block averages; sizes not divisible are cropped */
+	int downscale; /* deliver frames 1/downscale the size: 1, 2, 4 or 8
+	                  (0 is 1), or CAM_DOWNSCALE_AUTO. v4l2: MJPEG in the
+	                  DCT domain, raw formats by block averages; replay:
+	                  block averages. A size it does not divide fails
+	                  cam_open() with -EINVAL (auto picks one that divides) */
+	int min_width; /* CAM_DOWNSCALE_AUTO: the largest factor of 8, 4, 2
+	                  dividing the negotiated size whose delivered width is
+	                  >= min_width, else 1 (cam_downscale_auto); decided once
+	                  the device settled on its size, kept across reopens.
+	                  Must be > 0 with auto */
 	char *err;     /* if not NULL, cam_open() writes a one-line reason for
 	                  a failure here (err_len bytes, NUL-terminated) */
 	size_t err_len;
 };
 
+#define CAM_DOWNSCALE_AUTO (-1) /* cam_config.downscale: pick by min_width */
 #define CAM_DEFAULT_BUFFERS 4
 #define CAM_MAX_BUFFERS 16
 #define CAM_DEFAULT_REOPEN_MS 500
@@ -124,6 +132,29 @@ int cam_read(struct cam *c, struct cam_frame *ret);
  * time holds until changed, also across an unplug's reopen.
  */
 void cam_skip_until(struct cam *c, int64_t mono_ns);
+
+/* What a cam delivers (cam_geometry()). */
+struct cam_geometry {
+	int device_width;  /* the size the device settled on (replay: the PNGs') */
+	int device_height;
+	int scale;  /* the downscale factor in use (1, 2, 4 or 8) */
+	int width;  /* delivered: device_width / scale */
+	int height; /* device_height / scale */
+	uint32_t fourcc; /* pixel format negotiated (V4L2 fourcc; replay: 0) */
+};
+
+/*
+ * The geometry negotiated at cam_open() (after a reopen: the device's new
+ * size, with the same scale). Never fails for an open cam.
+ */
+void cam_geometry(const struct cam *c, struct cam_geometry *ret);
+
+/*
+ * The downscale factor CAM_DOWNSCALE_AUTO picks for a width x height frame:
+ * the largest of 8, 4, 2 that divides both and keeps width / factor >=
+ * min_width, else 1 (also for sizes <= 0 or min_width <= 0). Pure.
+ */
+int cam_downscale_auto(int width, int height, int min_width);
 
 /* Counters since cam_open(). */
 void cam_stats(const struct cam *c, struct cam_stats *ret);

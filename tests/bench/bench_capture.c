@@ -55,8 +55,7 @@
 #define KEEP_FPS 15.0      /* daemon/config.c's default keep_fps */
 #define HED_KEEP_SLACK 0.9 /* as daemon/hed.c */
 #define NS_PER_S 1000000000LL
-#define NRUNS 6
-#define JUDGED_RUN 4 /* the daemon's default configuration */
+#define JUDGED_RUN 5 /* the daemon's default configuration */
 
 /* ---- counting allocations of the measuring thread ---- */
 
@@ -323,9 +322,91 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	return 0;
 }
 
-int main(void)
+/* One row of the table: a stream and a consumer. */
+struct row {
+	const char *name;
+	int mjpeg;       /* 0: YUYV recording, 1: MJPEG */
+	int downscale;   /* cam_config.downscale */
+	double keep_fps; /* 0: every frame */
+};
+
+static const struct row rows[] = {
+    {.name = "1080p30 YUYV + 300 Hz DTrack, every frame", .mjpeg = 0, .downscale = 1},
+    {.name = "1080p30 MJPEG + 300 Hz DTrack, every frame", .mjpeg = 1, .downscale = 1},
+    {.name = "1080p30 MJPEG, downscale 2 (960x540) + 300 Hz DTrack, every frame",
+     .mjpeg = 1,
+     .downscale = 2},
+    {.name = "1080p30 YUYV + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)",
+     .mjpeg = 0,
+     .downscale = 1,
+     .keep_fps = KEEP_FPS},
+    {.name = "1080p30 MJPEG + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)",
+     .mjpeg = 1,
+     .downscale = 1,
+     .keep_fps = KEEP_FPS},
+    {.name = "1080p30 MJPEG, downscale 2 + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)",
+     .mjpeg = 1,
+     .downscale = 2,
+     .keep_fps = KEEP_FPS},
+};
+
+#define NRUNS ((int)(sizeof(rows) / sizeof(rows[0])))
+
+/* Prints the table of the rows run (selected[i]); returns 1 if the judged row passed. */
+static int report(const struct result *res, const int *selected)
+{
+	int ok = 1;
+	printf(
+	    "capture path, %.0f s window after %.0f s warm-up, loop thread only (RUSAGE_THREAD); "
+	    "MJPEG frames %zu kB (quality %d, 4:2:2)\n",
+	    WINDOW_S, WARMUP_S, jpeg_bytes / 1024, MJPEG_QUALITY);
+	printf(
+	    "| stream | CPU %% of a core | of which fake-device copy %% | driver CPU %% | frames "
+	    "decoded | skipped undecoded | drops | lost (no buffer) | tracker samples / sent | "
+	    "allocs | heap delta B | floor (<%.0f%%, 0 drops, 0 allocs) |\n"
+	    "|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+	    FLOOR_CPU_PCT);
+	for (int i = 0; i < NRUNS; i++) {
+		const struct result *r = &res[i];
+		if (!selected[i]) {
+			continue;
+		}
+		int pass = r->net_pct < FLOOR_CPU_PCT && r->drops == 0 && r->lost_no_buffer == 0 &&
+		           r->allocs == 0;
+		ok = i == JUDGED_RUN ? pass : ok;
+		printf("| %s | %.2f | %.2f | %.2f | %lu | %lld | %lld | %lld | %lu / %lu | %lu | "
+		       "%lld | %s%s |\n",
+		       r->name, r->cpu_pct, r->copy_pct, r->net_pct, r->frames, r->skipped,
+		       r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs, r->heap_delta,
+		       pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
+	}
+	if (selected[JUDGED_RUN]) {
+		printf("floor judged on the daemon's default configuration: %s: %s\n",
+		       res[JUDGED_RUN].name, ok ? "pass" : "FAIL");
+	}
+	return ok;
+}
+
+/*
+ * bench_capture [ROW...]: every row, or only the rows numbered (0-based, as
+ * printed), e.g. to profile one under perf.
+ */
+int main(int argc, char **argv)
 {
 	char dir[] = "/tmp/bench_capture_XXXXXX", yuyv[64], mjpg[64];
+	int selected[NRUNS];
+	for (int i = 0; i < NRUNS; i++) {
+		selected[i] = argc < 2;
+	}
+	for (int a = 1; a < argc; a++) {
+		char *end;
+		long i = strtol(argv[a], &end, 10);
+		if (*end || i < 0 || i >= NRUNS) {
+			fprintf(stderr, "usage: bench_capture [ROW 0..%d ...]\n", NRUNS - 1);
+			return 2;
+		}
+		selected[i] = 1;
+	}
 	if (!mkdtemp(dir)) {
 		return 1;
 	}
@@ -338,44 +419,19 @@ int main(void)
 	}
 	struct result res[NRUNS];
 	int port = BENCH_PORT_BASE + (int)(getpid() % 1000);
-	if (run("1080p30 YUYV + 300 Hz DTrack, every frame", yuyv, port, 1, 0, &res[0]) < 0 ||
-	    run("1080p30 MJPEG + 300 Hz DTrack, every frame", mjpg, port + 1, 1, 0, &res[1]) < 0 ||
-	    run("1080p30 MJPEG, downscale 2 (960x540) + 300 Hz DTrack, every frame", mjpg, port + 2,
-	        2, 0, &res[2]) < 0 ||
-	    run("1080p30 YUYV + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)", yuyv, port + 3, 1,
-	        KEEP_FPS, &res[3]) < 0 ||
-	    run("1080p30 MJPEG + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)", mjpg, port + 4, 1,
-	        KEEP_FPS, &res[4]) < 0 ||
-	    run("1080p30 MJPEG, downscale 2 + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)", mjpg,
-	        port + 5, 2, KEEP_FPS, &res[5]) < 0) {
-		return 1;
+	int failed = 0;
+	for (int i = 0; i < NRUNS && !failed; i++) {
+		const struct row *w = &rows[i];
+		if (selected[i]) {
+			failed = run(w->name, w->mjpeg ? mjpg : yuyv, port + i, w->downscale,
+			             w->keep_fps, &res[i]) < 0;
+		}
 	}
 	unlink(yuyv);
 	unlink(mjpg);
 	rmdir(dir);
-	printf(
-	    "capture path, %.0f s window after %.0f s warm-up, loop thread only (RUSAGE_THREAD); "
-	    "MJPEG frames %zu kB (quality %d, 4:2:2)\n",
-	    WINDOW_S, WARMUP_S, jpeg_bytes / 1024, MJPEG_QUALITY);
-	printf(
-	    "| stream | CPU %% of a core | of which fake-device copy %% | driver CPU %% | frames "
-	    "decoded | skipped undecoded | drops | lost (no buffer) | tracker samples / sent | "
-	    "allocs | heap delta B | floor (<%.0f%%, 0 drops, 0 allocs) |\n"
-	    "|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-	    FLOOR_CPU_PCT);
-	int ok = 1;
-	for (int i = 0; i < NRUNS; i++) {
-		const struct result *r = &res[i];
-		int pass = r->net_pct < FLOOR_CPU_PCT && r->drops == 0 && r->lost_no_buffer == 0 &&
-		           r->allocs == 0;
-		ok = i == JUDGED_RUN ? pass : ok;
-		printf("| %s | %.2f | %.2f | %.2f | %lu | %lld | %lld | %lld | %lu / %lu | %lu | "
-		       "%lld | %s%s |\n",
-		       r->name, r->cpu_pct, r->copy_pct, r->net_pct, r->frames, r->skipped,
-		       r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs, r->heap_delta,
-		       pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
+	if (failed) {
+		return 1;
 	}
-	printf("floor judged on the daemon's default configuration: %s: %s\n", res[JUDGED_RUN].name,
-	       ok ? "pass" : "FAIL");
-	return ok ? 0 : 1;
+	return report(res, selected) ? 0 : 1;
 }
