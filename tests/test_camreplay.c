@@ -208,6 +208,72 @@ START_TEST(skip_until)
 }
 END_TEST
 
+/* Reads the session's frames until the end; checks each against 2x2 (or sxs) means. */
+static int read_downscaled(struct cam *c, int s)
+{
+	int n = 0;
+	for (;;) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		ck_assert_int_eq(poll(&p, 1, 2000), 1);
+		struct cam_frame f;
+		int rc = cam_read(c, &f);
+		if (rc == -ENODATA) {
+			return n;
+		}
+		ck_assert_int_ge(rc, 0);
+		if (rc == 0) {
+			continue;
+		}
+		ck_assert_int_eq(f.width, W / s);
+		ck_assert_int_eq(f.height, H / s);
+		for (int y = 0; y < f.height; y++) {
+			for (int x = 0; x < f.width; x++) {
+				unsigned sum = 0;
+				for (int i = 0; i < s * s; i++) {
+					sum += pix(s * x + i % s, s * y + i / s, (int)f.sequence);
+				}
+				ck_assert_uint_eq(f.gray[y * f.stride + x],
+				                  (sum + (unsigned)(s * s) / 2) / (unsigned)(s * s));
+			}
+		}
+		n++;
+	}
+}
+
+/* Downscale: fixed and auto, block means, geometry; a factor that does not divide. */
+START_TEST(downscale)
+{
+	make_session();
+	char spec[96], err[160] = "";
+	struct cam *c = NULL;
+	struct cam_geometry g;
+	snprintf(spec, sizeof(spec), "replay:%s", dir);
+	struct cam_config fixed = {.downscale = 4, .err = err, .err_len = sizeof(err)};
+	ck_assert_msg(cam_open(spec, &fixed, &c) == 0, "%s", err);
+	cam_geometry(c, &g);
+	ck_assert_int_eq(g.device_width, W);
+	ck_assert_int_eq(g.width, W / 4);
+	ck_assert_int_eq(g.height, H / 4);
+	ck_assert_int_eq(g.scale, 4);
+	ck_assert_int_eq(read_downscaled(c, 4), 7); /* 3, 5 and 7 are bad at any scale */
+	cam_close(c);
+	/* auto: 64/8 < 20 <= 64/2, and 48 is divisible by 2 */
+	struct cam_config aut = {.downscale = CAM_DOWNSCALE_AUTO, .min_width = 20};
+	ck_assert_int_eq(cam_open(spec, &aut, &c), 0);
+	cam_geometry(c, &g);
+	ck_assert_int_eq(g.scale, 2);
+	ck_assert_int_eq(read_downscaled(c, 2), 7);
+	cam_close(c);
+	struct cam_config bad = {.downscale = 3, .err = err, .err_len = sizeof(err)};
+	ck_assert_int_eq(cam_open(spec, &bad, &c), -EINVAL);
+	struct cam_config no_min = {.downscale = CAM_DOWNSCALE_AUTO};
+	ck_assert_int_eq(cam_open(spec, &no_min, &c), -EINVAL);
+	struct cam_config odd = {.width = 62, .height = 48, .downscale = 4};
+	ck_assert_int_eq(cam_open(spec, &odd, &c), -EINVAL); /* 62 is not divisible */
+	cleanup();
+}
+END_TEST
+
 static int open_with_index(const char *text, char *err, size_t len)
 {
 	char p[128], spec[96];
@@ -448,6 +514,7 @@ int main(void)
 	tcase_add_test(t, timeline_and_bad_frames);
 	tcase_add_test(t, skip_until);
 	tcase_add_test(t, bad_sessions);
+	tcase_add_test(t, downscale);
 	tcase_add_test(t, png_shim);
 	tcase_add_test(t, record_replay_and_udp);
 	suite_add_tcase(s, t);

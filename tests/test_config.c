@@ -2,7 +2,11 @@
  * test_config.c: handeyed's INI configuration (daemon/config.h): the shipped
  * daemon/handeyed.conf equals the built-in defaults, every kind of error
  * names the file and the right line, ranges and cross-key checks, and the
- * ring capacities derived from the configuration.
+ * ring capacities derived from the configuration. [camera] downscale: the
+ * key, auto's choice for several sizes, the intrinsics scaled for the
+ * delivered size (checked against OpenCV's projection in /usr/bin/python3),
+ * and the daemon's start with a replayed 1280x720 camera (delivered 640x360,
+ * ring slots of that size, intrinsics of neither size refused at start).
  */
 #include <check.h>
 #include <errno.h>
@@ -10,10 +14,17 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "daemon/config.h"
+#include "daemon/hed_private.h"
+#include "drivers/camera.h"
+#include "drivers/imgconv.h"
 
 #define ERRLEN 512
+#define PROJ_TOL_PX 1e-9 /* pixel agreement of full-size and scaled projections */
+#define N_POINTS 50      /* 3-D points projected through both cameras */
+#define SEED 11
 
 /* Loads text and expects failure with exactly this message. */
 static void expect_error(const char *text, const char *msg)
@@ -181,6 +192,273 @@ START_TEST(ring_capacities)
 }
 END_TEST
 
+START_TEST(downscale_key)
+{
+	struct cfg c;
+	char err[ERRLEN] = "";
+	cfg_defaults(&c);
+	ck_assert_int_eq(c.camera_downscale, CFG_DOWNSCALE_AUTO);
+	const char *vals[] = {"auto", "1", "2", "4", "8"};
+	const int want[] = {CFG_DOWNSCALE_AUTO, 1, 2, 4, 8};
+	for (int i = 0; i < 5; i++) {
+		char text[128];
+		snprintf(text, sizeof(text), "[camera]\nwidth = 1920\nheight = 1080\ndownscale = %s\n",
+		         vals[i]);
+		ck_assert_msg(cfg_load_string(text, "t.conf", &c, err, sizeof(err)) == 0, "%s", err);
+		ck_assert_int_eq(c.camera_downscale, want[i]);
+	}
+	expect_error("[camera]\n\ndownscale = 3\n",
+	             "t.conf:3: [camera] downscale: '3' is not auto, 1, 2, 4 or 8");
+	expect_error("[camera]\ndownscale = 0\n",
+	             "t.conf:2: [camera] downscale: '0' is not auto, 1, 2, 4 or 8");
+	expect_error("[camera]\ndownscale = 16\n",
+	             "t.conf:2: [camera] downscale: '16' is not auto, 1, 2, 4 or 8");
+	expect_error("[camera]\ndownscale = Auto\n",
+	             "t.conf:2: [camera] downscale: 'Auto' is not auto, 1, 2, 4 or 8");
+	expect_error("[camera]\ndownscale = 2.0\n",
+	             "t.conf:2: [camera] downscale: '2.0' is not auto, 1, 2, 4 or 8");
+	/* 750 is not divisible by 4: named on the later of the keys */
+	expect_error("[camera]\ndownscale = 4\nwidth = 1000\nheight = 750\n",
+	             "t.conf:4: [camera] downscale does not divide width and height");
+	expect_error("[camera]\ndownscale = 2\ndownscale = 2\n",
+	             "t.conf:3: [camera] downscale: set again (first on line 2)");
+}
+END_TEST
+
+START_TEST(downscale_auto_sizes)
+{
+	struct cfg c;
+	cfg_defaults(&c);
+	static const struct {
+		int w, h, s;
+	} cases[] = {
+	    {640, 480, 1},   {1280, 720, 2},  {1920, 1080, 2}, {3840, 2160, 4}, {7680, 4320, 8},
+	    {320, 240, 1},   {1279, 720, 1},  {1280, 721, 1},  {1280, 1024, 2}, {2560, 1440, 4},
+	    {1024, 768, 1},  {800, 600, 1},   {2592, 1944, 4}, {1296, 972, 2},
+	};
+	for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
+		int s = cfg_downscale_for(&c, cases[i].w, cases[i].h);
+		ck_assert_msg(s == cases[i].s, "%dx%d: %d, want %d", cases[i].w, cases[i].h, s,
+		              cases[i].s);
+		ck_assert_int_eq(cam_downscale_auto(cases[i].w, cases[i].h, CFG_SFM_MIN_WIDTH), s);
+		ck_assert_int_ge(cases[i].w / s, s > 1 ? CFG_SFM_MIN_WIDTH : 1);
+	}
+	ck_assert_int_eq(cam_downscale_auto(1920, 1080, 0), 1);
+	ck_assert_int_eq(cam_downscale_auto(0, 1080, 640), 1);
+	ck_assert_int_eq(cam_downscale_auto(1920, 1080, 100), 8);
+	/* ring slots follow the delivered size */
+	ck_assert_uint_eq(cfg_frame_pixels(&c), 640u * 480u);
+	c.camera_width = 1920;
+	c.camera_height = 1080;
+	ck_assert_uint_eq(cfg_frame_pixels(&c), 960u * 540u);
+	c.camera_downscale = 1;
+	ck_assert_int_eq(cfg_downscale_for(&c, 1920, 1080), 1);
+	ck_assert_uint_eq(cfg_frame_pixels(&c), 1920u * 1080u);
+	c.camera_downscale = 4;
+	ck_assert_int_eq(cfg_downscale_for(&c, 640, 480), 4);
+	ck_assert_uint_eq(cfg_frame_pixels(&c), 480u * 270u);
+}
+END_TEST
+
+/* A 1920x1080 camera with OpenCV's 5-coefficient distortion. */
+static he_camera full_camera(void)
+{
+	he_camera k = {.width = 1920,
+	               .height = 1080,
+	               .fx = 1402.5,
+	               .fy = 1398.25,
+	               .cx = 963.375,
+	               .cy = 537.625,
+	               .dist = {-0.213, 0.057, 0.0011, -0.00052, 0.0093},
+	               .n_dist = 5};
+	return k;
+}
+
+/* Writes "fx fy cx cy d0..d4" of k to f. */
+static void put_camera(FILE *f, const he_camera *k)
+{
+	fprintf(f, "%.17g %.17g %.17g %.17g", k->fx, k->fy, k->cx, k->cy);
+	for (int i = 0; i < 5; i++) {
+		fprintf(f, " %.17g", k->dist[i]);
+	}
+	fprintf(f, "\n");
+}
+
+START_TEST(intrinsics_scaled_agree_with_opencv)
+{
+	he_camera full = full_camera();
+	char dir[] = "/tmp/test_config.XXXXXX", path[128], cmd[2048], err[ERRLEN] = "";
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	snprintf(path, sizeof(path), "%s/cams.txt", dir);
+	FILE *f = fopen(path, "w");
+	ck_assert_ptr_nonnull(f);
+	put_camera(f, &full);
+	for (int s = 2; s <= 8; s *= 2) {
+		he_camera k;
+		ck_assert_int_eq(cfg_intrinsics_for(&full, 1920, 1080, s, &k, err, sizeof(err)), 0);
+		ck_assert_int_eq(k.width, 1920 / s);
+		ck_assert_int_eq(k.height, 1080 / s);
+		ck_assert_int_eq(k.n_dist, 5);
+		ck_assert_int_eq(memcmp(k.dist, full.dist, sizeof(k.dist)), 0);
+		fprintf(f, "%d ", s);
+		put_camera(f, &k);
+	}
+	fclose(f);
+	/*
+	 * OpenCV projects seeded points in the field of view through each camera;
+	 * x' = (x + 0.5)/s - 0.5 must hold (c/s instead of the centre convention
+	 * would miss by 0.25-0.44 px)
+	 */
+	snprintf(cmd, sizeof(cmd),
+	         "/usr/bin/python3 -c 'import cv2, numpy as np\n"
+	         "L = open(\"%s\").read().split(\"\\n\")\n"
+	         "def KD(v): return np.array([[v[0],0,v[2]],[0,v[1],v[3]],[0,0,1.]]), np.array(v[4:9])\n"
+	         "K, D = KD([float(x) for x in L[0].split()])\n"
+	         "r = np.random.default_rng(%d)\n"
+	         "z = r.uniform(0.3, 2.0, %d)\n"
+	         "P = np.c_[r.uniform(-0.65, 0.65, %d) * z, r.uniform(-0.36, 0.36, %d) * z, z]\n"
+	         "x, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, D)\n"
+	         "worst = 0\n"
+	         "for l in L[1:4]:\n"
+	         "  v = [float(t) for t in l.split()]; s = v[0]; Ks, Ds = KD(v[1:])\n"
+	         "  y, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), Ks, Ds)\n"
+	         "  worst = max(worst, np.abs((x + 0.5) / s - 0.5 - y).max())\n"
+	         "print(repr(worst))' > %s/worst.txt",
+	         path, SEED, N_POINTS, N_POINTS, N_POINTS, dir);
+	ck_assert_int_eq(system(cmd), 0);
+	snprintf(path, sizeof(path), "%s/worst.txt", dir);
+	f = fopen(path, "r");
+	double worst = 1;
+	ck_assert_int_eq(fscanf(f, "%lf", &worst), 1);
+	fclose(f);
+	ck_assert_msg(worst < PROJ_TOL_PX, "full and scaled projections differ by %g px", worst);
+	snprintf(cmd, sizeof(cmd), "rm -rf '%s'", dir);
+	ck_assert_int_eq(system(cmd), 0);
+}
+END_TEST
+
+START_TEST(intrinsics_size_mismatch)
+{
+	he_camera full = full_camera(), out, k;
+	char err[ERRLEN] = "";
+	memset(&out, 0x5a, sizeof(out));
+	he_camera before = out;
+	full.width = 1280;
+	full.height = 720;
+	ck_assert_int_eq(cfg_intrinsics_for(&full, 1920, 1080, 2, &out, err, sizeof(err)),
+	                 -EINVAL);
+	ck_assert_str_eq(err, "intrinsics are for 1280x720, but the camera delivers 960x540 "
+	                      "(1920x1080 / 2): calibrate the camera at its size");
+	ck_assert_int_eq(memcmp(&out, &before, sizeof(out)), 0);
+	ck_assert_int_eq(cfg_intrinsics_for(&full, 1920, 1080, 3, &out, err, sizeof(err)), -EINVAL);
+	/* intrinsics already of the delivered size are used as they are */
+	full.width = 960;
+	full.height = 540;
+	ck_assert_int_eq(cfg_intrinsics_for(&full, 1920, 1080, 2, &k, err, sizeof(err)), 0);
+	ck_assert_int_eq(memcmp(&k, &full, sizeof(k)), 0);
+	/* and so are the full size's at scale 1 */
+	full = full_camera();
+	ck_assert_int_eq(cfg_intrinsics_for(&full, 1920, 1080, 1, &k, err, sizeof(err)), 0);
+	ck_assert_int_eq(memcmp(&k, &full, sizeof(k)), 0);
+}
+END_TEST
+
+/* Writes a camera.yaml of k (OpenCV FileStorage, as camera_from reads it). */
+static void write_yaml(const char *path, const he_camera *k)
+{
+	FILE *f = fopen(path, "w");
+	ck_assert_ptr_nonnull(f);
+	fprintf(f,
+	        "%%YAML:1.0\n---\nimage_width: %d\nimage_height: %d\ncamera_matrix: !!opencv-matrix\n"
+	        "   rows: 3\n   cols: 3\n   dt: d\n   data: [ %.17g, 0., %.17g, 0., %.17g, %.17g, 0., "
+	        "0., 1. ]\n"
+	        "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+	        "   data: [ %.17g, %.17g, %.17g, %.17g, %.17g ]\n",
+	        k->width, k->height, k->fx, k->cx, k->fy, k->cy, k->dist[0], k->dist[1], k->dist[2],
+	        k->dist[3], k->dist[4]);
+	fclose(f);
+}
+
+/* A replay session of two 1280x720 frames and a daemon configuration for it. */
+static void write_session(const char *dir, const char *yaml, char *conf, size_t len)
+{
+	static uint8_t img[1280 * 720];
+	char p[256];
+	snprintf(p, sizeof(p), "mkdir -p %s/rgb %s/state", dir, dir);
+	ck_assert_int_eq(system(p), 0);
+	for (int k = 0; k < 2; k++) {
+		for (int i = 0; i < 1280 * 720; i++) {
+			img[i] = (uint8_t)((i % 1280) * 7 + (i / 1280) * 3 + k);
+		}
+		snprintf(p, sizeof(p), "%s/rgb/%d.png", dir, k);
+		ck_assert_int_eq(imgconv_png_write_gray(p, img, 1280, 720, 1280, 1), 0);
+	}
+	snprintf(p, sizeof(p), "%s/rgb.txt", dir);
+	FILE *f = fopen(p, "w");
+	fprintf(f, "# timestamp filename\n10.0 rgb/0.png\n10.1 rgb/1.png\n");
+	fclose(f);
+	snprintf(conf, len, "%s/handeyed.conf", dir);
+	f = fopen(conf, "w");
+	fprintf(f,
+	        "[camera]\nsource = replay:%s\nintrinsics = %s\nwidth = 1280\nheight = 720\n"
+	        "[tracker]\nport = %d\nbind = 127.0.0.1\n[lcm]\nurl = memq://\n"
+	        "[calibration]\nstate_dir = %s/state\n",
+	        dir, yaml, 31000 + (int)(getpid() % 1000), dir);
+	fclose(f);
+}
+
+/* The daemon's start on a 1280x720 camera: auto delivers 640x360. */
+START_TEST(daemon_start_downscaled)
+{
+	char dir[] = "/tmp/test_config.XXXXXX", yaml[128], conf[256], log[160], err[ERRLEN] = "";
+	char line[1024];
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	he_camera k = full_camera();
+	k.width = 1280;
+	k.height = 720;
+	snprintf(yaml, sizeof(yaml), "%s/camera.yaml", dir);
+	write_yaml(yaml, &k);
+	write_session(dir, yaml, conf, sizeof(conf));
+	snprintf(log, sizeof(log), "%s/log.txt", dir);
+	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
+	struct hed *h = NULL;
+	int rc = hed_new(conf, &h, err, sizeof(err));
+	ck_assert_msg(rc == 0, "%s", err);
+	ck_assert_int_eq(h->cam_geom.width, 640);
+	ck_assert_int_eq(h->cam_geom.height, 360);
+	ck_assert_int_eq(h->cam_geom.scale, 2);
+	ck_assert_uint_eq(h->frame_bytes, 640u * 360u);
+	ck_assert_int_eq(h->intrinsics.width, 640);
+	ck_assert(h->intrinsics.fx == k.fx / 2 && h->intrinsics.cy == (k.cy + 0.5) / 2 - 0.5);
+	hed_free(h);
+	/* intrinsics of neither 1280x720 nor 640x360: refused at start */
+	k.width = 800;
+	k.height = 600;
+	write_yaml(yaml, &k);
+	h = NULL;
+	rc = hed_new(conf, &h, err, sizeof(err));
+	ck_assert_int_eq(rc, -EINVAL);
+	ck_assert_ptr_null(h);
+	ck_assert_msg(strstr(err, "intrinsics are for 800x600, but the camera delivers 640x360 "
+	                          "(1280x720 / 2)") != NULL,
+	              "%s", err);
+	fflush(stderr);
+	FILE *f = fopen(log, "r");
+	int saw_open = 0, saw_ring = 0;
+	while (fgets(line, sizeof(line), f)) {
+		saw_open += strstr(line, "open (replay): 1280x720, delivered 640x360 (downscale 2, "
+		                         "auto: ") != NULL &&
+		            strstr(line, "intrinsics scaled to it") != NULL;
+		saw_ring += strstr(line, "frame ring: 527 frames of 640x360 (1280x720 / 2)") != NULL;
+	}
+	fclose(f);
+	ck_assert_int_eq(saw_open, 1);
+	ck_assert_int_eq(saw_ring, 2);
+	snprintf(line, sizeof(line), "rm -rf '%s'", dir);
+	ck_assert_int_eq(system(line), 0);
+}
+END_TEST
+
 static Suite *config_suite(void)
 {
 	Suite *s = suite_create("config");
@@ -196,6 +474,11 @@ static Suite *config_suite(void)
 	tcase_add_test(tc, missing_file);
 	tcase_add_test(tc, failure_leaves_output_untouched);
 	tcase_add_test(tc, ring_capacities);
+	tcase_add_test(tc, downscale_key);
+	tcase_add_test(tc, downscale_auto_sizes);
+	tcase_add_test(tc, intrinsics_scaled_agree_with_opencv);
+	tcase_add_test(tc, intrinsics_size_mismatch);
+	tcase_add_test(tc, daemon_start_downscaled);
 	suite_add_tcase(s, tc);
 	return s;
 }

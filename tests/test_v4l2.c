@@ -465,6 +465,69 @@ START_TEST(downscale)
 }
 END_TEST
 
+static void small_recording(char *path, const char *extra);
+
+/*
+ * downscale auto: decided on the size the device settled on (not the one
+ * asked for), reported by cam_geometry(); min_width is required.
+ */
+START_TEST(downscale_auto)
+{
+	struct cam_config cfg = {.downscale = CAM_DOWNSCALE_AUTO, .min_width = 40};
+	struct v4l2_fake *fk = NULL;
+	struct cam_geometry g;
+	struct cam *c = open_fake(DATA "v4l2_yuyv.rec", &cfg, &fk);
+	cam_geometry(c, &g);
+	ck_assert_int_eq(g.device_width, 96); /* 96/4 < 40 <= 96/2 */
+	ck_assert_int_eq(g.device_height, 72);
+	ck_assert_int_eq(g.scale, 2);
+	ck_assert_int_eq(g.width, 48);
+	ck_assert_int_eq(g.height, 36);
+	ck_assert_uint_eq(g.fourcc, V4L2_PIX_FMT_YUYV);
+	struct got *gt = calloc(1, sizeof(*gt));
+	collect(c, fk, gt);
+	ck_assert_int_gt(gt->n, 0);
+	ck_assert_int_eq(gt->width, 48);
+	ck_assert_int_eq(gt->height, 36);
+	cam_close(c);
+	v4l2_fake_free(fk);
+	/* MJPEG 160x120: 160/8 = 20 >= 20, in the DCT domain */
+	struct cam_config mj = {.downscale = CAM_DOWNSCALE_AUTO, .min_width = 20};
+	c = open_fake(DATA "v4l2_mjpg.rec", &mj, &fk);
+	cam_geometry(c, &g);
+	ck_assert_int_eq(g.scale, 8);
+	memset(gt, 0, sizeof(*gt));
+	collect(c, fk, gt);
+	ck_assert_int_eq(gt->width, 20);
+	ck_assert_int_eq(gt->height, 15);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.frames, 12); /* as at full size (v4l2_mjpg.chk) */
+	cam_close(c);
+	v4l2_fake_free(fk);
+	/* asked 640x480 (which would give 8), the device has 16x8: 2 */
+	char path[] = "/tmp/test_v4l2_auto_XXXXXX";
+	small_recording(path, "");
+	struct cam_config settled = {
+	    .width = 640, .height = 480, .downscale = CAM_DOWNSCALE_AUTO, .min_width = 8};
+	c = open_fake(path, &settled, &fk);
+	cam_geometry(c, &g);
+	ck_assert_int_eq(g.device_width, 16);
+	ck_assert_int_eq(g.scale, 2);
+	ck_assert_int_eq(g.width, 8);
+	ck_assert_int_eq(g.height, 4);
+	cam_close(c);
+	v4l2_fake_free(fk);
+	unlink(path);
+	free(gt);
+	struct cam_config no_min = {.downscale = CAM_DOWNSCALE_AUTO};
+	ck_assert_int_eq(v4l2_fake_new(DATA "v4l2_yuyv.rec", NULL, &fk, NULL, 0), 0);
+	ck_assert_int_eq(cam_v4l2_open_sys("/dev/video0", &no_min, v4l2_fake_sys(fk), &c),
+	                 -EINVAL);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
 /* Sequence numbers wrap at 2^32 without a false gap; a real gap across the
  * wrap counts. The device settles the asked size to what it has. */
 START_TEST(sequence_wrap_and_settled_size)
@@ -787,6 +850,7 @@ static Suite *suite(void)
 	tcase_add_test(t, stalled_reader_drops);
 	tcase_add_test(t, unplug_reopen);
 	tcase_add_test(t, downscale);
+	tcase_add_test(t, downscale_auto);
 	tcase_add_test(t, skip_until_mjpeg);
 	tcase_add_test(t, skip_until_grey_zero_copy);
 	tcase_add_test(t, skip_until_copied_timestamps);
