@@ -15,6 +15,7 @@
 #include <sys/timerfd.h>
 #include <syslog.h>
 #include <systemd/sd-daemon.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "daemon/hed_private.h"
@@ -22,7 +23,6 @@
 #define HED_FIXED_FDS 7 /* signal, timer, worker, lcm, camera, tracker, foot switch */
 #define HED_MAX_FDS (HED_FIXED_FDS + CON_MAX_POLLFDS)
 #define HED_FRAME_ALIGN 64
-#define HED_KEEP_SLACK 0.9 /* keep a frame once 90% of the keep period passed */
 #define HED_XSTR(x) #x
 #define HED_STR(x) HED_XSTR(x)
 #define HED_MIB (1024.0 * 1024.0)
@@ -206,6 +206,9 @@ static int hed_open_tracker(struct hed *h)
 		return 0;
 	}
 	h->s[HED_TRK].dead = 0;
+	int polled = !strncmp(h->cfg.tracker_source, "ndi", 3);
+	h->trk_coalesce_ns = polled ? 0 : (int64_t)(HED_TRK_COALESCE_S * NS_PER_S);
+	h->trk_hold_ns = 0;
 	hed_log(LOG_INFO, "tracker '%s' open (body %d)", h->cfg.tracker_source,
 	        h->cfg.tracker_body);
 	return 0;
@@ -599,10 +602,14 @@ static void hed_keep_pose(struct hed *h, const struct trk_sample *t)
 	s->last_hw_ts = t->tracker_ts;
 }
 
-/* The tracker's fd is readable. */
+/*
+ * The tracker's fd is readable, or its coalescing hold is over: read what
+ * is there; if that was anything, hold the fd out of the poll set for
+ * trk_coalesce_ns (hed_pollset).
+ */
 static void hed_on_tracker(struct hed *h)
 {
-	size_t n = 0;
+	size_t n = 0, total = 0;
 	int rc;
 	do {
 		rc = trk_read(h->trk, h->trk_buf, HED_TRK_BATCH, &n);
@@ -610,6 +617,7 @@ static void hed_on_tracker(struct hed *h)
 			hed_stream_failed(h, HED_TRK, rc);
 			return;
 		}
+		total += n;
 		for (size_t i = 0; i < n; i++) {
 			if (h->trk_buf[i].body == h->cfg.tracker_body &&
 			    hed_pose_ok(h, &h->trk_buf[i])) {
@@ -617,6 +625,7 @@ static void hed_on_tracker(struct hed *h)
 			}
 		}
 	} while (n == HED_TRK_BATCH);
+	h->trk_hold_ns = total > 0 ? h->loop_ns + h->trk_coalesce_ns : 0;
 }
 
 /* LCM's fd is readable: handle, then act on the queued commands. */
@@ -769,6 +778,12 @@ static void hed_on_signal(struct hed *h)
 
 /* ------------------------------------------------------------- the loop */
 
+/* 1 while the tracker's fd is out of the poll set (HED_TRK_COALESCE_S). */
+static int hed_trk_held(const struct hed *h)
+{
+	return h->loop_ns < h->trk_hold_ns;
+}
+
 /* Fills the pollfd set; fixed slots first, then libusb's. Returns the count. */
 static int hed_pollset(struct hed *h, struct pollfd *fds)
 {
@@ -778,7 +793,7 @@ static int hed_pollset(struct hed *h, struct pollfd *fds)
 	    work_fd(h->work),
 	    h->pub ? pub_fd(h->pub) : -1,
 	    h->cam ? cam_fd(h->cam) : -1,
-	    h->trk ? trk_fd(h->trk) : -1,
+	    h->trk && !hed_trk_held(h) ? trk_fd(h->trk) : -1,
 	    h->fsw ? con_switch_fd(h->fsw) : -1,
 	};
 	for (int i = 0; i < HED_FIXED_FDS; i++) {
@@ -799,8 +814,8 @@ static void hed_dispatch(struct hed *h, const struct pollfd *fds, int n)
 	if (fds[4].revents) {
 		hed_on_camera(h);
 	}
-	if (fds[5].revents && h->trk) {
-		hed_on_tracker(h);
+	if (h->trk && (fds[5].fd >= 0 ? fds[5].revents != 0 : !hed_trk_held(h))) {
+		hed_on_tracker(h); /* readable, or its hold is over */
 	}
 	if (fds[2].revents) {
 		hed_on_work_done(h);
@@ -825,6 +840,19 @@ static void hed_dispatch(struct hed *h, const struct pollfd *fds, int n)
 	}
 }
 
+/* ppoll's timeout: until the tracker's hold ends (in ts), or NULL (none). */
+static const struct timespec *hed_poll_timeout(const struct hed *h, struct timespec *ts)
+{
+	if (!h->trk || !hed_trk_held(h)) {
+		return NULL;
+	}
+	int64_t wait = h->trk_hold_ns - pub_mono_ns();
+	wait = wait > 0 ? wait : 0;
+	ts->tv_sec = wait / NS_PER_S;
+	ts->tv_nsec = wait % NS_PER_S;
+	return ts;
+}
+
 int hed_run(struct hed *h)
 {
 	struct pollfd fds[HED_MAX_FDS];
@@ -833,7 +861,8 @@ int hed_run(struct hed *h)
 	        h->cfg.command_channel);
 	while (!h->stop) {
 		int n = hed_pollset(h, fds);
-		int rc = poll(fds, (nfds_t)n, -1);
+		struct timespec ts;
+		int rc = ppoll(fds, (nfds_t)n, hed_poll_timeout(h, &ts), NULL);
 		h->loop_ns = pub_mono_ns(); /* right after the wake-up */
 		if (rc < 0 && errno == EINTR) {
 			continue;

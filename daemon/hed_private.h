@@ -27,6 +27,18 @@
 #define HED_REOPEN_S 2.0      /* retry interval for a camera/tracker that failed */
 #define HED_MOTION_STEP_S 0.5 /* movement length for the status's axis spread */
 #define NS_PER_S 1000000000LL
+#define HED_KEEP_SLACK 0.9 /* keep a frame once 90% of the keep period passed */
+/*
+ * A datagram tracker (DTrack) is read at most every HED_TRK_COALESCE_S while
+ * it delivers: after a read its fd leaves the poll set for that long, and
+ * the loop reads it when the time is up, so a 300 Hz stream costs ~100
+ * wake-ups a second, not 300. No accuracy is lost: every datagram keeps the
+ * kernel's receive stamp (SO_TIMESTAMPNS) and the socket buffer holds
+ * seconds of them; a pose reaches the ring at most this much later, far
+ * less than a calibration window's HED_POSE_MARGIN_S. Not for the polled
+ * NDI tracker, whose next request waits for the read of the last reply.
+ */
+#define HED_TRK_COALESCE_S 0.01
 
 /* Counters of one stream, and what the last status period saw. */
 struct hed_stream {
@@ -78,6 +90,8 @@ struct hed {
 	struct ring *poses;
 	size_t frame_bytes;   /* pixels per frame slot */
 	int64_t next_keep_ns; /* decimation to keep_fps */
+	int64_t trk_coalesce_ns; /* HED_TRK_COALESCE_S for a datagram tracker, else 0 */
+	int64_t trk_hold_ns;     /* tracker fd out of the poll set until then */
 	struct trk_sample trk_buf[HED_TRK_BATCH];
 	he_pose *status_poses; /* for the status's motion coverage */
 	size_t status_cap;

@@ -9,15 +9,20 @@
  * Allocations are counted by interposing malloc/calloc/realloc for that
  * thread, and by the mallinfo2() change of bytes in use.
  *
- * Each stream is measured twice: with a consumer that takes every frame
- * (every frame decoded), and as the daemon runs it: keeping KEEP_FPS of the
+ * Rows: each stream with a consumer that takes every frame (every frame
+ * decoded), and as the daemon runs it: keeping the default keep_fps of the
  * 30 fps with daemon/hed.c's rule (keep a frame once HED_KEEP_SLACK of the
  * keep period has passed, copy it out) and telling the driver
- * cam_skip_until(next keep), so the frames in between are not decoded.
+ * cam_skip_until(next keep), so the frames in between are not decoded; the
+ * daemon's default also delivers downscale auto (CFG_SFM_MIN_WIDTH: 1080p
+ * -> 960x540, MJPEG scaled in the DCT domain). The loop is hed's: the
+ * tracker is read at most every HED_TRK_COALESCE_S while it delivers (one
+ * row reads it at every datagram, for comparison).
  *
  * Floors (DESIGN.md): under 5 % of one core, zero drops, no allocation in
  * steady state, judged on the daemon's default configuration (1080p30
- * MJPEG, keep_fps 15). Exit status 1 if that row misses a floor.
+ * MJPEG, keep_fps 15, downscale auto). Exit status 1 if that row misses a
+ * floor. `bench_capture ROW...` runs only those rows (e.g. under perf).
  */
 #include <arpa/inet.h>
 #include <errno.h>
@@ -35,6 +40,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "daemon/config.h"
+#include "daemon/hed_private.h"
 #include "drivers/camera.h"
 #include "drivers/dtrack.h"
 #include "drivers/imgconv.h"
@@ -52,10 +59,7 @@
 #define MJPEG_QUALITY 85
 #define FLOOR_CPU_PCT 5.0
 #define BENCH_PORT_BASE 25000
-#define KEEP_FPS 15.0      /* daemon/config.c's default keep_fps */
-#define HED_KEEP_SLACK 0.9 /* as daemon/hed.c */
-#define NS_PER_S 1000000000LL
-#define JUDGED_RUN 5 /* the daemon's default configuration */
+#define JUDGED_RUN 7 /* the daemon's default configuration */
 
 /* ---- counting allocations of the measuring thread ---- */
 
@@ -165,6 +169,7 @@ struct sender {
 	int port;
 	volatile int stop;
 	unsigned long sent;
+	int width, height; /* delivered */
 };
 
 static void *send_tracker(void *arg)
@@ -212,6 +217,7 @@ struct result {
 	unsigned long frames, samples, allocs;
 	long long drops, lost_no_buffer, heap_delta, skipped;
 	unsigned long sent;
+	int width, height; /* delivered */
 };
 
 /* The consumer: every frame (keep_fps 0), or daemon/hed.c's decimation. */
@@ -235,24 +241,69 @@ static void consume(struct cam *c, struct consumer *k, const struct cam_frame *f
 	cam_skip_until(c, k->next_keep_ns);
 }
 
-/* Drains what poll found readable (fds: camera, tracker), as hed's loop. */
-static void drain(struct cam *c, struct trk *t, const struct pollfd *fds, struct consumer *k,
+static int64_t mono_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec;
+}
+
+/* The tracker side of hed's loop: HED_TRK_COALESCE_S hold after a read (or none). */
+struct trk_loop {
+	struct trk *t;
+	int64_t coalesce_ns; /* 0: read on every readable wake-up */
+	int64_t hold_ns;     /* fd out of the poll set until then */
+};
+
+/* Fills the tracker's pollfd and ppoll's timeout, as hed_pollset/hed_poll_timeout. */
+static const struct timespec *trk_poll(const struct trk_loop *l, struct pollfd *fd,
+                                       struct timespec *ts, int64_t now)
+{
+	fd->revents = 0;
+	if (now >= l->hold_ns) {
+		fd->fd = trk_fd(l->t);
+		ts->tv_sec = 0;
+		ts->tv_nsec = 100000000; /* 100 ms: the window's end is looked at */
+		return ts;
+	}
+	fd->fd = -1;
+	ts->tv_sec = 0;
+	ts->tv_nsec = l->hold_ns - now;
+	return ts;
+}
+
+/* Reads as hed_on_tracker: batches until one is not full, then the hold. */
+static void trk_drain(struct trk_loop *l, int64_t now, struct result *r)
+{
+	struct trk_sample smp[HED_TRK_BATCH];
+	size_t n = 0, total = 0;
+	do {
+		if (trk_read(l->t, smp, HED_TRK_BATCH, &n) < 0) {
+			break;
+		}
+		total += n;
+	} while (n == HED_TRK_BATCH);
+	r->samples += total;
+	l->hold_ns = total > 0 ? now + l->coalesce_ns : 0;
+}
+
+/* Drains what ppoll found readable (fds: camera, tracker), as hed_dispatch. */
+static void drain(struct cam *c, struct trk_loop *l, const struct pollfd *fds, struct consumer *k,
                   struct result *r)
 {
 	struct cam_frame f;
-	struct trk_sample smp[64];
-	size_t n = 0;
-	while (fds[0].revents && cam_read(c, &f) == 1) {
+	int64_t now = mono_ns();
+	for (int i = 0; fds[0].revents && i < HED_CAM_BATCH && cam_read(c, &f) == 1; i++) {
 		consume(c, k, &f);
 		r->frames++;
 	}
-	while (fds[1].revents && trk_read(t, smp, 64, &n) == 0 && n > 0) {
-		r->samples += n;
+	if (fds[1].fd >= 0 ? fds[1].revents != 0 : now >= l->hold_ns) {
+		trk_drain(l, now, r);
 	}
 }
 
 static int run(const char *name, const char *rec, int port, int downscale, double keep_fps,
-               struct result *r)
+               int coalesce, struct result *r)
 {
 	static uint8_t copy[W * H];
 	struct consumer k = {.keep_fps = keep_fps, .copy = copy};
@@ -262,7 +313,10 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	struct trk *t = NULL;
 	struct trk_config tc = {.port = port, .body = TRK_ANY_BODY};
 	char err[160] = "";
-	struct cam_config cc = {.downscale = downscale, .err = err, .err_len = sizeof(err)};
+	struct cam_config cc = {.downscale = downscale,
+	                        .min_width = CFG_SFM_MIN_WIDTH,
+	                        .err = err,
+	                        .err_len = sizeof(err)};
 	if (v4l2_fake_new(rec, &fc, &fk, err, sizeof(err)) < 0 ||
 	    cam_v4l2_open_sys("/dev/video0", &cc, v4l2_fake_sys(fk), &c) < 0 ||
 	    trk_open("dtrack", &tc, &t) < 0) {
@@ -274,6 +328,10 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	pthread_create(&th, NULL, send_tracker, &s);
 	struct pollfd fds[2] = {{.fd = cam_fd(c), .events = POLLIN},
 	                        {.fd = trk_fd(t), .events = POLLIN}};
+	struct trk_loop tl = {.t = t,
+	                      .coalesce_ns = coalesce ? (int64_t)(HED_TRK_COALESCE_S * NS_PER_S) : 0};
+	struct cam_geometry geom;
+	cam_geometry(c, &geom);
 	struct result warm = {0};
 	double t0 = now_s(), cpu0 = 0, start = 0;
 	struct v4l2_fake_stats fs0, fs1;
@@ -282,7 +340,9 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	unsigned long sent0 = 0;
 	*r = (struct result){.name = name};
 	for (;;) {
-		poll(fds, 2, 100);
+		struct timespec ts;
+		fds[0].revents = 0;
+		ppoll(fds, 2, trk_poll(&tl, &fds[1], &ts, mono_ns()), NULL);
 		double now = now_s();
 		if (!start && now - t0 >= WARMUP_S) {
 			start = now;
@@ -297,7 +357,7 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 		if (start && now - start >= WINDOW_S) {
 			break;
 		}
-		drain(c, t, fds, &k, start ? r : &warm);
+		drain(c, &tl, fds, &k, start ? r : &warm);
 	}
 	counting = 0;
 	double cpu = thread_cpu_s() - cpu0, wall = now_s() - start;
@@ -316,6 +376,8 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	r->lost_no_buffer = (long long)(fs1.no_buffer - fs0.no_buffer);
 	r->heap_delta = (long long)m1.uordblks - (long long)m0.uordblks;
 	r->sent = sent1 - sent0;
+	r->width = geom.width;
+	r->height = geom.height;
 	trk_close(t);
 	cam_close(c);
 	v4l2_fake_free(fk);
@@ -325,29 +387,31 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 /* One row of the table: a stream and a consumer. */
 struct row {
 	const char *name;
-	int mjpeg;       /* 0: YUYV recording, 1: MJPEG */
-	int downscale;   /* cam_config.downscale */
-	double keep_fps; /* 0: every frame */
+	int mjpeg;     /* 0: YUYV recording, 1: MJPEG */
+	int downscale; /* cam_config.downscale (CAM_DOWNSCALE_AUTO: the daemon's default) */
+	int keep;      /* 1: keep the daemon's default keep_fps (cam_skip_until); 0: every frame */
+	int per_datagram; /* 1: the tracker read at every datagram (no HED_TRK_COALESCE_S) */
 };
 
 static const struct row rows[] = {
-    {.name = "1080p30 YUYV + 300 Hz DTrack, every frame", .mjpeg = 0, .downscale = 1},
-    {.name = "1080p30 MJPEG + 300 Hz DTrack, every frame", .mjpeg = 1, .downscale = 1},
-    {.name = "1080p30 MJPEG, downscale 2 (960x540) + 300 Hz DTrack, every frame",
-     .mjpeg = 1,
-     .downscale = 2},
-    {.name = "1080p30 YUYV + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)",
+    {.name = "YUYV, every frame", .mjpeg = 0, .downscale = 1},
+    {.name = "MJPEG, every frame", .mjpeg = 1, .downscale = 1},
+    {.name = "MJPEG, every frame, downscale 2", .mjpeg = 1, .downscale = 2},
+    {.name = "YUYV, keep 15 of 30, full size", .mjpeg = 0, .downscale = 1, .keep = 1},
+    {.name = "MJPEG, keep 15 of 30, full size", .mjpeg = 1, .downscale = 1, .keep = 1},
+    {.name = "YUYV, daemon default (keep 15 of 30, downscale auto)",
      .mjpeg = 0,
-     .downscale = 1,
-     .keep_fps = KEEP_FPS},
-    {.name = "1080p30 MJPEG + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)",
+     .downscale = CAM_DOWNSCALE_AUTO,
+     .keep = 1},
+    {.name = "MJPEG, daemon default, but the tracker read at every datagram",
      .mjpeg = 1,
-     .downscale = 1,
-     .keep_fps = KEEP_FPS},
-    {.name = "1080p30 MJPEG, downscale 2 + 300 Hz DTrack, keep 15 of 30 (cam_skip_until)",
+     .downscale = CAM_DOWNSCALE_AUTO,
+     .keep = 1,
+     .per_datagram = 1},
+    {.name = "MJPEG, daemon default (keep 15 of 30, downscale auto)",
      .mjpeg = 1,
-     .downscale = 2,
-     .keep_fps = KEEP_FPS},
+     .downscale = CAM_DOWNSCALE_AUTO,
+     .keep = 1},
 };
 
 #define NRUNS ((int)(sizeof(rows) / sizeof(rows[0])))
@@ -361,10 +425,10 @@ static int report(const struct result *res, const int *selected)
 	    "MJPEG frames %zu kB (quality %d, 4:2:2)\n",
 	    WINDOW_S, WARMUP_S, jpeg_bytes / 1024, MJPEG_QUALITY);
 	printf(
-	    "| stream | CPU %% of a core | of which fake-device copy %% | driver CPU %% | frames "
+	    "| 1080p30 + 300 Hz DTrack | delivered | CPU %% of a core | of which fake-device copy %% | driver CPU %% | frames "
 	    "decoded | skipped undecoded | drops | lost (no buffer) | tracker samples / sent | "
 	    "allocs | heap delta B | floor (<%.0f%%, 0 drops, 0 allocs) |\n"
-	    "|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+	    "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
 	    FLOOR_CPU_PCT);
 	for (int i = 0; i < NRUNS; i++) {
 		const struct result *r = &res[i];
@@ -374,9 +438,9 @@ static int report(const struct result *res, const int *selected)
 		int pass = r->net_pct < FLOOR_CPU_PCT && r->drops == 0 && r->lost_no_buffer == 0 &&
 		           r->allocs == 0;
 		ok = i == JUDGED_RUN ? pass : ok;
-		printf("| %s | %.2f | %.2f | %.2f | %lu | %lld | %lld | %lld | %lu / %lu | %lu | "
-		       "%lld | %s%s |\n",
-		       r->name, r->cpu_pct, r->copy_pct, r->net_pct, r->frames, r->skipped,
+		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %lu | %lld | %lld | %lld | %lu / %lu | "
+		       "%lu | %lld | %s%s |\n",
+		       i, r->name, r->width, r->height, r->cpu_pct, r->copy_pct, r->net_pct, r->frames, r->skipped,
 		       r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs, r->heap_delta,
 		       pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
 	}
@@ -418,13 +482,15 @@ int main(int argc, char **argv)
 		return 1;
 	}
 	struct result res[NRUNS];
+	struct cfg def;
+	cfg_defaults(&def); /* keep_fps as handeyed runs by default */
 	int port = BENCH_PORT_BASE + (int)(getpid() % 1000);
 	int failed = 0;
 	for (int i = 0; i < NRUNS && !failed; i++) {
 		const struct row *w = &rows[i];
 		if (selected[i]) {
 			failed = run(w->name, w->mjpeg ? mjpg : yuyv, port + i, w->downscale,
-			             w->keep_fps, &res[i]) < 0;
+			             w->keep ? def.keep_fps : 0, !w->per_datagram, &res[i]) < 0;
 		}
 	}
 	unlink(yuyv);
