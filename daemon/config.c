@@ -19,11 +19,11 @@
 #include "drivers/camera.h"
 
 enum cfg_type {
-	CFG_STRING, /* char[size] */
-	CFG_DOUBLE, /* double in [min, max] */
-	CFG_INT,    /* int in [min, max] (decimal or 0x hex) */
-	CFG_USBID,  /* "VVVV:PPPP" hex, or "none" */
-	CFG_FORMAT, /* camera pixel format name */
+	CFG_STRING,    /* char[size] */
+	CFG_DOUBLE,    /* double in [min, max] */
+	CFG_INT,       /* int in [min, max] (decimal or 0x hex) */
+	CFG_USBID,     /* "VVVV:PPPP" hex, or "none" */
+	CFG_FORMAT,    /* camera pixel format name */
 	CFG_DOWNSCALE, /* "auto" (CFG_DOWNSCALE_AUTO) or 1, 2, 4, 8 */
 };
 

@@ -20,7 +20,7 @@
 extern "C" {
 #endif
 
-#define CFG_STR_MAX 256 /* longest string value, with its NUL */
+#define CFG_STR_MAX 256      /* longest string value, with its NUL */
 #define CFG_DOWNSCALE_AUTO 0 /* [camera] downscale = auto */
 /*
  * [camera] downscale = auto keeps the delivered width at least this: SfM's
@@ -44,8 +44,8 @@ struct cfg {
 	int camera_width;                /* wanted and largest accepted frame size */
 	int camera_height;
 	int camera_downscale; /* 1, 2, 4, 8, or CFG_DOWNSCALE_AUTO */
-	double camera_fps; /* expected frame rate */
-	double keep_fps;   /* frames kept per second for SfM */
+	double camera_fps;    /* expected frame rate */
+	double keep_fps;      /* frames kept per second for SfM */
 
 	/* [tracker] */
 	char tracker_source[CFG_STR_MAX]; /* trk_open() spec: dtrack, pcap:FILE, ndi:TTY */

@@ -112,8 +112,8 @@ static void hed_log_camera_open(const struct hed *h)
  */
 static int hed_camera_fits(struct hed *h, const struct cam_geometry *g, char *err, size_t errlen)
 {
-	if ((size_t)g->width * (size_t)g->height > h->frame_bytes || g->width > h->cfg.camera_width ||
-	    g->height > h->cfg.camera_height) {
+	if ((size_t)g->width * (size_t)g->height > h->frame_bytes ||
+	    g->width > h->cfg.camera_width || g->height > h->cfg.camera_height) {
 		snprintf(err, errlen,
 		         "it delivers %dx%d (%dx%d / %d), more than the frame ring holds for "
 		         "[camera] width x height %dx%d: configure the device's size there",

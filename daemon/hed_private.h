@@ -88,8 +88,8 @@ struct hed {
 	/* rings */
 	struct ring *frames;
 	struct ring *poses;
-	size_t frame_bytes;   /* pixels per frame slot */
-	int64_t next_keep_ns; /* decimation to keep_fps */
+	size_t frame_bytes;      /* pixels per frame slot */
+	int64_t next_keep_ns;    /* decimation to keep_fps */
 	int64_t trk_coalesce_ns; /* HED_TRK_COALESCE_S for a datagram tracker, else 0 */
 	int64_t trk_hold_ns;     /* tracker fd out of the poll set until then */
 	struct trk_sample trk_buf[HED_TRK_BATCH];

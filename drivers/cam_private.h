@@ -24,8 +24,8 @@ struct cam {
 	const struct cam_ops *ops;
 	int fd; /* what cam_fd() returns */
 	struct cam_stats stats;
-	int64_t skip_until_ns; /* cam_skip_until(): 0 skips nothing */
-	int64_t last_mono_ns;  /* mono_ns of the last frame cam_read() returned */
+	int64_t skip_until_ns;    /* cam_skip_until(): 0 skips nothing */
+	int64_t last_mono_ns;     /* mono_ns of the last frame cam_read() returned */
 	struct cam_geometry geom; /* cam_geometry(): set by the backend at open */
 	char last_error[CAM_ERROR_LEN];
 };

@@ -135,11 +135,11 @@ void cam_skip_until(struct cam *c, int64_t mono_ns);
 
 /* What a cam delivers (cam_geometry()). */
 struct cam_geometry {
-	int device_width;  /* the size the device settled on (replay: the PNGs') */
+	int device_width; /* the size the device settled on (replay: the PNGs') */
 	int device_height;
-	int scale;  /* the downscale factor in use (1, 2, 4 or 8) */
-	int width;  /* delivered: device_width / scale */
-	int height; /* device_height / scale */
+	int scale;       /* the downscale factor in use (1, 2, 4 or 8) */
+	int width;       /* delivered: device_width / scale */
+	int height;      /* device_height / scale */
 	uint32_t fourcc; /* pixel format negotiated (V4L2 fourcc; replay: 0) */
 };
 

@@ -73,7 +73,53 @@ static inline uint8_t box(const uint8_t *s, int stride, int step, int scale)
 	return (uint8_t)((sum + (unsigned)(scale * scale) / 2) / (unsigned)(scale * scale));
 }
 
-/* Gray out of samples step bytes apart, scaled down by scale. */
+#ifdef __SSE2__
+/* Y (even bytes) of 32 YUYV bytes at s: 16 bytes. */
+static inline __m128i y_of_yuyv(const uint8_t *s)
+{
+	const __m128i lo = _mm_set1_epi16(0x00ff);
+	__m128i a = _mm_loadu_si128((const __m128i *)s);
+	__m128i b = _mm_loadu_si128((const __m128i *)(s + 16));
+	return _mm_packus_epi16(_mm_and_si128(a, lo), _mm_and_si128(b, lo));
+}
+
+/* Sums of horizontal pairs of 16 bytes: 8 16-bit lanes. */
+static inline __m128i pair_sums(__m128i v)
+{
+	return _mm_add_epi16(_mm_and_si128(v, _mm_set1_epi16(0x00ff)), _mm_srli_epi16(v, 8));
+}
+
+/* Rounded 2x2 means, as box(): rows a, b of 32 samples (a0 a1, b0 b1) -> 16 bytes. */
+static inline __m128i mean2x2(__m128i a0, __m128i a1, __m128i b0, __m128i b1)
+{
+	const __m128i two = _mm_set1_epi16(2);
+	__m128i s0 = _mm_add_epi16(_mm_add_epi16(pair_sums(a0), pair_sums(b0)), two);
+	__m128i s1 = _mm_add_epi16(_mm_add_epi16(pair_sums(a1), pair_sums(b1)), two);
+	return _mm_packus_epi16(_mm_srli_epi16(s0, 2), _mm_srli_epi16(s1, 2));
+}
+
+/*
+ * One output row of 2x2 means out of rows s and s + stride (samples step 1
+ * or 2 bytes apart), 16 outputs a step; returns how many were written.
+ */
+static int mean2x2_row(const uint8_t *s, int stride, int step, uint8_t *d, int ow)
+{
+	int x = 0;
+	for (; x + 16 <= ow; x += 16) {
+		const uint8_t *a = s + (size_t)x * 2 * step, *b = a + stride;
+		__m128i m = step == 2 ? mean2x2(y_of_yuyv(a), y_of_yuyv(a + 32), y_of_yuyv(b),
+		                                y_of_yuyv(b + 32))
+		                      : mean2x2(_mm_loadu_si128((const __m128i *)a),
+		                                _mm_loadu_si128((const __m128i *)(a + 16)),
+		                                _mm_loadu_si128((const __m128i *)b),
+		                                _mm_loadu_si128((const __m128i *)(b + 16)));
+		_mm_storeu_si128((__m128i *)(d + x), m);
+	}
+	return x;
+}
+#endif
+
+/* Gray out of samples step bytes apart, scaled down by scale (2x2: SSE2). */
 static void gray_from(const uint8_t *src, int src_stride, int step, int width, int height,
                       uint8_t *dst, int dst_stride, int scale)
 {
@@ -87,7 +133,13 @@ static void gray_from(const uint8_t *src, int src_stride, int step, int width, i
 			}
 			continue;
 		}
-		for (int x = 0; x < ow; x++) {
+		int x = 0;
+#ifdef __SSE2__
+		if (scale == 2) {
+			x = mean2x2_row(s, src_stride, step, d, ow);
+		}
+#endif
+		for (; x < ow; x++) {
 			d[x] = box(s + (size_t)x * scale * step, src_stride, step, scale);
 		}
 	}

@@ -233,7 +233,8 @@ static int read_downscaled(struct cam *c, int s)
 					sum += pix(s * x + i % s, s * y + i / s, (int)f.sequence);
 				}
 				ck_assert_uint_eq(f.gray[y * f.stride + x],
-				                  (sum + (unsigned)(s * s) / 2) / (unsigned)(s * s));
+				                  (sum + (unsigned)(s * s) / 2) /
+				                      (unsigned)(s * s));
 			}
 		}
 		n++;

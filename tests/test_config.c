@@ -202,9 +202,10 @@ START_TEST(downscale_key)
 	const int want[] = {CFG_DOWNSCALE_AUTO, 1, 2, 4, 8};
 	for (int i = 0; i < 5; i++) {
 		char text[128];
-		snprintf(text, sizeof(text), "[camera]\nwidth = 1920\nheight = 1080\ndownscale = %s\n",
-		         vals[i]);
-		ck_assert_msg(cfg_load_string(text, "t.conf", &c, err, sizeof(err)) == 0, "%s", err);
+		snprintf(text, sizeof(text),
+		         "[camera]\nwidth = 1920\nheight = 1080\ndownscale = %s\n", vals[i]);
+		ck_assert_msg(cfg_load_string(text, "t.conf", &c, err, sizeof(err)) == 0, "%s",
+		              err);
 		ck_assert_int_eq(c.camera_downscale, want[i]);
 	}
 	expect_error("[camera]\n\ndownscale = 3\n",
@@ -232,9 +233,9 @@ START_TEST(downscale_auto_sizes)
 	static const struct {
 		int w, h, s;
 	} cases[] = {
-	    {640, 480, 1},   {1280, 720, 2},  {1920, 1080, 2}, {3840, 2160, 4}, {7680, 4320, 8},
-	    {320, 240, 1},   {1279, 720, 1},  {1280, 721, 1},  {1280, 1024, 2}, {2560, 1440, 4},
-	    {1024, 768, 1},  {800, 600, 1},   {2592, 1944, 4}, {1296, 972, 2},
+	    {640, 480, 1},  {1280, 720, 2}, {1920, 1080, 2}, {3840, 2160, 4}, {7680, 4320, 8},
+	    {320, 240, 1},  {1279, 720, 1}, {1280, 721, 1},  {1280, 1024, 2}, {2560, 1440, 4},
+	    {1024, 768, 1}, {800, 600, 1},  {2592, 1944, 4}, {1296, 972, 2},
 	};
 	for (size_t i = 0; i < sizeof(cases) / sizeof(cases[0]); i++) {
 		int s = cfg_downscale_for(&c, cases[i].w, cases[i].h);
@@ -309,22 +310,23 @@ START_TEST(intrinsics_scaled_agree_with_opencv)
 	 * x' = (x + 0.5)/s - 0.5 must hold (c/s instead of the centre convention
 	 * would miss by 0.25-0.44 px)
 	 */
-	snprintf(cmd, sizeof(cmd),
-	         "/usr/bin/python3 -c 'import cv2, numpy as np\n"
-	         "L = open(\"%s\").read().split(\"\\n\")\n"
-	         "def KD(v): return np.array([[v[0],0,v[2]],[0,v[1],v[3]],[0,0,1.]]), np.array(v[4:9])\n"
-	         "K, D = KD([float(x) for x in L[0].split()])\n"
-	         "r = np.random.default_rng(%d)\n"
-	         "z = r.uniform(0.3, 2.0, %d)\n"
-	         "P = np.c_[r.uniform(-0.65, 0.65, %d) * z, r.uniform(-0.36, 0.36, %d) * z, z]\n"
-	         "x, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, D)\n"
-	         "worst = 0\n"
-	         "for l in L[1:4]:\n"
-	         "  v = [float(t) for t in l.split()]; s = v[0]; Ks, Ds = KD(v[1:])\n"
-	         "  y, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), Ks, Ds)\n"
-	         "  worst = max(worst, np.abs((x + 0.5) / s - 0.5 - y).max())\n"
-	         "print(repr(worst))' > %s/worst.txt",
-	         path, SEED, N_POINTS, N_POINTS, N_POINTS, dir);
+	snprintf(
+	    cmd, sizeof(cmd),
+	    "/usr/bin/python3 -c 'import cv2, numpy as np\n"
+	    "L = open(\"%s\").read().split(\"\\n\")\n"
+	    "def KD(v): return np.array([[v[0],0,v[2]],[0,v[1],v[3]],[0,0,1.]]), np.array(v[4:9])\n"
+	    "K, D = KD([float(x) for x in L[0].split()])\n"
+	    "r = np.random.default_rng(%d)\n"
+	    "z = r.uniform(0.3, 2.0, %d)\n"
+	    "P = np.c_[r.uniform(-0.65, 0.65, %d) * z, r.uniform(-0.36, 0.36, %d) * z, z]\n"
+	    "x, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, D)\n"
+	    "worst = 0\n"
+	    "for l in L[1:4]:\n"
+	    "  v = [float(t) for t in l.split()]; s = v[0]; Ks, Ds = KD(v[1:])\n"
+	    "  y, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), Ks, Ds)\n"
+	    "  worst = max(worst, np.abs((x + 0.5) / s - 0.5 - y).max())\n"
+	    "print(repr(worst))' > %s/worst.txt",
+	    path, SEED, N_POINTS, N_POINTS, N_POINTS, dir);
 	ck_assert_int_eq(system(cmd), 0);
 	snprintf(path, sizeof(path), "%s/worst.txt", dir);
 	f = fopen(path, "r");
@@ -345,8 +347,7 @@ START_TEST(intrinsics_size_mismatch)
 	he_camera before = out;
 	full.width = 1280;
 	full.height = 720;
-	ck_assert_int_eq(cfg_intrinsics_for(&full, 1920, 1080, 2, &out, err, sizeof(err)),
-	                 -EINVAL);
+	ck_assert_int_eq(cfg_intrinsics_for(&full, 1920, 1080, 2, &out, err, sizeof(err)), -EINVAL);
 	ck_assert_str_eq(err, "intrinsics are for 1280x720, but the camera delivers 960x540 "
 	                      "(1920x1080 / 2): calibrate the camera at its size");
 	ck_assert_int_eq(memcmp(&out, &before, sizeof(out)), 0);
@@ -368,14 +369,15 @@ static void write_yaml(const char *path, const he_camera *k)
 {
 	FILE *f = fopen(path, "w");
 	ck_assert_ptr_nonnull(f);
-	fprintf(f,
-	        "%%YAML:1.0\n---\nimage_width: %d\nimage_height: %d\ncamera_matrix: !!opencv-matrix\n"
-	        "   rows: 3\n   cols: 3\n   dt: d\n   data: [ %.17g, 0., %.17g, 0., %.17g, %.17g, 0., "
-	        "0., 1. ]\n"
-	        "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
-	        "   data: [ %.17g, %.17g, %.17g, %.17g, %.17g ]\n",
-	        k->width, k->height, k->fx, k->cx, k->fy, k->cy, k->dist[0], k->dist[1], k->dist[2],
-	        k->dist[3], k->dist[4]);
+	fprintf(
+	    f,
+	    "%%YAML:1.0\n---\nimage_width: %d\nimage_height: %d\ncamera_matrix: !!opencv-matrix\n"
+	    "   rows: 3\n   cols: 3\n   dt: d\n   data: [ %.17g, 0., %.17g, 0., %.17g, %.17g, 0., "
+	    "0., 1. ]\n"
+	    "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+	    "   data: [ %.17g, %.17g, %.17g, %.17g, %.17g ]\n",
+	    k->width, k->height, k->fx, k->cx, k->fy, k->cy, k->dist[0], k->dist[1], k->dist[2],
+	    k->dist[3], k->dist[4]);
 	fclose(f);
 }
 
@@ -449,7 +451,8 @@ START_TEST(daemon_start_downscaled)
 		saw_open += strstr(line, "open (replay): 1280x720, delivered 640x360 (downscale 2, "
 		                         "auto: ") != NULL &&
 		            strstr(line, "intrinsics scaled to it") != NULL;
-		saw_ring += strstr(line, "frame ring: 527 frames of 640x360 (1280x720 / 2)") != NULL;
+		saw_ring +=
+		    strstr(line, "frame ring: 527 frames of 640x360 (1280x720 / 2)") != NULL;
 	}
 	fclose(f);
 	ck_assert_int_eq(saw_open, 1);

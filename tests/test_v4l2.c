@@ -522,8 +522,7 @@ START_TEST(downscale_auto)
 	free(gt);
 	struct cam_config no_min = {.downscale = CAM_DOWNSCALE_AUTO};
 	ck_assert_int_eq(v4l2_fake_new(DATA "v4l2_yuyv.rec", NULL, &fk, NULL, 0), 0);
-	ck_assert_int_eq(cam_v4l2_open_sys("/dev/video0", &no_min, v4l2_fake_sys(fk), &c),
-	                 -EINVAL);
+	ck_assert_int_eq(cam_v4l2_open_sys("/dev/video0", &no_min, v4l2_fake_sys(fk), &c), -EINVAL);
 	v4l2_fake_free(fk);
 }
 END_TEST

@@ -169,7 +169,6 @@ struct sender {
 	int port;
 	volatile int stop;
 	unsigned long sent;
-	int width, height; /* delivered */
 };
 
 static void *send_tracker(void *arg)
@@ -217,7 +216,8 @@ struct result {
 	unsigned long frames, samples, allocs;
 	long long drops, lost_no_buffer, heap_delta, skipped;
 	unsigned long sent;
-	int width, height; /* delivered */
+	int width, height;     /* delivered */
+	unsigned long wakeups; /* ppoll returns in the window */
 };
 
 /* The consumer: every frame (keep_fps 0), or daemon/hed.c's decimation. */
@@ -328,8 +328,8 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	pthread_create(&th, NULL, send_tracker, &s);
 	struct pollfd fds[2] = {{.fd = cam_fd(c), .events = POLLIN},
 	                        {.fd = trk_fd(t), .events = POLLIN}};
-	struct trk_loop tl = {.t = t,
-	                      .coalesce_ns = coalesce ? (int64_t)(HED_TRK_COALESCE_S * NS_PER_S) : 0};
+	struct trk_loop tl = {
+	    .t = t, .coalesce_ns = coalesce ? (int64_t)(HED_TRK_COALESCE_S * NS_PER_S) : 0};
 	struct cam_geometry geom;
 	cam_geometry(c, &geom);
 	struct result warm = {0};
@@ -343,6 +343,7 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 		struct timespec ts;
 		fds[0].revents = 0;
 		ppoll(fds, 2, trk_poll(&tl, &fds[1], &ts, mono_ns()), NULL);
+		r->wakeups += start != 0;
 		double now = now_s();
 		if (!start && now - t0 >= WARMUP_S) {
 			start = now;
@@ -424,12 +425,12 @@ static int report(const struct result *res, const int *selected)
 	    "capture path, %.0f s window after %.0f s warm-up, loop thread only (RUSAGE_THREAD); "
 	    "MJPEG frames %zu kB (quality %d, 4:2:2)\n",
 	    WINDOW_S, WARMUP_S, jpeg_bytes / 1024, MJPEG_QUALITY);
-	printf(
-	    "| 1080p30 + 300 Hz DTrack | delivered | CPU %% of a core | of which fake-device copy %% | driver CPU %% | frames "
-	    "decoded | skipped undecoded | drops | lost (no buffer) | tracker samples / sent | "
-	    "allocs | heap delta B | floor (<%.0f%%, 0 drops, 0 allocs) |\n"
-	    "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-	    FLOOR_CPU_PCT);
+	printf("| 1080p30 + 300 Hz DTrack | delivered | CPU %% of a core | of which fake-device "
+	       "copy %% | driver CPU %% | loop wake-ups/s | frames decoded | skipped undecoded | "
+	       "drops | lost (no buffer) | tracker samples / sent | allocs | heap delta B | floor "
+	       "(<%.0f%%, 0 drops, 0 allocs) |\n"
+	       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+	       FLOOR_CPU_PCT);
 	for (int i = 0; i < NRUNS; i++) {
 		const struct result *r = &res[i];
 		if (!selected[i]) {
@@ -438,10 +439,11 @@ static int report(const struct result *res, const int *selected)
 		int pass = r->net_pct < FLOOR_CPU_PCT && r->drops == 0 && r->lost_no_buffer == 0 &&
 		           r->allocs == 0;
 		ok = i == JUDGED_RUN ? pass : ok;
-		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %lu | %lld | %lld | %lld | %lu / %lu | "
-		       "%lu | %lld | %s%s |\n",
-		       i, r->name, r->width, r->height, r->cpu_pct, r->copy_pct, r->net_pct, r->frames, r->skipped,
-		       r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs, r->heap_delta,
+		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %.0f | %lu | %lld | %lld | %lld | "
+		       "%lu / %lu | %lu | %lld | %s%s |\n",
+		       i, r->name, r->width, r->height, r->cpu_pct, r->copy_pct, r->net_pct,
+		       (double)r->wakeups / WINDOW_S, r->frames, r->skipped, r->drops,
+		       r->lost_no_buffer, r->samples, r->sent, r->allocs, r->heap_delta,
 		       pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
 	}
 	if (selected[JUDGED_RUN]) {
