@@ -213,12 +213,79 @@ static void *send_tracker(void *arg)
 struct result {
 	const char *name;
 	double cpu_pct, copy_pct, net_pct;
+	double fake_pct; /* all time inside the fake's ioctl/poll, copy included */
 	unsigned long frames, samples, allocs;
 	long long drops, lost_no_buffer, heap_delta, skipped;
 	unsigned long sent;
 	int width, height;     /* delivered */
 	unsigned long wakeups; /* ppoll returns in the window */
 };
+
+/*
+ * The fake device's seam, timed: the thread CPU time spent inside the fake's
+ * ioctl and poll (its frame clock, buffer queues and the payload copy), to
+ * show how much of the driver's figure is the fake's emulation of what the
+ * kernel and the camera do. Not subtracted from the judged figure (only the
+ * copy is): a real device's DQBUF/QBUF/poll cost something too.
+ */
+static const struct v4l2_sys *fake_inner;
+static __thread int64_t fake_ns;
+
+static int64_t thread_ns(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+	return (int64_t)ts.tv_sec * NS_PER_S + ts.tv_nsec;
+}
+
+static int timed_open(void *ctx, const char *path, int flags)
+{
+	return fake_inner->open(ctx, path, flags);
+}
+
+static int timed_close(void *ctx, int fd)
+{
+	return fake_inner->close(ctx, fd);
+}
+
+static int timed_ioctl(void *ctx, int fd, unsigned long req, void *arg)
+{
+	int64_t t0 = thread_ns();
+	int rc = fake_inner->ioctl(ctx, fd, req, arg);
+	fake_ns += thread_ns() - t0;
+	return rc;
+}
+
+static void *timed_mmap(void *ctx, size_t len, int prot, int flags, int fd, off_t off)
+{
+	return fake_inner->mmap(ctx, len, prot, flags, fd, off);
+}
+
+static int timed_munmap(void *ctx, void *addr, size_t len)
+{
+	return fake_inner->munmap(ctx, addr, len);
+}
+
+static int timed_poll(void *ctx, struct pollfd *fds, nfds_t n, int timeout_ms)
+{
+	int64_t t0 = thread_ns();
+	int rc = fake_inner->poll(ctx, fds, n, timeout_ms);
+	fake_ns += thread_ns() - t0;
+	return rc;
+}
+
+/* The fake's seam with every call passed through the timers above. */
+static struct v4l2_sys timed_sys(const struct v4l2_sys *inner)
+{
+	fake_inner = inner;
+	return (struct v4l2_sys){.open = timed_open,
+	                         .close = timed_close,
+	                         .ioctl = timed_ioctl,
+	                         .mmap = timed_mmap,
+	                         .munmap = timed_munmap,
+	                         .poll = timed_poll,
+	                         .ctx = inner->ctx};
+}
 
 /* The consumer: every frame (keep_fps 0), or daemon/hed.c's decimation. */
 struct consumer {
@@ -317,8 +384,12 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	                        .min_width = CFG_SFM_MIN_WIDTH,
 	                        .err = err,
 	                        .err_len = sizeof(err)};
-	if (v4l2_fake_new(rec, &fc, &fk, err, sizeof(err)) < 0 ||
-	    cam_v4l2_open_sys("/dev/video0", &cc, v4l2_fake_sys(fk), &c) < 0 ||
+	if (v4l2_fake_new(rec, &fc, &fk, err, sizeof(err)) < 0) {
+		fprintf(stderr, "bench_capture: %s: %s\n", name, err);
+		return -1;
+	}
+	struct v4l2_sys sys = timed_sys(v4l2_fake_sys(fk)); /* outlives c */
+	if (cam_v4l2_open_sys("/dev/video0", &cc, &sys, &c) < 0 ||
 	    trk_open("dtrack", &tc, &t) < 0) {
 		fprintf(stderr, "bench_capture: %s: setup failed: %s\n", name, err);
 		return -1;
@@ -334,6 +405,7 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	cam_geometry(c, &geom);
 	struct result warm = {0};
 	double t0 = now_s(), cpu0 = 0, start = 0;
+	int64_t fake0 = 0;
 	struct v4l2_fake_stats fs0, fs1;
 	struct cam_stats cs0, cs1;
 	struct mallinfo2 m0 = {0}, m1;
@@ -348,6 +420,7 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 		if (!start && now - t0 >= WARMUP_S) {
 			start = now;
 			cpu0 = thread_cpu_s();
+			fake0 = fake_ns;
 			v4l2_fake_stats(fk, &fs0);
 			cam_stats(c, &cs0);
 			m0 = mallinfo2();
@@ -371,6 +444,7 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	r->cpu_pct = 100.0 * cpu / wall;
 	r->copy_pct = 100.0 * (double)(fs1.copy_ns - fs0.copy_ns) * 1e-9 / wall;
 	r->net_pct = r->cpu_pct - r->copy_pct;
+	r->fake_pct = 100.0 * (double)(fake_ns - fake0) * 1e-9 / wall;
 	r->allocs = allocs;
 	r->drops = (long long)(cs1.drops - cs0.drops);
 	r->skipped = (long long)(cs1.skipped - cs0.skipped);
@@ -426,10 +500,11 @@ static int report(const struct result *res, const int *selected)
 	    "MJPEG frames %zu kB (quality %d, 4:2:2)\n",
 	    WINDOW_S, WARMUP_S, jpeg_bytes / 1024, MJPEG_QUALITY);
 	printf("| 1080p30 + 300 Hz DTrack | delivered | CPU %% of a core | of which fake-device "
-	       "copy %% | driver CPU %% | loop wake-ups/s | frames decoded | skipped undecoded | "
+	       "copy %% | driver CPU %% | of which inside the fake (info) %% | loop wake-ups/s | "
+	       "frames decoded | skipped undecoded | "
 	       "drops | lost (no buffer) | tracker samples / sent | allocs | heap delta B | floor "
 	       "(<%.0f%%, 0 drops, 0 allocs) |\n"
-	       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+	       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
 	       FLOOR_CPU_PCT);
 	for (int i = 0; i < NRUNS; i++) {
 		const struct result *r = &res[i];
@@ -439,12 +514,13 @@ static int report(const struct result *res, const int *selected)
 		int pass = r->net_pct < FLOOR_CPU_PCT && r->drops == 0 && r->lost_no_buffer == 0 &&
 		           r->allocs == 0;
 		ok = i == JUDGED_RUN ? pass : ok;
-		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %.0f | %lu | %lld | %lld | %lld | "
+		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %.2f | %.0f | %lu | %lld | %lld | "
+		       "%lld | "
 		       "%lu / %lu | %lu | %lld | %s%s |\n",
 		       i, r->name, r->width, r->height, r->cpu_pct, r->copy_pct, r->net_pct,
-		       (double)r->wakeups / WINDOW_S, r->frames, r->skipped, r->drops,
-		       r->lost_no_buffer, r->samples, r->sent, r->allocs, r->heap_delta,
-		       pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
+		       r->fake_pct - r->copy_pct, (double)r->wakeups / WINDOW_S, r->frames,
+		       r->skipped, r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs,
+		       r->heap_delta, pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
 	}
 	if (selected[JUDGED_RUN]) {
 		printf("floor judged on the daemon's default configuration: %s: %s\n",
