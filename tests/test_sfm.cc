@@ -595,6 +595,17 @@ START_TEST(test_reconstruct_merges_revisits)
 	}
 	fprintf(stderr, "merge: %d tracks joined to an earlier track's point\n", shared);
 	ck_assert_msg(shared >= 20, "only %d revisits merged", shared);
+	// later rounds find what the first round's adjustment made reprojectable
+	o.merge_rounds = 1;
+	Recon r1;
+	ck_assert(reconstruct(ts, &s.cam, o, r1));
+	int shared1 = (int)std::count_if(r1.track_point.begin(), r1.track_point.end(),
+	                                 [](int p) { return p >= 0; });
+	std::set<int> points1(r1.track_point.begin(), r1.track_point.end());
+	points1.erase(-1);
+	shared1 -= (int)points1.size();
+	fprintf(stderr, "merge: %d with one round\n", shared1);
+	ck_assert_msg(shared >= shared1, "%d merged in rounds vs %d in one", shared, shared1);
 	o.merge_revisits = false;
 	Recon r0;
 	ck_assert(reconstruct(ts, &s.cam, o, r0));

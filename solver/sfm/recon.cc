@@ -600,9 +600,8 @@ int Builder::merge_revisits()
 		    trs.begin();
 		for (size_t j = j0; j < trs.size(); j++) {
 			int b = trs[j];
-			if (r_.track_point[a] == r_.track_point[b]) {
-				continue;
-			}
+			// (tracks merged in an earlier round stay candidates: a wrong
+			// runner-up must not become the best once the true match is taken)
 			// cheap pre-test: the two points within a few gates at a's last view
 			Eigen::Vector3d pb = R * r_.points[r_.track_point[b]] + t;
 			if (!(pb.z() > 0) || (pb.head<2>() / pb.z() - qa).norm() > lim_n) {
@@ -654,14 +653,17 @@ void Builder::finish(bool refine_intr)
 {
 	std::vector<int> all(order_.begin(), order_.end());
 	adjust(all, FINAL_BA_ITERS, refine_intr);
-	if (o_.merge_revisits) {
+	// Each round's merges tie distant parts of the reconstruction together, so
+	// the next round's candidates reproject better: rounds until none merges.
+	for (int round = 0; o_.merge_revisits && round < o_.merge_rounds; round++) {
 		int m = merge_revisits();
 		if (o_.verbose) {
-			fprintf(stderr, "merged %d revisiting tracks\n", m);
+			fprintf(stderr, "round %d: merged %d revisiting tracks\n", round + 1, m);
 		}
-		if (m > 0) {
-			adjust(all, MERGE_BA_ITERS, refine_intr);
+		if (m == 0) {
+			break;
 		}
+		adjust(all, MERGE_BA_ITERS, refine_intr);
 	}
 	adjust(all, FINAL_BA_ITERS, false);
 	reresect_others();

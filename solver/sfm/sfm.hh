@@ -220,6 +220,7 @@ struct ReconOptions {
 	int min_resect_inliers = 15;
 	int key_step = 3;           // every so many registered frames is a keyframe
 	bool merge_revisits = true; // join tracks of a surface point seen again (loop closure)
+	int merge_rounds = 8;       // at most so many rounds of merging and adjustment
 	int local_window = 8;       // keyframes in the windowed bundle adjustment
 	int local_every = 4;        // windowed adjustment every so many new frames
 	double global_growth = 1.5; // global adjustment when registered frames grow so

@@ -38,6 +38,20 @@ double estimate_noise(const cv::Mat &raw)
 	return std::max(NOISE_SIGMA_MIN, MAD_TO_SIGMA * med / 6.0);
 }
 
+// Gaussian blur of sigma (pixels) computed at half resolution: pyrDown and
+// pyrUp each add a 5-tap binomial blur (variance 1 px^2 at full resolution),
+// the rest is a Gaussian of half the remaining sigma on a quarter of the
+// pixels. For the wide, smooth windows of local_normalize only (sigma >> 2).
+void blur_wide(const cv::Mat &in, double sigma, cv::Mat &out)
+{
+	const double PYR_VAR = 2.0; // pyrDown and pyrUp: 1 px^2 each (binomial 1 4 6 4 1)
+	cv::Mat half;
+	cv::pyrDown(in, half);
+	double rest = std::sqrt(std::max(0.0, sigma * sigma - PYR_VAR)) / 2;
+	cv::GaussianBlur(half, half, cv::Size(0, 0), rest);
+	cv::pyrUp(half, out, in.size());
+}
+
 // Local brightness and contrast normalisation: (I - G*I) / sqrt(G*(I - G*I)^2)
 // with a Gaussian G of the given sigma, mapped to 8 bits. Unlike tiled
 // histogram equalisation it is the same operation everywhere, so it moves
@@ -47,9 +61,9 @@ void local_normalize(const cv::Mat &in, double sigma, cv::Mat &out)
 	const double GAIN = 40, OFFSET = 128, EPS = 4.0; // 8-bit mapping; grey levels^2
 	cv::Mat f, mean, d, var;
 	in.convertTo(f, CV_32F);
-	cv::GaussianBlur(f, mean, cv::Size(0, 0), sigma);
+	blur_wide(f, sigma, mean);
 	d = f - mean;
-	cv::GaussianBlur(d.mul(d), var, cv::Size(0, 0), sigma);
+	blur_wide(d.mul(d), sigma, var);
 	cv::sqrt(var + EPS, var);
 	cv::Mat n = d / var;
 	n.convertTo(out, CV_8U, GAIN, OFFSET);
