@@ -317,6 +317,13 @@ static int hed_open_services(struct hed *h, char *err, size_t errlen)
 		}
 		h->intrinsics = h->intrinsics_file; /* scaled when the camera opens */
 		h->have_intrinsics = 1;
+		if (h->cam_geom.scale > 0) { /* a reload: the ring holds frames of this geometry */
+			const struct cam_geometry *g = &h->cam_geom;
+			char why[256];
+			(void)cfg_intrinsics_for(&h->intrinsics_file, g->device_width,
+			                         g->device_height, g->scale, &h->intrinsics, why,
+			                         sizeof(why));
+		}
 	}
 	return 0;
 }
