@@ -15,16 +15,25 @@
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <pthread.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <time.h>
 
 #include "daemon/config.h"
 #include "daemon/hed_private.h"
 #include "drivers/camera.h"
+#include "drivers/dtrack.h"
 #include "drivers/imgconv.h"
 
 #define ERRLEN 512
 #define PROJ_TOL_PX 1e-9 /* pixel agreement of full-size and scaled projections */
 #define N_POINTS 50      /* 3-D points projected through both cameras */
 #define SEED 11
+#define TRK_HZ 300.0 /* DTrack rate of the coalescing test */
+#define TRK_N 300    /* datagrams it sends (1 s) */
 
 /* Loads text and expects failure with exactly this message. */
 static void expect_error(const char *text, const char *msg)
@@ -462,6 +471,103 @@ START_TEST(daemon_start_downscaled)
 }
 END_TEST
 
+struct sender {
+	int port, n, sent;
+};
+
+/* Sends n DTrack frames (body 0) at TRK_HZ to 127.0.0.1:port, then SIGTERM. */
+static void *send_then_stop(void *arg)
+{
+	struct sender *s = arg;
+	int fd = socket(AF_INET, SOCK_DGRAM, 0);
+	struct sockaddr_in a = {.sin_family = AF_INET,
+	                        .sin_port = htons((uint16_t)s->port),
+	                        .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	struct dtrack_frame fr;
+	memset(&fr, 0, sizeof(fr));
+	fr.has_ts = fr.has_fr = 1;
+	fr.n_cal = fr.n_bodies = 1;
+	fr.bodies[0] = (struct dtrack_body){
+	    .id = 0, .quality = 0.9, .pos_mm = {100, 200, 1500}, .R = {1, 0, 0, 0, 1, 0, 0, 0, 1}};
+	struct timespec next;
+	clock_gettime(CLOCK_MONOTONIC, &next);
+	for (int i = 0; i < s->n; i++) {
+		char buf[1024];
+		fr.frame = (uint32_t)i + 1;
+		fr.ts = 40000.0 + i / TRK_HZ;
+		int len = dtrack_format(&fr, buf, sizeof(buf));
+		s->sent += len > 0 &&
+		           sendto(fd, buf, (size_t)len, 0, (struct sockaddr *)&a, sizeof(a)) == len;
+		next.tv_nsec += (long)(1e9 / TRK_HZ);
+		if (next.tv_nsec >= 1000000000L) {
+			next.tv_nsec -= 1000000000L;
+			next.tv_sec++;
+		}
+		clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+	}
+	close(fd);
+	usleep(100000); /* the last hold is 10 ms */
+	kill(getpid(), SIGTERM);
+	return NULL;
+}
+
+static int cmp_i64(const void *a, const void *b)
+{
+	int64_t x = *(const int64_t *)a, y = *(const int64_t *)b;
+	return (x > y) - (x < y);
+}
+
+/*
+ * The loop reads a 300 Hz DTrack stream at most every HED_TRK_COALESCE_S,
+ * yet every datagram arrives and keeps its kernel receive stamp: had the
+ * read time been taken, ~3 datagrams would share each read and >= 2/3 of
+ * the gaps between receive times would be ~0; with the stamps only bursts
+ * of the sender's wake-ups make such gaps. So: all received, the median gap
+ * within [T/2, 2T] (T = 1/300 s), fewer than 1/3 of the gaps under T/6.
+ */
+START_TEST(daemon_tracker_coalesced_keeps_stamps)
+{
+	char dir[] = "/tmp/test_config.XXXXXX", yaml[128], conf[256], log[160], err[ERRLEN] = "";
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	he_camera k = full_camera();
+	k.width = 1280;
+	k.height = 720;
+	snprintf(yaml, sizeof(yaml), "%s/camera.yaml", dir);
+	write_yaml(yaml, &k);
+	write_session(dir, yaml, conf, sizeof(conf));
+	snprintf(log, sizeof(log), "%s/log.txt", dir);
+	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
+	struct hed *h = NULL;
+	ck_assert_msg(hed_new(conf, &h, err, sizeof(err)) == 0, "%s", err);
+	ck_assert_int_eq(h->trk_coalesce_ns, (int64_t)(HED_TRK_COALESCE_S * NS_PER_S));
+	struct sender snd = {.port = h->cfg.tracker_port, .n = TRK_N};
+	pthread_t th;
+	ck_assert_int_eq(pthread_create(&th, NULL, send_then_stop, &snd), 0);
+	ck_assert_int_eq(hed_run(h), 0);
+	pthread_join(th, NULL);
+	ck_assert_int_eq(snd.sent, TRK_N);
+	ck_assert_uint_eq(h->s[HED_TRK].samples, (uint64_t)TRK_N);
+	static int64_t gap[TRK_N];
+	int n = 0, small = 0;
+	uint64_t i0 = ring_tail(h->poses), i1 = ring_head(h->poses);
+	for (uint64_t i = i0 + 1; i < i1; i++) {
+		const struct pair_pose *a = ring_get(h->poses, i - 1), *b = ring_get(h->poses, i);
+		gap[n] = b->rx_mono_ns - a->rx_mono_ns;
+		small += gap[n] < (int64_t)(NS_PER_S / TRK_HZ / 6);
+		n++;
+	}
+	ck_assert_int_eq(n, TRK_N - 1);
+	qsort(gap, (size_t)n, sizeof(gap[0]), cmp_i64);
+	double med = (double)gap[n / 2] / NS_PER_S, period = 1.0 / TRK_HZ;
+	ck_assert_msg(med > period / 2 && med < 2 * period, "median gap %g s", med);
+	ck_assert_msg(small < n / 3, "%d of %d gaps under T/6", small, n);
+	hed_free(h);
+	char cmd[200];
+	snprintf(cmd, sizeof(cmd), "rm -rf '%s'", dir);
+	ck_assert_int_eq(system(cmd), 0);
+}
+END_TEST
+
 static Suite *config_suite(void)
 {
 	Suite *s = suite_create("config");
@@ -482,6 +588,7 @@ static Suite *config_suite(void)
 	tcase_add_test(tc, intrinsics_scaled_agree_with_opencv);
 	tcase_add_test(tc, intrinsics_size_mismatch);
 	tcase_add_test(tc, daemon_start_downscaled);
+	tcase_add_test(tc, daemon_tracker_coalesced_keeps_stamps);
 	suite_add_tcase(s, tc);
 	return s;
 }
