@@ -87,8 +87,12 @@ static uint32_t hed_fourcc(const char *name)
 /* Why the delivered size has the factor it has, for the log line. */
 static const char *hed_downscale_why(const struct hed *h)
 {
+	const struct cam_geometry *g = &h->cam_geom;
 	if (h->cfg.camera_downscale != CFG_DOWNSCALE_AUTO) {
 		return "as configured";
+	}
+	if (g->scale > cam_downscale_auto(g->device_width, g->device_height, CFG_SFM_MIN_WIDTH)) {
+		return "auto: more, for the frame ring's slot of [camera] width x height";
 	}
 	return "auto: the largest of 8, 4, 2 dividing the size that keeps the width >= " HED_STR(
 	    CFG_SFM_MIN_WIDTH) " for SfM, else 1";
@@ -144,6 +148,7 @@ static int hed_open_camera(struct hed *h, char *ret_err, size_t errlen)
 	    .fps = (int)lround(h->cfg.camera_fps),
 	    .downscale = fixed ? h->cfg.camera_downscale : CAM_DOWNSCALE_AUTO,
 	    .min_width = CFG_SFM_MIN_WIDTH,
+	    .max_pixels = h->frame_bytes,
 	    .err = err,
 	    .err_len = sizeof(err),
 	};

@@ -122,6 +122,23 @@ int cam_downscale_auto(int width, int height, int min_width)
 	return 1;
 }
 
+int cam_downscale_fit(int width, int height, int min_width, size_t max_pixels)
+{
+	int s = cam_downscale_auto(width, height, min_width);
+	if (width <= 0 || height <= 0) {
+		return s;
+	}
+	for (int f = s * 2; f <= CAM_MAX_DOWNSCALE; f *= 2) {
+		if (max_pixels == 0 || (size_t)(width / s) * (size_t)(height / s) <= max_pixels) {
+			break;
+		}
+		if (width % f == 0 && height % f == 0) {
+			s = f;
+		}
+	}
+	return s;
+}
+
 void cam_stats(const struct cam *c, struct cam_stats *ret)
 {
 	*ret = c->stats;

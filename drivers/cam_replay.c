@@ -204,7 +204,7 @@ static int pick_scale(struct replay_cam *r, const struct cam_config *cfg)
 {
 	int s = cfg->downscale == 0 ? 1 : cfg->downscale;
 	if (s == CAM_DOWNSCALE_AUTO && cfg->min_width > 0) {
-		s = cam_downscale_auto(r->width, r->height, cfg->min_width);
+		s = cam_downscale_fit(r->width, r->height, cfg->min_width, cfg->max_pixels);
 	}
 	if (s != 1 && s != 2 && s != 4 && s != 8) {
 		cam_open_error(cfg, "downscale %d: must be 1, 2, 4, 8 or auto with min_width > 0",

@@ -137,7 +137,8 @@ static int check_format(struct v4l2_cam *v, const struct v4l2_pix_format *p, uin
 	}
 	v->sizeimage = want == V4L2_PIX_FMT_MJPEG ? 0 : (size_t)v->bytesperline * p->height;
 	if (v->scale == 0) {
-		v->scale = cam_downscale_auto(v->width, v->height, v->cfg.min_width);
+		v->scale =
+		    cam_downscale_fit(v->width, v->height, v->cfg.min_width, v->cfg.max_pixels);
 	}
 	if (v->width % v->scale || v->height % v->scale) {
 		cam_open_error(&v->cfg, "%s: %dx%d is not divisible by downscale %d", v->path,

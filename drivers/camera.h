@@ -56,26 +56,31 @@ struct cam_config {
 	                    the first of GREY, YUYV, MJPG that the device lists */
 	int width;       /* wanted size; 0 keeps the device's current size */
 	int height;
-	int fps;       /* wanted frame rate (VIDIOC_S_PARM), 0: device's */
-	int n_buffers; /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
-	int reopen_ms; /* retry interval after the device went away,
-	                  0: CAM_DEFAULT_REOPEN_MS */
-	int downscale; /* deliver frames 1/downscale the size: 1, 2, 4 or 8
-	                  (0 is 1), or CAM_DOWNSCALE_AUTO. v4l2: MJPEG in the
-	                  DCT domain, raw formats by block averages; replay:
-	                  block averages. A size it does not divide fails
-	                  cam_open() with -EINVAL (auto picks one that divides) */
-	int min_width; /* CAM_DOWNSCALE_AUTO: the largest factor of 8, 4, 2
-	                  dividing the negotiated size whose delivered width is
-	                  >= min_width, else 1 (cam_downscale_auto); decided once
-	                  the device settled on its size, kept across reopens.
-	                  Must be > 0 with auto */
-	char *err;     /* if not NULL, cam_open() writes a one-line reason for
-	                  a failure here (err_len bytes, NUL-terminated) */
+	int fps;           /* wanted frame rate (VIDIOC_S_PARM), 0: device's */
+	int n_buffers;     /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
+	int reopen_ms;     /* retry interval after the device went away,
+	                      0: CAM_DEFAULT_REOPEN_MS */
+	int downscale;     /* deliver frames 1/downscale the size: 1, 2, 4 or 8
+	                      (0 is 1), or CAM_DOWNSCALE_AUTO. v4l2: MJPEG in the
+	                      DCT domain, raw formats by block averages; replay:
+	                      block averages. A size it does not divide fails
+	                      cam_open() with -EINVAL (auto picks one that divides) */
+	int min_width;     /* CAM_DOWNSCALE_AUTO: the largest factor of 8, 4, 2
+	                      dividing the negotiated size whose delivered width is
+	                      >= min_width, else 1 (cam_downscale_auto); decided once
+	                      the device settled on its size, kept across reopens.
+	                      Must be > 0 with auto */
+	size_t max_pixels; /* CAM_DOWNSCALE_AUTO: if that factor delivers more
+	                      pixels than this (the consumer's frame slot), the
+	                      smallest larger one that fits and divides instead
+	                      (even if narrower than min_width); 0: no limit */
+	char *err;         /* if not NULL, cam_open() writes a one-line reason for
+	                      a failure here (err_len bytes, NUL-terminated) */
 	size_t err_len;
 };
 
 #define CAM_DOWNSCALE_AUTO (-1) /* cam_config.downscale: pick by min_width */
+#define CAM_MAX_DOWNSCALE 8     /* largest downscale factor */
 #define CAM_DEFAULT_BUFFERS 4
 #define CAM_MAX_BUFFERS 16
 #define CAM_DEFAULT_REOPEN_MS 500
@@ -155,6 +160,13 @@ void cam_geometry(const struct cam *c, struct cam_geometry *ret);
  * min_width, else 1 (also for sizes <= 0 or min_width <= 0). Pure.
  */
 int cam_downscale_auto(int width, int height, int min_width);
+
+/*
+ * cam_downscale_auto(), then the next factors up to 8 (dividing both) until
+ * (width / f) * (height / f) <= max_pixels (0: no limit); the last tried if
+ * none fits. What CAM_DOWNSCALE_AUTO uses. Pure.
+ */
+int cam_downscale_fit(int width, int height, int min_width, size_t max_pixels);
 
 /* Counters since cam_open(). */
 void cam_stats(const struct cam *c, struct cam_stats *ret);

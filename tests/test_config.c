@@ -16,6 +16,7 @@
 #include <string.h>
 #include <unistd.h>
 #include <arpa/inet.h>
+#include <linux/videodev2.h>
 #include <netinet/in.h>
 #include <pthread.h>
 #include <signal.h>
@@ -26,6 +27,7 @@
 #include "daemon/hed_private.h"
 #include "drivers/camera.h"
 #include "drivers/dtrack.h"
+#include "drivers/v4l2_fake.h"
 #include "drivers/imgconv.h"
 
 #define ERRLEN 512
@@ -253,6 +255,13 @@ START_TEST(downscale_auto_sizes)
 		ck_assert_int_eq(cam_downscale_auto(cases[i].w, cases[i].h, CFG_SFM_MIN_WIDTH), s);
 		ck_assert_int_ge(cases[i].w / s, s > 1 ? CFG_SFM_MIN_WIDTH : 1);
 	}
+	/* a factor that fits a frame slot of max_pixels (the daemon's ring slot) */
+	ck_assert_int_eq(cam_downscale_fit(1024, 768, 640, 960 * 540), 2);
+	ck_assert_int_eq(cam_downscale_fit(1024, 768, 640, 0), 1);
+	ck_assert_int_eq(cam_downscale_fit(1920, 1080, 640, 960 * 540), 2);
+	ck_assert_int_eq(cam_downscale_fit(1920, 1080, 640, 100000), 8);
+	ck_assert_int_eq(cam_downscale_fit(1279, 720, 640, 960 * 540), 1); /* none divides */
+	ck_assert_int_eq(cam_downscale_fit(640, 480, 640, 1), 8);          /* the last tried */
 	ck_assert_int_eq(cam_downscale_auto(1920, 1080, 0), 1);
 	ck_assert_int_eq(cam_downscale_auto(0, 1080, 640), 1);
 	ck_assert_int_eq(cam_downscale_auto(1920, 1080, 100), 8);
@@ -417,6 +426,61 @@ static void write_session(const char *dir, const char *yaml, char *conf, size_t 
 	        dir, yaml, 31000 + (int)(getpid() % 1000), dir);
 	fclose(f);
 }
+
+/*
+ * [camera] 1920x1080 asked, the device settles on 1024x768: auto's 1 would
+ * not fit the ring's 960x540 slot, so 2 (512x384), and the log says why.
+ */
+START_TEST(daemon_start_settled_smaller)
+{
+	char dir[] = "/tmp/test_config.XXXXXX", rec[128], conf[256], log[160], err[ERRLEN] = "";
+	char line[1024];
+	static uint8_t px[1024 * 768];
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	snprintf(rec, sizeof(rec), "%s/cam.rec", dir);
+	FILE *f = fopen(rec, "wb");
+	struct v4l2rec_header hd = {.driver = "t",
+	                            .card = "t",
+	                            .bus_info = "t",
+	                            .fourcc = V4L2_PIX_FMT_GREY,
+	                            .width = 1024,
+	                            .height = 768,
+	                            .interval_num = 1,
+	                            .interval_den = 30,
+	                            .comment = "written by test_config.c: a 1024x768 camera"};
+	ck_assert_int_eq(v4l2rec_write_header(f, &hd), 0);
+	ck_assert_int_eq(v4l2rec_write_frame(f, 0, 0, 1000000, px, sizeof(px), sizeof(px)), 0);
+	fclose(f);
+	snprintf(conf, sizeof(conf), "%s/handeyed.conf", dir);
+	f = fopen(conf, "w");
+	fprintf(f,
+	        "[camera]\nsource = v4l2-fake:%s\nwidth = 1920\nheight = 1080\n[tracker]\n"
+	        "port = %d\nbind = 127.0.0.1\n[lcm]\nurl = memq://\n[calibration]\n"
+	        "state_dir = %s/state\n",
+	        rec, 32000 + (int)(getpid() % 1000), dir);
+	fclose(f);
+	snprintf(log, sizeof(log), "%s/log.txt", dir);
+	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
+	struct hed *h = NULL;
+	ck_assert_msg(hed_new(conf, &h, err, sizeof(err)) == 0, "%s", err);
+	ck_assert_uint_eq(h->frame_bytes, 960u * 540u);
+	ck_assert_int_eq(h->cam_geom.scale, 2);
+	ck_assert_int_eq(h->cam_geom.width, 512);
+	ck_assert_int_eq(h->cam_geom.height, 384);
+	hed_free(h);
+	fflush(stderr);
+	f = fopen(log, "r");
+	int saw = 0;
+	while (fgets(line, sizeof(line), f)) {
+		saw += strstr(line, "1024x768, delivered 512x384 (downscale 2, auto: more, for the "
+		                    "frame ring's slot") != NULL;
+	}
+	fclose(f);
+	ck_assert_int_eq(saw, 1);
+	snprintf(line, sizeof(line), "rm -rf '%s'", dir);
+	ck_assert_int_eq(system(line), 0);
+}
+END_TEST
 
 /* The daemon's start on a 1280x720 camera: auto delivers 640x360. */
 START_TEST(daemon_start_downscaled)
@@ -588,6 +652,7 @@ static Suite *config_suite(void)
 	tcase_add_test(tc, intrinsics_scaled_agree_with_opencv);
 	tcase_add_test(tc, intrinsics_size_mismatch);
 	tcase_add_test(tc, daemon_start_downscaled);
+	tcase_add_test(tc, daemon_start_settled_smaller);
 	tcase_add_test(tc, daemon_tracker_coalesced_keeps_stamps);
 	suite_add_tcase(s, tc);
 	return s;

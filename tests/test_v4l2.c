@@ -518,6 +518,14 @@ START_TEST(downscale_auto)
 	ck_assert_int_eq(g.height, 4);
 	cam_close(c);
 	v4l2_fake_free(fk);
+	/* a consumer whose slot holds 8 pixels: 4 (4x2), though narrower than min_width */
+	settled.max_pixels = 8;
+	c = open_fake(path, &settled, &fk);
+	cam_geometry(c, &g);
+	ck_assert_int_eq(g.scale, 4);
+	ck_assert_int_eq(g.width, 4);
+	cam_close(c);
+	v4l2_fake_free(fk);
 	unlink(path);
 	free(gt);
 	struct cam_config no_min = {.downscale = CAM_DOWNSCALE_AUTO};
