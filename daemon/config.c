@@ -25,6 +25,7 @@ enum cfg_type {
 	CFG_USBID,     /* "VVVV:PPPP" hex, or "none" */
 	CFG_FORMAT,    /* camera pixel format name */
 	CFG_DOWNSCALE, /* "auto" (CFG_DOWNSCALE_AUTO) or 1, 2, 4, 8 */
+	CFG_DECODE,    /* "deferred" or "capture" (enum cfg_decode) */
 };
 
 struct cfg_key {
@@ -66,6 +67,7 @@ static const struct cfg_key cfg_keys[] = {
     KI("camera", "width", camera_width, 16, CFG_MAX_SIDE),
     KI("camera", "height", camera_height, 16, CFG_MAX_SIDE),
     {"camera", "downscale", CFG_DOWNSCALE, offsetof(struct cfg, camera_downscale), 0, 0, 0},
+    {"camera", "decode", CFG_DECODE, offsetof(struct cfg, camera_decode), 0, 0, 0},
     KD("camera", "fps", camera_fps, 1.0, 240.0),
     KD("camera", "keep_fps", keep_fps, 1.0, 240.0),
     KS("tracker", "source", tracker_source),
@@ -113,6 +115,7 @@ void cfg_defaults(struct cfg *c)
 	c->camera_width = 640;
 	c->camera_height = 480;
 	c->camera_downscale = CFG_DOWNSCALE_AUTO;
+	c->camera_decode = CFG_DECODE_DEFERRED;
 	c->camera_fps = 30.0;
 	c->keep_fps = 15.0;
 	snprintf(c->tracker_source, sizeof(c->tracker_source), "dtrack");
@@ -246,6 +249,14 @@ static int cfg_store(struct cfg_parse *p, const struct cfg_key *k, const char *v
 			         k->section, k->name, v);
 			goto bad;
 		}
+		return 0;
+	case CFG_DECODE:
+		if (strcmp(v, "deferred") && strcmp(v, "capture")) {
+			snprintf(msg, sizeof(msg), "[%s] %s: '%.64s' is not deferred or capture",
+			         k->section, k->name, v);
+			goto bad;
+		}
+		*(int *)field = strcmp(v, "deferred") ? CFG_DECODE_CAPTURE : CFG_DECODE_DEFERRED;
 		return 0;
 	case CFG_USBID:
 		if (cfg_parse_usbid(v, (struct cfg_usbid *)field) < 0) {

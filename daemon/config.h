@@ -30,6 +30,12 @@ extern "C" {
  */
 #define CFG_SFM_MIN_WIDTH 640
 
+/* [camera] decode: when an MJPEG frame is decoded (GREY/YUYV: always at capture). */
+enum cfg_decode {
+	CFG_DECODE_DEFERRED = 0, /* kept as JPEG in the ring, decoded by the worker */
+	CFG_DECODE_CAPTURE = 1,  /* decoded by the camera driver, gray in the ring */
+};
+
 /* A USB vendor:product pair; vid = pid = 0 means "none configured". */
 struct cfg_usbid {
 	uint16_t vid;
@@ -44,6 +50,7 @@ struct cfg {
 	int camera_width;                /* wanted and largest accepted frame size */
 	int camera_height;
 	int camera_downscale; /* 1, 2, 4, 8, or CFG_DOWNSCALE_AUTO */
+	int camera_decode;    /* enum cfg_decode */
 	double camera_fps;    /* expected frame rate */
 	double keep_fps;      /* frames kept per second for SfM */
 

@@ -149,6 +149,8 @@ static int hed_open_camera(struct hed *h, char *ret_err, size_t errlen)
 	    .downscale = fixed ? h->cfg.camera_downscale : CAM_DOWNSCALE_AUTO,
 	    .min_width = CFG_SFM_MIN_WIDTH,
 	    .max_pixels = h->frame_bytes,
+	    .compressed = h->cfg.camera_decode == CFG_DECODE_DEFERRED,
+	    .max_payload = h->frame_bytes, /* a ring slot; a larger JPEG comes decoded */
 	    .err = err,
 	    .err_len = sizeof(err),
 	};
@@ -263,7 +265,7 @@ static int hed_alloc_rings(struct hed *h)
 	h->frame_bytes = px;
 	h->frames = ring_new(rec, cfg_frame_capacity(&h->cfg));
 	h->poses = ring_new(sizeof(struct pair_pose), pcap);
-	h->work = work_new(pcap, cfg_frame_capacity(&h->cfg));
+	h->work = work_new(pcap, cfg_frame_capacity(&h->cfg), px);
 	h->status_poses = calloc(pcap, sizeof(*h->status_poses));
 	h->status_cap = pcap;
 	if (!h->frames || !h->poses || !h->work || !h->status_poses) {
@@ -340,11 +342,12 @@ static void hed_log_camera_counters(struct hed *h, const char *why)
 	struct cam_stats cs;
 	cam_stats(h->cam, &cs);
 	hed_log(LOG_INFO,
-	        "camera %s: %llu frames decoded, %llu skipped undecoded (keep_fps %g), "
-	        "%llu drops, %llu errors, %llu bad",
+	        "camera %s: %llu frames read, %llu skipped undecoded (keep_fps %g), "
+	        "%llu drops, %llu errors, %llu bad, %llu JPEGs over the ring slot decoded at "
+	        "capture",
 	        why, (unsigned long long)cs.frames, (unsigned long long)cs.skipped, h->cfg.keep_fps,
 	        (unsigned long long)cs.drops, (unsigned long long)cs.errors,
-	        (unsigned long long)cs.bad);
+	        (unsigned long long)cs.bad, (unsigned long long)cs.oversize);
 }
 
 /* Closes devices and LCM (not the rings, the worker or the state). */
@@ -479,13 +482,42 @@ void hed_free(struct hed *h)
 
 /* ------------------------------------------------------------- streams */
 
-/* Copies one frame into the frame ring (or counts why not). */
+/* 1 if a frame's payload fits a ring slot: its gray pixels, or its JPEG. */
+static int hed_frame_fits(const struct hed *h, const struct cam_frame *f)
+{
+	size_t px = (size_t)f->width * (size_t)f->height;
+	if (f->jpeg) {
+		return f->jpeg_len > 0 && f->jpeg_len <= h->frame_bytes && f->scale >= 1;
+	}
+	return f->gray && px <= h->frame_bytes && f->stride >= f->width;
+}
+
+/* Writes f's payload after the ring record's header. */
+static void hed_frame_payload(struct pair_frame *rec, const struct cam_frame *f)
+{
+	uint8_t *dst = (uint8_t *)(rec + 1);
+	if (f->jpeg) {
+		rec->format = PAIR_JPEG;
+		rec->scale = f->scale;
+		rec->payload_len = (uint32_t)f->jpeg_len;
+		memcpy(dst, f->jpeg, f->jpeg_len);
+		return;
+	}
+	rec->format = PAIR_GRAY;
+	rec->scale = 1;
+	rec->payload_len = (uint32_t)((size_t)f->width * (size_t)f->height);
+	for (int y = 0; y < f->height; y++) {
+		memcpy(dst + (size_t)y * (size_t)f->width, f->gray + (size_t)y * (size_t)f->stride,
+		       (size_t)f->width);
+	}
+}
+
+/* Copies one frame (gray, or its JPEG: decoded by the worker) into the frame ring. */
 static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 {
 	struct hed_stream *s = &h->s[HED_CAM];
-	size_t px = (size_t)f->width * (size_t)f->height;
 
-	if (f->width <= 0 || f->height <= 0 || px > h->frame_bytes || f->stride < f->width ||
+	if (f->width <= 0 || f->height <= 0 || !hed_frame_fits(h, f) ||
 	    f->width != h->cam_geom.width || f->height != h->cam_geom.height) {
 		s->bad++;
 		hed_log_once(h, HED_ONCE_CAM_SIZE,
@@ -516,11 +548,7 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	rec->sequence = f->sequence;
 	rec->width = f->width;
 	rec->height = f->height;
-	uint8_t *dst = (uint8_t *)(rec + 1);
-	for (int y = 0; y < f->height; y++) {
-		memcpy(dst + (size_t)y * (size_t)f->width, f->gray + (size_t)y * (size_t)f->stride,
-		       (size_t)f->width);
-	}
+	hed_frame_payload(rec, f);
 	ring_commit(h->frames);
 	s->samples++;
 	s->last_mono_ns = f->mono_ns;

@@ -78,6 +78,7 @@ static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_
 	job->camera = h->intrinsics;
 	job->have_camera = h->have_intrinsics;
 	job->refine = h->cfg.refine;
+	job->min_frames = HED_MIN_FRAMES; /* the same floor as hed_start's pairing */
 }
 
 /*
@@ -298,6 +299,12 @@ void hed_on_work_done(struct hed *h)
 	}
 	if (oc == ST_NOT_VALID && st_current(h->st)) {
 		snprintf(note, sizeof(note), "the current calibration stays in use");
+	}
+	if (o.frames_undecoded > 0) {
+		hed_log(LOG_WARNING,
+		        "calibration (command %lld): %d of the window's JPEG frames did not decode "
+		        "and were skipped (first: camera frame %u: %s)",
+		        (long long)h->job_seq, o.frames_undecoded, o.undecoded_seq, o.undecoded_why);
 	}
 	uint64_t drops = h->s[HED_CAM].drops + h->cam_drv_drops - h->job_cam_drops0;
 	char refine[200] = "";

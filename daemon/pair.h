@@ -33,15 +33,29 @@ struct pair_pose {
 	double q[4];        /* [w, x, y, z] */
 };
 
-/* The header of a frame in the frame ring; width*height gray bytes follow. */
+/* What follows a ring frame record's header. */
+enum pair_format {
+	PAIR_GRAY = 0, /* width * height gray bytes (stride == width) */
+	PAIR_JPEG = 1, /* a JPEG of (width * scale) x (height * scale), payload_len
+	                  bytes, to be decoded at scale (deferred decoding) */
+};
+
+/*
+ * The header of a frame in the frame ring; payload_len bytes follow. The
+ * timestamps are those of the capture whatever the format, so that status
+ * and pairing never look at the payload.
+ */
 struct pair_frame {
 	int64_t mono_ns; /* sort key */
 	double cam_ts;   /* camera clock, s */
 	uint32_t sequence;
-	int width, height; /* stride == width in the ring */
+	int width, height; /* delivered size (what SfM gets) */
+	enum pair_format format;
+	int scale;            /* PAIR_JPEG: the JPEG's downscale factor, else 1 */
+	uint32_t payload_len; /* bytes after the header: width*height for PAIR_GRAY */
 };
 
-/* Pixels of a ring frame record. */
+/* Payload of a ring frame record (gray pixels or the JPEG). */
 static inline const uint8_t *pair_frame_pixels(const struct pair_frame *f)
 {
 	return (const uint8_t *)(f + 1);

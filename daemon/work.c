@@ -15,6 +15,7 @@
 
 #include "daemon/pair.h"
 #include "daemon/work.h"
+#include "drivers/imgconv.h"
 
 #define NS_TO_S 1e-9
 
@@ -34,6 +35,9 @@ struct work {
 	size_t hand_cap;
 	he_pose *eye;
 	size_t eye_cap;
+	struct imgconv_jpeg *jpeg; /* deferred decoding of PAIR_JPEG frames */
+	uint8_t *gray;             /* their decoded pixels, gray_cap bytes */
+	size_t gray_cap;
 	struct work_out out;
 };
 
@@ -51,6 +55,38 @@ static void work_fail(struct work_out *o, const char *why)
 	snprintf(o->result.reason, sizeof(o->result.reason), "%s", why);
 }
 
+/* Counts a frame that did not decode; the first one's reason is kept. */
+static void work_undecoded(struct work *w, const struct pair_frame *f, const char *why)
+{
+	struct work_out *o = &w->out;
+	if (o->frames_undecoded++ == 0) {
+		o->undecoded_seq = f->sequence;
+		snprintf(o->undecoded_why, sizeof(o->undecoded_why), "%s", why);
+	}
+}
+
+/*
+ * The gray pixels of ring frame f: its payload (PAIR_GRAY), or the JPEG
+ * decoded into w->gray. NULL (counted) if it does not decode.
+ */
+static const uint8_t *work_pixels(struct work *w, const struct pair_frame *f)
+{
+	if (f->format == PAIR_GRAY) {
+		return pair_frame_pixels(f);
+	}
+	if (f->format != PAIR_JPEG || f->scale < 1 ||
+	    (size_t)f->width * (size_t)f->height > w->gray_cap) {
+		work_undecoded(w, f, "not a frame this worker can hold");
+		return NULL;
+	}
+	if (imgconv_jpeg_gray(w->jpeg, pair_frame_pixels(f), f->payload_len, w->gray,
+	                      f->width * f->scale, f->height * f->scale, f->width, f->scale) < 0) {
+		work_undecoded(w, f, imgconv_jpeg_error(w->jpeg));
+		return NULL;
+	}
+	return w->gray;
+}
+
 /* Feeds the job's frames to s, releasing each from the pin. 0 or -ECANCELED. */
 static int work_feed(struct work *w, he_sfm *s)
 {
@@ -64,12 +100,17 @@ static int work_feed(struct work *w, he_sfm *s)
 			w->out.frames_refused++;
 			continue;
 		}
+		const uint8_t *px = work_pixels(w, f);
+		if (!px) {
+			ring_pin(j->frames, i + 1); /* skipped: the rest still calibrate */
+			continue;
+		}
 		he_image img = {
 		    .t = (double)(f->mono_ns - j->base_ns) * NS_TO_S,
 		    .width = f->width,
 		    .height = f->height,
 		    .stride = f->width,
-		    .data = pair_frame_pixels(f),
+		    .data = px,
 		};
 		if (he_sfm_add_frame(s, &img) == 0) {
 			w->out.frames_fed++;
@@ -103,6 +144,15 @@ static void work_run(struct work *w)
 		goto out;
 	}
 	ring_pin(j->frames, RING_NO_PIN);
+	if (o->frames_fed < j->min_frames) {
+		snprintf(why, sizeof(why),
+		         "only %d of %d frames decoded and usable (%d did not decode: %.80s), "
+		         "at least %d needed: check the camera's cable and format",
+		         o->frames_fed, (int)(j->end - j->first), o->frames_undecoded,
+		         o->frames_undecoded ? o->undecoded_why : "-", j->min_frames);
+		work_fail(o, why);
+		goto out;
+	}
 	int rc = he_sfm_run(sfm, w->eye, w->eye_cap, &n_eye, &o->sfm);
 	if (rc < 0) {
 		snprintf(
@@ -164,7 +214,7 @@ static void *work_main(void *arg)
 	return NULL;
 }
 
-struct work *work_new(size_t hand_cap, size_t eye_cap)
+struct work *work_new(size_t hand_cap, size_t eye_cap, size_t max_pixels)
 {
 	struct work *w = calloc(1, sizeof(*w));
 	if (!w) {
@@ -176,9 +226,12 @@ struct work *work_new(size_t hand_cap, size_t eye_cap)
 	w->hand = calloc(hand_cap ? hand_cap : 1, sizeof(*w->hand));
 	w->eye = calloc(eye_cap ? eye_cap : 1, sizeof(*w->eye));
 	w->efd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
-	if (!w->hand || !w->eye || w->efd < 0) {
+	w->gray = malloc(max_pixels ? max_pixels : 1);
+	if (!w->hand || !w->eye || w->efd < 0 || !w->gray || imgconv_jpeg_new(&w->jpeg) < 0) {
 		goto fail;
 	}
+	memset(w->gray, 0, max_pixels ? max_pixels : 1); /* resident now, like the rings */
+	w->gray_cap = max_pixels;
 	w->hand_cap = hand_cap;
 	w->eye_cap = eye_cap;
 	if (pthread_create(&w->thread, NULL, work_main, w) != 0) {
@@ -210,6 +263,8 @@ void work_free(struct work *w)
 	pthread_mutex_destroy(&w->lock);
 	free(w->hand);
 	free(w->eye);
+	free(w->gray);
+	imgconv_jpeg_free(w->jpeg);
 	free(w);
 }
 

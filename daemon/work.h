@@ -3,8 +3,9 @@
  *
  * The main thread (the rings' producer) fills the worker's hand buffer with
  * the window's tracker poses, pins the first frame of the window in the
- * frame ring and submits; the worker feeds the frames to he_sfm (releasing
- * each from the pin as it goes, so capture keeps the ring), reconstructs,
+ * frame ring and submits; the worker decodes the frames kept as JPEG
+ * (deferred decoding) into a buffer of its own, feeds them to he_sfm
+ * (releasing each from the pin as it goes, so capture keeps the ring), reconstructs,
  * runs he_solve, and signals completion on an eventfd that the main loop
  * polls. The worker runs at a lower priority (nice +WORK_NICE) so that
  * capture on the main thread is never starved. One job at a time.
@@ -28,8 +29,9 @@ extern "C" {
 
 /* What a job needs besides the hand poses. */
 struct work_job {
-	struct ring *frames; /* the frame ring (records: struct pair_frame + pixels) */
+	struct ring *frames; /* the frame ring (records: struct pair_frame + payload) */
 	uint64_t first, end; /* frames [first, end), first pinned by the caller */
+	int min_frames;      /* fewer frames decoded and accepted: failed, no SfM */
 	int64_t base_ns;     /* time base of the hand poses and of the eye poses made */
 	he_solve_options solve;
 	he_sfm_options sfm;
@@ -44,16 +46,22 @@ struct work_out {
 	he_sfm_summary sfm;
 	int frames_fed;     /* frames given to he_sfm_add_frame and accepted */
 	int frames_refused; /* frames he_sfm_add_frame refused (size, time) */
+	int frames_undecoded; /* PAIR_JPEG frames that did not decode, skipped */
+	uint32_t undecoded_seq; /* the first of those: its camera sequence number */
+	char undecoded_why[120]; /* and the decoder's message */
 	double elapsed_ms;  /* SfM + hand-eye wall time */
 };
 
 struct work;
 
 /*
- * Starts the worker thread with room for hand_cap hand poses and eye_cap
- * eye poses (allocated now). NULL on ENOMEM or if the thread cannot start.
+ * Starts the worker thread with room for hand_cap hand poses, eye_cap eye
+ * poses and a decoded frame of max_pixels gray bytes, with its JPEG decoder
+ * (all allocated now: decoding allocates nothing per frame). A PAIR_JPEG
+ * frame larger than max_pixels delivered counts as undecoded. NULL on
+ * ENOMEM or if the thread cannot start.
  */
-struct work *work_new(size_t hand_cap, size_t eye_cap);
+struct work *work_new(size_t hand_cap, size_t eye_cap, size_t max_pixels);
 
 /* Stops the thread (cancelling a job between frames) and frees; NULL is fine. */
 void work_free(struct work *w);

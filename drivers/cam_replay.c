@@ -286,7 +286,8 @@ static int replay_read(struct cam *c, struct cam_frame *ret)
 		                          .stride = r->width / r->scale,
 		                          .gray = r->gray,
 		                          .ts_source = CAM_TS_UNKNOWN,
-		                          .fourcc = 0};
+		                          .fourcc = 0,
+		                          .scale = r->scale};
 		c->stats.frames++;
 		arm(r);
 		return 1;

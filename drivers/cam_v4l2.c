@@ -7,7 +7,10 @@
  * buffers and impossible bytesused values are requeued and counted, ENODEV
  * (unplug) closes the device and reopens it every reopen_ms. Frames before
  * the cam_skip_until() time are requeued undecoded (after the sequence,
- * error and bytesused checks, which cost nothing).
+ * error and bytesused checks, which cost nothing). In compressed mode an
+ * MJPEG frame is not decoded at all: its buffer is lent to the caller with
+ * the JPEG payload (as GREY's pixels are), unless the payload exceeds the
+ * consumer's max_payload (then it is decoded as usual, counted oversize).
  *
  * cam_fd() is an epoll fd holding the device fd and a retry timerfd, so it
  * stays the same across reopens.
@@ -33,6 +36,8 @@
 #define NS_PER_S 1000000000LL
 #define NS_PER_US 1000LL
 #define NS_PER_MS 1000000LL
+#define JPEG_SOI0 0xFF /* every JPEG starts with the SOI marker FF D8 */
+#define JPEG_SOI1 0xD8
 
 struct vbuf {
 	void *start;
@@ -379,6 +384,18 @@ static void track_sequence(struct v4l2_cam *v, uint32_t seq)
 	v->last_seq = seq;
 }
 
+/* 1 if an MJPEG payload starts with the SOI marker (0 noted). */
+static int jpeg_soi_ok(struct v4l2_cam *v, const struct v4l2_buffer *b)
+{
+	const uint8_t *p = v->bufs[b->index].start;
+	if (b->bytesused < 2 || p[0] != JPEG_SOI0 || p[1] != JPEG_SOI1) {
+		cam_note(&v->base, "%s: MJPEG frame %u does not start with SOI (FF D8), requeued",
+		         v->path, b->sequence);
+		return 0;
+	}
+	return 1;
+}
+
 /* 1 if buffer b's bytesused is possible (0 noted: requeue it as bad). */
 static int payload_ok(struct v4l2_cam *v, const struct v4l2_buffer *b)
 {
@@ -389,6 +406,25 @@ static int payload_ok(struct v4l2_cam *v, const struct v4l2_buffer *b)
 		         v->path, b->index, b->bytesused, len, v->sizeimage);
 		return 0;
 	}
+	return v->fourcc != V4L2_PIX_FMT_MJPEG || jpeg_soi_ok(v, b);
+}
+
+/* Compressed mode: 1 if buffer b goes to the caller as its JPEG payload. */
+static int lend_payload(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_frame *f)
+{
+	if (v->fourcc != V4L2_PIX_FMT_MJPEG || !v->cfg.compressed) {
+		return 0;
+	}
+	if (v->cfg.max_payload && b->bytesused > v->cfg.max_payload) {
+		v->base.stats.oversize++;
+		cam_note(&v->base, "%s: MJPEG frame %u of %u bytes exceeds the consumer's %zu, decoded",
+		         v->path, b->sequence, b->bytesused, v->cfg.max_payload);
+		return 0;
+	}
+	f->jpeg = v->bufs[b->index].start; /* lent until the next read */
+	f->jpeg_len = b->bytesused;
+	f->gray = NULL;
+	f->stride = 0;
 	return 1;
 }
 
@@ -399,6 +435,12 @@ static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_fr
 	f->width = v->width / v->scale;
 	f->height = v->height / v->scale;
 	f->fourcc = v->fourcc;
+	f->scale = v->scale;
+	f->jpeg = NULL;
+	f->jpeg_len = 0;
+	if (lend_payload(v, b, f)) {
+		return 0;
+	}
 	if (v->fourcc == V4L2_PIX_FMT_GREY && v->scale == 1) {
 		f->gray = src; /* lent until the next read */
 		f->stride = (int)v->bytesperline;
@@ -486,7 +528,7 @@ static int dequeue_one(struct v4l2_cam *v, struct cam_frame *ret, int *again)
 		return queue(v, b.index);
 	}
 	stamp(&b, mono_ns, &f);
-	if (f.gray == v->bufs[b.index].start) {
+	if (f.gray == v->bufs[b.index].start || f.jpeg) {
 		v->held = (int)b.index;
 	} else {
 		rc = queue(v, b.index);
@@ -499,7 +541,7 @@ static int dequeue_one(struct v4l2_cam *v, struct cam_frame *ret, int *again)
 	return 1;
 }
 
-/* Returns the lent buffer (GREY) to the driver. */
+/* Returns the lent buffer (GREY, compressed MJPEG) to the driver. */
 static int give_back(struct v4l2_cam *v)
 {
 	if (v->held < 0) {

@@ -13,9 +13,9 @@
  * no policy.
  *
  * Conventions: functions return 0 or a negative errno; outputs (ret_*) are
- * untouched on failure. Nothing is allocated per frame: the gray pixels of a
- * frame stay valid until the next cam_read() or cam_close() on the same cam.
- * A cam is used from one thread.
+ * untouched on failure. Nothing is allocated per frame: the gray pixels (or,
+ * in compressed mode, the JPEG payload) of a frame stay valid until the next
+ * cam_read() or cam_close() on the same cam. A cam is used from one thread.
  */
 #ifndef HE_CAMERA_H
 #define HE_CAMERA_H
@@ -48,7 +48,15 @@ struct cam_frame {
 	int stride;          /* bytes from one row of gray to the next */
 	const uint8_t *gray; /* 8-bit luma, valid until the next cam_read() */
 	enum cam_ts_source ts_source;
-	uint32_t fourcc; /* pixel format it was decoded from (V4L2 fourcc) */
+	uint32_t fourcc;     /* pixel format it was decoded from (V4L2 fourcc) */
+	const uint8_t *jpeg; /* compressed mode (cam_config.compressed), MJPEG: the
+	                        frame's JPEG payload as the device sent it (starts
+	                        with SOI), valid until the next cam_read(); gray is
+	                        then NULL and stride 0. NULL for decoded frames */
+	size_t jpeg_len;     /* bytes of jpeg (0 for decoded frames) */
+	int scale;           /* the downscale factor of width x height: a jpeg is
+	                        (width * scale) x (height * scale) and is to be
+	                        decoded with this scale (imgconv_jpeg_gray) */
 };
 
 struct cam_config {
@@ -74,6 +82,15 @@ struct cam_config {
 	                      pixels than this (the consumer's frame slot), the
 	                      smallest larger one that fits and divides instead
 	                      (even if narrower than min_width); 0: no limit */
+	int compressed;     /* MJPEG only (GREY, YUYV and replay ignore it): 1 hands
+	                       each frame's JPEG payload to the consumer undecoded
+	                       (cam_frame.jpeg), after the cheap checks (bytesused
+	                       within the buffer, SOI marker 0xFFD8 first); the
+	                       consumer decodes it later. 0: decoded to gray here */
+	size_t max_payload; /* compressed: a payload of more bytes than this (the
+	                       consumer's slot) is never truncated: the driver
+	                       decodes that frame to gray as in mode 0 and counts
+	                       it in cam_stats.oversize. 0: no limit */
 	char *err;         /* if not NULL, cam_open() writes a one-line reason for
 	                      a failure here (err_len bytes, NUL-terminated) */
 	size_t err_len;
@@ -91,12 +108,15 @@ struct cam_stats {
 	uint64_t drops;   /* frames missing from gaps in the sequence numbers */
 	uint64_t errors;  /* V4L2_BUF_FLAG_ERROR buffers requeued; replay: frames
 	                     whose PNG is missing, corrupt or of the wrong size */
-	uint64_t bad;     /* buffers requeued for an impossible bytesused or a
-	                     payload that does not decode */
+	uint64_t bad;     /* buffers requeued for an impossible bytesused, an MJPEG
+	                     payload without the SOI marker, or a payload that
+	                     does not decode */
 	uint64_t lost;    /* times the device went away (ENODEV) */
 	uint64_t reopens; /* successful reopens after that */
 	uint64_t skipped; /* frames requeued undecoded before the cam_skip_until()
 	                     time (not frames, not drops) */
+	uint64_t oversize; /* compressed mode: frames (in frames) delivered decoded
+	                      because the payload exceeded max_payload */
 };
 
 /*

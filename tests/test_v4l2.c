@@ -732,6 +732,167 @@ START_TEST(mjpeg_hostile_frames)
 }
 END_TEST
 
+/* ---- compressed mode (deferred decoding) ---- */
+
+enum { CW = 160, CH = 120, CN = 6, C_MAX_PAYLOAD = 8000, C_JPEG_CAP = 4 * CW * CH + 4096 };
+
+struct crec {
+	uint8_t *data[CN];
+	size_t len[CN];
+};
+
+/* A JPEG of the pattern (or of noise) for frame k, malloc'd into r. */
+static void crec_jpeg(struct imgconv_jpeg *j, struct crec *r, int k, int noise, int quality)
+{
+	static uint8_t rgb[CW * CH * 3];
+	for (int i = 0; i < CW * CH; i++) {
+		uint8_t v = noise ? (uint8_t)rand() : v4l2_pattern(i % CW, i / CW, k);
+		rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] = v;
+	}
+	r->data[k] = malloc(C_JPEG_CAP);
+	ck_assert_int_eq(imgconv_jpeg_encode_rgb(j, rgb, CW, CH, quality, r->data[k], C_JPEG_CAP,
+	                                         &r->len[k]),
+	                 0);
+}
+
+/*
+ * 0, 3: good JPEGs; 1: garbage without SOI; 2: noise, larger than
+ * C_MAX_PAYLOAD; 4: SOI intact, body damaged (cannot be seen without
+ * decoding: handed on); 5: good. Written to path.
+ */
+static void crec_write(const char *path, struct crec *r)
+{
+	struct imgconv_jpeg *j = NULL;
+	ck_assert_int_eq(imgconv_jpeg_new(&j), 0);
+	srand(11);
+	for (int k = 0; k < CN; k++) {
+		crec_jpeg(j, r, k, k == 2, k == 2 ? 75 : JPEG_QUALITY);
+	}
+	imgconv_jpeg_free(j);
+	for (size_t i = 0; i < r->len[1]; i++) {
+		r->data[1][i] = (uint8_t)(i * 7 + 1); /* starts 01 08: no SOI */
+	}
+	for (size_t i = r->len[4] / 3; i < r->len[4] / 3 + 64; i++) {
+		r->data[4][i] ^= 0x5A;
+	}
+	ck_assert_uint_gt(r->len[2], C_MAX_PAYLOAD);
+	ck_assert_uint_lt(r->len[2], 2 * CW * CH); /* fits the fake's buffer (sizeimage) */
+	FILE *f = fopen(path, "w");
+	ck_assert_ptr_nonnull(f);
+	struct v4l2rec_header h = {.driver = "uvcvideo",
+	                           .card = "compressed-mode test",
+	                           .bus_info = "usb-test",
+	                           .fourcc = V4L2_PIX_FMT_MJPEG,
+	                           .width = CW,
+	                           .height = CH,
+	                           .interval_num = 1,
+	                           .interval_den = 30,
+	                           .comment = "tests/test_v4l2.c compressed_mode"};
+	ck_assert_int_eq(v4l2rec_write_header(f, &h), 0);
+	for (int k = 0; k < CN; k++) {
+		ck_assert_int_eq(v4l2rec_write_frame(f, 0, (uint32_t)k, 1000000 + k * 33333,
+		                                     r->data[k], r->len[k], r->len[k]),
+		                 0);
+	}
+	fclose(f);
+}
+
+/*
+ * Compressed mode on the fake: the payload handed on is byte for byte the
+ * recorded one (and decodes to the pattern at the frame's scale), garbage
+ * without SOI is counted bad, the oversized frame comes decoded (counted
+ * oversize, never truncated), the lent buffers go back (no misuse).
+ */
+START_TEST(compressed_mode)
+{
+	char path[] = "/tmp/test_v4l2_cmp_XXXXXX";
+	int fd = mkstemp(path);
+	ck_assert_int_ge(fd, 0);
+	close(fd);
+	struct crec r;
+	memset(&r, 0, sizeof(r));
+	crec_write(path, &r);
+	struct cam_config cfg = {.compressed = 1, .max_payload = C_MAX_PAYLOAD, .downscale = 2};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(path, &cfg, &fk);
+	struct imgconv_jpeg *j = NULL;
+	ck_assert_int_eq(imgconv_jpeg_new(&j), 0);
+	static uint8_t gray[CW * CH];
+	uint32_t seen[CN];
+	int n = 0;
+	int64_t end = now_ms() + WAIT_MS;
+	struct v4l2_fake_stats fs = {0};
+	while (now_ms() < end && !(fs.finished && n == CN - 1)) {
+		struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+		poll(&p, 1, 50);
+		struct cam_frame f;
+		int rc = cam_read(c, &f);
+		ck_assert_int_ge(rc, 0);
+		v4l2_fake_stats(fk, &fs);
+		if (rc == 0) {
+			continue;
+		}
+		ck_assert_int_lt(n, CN);
+		ck_assert_uint_lt(f.sequence, CN);
+		seen[n++] = f.sequence;
+		ck_assert_int_eq(f.width, CW / 2);
+		ck_assert_int_eq(f.height, CH / 2);
+		ck_assert_int_eq(f.scale, 2);
+		ck_assert_uint_eq(f.fourcc, V4L2_PIX_FMT_MJPEG);
+		if (f.sequence == 2) { /* oversize: decoded here */
+			ck_assert_ptr_null(f.jpeg);
+			ck_assert_ptr_nonnull(f.gray);
+			ck_assert_int_eq(f.stride, CW / 2);
+			continue;
+		}
+		ck_assert_ptr_null(f.gray);
+		ck_assert_ptr_nonnull(f.jpeg);
+		ck_assert_uint_eq(f.jpeg_len, r.len[f.sequence]);
+		ck_assert_mem_eq(f.jpeg, r.data[f.sequence], f.jpeg_len);
+		int drc = imgconv_jpeg_gray(j, f.jpeg, f.jpeg_len, gray, f.width * f.scale,
+		                            f.height * f.scale, f.width, f.scale);
+		if (f.sequence != 4) {
+			ck_assert_int_eq(drc, 0);
+		}
+	}
+	const uint32_t want[] = {0, 2, 3, 4, 5};
+	ck_assert_int_eq(n, 5);
+	ck_assert_mem_eq(seen, want, sizeof(want));
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.frames, 5);
+	ck_assert_uint_eq(st.bad, 1);      /* 1: no SOI */
+	ck_assert_uint_eq(st.oversize, 1); /* 2 */
+	ck_assert_str_ne(cam_last_error(c), "");
+	ck_assert_uint_eq(fs.misuse, 0);
+	imgconv_jpeg_free(j);
+	cam_close(c);
+	v4l2_fake_free(fk);
+	for (int k = 0; k < CN; k++) {
+		free(r.data[k]);
+	}
+	unlink(path);
+}
+END_TEST
+
+/* Compressed mode asks nothing of raw formats: YUYV frames come decoded. */
+START_TEST(compressed_mode_raw_formats)
+{
+	struct cam_config cfg = {.compressed = 1, .max_payload = 1};
+	struct v4l2_fake *fk = NULL;
+	struct cam *c = open_fake(DATA "v4l2_yuyv.rec", &cfg, &fk);
+	struct got *g = calloc(1, sizeof(*g));
+	collect(c, fk, g);
+	check_golden(DATA "v4l2_yuyv.chk", g, c, 0.0);
+	struct cam_stats st;
+	cam_stats(c, &st);
+	ck_assert_uint_eq(st.oversize, 0);
+	free(g);
+	cam_close(c);
+	v4l2_fake_free(fk);
+}
+END_TEST
+
 /* ---- the fake itself must refuse what the kernel refuses ---- */
 
 struct raw {
@@ -862,6 +1023,8 @@ static Suite *suite(void)
 	tcase_add_test(t, skip_until_grey_zero_copy);
 	tcase_add_test(t, skip_until_copied_timestamps);
 	tcase_add_test(t, mjpeg_hostile_frames);
+	tcase_add_test(t, compressed_mode);
+	tcase_add_test(t, compressed_mode_raw_formats);
 	tcase_add_test(t, sequence_wrap_and_settled_size);
 	tcase_add_test(t, copied_timestamps_and_no_streaming);
 	tcase_add_test(t, format_not_offered);
