@@ -2,18 +2,25 @@
  * test_ring.c: the daemon's rings and pairing (daemon/ring.h, daemon/pair.h):
  * wrap-around, the reader pin (the producer drops instead of overwriting),
  * a producer/consumer race checked for torn records, the window snapshot,
- * frame/pose pairing across gaps and low quality, and motion coverage.
+ * frame/pose pairing across gaps and low quality, and motion coverage; ring
+ * records holding JPEG payloads (deferred decoding): pairing reads only
+ * their headers, and the worker (daemon/work.h) decodes them, skipping and
+ * counting one that does not decode.
  */
 #include <check.h>
 #include <errno.h>
 #include <math.h>
+#include <poll.h>
 #include <pthread.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "daemon/pair.h"
 #include "daemon/ring.h"
+#include "daemon/work.h"
+#include "drivers/imgconv.h"
 
 #define NS 1000000000LL
 #define RACE_RECORDS 200000
@@ -271,6 +278,222 @@ START_TEST(pairing_refuses_gaps)
 }
 END_TEST
 
+/* A ring of frames whose payloads are JPEGs of payload_len bytes. */
+static struct ring *jpeg_frame_ring(int n, double hz, int64_t t0_ns)
+{
+	struct ring *r = ring_new(sizeof(struct pair_frame) + 64, (size_t)n);
+	for (int i = 0; i < n; i++) {
+		struct pair_frame *f = ring_reserve(r);
+		f->mono_ns = t0_ns + (int64_t)llround(i / hz * NS);
+		f->cam_ts = i / hz;
+		f->sequence = (uint32_t)i;
+		f->width = f->height = 2;
+		f->format = PAIR_JPEG;
+		f->scale = 2;
+		f->payload_len = (uint32_t)(1 + i % 64); /* never looked at by pairing */
+		memset((uint8_t *)(f + 1), 0xEE, f->payload_len);
+		ring_commit(r);
+	}
+	return r;
+}
+
+/* Pairing is the same over JPEG records as over gray ones (headers only). */
+START_TEST(pairing_compressed_slots)
+{
+	int64_t t0 = 1000 * NS;
+	struct ring *poses = pose_ring(600, 60.0, 0.5, t0);
+	struct ring *gray = frame_ring(100, 10.0, t0), *jpeg = jpeg_frame_ring(100, 10.0, t0);
+	he_pose out[600];
+	size_t n, pg, pj, wg, wj;
+	uint64_t fg, eg, fj, ej;
+	for (int i = 181; i < 210; i++) {
+		((struct pair_pose *)ring_get(poses, (uint64_t)i))->quality = 0.0;
+	}
+	pair_collect_poses(poses, t0, t0 + 10 * NS, t0, 0.5, out, 600, &n, NULL, NULL, NULL);
+	pair_frames(gray, t0, t0 + 10 * NS, t0, out, n, 0.1, &fg, &eg, &pg, &wg);
+	pair_frames(jpeg, t0, t0 + 10 * NS, t0, out, n, 0.1, &fj, &ej, &pj, &wj);
+	ck_assert_uint_eq(pj, 96);
+	ck_assert_uint_eq(pj, pg);
+	ck_assert_uint_eq(wj, wg);
+	ck_assert_uint_eq(fj, fg);
+	ck_assert_uint_eq(ej, eg);
+	ck_assert_uint_eq(ring_lower_bound(jpeg, 0, 100, offsetof(struct pair_frame, mono_ns),
+	                                   t0 + 5 * NS),
+	                  50);
+	ring_free(poses);
+	ring_free(gray);
+	ring_free(jpeg);
+}
+END_TEST
+
+enum {
+	WK_SW = 640, /* source size of the worker's JPEGs; decoded at WK_SCALE */
+	WK_SH = 480,
+	WK_SCALE = 2,
+	WK_N = 30,
+	WK_BAD = 7,        /* this frame's JPEG is cut inside its headers */
+	WK_BAD_LEN = 100,  /* bytes left of it */
+	WK_BLOBS = 300,    /* texture: Gaussian blobs */
+	WK_SHIFT_PX = 3,   /* texture shift per frame (camera translation) */
+	WK_QUALITY = 85,
+	WK_HAND_HZ = 60,
+};
+#define WK_HZ 10.0
+
+/* A blob texture seen shifted by k * WK_SHIFT_PX, as RGB. */
+static void wk_texture(int k, uint8_t *rgb)
+{
+	static float bx[WK_BLOBS], by[WK_BLOBS], br[WK_BLOBS], bv[WK_BLOBS];
+	srand(5);
+	for (int b = 0; b < WK_BLOBS; b++) {
+		bx[b] = (float)(rand() % (WK_SW + WK_N * WK_SHIFT_PX));
+		by[b] = (float)(rand() % WK_SH);
+		br[b] = 3.0f + (float)(rand() % 12);
+		bv[b] = (float)(rand() % 200) - 100.0f;
+	}
+	for (int y = 0; y < WK_SH; y++) {
+		for (int x = 0; x < WK_SW; x++) {
+			float v = 128.0f;
+			for (int b = 0; b < WK_BLOBS; b++) {
+				float dx = (float)(x + k * WK_SHIFT_PX) - bx[b], dy = (float)y - by[b];
+				if (fabsf(dx) < 3 * br[b] && fabsf(dy) < 3 * br[b]) {
+					v += bv[b] * expf(-(dx * dx + dy * dy) / (2 * br[b] * br[b]));
+				}
+			}
+			uint8_t g = (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v);
+			uint8_t *p = rgb + 3 * ((size_t)y * WK_SW + (size_t)x);
+			p[0] = p[1] = p[2] = g;
+		}
+	}
+}
+
+/*
+ * Two frame rings over the same WK_N frames: JPEG records, frame WK_BAD cut
+ * to WK_BAD_LEN bytes; and gray records of the same JPEGs decoded here
+ * (frame WK_BAD left out), as a capture-time decode would have stored them.
+ */
+static void wk_rings(struct ring **ret_jpeg, struct ring **ret_gray, int64_t t0)
+{
+	size_t cap = (size_t)WK_SW * WK_SH * 4 + 4096, px = (size_t)(WK_SW / WK_SCALE) * (WK_SH / WK_SCALE);
+	uint8_t *rgb = malloc((size_t)WK_SW * WK_SH * 3), *jpg = malloc(cap);
+	struct imgconv_jpeg *j = NULL;
+	ck_assert_int_eq(imgconv_jpeg_new(&j), 0);
+	struct ring *rj = ring_new(sizeof(struct pair_frame) + cap, WK_N + 1); /* + 1: 0 pinnable */
+	struct ring *rg = ring_new(sizeof(struct pair_frame) + px, WK_N + 1);
+	for (int k = 0; k < WK_N; k++) {
+		size_t len = 0;
+		wk_texture(k, rgb);
+		ck_assert_int_eq(imgconv_jpeg_encode_rgb(j, rgb, WK_SW, WK_SH, WK_QUALITY, jpg, cap, &len), 0);
+		struct pair_frame h = {.mono_ns = t0 + (int64_t)llround(k / WK_HZ * NS),
+		                       .cam_ts = k / WK_HZ,
+		                       .sequence = (uint32_t)k,
+		                       .width = WK_SW / WK_SCALE,
+		                       .height = WK_SH / WK_SCALE,
+		                       .format = PAIR_JPEG,
+		                       .scale = WK_SCALE,
+		                       .payload_len = (uint32_t)(k == WK_BAD ? WK_BAD_LEN : len)};
+		struct pair_frame *f = ring_reserve(rj);
+		*f = h;
+		memcpy(f + 1, jpg, h.payload_len);
+		ring_commit(rj);
+		if (k == WK_BAD) {
+			continue;
+		}
+		f = ring_reserve(rg);
+		*f = h;
+		f->format = PAIR_GRAY;
+		f->scale = 1;
+		f->payload_len = (uint32_t)px;
+		ck_assert_int_eq(imgconv_jpeg_gray(j, jpg, len, (uint8_t *)(f + 1), WK_SW, WK_SH,
+		                                   WK_SW / WK_SCALE, WK_SCALE),
+		                 0);
+		ring_commit(rg);
+	}
+	imgconv_jpeg_free(j);
+	free(rgb);
+	free(jpg);
+	*ret_jpeg = rj;
+	*ret_gray = rg;
+}
+
+/* Runs one job over all of frames with min_frames; hand poses translate along x. */
+static void wk_run(struct ring *frames, int64_t t0, int min_frames, struct work_out *o)
+{
+	size_t px = (size_t)(WK_SW / WK_SCALE) * (WK_SH / WK_SCALE);
+	size_t nh = (size_t)(WK_N / WK_HZ * WK_HAND_HZ) + WK_HAND_HZ;
+	struct work *w = work_new(nh, WK_N, px);
+	ck_assert_ptr_nonnull(w);
+	size_t cap = 0;
+	he_pose *hand = work_hand_buffer(w, &cap);
+	ck_assert_uint_ge(cap, nh);
+	for (size_t i = 0; i < nh; i++) {
+		memset(&hand[i], 0, sizeof(hand[i]));
+		hand[i].t = (double)i / WK_HAND_HZ - 0.5;
+		hand[i].p[0] = 0.002 * hand[i].t * WK_HZ; /* 2 mm a frame */
+		hand[i].q[0] = 1;
+	}
+	struct work_job job = {.frames = frames, .first = 0, .end = ring_head(frames), .base_ns = t0,
+	                       .min_frames = min_frames};
+	he_solve_options_init(&job.solve);
+	he_sfm_options_init(&job.sfm);
+	job.sfm.threads = 1;
+	job.sfm.seed = 1;
+	ck_assert_int_eq(ring_pin(frames, 0), 0);
+	ck_assert_int_eq(work_submit(w, &job, nh), 0);
+	struct pollfd p = {.fd = work_fd(w), .events = POLLIN};
+	int got = 0;
+	for (int i = 0; i < 600 && !got; i++) {
+		poll(&p, 1, 100);
+		got = work_collect(w, o);
+	}
+	ck_assert_int_eq(got, 1);
+	ck_assert_uint_eq(ring_pinned(frames), RING_NO_PIN);
+	work_free(w);
+}
+
+/*
+ * The worker decodes JPEG records at their scale: frame WK_BAD does not
+ * decode and is counted and skipped, and the job is the same as over the
+ * gray frames a capture-time decode would have stored (same SfM input, so
+ * the same deterministic outcome). With too few frames left it fails with
+ * the counts in the reason, before any SfM.
+ */
+START_TEST(worker_decodes_jpeg)
+{
+	int64_t t0 = 1000 * NS;
+	struct ring *rj = NULL, *rg = NULL;
+	wk_rings(&rj, &rg, t0);
+	struct work_out oj, og;
+	wk_run(rj, t0, 20, &oj);
+	wk_run(rg, t0, 20, &og);
+	ck_assert_int_eq(oj.frames_undecoded, 1);
+	ck_assert_uint_eq(oj.undecoded_seq, WK_BAD);
+	ck_assert_str_ne(oj.undecoded_why, "");
+	ck_assert_int_eq(og.frames_undecoded, 0);
+	ck_assert_int_eq(oj.frames_fed + oj.frames_refused, WK_N - 1);
+	ck_assert_int_eq(oj.frames_fed, og.frames_fed);
+	ck_assert_int_eq(oj.frames_refused, og.frames_refused);
+	ck_assert_int_eq(oj.sfm.frames_in, og.sfm.frames_in);
+	ck_assert_int_eq(oj.sfm.frames_registered, og.sfm.frames_registered);
+	ck_assert_int_eq(oj.sfm.tracks, og.sfm.tracks);
+	ck_assert_int_eq(oj.sfm.points, og.sfm.points);
+	ck_assert_int_eq(oj.result.status, og.result.status);
+	ck_assert_str_eq(oj.result.reason, og.result.reason);
+	ck_assert_int_gt(oj.sfm.tracks, 0); /* the decoded frames carried features */
+	/* every other frame needed: 29 decoded of 30 is too few */
+	struct work_out of;
+	wk_run(rj, t0, WK_N, &of);
+	ck_assert_int_eq(of.result.status, HE_STATUS_FAILED);
+	ck_assert_int_eq(of.frames_undecoded, 1);
+	ck_assert_msg(strstr(of.result.reason, "29 of 30 frames") &&
+	                  strstr(of.result.reason, "1 did not decode"),
+	              "%s", of.result.reason);
+	ck_assert_int_eq(of.sfm.frames_in, 0); /* no SfM ran */
+	ring_free(rj);
+	ring_free(rg);
+}
+END_TEST
+
 /* Unit quaternion of angle a about axis (x, y, z) (normalised here). */
 static void quat_axis(double a, double x, double y, double z, double q[4])
 {
@@ -326,7 +549,12 @@ static Suite *ring_suite(void)
 	tcase_add_test(tc, collect_window);
 	tcase_add_test(tc, pairing_refuses_gaps);
 	tcase_add_test(tc, motion_coverage);
+	tcase_add_test(tc, pairing_compressed_slots);
 	suite_add_tcase(s, tc);
+	TCase *tw = tcase_create("worker");
+	tcase_set_timeout(tw, 60);
+	tcase_add_test(tw, worker_decodes_jpeg);
+	suite_add_tcase(s, tw);
 	return s;
 }
 
