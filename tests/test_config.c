@@ -7,6 +7,8 @@
  * delivered size (checked against OpenCV's projection in /usr/bin/python3),
  * and the daemon's start with a replayed 1280x720 camera (delivered 640x360,
  * ring slots of that size, intrinsics of neither size refused at start).
+ * [camera] decode: the key, and the daemon's frame ring over a fake MJPEG
+ * camera (deferred: the recorded JPEGs byte for byte; capture: gray).
  */
 #include <check.h>
 #include <errno.h>
@@ -632,6 +634,147 @@ START_TEST(daemon_tracker_coalesced_keeps_stamps)
 }
 END_TEST
 
+START_TEST(decode_key)
+{
+	struct cfg c;
+	char err[ERRLEN] = "";
+	cfg_defaults(&c);
+	ck_assert_int_eq(c.camera_decode, CFG_DECODE_DEFERRED);
+	ck_assert_int_eq(cfg_load_string("[camera]\ndecode = capture\n", "t.conf", &c, err,
+	                                 sizeof(err)),
+	                 0);
+	ck_assert_int_eq(c.camera_decode, CFG_DECODE_CAPTURE);
+	ck_assert_int_eq(cfg_load_string("[camera]\ndecode = deferred\n", "t.conf", &c, err,
+	                                 sizeof(err)),
+	                 0);
+	ck_assert_int_eq(c.camera_decode, CFG_DECODE_DEFERRED);
+	expect_error("[camera]\n\ndecode = later\n",
+	             "t.conf:3: [camera] decode: 'later' is not deferred or capture");
+	expect_error("[camera]\ndecode = Deferred\n",
+	             "t.conf:2: [camera] decode: 'Deferred' is not deferred or capture");
+	expect_error("[camera]\ndecode = capture\ndecode = capture\n",
+	             "t.conf:3: [camera] decode: set again (first on line 2)");
+}
+END_TEST
+
+enum { DJ_W = 640, DJ_H = 480, DJ_N = 6, DJ_BAD = 1, DJ_CAP = 4 * DJ_W * DJ_H + 4096 };
+
+static void *stop_soon(void *arg)
+{
+	usleep(600000); /* the recording is 0.2 s */
+	kill(getpid(), SIGTERM);
+	return NULL;
+}
+
+/* Writes a 640x480 MJPEG recording of DJ_N frames (DJ_BAD without SOI). */
+static void write_mjpeg_rec(const char *path, uint8_t **jpg, size_t *len)
+{
+	static uint8_t rgb[DJ_W * DJ_H * 3];
+	struct imgconv_jpeg *j = NULL;
+	ck_assert_int_eq(imgconv_jpeg_new(&j), 0);
+	FILE *f = fopen(path, "wb");
+	struct v4l2rec_header hd = {.driver = "t",
+	                            .card = "t",
+	                            .bus_info = "t",
+	                            .fourcc = V4L2_PIX_FMT_MJPEG,
+	                            .width = DJ_W,
+	                            .height = DJ_H,
+	                            .interval_num = 1,
+	                            .interval_den = 30,
+	                            .comment = "written by test_config.c: a 640x480 MJPEG camera"};
+	ck_assert_int_eq(v4l2rec_write_header(f, &hd), 0);
+	for (int k = 0; k < DJ_N; k++) {
+		for (int i = 0; i < DJ_W * DJ_H; i++) {
+			rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] =
+			    (uint8_t)((i % DJ_W) / 5 + (i / DJ_W) / 3 + 9 * k);
+		}
+		jpg[k] = malloc(DJ_CAP);
+		ck_assert_int_eq(
+		    imgconv_jpeg_encode_rgb(j, rgb, DJ_W, DJ_H, 85, jpg[k], DJ_CAP, &len[k]), 0);
+		if (k == DJ_BAD) {
+			jpg[k][0] = 0; /* no SOI: the driver drops it */
+		}
+		ck_assert_int_eq(v4l2rec_write_frame(f, 0, (uint32_t)k, 1000000 + k * 33333, jpg[k],
+		                                     len[k], len[k]),
+		                 0);
+	}
+	fclose(f);
+	imgconv_jpeg_free(j);
+}
+
+/* Runs handeyed on the recording with [camera] decode = mode; checks its frame ring. */
+static void run_decode_mode(const char *dir, const char *rec, const char *mode, uint8_t **jpg,
+                            const size_t *len)
+{
+	char conf[256], err[ERRLEN] = "";
+	snprintf(conf, sizeof(conf), "%s/handeyed.conf", dir);
+	FILE *f = fopen(conf, "w");
+	fprintf(f,
+	        "[camera]\nsource = v4l2-fake:%s\ndecode = %s\n[tracker]\n"
+	        "port = %d\nbind = 127.0.0.1\n[lcm]\nurl = memq://\n[calibration]\n"
+	        "state_dir = %s/state\n",
+	        rec, mode, 33000 + (int)(getpid() % 1000), dir);
+	fclose(f);
+	struct hed *h = NULL;
+	ck_assert_msg(hed_new(conf, &h, err, sizeof(err)) == 0, "%s", err);
+	pthread_t th;
+	ck_assert_int_eq(pthread_create(&th, NULL, stop_soon, NULL), 0);
+	ck_assert_int_eq(hed_run(h), 0);
+	pthread_join(th, NULL);
+	/* keep_fps 15 of 30: 0, 2, 4 (1 was dropped by the driver: no SOI) */
+	const uint32_t want[] = {0, 2, 4};
+	ck_assert_uint_eq(ring_head(h->frames), 3);
+	int deferred = !strcmp(mode, "deferred");
+	static uint8_t gray[DJ_W * DJ_H];
+	struct imgconv_jpeg *j = NULL;
+	ck_assert_int_eq(imgconv_jpeg_new(&j), 0);
+	for (uint64_t i = 0; i < 3; i++) {
+		const struct pair_frame *fr = ring_get(h->frames, i);
+		uint32_t k = want[i];
+		ck_assert_uint_eq(fr->sequence, k);
+		ck_assert_int_eq(fr->width, DJ_W);
+		ck_assert_int_eq(fr->height, DJ_H);
+		ck_assert_int_eq(fr->format, deferred ? PAIR_JPEG : PAIR_GRAY);
+		if (deferred) {
+			ck_assert_uint_eq(fr->payload_len, len[k]);
+			ck_assert_mem_eq(pair_frame_pixels(fr), jpg[k], len[k]);
+			continue;
+		}
+		ck_assert_uint_eq(fr->payload_len, (uint32_t)(DJ_W * DJ_H));
+		ck_assert_int_eq(imgconv_jpeg_gray(j, jpg[k], len[k], gray, DJ_W, DJ_H, DJ_W, 1), 0);
+		ck_assert_mem_eq(pair_frame_pixels(fr), gray, sizeof(gray));
+	}
+	imgconv_jpeg_free(j);
+	ck_assert_uint_eq(h->s[HED_CAM].samples, 3);
+	ck_assert_uint_eq(h->s[HED_CAM].bad, 0);
+	hed_free(h);
+}
+
+/*
+ * handeyed over a fake MJPEG camera: deferred (the default) keeps each kept
+ * frame's JPEG in the ring exactly as recorded; capture keeps gray pixels
+ * equal to a decode of the same JPEG. The same frames are kept either way.
+ */
+START_TEST(daemon_ring_deferred_and_capture)
+{
+	char dir[] = "/tmp/test_config.XXXXXX", rec[128], log[160], cmd[200];
+	uint8_t *jpg[DJ_N];
+	size_t len[DJ_N];
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	snprintf(rec, sizeof(rec), "%s/cam.rec", dir);
+	write_mjpeg_rec(rec, jpg, len);
+	snprintf(log, sizeof(log), "%s/log.txt", dir);
+	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
+	run_decode_mode(dir, rec, "deferred", jpg, len);
+	run_decode_mode(dir, rec, "capture", jpg, len);
+	for (int k = 0; k < DJ_N; k++) {
+		free(jpg[k]);
+	}
+	snprintf(cmd, sizeof(cmd), "rm -rf '%s'", dir);
+	ck_assert_int_eq(system(cmd), 0);
+}
+END_TEST
+
 static Suite *config_suite(void)
 {
 	Suite *s = suite_create("config");
@@ -654,6 +797,8 @@ static Suite *config_suite(void)
 	tcase_add_test(tc, daemon_start_downscaled);
 	tcase_add_test(tc, daemon_start_settled_smaller);
 	tcase_add_test(tc, daemon_tracker_coalesced_keeps_stamps);
+	tcase_add_test(tc, decode_key);
+	tcase_add_test(tc, daemon_ring_deferred_and_capture);
 	suite_add_tcase(s, tc);
 	return s;
 }
