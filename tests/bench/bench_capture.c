@@ -21,7 +21,10 @@
  *
  * Floors (DESIGN.md): under 5 % of one core, zero drops, no allocation in
  * steady state, judged on the daemon's default configuration (1080p30
- * MJPEG, keep_fps 15, downscale auto). Exit status 1 if that row misses a
+ * MJPEG, keep_fps 15, downscale auto, decode deferred: the driver hands the
+ * kept frames' JPEGs over undecoded and the daemon copies them into its
+ * ring; the worker decodes them when a calibration starts, which
+ * bench_daemon times). Exit status 1 if that row misses a
  * floor. `bench_capture ROW...` runs only those rows (e.g. under perf).
  */
 #include <arpa/inet.h>
@@ -59,7 +62,7 @@
 #define MJPEG_QUALITY 85
 #define FLOOR_CPU_PCT 5.0
 #define BENCH_PORT_BASE 25000
-#define JUDGED_RUN 7 /* the daemon's default configuration */
+#define JUDGED_RUN 8 /* the daemon's default configuration */
 
 /* ---- counting allocations of the measuring thread ---- */
 
@@ -217,6 +220,7 @@ struct result {
 	unsigned long frames, samples, allocs;
 	long long drops, lost_no_buffer, heap_delta, skipped;
 	unsigned long sent;
+	unsigned long compressed; /* frames handed over as JPEG (deferred decoding) */
 	int width, height;     /* delivered */
 	unsigned long wakeups; /* ppoll returns in the window */
 };
@@ -294,13 +298,16 @@ struct consumer {
 	uint8_t *copy; /* where a kept frame goes (hed: the frame ring) */
 };
 
-/* Keeps f as hed_keep_frame does: copy out, next keep time to the driver. */
+/* Keeps f as hed_keep_frame does: copy out (JPEG or gray), next keep time to the driver. */
 static void consume(struct cam *c, struct consumer *k, const struct cam_frame *f)
 {
 	if (k->keep_fps <= 0 || f->mono_ns < k->next_keep_ns) {
 		return;
 	}
-	for (int y = 0; y < f->height; y++) {
+	if (f->jpeg) {
+		memcpy(k->copy, f->jpeg, f->jpeg_len); /* <= max_payload, the ring slot */
+	}
+	for (int y = 0; !f->jpeg && y < f->height; y++) {
 		memcpy(k->copy + (size_t)y * (size_t)f->width,
 		       f->gray + (size_t)y * (size_t)f->stride, (size_t)f->width);
 	}
@@ -363,6 +370,7 @@ static void drain(struct cam *c, struct trk_loop *l, const struct pollfd *fds, s
 	for (int i = 0; fds[0].revents && i < HED_CAM_BATCH && cam_read(c, &f) == 1; i++) {
 		consume(c, k, &f);
 		r->frames++;
+		r->compressed += f.jpeg != NULL;
 	}
 	if (fds[1].fd >= 0 ? fds[1].revents != 0 : now >= l->hold_ns) {
 		trk_drain(l, now, r);
@@ -370,8 +378,12 @@ static void drain(struct cam *c, struct trk_loop *l, const struct pollfd *fds, s
 }
 
 static int run(const char *name, const char *rec, int port, int downscale, double keep_fps,
-               int coalesce, struct result *r)
+               int coalesce, int deferred, struct result *r)
 {
+	struct cfg slot; /* the daemon's ring slot for [camera] width x height = W x H */
+	cfg_defaults(&slot);
+	slot.camera_width = W;
+	slot.camera_height = H;
 	static uint8_t copy[W * H];
 	struct consumer k = {.keep_fps = keep_fps, .copy = copy};
 	struct v4l2_fake *fk = NULL;
@@ -382,6 +394,8 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	char err[160] = "";
 	struct cam_config cc = {.downscale = downscale,
 	                        .min_width = CFG_SFM_MIN_WIDTH,
+	                        .compressed = deferred,
+	                        .max_payload = cfg_frame_pixels(&slot),
 	                        .err = err,
 	                        .err_len = sizeof(err)};
 	if (v4l2_fake_new(rec, &fc, &fk, err, sizeof(err)) < 0) {
@@ -466,6 +480,7 @@ struct row {
 	int downscale; /* cam_config.downscale (CAM_DOWNSCALE_AUTO: the daemon's default) */
 	int keep;      /* 1: keep the daemon's default keep_fps (cam_skip_until); 0: every frame */
 	int per_datagram; /* 1: the tracker read at every datagram (no HED_TRK_COALESCE_S) */
+	int deferred;     /* 1: cam_config.compressed ([camera] decode = deferred) */
 };
 
 static const struct row rows[] = {
@@ -482,11 +497,17 @@ static const struct row rows[] = {
      .mjpeg = 1,
      .downscale = CAM_DOWNSCALE_AUTO,
      .keep = 1,
-     .per_datagram = 1},
-    {.name = "MJPEG, daemon default (keep 15 of 30, downscale auto)",
+     .per_datagram = 1,
+     .deferred = 1},
+    {.name = "MJPEG, keep 15 of 30, downscale auto, decode = capture",
      .mjpeg = 1,
      .downscale = CAM_DOWNSCALE_AUTO,
      .keep = 1},
+    {.name = "MJPEG, daemon default (keep 15 of 30, downscale auto, decode deferred)",
+     .mjpeg = 1,
+     .downscale = CAM_DOWNSCALE_AUTO,
+     .keep = 1,
+     .deferred = 1},
 };
 
 #define NRUNS ((int)(sizeof(rows) / sizeof(rows[0])))
@@ -501,10 +522,10 @@ static int report(const struct result *res, const int *selected)
 	    WINDOW_S, WARMUP_S, jpeg_bytes / 1024, MJPEG_QUALITY);
 	printf("| 1080p30 + 300 Hz DTrack | delivered | CPU %% of a core | of which fake-device "
 	       "copy %% | driver CPU %% | of which inside the fake (info) %% | loop wake-ups/s | "
-	       "frames decoded | skipped undecoded | "
+	       "frames read | of which left JPEG | skipped undecoded | "
 	       "drops | lost (no buffer) | tracker samples / sent | allocs | heap delta B | floor "
 	       "(<%.0f%%, 0 drops, 0 allocs) |\n"
-	       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+	       "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
 	       FLOOR_CPU_PCT);
 	for (int i = 0; i < NRUNS; i++) {
 		const struct result *r = &res[i];
@@ -514,12 +535,12 @@ static int report(const struct result *res, const int *selected)
 		int pass = r->net_pct < FLOOR_CPU_PCT && r->drops == 0 && r->lost_no_buffer == 0 &&
 		           r->allocs == 0;
 		ok = i == JUDGED_RUN ? pass : ok;
-		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %.2f | %.0f | %lu | %lld | %lld | "
+		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %.2f | %.0f | %lu | %lu | %lld | %lld | "
 		       "%lld | "
 		       "%lu / %lu | %lu | %lld | %s%s |\n",
 		       i, r->name, r->width, r->height, r->cpu_pct, r->copy_pct, r->net_pct,
 		       r->fake_pct - r->copy_pct, (double)r->wakeups / WINDOW_S, r->frames,
-		       r->skipped, r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs,
+		       r->compressed, r->skipped, r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs,
 		       r->heap_delta, pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
 	}
 	if (selected[JUDGED_RUN]) {
@@ -568,7 +589,8 @@ int main(int argc, char **argv)
 		const struct row *w = &rows[i];
 		if (selected[i]) {
 			failed = run(w->name, w->mjpeg ? mjpg : yuyv, port + i, w->downscale,
-			             w->keep ? def.keep_fps : 0, !w->per_datagram, &res[i]) < 0;
+			             w->keep ? def.keep_fps : 0, !w->per_datagram, w->deferred,
+			             &res[i]) < 0;
 		}
 	}
 	unlink(yuyv);
