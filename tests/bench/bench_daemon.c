@@ -6,8 +6,22 @@
  * measures: latency from the command to the published result (floor
  * < 15 s), camera frames dropped by the daemon during the solve (floor 0),
  * and the daemon's resident memory (VmRSS now, VmHWM peak). Prints a table.
+ *
+ * Two cameras over the same session: the replay backend (PNG, gray in the
+ * ring), and the session's frames as an MJPEG V4L2 recording (JPEG quality
+ * MJPEG_QUALITY) on the fake V4L2 device with the daemon's default [camera]
+ * decode = deferred, so the worker decodes the window's JPEGs before SfM.
+ * And, since the session is 640x480, the cost of deferred decoding for a
+ * 1080p window timed apart: DECODE_FRAMES 1920x1080 JPEGs decoded at the
+ * daemon's downscale auto (2, 960x540) with the worker's decoder call.
+ *
+ * bench_daemon [replay] [mjpeg] [decode]: those parts only (default: all).
  */
 #include <errno.h>
+#include <linux/videodev2.h>
+#include <math.h>
+#include <stdint.h>
+#include <time.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -16,13 +30,24 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "daemon/config.h"
 #include "daemon/pub.h"
+#include "drivers/camera.h"
+#include "drivers/imgconv.h"
+#include "drivers/v4l2.h"
+#include "drivers/v4l2_fake.h"
 
 #define WINDOW_S 20.0
 #define SESSION_S 24
 #define FLOOR_LATENCY_S 15.0
 #define CAPTURE_S 21
 #define RESULT_TIMEOUT_S 180.0
+#define MJPEG_QUALITY 85 /* as bench_capture's 1080p camera */
+#define SESSION_FPS 30
+#define DECODE_FRAMES 300 /* a 20 s window at keep_fps 15 */
+#define DECODE_W 1920
+#define DECODE_H 1080
+#define DECODE_DISTINCT 8 /* distinct JPEGs cycled through */
 
 static const char *bdir(void)
 {
@@ -107,31 +132,93 @@ static int wait_message(struct pub *p, int64_t seq, const char *sender, double t
 	return 0;
 }
 
-int main(void)
+/* Writes the session's rgb.txt + PNG frames as an MJPEG V4L2 recording at rec. */
+static int write_mjpeg_rec(const char *session, const char *rec)
 {
-	char session[256], conf[300], cmd[4096], log[300], url[128], pcap[300];
+	char path[600], line[512], name[256];
+	int w = 0, h = 0, rc = -EIO;
+	uint32_t seq = 0;
+	size_t cap = 0, len = 0;
+	uint8_t *gray = NULL, *rgb = NULL, *jpg = NULL;
+	struct imgconv_jpeg *j = NULL;
+	snprintf(path, sizeof(path), "%s/rgb.txt", session);
+	FILE *in = fopen(path, "r"), *out = fopen(rec, "wb");
+	if (!in || !out || imgconv_jpeg_new(&j) < 0) {
+		goto done;
+	}
+	while (fgets(line, sizeof(line), in)) {
+		double ts;
+		if (line[0] == '#' || sscanf(line, "%lf %255s", &ts, name) != 2) {
+			continue;
+		}
+		snprintf(path, sizeof(path), "%s/%s", session, name);
+		if (!gray) {
+			if (imgconv_png_size(path, &w, &h) < 0) {
+				goto done;
+			}
+			cap = (size_t)w * h * 4 + 65536; /* >= tjBufSize() */
+			gray = malloc((size_t)w * h);
+			rgb = malloc((size_t)w * h * 3);
+			jpg = malloc(cap);
+			struct v4l2rec_header hd = {.driver = "v4l2-fake",
+			                            .card = "bench_daemon MJPEG session",
+			                            .bus_info = "bench",
+			                            .fourcc = V4L2_PIX_FMT_MJPEG,
+			                            .width = w,
+			                            .height = h,
+			                            .interval_num = 1,
+			                            .interval_den = SESSION_FPS,
+			                            .comment = "the simulated session's frames as JPEG "
+			                                       "(tests/bench/bench_daemon.c)"};
+			if (!gray || !rgb || !jpg || v4l2rec_write_header(out, &hd) < 0) {
+				goto done;
+			}
+		}
+		if (imgconv_png_read_gray(path, gray, w, h, w) < 0) {
+			goto done;
+		}
+		for (size_t i = 0; i < (size_t)w * h; i++) {
+			rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] = gray[i];
+		}
+		if (imgconv_jpeg_encode_rgb(j, rgb, w, h, MJPEG_QUALITY, jpg, cap, &len) < 0 ||
+		    v4l2rec_write_frame(out, 0, seq++, (int64_t)llround(ts * 1e6), jpg, len, len) < 0) {
+			goto done;
+		}
+	}
+	rc = seq > 0 ? 0 : -ENOENT;
+done:
+	if (in) {
+		fclose(in);
+	}
+	if (out && fclose(out) != 0) {
+		rc = -EIO;
+	}
+	imgconv_jpeg_free(j);
+	free(gray);
+	free(rgb);
+	free(jpg);
+	return rc;
+}
+
+/* What one daemon run measured. */
+struct run_out {
+	int ok; /* both floors met */
+};
+
+/* Runs the daemon on the session with the [camera] lines given; prints its rows. */
+static int measure(const char *label, const char *session, const char *camera, int port, int trk,
+                   struct run_out *o)
+{
+	char conf[300], cmd[4096], log[300], url[128], pcap[300];
 	const char *b = bdir();
-	int port = 21000 + getpid() % 1000, trk = 23000 + getpid() % 1000;
-	snprintf(session, sizeof(session), "%s/e2e/sessions/bench24", b);
 	snprintf(url, sizeof(url), "udpm://239.255.76.67:%d?ttl=0", port);
-	if (system("ip route add 224.0.0.0/4 dev lo 2>/dev/null; true") != 0) {
-		return 1;
-	}
-	snprintf(cmd, sizeof(cmd),
-	         "test -f %s/truth.json || { rm -rf %s; mkdir -p %s/e2e/sessions && "
-	         "%s/bin/handeye simulate %s --seed 3 --duration %d --fps 30 > /dev/null; }",
-	         session, session, b, b, session, SESSION_S);
-	if (system(cmd) != 0) {
-		fprintf(stderr, "bench_daemon: cannot simulate %s\n", session);
-		return 1;
-	}
 	snprintf(conf, sizeof(conf), "%s/e2e/bench_daemon.conf", b);
 	snprintf(cmd, sizeof(cmd),
-	         "mkdir -p %s/e2e/bench_state && printf '[camera]\\nsource = replay:%s\\n"
+	         "rm -rf %s/e2e/bench_state && mkdir -p %s/e2e/bench_state && printf '[camera]\\n%s\\n"
 	         "intrinsics = %s/camera.yaml\\n[tracker]\\nport = %d\\nbind = 127.0.0.1\\n"
 	         "[lcm]\\nurl = %s\\n[calibration]\\nstate_dir = %s/e2e/bench_state\\n"
 	         "time_offset_range_s = 1.0\\nsfm_threads = 2\\n' > %s",
-	         b, session, session, trk, url, b, conf);
+	         b, b, camera, session, trk, url, b, conf);
 	if (system(cmd) != 0) {
 		return 1;
 	}
@@ -140,7 +227,7 @@ int main(void)
 	snprintf(tool, sizeof(tool), "%s/bin/handeye", b);
 	snprintf(pcap, sizeof(pcap), "%s/tracker.pcap", session);
 	snprintf(to, sizeof(to), "127.0.0.1:%d", trk);
-	snprintf(log, sizeof(log), "%s/e2e/bench_daemon.log", b);
+	snprintf(log, sizeof(log), "%s/e2e/bench_daemon.%s.log", b, label);
 	char *dargv[] = {daemon, "-c", conf, NULL};
 	char *rargv[] = {tool, "replay", pcap, "--to", to, NULL};
 	pid_t d = spawn(dargv, log);
@@ -201,18 +288,152 @@ int main(void)
 
 	int ok_lat = got == 1 && latency < FLOOR_LATENCY_S;
 	int ok_drop = drops0 >= 0 && drops1 == drops0;
-	printf("| measure | value | floor | |\n|---|---|---|---|\n");
-	printf("| calibrate now -> HANDEYE_RESULT, %.0f s window (%d frames), status %s | %.2f s | "
-	       "< %.0f s | %s |\n",
-	       WINDOW_S, frames, status, latency, FLOOR_LATENCY_S, ok_lat ? "ok" : "MISSED");
-	printf("| of which SfM + hand-eye in the worker | %.2f s | | |\n", solve_ms / 1000.0);
-	printf("| daemon CPU time (all threads) meanwhile; machine load average | %.1f s; %.1f | | "
+	printf("| %s: calibrate now -> HANDEYE_RESULT, %.0f s window (%d frames), status %s | "
+	       "%.2f s | < %.0f s | %s |\n",
+	       label, WINDOW_S, frames, status, latency, FLOOR_LATENCY_S, ok_lat ? "ok" : "MISSED");
+	printf("| %s: of which decoding (if deferred) + SfM + hand-eye in the worker | %.2f s | | "
 	       "|\n",
-	       cpu, load);
-	printf("| camera frames dropped by the daemon during the solve | %lld | 0 | %s |\n",
-	       (long long)(drops1 - drops0), ok_drop ? "ok" : "MISSED");
-	printf("| resident memory before / after the solve (VmRSS) | %.0f / %.0f MiB | | |\n",
-	       rss_before, rss);
-	printf("| peak resident memory (VmHWM) | %.0f MiB | | |\n", hwm);
-	return ok_lat && ok_drop ? 0 : 1;
+	       label, solve_ms / 1000.0);
+	printf("| %s: daemon CPU time (all threads) meanwhile; machine load average | %.1f s; %.1f "
+	       "| | |\n",
+	       label, cpu, load);
+	printf("| %s: camera frames dropped by the daemon during the solve | %lld | 0 | %s |\n",
+	       label, (long long)(drops1 - drops0), ok_drop ? "ok" : "MISSED");
+	printf("| %s: resident memory before / after the solve (VmRSS) | %.0f / %.0f MiB | | |\n",
+	       label, rss_before, rss);
+	printf("| %s: peak resident memory (VmHWM) | %.0f MiB | | |\n", label, hwm);
+	fflush(stdout);
+	o->ok = ok_lat && ok_drop;
+	return 0;
+}
+
+static double thread_cpu_s(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+	return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+static double mono_s(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+/* Frame k of a 1080p endoscope-like picture (bench_capture's: shading, stripes, noise). */
+static uint8_t luma(int x, int y, int k)
+{
+	unsigned h = (unsigned)(x * 2654435761u) ^ (unsigned)(y * 40503u + k * 977u);
+	double v = 120 + 50 * sin((x + 6.0 * k) / 37.0) * cos((y - 3.0 * k) / 29.0) +
+	           25 * sin((x + 2 * y) / 11.0 + k * 0.3) * (sin(y / 90.0) > 0.6);
+	return (uint8_t)(v + (double)(h >> 13 & 3) - 1.5);
+}
+
+/*
+ * The worker's deferred decoding of a 1080p window, timed apart: DECODE_FRAMES
+ * JPEGs (DECODE_DISTINCT distinct ones cycled) decoded with imgconv_jpeg_gray
+ * at the daemon's downscale auto into one buffer, as work.c does.
+ */
+static int measure_decode(void)
+{
+	struct cfg c;
+	cfg_defaults(&c);
+	c.camera_width = DECODE_W;
+	c.camera_height = DECODE_H;
+	int s = cfg_downscale_for(&c, DECODE_W, DECODE_H);
+	size_t cap = (size_t)DECODE_W * DECODE_H * 4 + 65536, len[DECODE_DISTINCT], total = 0;
+	uint8_t *rgb = malloc((size_t)DECODE_W * DECODE_H * 3), *jpg[DECODE_DISTINCT];
+	uint8_t *gray = malloc(cfg_frame_pixels(&c));
+	struct imgconv_jpeg *j = NULL;
+	if (!rgb || !gray || imgconv_jpeg_new(&j) < 0) {
+		return 1;
+	}
+	for (int k = 0; k < DECODE_DISTINCT; k++) {
+		for (int i = 0; i < DECODE_W * DECODE_H; i++) {
+			uint8_t y = luma(i % DECODE_W, i / DECODE_W, k);
+			rgb[3 * i] = y;
+			rgb[3 * i + 1] = (uint8_t)(y / 2 + 40);
+			rgb[3 * i + 2] = (uint8_t)(255 - y);
+		}
+		jpg[k] = malloc(cap);
+		if (!jpg[k] || imgconv_jpeg_encode_rgb(j, rgb, DECODE_W, DECODE_H, MJPEG_QUALITY,
+		                                       jpg[k], cap, &len[k]) < 0) {
+			return 1;
+		}
+		total += len[k];
+	}
+	double t0 = mono_s(), c0 = thread_cpu_s();
+	int bad = 0;
+	for (int i = 0; i < DECODE_FRAMES; i++) {
+		int k = i % DECODE_DISTINCT;
+		bad += imgconv_jpeg_gray(j, jpg[k], len[k], gray, DECODE_W, DECODE_H, DECODE_W / s,
+		                         s) < 0;
+	}
+	double wall = mono_s() - t0, cpu = thread_cpu_s() - c0;
+	printf("| deferred decoding of a 1080p window: %d JPEGs %dx%d (%zu kB, quality %d) -> "
+	       "%dx%d (downscale %d), one thread | %.2f s wall, %.2f s CPU (%.1f ms a frame) | | "
+	       "%s |\n",
+	       DECODE_FRAMES, DECODE_W, DECODE_H, total / DECODE_DISTINCT / 1024, MJPEG_QUALITY,
+	       DECODE_W / s, DECODE_H / s, s, wall, cpu, 1e3 * cpu / DECODE_FRAMES,
+	       bad ? "DECODE FAILED" : "info");
+	for (int k = 0; k < DECODE_DISTINCT; k++) {
+		free(jpg[k]);
+	}
+	imgconv_jpeg_free(j);
+	free(rgb);
+	free(gray);
+	return bad ? 1 : 0;
+}
+
+/* 1 if part is asked for on the command line (or nothing is). */
+static int wanted(int argc, char **argv, const char *part)
+{
+	for (int a = 1; a < argc; a++) {
+		if (!strcmp(argv[a], part)) {
+			return 1;
+		}
+	}
+	return argc < 2;
+}
+
+int main(int argc, char **argv)
+{
+	char session[256], cmd[4096], rec[300], cam[700];
+	const char *b = bdir();
+	int port = 21000 + getpid() % 1000, trk = 23000 + getpid() % 1000, rc = 0;
+	struct run_out o = {0};
+	snprintf(session, sizeof(session), "%s/e2e/sessions/bench24", b);
+	if (system("ip route add 224.0.0.0/4 dev lo 2>/dev/null; true") != 0) {
+		return 1;
+	}
+	snprintf(cmd, sizeof(cmd),
+	         "test -f %s/truth.json || { rm -rf %s; mkdir -p %s/e2e/sessions && "
+	         "%s/bin/handeye simulate %s --seed 3 --duration %d --fps 30 > /dev/null; }",
+	         session, session, b, b, session, SESSION_S);
+	if (system(cmd) != 0) {
+		fprintf(stderr, "bench_daemon: cannot simulate %s\n", session);
+		return 1;
+	}
+	printf("| measure | value | floor | |\n|---|---|---|---|\n");
+	if (wanted(argc, argv, "replay")) {
+		snprintf(cam, sizeof(cam), "source = replay:%s", session);
+		rc |= measure("replay (PNG, gray ring)", session, cam, port, trk, &o) || !o.ok;
+	}
+	if (wanted(argc, argv, "mjpeg")) {
+		snprintf(rec, sizeof(rec), "%s/e2e/bench24_mjpg.rec", b);
+		if (write_mjpeg_rec(session, rec) < 0) {
+			fprintf(stderr, "bench_daemon: cannot write %s\n", rec);
+			return 1;
+		}
+		snprintf(cam, sizeof(cam), "source = v4l2-fake:%s\\nformat = MJPG\\ndecode = deferred",
+		         rec);
+		rc |= measure("MJPEG (v4l2-fake, decode deferred)", session, cam, port + 1, trk + 1,
+		              &o) ||
+		      !o.ok;
+	}
+	if (wanted(argc, argv, "decode")) {
+		rc |= measure_decode();
+	}
+	return rc;
 }
