@@ -58,6 +58,7 @@ static const char *bdir(void)
 /* Starts argv in the background; its pid. */
 static pid_t spawn(char *const argv[], const char *log)
 {
+	fflush(stdout); /* or the child's freopen would write our buffered table again */
 	pid_t pid = fork();
 	if (pid == 0) {
 		FILE *f = freopen(log, "w", stderr);
