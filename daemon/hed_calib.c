@@ -304,7 +304,8 @@ void hed_on_work_done(struct hed *h)
 		hed_log(LOG_WARNING,
 		        "calibration (command %lld): %d of the window's JPEG frames did not decode "
 		        "and were skipped (first: camera frame %u: %s)",
-		        (long long)h->job_seq, o.frames_undecoded, o.undecoded_seq, o.undecoded_why);
+		        (long long)h->job_seq, o.frames_undecoded, o.undecoded_seq,
+		        o.undecoded_why);
 	}
 	uint64_t drops = h->s[HED_CAM].drops + h->cam_drv_drops - h->job_cam_drops0;
 	char refine[200] = "";

@@ -44,12 +44,12 @@ struct work_job {
 struct work_out {
 	he_result result; /* status ok / rejected / failed, with reason */
 	he_sfm_summary sfm;
-	int frames_fed;     /* frames given to he_sfm_add_frame and accepted */
-	int frames_refused; /* frames he_sfm_add_frame refused (size, time) */
-	int frames_undecoded; /* PAIR_JPEG frames that did not decode, skipped */
-	uint32_t undecoded_seq; /* the first of those: its camera sequence number */
+	int frames_fed;          /* frames given to he_sfm_add_frame and accepted */
+	int frames_refused;      /* frames he_sfm_add_frame refused (size, time) */
+	int frames_undecoded;    /* PAIR_JPEG frames that did not decode, skipped */
+	uint32_t undecoded_seq;  /* the first of those: its camera sequence number */
 	char undecoded_why[120]; /* and the decoder's message */
-	double elapsed_ms;  /* SfM + hand-eye wall time */
+	double elapsed_ms;       /* SfM + hand-eye wall time */
 };
 
 struct work;

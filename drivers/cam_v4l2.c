@@ -417,7 +417,8 @@ static int lend_payload(struct v4l2_cam *v, const struct v4l2_buffer *b, struct 
 	}
 	if (v->cfg.max_payload && b->bytesused > v->cfg.max_payload) {
 		v->base.stats.oversize++;
-		cam_note(&v->base, "%s: MJPEG frame %u of %u bytes exceeds the consumer's %zu, decoded",
+		cam_note(&v->base,
+		         "%s: MJPEG frame %u of %u bytes exceeds the consumer's %zu, decoded",
 		         v->path, b->sequence, b->bytesused, v->cfg.max_payload);
 		return 0;
 	}

@@ -64,24 +64,24 @@ struct cam_config {
 	                    the first of GREY, YUYV, MJPG that the device lists */
 	int width;       /* wanted size; 0 keeps the device's current size */
 	int height;
-	int fps;           /* wanted frame rate (VIDIOC_S_PARM), 0: device's */
-	int n_buffers;     /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
-	int reopen_ms;     /* retry interval after the device went away,
-	                      0: CAM_DEFAULT_REOPEN_MS */
-	int downscale;     /* deliver frames 1/downscale the size: 1, 2, 4 or 8
-	                      (0 is 1), or CAM_DOWNSCALE_AUTO. v4l2: MJPEG in the
-	                      DCT domain, raw formats by block averages; replay:
-	                      block averages. A size it does not divide fails
-	                      cam_open() with -EINVAL (auto picks one that divides) */
-	int min_width;     /* CAM_DOWNSCALE_AUTO: the largest factor of 8, 4, 2
-	                      dividing the negotiated size whose delivered width is
-	                      >= min_width, else 1 (cam_downscale_auto); decided once
-	                      the device settled on its size, kept across reopens.
-	                      Must be > 0 with auto */
-	size_t max_pixels; /* CAM_DOWNSCALE_AUTO: if that factor delivers more
-	                      pixels than this (the consumer's frame slot), the
-	                      smallest larger one that fits and divides instead
-	                      (even if narrower than min_width); 0: no limit */
+	int fps;            /* wanted frame rate (VIDIOC_S_PARM), 0: device's */
+	int n_buffers;      /* mmap buffers to request, 0: CAM_DEFAULT_BUFFERS */
+	int reopen_ms;      /* retry interval after the device went away,
+	                       0: CAM_DEFAULT_REOPEN_MS */
+	int downscale;      /* deliver frames 1/downscale the size: 1, 2, 4 or 8
+	                       (0 is 1), or CAM_DOWNSCALE_AUTO. v4l2: MJPEG in the
+	                       DCT domain, raw formats by block averages; replay:
+	                       block averages. A size it does not divide fails
+	                       cam_open() with -EINVAL (auto picks one that divides) */
+	int min_width;      /* CAM_DOWNSCALE_AUTO: the largest factor of 8, 4, 2
+	                       dividing the negotiated size whose delivered width is
+	                       >= min_width, else 1 (cam_downscale_auto); decided once
+	                       the device settled on its size, kept across reopens.
+	                       Must be > 0 with auto */
+	size_t max_pixels;  /* CAM_DOWNSCALE_AUTO: if that factor delivers more
+	                       pixels than this (the consumer's frame slot), the
+	                       smallest larger one that fits and divides instead
+	                       (even if narrower than min_width); 0: no limit */
 	int compressed;     /* MJPEG only (GREY, YUYV and replay ignore it): 1 hands
 	                       each frame's JPEG payload to the consumer undecoded
 	                       (cam_frame.jpeg), after the cheap checks (bytesused
@@ -91,8 +91,8 @@ struct cam_config {
 	                       consumer's slot) is never truncated: the driver
 	                       decodes that frame to gray as in mode 0 and counts
 	                       it in cam_stats.oversize. 0: no limit */
-	char *err;         /* if not NULL, cam_open() writes a one-line reason for
-	                      a failure here (err_len bytes, NUL-terminated) */
+	char *err;          /* if not NULL, cam_open() writes a one-line reason for
+	                       a failure here (err_len bytes, NUL-terminated) */
 	size_t err_len;
 };
 
@@ -104,17 +104,17 @@ struct cam_config {
 #define CAM_MAX_SIDE 8192 /* largest width or height accepted from a device or file */
 
 struct cam_stats {
-	uint64_t frames;  /* frames returned by cam_read() */
-	uint64_t drops;   /* frames missing from gaps in the sequence numbers */
-	uint64_t errors;  /* V4L2_BUF_FLAG_ERROR buffers requeued; replay: frames
-	                     whose PNG is missing, corrupt or of the wrong size */
-	uint64_t bad;     /* buffers requeued for an impossible bytesused, an MJPEG
-	                     payload without the SOI marker, or a payload that
-	                     does not decode */
-	uint64_t lost;    /* times the device went away (ENODEV) */
-	uint64_t reopens; /* successful reopens after that */
-	uint64_t skipped; /* frames requeued undecoded before the cam_skip_until()
-	                     time (not frames, not drops) */
+	uint64_t frames;   /* frames returned by cam_read() */
+	uint64_t drops;    /* frames missing from gaps in the sequence numbers */
+	uint64_t errors;   /* V4L2_BUF_FLAG_ERROR buffers requeued; replay: frames
+	                      whose PNG is missing, corrupt or of the wrong size */
+	uint64_t bad;      /* buffers requeued for an impossible bytesused, an MJPEG
+	                      payload without the SOI marker, or a payload that
+	                      does not decode */
+	uint64_t lost;     /* times the device went away (ENODEV) */
+	uint64_t reopens;  /* successful reopens after that */
+	uint64_t skipped;  /* frames requeued undecoded before the cam_skip_until()
+	                      time (not frames, not drops) */
 	uint64_t oversize; /* compressed mode: frames (in frames) delivered decoded
 	                      because the payload exceeded max_payload */
 };

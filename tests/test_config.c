@@ -640,13 +640,11 @@ START_TEST(decode_key)
 	char err[ERRLEN] = "";
 	cfg_defaults(&c);
 	ck_assert_int_eq(c.camera_decode, CFG_DECODE_DEFERRED);
-	ck_assert_int_eq(cfg_load_string("[camera]\ndecode = capture\n", "t.conf", &c, err,
-	                                 sizeof(err)),
-	                 0);
+	ck_assert_int_eq(
+	    cfg_load_string("[camera]\ndecode = capture\n", "t.conf", &c, err, sizeof(err)), 0);
 	ck_assert_int_eq(c.camera_decode, CFG_DECODE_CAPTURE);
-	ck_assert_int_eq(cfg_load_string("[camera]\ndecode = deferred\n", "t.conf", &c, err,
-	                                 sizeof(err)),
-	                 0);
+	ck_assert_int_eq(
+	    cfg_load_string("[camera]\ndecode = deferred\n", "t.conf", &c, err, sizeof(err)), 0);
 	ck_assert_int_eq(c.camera_decode, CFG_DECODE_DEFERRED);
 	expect_error("[camera]\n\ndecode = later\n",
 	             "t.conf:3: [camera] decode: 'later' is not deferred or capture");
@@ -741,7 +739,8 @@ static void run_decode_mode(const char *dir, const char *rec, const char *mode, 
 			continue;
 		}
 		ck_assert_uint_eq(fr->payload_len, (uint32_t)(DJ_W * DJ_H));
-		ck_assert_int_eq(imgconv_jpeg_gray(j, jpg[k], len[k], gray, DJ_W, DJ_H, DJ_W, 1), 0);
+		ck_assert_int_eq(imgconv_jpeg_gray(j, jpg[k], len[k], gray, DJ_W, DJ_H, DJ_W, 1),
+		                 0);
 		ck_assert_mem_eq(pair_frame_pixels(fr), gray, sizeof(gray));
 	}
 	imgconv_jpeg_free(j);

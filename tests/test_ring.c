@@ -317,9 +317,8 @@ START_TEST(pairing_compressed_slots)
 	ck_assert_uint_eq(wj, wg);
 	ck_assert_uint_eq(fj, fg);
 	ck_assert_uint_eq(ej, eg);
-	ck_assert_uint_eq(ring_lower_bound(jpeg, 0, 100, offsetof(struct pair_frame, mono_ns),
-	                                   t0 + 5 * NS),
-	                  50);
+	ck_assert_uint_eq(
+	    ring_lower_bound(jpeg, 0, 100, offsetof(struct pair_frame, mono_ns), t0 + 5 * NS), 50);
 	ring_free(poses);
 	ring_free(gray);
 	ring_free(jpeg);
@@ -331,10 +330,10 @@ enum {
 	WK_SH = 480,
 	WK_SCALE = 2,
 	WK_N = 30,
-	WK_BAD = 7,        /* this frame's JPEG is cut inside its headers */
-	WK_BAD_LEN = 100,  /* bytes left of it */
-	WK_BLOBS = 300,    /* texture: Gaussian blobs */
-	WK_SHIFT_PX = 3,   /* texture shift per frame (camera translation) */
+	WK_BAD = 7,       /* this frame's JPEG is cut inside its headers */
+	WK_BAD_LEN = 100, /* bytes left of it */
+	WK_BLOBS = 300,   /* texture: Gaussian blobs */
+	WK_SHIFT_PX = 3,  /* texture shift per frame (camera translation) */
 	WK_QUALITY = 85,
 	WK_HAND_HZ = 60,
 };
@@ -355,9 +354,11 @@ static void wk_texture(int k, uint8_t *rgb)
 		for (int x = 0; x < WK_SW; x++) {
 			float v = 128.0f;
 			for (int b = 0; b < WK_BLOBS; b++) {
-				float dx = (float)(x + k * WK_SHIFT_PX) - bx[b], dy = (float)y - by[b];
+				float dx = (float)(x + k * WK_SHIFT_PX) - bx[b],
+				      dy = (float)y - by[b];
 				if (fabsf(dx) < 3 * br[b] && fabsf(dy) < 3 * br[b]) {
-					v += bv[b] * expf(-(dx * dx + dy * dy) / (2 * br[b] * br[b]));
+					v += bv[b] *
+					     expf(-(dx * dx + dy * dy) / (2 * br[b] * br[b]));
 				}
 			}
 			uint8_t g = (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v);
@@ -374,7 +375,8 @@ static void wk_texture(int k, uint8_t *rgb)
  */
 static void wk_rings(struct ring **ret_jpeg, struct ring **ret_gray, int64_t t0)
 {
-	size_t cap = (size_t)WK_SW * WK_SH * 4 + 4096, px = (size_t)(WK_SW / WK_SCALE) * (WK_SH / WK_SCALE);
+	size_t cap = (size_t)WK_SW * WK_SH * 4 + 4096,
+	       px = (size_t)(WK_SW / WK_SCALE) * (WK_SH / WK_SCALE);
 	uint8_t *rgb = malloc((size_t)WK_SW * WK_SH * 3), *jpg = malloc(cap);
 	struct imgconv_jpeg *j = NULL;
 	ck_assert_int_eq(imgconv_jpeg_new(&j), 0);
@@ -383,7 +385,8 @@ static void wk_rings(struct ring **ret_jpeg, struct ring **ret_gray, int64_t t0)
 	for (int k = 0; k < WK_N; k++) {
 		size_t len = 0;
 		wk_texture(k, rgb);
-		ck_assert_int_eq(imgconv_jpeg_encode_rgb(j, rgb, WK_SW, WK_SH, WK_QUALITY, jpg, cap, &len), 0);
+		ck_assert_int_eq(
+		    imgconv_jpeg_encode_rgb(j, rgb, WK_SW, WK_SH, WK_QUALITY, jpg, cap, &len), 0);
 		struct pair_frame h = {.mono_ns = t0 + (int64_t)llround(k / WK_HZ * NS),
 		                       .cam_ts = k / WK_HZ,
 		                       .sequence = (uint32_t)k,
@@ -432,7 +435,10 @@ static void wk_run(struct ring *frames, int64_t t0, int min_frames, struct work_
 		hand[i].p[0] = 0.002 * hand[i].t * WK_HZ; /* 2 mm a frame */
 		hand[i].q[0] = 1;
 	}
-	struct work_job job = {.frames = frames, .first = 0, .end = ring_head(frames), .base_ns = t0,
+	struct work_job job = {.frames = frames,
+	                       .first = 0,
+	                       .end = ring_head(frames),
+	                       .base_ns = t0,
 	                       .min_frames = min_frames};
 	he_solve_options_init(&job.solve);
 	he_sfm_options_init(&job.sfm);

@@ -750,9 +750,9 @@ static void crec_jpeg(struct imgconv_jpeg *j, struct crec *r, int k, int noise, 
 		rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] = v;
 	}
 	r->data[k] = malloc(C_JPEG_CAP);
-	ck_assert_int_eq(imgconv_jpeg_encode_rgb(j, rgb, CW, CH, quality, r->data[k], C_JPEG_CAP,
-	                                         &r->len[k]),
-	                 0);
+	ck_assert_int_eq(
+	    imgconv_jpeg_encode_rgb(j, rgb, CW, CH, quality, r->data[k], C_JPEG_CAP, &r->len[k]),
+	    0);
 }
 
 /*

@@ -221,8 +221,8 @@ struct result {
 	long long drops, lost_no_buffer, heap_delta, skipped;
 	unsigned long sent;
 	unsigned long compressed; /* frames handed over as JPEG (deferred decoding) */
-	int width, height;     /* delivered */
-	unsigned long wakeups; /* ppoll returns in the window */
+	int width, height;        /* delivered */
+	unsigned long wakeups;    /* ppoll returns in the window */
 };
 
 /*
@@ -535,13 +535,15 @@ static int report(const struct result *res, const int *selected)
 		int pass = r->net_pct < FLOOR_CPU_PCT && r->drops == 0 && r->lost_no_buffer == 0 &&
 		           r->allocs == 0;
 		ok = i == JUDGED_RUN ? pass : ok;
-		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %.2f | %.0f | %lu | %lu | %lld | %lld | "
+		printf("| %d. %s | %dx%d | %.2f | %.2f | %.2f | %.2f | %.0f | %lu | %lu | %lld | "
+		       "%lld | "
 		       "%lld | "
 		       "%lu / %lu | %lu | %lld | %s%s |\n",
 		       i, r->name, r->width, r->height, r->cpu_pct, r->copy_pct, r->net_pct,
 		       r->fake_pct - r->copy_pct, (double)r->wakeups / WINDOW_S, r->frames,
-		       r->compressed, r->skipped, r->drops, r->lost_no_buffer, r->samples, r->sent, r->allocs,
-		       r->heap_delta, pass ? "pass" : "FAIL", i == JUDGED_RUN ? " (judged)" : "");
+		       r->compressed, r->skipped, r->drops, r->lost_no_buffer, r->samples, r->sent,
+		       r->allocs, r->heap_delta, pass ? "pass" : "FAIL",
+		       i == JUDGED_RUN ? " (judged)" : "");
 	}
 	if (selected[JUDGED_RUN]) {
 		printf("floor judged on the daemon's default configuration: %s: %s\n",

@@ -169,8 +169,9 @@ static int write_mjpeg_rec(const char *session, const char *rec)
 			                            .height = h,
 			                            .interval_num = 1,
 			                            .interval_den = SESSION_FPS,
-			                            .comment = "the simulated session's frames as JPEG "
-			                                       "(tests/bench/bench_daemon.c)"};
+			                            .comment =
+			                                "the simulated session's frames as JPEG "
+			                                "(tests/bench/bench_daemon.c)"};
 			if (!gray || !rgb || !jpg || v4l2rec_write_header(out, &hd) < 0) {
 				goto done;
 			}
@@ -182,7 +183,8 @@ static int write_mjpeg_rec(const char *session, const char *rec)
 			rgb[3 * i] = rgb[3 * i + 1] = rgb[3 * i + 2] = gray[i];
 		}
 		if (imgconv_jpeg_encode_rgb(j, rgb, w, h, MJPEG_QUALITY, jpg, cap, &len) < 0 ||
-		    v4l2rec_write_frame(out, 0, seq++, (int64_t)llround(ts * 1e6), jpg, len, len) < 0) {
+		    v4l2rec_write_frame(out, 0, seq++, (int64_t)llround(ts * 1e6), jpg, len, len) <
+		        0) {
 			goto done;
 		}
 	}
@@ -214,12 +216,13 @@ static int measure(const char *label, const char *session, const char *camera, i
 	const char *b = bdir();
 	snprintf(url, sizeof(url), "udpm://239.255.76.67:%d?ttl=0", port);
 	snprintf(conf, sizeof(conf), "%s/e2e/bench_daemon.conf", b);
-	snprintf(cmd, sizeof(cmd),
-	         "rm -rf %s/e2e/bench_state && mkdir -p %s/e2e/bench_state && printf '[camera]\\n%s\\n"
-	         "intrinsics = %s/camera.yaml\\n[tracker]\\nport = %d\\nbind = 127.0.0.1\\n"
-	         "[lcm]\\nurl = %s\\n[calibration]\\nstate_dir = %s/e2e/bench_state\\n"
-	         "time_offset_range_s = 1.0\\nsfm_threads = 2\\n' > %s",
-	         b, b, camera, session, trk, url, b, conf);
+	snprintf(
+	    cmd, sizeof(cmd),
+	    "rm -rf %s/e2e/bench_state && mkdir -p %s/e2e/bench_state && printf '[camera]\\n%s\\n"
+	    "intrinsics = %s/camera.yaml\\n[tracker]\\nport = %d\\nbind = 127.0.0.1\\n"
+	    "[lcm]\\nurl = %s\\n[calibration]\\nstate_dir = %s/e2e/bench_state\\n"
+	    "time_offset_range_s = 1.0\\nsfm_threads = 2\\n' > %s",
+	    b, b, camera, session, trk, url, b, conf);
 	if (system(cmd) != 0) {
 		return 1;
 	}
@@ -427,8 +430,8 @@ int main(int argc, char **argv)
 			fprintf(stderr, "bench_daemon: cannot write %s\n", rec);
 			return 1;
 		}
-		snprintf(cam, sizeof(cam), "source = v4l2-fake:%s\\nformat = MJPG\\ndecode = deferred",
-		         rec);
+		snprintf(cam, sizeof(cam),
+		         "source = v4l2-fake:%s\\nformat = MJPG\\ndecode = deferred", rec);
 		rc |= measure("MJPEG (v4l2-fake, decode deferred)", session, cam, port + 1, trk + 1,
 		              &o) ||
 		      !o.ok;
