@@ -443,16 +443,64 @@ void dtrack_frame_init(struct dtrack_frame *f)
 	f->n_cal = -1;
 }
 
+/*
+ * The scalar fields of dtrack_frame_init() only: the arrays are written
+ * below their counts by the parsers, and only that much is read or copied
+ * (clearing and copying all ~12 kB per datagram cost more than parsing a
+ * typical one).
+ */
+static void frame_init_counts(struct dtrack_frame *f)
+{
+	f->has_fr = 0;
+	f->frame = 0;
+	f->has_ts = 0;
+	f->ts = 0.0;
+	f->has_ts2 = 0;
+	f->ts2_sec = 0;
+	f->ts2_usec = 0;
+	f->ts2_latency_usec = 0;
+	f->n_cal = -1;
+	f->n_bodies = 0;
+	f->n_markers = 0;
+	f->unknown_lines = 0;
+	f->n_inertial = 0;
+	f->has_6d = 0;
+}
+
+/* Copies src's scalars and the used part of its arrays to dst. */
+static void frame_copy_used(struct dtrack_frame *dst, const struct dtrack_frame *src)
+{
+	int nm = src->n_markers < DTRACK_MAX_MARKERS ? src->n_markers : DTRACK_MAX_MARKERS;
+	dst->has_fr = src->has_fr;
+	dst->frame = src->frame;
+	dst->has_ts = src->has_ts;
+	dst->ts = src->ts;
+	dst->has_ts2 = src->has_ts2;
+	dst->ts2_sec = src->ts2_sec;
+	dst->ts2_usec = src->ts2_usec;
+	dst->ts2_latency_usec = src->ts2_latency_usec;
+	dst->n_cal = src->n_cal;
+	dst->n_bodies = src->n_bodies;
+	dst->n_markers = src->n_markers;
+	dst->unknown_lines = src->unknown_lines;
+	dst->n_inertial = src->n_inertial;
+	dst->has_6d = src->has_6d;
+	memcpy(dst->bodies, src->bodies, (size_t)src->n_bodies * sizeof(src->bodies[0]));
+	memcpy(dst->inertial, src->inertial, (size_t)src->n_inertial * sizeof(src->inertial[0]));
+	memcpy(dst->markers, src->markers, (size_t)nm * sizeof(src->markers[0]));
+}
+
 int dtrack_parse(const char *buf, size_t len, struct dtrack_frame *ret)
 {
-	struct dtrack_frame f; /* ~12 kB: built aside so *ret stays untouched on failure */
+	struct dtrack_frame f; /* built aside so *ret stays untouched on failure; only
+	                          its counts are cleared and its used part copied */
 	const char *p = buf, *end = buf + len;
 	int seen = 0;
 
 	if (buf == NULL || len > DTRACK_MAX_DATAGRAM) {
 		return -EBADMSG;
 	}
-	dtrack_frame_init(&f);
+	frame_init_counts(&f);
 	while (p < end) {
 		const char *eol = p;
 		while (eol < end && *eol != '\r' && *eol != '\n') {
@@ -467,7 +515,7 @@ int dtrack_parse(const char *buf, size_t len, struct dtrack_frame *ret)
 	if (seen == 0) {
 		return -EBADMSG;
 	}
-	*ret = f;
+	frame_copy_used(ret, &f);
 	return 0;
 }
 
