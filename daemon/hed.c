@@ -103,10 +103,13 @@ static void hed_log_camera_open(const struct hed *h)
 {
 	const struct cam_geometry *g = &h->cam_geom;
 	int scaled = h->have_intrinsics && g->scale > 1 && h->intrinsics_file.width != g->width;
-	hed_log(LOG_INFO, "camera '%s' open (%s): %dx%d, delivered %dx%d (downscale %d, %s)%s",
-	        h->cfg.camera_source, cam_backend(h->cam), g->device_width, g->device_height,
-	        g->width, g->height, g->scale, hed_downscale_why(h),
-	        scaled ? "; intrinsics scaled to it" : "");
+	int deferred =
+	    g->fourcc == hed_fourcc("MJPG") && h->cfg.camera_decode == CFG_DECODE_DEFERRED;
+	hed_log(
+	    LOG_INFO, "camera '%s' open (%s): %dx%d, delivered %dx%d (downscale %d, %s)%s%s",
+	    h->cfg.camera_source, cam_backend(h->cam), g->device_width, g->device_height, g->width,
+	    g->height, g->scale, hed_downscale_why(h), scaled ? "; intrinsics scaled to it" : "",
+	    deferred ? "; MJPEG kept compressed, decoded by the worker (decode = deferred)" : "");
 }
 
 /*

@@ -41,13 +41,15 @@ struct ring *ring_new(size_t elem_size, size_t capacity)
 	atomic_init(&r->head, 0);
 	atomic_init(&r->pin, RING_NO_PIN);
 	atomic_init(&r->dropped, 0);
-	/* calloc touches nothing yet; memset makes the memory resident now,
-	 * so that steady-state capture neither faults nor allocates. */
-	r->data = malloc(capacity * elem_size);
+	/* Zeroed, all allocated now. Not resident yet: GCC turns malloc +
+	 * memset into calloc, whose fresh pages fault in at their first write,
+	 * i.e. during the first pass over the ring (and only as far as records
+	 * reach: a JPEG slot touches its payload's pages). After that pass
+	 * capture neither faults nor allocates. */
+	r->data = calloc(capacity, elem_size);
 	if (!r->data) {
 		goto fail;
 	}
-	memset(r->data, 0, capacity * elem_size);
 	return r;
 fail:
 	ring_free(r);

@@ -766,6 +766,19 @@ START_TEST(daemon_ring_deferred_and_capture)
 	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
 	run_decode_mode(dir, rec, "deferred", jpg, len);
 	run_decode_mode(dir, rec, "capture", jpg, len);
+	fflush(stderr);
+	FILE *f = fopen(log, "r");
+	char line[1024];
+	int said = 0, opened = 0;
+	while (f && fgets(line, sizeof(line), f)) {
+		said += strstr(line, "; MJPEG kept compressed, decoded by the worker (decode = "
+		                     "deferred)") != NULL;
+		opened += strstr(line, "open (v4l2-fake): 640x480") != NULL;
+	}
+	ck_assert_ptr_nonnull(f);
+	fclose(f);
+	ck_assert_int_eq(opened, 2);
+	ck_assert_int_eq(said, 1); /* the deferred run's open only */
 	for (int k = 0; k < DJ_N; k++) {
 		free(jpg[k]);
 	}
