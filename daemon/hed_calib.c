@@ -300,6 +300,13 @@ void hed_on_work_done(struct hed *h)
 	if (oc == ST_NOT_VALID && st_current(h->st)) {
 		snprintf(note, sizeof(note), "the current calibration stays in use");
 	}
+	if (o.frames_decoded > 0) {
+		hed_log(
+		    LOG_INFO,
+		    "calibration (command %lld): %d JPEG frames decoded by the worker in %.0f ms "
+		    "(decode = deferred)",
+		    (long long)h->job_seq, o.frames_decoded, o.decode_ms);
+	}
 	if (o.frames_undecoded > 0) {
 		hed_log(LOG_WARNING,
 		        "calibration (command %lld): %d of the window's JPEG frames did not decode "

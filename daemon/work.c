@@ -79,11 +79,15 @@ static const uint8_t *work_pixels(struct work *w, const struct pair_frame *f)
 		work_undecoded(w, f, "not a frame this worker can hold");
 		return NULL;
 	}
-	if (imgconv_jpeg_gray(w->jpeg, pair_frame_pixels(f), f->payload_len, w->gray,
-	                      f->width * f->scale, f->height * f->scale, f->width, f->scale) < 0) {
+	double t0 = work_now_ms();
+	int rc = imgconv_jpeg_gray(w->jpeg, pair_frame_pixels(f), f->payload_len, w->gray,
+	                           f->width * f->scale, f->height * f->scale, f->width, f->scale);
+	w->out.decode_ms += work_now_ms() - t0;
+	if (rc < 0) {
 		work_undecoded(w, f, imgconv_jpeg_error(w->jpeg));
 		return NULL;
 	}
+	w->out.frames_decoded++;
 	return w->gray;
 }
 

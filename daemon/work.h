@@ -47,6 +47,8 @@ struct work_out {
 	int frames_fed;          /* frames given to he_sfm_add_frame and accepted */
 	int frames_refused;      /* frames he_sfm_add_frame refused (size, time) */
 	int frames_undecoded;    /* PAIR_JPEG frames that did not decode, skipped */
+	int frames_decoded;      /* PAIR_JPEG frames decoded (deferred decoding) */
+	double decode_ms;        /* wall time spent decoding them */
 	uint32_t undecoded_seq;  /* the first of those: its camera sequence number */
 	char undecoded_why[120]; /* and the decoder's message */
 	double elapsed_ms;       /* SfM + hand-eye wall time */

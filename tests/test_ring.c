@@ -476,6 +476,9 @@ START_TEST(worker_decodes_jpeg)
 	ck_assert_uint_eq(oj.undecoded_seq, WK_BAD);
 	ck_assert_str_ne(oj.undecoded_why, "");
 	ck_assert_int_eq(og.frames_undecoded, 0);
+	ck_assert_int_eq(oj.frames_decoded, WK_N - 1);
+	ck_assert_int_eq(og.frames_decoded, 0);
+	ck_assert_double_gt(oj.decode_ms, 0.0);
 	ck_assert_int_eq(oj.frames_fed + oj.frames_refused, WK_N - 1);
 	ck_assert_int_eq(oj.frames_fed, og.frames_fed);
 	ck_assert_int_eq(oj.frames_refused, og.frames_refused);

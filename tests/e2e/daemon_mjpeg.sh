@@ -64,6 +64,10 @@ cat "$WORK/result.json"
 e2e_expect "result from deferred-decoded JPEGs agrees with truth.json" [ $? -eq 0 ]
 grep -q "1 of the window's JPEG frames did not decode and were skipped (first: camera frame 23[01]:" "$WORK/daemon.log"
 e2e_expect "the cut JPEG counted, skipped and logged by the worker" [ $? -eq 0 ]
+n_dec=$(e2e_json "$WORK/result.json" 'd["window"]["frames_used"] - 1')
+grep -Eq "calibration \(command [0-9]+\): $n_dec JPEG frames decoded by the worker in [0-9]+ ms" "$WORK/daemon.log"
+e2e_expect "the window's other JPEGs decoded by the worker (and timed)" [ $? -eq 0 ]
+grep "decoded by the worker in" "$WORK/daemon.log"
 e2e_ctl status > "$WORK/status.json"
 e2e_expect "no capture drops" [ "$(e2e_json "$WORK/status.json" 'd["drops"]["camera"]')" = 0 ]
 kill -TERM "$DAEMON_PID"; wait "$DAEMON_PID"; rc=$?
