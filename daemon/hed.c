@@ -149,6 +149,7 @@ static int hed_open_camera(struct hed *h, char *ret_err, size_t errlen)
 	    .width = h->cfg.camera_width,
 	    .height = h->cfg.camera_height,
 	    .fps = (int)lround(h->cfg.camera_fps),
+	    .n_buffers = HED_CAM_BUFFERS,
 	    .downscale = fixed ? h->cfg.camera_downscale : CAM_DOWNSCALE_AUTO,
 	    .min_width = CFG_SFM_MIN_WIDTH,
 	    .max_pixels = h->frame_bytes,

@@ -39,6 +39,14 @@
  * NDI tracker, whose next request waits for the read of the last reply.
  */
 #define HED_TRK_COALESCE_S 0.01
+/*
+ * V4L2 buffers the daemon asks for (the driver's default is 4). One is lent
+ * to the loop while a kept frame is copied out, so 4 leave 3 queued: ~100 ms
+ * at 30 fps before the device has nowhere to write, which a foreign load on
+ * a 2-core machine has been seen to exceed (bench_capture lost 2 frames once
+ * under both cores busy). 8 leave 7 queued, ~230 ms.
+ */
+#define HED_CAM_BUFFERS 8
 
 /* Counters of one stream, and what the last status period saw. */
 struct hed_stream {

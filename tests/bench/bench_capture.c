@@ -393,6 +393,7 @@ static int run(const char *name, const char *rec, int port, int downscale, doubl
 	struct trk_config tc = {.port = port, .body = TRK_ANY_BODY};
 	char err[160] = "";
 	struct cam_config cc = {.downscale = downscale,
+	                        .n_buffers = HED_CAM_BUFFERS,
 	                        .min_width = CFG_SFM_MIN_WIDTH,
 	                        .compressed = deferred,
 	                        .max_payload = cfg_frame_pixels(&slot),
