@@ -484,20 +484,32 @@ START_TEST(daemon_start_settled_smaller)
 }
 END_TEST
 
+/*
+ * A 1280x720 replay session in the temporary directory dir (made here) with
+ * camera.yaml for the full size (written to yaml, returned in ret_k), its
+ * configuration in conf, and stderr sent to log.
+ */
+static void setup_1280x720(char *dir, char *yaml, size_t yaml_len, char *conf, size_t conf_len,
+                           char *log, size_t log_len, he_camera *ret_k)
+{
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	*ret_k = full_camera();
+	ret_k->width = 1280;
+	ret_k->height = 720;
+	snprintf(yaml, yaml_len, "%s/camera.yaml", dir);
+	write_yaml(yaml, ret_k);
+	write_session(dir, yaml, conf, conf_len);
+	snprintf(log, log_len, "%s/log.txt", dir);
+	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
+}
+
 /* The daemon's start on a 1280x720 camera: auto delivers 640x360. */
 START_TEST(daemon_start_downscaled)
 {
 	char dir[] = "/tmp/test_config.XXXXXX", yaml[128], conf[256], log[160], err[ERRLEN] = "";
 	char line[1024];
-	ck_assert_ptr_nonnull(mkdtemp(dir));
-	he_camera k = full_camera();
-	k.width = 1280;
-	k.height = 720;
-	snprintf(yaml, sizeof(yaml), "%s/camera.yaml", dir);
-	write_yaml(yaml, &k);
-	write_session(dir, yaml, conf, sizeof(conf));
-	snprintf(log, sizeof(log), "%s/log.txt", dir);
-	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
+	he_camera k;
+	setup_1280x720(dir, yaml, sizeof(yaml), conf, sizeof(conf), log, sizeof(log), &k);
 	struct hed *h = NULL;
 	int rc = hed_new(conf, &h, err, sizeof(err));
 	ck_assert_msg(rc == 0, "%s", err);
@@ -594,15 +606,8 @@ static int cmp_i64(const void *a, const void *b)
 START_TEST(daemon_tracker_coalesced_keeps_stamps)
 {
 	char dir[] = "/tmp/test_config.XXXXXX", yaml[128], conf[256], log[160], err[ERRLEN] = "";
-	ck_assert_ptr_nonnull(mkdtemp(dir));
-	he_camera k = full_camera();
-	k.width = 1280;
-	k.height = 720;
-	snprintf(yaml, sizeof(yaml), "%s/camera.yaml", dir);
-	write_yaml(yaml, &k);
-	write_session(dir, yaml, conf, sizeof(conf));
-	snprintf(log, sizeof(log), "%s/log.txt", dir);
-	ck_assert_ptr_nonnull(freopen(log, "w", stderr));
+	he_camera k;
+	setup_1280x720(dir, yaml, sizeof(yaml), conf, sizeof(conf), log, sizeof(log), &k);
 	struct hed *h = NULL;
 	ck_assert_msg(hed_new(conf, &h, err, sizeof(err)) == 0, "%s", err);
 	ck_assert_int_eq(h->trk_coalesce_ns, (int64_t)(HED_TRK_COALESCE_S * NS_PER_S));

@@ -230,16 +230,25 @@ START_TEST(collect_window)
 }
 END_TEST
 
-/* A frame ring of n frames at hz (no pixels needed for pairing). */
-static struct ring *frame_ring(int n, double hz, int64_t t0_ns)
+/*
+ * A frame ring of n frames at hz. PAIR_GRAY records carry no pixels (pairing
+ * needs none); PAIR_JPEG ones a payload of 1..64 bytes at scale 2, never
+ * looked at by pairing.
+ */
+static struct ring *frame_ring(int n, double hz, int64_t t0_ns, enum pair_format format)
 {
-	struct ring *r = ring_new(sizeof(struct pair_frame) + 4, (size_t)n);
+	const uint32_t JPEG_MAX = 64;
+	struct ring *r = ring_new(sizeof(struct pair_frame) + JPEG_MAX, (size_t)n);
 	for (int i = 0; i < n; i++) {
 		struct pair_frame *f = ring_reserve(r);
 		f->mono_ns = t0_ns + (int64_t)llround(i / hz * NS);
 		f->cam_ts = i / hz;
 		f->sequence = (uint32_t)i;
 		f->width = f->height = 2;
+		f->format = format;
+		f->scale = format == PAIR_JPEG ? 2 : 1;
+		f->payload_len = format == PAIR_JPEG ? 1 + (uint32_t)i % JPEG_MAX : 0;
+		memset((uint8_t *)(f + 1), 0xEE, f->payload_len);
 		ring_commit(r);
 	}
 	return r;
@@ -249,7 +258,7 @@ START_TEST(pairing_refuses_gaps)
 {
 	int64_t t0 = 1000 * NS;
 	struct ring *poses = pose_ring(600, 60.0, 0.5, t0);
-	struct ring *frames = frame_ring(100, 10.0, t0);
+	struct ring *frames = frame_ring(100, 10.0, t0, PAIR_GRAY);
 	he_pose out[600];
 	size_t n, paired, in_window;
 	uint64_t first, end;
@@ -278,31 +287,13 @@ START_TEST(pairing_refuses_gaps)
 }
 END_TEST
 
-/* A ring of frames whose payloads are JPEGs of payload_len bytes. */
-static struct ring *jpeg_frame_ring(int n, double hz, int64_t t0_ns)
-{
-	struct ring *r = ring_new(sizeof(struct pair_frame) + 64, (size_t)n);
-	for (int i = 0; i < n; i++) {
-		struct pair_frame *f = ring_reserve(r);
-		f->mono_ns = t0_ns + (int64_t)llround(i / hz * NS);
-		f->cam_ts = i / hz;
-		f->sequence = (uint32_t)i;
-		f->width = f->height = 2;
-		f->format = PAIR_JPEG;
-		f->scale = 2;
-		f->payload_len = (uint32_t)(1 + i % 64); /* never looked at by pairing */
-		memset((uint8_t *)(f + 1), 0xEE, f->payload_len);
-		ring_commit(r);
-	}
-	return r;
-}
-
 /* Pairing is the same over JPEG records as over gray ones (headers only). */
 START_TEST(pairing_compressed_slots)
 {
 	int64_t t0 = 1000 * NS;
 	struct ring *poses = pose_ring(600, 60.0, 0.5, t0);
-	struct ring *gray = frame_ring(100, 10.0, t0), *jpeg = jpeg_frame_ring(100, 10.0, t0);
+	struct ring *gray = frame_ring(100, 10.0, t0, PAIR_GRAY),
+	            *jpeg = frame_ring(100, 10.0, t0, PAIR_JPEG);
 	he_pose out[600];
 	size_t n, pg, pj, wg, wj;
 	uint64_t fg, eg, fj, ej;
