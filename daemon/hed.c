@@ -136,6 +136,20 @@ static int hed_camera_fits(struct hed *h, const struct cam_geometry *g, char *er
 }
 
 /*
+ * A camera spec or delivered size refused (-EINVAL): logged and written to
+ * ret_err (fatal at start); later opens retry it, since the device may have
+ * been reconfigured. h->cam must already be closed and NULL.
+ */
+static int hed_camera_refused(struct hed *h, const char *why, char *ret_err, size_t errlen)
+{
+	hed_log(LOG_ERR, "camera '%s': %s", h->cfg.camera_source, why);
+	snprintf(ret_err, errlen, "camera '%s': %s", h->cfg.camera_source, why);
+	h->s[HED_CAM].dead = 1;
+	h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+	return -EINVAL;
+}
+
+/*
  * Opens the camera; -EINVAL (bad spec; delivered size that does not fit the
  * ring or the intrinsics) is fatal at start and written to err; other
  * failures are retried.
@@ -160,12 +174,8 @@ static int hed_open_camera(struct hed *h, char *ret_err, size_t errlen)
 	};
 	int rc = cam_open(h->cfg.camera_source, &cc, &h->cam);
 	if (rc == -EINVAL) {
-		hed_log(LOG_ERR, "camera '%s': %s", h->cfg.camera_source, err);
-		snprintf(ret_err, errlen, "camera '%s': %s", h->cfg.camera_source, err);
 		h->cam = NULL;
-		h->s[HED_CAM].dead = 1; /* fatal at start; later, retried as below */
-		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
-		return rc;
+		return hed_camera_refused(h, err, ret_err, errlen);
 	}
 	if (rc < 0) {
 		hed_log(LOG_WARNING, "camera '%s': %s (%s), retrying every %.0f s",
@@ -179,13 +189,9 @@ static int hed_open_camera(struct hed *h, char *ret_err, size_t errlen)
 	const struct cam_geometry *g = &h->cam_geom;
 	rc = hed_camera_fits(h, g, err, sizeof(err));
 	if (rc < 0) {
-		hed_log(LOG_ERR, "camera '%s': %s", h->cfg.camera_source, err);
-		snprintf(ret_err, errlen, "camera '%s': %s", h->cfg.camera_source, err);
 		cam_close(h->cam);
 		h->cam = NULL;
-		h->s[HED_CAM].dead = 1; /* a later reopen may find it reconfigured */
-		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
-		return rc;
+		return hed_camera_refused(h, err, ret_err, errlen);
 	}
 	h->s[HED_CAM].dead = 0;
 	h->s[HED_CAM].eof = 0;
