@@ -19,6 +19,9 @@ $(B)/bench/%: $(B)/obj/tests/bench/%.o $(SUPPORT_OBJS) $(ALL_LIBS)
 
 .PRECIOUS: $(B)/obj/tests/%.o $(B)/obj/tests/bench/%.o
 
+# bench_sfm compares its cached sessions' simulator with today's
+$(B)/obj/tests/bench/bench_sfm.o: $(SIM_FINGERPRINT)
+
 # TESTS=pattern restricts the run to matching suites (e.g. make test TESTS=solver).
 test: all $(TEST_BINS)
 	B=$(B) bash tests/run.sh $(TESTS)

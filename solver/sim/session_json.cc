@@ -6,6 +6,7 @@
 #include <string>
 
 #include "sim/session.hh"
+#include "sim_fingerprint.h" // $(B)/gen, made by solver/module.mk
 
 namespace he
 {
@@ -177,6 +178,7 @@ int write_truth_json(const std::string &path, const Plan &p, const SessionSummar
 	Json j;
 	j.open();
 	j.str("generator", "handeye simulate");
+	j.str("generator_fingerprint", HE_SIM_FINGERPRINT);
 	j.integer("seed", (long long)p.opt.seed);
 	put_truth(j, p);
 	put_camera(j, p.K);

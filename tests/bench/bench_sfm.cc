@@ -26,12 +26,12 @@
 #include <cstring>
 #include <string>
 #include <sys/resource.h>
-#include <sys/stat.h>
 #include <sys/wait.h>
 #include <time.h>
 #include <vector>
 
 #include "handeye.h"
+#include "sim_fingerprint.h" // $(B)/gen, made by solver/module.mk
 
 namespace
 {
@@ -192,16 +192,30 @@ bool trajectory_errors(const std::string &session, const std::string &est_path, 
 	return true;
 }
 
-bool exists(const std::string &p)
+// Whether dir holds a session that today's simulator wrote (its truth.json
+// carries the simulator's source fingerprint).
+bool session_current(const std::string &dir)
 {
-	struct stat st;
-	return stat(p.c_str(), &st) == 0;
+	FILE *f = fopen((dir + "/truth.json").c_str(), "r");
+	if (!f) {
+		return false;
+	}
+	std::string js;
+	char buf[4096];
+	size_t n;
+	while ((n = fread(buf, 1, sizeof(buf), f)) > 0) {
+		js.append(buf, n);
+	}
+	fclose(f);
+	return js.find(std::string("\"generator_fingerprint\": \"") + HE_SIM_FINGERPRINT + "\"") !=
+	       std::string::npos;
 }
 
+// Makes session s below $B/bench/sessions unless today's simulator made it.
 bool make_session(const SessionSpec &s, std::string &dir)
 {
 	dir = B() + "/bench/sessions/" + s.name;
-	if (exists(dir + "/truth.json")) {
+	if (session_current(dir)) {
 		return true;
 	}
 	std::string out, cmd = "mkdir -p " + B() + "/bench/sessions && rm -rf " + dir + " && " +
