@@ -1,9 +1,11 @@
 // recon.cc: incremental reconstruction of a track set (see sfm.hh).
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <numeric>
+#include <thread>
 
 #include "sfm/sfm.hh"
 
@@ -677,29 +679,62 @@ const int F_SCAN_STEPS = 10;
 const int F_SCAN_FRAMES = 45; // frames of the window the scan reconstructs (1.5 s at 30 fps)
 const double F_GUESS = 0.5;   // x width: a wide endoscope-like lens (90 degrees)
 
+// The reprojection error of the initial window reconstructed with focal
+// length f held, or infinity if not every frame of [a, end] registered.
+double focal_score(const TrackSet &ts, const ReconOptions &o, int a, int b, int end, double f)
+{
+	Recon r;
+	Builder bl(ts, o, intrinsics_estimated(ts.width, ts.height, f), r);
+	if (!bl.start(a, b)) {
+		return INFINITY;
+	}
+	bl.extend(a, end, false);
+	bl.finish(false);
+	if (o.verbose) {
+		fprintf(stderr, "f scan: %.1f px rms %.3f (%d frames)\n", f, r.rms_px,
+		        r.n_registered);
+	}
+	return r.n_registered == end - a + 1 ? r.rms_px : INFINITY;
+}
+
 // Reconstructs the initial window with each candidate focal length held and
-// keeps the one with the lowest reprojection error.
+// keeps the one with the lowest reprojection error. The candidates are
+// independent: o.threads workers take the next one left, each adjusting on
+// one thread (the same choice as one worker, in less time).
 double scan_focal(const TrackSet &ts, const ReconOptions &o, int a, int b, int hi)
 {
-	double best_f = F_GUESS * ts.width, best = INFINITY;
 	int end = std::min(hi, std::max(b + (b - a), a + F_SCAN_FRAMES));
+	std::vector<double> f(F_SCAN_STEPS), score(F_SCAN_STEPS, INFINITY);
 	for (int i = 0; i < F_SCAN_STEPS; i++) {
-		double x = F_SCAN_MIN * std::pow(F_SCAN_MAX / F_SCAN_MIN, i / (F_SCAN_STEPS - 1.0));
-		Recon r;
-		Builder bl(ts, o, intrinsics_estimated(ts.width, ts.height, x * ts.width), r);
-		if (!bl.start(a, b)) {
-			continue;
+		f[i] = ts.width * F_SCAN_MIN *
+		       std::pow(F_SCAN_MAX / F_SCAN_MIN, i / (F_SCAN_STEPS - 1.0));
+	}
+	int workers = std::max(1, std::min(o.threads, F_SCAN_STEPS));
+	ReconOptions one = o;
+	one.threads = 1;
+	std::atomic<int> next(0);
+	auto work = [&]() {
+		for (int i; (i = next++) < F_SCAN_STEPS;) {
+			try {
+				score[i] = focal_score(ts, one, a, b, end, f[i]);
+			} catch (...) { // e.g. std::bad_alloc: the candidate is lost, not the scan
+				score[i] = INFINITY;
+			}
 		}
-		bl.extend(a, end, false);
-		bl.finish(false);
-		double score = r.rms_px;
-		if (o.verbose) {
-			fprintf(stderr, "f scan: %.1f px rms %.3f (%d frames)\n", x * ts.width,
-			        score, r.n_registered);
-		}
-		if (r.n_registered == end - a + 1 && score < best) {
-			best = score;
-			best_f = x * ts.width;
+	};
+	std::vector<std::thread> pool;
+	for (int w = 1; w < workers; w++) {
+		pool.emplace_back(work);
+	}
+	work();
+	for (std::thread &t : pool) {
+		t.join();
+	}
+	double best_f = F_GUESS * ts.width, best = INFINITY;
+	for (int i = 0; i < F_SCAN_STEPS; i++) {
+		if (score[i] < best) {
+			best = score[i];
+			best_f = f[i];
 		}
 	}
 	return best_f;
