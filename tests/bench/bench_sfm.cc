@@ -47,7 +47,7 @@ const SessionSpec SESSIONS[] = {
 };
 const size_t OUT_BYTES = 1 << 20;
 const int SEED_FIRST = 3, SEED_LAST = 16; // the calibrate-only seeds
-const double FLOOR_ROT_DEG = 0.3;        // issue 3: calibrate within 0.3 deg, 2 mm
+const double FLOOR_ROT_DEG = 0.3;         // issue 3: calibrate within 0.3 deg, 2 mm
 const double FLOOR_MM = 2.0;
 const double MATCH_S = 1e-4; // timestamps of the same frame agree to this
 
