@@ -19,8 +19,9 @@ $(B)/bench/%: $(B)/obj/tests/bench/%.o $(SUPPORT_OBJS) $(ALL_LIBS)
 
 .PRECIOUS: $(B)/obj/tests/%.o $(B)/obj/tests/bench/%.o
 
-# bench_sfm compares its cached sessions' simulator with today's
-$(B)/obj/tests/bench/bench_sfm.o: $(SIM_FINGERPRINT)
+# bench_sfm compares its cached sessions' simulator with today's; test_sim
+# checks that truth.json carries it
+$(B)/obj/tests/bench/bench_sfm.o $(B)/obj/tests/test_sim.o: $(SIM_FINGERPRINT)
 
 # TESTS=pattern restricts the run to matching suites (e.g. make test TESTS=solver).
 test: all $(TEST_BINS)

@@ -41,6 +41,7 @@
 #include "handeye.h"
 #include "sim/render.hh"
 #include "sim/session.hh"
+#include "sim_fingerprint.h" // $(B)/gen, made by solver/module.mk
 
 #include <check.h> // last: it defines macros that clash with the C++ library
 
@@ -235,7 +236,7 @@ START_TEST(files_parse_back)
 		ck_assert(std::fabs(cam[i].t - frames[i].first) < TS_PRINT);
 	}
 	// truth.json and camera.yaml, second opinion: Python's json and OpenCV.
-	char cmd[1024];
+	char cmd[2048];
 	snprintf(
 	    cmd, sizeof(cmd),
 	    "%s - '%s' %d %d %.17g <<'EOF'\n"
@@ -250,6 +251,7 @@ START_TEST(files_parse_back)
 	    "assert t['scale_m_per_eye_unit'] is None and t['time_offset_s'] == off\n"
 	    "assert t['seed'] == %llu and t['counts']['frames_written'] == nf\n"
 	    "assert t['counts']['tracker_frames'] == nt\n"
+	    "assert t['generator_fingerprint'] == '%s'\n"
 	    "fs = cv2.FileStorage(d + '/camera.yaml', cv2.FILE_STORAGE_READ)\n"
 	    "K = fs.getNode('camera_matrix').mat()\n"
 	    "D = fs.getNode('distortion_coefficients').mat().ravel()\n"
@@ -259,7 +261,7 @@ START_TEST(files_parse_back)
 	    "c['distortion_coefficients']\n"
 	    "EOF",
 	    PY, d.c_str(), s.frames_written, s.tracker_frames, o.time_offset_s,
-	    (unsigned long long)SEED, W);
+	    (unsigned long long)SEED, HE_SIM_FINGERPRINT, W);
 	ck_assert_int_eq(run(cmd), 0);
 	rmtree(d);
 }
