@@ -1,7 +1,6 @@
 // track.cc: incremental Shi-Tomasi/KLT feature tracking (see sfm.hh).
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
@@ -70,12 +69,6 @@ void local_normalize(const cv::Mat &in, double sigma, cv::Mat &out)
 	n.convertTo(out, CV_8U, GAIN, OFFSET);
 }
 
-int weak_block()
-{
-	const char *e = getenv("HE_WEAK_BLOCK");
-	return e ? atoi(e) : GFTT_BLOCK;
-}
-
 } // namespace
 
 Tracker::Tracker(const TrackerOptions &o) : o_(o)
@@ -94,7 +87,7 @@ double Tracker::corner_floor(const cv::Mat &raw)
 	cv::RNG rng(NOISE_SEED);
 	rng.fill(noise, cv::RNG::NORMAL, 128.0, sigma);
 	cv::Mat eig;
-	cv::cornerMinEigenVal(noise, eig, weak_block(), 3);
+	cv::cornerMinEigenVal(noise, eig, GFTT_BLOCK, 3);
 	double mx = 0;
 	cv::minMaxLoc(eig, nullptr, &mx);
 	return o_.noise_floor_margin * mx;
@@ -122,7 +115,7 @@ void Tracker::detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mas
 	}
 	cv::Mat rawf, eig;
 	raw.convertTo(rawf, CV_32F);
-	cv::cornerMinEigenVal(rawf, eig, weak_block(), 3);
+	cv::cornerMinEigenVal(rawf, eig, GFTT_BLOCK, 3);
 	for (const cv::Point2f &c : corners) {
 		if (eig.at<float>(cvRound(c.y), cvRound(c.x)) < eig_floor_) {
 			ts_.corners_rejected_weak++;
