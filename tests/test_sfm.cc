@@ -261,6 +261,58 @@ START_TEST(test_track_shift_illumination)
 }
 END_TEST
 
+// Fast motion with dropped frames (gaps of 2 and 3 frame intervals): the
+// tracker predicts each track from its velocity per second, so a gap's
+// longer shift is where KLT starts; the tracks must live through the gaps
+// (those that stay inside the image) and still follow the known shift.
+START_TEST(test_track_fast_with_drops)
+{
+	cv::Mat tex = make_texture(W, H, SEED + 1);
+	cv::RNG rng(SEED);
+	TrackerOptions to;
+	Tracker tk(to);
+	const double FPS = 30, DX = 9.0, DY = 4.0, NOISE = 2.0; // px per frame interval
+	const int FRAMES[] = {0, 1, 2, 3, 5, 6, 7, 10, 11, 12, 13, 14};
+	const int N = sizeof(FRAMES) / sizeof(FRAMES[0]);
+	for (int k : FRAMES) {
+		tk.add(shifted(tex, DX * k, DY * k, 1, NOISE, rng), k / FPS);
+	}
+	const TrackSet &ts = tk.set();
+	ck_assert_int_eq((int)ts.frame_tracks.size(), N);
+	// across each gap (input index g-1 -> g): live before, inside the image
+	// after the shift, must survive
+	const int MARGIN = 25; // px: KLT's half window plus the border tracks die at
+	for (int g : {4, 7}) {
+		double sx = DX * (FRAMES[g] - FRAMES[g - 1]), sy = DY * (FRAMES[g] - FRAMES[g - 1]);
+		int before = 0, after = 0;
+		for (int id : ts.frame_tracks[g - 1]) {
+			const cv::Point2f &q = ts.tracks[id].px[g - 1 - ts.tracks[id].first];
+			if (q.x + sx < MARGIN || q.x + sx > W - MARGIN || q.y + sy < MARGIN ||
+			    q.y + sy > H - MARGIN) {
+				continue;
+			}
+			before++;
+			after += ts.tracks[id].in(g);
+		}
+		ck_assert_msg(before > 100 && after >= 0.9 * before,
+		              "gap before input frame %d: %d of %d tracks survived", g, after,
+		              before);
+	}
+	std::vector<double> err;
+	for (const Track &t : ts.tracks) {
+		for (size_t i = 1; i < t.px.size(); i++) {
+			int k0 = FRAMES[t.first], k = FRAMES[t.first + i];
+			err.push_back(std::hypot(t.px[i].x - (t.px[0].x + DX * (k - k0)),
+			                         t.px[i].y - (t.px[0].y + DY * (k - k0))));
+		}
+	}
+	ck_assert(!err.empty());
+	std::nth_element(err.begin(), err.begin() + err.size() / 2, err.end());
+	ck_assert_msg(err[err.size() / 2] < 0.15, "median tracking error %.3f px",
+	              err[err.size() / 2]);
+}
+END_TEST
+
 // A saturated specular blob: no feature may sit on or next to it.
 START_TEST(test_track_specular_masked)
 {
@@ -809,6 +861,7 @@ static Suite *sfm_suite(void)
 	tcase_set_timeout(t, 60);
 	tcase_add_test(t, test_track_shift_illumination);
 	tcase_add_test(t, test_track_specular_masked);
+	tcase_add_test(t, test_track_fast_with_drops);
 	tcase_add_test(t, test_track_no_texture);
 	suite_add_tcase(s, t);
 	t = tcase_create("geometry");

@@ -118,6 +118,7 @@ class Tracker
 
       private:
 	void detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mask);
+	void predict(double t, std::vector<cv::Point2f> &ret) const;
 	double corner_floor(const cv::Mat &raw);
 	TrackerOptions o_;
 	TrackSet ts_;

@@ -131,6 +131,46 @@ void Tracker::detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mas
 	}
 }
 
+// Where the live tracks are expected in a frame taken at t: each moves on
+// at its last velocity (pixels per second, so that a dropped frame's longer
+// interval is bridged); a track seen once moves with the median of the
+// others' predicted motion (none: it stays). KLT starts from there.
+void Tracker::predict(double t, std::vector<cv::Point2f> &ret) const
+{
+	int last = (int)ts_.stamps.size() - 2; // the previous frame (the new one is pushed)
+	ret.clear();
+	std::vector<float> dx, dy;
+	std::vector<char> known;
+	for (int id : live_) {
+		const Track &tr = ts_.tracks[id];
+		cv::Point2f d(0, 0);
+		bool have = tr.px.size() >= 2 && last >= 1;
+		if (have) {
+			double dt0 = ts_.stamps[last] - ts_.stamps[last - 1];
+			double dt1 = t - ts_.stamps[last];
+			have = dt0 > 0 && dt1 > 0;
+			if (have) {
+				d = (tr.px.back() - tr.px[tr.px.size() - 2]) * (float)(dt1 / dt0);
+				dx.push_back(d.x);
+				dy.push_back(d.y);
+			}
+		}
+		known.push_back(have);
+		ret.push_back(tr.px.back() + d);
+	}
+	if (dx.empty()) {
+		return;
+	}
+	std::nth_element(dx.begin(), dx.begin() + dx.size() / 2, dx.end());
+	std::nth_element(dy.begin(), dy.begin() + dy.size() / 2, dy.end());
+	cv::Point2f med(dx[dx.size() / 2], dy[dy.size() / 2]);
+	for (size_t i = 0; i < ret.size(); i++) {
+		if (!known[i]) {
+			ret[i] += med;
+		}
+	}
+}
+
 // Tracks the live features into the new frame (forward, then backward from
 // the new positions: a feature survives if it comes back to within
 // fb_max_px, stays inside the image and off saturated pixels), then tops
@@ -164,11 +204,13 @@ void Tracker::add(const cv::Mat &raw, double t)
 		for (int id : live_) {
 			p0.push_back(ts_.tracks[id].px.back());
 		}
+		predict(t, p1);
 		std::vector<uchar> st1, st2;
 		std::vector<float> e1, e2;
 		cv::TermCriteria tc(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, KLT_MAX_ITERS,
 		                    KLT_EPS);
-		cv::calcOpticalFlowPyrLK(prev_pyr_, pyr, p0, p1, st1, e1, win, o_.levels, tc);
+		cv::calcOpticalFlowPyrLK(prev_pyr_, pyr, p0, p1, st1, e1, win, o_.levels, tc,
+		                         cv::OPTFLOW_USE_INITIAL_FLOW);
 		pb = p0;
 		cv::calcOpticalFlowPyrLK(pyr, prev_pyr_, p1, pb, st2, e2, win, o_.levels, tc,
 		                         cv::OPTFLOW_USE_INITIAL_FLOW);
