@@ -138,22 +138,21 @@ void Tracker::detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mas
 void Tracker::predict(double t, std::vector<cv::Point2f> &ret) const
 {
 	int last = (int)ts_.stamps.size() - 2; // the previous frame (the new one is pushed)
+	double dt0 = last >= 1 ? ts_.stamps[last] - ts_.stamps[last - 1] : 0;
+	double dt1 = last >= 0 ? t - ts_.stamps[last] : 0;
+	bool timed = dt0 > 0 && dt1 > 0;
+	float gain = timed ? (float)(dt1 / dt0) : 0; // last step -> this one
 	ret.clear();
 	std::vector<float> dx, dy;
 	std::vector<char> known;
 	for (int id : live_) {
 		const Track &tr = ts_.tracks[id];
 		cv::Point2f d(0, 0);
-		bool have = tr.px.size() >= 2 && last >= 1;
+		bool have = timed && tr.px.size() >= 2;
 		if (have) {
-			double dt0 = ts_.stamps[last] - ts_.stamps[last - 1];
-			double dt1 = t - ts_.stamps[last];
-			have = dt0 > 0 && dt1 > 0;
-			if (have) {
-				d = (tr.px.back() - tr.px[tr.px.size() - 2]) * (float)(dt1 / dt0);
-				dx.push_back(d.x);
-				dy.push_back(d.y);
-			}
+			d = (tr.px.back() - tr.px[tr.px.size() - 2]) * gain;
+			dx.push_back(d.x);
+			dy.push_back(d.y);
 		}
 		known.push_back(have);
 		ret.push_back(tr.px.back() + d);
