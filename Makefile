@@ -22,12 +22,15 @@ DESTDIR  ?=
 CC       ?= cc
 CXX      ?= c++
 OPT      ?= -O2
+# Debug information, compressed (-gz): Eigen and Ceres templates make it most
+# of every binary, and each test links the libraries statically.
+DEBUG    ?= -g -gz
 WARN      = -Wall -Wextra -Werror -Wno-unused-parameter
 CPPFLAGS += -I. -Isolver -Idrivers -Idaemon -I$(B)/gen -I$(B)/gen/lcm -I/usr/include/eigen3 \
 	    -I/usr/include/opencv4 -D_GNU_SOURCE -DEIGEN_MPL2_ONLY
-CFLAGS   += -std=gnu11 $(OPT) -g $(WARN) -MMD -MP -pthread
-CXXFLAGS += -std=gnu++17 $(OPT) -g $(WARN) -Wno-sign-compare -Wno-maybe-uninitialized -MMD -MP -pthread
-LDFLAGS  += -pthread
+CFLAGS   += -std=gnu11 $(OPT) $(DEBUG) $(WARN) -MMD -MP -pthread
+CXXFLAGS += -std=gnu++17 $(OPT) $(DEBUG) $(WARN) -Wno-sign-compare -Wno-maybe-uninitialized -MMD -MP -pthread
+LDFLAGS  += -pthread $(filter -gz%,$(DEBUG))
 
 ifeq ($(SAN),1)
 SANFLAGS  = -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
