@@ -215,6 +215,25 @@ START_TEST(files_parse_back)
 	for (int i = 0; i < 5; i++) {
 		ck_assert(D.at<double>(i) == K.dist[i]);
 	}
+	// --fov: a pixel half the image diagonal right of the principal point
+	// looks half the diagonal field of view off the axis, whatever the field
+	// of view; the narrower it is, the longer the focal length.
+	double last_f = INFINITY;
+	for (double fov : {40.0, 75.0, 110.0, 120.0}) {
+		Intrinsics Kf = endoscope_intrinsics(W, H, fov);
+		Eigen::Vector2d n;
+		ck_assert(unproject(Kf, Eigen::Vector2d(Kf.cx + 0.5 * std::hypot(W, H), Kf.cy), &n));
+		double off = std::atan(n.x()) * 2 * 180 / M_PI;
+		ck_assert_msg(std::fabs(off - fov) < 0.01 && std::fabs(n.y()) < 0.01,
+		              "fov %.0f: %.4f deg off the axis (y %.2g)", fov, off, n.y());
+		ck_assert(Kf.fx < last_f);
+		last_f = Kf.fx;
+	}
+	ck_assert(check_options([] {
+		          SessionOptions b;
+		          b.fov_deg = 130;
+		          return b;
+	          }()).find("--fov") != std::string::npos);
 	// rgb.txt: increasing stamps, names by stamp, every PNG w x h colour.
 	auto frames = read_rgb_txt(d);
 	ck_assert_int_eq((int)frames.size(), s.frames_written);

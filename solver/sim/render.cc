@@ -16,11 +16,10 @@ namespace
 {
 
 constexpr int kMinSide = 16, kMaxSide = 8192;
-// Endoscope optics: the image corner sees kCornerHalfAngle off the axis
-// through barrel distortion k1 k2 k3 (monotonic to about 63 degrees) and a
-// little decentring (p1 p2) and principal point offset.
+// Endoscope optics: the image corner sees half the diagonal field of view
+// off the axis through barrel distortion k1 k2 k3 (monotonic to about 63
+// degrees) and a little decentring (p1 p2) and principal point offset.
 constexpr double kK1 = -0.30, kK2 = 0.09, kK3 = -0.01, kP1 = 4e-4, kP2 = -3e-4;
-constexpr double kCornerUndistorted = 1.428;                            // tan(55 deg)
 constexpr double kCentreShiftX = 1.0 / 200, kCentreShiftY = -1.0 / 240; // of the size
 constexpr int kUnprojectIterations = 50;
 constexpr double kUnprojectTol = 1e-13;
@@ -61,10 +60,13 @@ inline float gauss4(uint64_t h)
 
 } // namespace
 
-Intrinsics endoscope_intrinsics(int width, int height)
+Intrinsics endoscope_intrinsics(int width, int height, double fov_deg)
 {
 	if (width < kMinSide || height < kMinSide || width > kMaxSide || height > kMaxSide) {
 		throw std::invalid_argument("image size out of range");
+	}
+	if (!(fov_deg >= kMinFovDeg && fov_deg <= kMaxFovDeg)) {
+		throw std::invalid_argument("field of view out of range");
 	}
 	Intrinsics K;
 	K.width = width;
@@ -72,7 +74,7 @@ Intrinsics endoscope_intrinsics(int width, int height)
 	double k[5] = {kK1, kK2, kP1, kP2, kK3};
 	std::copy(k, k + 5, K.dist);
 	double rd, yd;
-	distort(K.dist, kCornerUndistorted, 0, &rd, &yd, nullptr);
+	distort(K.dist, std::tan(0.5 * fov_deg * M_PI / 180), 0, &rd, &yd, nullptr);
 	double half_diag = 0.5 * std::hypot(width, height);
 	K.fx = K.fy = half_diag / rd;
 	K.cx = 0.5 * (width - 1) + kCentreShiftX * width;

@@ -44,10 +44,12 @@ struct Intrinsics {
 	double dist[5] = {0, 0, 0, 0, 0};
 };
 
-// The simulator's endoscope camera for a w x h image: about 110 degrees
-// diagonal field of view, strong barrel distortion (monotonic over the whole
-// image). Throws std::invalid_argument for sizes outside [16, 8192].
-Intrinsics endoscope_intrinsics(int width, int height);
+// The simulator's endoscope camera for a w x h image: fov_deg diagonal field
+// of view (110 by default), strong barrel distortion (monotonic over the
+// whole image up to 120 degrees). Throws std::invalid_argument for sizes
+// outside [16, 8192] or a field of view outside [kMinFovDeg, kMaxFovDeg].
+constexpr double kDefaultFovDeg = 110, kMinFovDeg = 30, kMaxFovDeg = 120;
+Intrinsics endoscope_intrinsics(int width, int height, double fov_deg = kDefaultFovDeg);
 
 // Projects a camera-frame point (z > 0) to pixels with OpenCV's model.
 // false (ret untouched) if z <= 0.

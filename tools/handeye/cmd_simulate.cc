@@ -17,7 +17,7 @@ namespace
 
 const char kUsage[] =
     "usage: handeye simulate OUT [--seed N] [--frames N | --duration S] [--fps F]\n"
-    "         [--width W --height H] [--motion free|trocar] [--time-offset S]\n"
+    "         [--width W --height H] [--fov DEG] [--motion free|trocar] [--time-offset S]\n"
     "         [--tracker-rate HZ] [--occlusion FRAC] [--drop FRAC] [--no-texture] [--still]\n"
     "         [--eye-noise READ[,SHOT]] [--hand-noise MM,DEG] [--jitter S]\n"
     "         [--tracker-start S] [--threads N]\n"
@@ -31,6 +31,7 @@ enum {
 	OPT_FPS,
 	OPT_WIDTH,
 	OPT_HEIGHT,
+	OPT_FOV,
 	OPT_MOTION,
 	OPT_OFFSET,
 	OPT_RATE,
@@ -53,6 +54,7 @@ const struct option kOptions[] = {
     {"fps", required_argument, nullptr, OPT_FPS},
     {"width", required_argument, nullptr, OPT_WIDTH},
     {"height", required_argument, nullptr, OPT_HEIGHT},
+    {"fov", required_argument, nullptr, OPT_FOV},
     {"motion", required_argument, nullptr, OPT_MOTION},
     {"time-offset", required_argument, nullptr, OPT_OFFSET},
     {"tracker-rate", required_argument, nullptr, OPT_RATE},
@@ -149,6 +151,8 @@ bool apply(int c, const char *arg, he::sim::SessionOptions &o)
 		return integer(arg, 16, 8192, &v) && ((o.width = (int)v), true);
 	case OPT_HEIGHT:
 		return integer(arg, 16, 8192, &v) && ((o.height = (int)v), true);
+	case OPT_FOV:
+		return number(arg, &o.fov_deg);
 	case OPT_MOTION:
 		if (!strcmp(arg, "free") || !strcmp(arg, "trocar")) {
 			o.motion = !strcmp(arg, "free") ? he::sim::MotionKind::free
