@@ -46,13 +46,13 @@ struct Scene {
 // centred: the model of estimated intrinsics (principal point at the image
 // centre, square pixels, radial distortion only); else a typical calibrated
 // camera with an off-centre principal point and tangential terms.
-he_camera make_camera(bool distorted, bool centred = false)
+he_camera make_camera(bool distorted, bool centred = false, double f = F_PX)
 {
 	he_camera c{};
 	c.width = W;
 	c.height = H;
-	c.fx = F_PX;
-	c.fy = centred ? F_PX : F_PX * 1.01;
+	c.fx = f;
+	c.fy = centred ? f : f * 1.01;
 	c.cx = centred ? 0.5 * (W - 1) : 322.5;
 	c.cy = centred ? 0.5 * (H - 1) : 237.0;
 	if (distorted) {
@@ -85,12 +85,13 @@ bool pixel(const he_camera &k, const Cam &c, const Eigen::Vector3d &X, cv::Point
 
 // A bumpy surface about 1 unit in front of the start, seen by a camera that
 // moves over it and rotates about all three axes (a hand-held sweep).
-Scene make_scene(int n_frames, int n_points, bool distorted, unsigned seed, bool centred = false)
+Scene make_scene(int n_frames, int n_points, bool distorted, unsigned seed, bool centred = false,
+                 double f = F_PX)
 {
 	std::mt19937 rng(seed);
 	std::uniform_real_distribution<double> u(-1, 1);
 	Scene s;
-	s.cam = make_camera(distorted, centred);
+	s.cam = make_camera(distorted, centred, f);
 	for (int i = 0; i < n_points; i++) {
 		double x = 1.6 * u(rng), y = 1.2 * u(rng);
 		double z = 1.2 + 0.15 * std::sin(3 * x) * std::cos(2 * y) + 0.05 * u(rng);
@@ -674,10 +675,13 @@ END_TEST
 // Without camera.yaml: focal length and radial distortion estimated (a
 // camera of the estimated model: centred principal point, k1 = -0.28,
 // k2 = 0.09, k3 = 0 which our k1 k2 model holds). The bounds are those of
-// the known case times 4: f is a free parameter correlated with depth.
+// the known case times 4: f is a free parameter correlated with depth. The
+// reconstruction starts from f = width / 2 (320 px), so the camera's f is
+// 1.4 times that: a narrower lens, found by the adjustments.
 START_TEST(test_reconstruct_estimated)
 {
-	Scene s = make_scene(120, 1500, true, SEED, true);
+	const double f = 1.4 * F_PX;
+	Scene s = make_scene(120, 1500, true, SEED, true, f);
 	TrackSet ts = make_tracks(s, SIGMA_PX, 0.02, SEED);
 	ReconOptions o;
 	Recon r;
@@ -686,9 +690,9 @@ START_TEST(test_reconstruct_estimated)
 	int n;
 	align_errors(s, r, ate, rot, n);
 	fprintf(stderr, "estimated: %d frames, f %.1f (true %.1f) k1 %.3f, ATE %.4f %%, rot %.4f\n",
-	        n, r.intr.f, F_PX, r.intr.k1, 100 * ate, rot);
+	        n, r.intr.f, f, r.intr.k1, 100 * ate, rot);
 	ck_assert_int_ge(n, 115);
-	ck_assert_msg(std::fabs(r.intr.f / F_PX - 1) < 0.01, "f %.1f", r.intr.f);
+	ck_assert_msg(std::fabs(r.intr.f / f - 1) < 0.01, "f %.1f", r.intr.f);
 	ck_assert_msg(std::fabs(r.intr.k1 - s.cam.dist[0]) < 0.02, "k1 %.3f", r.intr.k1);
 	ck_assert_msg(ate < 0.02, "ATE %.4f %% of the path", 100 * ate);
 	ck_assert_msg(rot < 0.4, "mean rotation error %.4f deg", rot);

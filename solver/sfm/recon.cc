@@ -1,11 +1,9 @@
 // recon.cc: incremental reconstruction of a track set (see sfm.hh).
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <numeric>
-#include <thread>
 
 #include "sfm/sfm.hh"
 
@@ -672,73 +670,14 @@ void Builder::finish(bool refine_intr)
 	r_.n_registered = n_registered_;
 }
 
-// Focal lengths tried without camera.yaml, as multiples of the image width
-// (horizontal fields of view of about 150 down to 40 degrees).
-const double F_SCAN_MIN = 0.15, F_SCAN_MAX = 1.4;
-const int F_SCAN_STEPS = 10;
-const int F_SCAN_FRAMES = 45; // frames of the window the scan reconstructs (1.5 s at 30 fps)
-const double F_GUESS = 0.5;   // x width: a wide endoscope-like lens (90 degrees)
-
-// The reprojection error of the initial window reconstructed with focal
-// length f held, or infinity if not every frame of [a, end] registered.
-double focal_score(const TrackSet &ts, const ReconOptions &o, int a, int b, int end, double f)
-{
-	Recon r;
-	Builder bl(ts, o, intrinsics_estimated(ts.width, ts.height, f), r);
-	if (!bl.start(a, b)) {
-		return INFINITY;
-	}
-	bl.extend(a, end, false);
-	bl.finish(false);
-	if (o.verbose) {
-		fprintf(stderr, "f scan: %.1f px rms %.3f (%d frames)\n", f, r.rms_px,
-		        r.n_registered);
-	}
-	return r.n_registered == end - a + 1 ? r.rms_px : INFINITY;
-}
-
-// Reconstructs the initial window with each candidate focal length held and
-// keeps the one with the lowest reprojection error. The candidates are
-// independent: o.threads workers take the next one left, each adjusting on
-// one thread (the same choice as one worker, in less time).
-double scan_focal(const TrackSet &ts, const ReconOptions &o, int a, int b, int hi)
-{
-	int end = std::min(hi, std::max(b + (b - a), a + F_SCAN_FRAMES));
-	std::vector<double> f(F_SCAN_STEPS), score(F_SCAN_STEPS, INFINITY);
-	for (int i = 0; i < F_SCAN_STEPS; i++) {
-		f[i] = ts.width * F_SCAN_MIN *
-		       std::pow(F_SCAN_MAX / F_SCAN_MIN, i / (F_SCAN_STEPS - 1.0));
-	}
-	int workers = std::max(1, std::min(o.threads, F_SCAN_STEPS));
-	ReconOptions one = o;
-	one.threads = 1;
-	std::atomic<int> next(0);
-	auto work = [&]() {
-		for (int i; (i = next++) < F_SCAN_STEPS;) {
-			try {
-				score[i] = focal_score(ts, one, a, b, end, f[i]);
-			} catch (...) { // e.g. std::bad_alloc: the candidate is lost, not the scan
-				score[i] = INFINITY;
-			}
-		}
-	};
-	std::vector<std::thread> pool;
-	for (int w = 1; w < workers; w++) {
-		pool.emplace_back(work);
-	}
-	work();
-	for (std::thread &t : pool) {
-		t.join();
-	}
-	double best_f = F_GUESS * ts.width, best = INFINITY;
-	for (int i = 0; i < F_SCAN_STEPS; i++) {
-		if (score[i] < best) {
-			best = score[i];
-			best_f = f[i];
-		}
-	}
-	return best_f;
-}
+// The focal length without camera.yaml, as a multiple of the image width: a
+// wide endoscope-like lens (90 degrees horizontal). The global adjustments
+// refine f, k1 and k2 from there. (A scan of ten candidates from 0.15 to 1.4
+// x width, each reconstructing the initial window with f held, chose nearly
+// at random, 96-699 px for a true 414: with the distortion held at zero the
+// reprojection error hardly depends on f. Starting from this guess was as
+// accurate on 12 sessions, and 2-3 s faster; see the README.)
+const double F_GUESS = 0.5;
 
 // One segment of the registration chain: its own reconstruction.
 struct Segment {
@@ -872,10 +811,6 @@ bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions 
 			}
 			lo = next;
 			continue;
-		}
-		if (!known && segs.empty()) {
-			in = intrinsics_estimated(ts.width, ts.height,
-			                          scan_focal(ts, o, a, b, nf - 1));
 		}
 		Segment sg;
 		build_segment(ts, o, in, known != nullptr, lo, nf - 1, a, b, sg);
