@@ -229,11 +229,9 @@ START_TEST(files_parse_back)
 		ck_assert(Kf.fx < last_f);
 		last_f = Kf.fx;
 	}
-	ck_assert(check_options([] {
-		          SessionOptions b;
-		          b.fov_deg = 130;
-		          return b;
-	          }()).find("--fov") != std::string::npos);
+	SessionOptions wide;
+	wide.fov_deg = 130;
+	ck_assert(check_options(wide).find("--fov") != std::string::npos);
 	// rgb.txt: increasing stamps, names by stamp, every PNG w x h colour.
 	auto frames = read_rgb_txt(d);
 	ck_assert_int_eq((int)frames.size(), s.frames_written);
