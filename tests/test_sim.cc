@@ -222,7 +222,8 @@ START_TEST(files_parse_back)
 	for (double fov : {40.0, 75.0, 110.0, 120.0}) {
 		Intrinsics Kf = endoscope_intrinsics(W, H, fov);
 		Eigen::Vector2d n;
-		ck_assert(unproject(Kf, Eigen::Vector2d(Kf.cx + 0.5 * std::hypot(W, H), Kf.cy), &n));
+		ck_assert(
+		    unproject(Kf, Eigen::Vector2d(Kf.cx + 0.5 * std::hypot(W, H), Kf.cy), &n));
 		double off = std::atan(n.x()) * 2 * 180 / M_PI;
 		ck_assert_msg(std::fabs(off - fov) < 0.01 && std::fabs(n.y()) < 0.01,
 		              "fov %.0f: %.4f deg off the axis (y %.2g)", fov, off, n.y());
