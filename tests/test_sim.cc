@@ -220,7 +220,7 @@ START_TEST(files_parse_back)
 	// of view; the narrower it is, the longer the focal length.
 	double last_f = INFINITY;
 	for (double fov : {40.0, 75.0, 110.0, 120.0}) {
-		Intrinsics Kf = endoscope_intrinsics(W, H, fov);
+		Intrinsics Kf = endoscope_intrinsics(W, H, corner_tan_of_fov(fov));
 		Eigen::Vector2d n;
 		ck_assert(
 		    unproject(Kf, Eigen::Vector2d(Kf.cx + 0.5 * std::hypot(W, H), Kf.cy), &n));
@@ -231,7 +231,7 @@ START_TEST(files_parse_back)
 		last_f = Kf.fx;
 	}
 	SessionOptions wide;
-	wide.fov_deg = 130;
+	wide.corner_tan = corner_tan_of_fov(130);
 	ck_assert(check_options(wide).find("--fov") != std::string::npos);
 	// rgb.txt: increasing stamps, names by stamp, every PNG w x h colour.
 	auto frames = read_rgb_txt(d);

@@ -60,12 +60,13 @@ inline float gauss4(uint64_t h)
 
 } // namespace
 
-Intrinsics endoscope_intrinsics(int width, int height, double fov_deg)
+Intrinsics endoscope_intrinsics(int width, int height, double corner_tan)
 {
 	if (width < kMinSide || height < kMinSide || width > kMaxSide || height > kMaxSide) {
 		throw std::invalid_argument("image size out of range");
 	}
-	if (!(fov_deg >= kMinFovDeg && fov_deg <= kMaxFovDeg)) {
+	double fov_deg = fov_of_corner_tan(corner_tan);
+	if (!(fov_deg >= kMinFovDeg - 1e-9 && fov_deg <= kMaxFovDeg + 1e-9)) {
 		throw std::invalid_argument("field of view out of range");
 	}
 	Intrinsics K;
@@ -74,7 +75,7 @@ Intrinsics endoscope_intrinsics(int width, int height, double fov_deg)
 	double k[5] = {kK1, kK2, kP1, kP2, kK3};
 	std::copy(k, k + 5, K.dist);
 	double rd, yd;
-	distort(K.dist, std::tan(0.5 * fov_deg * M_PI / 180), 0, &rd, &yd, nullptr);
+	distort(K.dist, corner_tan, 0, &rd, &yd, nullptr);
 	double half_diag = 0.5 * std::hypot(width, height);
 	K.fx = K.fy = half_diag / rd;
 	K.cx = 0.5 * (width - 1) + kCentreShiftX * width;

@@ -25,6 +25,7 @@
 #define HE_SIM_RENDER_HH
 
 #include <Eigen/Core>
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <opencv2/core.hpp>
@@ -44,12 +45,25 @@ struct Intrinsics {
 	double dist[5] = {0, 0, 0, 0, 0};
 };
 
-// The simulator's endoscope camera for a w x h image: fov_deg diagonal field
-// of view (110 by default), strong barrel distortion (monotonic over the
-// whole image up to 120 degrees). Throws std::invalid_argument for sizes
-// outside [16, 8192] or a field of view outside [kMinFovDeg, kMaxFovDeg].
-constexpr double kDefaultFovDeg = 110, kMinFovDeg = 30, kMaxFovDeg = 120;
-Intrinsics endoscope_intrinsics(int width, int height, double fov_deg = kDefaultFovDeg);
+// The field of view is given by corner_tan, the tangent of the angle off the
+// axis at which a point half the image diagonal from the principal point
+// looks: the default 1.428 is about 110 degrees diagonal (55.0 off the
+// axis); --fov sets it as corner_tan_of_fov(degrees), 30 to 120.
+constexpr double kDefaultCornerTan = 1.428, kMinFovDeg = 30, kMaxFovDeg = 120;
+inline double corner_tan_of_fov(double fov_deg)
+{
+	return std::tan(0.5 * fov_deg * M_PI / 180);
+}
+inline double fov_of_corner_tan(double corner_tan)
+{
+	return 2 * std::atan(corner_tan) * 180 / M_PI;
+}
+
+// The simulator's endoscope camera for a w x h image: the field of view of
+// corner_tan, strong barrel distortion (monotonic over the whole image up to
+// 120 degrees). Throws std::invalid_argument for sizes outside [16, 8192] or
+// a field of view outside [kMinFovDeg, kMaxFovDeg].
+Intrinsics endoscope_intrinsics(int width, int height, double corner_tan = kDefaultCornerTan);
 
 // Projects a camera-frame point (z > 0) to pixels with OpenCV's model.
 // false (ret untouched) if z <= 0.

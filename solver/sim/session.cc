@@ -128,7 +128,7 @@ Rigid plan_camera(const Plan &p, double tau)
 
 Plan::Plan(const SessionOptions &o)
     : opt(o), motion_opt(motion_options(o)), motion(motion_opt),
-      K(endoscope_intrinsics(o.width, o.height, o.fov_deg))
+      K(endoscope_intrinsics(o.width, o.height, o.corner_tan))
 {
 	start_s =
 	    o.tracker_start_s >= 0
@@ -162,7 +162,7 @@ std::string check_options(const SessionOptions &o)
 	if (o.width < 16 || o.height < 16 || o.width > 8192 || o.height > 8192) {
 		return "--width/--height must be in [16, 8192]";
 	}
-	if (!in(o.fov_deg, kMinFovDeg, kMaxFovDeg)) {
+	if (!in(fov_of_corner_tan(o.corner_tan), kMinFovDeg - 1e-9, kMaxFovDeg + 1e-9)) {
 		return "--fov must be in [30, 120] degrees";
 	}
 	if (!in(o.tracker_rate_hz, 1, kMaxRate)) {

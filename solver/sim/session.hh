@@ -40,7 +40,7 @@ struct SessionOptions {
 	int frames = 0;         // frames to expose (0: duration_s x fps)
 	double fps = 30;
 	int width = 640, height = 480;
-	double fov_deg = kDefaultFovDeg; // diagonal field of view
+	double corner_tan = kDefaultCornerTan; // field of view (render.hh; --fov)
 	MotionKind motion = MotionKind::free;
 	double time_offset_s = 0.03; // d, INTERFACES.md sign
 	double tracker_rate_hz = 60;

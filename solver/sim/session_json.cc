@@ -144,7 +144,7 @@ void put_settings(Json &j, const Plan &p)
 	j.num("fps", o.fps);
 	j.integer("width", o.width);
 	j.integer("height", o.height);
-	j.num("fov_deg", o.fov_deg);
+	j.num("fov_deg", fov_of_corner_tan(o.corner_tan));
 	j.str("motion", o.motion == MotionKind::free ? "free" : "trocar");
 	j.num("motion_duration_s", p.motion_opt.duration_s);
 	j.num("margin_s", o.margin_s);

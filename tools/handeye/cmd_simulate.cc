@@ -152,7 +152,8 @@ bool apply(int c, const char *arg, he::sim::SessionOptions &o)
 	case OPT_HEIGHT:
 		return integer(arg, 16, 8192, &v) && ((o.height = (int)v), true);
 	case OPT_FOV:
-		return number(arg, &o.fov_deg);
+		return number(arg, &deg) &&
+		       ((o.corner_tan = he::sim::corner_tan_of_fov(deg)), true);
 	case OPT_MOTION:
 		if (!strcmp(arg, "free") || !strcmp(arg, "trocar")) {
 			o.motion = !strcmp(arg, "free") ? he::sim::MotionKind::free
