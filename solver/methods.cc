@@ -22,6 +22,7 @@
 #include <exception>
 
 #include "geometry.hh"
+#include "robust.hh"
 
 namespace he
 {
@@ -46,9 +47,6 @@ constexpr double AXIS_SNR = 10.0;
 // fraction of the rotations themselves, the streams disagree rather than
 // the motion being single-axis.
 constexpr double MISMATCH_FRACTION = 0.2;
-
-// MAD to standard deviation of a normal distribution.
-constexpr double MAD_TO_SIGMA = 1.4826;
 
 std::string fmt(const char *f, double a, double b = 0)
 {
@@ -108,7 +106,7 @@ double rotation_noise(const Prepared &p)
 		d[k] = std::fabs(rotation_angle(p.Ra[k]) - rotation_angle(p.Rb[k]));
 	}
 	std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-	return MAD_TO_SIGMA * d[d.size() / 2];
+	return he::MAD_TO_SIGMA * d[d.size() / 2];
 }
 
 // Refuses rotations about (nearly) one axis. The information of the hand

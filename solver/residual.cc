@@ -8,6 +8,7 @@
 #include <random>
 
 #include "pipeline.hh"
+#include "robust.hh"
 
 namespace
 {
@@ -26,16 +27,6 @@ const double RES_MIN_TRANS_M = 0.005;
 // and left out of the means, so that one bad pose does not decide the gate.
 const double RES_GROSS_SIGMAS = 8;
 const double RES_GROSS_FLOOR_DEG = 2;
-const double MAD_TO_SIGMA = 1.4826;
-
-double median_of(std::vector<double> v)
-{
-	if (v.empty()) {
-		return 0;
-	}
-	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-	return v[v.size() / 2];
-}
 
 } // namespace
 
@@ -71,12 +62,12 @@ Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned 
 		return r;
 	}
 	std::vector<double> dev;
-	double med = median_of(rot);
+	double med = he::median_of(rot);
 	for (double v : rot) {
 		dev.push_back(std::fabs(v - med));
 	}
-	double lim =
-	    std::max(RES_GROSS_FLOOR_DEG, med + RES_GROSS_SIGMAS * MAD_TO_SIGMA * median_of(dev));
+	double lim = std::max(RES_GROSS_FLOOR_DEG,
+	                      med + RES_GROSS_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev));
 	double sr = 0, st = 0;
 	for (size_t k = 0; k < rot.size(); k++) {
 		if (rot[k] > lim) {

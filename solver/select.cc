@@ -14,6 +14,7 @@
 #include <random>
 
 #include "pipeline.hh"
+#include "robust.hh"
 
 namespace
 {
@@ -32,7 +33,6 @@ const double VQ_MIN_ANGLE_RAD = 3.0 * M_PI / 180;
 // 0.05 deg, eye 0.3 deg per pose: sqrt(2 * 0.05^2 + 2 * 0.3^2) = 0.43 deg).
 const double VQ_CONSIST_SIGMAS = 5;
 const double VQ_CONSIST_FLOOR_RAD = 5 * 0.43 * M_PI / 180;
-const double MAD_TO_SIGMA = 1.4826;
 const int VQ_KMEANS_ITERS = 5;
 // Axes of smaller rotations do not count in the axis scatter of motion_stats.
 const double STATS_MIN_ANGLE_RAD = 2.0 * M_PI / 180;
@@ -42,15 +42,6 @@ struct Candidate {
 	double angle;       // hand rotation angle
 	Eigen::Vector3d ax; // hand rotation axis (unit)
 };
-
-double median_of(std::vector<double> v)
-{
-	if (v.empty()) {
-		return 0;
-	}
-	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-	return v[v.size() / 2];
-}
 
 // Random non-consecutive candidate movements with a usable rotation.
 std::vector<Candidate> draw_candidates(const he::Assoc &as, int want, std::mt19937 &rng)
@@ -80,12 +71,12 @@ int drop_inconsistent(std::vector<Candidate> &c)
 	for (const Candidate &x : c) {
 		e.push_back(x.angle - he::rotation_angle(x.m.B.R));
 	}
-	double med = median_of(e);
+	double med = he::median_of(e);
 	for (double v : e) {
 		dev.push_back(std::fabs(v - med));
 	}
-	double tol =
-	    std::max(VQ_CONSIST_FLOOR_RAD, VQ_CONSIST_SIGMAS * MAD_TO_SIGMA * median_of(dev));
+	double tol = std::max(VQ_CONSIST_FLOOR_RAD,
+	                      VQ_CONSIST_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev));
 	std::vector<Candidate> keep;
 	for (size_t k = 0; k < c.size(); k++) {
 		if (std::fabs(e[k] - med) <= tol) {
@@ -238,7 +229,7 @@ MotionStats motion_stats(const std::vector<Movement> &moves)
 		scat_eye += w * b.axis() * b.axis().transpose();
 		wsum += w;
 	}
-	ms.median_rot_deg = median_of(ang) * 180 / M_PI;
+	ms.median_rot_deg = he::median_of(ang) * 180 / M_PI;
 	ms.info_min = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(info).eigenvalues()(0);
 	if (wsum > 0) {
 		Eigen::Vector3d ev =

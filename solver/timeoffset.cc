@@ -14,6 +14,7 @@
 #include <cmath>
 
 #include "pipeline.hh"
+#include "robust.hh"
 
 namespace
 {
@@ -42,7 +43,6 @@ const double OFS_MIN_PEAK = 0.2;
 // Eye speeds above median + this many robust sigmas are clipped (a gross
 // outlier pose makes two spikes that would dominate the correlation).
 const double OFS_CLIP_SIGMAS = 6;
-const double MAD_TO_SIGMA = 1.4826;
 // Smallest detour that flags an eye pose as a gross outlier: 2 deg is over 4
 // sigma of the detour noise of the noise model (0.3 deg per axis per pose).
 const double OFS_DETOUR_FLOOR_RAD = 2.0 * M_PI / 180;
@@ -52,15 +52,6 @@ struct Interval {
 	double speed;  // eye angular speed, rad/s
 	int block;     // jackknife block
 };
-
-double median_of(std::vector<double> v)
-{
-	if (v.empty()) {
-		return 0;
-	}
-	std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-	return v[v.size() / 2];
-}
 
 // Gross outlier eye poses: the detour angle(k-1, k) + angle(k, k+1) -
 // angle(k-1, k+1) of a good pose is its rotation noise (smooth motion is
@@ -76,12 +67,12 @@ std::vector<char> flag_outliers(const std::vector<he_pose> &eye)
 		                   c = he::pose_quat(eye[k + 1]);
 		ex[k] = a.angularDistance(b) + b.angularDistance(c) - a.angularDistance(c);
 	}
-	double med = median_of(ex);
+	double med = he::median_of(ex);
 	for (double v : ex) {
 		dev.push_back(std::fabs(v - med));
 	}
-	double lim =
-	    std::max(OFS_DETOUR_FLOOR_RAD, med + OFS_CLIP_SIGMAS * MAD_TO_SIGMA * median_of(dev));
+	double lim = std::max(OFS_DETOUR_FLOOR_RAD,
+	                      med + OFS_CLIP_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev));
 	for (size_t k = 1; k + 1 < n; k++) {
 		bad[k] = ex[k] > lim;
 	}
@@ -123,11 +114,11 @@ void clip_speeds(std::vector<Interval> &iv)
 	for (const Interval &x : iv) {
 		s.push_back(x.speed);
 	}
-	double med = median_of(s);
+	double med = he::median_of(s);
 	for (double v : s) {
 		dev.push_back(std::fabs(v - med));
 	}
-	double lim = med + OFS_CLIP_SIGMAS * MAD_TO_SIGMA * median_of(dev);
+	double lim = med + OFS_CLIP_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev);
 	for (Interval &x : iv) {
 		x.speed = std::min(x.speed, lim);
 	}
