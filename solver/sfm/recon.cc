@@ -776,21 +776,14 @@ void pick_segment(std::vector<Segment> &segs, const std::vector<std::string> &sk
 	ret.message = segment_summary(ret);
 }
 
-} // namespace
-
 // Segments: a pair is sought from frame lo on (find_pair's starts cover
 // PAIR_SPAN frames; if none, lo moves on by that much), its segment is built,
 // and lo moves past the segment's last registered frame, until the frames
 // are used up (o.reinit false: the first segment only).
-bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions &o, Recon &ret)
+bool reconstruct_segments(const TrackSet &ts, bool known, Intrinsics in, const ReconOptions &o,
+                          Recon &ret)
 {
 	int nf = (int)ts.frame_tracks.size();
-	if (nf < 2) {
-		ret.message = "fewer than two frames";
-		return false;
-	}
-	Intrinsics in = known ? intrinsics_known(*known)
-	                      : intrinsics_estimated(ts.width, ts.height, F_GUESS * ts.width);
 	std::vector<Segment> segs;
 	std::vector<std::string> skipped(nf, "");
 	std::string first_why;
@@ -813,7 +806,7 @@ bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions 
 			continue;
 		}
 		Segment sg;
-		build_segment(ts, o, in, known != nullptr, lo, nf - 1, a, b, sg);
+		build_segment(ts, o, in, known, lo, nf - 1, a, b, sg);
 		if (sg.last < 0) { // the pair's start failed: seek past it
 			first_why = first_why.empty() ? sg.r.message : first_why;
 			lo = b;
@@ -830,6 +823,47 @@ bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions 
 		return false;
 	}
 	pick_segment(segs, skipped, ret);
+	return true;
+}
+
+} // namespace
+
+bool reconstruct(const TrackSet &ts, const he_camera *known, const ReconOptions &o, Recon &ret)
+{
+	if (ts.frame_tracks.size() < 2) {
+		ret.message = "fewer than two frames";
+		return false;
+	}
+	if (known) {
+		return reconstruct_segments(ts, true, intrinsics_known(*known), o, ret);
+	}
+	if (!reconstruct_segments(
+	        ts, false, intrinsics_estimated(ts.width, ts.height, F_GUESS * ts.width), o, ret)) {
+		return false;
+	}
+	// Estimated intrinsics and a broken chain: the first segment's f, k1, k2
+	// were freed on a few frames, where they are poorly determined and can
+	// wander far enough to break the chain themselves (a free session: f
+	// 320 -> 272 px over 40 frames, then the break; the next segment refined
+	// it to 414). Once more from the returned segment's refined intrinsics;
+	// kept if it registers more frames.
+	if (ret.segments.size() > 1) {
+		Recon again;
+		if (reconstruct_segments(ts, false, ret.intr, o, again) &&
+		    again.n_registered > ret.n_registered) {
+			if (o.verbose) {
+				fprintf(stderr,
+				        "second pass from f %.1f: %d registered (first %d)\n",
+				        ret.intr.focal(), again.n_registered, ret.n_registered);
+			}
+			std::string first = segment_summary(ret);
+			ret = std::move(again);
+			ret.message =
+			    "reconstructed twice, the second time from the refined intrinsics "
+			    "(the first: " +
+			    first + ")" + (ret.message.empty() ? "" : "; " + ret.message);
+		}
+	}
 	return true;
 }
 
