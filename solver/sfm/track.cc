@@ -5,6 +5,7 @@
 #include <opencv2/video/tracking.hpp>
 
 #include "sfm/sfm.hh"
+#include "robust.hh"
 
 namespace he
 {
@@ -143,7 +144,7 @@ void Tracker::predict(double t, std::vector<cv::Point2f> &ret) const
 	bool timed = dt0 > 0 && dt1 > 0;
 	float gain = timed ? (float)(dt1 / dt0) : 0; // last step -> this one
 	ret.clear();
-	std::vector<float> dx, dy;
+	std::vector<double> dx, dy;
 	std::vector<char> known;
 	for (int id : live_) {
 		const Track &tr = ts_.tracks[id];
@@ -160,9 +161,7 @@ void Tracker::predict(double t, std::vector<cv::Point2f> &ret) const
 	if (dx.empty()) {
 		return;
 	}
-	std::nth_element(dx.begin(), dx.begin() + dx.size() / 2, dx.end());
-	std::nth_element(dy.begin(), dy.begin() + dy.size() / 2, dy.end());
-	cv::Point2f med(dx[dx.size() / 2], dy[dy.size() / 2]);
+	cv::Point2f med((float)he::median_of(dx), (float)he::median_of(dy));
 	for (size_t i = 0; i < ret.size(); i++) {
 		if (!known[i]) {
 			ret[i] += med;
