@@ -95,8 +95,9 @@ struct cfg {
 	double time_offset_range_s;  /* half width of the offset search */
 
 	/* [daemon] */
-	double stream_timeout_s; /* no sample for this long: stream stalled */
+	double stream_timeout_s; /* no sample for this long: stream stalled (reported) */
 	double solve_margin_s;   /* extra ring room for capture during a solve */
+	double solve_hang_s;     /* a solve running longer is hung: the watchdog stops */
 };
 
 /* Fills c with the defaults (the values of daemon/handeyed.conf). */

@@ -3,6 +3,7 @@
  * hed_run / hed_free (daemon/hed.h). Runs in the foreground (systemd
  * Type=notify); logs to stderr (journald reads the <N> priority prefixes).
  */
+#include <errno.h>
 #include <getopt.h>
 #include <stdio.h>
 #include <string.h>
@@ -66,11 +67,12 @@ int main(int argc, char **argv)
 		return EXIT_OK;
 	}
 	struct hed *h = NULL;
-	if (hed_new(conf, &h, err, sizeof(err)) < 0) {
+	int rc = hed_new(conf, &h, err, sizeof(err));
+	if (rc < 0) {
 		fprintf(stderr, "handeyed: %s\n", err);
-		return EXIT_USAGE;
+		return rc == -EBUSY ? EXIT_FAILED : EXIT_USAGE; /* EBUSY: another one runs */
 	}
-	int rc = hed_run(h);
+	rc = hed_run(h);
 	hed_free(h);
 	return rc < 0 ? EXIT_FAILED : EXIT_OK;
 }

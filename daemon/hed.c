@@ -10,6 +10,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/signalfd.h>
 #include <sys/stat.h>
 #include <sys/timerfd.h>
@@ -135,6 +137,21 @@ static int hed_camera_fits(struct hed *h, const struct cam_geometry *g, char *er
 	                          &h->intrinsics, err, errlen);
 }
 
+/* Marks stream which not open and schedules its next open; returns the delay, s. */
+static double hed_schedule_reopen(struct hed *h, int which)
+{
+	struct hed_stream *s = &h->s[which];
+	double delay = HED_REOPEN_S;
+	for (int i = 0; i < s->reopens && delay < HED_REOPEN_MAX_S; i++) {
+		delay *= 2.0;
+	}
+	delay = delay < HED_REOPEN_MAX_S ? delay : HED_REOPEN_MAX_S;
+	s->dead = 1;
+	s->reopens++;
+	s->reopen_ns = h->loop_ns + (int64_t)(delay * NS_PER_S);
+	return delay;
+}
+
 /*
  * A camera spec or delivered size refused (-EINVAL): logged and written to
  * ret_err (fatal at start); later opens retry it, since the device may have
@@ -144,8 +161,7 @@ static int hed_camera_refused(struct hed *h, const char *why, char *ret_err, siz
 {
 	hed_log(LOG_ERR, "camera '%s': %s", h->cfg.camera_source, why);
 	snprintf(ret_err, errlen, "camera '%s': %s", h->cfg.camera_source, why);
-	h->s[HED_CAM].dead = 1;
-	h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+	hed_schedule_reopen(h, HED_CAM);
 	return -EINVAL;
 }
 
@@ -178,11 +194,12 @@ static int hed_open_camera(struct hed *h, char *ret_err, size_t errlen)
 		return hed_camera_refused(h, err, ret_err, errlen);
 	}
 	if (rc < 0) {
-		hed_log(LOG_WARNING, "camera '%s': %s (%s), retrying every %.0f s",
-		        h->cfg.camera_source, err, strerror(-rc), HED_REOPEN_S);
 		h->cam = NULL;
-		h->s[HED_CAM].dead = 1;
-		h->s[HED_CAM].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+		double delay = hed_schedule_reopen(h, HED_CAM);
+		if (h->s[HED_CAM].reopens == 1 || delay >= HED_REOPEN_MAX_S) {
+			hed_log(LOG_WARNING, "camera '%s': %s (%s), retrying in %.0f s",
+			        h->cfg.camera_source, err, strerror(-rc), delay);
+		}
 		return 0;
 	}
 	cam_geometry(h->cam, &h->cam_geom);
@@ -215,14 +232,16 @@ static int hed_open_tracker(struct hed *h)
 		return rc;
 	}
 	if (rc < 0) {
-		hed_log(LOG_WARNING, "tracker '%s': %s, retrying every %.0f s",
-		        h->cfg.tracker_source, strerror(-rc), HED_REOPEN_S);
 		h->trk = NULL;
-		h->s[HED_TRK].dead = 1;
-		h->s[HED_TRK].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+		double delay = hed_schedule_reopen(h, HED_TRK);
+		if (h->s[HED_TRK].reopens == 1 || delay >= HED_REOPEN_MAX_S) {
+			hed_log(LOG_WARNING, "tracker '%s': %s, retrying in %.0f s",
+			        h->cfg.tracker_source, strerror(-rc), delay);
+		}
 		return 0;
 	}
 	h->s[HED_TRK].dead = 0;
+	h->trk_datagrams = h->trk_no_body = 0; /* the new handle counts from 0 */
 	int polled = !strncmp(h->cfg.tracker_source, "ndi", 3);
 	h->trk_coalesce_ns = polled ? 0 : (int64_t)(HED_TRK_COALESCE_S * NS_PER_S);
 	h->trk_hold_ns = 0;
@@ -300,6 +319,52 @@ static void hed_free_rings(struct hed *h)
 	h->poses = NULL;
 	free(h->status_poses);
 	h->status_poses = NULL;
+}
+
+/*
+ * One handeyed per state directory: takes an exclusive flock() on
+ * state_dir/handeyed.pid and writes our pid into it; the lock lasts until the
+ * process ends (the descriptor is never closed before). -EBUSY, with the
+ * running one's pid in err, if another process holds it.
+ */
+static int hed_lock_state(struct hed *h, char *err, size_t errlen)
+{
+	char path[sizeof(h->cfg.state_dir) + 32], pid[32] = "";
+	if (mkdir(h->cfg.state_dir, 0750) < 0 && errno != EEXIST) {
+		int rc = -errno;
+		snprintf(err, errlen, "state_dir %s: %s", h->cfg.state_dir, strerror(errno));
+		return rc;
+	}
+	snprintf(path, sizeof(path), "%s/handeyed.pid", h->cfg.state_dir);
+	int fd = open(path, O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0640);
+	if (fd < 0) {
+		int rc = -errno;
+		snprintf(err, errlen, "%s: %s", path, strerror(errno));
+		return rc;
+	}
+	if (flock(fd, LOCK_EX | LOCK_NB) < 0) {
+		int busy = errno == EWOULDBLOCK;
+		int rc = busy ? -EBUSY : -errno;
+		ssize_t n = busy ? pread(fd, pid, sizeof(pid) - 1, 0) : -1;
+		pid[n > 0 ? n : 0] = '\0';
+		pid[strcspn(pid, "\n")] = '\0';
+		if (busy) {
+			snprintf(err, errlen,
+			         "another handeyed (pid %s) is running with state_dir %s (it holds "
+			         "%s): stop it first",
+			         pid[0] ? pid : "?", h->cfg.state_dir, path);
+		} else {
+			snprintf(err, errlen, "%s: lock: %s", path, strerror(errno));
+		}
+		close(fd);
+		return rc;
+	}
+	int n = snprintf(pid, sizeof(pid), "%ld\n", (long)getpid());
+	if (ftruncate(fd, 0) < 0 || pwrite(fd, pid, (size_t)n, 0) != n) {
+		hed_log(LOG_WARNING, "%s: cannot write our pid: %s", path, strerror(errno));
+	}
+	h->lock_fd = fd;
+	return 0;
 }
 
 /* Opens LCM, the state directory, the intrinsics. Failures are fatal. */
@@ -434,9 +499,14 @@ int hed_new(const char *config_path, struct hed **ret, char *err, size_t errlen)
 		snprintf(err, errlen, "out of memory");
 		return rc;
 	}
-	h->sfd = h->tfd = -1;
+	h->sfd = h->tfd = h->lock_fd = -1;
+	h->watchdog_ok = 1;
 	snprintf(h->config_path, sizeof(h->config_path), "%s", config_path);
 	rc = cfg_load(config_path, &h->cfg, err, errlen);
+	if (rc < 0) {
+		goto fail;
+	}
+	rc = hed_lock_state(h, err, errlen); /* before any device, port or LCM */
 	if (rc < 0) {
 		goto fail;
 	}
@@ -486,6 +556,10 @@ void hed_free(struct hed *h)
 	}
 	if (h->tfd >= 0) {
 		close(h->tfd);
+	}
+	if (h->lock_fd >= 0) {
+		close(
+		    h->lock_fd); /* releases the lock; the file stays (flock, not its existence) */
 	}
 	free(h);
 }
@@ -561,6 +635,7 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	hed_frame_payload(rec, f);
 	ring_commit(h->frames);
 	s->samples++;
+	s->reopens = 0;
 	s->last_mono_ns = f->mono_ns;
 	s->last_rx_ns = h->loop_ns;
 	s->last_hw_ts = f->cam_ts;
@@ -571,8 +646,6 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 /* Marks a stream's driver failed; it is reopened from the status timer. */
 static void hed_stream_failed(struct hed *h, int which, int rc)
 {
-	hed_log(LOG_ERR, "%s failed: %s; reopening in %.0f s",
-	        which == HED_CAM ? "camera" : "tracker", strerror(-rc), HED_REOPEN_S);
 	if (which == HED_CAM) {
 		hed_log_camera_counters(h, "closed");
 		cam_close(h->cam);
@@ -581,8 +654,9 @@ static void hed_stream_failed(struct hed *h, int which, int rc)
 		trk_close(h->trk);
 		h->trk = NULL;
 	}
-	h->s[which].dead = 1;
-	h->s[which].reopen_ns = h->loop_ns + (int64_t)(HED_REOPEN_S * NS_PER_S);
+	double delay = hed_schedule_reopen(h, which);
+	hed_log(LOG_ERR, "%s failed: %s; reopening in %.0f s",
+	        which == HED_CAM ? "camera" : "tracker", strerror(-rc), delay);
 }
 
 /* The camera's fd is readable: take what is there. */
@@ -647,6 +721,7 @@ static void hed_keep_pose(struct hed *h, const struct trk_sample *t)
 	memcpy(p->q, t->q, sizeof(p->q));
 	ring_commit(h->poses);
 	s->samples++;
+	s->reopens = 0;
 	s->last_mono_ns = t->mapped_mono_ns;
 	s->last_rx_ns = h->loop_ns;
 	s->last_hw_ts = t->tracker_ts;
@@ -676,6 +751,13 @@ static void hed_on_tracker(struct hed *h)
 		}
 	} while (n == HED_TRK_BATCH);
 	h->trk_hold_ns = total > 0 ? h->loop_ns + h->trk_coalesce_ns : 0;
+	struct trk_stats ts;
+	trk_stats(h->trk, &ts);
+	if (ts.datagrams != h->trk_datagrams) { /* frames without the body are not silence */
+		h->trk_datagram_ns = h->loop_ns;
+	}
+	h->trk_datagrams = ts.datagrams;
+	h->trk_no_body = ts.no_body;
 }
 
 /* LCM's fd is readable: handle, then act on the queued commands. */
@@ -727,6 +809,76 @@ int hed_stream_alive(const struct hed *h, int which)
 	return h->loop_ns - s->last_rx_ns < timeout;
 }
 
+double hed_stream_quiet_s(const struct hed *h, int which)
+{
+	const struct hed_stream *s = &h->s[which];
+	return (double)(h->loop_ns - (s->samples ? s->last_rx_ns : h->start_ns)) / NS_PER_S;
+}
+
+enum hed_sstate hed_stream_state(const struct hed *h, int which)
+{
+	const struct hed_stream *s = &h->s[which];
+	if (which == HED_CAM && s->eof) {
+		return HED_SS_ENDED;
+	}
+	if (s->dead || (which == HED_CAM ? !h->cam : !h->trk)) {
+		return HED_SS_ABSENT;
+	}
+	if (hed_stream_alive(h, which)) {
+		return HED_SS_OK;
+	}
+	if (which == HED_CAM) {
+		return HED_SS_STALLED;
+	}
+	int64_t timeout = (int64_t)(h->cfg.stream_timeout_s * NS_PER_S);
+	int datagrams = h->trk_datagrams > 0 && h->loop_ns - h->trk_datagram_ns < timeout;
+	return datagrams ? HED_SS_OCCLUDED : HED_SS_SILENT;
+}
+
+const char *hed_sstate_name(enum hed_sstate st)
+{
+	static const char *const names[] = {"ok",     "stalled", "occluded",
+	                                    "silent", "absent",  "ended"};
+	return (unsigned)st < sizeof(names) / sizeof(names[0]) ? names[st] : "?";
+}
+
+/*
+ * 1 while the daemon is alive for the systemd watchdog: the loop runs (this
+ * is called from its timer) and the worker is not stuck in a solve past
+ * solve_hang_s. Devices have no say: a silent one is reported, not punished.
+ */
+static int hed_alive(struct hed *h)
+{
+	int64_t solving = st_solving(h->st);
+	double run_s = (double)(h->loop_ns - h->job_submit_ns) / NS_PER_S;
+	int hung = solving >= 0 && run_s > h->cfg.solve_hang_s;
+	if (hung && h->watchdog_ok) {
+		hed_log(LOG_CRIT,
+		        "the solver worker is taken as hung: the solve of command %lld has run "
+		        "%.0f s, past solve_hang_s = %g s; WATCHDOG=1 stops (systemd restarts "
+		        "handeyed)",
+		        (long long)solving, run_s, h->cfg.solve_hang_s);
+	} else if (!hung && !h->watchdog_ok) {
+		hed_log(LOG_WARNING, "the solver worker is alive again; WATCHDOG=1 resumes");
+	}
+	h->watchdog_ok = !hung;
+	return !hung;
+}
+
+/* Appends a stream's part of STATUS= to buf. */
+static void hed_status_stream(const struct hed *h, int which, char *buf, size_t len)
+{
+	enum hed_sstate st = hed_stream_state(h, which);
+	size_t o = strlen(buf);
+	snprintf(buf + o, len - o, which == HED_CAM ? "camera %.1f fps" : "tracker %.1f Hz",
+	         h->s[which].rate_hz);
+	if (st != HED_SS_OK) {
+		o = strlen(buf);
+		snprintf(buf + o, len - o, " (%s %.0f s)", hed_sstate_name(st),
+		         hed_stream_quiet_s(h, which));
+	}
+}
+
 /* Retries failed devices whose time has come. */
 static void hed_reopen_due(struct hed *h)
 {
@@ -755,16 +907,19 @@ static void hed_on_timer(struct hed *h)
 	}
 	hed_reopen_due(h);
 	hed_on_usb(h);
+	int alive = hed_alive(h);
 	hed_publish_status(h, 0, "", "");
-	int cam_ok = hed_stream_alive(h, HED_CAM), trk_ok = hed_stream_alive(h, HED_TRK);
-	char msg[256];
+	char msg[320] = "STATUS=";
 	const struct st_calib *cur = st_current(h->st);
-	snprintf(msg, sizeof(msg), "STATUS=camera %.1f fps%s, tracker %.1f Hz%s, %s%s",
-	         h->s[HED_CAM].rate_hz, cam_ok ? "" : " (stalled)", h->s[HED_TRK].rate_hz,
-	         trk_ok ? "" : " (stalled)", st_solving(h->st) >= 0 ? "solving, " : "",
-	         cur ? "calibration valid" : "no valid calibration");
+	hed_status_stream(h, HED_CAM, msg, sizeof(msg));
+	snprintf(msg + strlen(msg), sizeof(msg) - strlen(msg), ", ");
+	hed_status_stream(h, HED_TRK, msg, sizeof(msg));
+	snprintf(msg + strlen(msg), sizeof(msg) - strlen(msg), ", %s%s%s",
+	         st_solving(h->st) >= 0 ? "solving, " : "",
+	         cur ? "calibration valid" : "no valid calibration",
+	         alive ? "" : ", solver hung: watchdog stopped");
 	sd_notify(0, msg);
-	if (cam_ok && trk_ok) {
+	if (alive) {
 		sd_notify(0, "WATCHDOG=1");
 	}
 }
@@ -777,6 +932,14 @@ void hed_reload(struct hed *h)
 	h->reload_pending = 0;
 	if (cfg_load(h->config_path, &nc, err, sizeof(err)) < 0) {
 		hed_log(LOG_ERR, "reload: %s; keeping the running configuration", err);
+		return;
+	}
+	if (strcmp(nc.state_dir, h->cfg.state_dir)) {
+		hed_log(LOG_ERR,
+		        "reload: state_dir changed (%s -> %s): that needs a restart (the lock "
+		        "and the stored calibration are the old one's); keeping the running "
+		        "configuration",
+		        h->cfg.state_dir, nc.state_dir);
 		return;
 	}
 	sd_notify(0, "RELOADING=1");

@@ -11,6 +11,7 @@
 
 #include "daemon/hed_private.h"
 #include "daemon/persist.h"
+#include "daemon/wire.h"
 
 #define HED_FILL_SLACK 0.9 /* a window counts as recorded when 90% is in the ring */
 #define HED_MIN_HAND_POSES 10
@@ -37,8 +38,9 @@ static void hed_publish_result(struct hed *h, const struct st_calib *c, const ch
 /* Answers a calibrate command that will not be carried out. */
 static void hed_refuse(struct hed *h, int64_t seq, const char *sender, const char *reason)
 {
+	char esc[HED_ESC_SENDER];
 	hed_log(LOG_INFO, "calibrate (command %lld from %s) refused: %s", (long long)seq,
-	        sender[0] ? sender : "?", reason);
+	        sender[0] ? wire_escape(sender, esc, sizeof(esc)) : "?", reason);
 	hed_publish_result(h, NULL, "refused", "rejected", reason, "", seq, sender);
 }
 
@@ -82,6 +84,49 @@ static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_
 }
 
 /*
+ * Why stream which cannot serve a calibration now (1, reason written), or 0.
+ * The words say what to do at the cart.
+ */
+static int hed_stream_refusal(const struct hed *h, int which, char *reason, size_t len)
+{
+	enum hed_sstate st = hed_stream_state(h, which);
+	double quiet = hed_stream_quiet_s(h, which);
+	int never = h->s[which].samples == 0;
+	if (!never && hed_stream_alive(h, which)) {
+		return 0; /* recent samples in the ring (a replay that just ended too) */
+	}
+	if (which == HED_CAM) {
+		snprintf(reason, len,
+		         st == HED_SS_ENDED    ? "the camera replay (%.100s) has ended"
+		         : st == HED_SS_ABSENT ? "the camera (%.100s) cannot be opened (retrying): "
+		                                 "check the camera head and its cable"
+		         : never ? "no video from the camera (%.100s) yet: check the camera head "
+		                   "and its cable"
+		                 : "no video from the camera (%.100s) for %.1f s: check the camera "
+		                   "head and its cable",
+		         h->cfg.camera_source, quiet);
+		return 1;
+	}
+	if (st == HED_SS_OCCLUDED || (never && h->trk_datagrams > 0)) {
+		snprintf(reason, len,
+		         "the tracker's frames arrive but none has body %d for %.1f s: clear the "
+		         "line of sight between the tracker and the endoscope's marker",
+		         h->cfg.tracker_body, quiet);
+	} else if (st == HED_SS_ABSENT) {
+		snprintf(reason, len,
+		         "the tracker (%.100s) cannot be opened (retrying): check its source in "
+		         "handeyed.conf",
+		         h->cfg.tracker_source);
+	} else {
+		snprintf(reason, len,
+		         "no data from the tracker (%.100s) for %.1f s: check that it is switched "
+		         "on and sends to this cart",
+		         h->cfg.tracker_source, quiet);
+	}
+	return 1;
+}
+
+/*
  * Takes the last window_s of the rings, checks there is enough to work on,
  * and submits the job. 0, or -1 with why in reason.
  */
@@ -96,32 +141,8 @@ static int hed_start(struct hed *h, int64_t seq, const char *sender, double wind
 	struct st_calib *m = &h->job_meta;
 	uint64_t first, end;
 
-	if (cs->samples == 0) {
-		snprintf(reason, len,
-		         "no video from the camera (%.120s): check the camera head and its cable",
-		         h->cfg.camera_source);
-		return -1;
-	}
-	double stale_s = (double)(h->loop_ns - cs->last_rx_ns) * NS_TO_S;
-	if (stale_s > h->cfg.stream_timeout_s) {
-		snprintf(reason, len,
-		         "no video from the camera for %.1f s: check the camera head and "
-		         "its cable",
-		         stale_s);
-		return -1;
-	}
-	if (h->s[HED_TRK].samples == 0) {
-		snprintf(reason, len,
-		         "no poses of body %d from the tracker (%.100s) yet: check that it "
-		         "is on and sees the endoscope's marker",
-		         h->cfg.tracker_body, h->cfg.tracker_source);
-		return -1;
-	}
-	if ((double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S > h->cfg.stream_timeout_s) {
-		snprintf(reason, len,
-		         "no poses from the tracker for %.1f s: check that the tracker "
-		         "is on and sees the endoscope's marker",
-		         (double)(h->loop_ns - h->s[HED_TRK].last_rx_ns) * NS_TO_S);
+	if (hed_stream_refusal(h, HED_CAM, reason, len) ||
+	    hed_stream_refusal(h, HED_TRK, reason, len)) {
 		return -1;
 	}
 	const struct pair_frame *oldest = ring_get(h->frames, ring_tail(h->frames));
@@ -174,10 +195,12 @@ static int hed_start(struct hed *h, int64_t seq, const char *sender, double wind
 	snprintf(h->job_sender, sizeof(h->job_sender), "%s", sender);
 	h->job_submit_ns = h->loop_ns;
 	h->job_cam_drops0 = h->s[HED_CAM].drops + h->cam_drv_drops;
+	char esc[HED_ESC_SENDER];
 	hed_log(LOG_INFO,
 	        "calibrate (command %lld from %s): %.1f s window, %zu frames (%zu paired), "
 	        "%zu poses, solving",
-	        (long long)seq, sender, window_s, (size_t)(end - first), paired, n_hand);
+	        (long long)seq, wire_escape(sender, esc, sizeof(esc)), window_s,
+	        (size_t)(end - first), paired, n_hand);
 	return 0;
 }
 
@@ -196,12 +219,12 @@ void hed_on_command(struct hed *h, const struct pub_command *c)
 {
 	char reason[ST_NOTE_MAX];
 	double window_s = 0;
-	const char *sender = c->sender_ok ? c->sender : NULL;
-	enum st_verdict v = st_command(h->st, c->action, c->seq, sender, c->window_s, c->rx_mono_ns,
-	                               &window_s, reason, sizeof(reason));
+	char esc[HED_ESC_SENDER];
+	enum st_verdict v = st_command(h->st, c->action, c->seq, c->sender, c->window_s,
+	                               c->rx_mono_ns, &window_s, reason, sizeof(reason));
 	if (v == ST_IGNORE) {
 		hed_log_once(h, HED_ONCE_CMD_BAD, "duplicate command %lld from %s ignored",
-		             (long long)c->seq, c->sender);
+		             (long long)c->seq, wire_escape(c->sender, esc, sizeof(esc)));
 		return;
 	}
 	int is_status = c->action == ST_STATUS || c->action == ST_RESET;
@@ -226,7 +249,7 @@ void hed_on_command(struct hed *h, const struct pub_command *c)
 			hed_log(LOG_ERR, "reset: %s", err);
 		}
 		hed_log(LOG_INFO, "calibration reset (command %lld from %s)", (long long)c->seq,
-		        c->sender);
+		        wire_escape(c->sender, esc, sizeof(esc)));
 		hed_publish_result(h, NULL, "reset", "failed", "calibration reset by command",
 		                   "the previous calibration must no longer be used", 0, "");
 	}
@@ -454,6 +477,19 @@ static void hed_status_streams(struct hed *h, handeye_status_t *m)
 	m->bad[HED_TRK] = (int64_t)(h->s[HED_TRK].bad + ts.bad);
 	m->fill_s[HED_CAM] = hed_fill_s(h->frames);
 	m->fill_s[HED_TRK] = hed_fill_s(h->poses);
+	for (int i = 0; i < 2; i++) {
+		enum hed_sstate st = hed_stream_state(h, i);
+		m->stream_state[i] = (char *)hed_sstate_name(st);
+		if (st != HED_SS_OK) {
+			double quiet = hed_stream_quiet_s(h, i);
+			m->stream_stalled_s[i] = quiet;
+			m->stream_stalled_since_utime[i] = m->utime - (int64_t)(quiet * 1e6);
+		}
+		m->stream_reopens[i] = h->s[i].reopens;
+	}
+	m->tracker_datagrams = (int64_t)h->trk_datagrams;
+	m->tracker_frames_without_body = (int64_t)h->trk_no_body;
+	m->watchdog_ok = h->watchdog_ok;
 }
 
 void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const char *outcome)
@@ -467,7 +503,7 @@ void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const ch
 	              hed_stream_alive(h, HED_CAM) && hed_stream_alive(h, HED_TRK);
 
 	memset(&m, 0, sizeof(m));
-	m.utime = pub_utime_now();
+	m.utime = pub_utime_now(); /* first: hed_status_streams() uses it */
 	m.command_seq = seq;
 	m.command_sender = (char *)sender;
 	m.command_outcome = (char *)outcome;

@@ -24,7 +24,8 @@
 #define HED_CAM_BATCH 8       /* frames read per wake-up at most */
 #define HED_POSE_MARGIN_S 1.0 /* poses kept around the window for the offset search */
 #define HED_MIN_FRAMES 20     /* fewer paired frames: nothing to reconstruct */
-#define HED_REOPEN_S 2.0      /* retry interval for a camera/tracker that failed */
+#define HED_REOPEN_S 2.0      /* first retry of a camera/tracker that failed ... */
+#define HED_REOPEN_MAX_S 30.0 /* ... doubled after each failed open, up to this */
 #define HED_MOTION_STEP_S 0.5 /* movement length for the status's axis spread */
 #define NS_PER_S 1000000000LL
 #define HED_KEEP_SLACK 0.9 /* keep a frame once 90% of the keep period passed */
@@ -47,6 +48,8 @@
  * under both cores busy). 8 leave 7 queued, ~230 ms.
  */
 #define HED_CAM_BUFFERS 8
+/* A sender name escaped for the log (wire_escape: up to 4 bytes per byte). */
+#define HED_ESC_SENDER (4 * ST_SENDER_MAX)
 
 /* Counters of one stream, and what the last status period saw. */
 struct hed_stream {
@@ -60,7 +63,18 @@ struct hed_stream {
 	double rate_hz;
 	int dead;          /* the driver failed: reopen pending */
 	int64_t reopen_ns; /* when to try again */
+	int reopens;       /* failed opens since the stream last delivered (back-off) */
 	int eof;           /* a replay ended */
+};
+
+/* What a stream is doing (status_t.stream_state; proto/status_t.lcm). */
+enum hed_sstate {
+	HED_SS_OK,
+	HED_SS_STALLED,  /* camera open, no frame for stream_timeout_s */
+	HED_SS_OCCLUDED, /* tracker frames arrive, none with a pose of the body */
+	HED_SS_SILENT,   /* no tracker datagram or reply at all */
+	HED_SS_ABSENT,   /* device not open: reopening with a back-off */
+	HED_SS_ENDED,    /* a replay camera ran out */
 };
 
 /* "Log once": the first occurrence of each kind of problem is logged. */
@@ -78,6 +92,7 @@ enum hed_once {
 struct hed {
 	char config_path[4096];
 	struct cfg cfg;
+	int lock_fd; /* state_dir/handeyed.pid, flock()ed for our lifetime */
 	int64_t start_ns;
 
 	/* devices and services */
@@ -110,6 +125,9 @@ struct hed {
 	int64_t loop_ns; /* CLOCK_MONOTONIC right after the last wake-up */
 	struct hed_stream s[2];
 	uint64_t cam_drv_drops, cam_drv_bad; /* from cam_stats, at the last status */
+	uint64_t trk_datagrams, trk_no_body; /* from trk_stats, at the last read */
+	int64_t trk_datagram_ns;             /* loop time of the last read that brought any */
+	int watchdog_ok;                     /* 0 once the worker is taken as hung */
 	int once[HED_ONCE_COUNT];
 
 	/* the calibration in flight */
@@ -152,6 +170,12 @@ void hed_restore(struct hed *h);
 
 /* hed_calib.c: publishes the status (answering command seq, 0 if periodic). */
 void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const char *outcome);
+
+/* hed.c: what stream which (HED_CAM, HED_TRK) is doing; its name for status_t. */
+enum hed_sstate hed_stream_state(const struct hed *h, int which);
+const char *hed_sstate_name(enum hed_sstate st);
+/* hed.c: seconds since stream which last delivered (since the start if never). */
+double hed_stream_quiet_s(const struct hed *h, int which);
 
 /* hed.c: 1 if stream which (HED_CAM, HED_TRK) delivered within stream_timeout_s. */
 int hed_stream_alive(const struct hed *h, int which);

@@ -12,6 +12,7 @@
 #include <time.h>
 
 #include "daemon/pub.h"
+#include "daemon/wire.h"
 
 #define PUB_CHANNEL_MAX 64
 
@@ -58,33 +59,6 @@ static void pub_regex_escape(const char *in, char *out, size_t len)
 	out[o] = '\0';
 }
 
-/*
- * Defines T_decode_whole(rbuf, m): decodes a message of LCM type T that must
- * fill the datagram exactly. 0, or -EBADMSG with nothing left allocated.
- * lcm-gen's decoders return early on a truncated field without freeing the
- * strings decoded (or malloc'ed from a forged length) before it, so m starts
- * zeroed and is cleaned up on every failure (our types hold only strings and
- * fixed-size fields, whose cleanup is safe on a zeroed or partial message).
- */
-#define PUB_DEFINE_DECODE_WHOLE(T)                                                                 \
-	static int T##_decode_whole(const lcm_recv_buf_t *rbuf, T *m)                              \
-	{                                                                                          \
-		if (rbuf->data_size > INT32_MAX) {                                                 \
-			return -EBADMSG;                                                           \
-		}                                                                                  \
-		memset(m, 0, sizeof(*m));                                                          \
-		int used = T##_decode(rbuf->data, 0, (int)rbuf->data_size, m);                     \
-		if (used == (int)rbuf->data_size) {                                                \
-			return 0;                                                                  \
-		}                                                                                  \
-		T##_decode_cleanup(m);                                                             \
-		return -EBADMSG;                                                                   \
-	}
-
-PUB_DEFINE_DECODE_WHOLE(handeye_command_t)
-PUB_DEFINE_DECODE_WHOLE(handeye_result_t)
-PUB_DEFINE_DECODE_WHOLE(handeye_status_t)
-
 /* LCM handler of the command channel: decode, check, queue. */
 static void pub_on_command(const lcm_recv_buf_t *rbuf, const char *channel, void *user)
 {
@@ -94,7 +68,7 @@ static void pub_on_command(const lcm_recv_buf_t *rbuf, const char *channel, void
 	if (strcmp(channel, p->ch_command)) {
 		return; /* the regex matched something else: not ours */
 	}
-	if (handeye_command_t_decode_whole(rbuf, &m) < 0) {
+	if (wire_decode_command(rbuf->data, rbuf->data_size, &m, NULL) < 0) {
 		p->bad++;
 		return;
 	}
@@ -109,8 +83,7 @@ static void pub_on_command(const lcm_recv_buf_t *rbuf, const char *channel, void
 	c->seq = m.seq;
 	c->action = m.action;
 	c->window_s = m.window_s;
-	c->sender_ok = m.sender && strlen(m.sender) < sizeof(c->sender);
-	snprintf(c->sender, sizeof(c->sender), "%s", m.sender ? m.sender : "");
+	snprintf(c->sender, sizeof(c->sender), "%s", m.sender); /* <= 63 bytes (wire.h) */
 	p->q_len++;
 	handeye_command_t_decode_cleanup(&m);
 }
@@ -123,7 +96,7 @@ static void pub_on_result(const lcm_recv_buf_t *rbuf, const char *channel, void 
 	if (strcmp(channel, p->ch_result)) {
 		return;
 	}
-	if (handeye_result_t_decode_whole(rbuf, &m) < 0) {
+	if (wire_decode_result(rbuf->data, rbuf->data_size, &m, NULL) < 0) {
 		p->bad++;
 		return;
 	}
@@ -143,7 +116,7 @@ static void pub_on_status(const lcm_recv_buf_t *rbuf, const char *channel, void 
 	if (strcmp(channel, p->ch_status)) {
 		return;
 	}
-	if (handeye_status_t_decode_whole(rbuf, &m) < 0) {
+	if (wire_decode_status(rbuf->data, rbuf->data_size, &m, NULL) < 0) {
 		p->bad++;
 		return;
 	}
@@ -171,7 +144,13 @@ static int pub_subscribe(struct pub *p, int slot, const char *channel, lcm_msg_h
 	char re[2 * PUB_CHANNEL_MAX + 1];
 	pub_regex_escape(channel, re, sizeof(re));
 	p->subs[slot] = lcm_subscribe(p->lcm, re, fn, p);
-	return p->subs[slot] ? 0 : -ENOMEM;
+	if (!p->subs[slot]) {
+		return -ENOMEM;
+	}
+	/* LCM drops what exceeds a subscription's queue, uncounted: a burst of junk
+	 * would hide the valid command after it. */
+	lcm_subscription_set_queue_capacity(p->subs[slot], PUB_LCM_QUEUE);
+	return 0;
 }
 
 int pub_open(const char *url, const struct pub_channels *ch, int subscribe_results,
@@ -223,8 +202,21 @@ int pub_fd(const struct pub *p)
 
 int pub_handle(struct pub *p, int timeout_ms)
 {
-	int rc = lcm_handle_timeout(p->lcm, timeout_ms);
-	return rc < 0 ? -EIO : rc;
+	int n = 0; /* messages handled */
+	while (n < PUB_DRAIN_MAX) {
+		int rc = lcm_handle_timeout(p->lcm, n == 0 ? timeout_ms : 0);
+		if (rc < 0) {
+			return n > 0 ? n : -EIO;
+		}
+		if (rc == 0) {
+			break;
+		}
+		n++;
+		if (p->have_result || p->have_status) {
+			break; /* client side: one at a time, for pub_take_*() */
+		}
+	}
+	return n;
 }
 
 int pub_next_command(struct pub *p, struct pub_command *ret)
@@ -393,7 +385,7 @@ static void pub_put_string(char *buf, size_t len, size_t *off, int *overflow, co
 		unsigned char ch = (unsigned char)*s;
 		if (ch == '"' || ch == '\\') {
 			pub_put(buf, len, off, overflow, "\\%c", ch);
-		} else if (ch < 0x20) {
+		} else if (ch < 0x20 || ch >= 0x7f) { /* control, or not ASCII: not trusted UTF-8 */
 			pub_put(buf, len, off, overflow, "\\u%04x", ch);
 		} else {
 			pub_put(buf, len, off, overflow, "%c", ch);
@@ -542,6 +534,23 @@ int pub_status_json(const handeye_status_t *m, char *buf, size_t len)
 	pub_put_string(buf, len, &off, &ovf, m->calibration_method);
 	pub_put(buf, len, &off, &ovf, ", \"note\": ");
 	pub_put_string(buf, len, &off, &ovf, m->calibration_note);
-	pub_put(buf, len, &off, &ovf, "}}");
+	pub_put(buf, len, &off, &ovf, "}, \"streams\": {");
+	for (int i = 0; i < 2; i++) {
+		pub_put(buf, len, &off, &ovf, "%s\"%s\": {\"state\": ", i ? ", " : "",
+		        i ? "tracker" : "camera");
+		pub_put_string(buf, len, &off, &ovf, m->stream_state[i]);
+		pub_put(buf, len, &off, &ovf, ", \"stalled_s\": ");
+		pub_put_num(buf, len, &off, &ovf, m->stream_stalled_s[i]);
+		pub_put(buf, len, &off, &ovf, ", \"stalled_since_utime\": %lld, \"reopens\": %d",
+		        (long long)m->stream_stalled_since_utime[i], m->stream_reopens[i]);
+		if (i == 1) {
+			pub_put(buf, len, &off, &ovf,
+			        ", \"datagrams\": %lld, \"frames_without_body\": %lld",
+			        (long long)m->tracker_datagrams,
+			        (long long)m->tracker_frames_without_body);
+		}
+		pub_put(buf, len, &off, &ovf, "}");
+	}
+	pub_put(buf, len, &off, &ovf, "}, \"watchdog_ok\": %s}", m->watchdog_ok ? "true" : "false");
 	return ovf ? -ENOSPC : (int)off;
 }

@@ -3,12 +3,13 @@
  * handeye.status_t, receives handeye.command_t on the configured command
  * channel only, and turns the messages into JSON for handeyectl.
  *
- * Received commands are decoded with the return value checked (a message
- * that does not decode to exactly its length is counted in pub_bad() and
- * dropped) and queued (at most PUB_QUEUE; more are counted and dropped); the
- * caller takes them with pub_next_command() after pub_handle(), outside
- * LCM's handler. Every message published is far below 64 kB (strings are
- * bounded), so LCM never fragments it (see the README's threat model).
+ * Every received message is checked by wire.h before it is decoded (one
+ * that is not exactly a well-formed message of its type is counted in
+ * pub_bad() and dropped), every message pending is handled on each
+ * pub_handle() (up to PUB_DRAIN_MAX), and commands are queued (at most PUB_QUEUE; more are counted
+ * and dropped); the caller takes them with pub_next_command() after pub_handle(), outside LCM's
+ * handler. Every message published is far below 64 kB (strings are bounded), so LCM never fragments
+ * it (see the README's threat model).
  *
  * Conventions: 0 or a negative errno; ret_* untouched on failure.
  */
@@ -28,6 +29,8 @@ extern "C" {
 #endif
 
 #define PUB_QUEUE 16          /* commands queued between two pub_handle() drains */
+#define PUB_LCM_QUEUE 4096    /* messages LCM may hold for our subscription (its default: 30) */
+#define PUB_DRAIN_MAX 8192    /* messages handled by one pub_handle() at most */
 #define PUB_MAX_MESSAGE 65000 /* LCM udpm sends larger messages as fragments */
 
 /* A received command, copied out of LCM's buffer. */
@@ -37,8 +40,7 @@ struct pub_command {
 	int64_t seq;
 	int action;
 	double window_s;
-	char sender[ST_SENDER_MAX]; /* truncated; sender_ok = 0 if it did not fit */
-	int sender_ok;
+	char sender[ST_SENDER_MAX]; /* as sent: <= 63 bytes, checked by wire.h (not escaped) */
 };
 
 struct pub;
@@ -61,7 +63,11 @@ int pub_open(const char *url, const struct pub_channels *ch, int subscribe_resul
 /* LCM's descriptor for the poll loop (readable: call pub_handle()). */
 int pub_fd(const struct pub *p);
 
-/* Handles what is ready, without blocking (timeout_ms 0) or up to timeout_ms. */
+/*
+ * Handles every message ready (at most PUB_DRAIN_MAX), waiting up to
+ * timeout_ms for the first one (0: not at all). Returns how many were
+ * handled, or -EIO.
+ */
 int pub_handle(struct pub *p, int timeout_ms);
 
 /* Takes the oldest queued command: 1 and *ret, 0 if none. */

@@ -3,18 +3,22 @@
  * "never silently replace a better calibration" rule (state.h).
  */
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "daemon/state.h"
 
-#define ST_RECENT 32 /* (sender, seq) pairs remembered for duplicates */
 #define NS_PER_S 1e9
+#define ST_FORGOTTEN 1024 /* buckets of the forgotten senders' floors */
 
+/* A sender heard from, with the largest seq answered (st_seen_before). */
 struct st_seen {
-	int64_t seq;
-	uint64_t sender_hash;
+	uint64_t hash; /* FNV-1a of name, compared first */
+	uint64_t used; /* st.clock when last answered: the least recent is forgotten first */
+	int64_t max_seq;
+	char name[ST_SENDER_MAX];
 };
 
 struct st {
@@ -22,8 +26,10 @@ struct st {
 	double tokens;     /* token bucket */
 	int64_t tokens_ns; /* when tokens was last brought up to date */
 	int bucket_started;
-	struct st_seen recent[ST_RECENT];
-	unsigned recent_next;
+	struct st_seen *senders; /* ST_SENDERS */
+	unsigned n_senders;
+	uint64_t clock;
+	int64_t forgotten[ST_FORGOTTEN]; /* by hash: largest max_seq of a sender forgotten */
 	uint64_t bad;
 	int64_t solving_seq; /* -1: idle */
 	int64_t accepted_seq;
@@ -39,6 +45,14 @@ struct st *st_new(const struct st_config *cfg)
 	if (!s) {
 		return NULL;
 	}
+	s->senders = calloc(ST_SENDERS, sizeof(*s->senders));
+	if (!s->senders) {
+		free(s);
+		return NULL;
+	}
+	for (unsigned i = 0; i < ST_FORGOTTEN; i++) {
+		s->forgotten[i] = INT64_MIN;
+	}
 	s->cfg = *cfg;
 	s->tokens = cfg->command_burst;
 	s->solving_seq = -1;
@@ -48,6 +62,9 @@ struct st *st_new(const struct st_config *cfg)
 
 void st_free(struct st *s)
 {
+	if (s) {
+		free(s->senders);
+	}
 	free(s);
 }
 
@@ -69,18 +86,44 @@ static uint64_t st_hash(const char *str)
 	return h;
 }
 
-/* 1 if (sender, seq) was seen; else remembers it and returns 0. */
+/*
+ * 1 if (sender, seq) is a duplicate: seq is not above the largest seq already
+ * answered for sender (or, for a sender not remembered, not above the largest
+ * of the forgotten senders whose hash falls in its bucket). Else remembers seq
+ * as answered and returns 0. Up to ST_SENDERS senders are remembered; when the
+ * table is full the one answered least recently is forgotten, and its largest
+ * seq raises its bucket's floor, so that nothing is ever answered twice.
+ */
 static int st_seen_before(struct st *s, int64_t seq, const char *sender)
 {
 	uint64_t h = st_hash(sender);
-	for (unsigned i = 0; i < ST_RECENT; i++) {
-		if (s->recent[i].seq == seq && s->recent[i].sender_hash == h) {
-			return 1;
+	struct st_seen *e = NULL;
+	for (unsigned i = 0; i < s->n_senders; i++) {
+		if (s->senders[i].hash == h && !strcmp(s->senders[i].name, sender)) {
+			e = &s->senders[i];
+			break;
 		}
 	}
-	s->recent[s->recent_next].seq = seq;
-	s->recent[s->recent_next].sender_hash = h;
-	s->recent_next = (s->recent_next + 1) % ST_RECENT;
+	int64_t *floor = &s->forgotten[h % ST_FORGOTTEN];
+	if (e ? seq <= e->max_seq : seq <= *floor) {
+		return 1;
+	}
+	if (!e && s->n_senders < ST_SENDERS) {
+		e = &s->senders[s->n_senders++];
+	} else if (!e) {
+		e = &s->senders[0];
+		for (unsigned i = 1; i < s->n_senders; i++) {
+			e = s->senders[i].used < e->used ? &s->senders[i] : e;
+		}
+		int64_t *f = &s->forgotten[e->hash % ST_FORGOTTEN];
+		*f = e->max_seq > *f ? e->max_seq : *f;
+	}
+	if (e->hash != h || strcmp(e->name, sender)) {
+		e->hash = h;
+		snprintf(e->name, sizeof(e->name), "%s", sender);
+	}
+	e->max_seq = seq;
+	e->used = ++s->clock;
 	return 0;
 }
 
@@ -152,7 +195,7 @@ enum st_verdict st_command(struct st *s, int action, int64_t seq, const char *se
                            size_t reason_len)
 {
 	reason[0] = '\0';
-	if (st_sender_ok(sender) && st_seen_before(s, seq, sender)) {
+	if (sender && st_seen_before(s, seq, sender)) {
 		s->bad++;
 		return ST_IGNORE;
 	}

@@ -3,8 +3,13 @@
  *
  * Commands: validated (action, sequence number, sender, window), refused
  * when over the token-bucket rate or while a calibration is solving (one at
- * a time), and duplicates (the same sender and seq again) are ignored so
- * that each command is answered exactly once.
+ * a time), and duplicates are ignored so that each command is answered
+ * exactly once within the daemon's lifetime: a sender's seq must increase
+ * (handeyectl uses CLOCK_REALTIME in microseconds), and a command whose seq is
+ * not above the largest one already answered for its sender is a duplicate.
+ * ST_SENDERS senders are remembered; past that the least recently answered
+ * is forgotten and a sender not remembered must exceed the largest seq of the
+ * forgotten ones that share its hash bucket (one of 1024; st_seen_before()).
  *
  * Calibrations: one current valid calibration at most. A new valid result
  * replaces it only if it is not worse (st_score(): the larger of the two
@@ -29,6 +34,7 @@ extern "C" {
 
 #define ST_SENDER_MAX 64 /* bytes of a command's sender name, with NUL */
 #define ST_NOTE_MAX 256
+#define ST_SENDERS 4096 /* senders whose largest answered seq is remembered */
 
 /* Command actions (the constants of handeye.command_t). */
 enum st_action {

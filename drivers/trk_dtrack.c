@@ -201,7 +201,13 @@ int trk_dtrack_socket(const char *bind_addr, int port, const char *group, int *r
 	if (fd < 0) {
 		return -errno;
 	}
-	if (setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one)) < 0 ||
+	/*
+	 * Sharing the port is for a multicast group only, where every member
+	 * receives each datagram. A unicast port stays ours alone: with
+	 * SO_REUSEADDR a second process could bind it too and the kernel would
+	 * hand each datagram to one of the two.
+	 */
+	if ((group != NULL && setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one)) < 0) ||
 	    setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof(one)) < 0) {
 		r = -errno;
 		goto fail;

@@ -13,6 +13,8 @@ LCM_GEN_H   := $(patsubst %,$(B)/gen/lcm/%.h,$(LCM_TYPES))
 LCM_OBJS    := $(call objs,$(LCM_GEN_C))
 LCM_JAR     := $(B)/share/handeye-lcm.jar
 LCM_SYS_JAR ?= /usr/share/java/lcm.jar
+# lcm.spy's field plots (libjchart2d-java) and what jchart2d needs
+JCHART2D_JARS ?= /usr/share/java/jchart2d.jar:/usr/share/java/jide-oss.jar:/usr/share/java/xmlgraphics-commons.jar
 BINS        += $(LCM_JAR) $(B)/bin/handeye-spy
 
 $(B)/gen/lcm/.stamp: $(LCM_SRCS) proto/module.mk
@@ -26,6 +28,13 @@ $(B)/gen/lcm/.stamp: $(LCM_SRCS) proto/module.mk
 
 $(LCM_GEN_C) $(LCM_GEN_H): $(B)/gen/lcm/.stamp
 	@test -f $@
+
+# The wire layout of each type, for daemon/wire.c's checks before decoding.
+LCM_WIRE_H := $(B)/gen/lcm/handeye_wire.h
+$(LCM_WIRE_H): $(LCM_SRCS) proto/wire_spec.pl
+	@mkdir -p $(@D)
+	perl proto/wire_spec.pl $(LCM_SRCS) > $@.$$$$.tmp && mv -f $@.$$$$.tmp $@
+LCM_GEN_H += $(LCM_WIRE_H)
 
 # Generated code: no -Werror for lcm-gen's style, but still warnings shown.
 $(LCM_OBJS): CFLAGS := $(filter-out -Werror,$(CFLAGS))
@@ -52,7 +61,10 @@ $(LCM_JAR): $(LCM_SRCS) proto/module.mk
 
 # The launcher: LCM's spy with our types on the class path. HANDEYE_LCM_JAR
 # overrides where the jar is looked for (make install writes the installed path).
+# $(call spy_sed,JAR): the sed that makes the launcher for the types' jar at JAR.
+spy_sed = sed -e 's|@LCM_SYS_JAR@|$(LCM_SYS_JAR)|g' -e 's|@JCHART2D_JARS@|$(JCHART2D_JARS)|g' \
+	-e 's|@HANDEYE_JAR@|$(1)|g'
 $(B)/bin/handeye-spy: proto/handeye-spy.in proto/module.mk
 	@mkdir -p $(@D)
-	sed -e 's|@LCM_SYS_JAR@|$(LCM_SYS_JAR)|g' -e 's|@HANDEYE_JAR@|$(abspath $(LCM_JAR))|g' $< > $@.tmp && \
+	$(call spy_sed,$(abspath $(LCM_JAR))) $< > $@.tmp && \
 	chmod 755 $@.tmp && mv -f $@.tmp $@

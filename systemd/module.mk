@@ -23,7 +23,7 @@ install-handeyed: $(B)/bin/handeyed $(B)/bin/handeyectl $(B)/bin/handeye $(LCM_J
 		$(DESTDIR)$(UDEVRULESDIR)
 	$(INSTALL) -m 755 $(B)/bin/handeyed $(B)/bin/handeyectl $(B)/bin/handeye $(DESTDIR)$(PREFIX)/bin/
 	$(INSTALL) -m 644 $(LCM_JAR) $(DESTDIR)$(PREFIX)/share/handeye/handeye-lcm.jar
-	sed -e 's|@LCM_SYS_JAR@|$(LCM_SYS_JAR)|g' -e 's|@HANDEYE_JAR@|$(PREFIX)/share/handeye/handeye-lcm.jar|g' \
+	$(call spy_sed,$(PREFIX)/share/handeye/handeye-lcm.jar) \
 		proto/handeye-spy.in > $(DESTDIR)$(PREFIX)/bin/handeye-spy
 	chmod 755 $(DESTDIR)$(PREFIX)/bin/handeye-spy
 	test -e $(DESTDIR)$(PREFIX)/etc/handeyed/handeyed.conf || \

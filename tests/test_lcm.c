@@ -16,6 +16,7 @@
 #include <unistd.h>
 
 #include "daemon/pub.h"
+#include "daemon/wire.h"
 
 #define ERRLEN 512
 #define JSON_MAX 8192
@@ -61,7 +62,6 @@ START_TEST(memq_round_trip)
 	ck_assert_int_eq(c.action, HANDEYE_COMMAND_T_CALIBRATE);
 	ck_assert(c.window_s == 12.5);
 	ck_assert_str_eq(c.sender, "ctl:1");
-	ck_assert_int_eq(c.sender_ok, 1);
 	ck_assert_int_gt(c.rx_mono_ns, 0);
 	ck_assert_int_eq(pub_next_command(p, &c), 0);
 	ck_assert_uint_eq(pub_bad(p), 0);
@@ -128,7 +128,7 @@ START_TEST(udpm_only_our_channel_and_bad_input)
 	ck_assert_int_eq(pub_next_command(p, &c), 1);
 	ck_assert_int_eq(c.seq, 9);
 	ck_assert_int_eq(pub_next_command(p, &c), 0);
-	/* a sender longer than we keep is flagged */
+	/* a sender longer than the 63 bytes command_t allows is not a command */
 	char longname[200];
 	memset(longname, 'x', sizeof(longname) - 1);
 	longname[sizeof(longname) - 1] = '\0';
@@ -136,8 +136,8 @@ START_TEST(udpm_only_our_channel_and_bad_input)
 	n = handeye_command_t_encode(buf, 0, sizeof(buf), &m);
 	raw_publish(l, "HANDEYE.CMD", buf, (size_t)n);
 	drain(p);
-	ck_assert_int_eq(pub_next_command(p, &c), 1);
-	ck_assert_int_eq(c.sender_ok, 0);
+	ck_assert_int_eq(pub_next_command(p, &c), 0);
+	ck_assert_uint_eq(pub_bad(p), 4);
 	lcm_destroy(l);
 	pub_close(p);
 }
@@ -205,6 +205,7 @@ START_TEST(messages_are_never_fragmented)
 	s.last_accepted_sender = sender;
 	s.calibration_method = c.r.method;
 	s.calibration_note = note;
+	s.stream_state[0] = s.stream_state[1] = (char *)"occluded";
 	ck_assert_int_lt(handeye_status_t_encoded_size(&s), 2048);
 }
 END_TEST
@@ -256,10 +257,13 @@ START_TEST(json_has_every_field)
 	s.last_accepted_sender = sender;
 	s.calibration_method = (char *)"joint";
 	s.calibration_note = note;
+	s.stream_state[0] = (char *)"ok";
+	s.stream_state[1] = (char *)"silent";
+	s.stream_stalled_s[1] = 12.5;
 	s.rate_hz[0] = 30;
 	ck_assert_int_gt(pub_status_json(&s, buf, sizeof(buf)), 0);
 	ck_assert_int_eq(python_json_check(buf, "state command_seq rate_hz drops bad fill_s motion "
-	                                        "calibration commands_bad"),
+	                                        "calibration commands_bad streams watchdog_ok"),
 	                 0);
 }
 END_TEST
@@ -291,6 +295,7 @@ START_TEST(client_receives_answers)
 	s.last_accepted_sender = (char *)"";
 	s.calibration_method = (char *)"";
 	s.calibration_note = (char *)"no calibration yet";
+	s.stream_state[0] = s.stream_state[1] = (char *)"ok";
 	ck_assert_int_eq(pub_status(d, &s), 0);
 	drain(cl);
 	ck_assert_int_eq(pub_take_result(cl, &r), 1);
@@ -333,12 +338,189 @@ START_TEST(java_jar_for_spy)
 }
 END_TEST
 
+/* Writes a big-endian int32 at p. */
+static void put_be32(unsigned char *p, int32_t v)
+{
+	uint32_t u = (uint32_t)v;
+	p[0] = (unsigned char)(u >> 24);
+	p[1] = (unsigned char)(u >> 16);
+	p[2] = (unsigned char)(u >> 8);
+	p[3] = (unsigned char)u;
+}
+
+/*
+ * The forged commands that crashed lcm-gen's decoder or leaked memory: a
+ * negative, huge or zero sender length, a sender without its NUL, a NUL
+ * inside, trailing bytes, another type's fingerprint. Each is refused by
+ * wire_decode_command (the daemon's decode path) with nothing allocated.
+ */
+START_TEST(forged_commands_refused)
+{
+	unsigned char buf[256], f[256];
+	handeye_command_t m = command(5, HANDEYE_COMMAND_T_STATUS, "A"), d;
+	int n = handeye_command_t_encode(buf, 0, sizeof(buf), &m);
+	ck_assert_int_eq(n, 8 + 8 + 8 + 4 + 2 + 1 + 8);
+	const char *why = NULL;
+	ck_assert_int_eq(wire_decode_command(buf, (size_t)n, &d, &why), 0);
+	ck_assert_str_eq(d.sender, "A");
+	handeye_command_t_decode_cleanup(&d);
+	const int32_t lens[] = {-1, INT32_MIN, 0, 3, 64, 1 << 30, INT32_MAX};
+	for (size_t i = 0; i < sizeof(lens) / sizeof(lens[0]); i++) {
+		memcpy(f, buf, (size_t)n);
+		put_be32(f + 24, lens[i]);
+		ck_assert_int_eq(wire_decode_command(f, (size_t)n, &d, &why), -EBADMSG);
+		ck_assert_ptr_nonnull(why);
+		ck_assert_ptr_null(d.sender);
+	}
+	/* "A" followed by 'B' where the NUL belongs (the out-of-bounds echo) */
+	memcpy(f, buf, (size_t)n);
+	f[29] = 'B';
+	ck_assert_int_eq(wire_decode_command(f, (size_t)n, &d, &why), -EBADMSG);
+	ck_assert_str_eq(why, "string not NUL-terminated (or a NUL inside)");
+	/* a NUL inside: "A\0" as a 3-byte string (with the rest shifted) */
+	memcpy(f, buf, 24);
+	put_be32(f + 24, 3);
+	f[28] = 'A';
+	f[29] = 0;
+	f[30] = 0;
+	memcpy(f + 31, buf + 30, (size_t)n - 30);
+	ck_assert_int_eq(wire_decode_command(f, (size_t)n + 1, &d, &why), -EBADMSG);
+	/* every truncation, and a trailing byte */
+	for (int k = 0; k < n; k++) {
+		ck_assert_int_eq(wire_decode_command(buf, (size_t)k, &d, &why), -EBADMSG);
+	}
+	memcpy(f, buf, (size_t)n);
+	f[n] = 0;
+	ck_assert_int_eq(wire_decode_command(f, (size_t)n + 1, &d, &why), -EBADMSG);
+	ck_assert_str_eq(why, "trailing bytes after the last field");
+	/* a status_t is not a command */
+	f[0] ^= 0x40;
+	ck_assert_int_eq(wire_decode_command(f, (size_t)n, &d, &why), -EBADMSG);
+	ck_assert_str_eq(why, "fingerprint of another type");
+	ck_assert_int_eq(wire_decode_command(NULL, 0, &d, &why), -EBADMSG);
+}
+END_TEST
+
+/*
+ * Every field of result_t and status_t set: each decodes through wire.h to
+ * what was sent (the layouts generated from proto/ agree with lcm-gen's
+ * encoder: a field the generator missed would make the size check fail),
+ * every truncation is refused, and a string over WIRE_STRING_MAX too.
+ */
+START_TEST(every_type_round_trips)
+{
+	static unsigned char buf[16384];
+	handeye_result_t r, rd;
+	memset(&r, 0, sizeof(r));
+	r.command_sender = (char *)"ctl:1";
+	r.kind = (char *)"calibration";
+	r.status = (char *)"ok";
+	r.reason = (char *)"";
+	r.method = (char *)"nonlin-eq15";
+	r.note = (char *)"n";
+	r.T_marker_camera[3][3] = 1.0;
+	r.poses_used = 77;
+	r.current_utime = 99;
+	int n = handeye_result_t_encode(buf, 0, sizeof(buf), &r);
+	ck_assert_int_gt(n, 0);
+	ck_assert_int_eq(wire_decode_result(buf, (size_t)n, &rd, NULL), 0);
+	ck_assert_str_eq(rd.method, "nonlin-eq15");
+	ck_assert_int_eq(rd.poses_used, 77);
+	ck_assert_int_eq(rd.current_utime, 99);
+	handeye_result_t_decode_cleanup(&rd);
+	for (int k = 8; k < n; k += 7) {
+		ck_assert_int_eq(wire_decode_result(buf, (size_t)k, &rd, NULL), -EBADMSG);
+	}
+	handeye_status_t st, sd;
+	memset(&st, 0, sizeof(st));
+	st.command_sender = st.command_outcome = st.last_accepted_sender = (char *)"";
+	st.state = (char *)"capturing";
+	st.calibration_method = (char *)"m";
+	st.calibration_note = (char *)"";
+	st.stream_state[0] = (char *)"ok";
+	st.stream_state[1] = (char *)"occluded";
+	st.tracker_frames_without_body = 12;
+	st.watchdog_ok = 1;
+	n = handeye_status_t_encode(buf, 0, sizeof(buf), &st);
+	ck_assert_int_gt(n, 0);
+	ck_assert_int_eq(wire_decode_status(buf, (size_t)n, &sd, NULL), 0);
+	ck_assert_str_eq(sd.stream_state[1], "occluded");
+	ck_assert_int_eq(sd.tracker_frames_without_body, 12);
+	ck_assert_int_eq(sd.watchdog_ok, 1);
+	handeye_status_t_decode_cleanup(&sd);
+	static char big[WIRE_STRING_MAX + 2];
+	memset(big, 'x', sizeof(big) - 1);
+	st.calibration_note = big;
+	n = handeye_status_t_encode(buf, 0, sizeof(buf), &st);
+	ck_assert_int_gt(n, 0);
+	ck_assert_int_eq(wire_decode_status(buf, (size_t)n, &sd, NULL), -EBADMSG);
+}
+END_TEST
+
+/* Names from the network are logged escaped: no forged line, no terminal escape. */
+START_TEST(escape_for_the_log)
+{
+	char out[64];
+	ck_assert_str_eq(wire_escape("ctl:1", out, sizeof(out)), "ctl:1");
+	ck_assert_str_eq(wire_escape("a\nhandeyed: ok", out, sizeof(out)), "a\\x0ahandeyed: ok");
+	ck_assert_str_eq(wire_escape("\x1b[31m\\\xff", out, sizeof(out)), "\\x1b[31m\\x5c\\xff");
+	ck_assert_str_eq(wire_escape(NULL, out, sizeof(out)), "");
+	ck_assert_str_eq(wire_escape("\n\n", out, 6), "\\x0a"); /* whole escapes only */
+}
+END_TEST
+
+/*
+ * A burst of junk never hides a valid command: 20 times 1000 junk messages
+ * and then a command; every command comes out once, every junk message is
+ * counted (LCM's own queue of 30 per subscription lost them before).
+ */
+START_TEST(burst_of_junk_loses_nothing)
+{
+	struct pub *p;
+	char err[ERRLEN];
+	struct pub_command c;
+	unsigned char buf[256], junk[46];
+	setup_udpm();
+	ck_assert_msg(pub_open(url, &chans, 0, &p, err, sizeof(err)) == 0, "%s", err);
+	lcm_t *l = lcm_create(url);
+	ck_assert_ptr_nonnull(l);
+	memset(junk, 0xa5, sizeof(junk));
+	int got = 0;
+	for (int round = 0; round < 20; round++) {
+		for (int i = 0; i < 1000; i++) {
+			raw_publish(l, "HANDEYE.CMD", junk, sizeof(junk));
+			if (i % 50 == 49) {
+				usleep(1000); /* let LCM's receive thread keep the socket empty */
+			}
+		}
+		handeye_command_t m = command(1000 + round, HANDEYE_COMMAND_T_STATUS, "burst");
+		int n = handeye_command_t_encode(buf, 0, sizeof(buf), &m);
+		raw_publish(l, "HANDEYE.CMD", buf, (size_t)n);
+		usleep(20000);
+		drain(p);
+		while (pub_next_command(p, &c) == 1) {
+			ck_assert_int_eq(c.seq, 1000 + got);
+			got++;
+		}
+		ck_assert_int_eq(got, round + 1);
+	}
+	ck_assert_uint_eq(pub_bad(p), 20000);
+	ck_assert_uint_eq(pub_overflow(p), 0);
+	lcm_destroy(l);
+	pub_close(p);
+}
+END_TEST
+
 static Suite *lcm_suite(void)
 {
 	Suite *s = suite_create("lcm");
 	TCase *tc = tcase_create("lcm");
 	tcase_set_timeout(tc, 30);
 	tcase_add_test(tc, memq_round_trip);
+	tcase_add_test(tc, forged_commands_refused);
+	tcase_add_test(tc, every_type_round_trips);
+	tcase_add_test(tc, escape_for_the_log);
+	tcase_add_test(tc, burst_of_junk_loses_nothing);
 	tcase_add_test(tc, bad_channel_names);
 	tcase_add_test(tc, udpm_only_our_channel_and_bad_input);
 	tcase_add_test(tc, queue_is_bounded);

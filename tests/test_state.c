@@ -8,6 +8,7 @@
 #include <check.h>
 #include <math.h>
 #include <stdlib.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "daemon/state.h"
@@ -51,7 +52,7 @@ START_TEST(validation)
 	int64_t t = 0;
 	ck_assert_int_eq(st_command(s, 9, 1, "a", 0, t, &w, why, sizeof(why)), ST_REFUSE);
 	ck_assert_str_eq(why, "unknown action 9");
-	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 0, "a", 0, t, &w, why, sizeof(why)),
+	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 0, "z", 0, t, &w, why, sizeof(why)),
 	                 ST_REFUSE);
 	ck_assert_str_eq(why, "sequence number must be positive");
 	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 2, "bad\nname", 0, t, &w, why, sizeof(why)),
@@ -140,6 +141,58 @@ START_TEST(duplicates_answered_once)
 	                 ST_REFUSE);
 	ck_assert_int_eq(st_command(s, ST_CALIBRATE, 43, "ctl:1", 1.0, 0, &w, why, sizeof(why)),
 	                 ST_IGNORE);
+	st_free(s);
+}
+END_TEST
+
+/*
+ * Never answered twice in the daemon's lifetime: not after 32 other commands
+ * (the old ring forgot by then), not after many other senders pushed the
+ * sender out of the table, not when a seq goes back.
+ */
+START_TEST(duplicates_never_answered_twice)
+{
+	struct st_config cfg = test_cfg();
+	cfg.command_burst = 100;
+	cfg.command_rate = 100;
+	struct st *s = st_new(&cfg);
+	char why[REASON], name[32];
+	int64_t t = 0;
+	ck_assert_int_eq(st_command(s, ST_STATUS, 1000, "ctl:1", 0, t, NULL, why, sizeof(why)),
+	                 ST_ACCEPT);
+	for (int i = 0; i < 100; i++) {
+		t += NS; /* under the rate limit */
+		ck_assert_int_eq(
+		    st_command(s, ST_STATUS, 2000 + i, "ctl:2", 0, t, NULL, why, sizeof(why)),
+		    ST_ACCEPT);
+	}
+	ck_assert_int_eq(st_command(s, ST_STATUS, 1000, "ctl:1", 0, t, NULL, why, sizeof(why)),
+	                 ST_IGNORE);
+	/* an older seq of the same sender is a repeat too */
+	ck_assert_int_eq(st_command(s, ST_STATUS, 999, "ctl:1", 0, t, NULL, why, sizeof(why)),
+	                 ST_IGNORE);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 1001, "ctl:1", 0, t, NULL, why, sizeof(why)),
+	                 ST_ACCEPT);
+	/* more senders than the table holds: ctl:1 is forgotten, yet its seq stays answered
+	 * (a new sender whose hash shares ctl:1's bucket must exceed 1001: most do not) */
+	int refused = 0;
+	for (int i = 0; i < ST_SENDERS + 10; i++) {
+		t += NS;
+		snprintf(name, sizeof(name), "other:%d", i);
+		refused +=
+		    st_command(s, ST_STATUS, 500, name, 0, t, NULL, why, sizeof(why)) == ST_IGNORE;
+	}
+	ck_assert_int_lt(refused, 10);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 1001, "ctl:1", 0, t, NULL, why, sizeof(why)),
+	                 ST_IGNORE);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 1002, "ctl:1", 0, t, NULL, why, sizeof(why)),
+	                 ST_ACCEPT);
+	/* a sender that is still remembered keeps its own count */
+	snprintf(name, sizeof(name), "other:%d", ST_SENDERS + 9);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 500, name, 0, t, NULL, why, sizeof(why)),
+	                 ST_IGNORE);
+	ck_assert_int_eq(st_command(s, ST_STATUS, 501, name, 0, t, NULL, why, sizeof(why)),
+	                 ST_ACCEPT);
 	st_free(s);
 }
 END_TEST
@@ -256,6 +309,7 @@ static Suite *state_suite(void)
 	tcase_add_test(tc, validation);
 	tcase_add_test(tc, rate_limit);
 	tcase_add_test(tc, duplicates_answered_once);
+	tcase_add_test(tc, duplicates_never_answered_twice);
 	tcase_add_test(tc, one_calibration_at_a_time);
 	tcase_add_test(tc, better_result_is_kept);
 	tcase_add_test(tc, invalidate_and_reset);

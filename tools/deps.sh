@@ -6,7 +6,7 @@ set -eu
 PKGS=(
 	build-essential pkg-config clang clang-format
 	libopencv-dev libeigen3-dev libceres-dev
-	liblcm-dev liblcm-bin liblcm-java libglib2.0-dev default-jdk-headless
+	liblcm-dev liblcm-bin liblcm-java libjchart2d-java libglib2.0-dev default-jdk-headless
 	check libsubunit-dev
 	libusb-1.0-0-dev libhidapi-dev libsystemd-dev systemd
 	libinih-dev libpcap-dev libturbojpeg0-dev libjpeg62-turbo-dev
