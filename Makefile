@@ -78,12 +78,38 @@ $(B)/obj/%.o: %.cc
 # $(call archive) : rebuild $@ from $^ atomically.
 archive = @mkdir -p $(@D); rm -f $@.$$$$.tmp && $(AR) rcs $@.$$$$.tmp $^ && mv -f $@.$$$$.tmp $@
 
+# `make fuzz`: clang libFuzzer targets (with ASan and UBSan) of every parser
+# of outside input: the tracker protocols (drivers/fuzz.mk) and the LCM types
+# as the daemon decodes them (daemon/fuzz.mk). Each fragment adds NAME to
+# FUZZ_TARGETS with rules for $(FUZZ_DIR)/fuzz_NAME and
+# $(FUZZ_DIR)/seeds_NAME/.made. Each runs FUZZ_SECONDS (default 60), or
+# FUZZ_RUNS executions when that is set; crashes go to $(FUZZ_DIR)/crash-*
+# and fail the target.
+FUZZ_SECONDS ?= 60
+FUZZ_RUNS    ?=
+FUZZ_DIR     := $(B)/fuzz
+FUZZ_CC      ?= clang
+FUZZ_FLAGS   := -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \
+		-I. -D_GNU_SOURCE -std=gnu11
+FUZZ_TARGETS :=
+
 # Every module's fragments: DIR/module.mk first, then any other DIR/*.mk
 # (a fragment of its own for a part of a module, e.g. drivers/fuzz.mk).
 include $(wildcard */module.mk)
 include $(filter-out $(wildcard */module.mk),$(wildcard */*.mk))
 
 all: $(BINS)
+
+fuzz: $(foreach t,$(FUZZ_TARGETS),$(FUZZ_DIR)/fuzz_$(t) $(FUZZ_DIR)/seeds_$(t)/.made)
+	@for t in $(FUZZ_TARGETS); do \
+	  mkdir -p $(FUZZ_DIR)/corpus_$$t; \
+	  limit="-max_total_time=$(FUZZ_SECONDS)"; [ -z "$(FUZZ_RUNS)" ] || limit="-runs=$(FUZZ_RUNS)"; \
+	  echo "== fuzz_$$t ($$limit)"; \
+	  $(FUZZ_DIR)/fuzz_$$t $$limit -print_final_stats=1 \
+	    -artifact_prefix=$(FUZZ_DIR)/crash-$$t- $(FUZZ_DIR)/corpus_$$t $(FUZZ_DIR)/seeds_$$t \
+	    2>$(FUZZ_DIR)/fuzz_$$t.log || { tail -n 30 $(FUZZ_DIR)/fuzz_$$t.log; exit 1; }; \
+	  grep -E '^stat::(number_of_executed_units|peak_rss_mb)|^Done' $(FUZZ_DIR)/fuzz_$$t.log; \
+	done
 
 deps:
 	bash tools/deps.sh

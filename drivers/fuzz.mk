@@ -1,12 +1,6 @@
-# drivers/fuzz.mk: `make fuzz`: clang libFuzzer targets (with ASan and UBSan)
-# for the two tracker parsers, each run for FUZZ_SECONDS (default 60) from a
-# seed corpus made of the test data; prints libFuzzer's final stats line.
-# Crashes are written to $(B)/fuzz/crash-* and make the target fail.
-FUZZ_SECONDS ?= 60
-FUZZ_DIR     := $(B)/fuzz
-FUZZ_CC      ?= clang
-FUZZ_FLAGS   := -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined \
-		-I. -D_GNU_SOURCE -std=gnu11
+# drivers/fuzz.mk: the libFuzzer targets of the two tracker parsers (`make
+# fuzz`, in the top-level Makefile, runs every target of FUZZ_TARGETS), each
+# seeded with a corpus made of the test data.
 
 $(FUZZ_DIR)/fuzz_dtrack: drivers/fuzz/fuzz_dtrack.c drivers/dtrack.c drivers/dtrack.h
 	@mkdir -p $(@D)
@@ -36,12 +30,4 @@ $(FUZZ_DIR)/seeds_ndi/.made: tests/data/ndi_session.txt tests/data/ndi_bx.txt
 	  tests/data/ndi_bx.txt $(@D)
 	touch $@
 
-fuzz: $(FUZZ_DIR)/fuzz_dtrack $(FUZZ_DIR)/fuzz_ndi $(FUZZ_DIR)/seeds_dtrack/.made $(FUZZ_DIR)/seeds_ndi/.made
-	@for t in dtrack ndi; do \
-	  mkdir -p $(FUZZ_DIR)/corpus_$$t; \
-	  echo "== fuzz_$$t ($(FUZZ_SECONDS) s)"; \
-	  $(FUZZ_DIR)/fuzz_$$t -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
-	    -artifact_prefix=$(FUZZ_DIR)/crash-$$t- $(FUZZ_DIR)/corpus_$$t $(FUZZ_DIR)/seeds_$$t \
-	    2>$(FUZZ_DIR)/fuzz_$$t.log || { tail -n 30 $(FUZZ_DIR)/fuzz_$$t.log; exit 1; }; \
-	  grep -E '^stat::(number_of_executed_units|peak_rss_mb)|^Done' $(FUZZ_DIR)/fuzz_$$t.log; \
-	done
+FUZZ_TARGETS += dtrack ndi

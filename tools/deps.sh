@@ -4,7 +4,7 @@
 # once, only when something is missing.
 set -eu
 PKGS=(
-	build-essential pkg-config clang clang-format
+	build-essential pkg-config clang clang-format libclang-rt-14-dev
 	libopencv-dev libeigen3-dev libceres-dev
 	liblcm-dev liblcm-bin liblcm-java libjchart2d-java libglib2.0-dev default-jdk-headless
 	check libsubunit-dev
