@@ -103,7 +103,7 @@ static const struct cfg_key cfg_keys[] = {
     KD("calibration", "time_offset_range_s", time_offset_range_s, 0.01, 5.0),
     KD("daemon", "stream_timeout_s", stream_timeout_s, 0.1, 3600.0),
     KD("daemon", "solve_margin_s", solve_margin_s, 0.0, 120.0),
-    KD("daemon", "solve_hang_s", solve_hang_s, 5.0, 3600.0),
+    KD("daemon", "solve_hang_s", solve_hang_s, 0.1, 3600.0),
 };
 
 #define CFG_NKEYS (sizeof(cfg_keys) / sizeof(cfg_keys[0]))

@@ -47,7 +47,8 @@ $(LIB_DAEMON): $(LCM_OBJS)
 $(call objs,$(DAEMON_SRCS) $(DAEMON_MAINS)): | $(LCM_GEN_H)
 $(B)/obj/tests/test_lcm.o $(B)/obj/tests/test_state.o $(B)/obj/tests/test_persist.o \
 	$(B)/obj/tests/test_ring.o $(B)/obj/tests/test_config.o \
-	$(B)/obj/tests/test_systemd.o $(B)/obj/tests/bench/bench_daemon.o: | $(LCM_GEN_H)
+	$(B)/obj/tests/test_systemd.o $(B)/obj/tests/test_watchdog.o \
+	$(B)/obj/tests/bench/bench_daemon.o: | $(LCM_GEN_H)
 
 $(LCM_JAR): $(LCM_SRCS) proto/module.mk
 	@mkdir -p $(@D) $(B)/gen

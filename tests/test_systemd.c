@@ -8,7 +8,8 @@
  *  - the sd_notify protocol of the real build/bin/handeyed, read from our
  *    own NOTIFY_SOCKET while it runs on a tiny generated recording (replay
  *    camera, pcap tracker, LCM memq://): READY=1 first, WATCHDOG=1 while both
- *    streams deliver, no WATCHDOG=1 once they stopped (STATUS says stalled),
+ *    streams deliver and still once they stopped (the watchdog guards the
+ *    daemon, not its devices; STATUS says the camera replay ended),
  *    RELOADING=1 + READY=1 on SIGHUP, STOPPING=1 and exit 0 on SIGTERM.
  */
 #include <arpa/inet.h>
@@ -218,7 +219,7 @@ static void collect(struct notes *n, double dur)
 		}
 		n->reloading += strstr(buf, "RELOADING=1") != NULL;
 		n->stopping += strstr(buf, "STOPPING=1") != NULL;
-		n->stalled_status += strstr(buf, "(stalled)") != NULL;
+		n->stalled_status += strstr(buf, "camera 0.0 fps (ended") != NULL;
 		if (strstr(buf, "WATCHDOG=1")) {
 			/* the streams run [0, REC_S]; stalled after REC_S + timeout */
 			if (t < REC_S - 0.5) {
@@ -263,7 +264,7 @@ START_TEST(notify_protocol)
 	collect(&n, REC_S + STREAM_TIMEOUT_S + 3.0);
 	ck_assert_int_eq(n.ready, 1);
 	ck_assert_int_gt(n.watchdog_early, 0);
-	ck_assert_int_eq(n.watchdog_late, 0);
+	ck_assert_int_gt(n.watchdog_late, 0); /* devices never stop it (test_watchdog.c) */
 	ck_assert_int_gt(n.stalled_status, 0);
 	kill(pid, SIGHUP);
 	collect(&n, 1.0);
