@@ -4,7 +4,8 @@
 #   make install [DESTDIR=/tmp/stage] [PREFIX=/usr/local]
 #
 # binaries -> $(PREFIX)/bin, configuration -> $(PREFIX)/etc/handeyed,
-# LCM jar -> $(PREFIX)/share/handeye, README -> $(PREFIX)/share/doc/handeyed,
+# LCM jar -> $(PREFIX)/share/handeye, README and docs/ -> $(PREFIX)/share/doc/handeyed,
+# manual pages -> $(PREFIX)/share/man/man{1,5,8} (man/module.mk),
 # unit, sysusers, tmpfiles, udev rules -> the systemd/udev directories below
 # (under DESTDIR). The unit's paths are rewritten for PREFIX.
 SYSTEMD_UNITDIR   ?= /lib/systemd/system
@@ -34,3 +35,5 @@ install-handeyed: $(B)/bin/handeyed $(B)/bin/handeyectl $(B)/bin/handeye $(LCM_J
 	$(INSTALL) -m 644 systemd/handeyed.tmpfiles $(DESTDIR)$(TMPFILESDIR)/handeyed.conf
 	$(INSTALL) -m 644 systemd/70-handeyed.rules $(DESTDIR)$(UDEVRULESDIR)/70-handeyed.rules
 	$(INSTALL) -m 644 README.md $(DESTDIR)$(PREFIX)/share/doc/handeyed/README.md
+	$(INSTALL) -d $(DESTDIR)$(PREFIX)/share/doc/handeyed/docs
+	$(INSTALL) -m 644 $(wildcard docs/*.md) $(DESTDIR)$(PREFIX)/share/doc/handeyed/docs/
