@@ -13,6 +13,7 @@ PKGS=(
 	umockdev libumockdev-dev
 	python3-numpy python3-opencv
 	iproute2 tcpdump valgrind
+	man-db groff-base
 )
 missing=()
 for p in "${PKGS[@]}"; do
