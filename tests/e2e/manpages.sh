@@ -14,6 +14,9 @@
 #     only those, each once, in its section, with the default of the shipped
 #     daemon/handeyed.conf (which tests/test_config.c holds equal to the
 #     built-in defaults) and, for a number, the range of the table.
+#  4. `make install-man` puts each page under share/man/man{1,5,8} of
+#     DESTDIR/PREFIX, with its /usr/local/ paths rewritten for PREFIX, where
+#     man finds it.
 set -u
 cd "$(dirname "$0")/../.." || exit 2
 B=${B:-build}
@@ -227,6 +230,21 @@ print("manpages: %d keys in %s, %d in %s, %d documented in %s" % (
     len(keys), config_c, len(shipped), conf, len(doc), page))
 sys.exit(1 if errors else 0)
 PY
+
+# 4. make install puts them where man finds them, paths rewritten for PREFIX
+if make -s install-man DESTDIR="$TMP/stage" PREFIX=/usr B="$B" >"$TMP/install.log" 2>&1; then
+	for p in "${pages[@]}"; do
+		n=$(basename "$p"); s=${n##*.}
+		f=$TMP/stage/usr/share/man/man$s/$n
+		[ -f "$f" ] || { bad "make install-man: no $f"; continue; }
+		grep -q '/usr/local/' "$f" && bad "make install-man: $n still names /usr/local/ with PREFIX=/usr"
+		t=${n%.*}
+		MANPATH= man -M "$TMP/stage/usr/share/man" -w "$s" "$t" >/dev/null 2>&1 ||
+			bad "man -M STAGE $s $t does not find the installed page"
+	done
+else
+	bad "make install-man failed:"; sed 's/^/    /' "$TMP/install.log"
+fi
 
 [ $fail -eq 0 ] && echo "manpages: ${#pages[@]} pages render without warnings and cover the --help texts and every configuration key"
 exit $fail
