@@ -5,6 +5,9 @@
 #  - every relative link of README.md and docs/*.md names a file that exists
 #    and, with a #fragment, a heading of that file (GitHub's anchors);
 #  - every docs/*.md is linked from the README ("Where the rest is");
+#  - every reason string of the quality gate, the solver, SfM and the daemon
+#    (the literals of solver/gate.cc, daemon/hed_calib.c, ...) has a row in
+#    the README's troubleshooting table;
 #  - the docs cite build/bench/RESULTS.md, the file `make bench` writes
 #    (tests/bench/run.sh), for the current numbers.
 set -u
@@ -60,8 +63,54 @@ for f in ("README.md", "docs/measurements.md"):
 if "RESULTS.md" not in open("tests/bench/run.sh").read():
     errors.append("tests/bench/run.sh does not write RESULTS.md")
 
+# every reason a calibration or a refusal can carry has its row in the README's
+# troubleshooting table (the row quotes the reason's first words)
+def literals_after(src, pat):
+    out = []
+    for m in re.finditer(pat, src):
+        i, parts = m.end(), []
+        while True:
+            mm = re.match(r'\s*"((?:[^"\\]|\\.)*)"', src[i:])
+            if not mm:
+                break
+            parts.append(mm.group(1))
+            i += mm.end()
+        if parts:
+            out.append("".join(parts))
+    return out
+def reason_key(fmt):
+    for seg in re.split(r"%[-+ #0-9.]*[a-zA-Z]", fmt):
+        seg = re.split(r"[:(]", seg)[0].strip()
+        if len(seg) >= 8:
+            return seg[:30]
+    return None
+reason_sources = {
+    "solver/gate.cc": r'reject\(r,|const char \*fmt =|\?(?=\s*")|:(?=\s*")',
+    "solver/api.cc": r'fail_result\(r, name,|r->reason, sizeof\(r->reason\),',
+    "solver/timeoffset.cc": r"r\.why =",
+    "solver/sfm/recon.cc": r"\bwhy =",
+    "solver/sfm/sfm_api.cc": r"r->reason, sizeof\(r->reason\),",
+    "daemon/hed_calib.c": r"snprintf\(reason, len,",
+    "daemon/state.c": r"snprintf\(reason, (?:reason_)?len,",
+    "daemon/work.c": r"snprintf\(why, sizeof\(why\),|work_fail\(o,",
+}
+n_reasons = 0
+for f, pat in reason_sources.items():
+    if not os.path.exists(f):
+        errors.append("%s: missing (the reason sources moved?)" % f)
+        continue
+    for lit in literals_after(open(f).read(), pat):
+        k = reason_key(lit)
+        if k is None:
+            continue
+        n_reasons += 1
+        if k not in readme:
+            errors.append("README.md: no troubleshooting row for %s's reason '%s...'" % (f, lit[:60]))
+if n_reasons < 25:
+    errors.append("only %d reasons found in the sources (the patterns no longer match?)" % n_reasons)
+
 for e in errors:
     print("docs: " + e)
-print("docs: README.md has %d lines; the links of %d files checked" % (n, len(files)))
+print("docs: README.md has %d lines; the links of %d files and %d reasons checked" % (n, len(files), n_reasons))
 sys.exit(1 if errors else 0)
 PY
