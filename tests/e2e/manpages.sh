@@ -87,7 +87,10 @@ if [ -x "$BIN/handeye" ]; then
 			grep -qE "^ +handeye $c( |\$)" "$TMP/handeye.1.wide" ||
 			bad "handeye(1): '$c' is not in the SYNOPSIS"
 		"$BIN/handeye" "$c" --help >"$TMP/$c.help" 2>&1 || bad "handeye $c --help: exit status $?"
-		check_help "$TMP/handeye.1.wide" "handeye $c --help" <"$TMP/$c.help"
+		# its options within its own subsection (up to the next heading)
+		awk -v c="$c" '/^   [a-z]/ { on = ($0 == "   " c) } /^[A-Z]/ { on = 0 } on' \
+			"$TMP/handeye.1.wide" >"$TMP/handeye.1.$c"
+		check_help "$TMP/handeye.1.$c" "handeye $c --help (subsection $c of handeye(1))" <"$TMP/$c.help"
 	done
 	for m in $(sed -n 's/^methods://p' "$TMP/solve.help" 2>/dev/null); do
 		has_word "$TMP/handeye.1.wide" "$m" || bad "handeye(1): method $m is not in the page"
