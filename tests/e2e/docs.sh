@@ -25,7 +25,9 @@ block = re.search(r"```sh\n(.*?)```", readme, re.S)
 cmds = [l.split("#")[0].strip() for l in block.group(1).splitlines()] if block else []
 if cmds[:2] != ["make deps && make demo", "make test"]:
     errors.append("README.md: the first code block is not the two commands: %r" % cmds[:2])
-targets = subprocess.run(["make", "-pnq", "-f", "Makefile"], capture_output=True, text=True).stdout
+env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
+targets = subprocess.run(["make", "-pnq", "-f", "Makefile"], capture_output=True, text=True,
+                         env=env).stdout
 for t in ("deps", "demo", "test", "bench", "install"):
     if not re.search(r"^%s:" % t, targets, re.M):
         errors.append("make has no target '%s'" % t)
