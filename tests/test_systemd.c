@@ -95,6 +95,8 @@ START_TEST(unit_settings)
 	static const char *const want[] = {
 	    "Type=notify",
 	    "WatchdogSec=10",
+	    "Wants=network-online.target", /* the DTrack controller is on the network */
+	    "After=network-online.target systemd-udevd.service",
 	    "Restart=on-failure",
 	    "User=handeyed",
 	    "StateDirectory=handeyed",

@@ -127,7 +127,7 @@ struct daemon {
 static void start(struct daemon *d, const char *dir, const char *name, const char *cam_dir,
                   int port)
 {
-	char conf[700], sock[700], sdir[700], daemon[300], err[256];
+	char conf[700], sock[100], sdir[700], daemon[300], err[256];
 	snprintf(sdir, sizeof(sdir), "%s/%s-state", dir, name);
 	seed_calibration(sdir);
 	snprintf(d->url, sizeof(d->url), "udpm://239.255.76.67:%d?ttl=0", port + 1);
@@ -135,12 +135,12 @@ static void start(struct daemon *d, const char *dir, const char *name, const cha
 	FILE *f = fopen(conf, "w");
 	ck_assert_ptr_nonnull(f);
 	fprintf(f,
-	        "[camera]\nsource = replay:%s\nwidth = %d\nheight = %d\nfps = %d\n"
+	        "[camera]\nsource = replay:%s\nwidth = %d\nheight = %d\nfps = %d\nkeep_fps = %d\n"
 	        "[tracker]\nsource = dtrack\nport = %d\nbind = 127.0.0.1\nrate_hz = %d\n"
 	        "[lcm]\nurl = %s\nstatus_hz = 2\ncommand_rate = 10\n"
 	        "[calibration]\nstate_dir = %s\nmin_window_s = 3\n"
 	        "[daemon]\nstream_timeout_s = 1\n",
-	        cam_dir, IMG_W, IMG_H, CAM_FPS, port, TRK_HZ, d->url, sdir);
+	        cam_dir, IMG_W, IMG_H, CAM_FPS, CAM_FPS, port, TRK_HZ, d->url, sdir);
 	fclose(f);
 	struct sockaddr_un sa = {.sun_family = AF_UNIX};
 	snprintf(sock, sizeof(sock), "%s/%s.notify", dir, name);

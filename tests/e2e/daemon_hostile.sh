@@ -44,6 +44,32 @@ sleep 0.3
 NOTIFY_SOCKET=$WORK/notify WATCHDOG_USEC=10000000 e2e_start "$WORK/handeyed.conf" "$WORK/daemon.log"
 e2e_replay "$SESSION/tracker.pcap"
 e2e_wait_ready || { cat "$WORK/daemon.log"; exit 1; }
+sleep 9 # 9 s of the 12 s session recorded: a window of 8 s, while the streams still flow
+
+echo "-- a solve past solve_hang_s (1 s)"
+t0=$(/usr/bin/python3 -c 'import time; print(time.monotonic())')
+e2e_ctl calibrate --wait --window 8 > "$WORK/result.json"
+cat "$WORK/result.json"
+t1=$(/usr/bin/python3 -c 'import time; print(time.monotonic())')
+sleep 2
+/usr/bin/python3 - "$WORK/notify.log" "$t0" "$t1" > "$WORK/gap.json" <<'PY'
+import json, sys
+t0, t1 = float(sys.argv[2]), float(sys.argv[3])
+w = [float(l.split()[0]) for l in open(sys.argv[1]) if "WATCHDOG=1" in l]
+inside = [t for t in w if t0 < t < t1]
+gaps = [b - a for a, b in zip(w, w[1:]) if a < t1 and b > t0]
+print(json.dumps({"solve_s": t1 - t0, "max_gap": max(gaps) if gaps else 0,
+                  "after": len([t for t in w if t > t1])}))
+PY
+cat "$WORK/gap.json"
+e2e_expect "the calibration ran (not refused)" \
+  [ "$(e2e_json "$WORK/result.json" 'd["kind"]')" = calibration ]
+e2e_expect "WATCHDOG=1 stops while the solve runs past 1 s" \
+  [ "$(e2e_json "$WORK/gap.json" 'd["max_gap"] > min(2.0, d["solve_s"] - 1.5)')" = True ]
+e2e_expect "and resumes after it" [ "$(e2e_json "$WORK/gap.json" 'd["after"] > 0')" = True ]
+e2e_expect "the hang is logged" grep -q "taken as hung" "$WORK/daemon.log"
+e2e_expect "the daemon kept its pid" kill -0 "$DAEMON_PID"
+
 
 echo "-- forged commands"
 $RAW forge > /dev/null
@@ -66,8 +92,10 @@ $RAW burst 20 1000 > "$WORK/burst.json"
 cat "$WORK/burst.json"
 e2e_expect "every STATUS after 1000 junk answered exactly once (20 of 20)" \
   [ "$(e2e_json "$WORK/burst.json" 'sorted(int(k) for k in d["answers"]) == list(range(20)) and set(d["answers"].values()) == {1}')" = True ]
-e2e_expect "every junk message counted (>= 20000 more in commands_bad)" \
-  [ "$(e2e_json "$WORK/burst.json" 'd["commands_bad_last"] - d["commands_bad_first"] >= 20000')" = True ]
+e2e_expect "the kernel dropped none of them (the sender is paced)" \
+  [ "$(e2e_json "$WORK/burst.json" 'd["kernel_drops"]')" = 0 ]
+e2e_expect "every junk message counted (20000 more in commands_bad)" \
+  [ "$(e2e_json "$WORK/burst.json" 'd["commands_bad_last"] - d["commands_bad_first"] >= d["sent"]')" = True ]
 
 echo "-- repeated commands"
 $RAW dup > "$WORK/dup.json"
@@ -91,27 +119,6 @@ cat "$WORK/second.log"
 e2e_expect "exits 1" [ "$rc" -eq 1 ]
 e2e_expect "names the running one's pid" grep -q "pid $DAEMON_PID" "$WORK/second.log"
 e2e_expect "the first still answers" e2e_ctl --timeout 2 status
-
-echo "-- a solve past solve_hang_s (1 s)"
-t0=$(/usr/bin/python3 -c 'import time; print(time.monotonic())')
-e2e_ctl calibrate --wait --window 10 > "$WORK/result.json"
-t1=$(/usr/bin/python3 -c 'import time; print(time.monotonic())')
-sleep 2
-/usr/bin/python3 - "$WORK/notify.log" "$t0" "$t1" > "$WORK/gap.json" <<'PY'
-import json, sys
-t0, t1 = float(sys.argv[2]), float(sys.argv[3])
-w = [float(l.split()[0]) for l in open(sys.argv[1]) if "WATCHDOG=1" in l]
-inside = [t for t in w if t0 < t < t1]
-gaps = [b - a for a, b in zip(w, w[1:]) if a < t1 and b > t0]
-print(json.dumps({"solve_s": t1 - t0, "max_gap": max(gaps) if gaps else 0,
-                  "after": len([t for t in w if t > t1])}))
-PY
-cat "$WORK/gap.json"
-e2e_expect "WATCHDOG=1 stops while the solve runs past 1 s" \
-  [ "$(e2e_json "$WORK/gap.json" 'd["max_gap"] > min(2.0, d["solve_s"] - 1.5)')" = True ]
-e2e_expect "and resumes after it" [ "$(e2e_json "$WORK/gap.json" 'd["after"] > 0')" = True ]
-e2e_expect "the hang is logged" grep -q "taken as hung" "$WORK/daemon.log"
-e2e_expect "the daemon kept its pid" kill -0 "$DAEMON_PID"
 
 kill "$DAEMON_PID"; wait "$DAEMON_PID"; rc=$?
 e2e_expect "SIGTERM: exit 0" [ "$rc" -eq 0 ]

@@ -55,6 +55,12 @@ def decode(layout, payload):
     return out if pos == len(payload) else None
 
 
+def udp_rcvbuf_errors():
+    """The kernel's count of UDP datagrams dropped for a full socket buffer."""
+    rows = [l.split() for l in open("/proc/net/snmp") if l.startswith("Udp:")]
+    return int(rows[1][rows[0].index("RcvbufErrors")])
+
+
 def lstring(s, length=None):
     return struct.pack(">i", len(s) + 1 if length is None else length) + s
 
@@ -161,6 +167,7 @@ def main():
         rounds, junk_n = int(sys.argv[4]), int(sys.argv[5])
         rng = random.Random(11)
         base = int(time.time() * 1e6)
+        drops0 = udp_rcvbuf_errors()
         msgs = lcm.recv(1.0)
         for r in range(rounds):
             for i in range(junk_n):
@@ -172,18 +179,24 @@ def main():
                 else:
                     junk = fp_cmd + bytes(rng.getrandbits(8) for _ in range(30))
                 lcm.send("HANDEYE_COMMAND", junk)
-                if i % 50 == 49:
+                if i % 10 == 9:  # paced: a 212 kB socket buffer holds ~150 small datagrams
                     msgs += lcm.recv(0.001)
             lcm.send("HANDEYE_COMMAND", command(fp_cmd, base + r, b"burst", action=2))
             msgs += lcm.recv(0.3)
         msgs += lcm.recv(1.5)
+        # the count after all of it, in the answer to one more STATUS
+        lcm.send("HANDEYE_COMMAND", command(fp_cmd, base + rounds, b"final", action=2))
+        msgs += lcm.recv(1.0)
         got, bad = answers(b, msgs)
+        final = [s for ch, p in msgs if ch == "HANDEYE_STATUS"
+                 for s in [status_fields(b, p)] if s and s["sender"] == b"final"]
         per = {}
         for seq, sender, _ in got:
             if sender == b"burst":
                 per[seq - base] = per.get(seq - base, 0) + 1
         print(json.dumps({"answers": per, "commands_bad_first": bad[0] if bad else None,
-                          "commands_bad_last": bad[-1] if bad else None}))
+                          "commands_bad_last": final[0]["commands_bad"] if final else None,
+                          "kernel_drops": udp_rcvbuf_errors() - drops0, "sent": rounds * junk_n}))
     elif mode == "dup":
         base = int(time.time() * 1e6)
         lcm.send("HANDEYE_COMMAND", command(fp_cmd, base, b"dup"))
