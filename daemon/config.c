@@ -70,6 +70,9 @@ static const struct cfg_key cfg_keys[] = {
     {"camera", "decode", CFG_DECODE, offsetof(struct cfg, camera_decode), 0, 0, 0},
     KD("camera", "fps", camera_fps, 1.0, 240.0),
     KD("camera", "keep_fps", keep_fps, 1.0, 240.0),
+    KD("camera", "fast_keep_fps", fast_keep_fps, 0.0, 240.0),
+    KD("camera", "fast_step_deg", fast_step_deg, 0.5, 30.0),
+    KD("camera", "fast_keep_s", fast_keep_s, 0.0, 120.0),
     KS("tracker", "source", tracker_source),
     KI("tracker", "port", tracker_port, 1, 65535),
     KS("tracker", "multicast_group", tracker_group),
@@ -119,6 +122,9 @@ void cfg_defaults(struct cfg *c)
 	c->camera_decode = CFG_DECODE_DEFERRED;
 	c->camera_fps = 30.0;
 	c->keep_fps = 15.0;
+	c->fast_keep_fps = 30.0;
+	c->fast_step_deg = 3.0;
+	c->fast_keep_s = 10.0;
 	snprintf(c->tracker_source, sizeof(c->tracker_source), "dtrack");
 	c->tracker_port = 5000;
 	c->tracker_body = 0;
@@ -461,7 +467,16 @@ int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *e
 
 size_t cfg_frame_capacity(const struct cfg *c)
 {
-	return (size_t)ceil((c->max_window_s + c->solve_margin_s) * c->keep_fps) + 2;
+	double extra = cfg_fast_fps(c) - c->keep_fps; /* frames beyond keep_fps for fast motion */
+	return (size_t)ceil((c->max_window_s + c->solve_margin_s) * c->keep_fps +
+	                    (extra > 0 ? extra * c->fast_keep_s : 0.0)) +
+	       2;
+}
+
+double cfg_fast_fps(const struct cfg *c)
+{
+	double f = c->fast_keep_fps < c->camera_fps ? c->fast_keep_fps : c->camera_fps;
+	return f > c->keep_fps ? f : c->keep_fps;
 }
 
 int cfg_downscale_for(const struct cfg *c, int width, int height)

@@ -53,6 +53,9 @@ struct cfg {
 	int camera_decode;    /* enum cfg_decode */
 	double camera_fps;    /* expected frame rate */
 	double keep_fps;      /* frames kept per second for SfM */
+	double fast_keep_fps; /* kept per second at most while the scope turns fast (0: off) */
+	double fast_step_deg; /* the rotation between kept frames above which more are kept */
+	double fast_keep_s;   /* seconds of such extra frames the frame ring has room for */
 
 	/* [tracker] */
 	char tracker_source[CFG_STR_MAX]; /* trk_open() spec: dtrack, pcap:FILE, ndi:TTY */
@@ -113,7 +116,11 @@ int cfg_load(const char *path, struct cfg *ret, char *err, size_t errlen);
 /* As cfg_load(), from a string; name is used in messages. */
 int cfg_load_string(const char *text, const char *name, struct cfg *ret, char *err, size_t errlen);
 
-/* Capacity in frames of the frame ring for c (max window + margin, keep_fps). */
+/* The keep rate for fast motion: fast_keep_fps, at most fps, at least keep_fps. */
+double cfg_fast_fps(const struct cfg *c);
+
+/* Capacity in frames of the frame ring for c (max window + margin at keep_fps, plus
+ * fast_keep_s at the extra rate of fast motion). */
 size_t cfg_frame_capacity(const struct cfg *c);
 
 /*

@@ -596,6 +596,31 @@ static void hed_frame_payload(struct pair_frame *rec, const struct cam_frame *f)
 	}
 }
 
+/*
+ * Frames per second to keep from now on: keep_fps, or while the tracker shows
+ * the scope turning by more than fast_step_deg between frames kept at
+ * keep_fps, enough for steps of fast_step_deg, up to cfg_fast_fps(); more than
+ * keep_fps only while the frame ring still spans max_window_s + solve_margin_s
+ * (its extra room, fast_keep_s of the extra rate, is not used up).
+ */
+static double hed_keep_rate(const struct hed *h)
+{
+	double fast = cfg_fast_fps(&h->cfg), want = h->omega_dps / h->cfg.fast_step_deg;
+	if (want <= h->cfg.keep_fps || fast <= h->cfg.keep_fps) {
+		return h->cfg.keep_fps;
+	}
+	uint64_t head = ring_head(h->frames), tail = ring_tail(h->frames);
+	if (head - tail >= ring_capacity(h->frames)) {
+		const struct pair_frame *old = ring_get(h->frames, tail);
+		const struct pair_frame *new = ring_get(h->frames, head - 1);
+		double span = (double)(new->mono_ns - old->mono_ns) / NS_PER_S;
+		if (span < h->cfg.max_window_s + h->cfg.solve_margin_s) {
+			return h->cfg.keep_fps;
+		}
+	}
+	return want < fast ? want : fast;
+}
+
 /* Copies one frame (gray, or its JPEG: decoded by the worker) into the frame ring. */
 static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 {
@@ -639,7 +664,9 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	s->last_mono_ns = f->mono_ns;
 	s->last_rx_ns = h->loop_ns;
 	s->last_hw_ts = f->cam_ts;
-	h->next_keep_ns = f->mono_ns + (int64_t)(HED_KEEP_SLACK * NS_PER_S / h->cfg.keep_fps);
+	h->fast_kept += h->keep_rate > h->cfg.keep_fps;
+	h->keep_rate = hed_keep_rate(h);
+	h->next_keep_ns = f->mono_ns + (int64_t)(HED_KEEP_SLACK * NS_PER_S / h->keep_rate);
 	cam_skip_until(h->cam, h->next_keep_ns); /* the driver need not decode the rest */
 }
 
@@ -704,6 +731,25 @@ static int hed_pose_ok(struct hed *h, const struct trk_sample *t)
 	return 1;
 }
 
+/* Updates the tracker's angular speed (deg/s) with sample t, every HED_OMEGA_DT_S. */
+static void hed_motion_rate(struct hed *h, const struct trk_sample *t)
+{
+	double dt = (double)(t->mapped_mono_ns - h->omega_ns) / NS_PER_S;
+	if (h->omega_ns && dt < HED_OMEGA_DT_S) {
+		return;
+	}
+	if (h->omega_ns && dt < 10 * HED_OMEGA_DT_S) {
+		const double *a = h->omega_q, *b = t->q;
+		double dot = fabs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]);
+		double ang = 2.0 * acos(dot < 1.0 ? dot : 1.0) * 180.0 / M_PI;
+		h->omega_dps = ang / dt;
+	} else {
+		h->omega_dps = 0; /* the first sample, or after a gap: unknown, assume slow */
+	}
+	memcpy(h->omega_q, t->q, sizeof(h->omega_q));
+	h->omega_ns = t->mapped_mono_ns;
+}
+
 /* Appends one tracker sample to the pose ring. */
 static void hed_keep_pose(struct hed *h, const struct trk_sample *t)
 {
@@ -720,6 +766,7 @@ static void hed_keep_pose(struct hed *h, const struct trk_sample *t)
 	memcpy(p->p, t->p, sizeof(p->p));
 	memcpy(p->q, t->q, sizeof(p->q));
 	ring_commit(h->poses);
+	hed_motion_rate(h, t);
 	s->samples++;
 	s->reopens = 0;
 	s->last_mono_ns = t->mapped_mono_ns;
@@ -872,6 +919,11 @@ static void hed_status_stream(const struct hed *h, int which, char *buf, size_t 
 	size_t o = strlen(buf);
 	snprintf(buf + o, len - o, which == HED_CAM ? "camera %.1f fps" : "tracker %.1f Hz",
 	         h->s[which].rate_hz);
+	if (which == HED_CAM && h->keep_rate > h->cfg.keep_fps) {
+		o = strlen(buf);
+		snprintf(buf + o, len - o, " (fast motion, %.0f deg/s: keeping %.0f fps)",
+		         h->omega_dps, h->keep_rate);
+	}
 	if (st != HED_SS_OK) {
 		o = strlen(buf);
 		snprintf(buf + o, len - o, " (%s %.0f s)", hed_sstate_name(st),

@@ -490,6 +490,9 @@ static void hed_status_streams(struct hed *h, handeye_status_t *m)
 	m->tracker_datagrams = (int64_t)h->trk_datagrams;
 	m->tracker_frames_without_body = (int64_t)h->trk_no_body;
 	m->watchdog_ok = h->watchdog_ok;
+	m->keep_fps_now = h->keep_rate > 0 ? h->keep_rate : h->cfg.keep_fps;
+	m->frames_kept_fast = (int64_t)h->fast_kept;
+	m->tracker_angular_speed_dps = h->omega_dps;
 }
 
 void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const char *outcome)

@@ -28,7 +28,8 @@
 #define HED_REOPEN_MAX_S 30.0 /* ... doubled after each failed open, up to this */
 #define HED_MOTION_STEP_S 0.5 /* movement length for the status's axis spread */
 #define NS_PER_S 1000000000LL
-#define HED_KEEP_SLACK 0.9 /* keep a frame once 90% of the keep period passed */
+#define HED_KEEP_SLACK 0.9  /* keep a frame once 90% of the keep period passed */
+#define HED_OMEGA_DT_S 0.05 /* the tracker's angular speed over this interval at least */
 /*
  * A datagram tracker (DTrack) is read at most every HED_TRK_COALESCE_S while
  * it delivers: after a read its fd leaves the poll set for that long, and
@@ -111,8 +112,13 @@ struct hed {
 	/* rings */
 	struct ring *frames;
 	struct ring *poses;
-	size_t frame_bytes;      /* pixels per frame slot */
-	int64_t next_keep_ns;    /* decimation to keep_fps */
+	size_t frame_bytes;   /* pixels per frame slot */
+	int64_t next_keep_ns; /* decimation to keep_fps (or more for fast motion) */
+	double keep_rate;     /* frames/s the last kept frame was kept at */
+	uint64_t fast_kept;   /* frames kept beyond keep_fps for fast motion */
+	double omega_dps;     /* the tracker's angular speed, deg/s (hed_motion_rate) */
+	double omega_q[4];    /* the pose it was last measured from, and when */
+	int64_t omega_ns;
 	int64_t trk_coalesce_ns; /* HED_TRK_COALESCE_S for a datagram tracker, else 0 */
 	int64_t trk_hold_ns;     /* tracker fd out of the poll set until then */
 	struct trk_sample trk_buf[HED_TRK_BATCH];

@@ -551,6 +551,12 @@ int pub_status_json(const handeye_status_t *m, char *buf, size_t len)
 		}
 		pub_put(buf, len, &off, &ovf, "}");
 	}
-	pub_put(buf, len, &off, &ovf, "}, \"watchdog_ok\": %s}", m->watchdog_ok ? "true" : "false");
+	pub_put(buf, len, &off, &ovf, "}, \"keep_fps_now\": ");
+	pub_put_num(buf, len, &off, &ovf, m->keep_fps_now);
+	pub_put(buf, len, &off, &ovf,
+	        ", \"frames_kept_fast\": %lld, \"tracker_angular_speed_dps\": ",
+	        (long long)m->frames_kept_fast);
+	pub_put_num(buf, len, &off, &ovf, m->tracker_angular_speed_dps);
+	pub_put(buf, len, &off, &ovf, ", \"watchdog_ok\": %s}", m->watchdog_ok ? "true" : "false");
 	return ovf ? -ENOSPC : (int)off;
 }

@@ -194,14 +194,19 @@ START_TEST(ring_capacities)
 {
 	struct cfg c;
 	cfg_defaults(&c);
-	/* (25 s window + 10 s margin) x 15 frames/s + 2 */
+	/* (25 s window + 10 s margin) x 15 frames/s + fast_keep_s 10 x (30 - 15) extra + 2 */
+	ck_assert_uint_eq(cfg_frame_capacity(&c), 677);
+	c.fast_keep_fps = 0; /* off: keep_fps only */
 	ck_assert_uint_eq(cfg_frame_capacity(&c), 527);
+	c.fast_keep_fps = 60; /* at most fps (30) */
+	ck_assert_uint_eq(cfg_frame_capacity(&c), 677);
+	cfg_defaults(&c);
 	/* (25 + 10) s x 60 Hz x 1.25 jitter room + 16 */
 	ck_assert_uint_eq(cfg_pose_capacity(&c), 2641);
 	c.keep_fps = 15;
 	c.max_window_s = 10;
 	c.solve_margin_s = 5;
-	ck_assert_uint_eq(cfg_frame_capacity(&c), 227);
+	ck_assert_uint_eq(cfg_frame_capacity(&c), 227 + 150);
 }
 END_TEST
 
@@ -539,7 +544,7 @@ START_TEST(daemon_start_downscaled)
 		                         "auto: ") != NULL &&
 		            strstr(line, "intrinsics scaled to it") != NULL;
 		saw_ring +=
-		    strstr(line, "frame ring: 527 frames of 640x360 (1280x720 / 2)") != NULL;
+		    strstr(line, "frame ring: 677 frames of 640x360 (1280x720 / 2)") != NULL;
 	}
 	fclose(f);
 	ck_assert_int_eq(saw_open, 1);

@@ -469,6 +469,30 @@ START_TEST(escape_for_the_log)
 }
 END_TEST
 
+/* The kernel's count of UDP datagrams dropped for a full socket buffer. */
+static uint64_t udp_rcvbuf_errors(void)
+{
+	char head[512], vals[512];
+	unsigned long long v = 0;
+	FILE *f = fopen("/proc/net/snmp", "r");
+	ck_assert_ptr_nonnull(f);
+	while (fgets(head, sizeof(head), f) && fgets(vals, sizeof(vals), f)) {
+		if (strncmp(head, "Udp:", 4)) {
+			continue;
+		}
+		char *h = head, *v2 = vals, *hs, *vs;
+		for (char *ht = strtok_r(h, " \n", &hs), *vt = strtok_r(v2, " \n", &vs); ht && vt;
+		     ht = strtok_r(NULL, " \n", &hs), vt = strtok_r(NULL, " \n", &vs)) {
+			if (!strcmp(ht, "RcvbufErrors")) {
+				v = strtoull(vt, NULL, 10);
+			}
+		}
+		break;
+	}
+	fclose(f);
+	return v;
+}
+
 /*
  * A burst of junk never hides a valid command: 20 times 1000 junk messages
  * and then a command; every command comes out once, every junk message is
@@ -485,12 +509,14 @@ START_TEST(burst_of_junk_loses_nothing)
 	lcm_t *l = lcm_create(url);
 	ck_assert_ptr_nonnull(l);
 	memset(junk, 0xa5, sizeof(junk));
+	uint64_t drops0 = udp_rcvbuf_errors();
 	int got = 0;
 	for (int round = 0; round < 20; round++) {
 		for (int i = 0; i < 1000; i++) {
 			raw_publish(l, "HANDEYE.CMD", junk, sizeof(junk));
-			if (i % 50 == 49) {
-				usleep(1000); /* let LCM's receive thread keep the socket empty */
+			if (i % 10 == 9) {
+				usleep(
+				    1000); /* paced: the socket buffer holds ~150 such datagrams */
 			}
 		}
 		handeye_command_t m = command(1000 + round, HANDEYE_COMMAND_T_STATUS, "burst");
@@ -504,7 +530,12 @@ START_TEST(burst_of_junk_loses_nothing)
 		}
 		ck_assert_int_eq(got, round + 1);
 	}
-	ck_assert_uint_eq(pub_bad(p), 20000);
+	/* every one the kernel delivered (on a loaded machine it may drop a few for a
+	 * full socket buffer before LCM's thread reads them: those are not ours) */
+	uint64_t kernel = udp_rcvbuf_errors() - drops0;
+	ck_assert_msg(pub_bad(p) + kernel >= 20000 && pub_bad(p) <= 20000,
+	              "%llu counted, %llu dropped by the kernel", (unsigned long long)pub_bad(p),
+	              (unsigned long long)kernel);
 	ck_assert_uint_eq(pub_overflow(p), 0);
 	lcm_destroy(l);
 	pub_close(p);

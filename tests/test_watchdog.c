@@ -63,7 +63,7 @@ static double now_s(void)
 }
 
 /* Writes dir/rgb/NNNN.png and dir/rgb.txt: a moving texture for dur seconds. */
-static void make_frames(const char *dir, double dur)
+static void make_frames(const char *dir, double dur, int fps)
 {
 	char path[600];
 	uint8_t img[IMG_W * IMG_H];
@@ -73,7 +73,7 @@ static void make_frames(const char *dir, double dur)
 	snprintf(path, sizeof(path), "%s/rgb.txt", dir);
 	FILE *list = fopen(path, "w");
 	ck_assert_ptr_nonnull(list);
-	for (int i = 0; i < (int)(dur * CAM_FPS); i++) {
+	for (int i = 0; i < (int)(dur * fps); i++) {
 		for (int y = 0; y < IMG_H; y++) {
 			for (int x = 0; x < IMG_W; x++) {
 				img[y * IMG_W + x] =
@@ -82,7 +82,7 @@ static void make_frames(const char *dir, double dur)
 		}
 		snprintf(path, sizeof(path), "%s/rgb/%04d.png", dir, i);
 		ck_assert_int_eq(imgconv_png_write_gray(path, img, IMG_W, IMG_H, IMG_W, 1), 0);
-		fprintf(list, "%.6f rgb/%04d.png\n", 100.0 + (double)i / CAM_FPS, i);
+		fprintf(list, "%.6f rgb/%04d.png\n", 100.0 + (double)i / fps, i);
 	}
 	fclose(list);
 }
@@ -112,6 +112,7 @@ static void seed_calibration(const char *state_dir)
 }
 
 struct daemon {
+	handeye_status_t last; /* scalars of the newest status (strings not kept) */
 	pid_t pid;
 	int notify_fd, trk_port;
 	char url[80];
@@ -125,7 +126,7 @@ struct daemon {
 
 /* Starts one daemon; camera frames from cam_dir, its own port, LCM and state. */
 static void start(struct daemon *d, const char *dir, const char *name, const char *cam_dir,
-                  int port)
+                  int port, int fps, int keep, const char *extra)
 {
 	char conf[700], sock[100], sdir[700], daemon[300], err[256];
 	snprintf(sdir, sizeof(sdir), "%s/%s-state", dir, name);
@@ -139,8 +140,8 @@ static void start(struct daemon *d, const char *dir, const char *name, const cha
 	        "[tracker]\nsource = dtrack\nport = %d\nbind = 127.0.0.1\nrate_hz = %d\n"
 	        "[lcm]\nurl = %s\nstatus_hz = 2\ncommand_rate = 10\n"
 	        "[calibration]\nstate_dir = %s\nmin_window_s = 3\n"
-	        "[daemon]\nstream_timeout_s = 1\n",
-	        cam_dir, IMG_W, IMG_H, CAM_FPS, CAM_FPS, port, TRK_HZ, d->url, sdir);
+	        "[daemon]\nstream_timeout_s = 1\n%s",
+	        cam_dir, IMG_W, IMG_H, fps, keep, port, TRK_HZ, d->url, sdir, extra);
 	fclose(f);
 	struct sockaddr_un sa = {.sun_family = AF_UNIX};
 	snprintf(sock, sizeof(sock), "%s/%s.notify", dir, name);
@@ -166,8 +167,8 @@ static void start(struct daemon *d, const char *dir, const char *name, const cha
 	ck_assert_int_gt(d->pid, 0);
 }
 
-/* One DTrack frame to the daemon's port: body 0 moving, or only body 1. */
-static void send_frame(int fd, int port, uint32_t frame, double t, int body)
+/* One DTrack frame to the daemon's port: body 0 turned by angle (rad) about z, or only body 1. */
+static void send_pose(int fd, int port, uint32_t frame, double t, int body, double a)
 {
 	struct dtrack_frame f;
 	char dgram[2048];
@@ -182,7 +183,7 @@ static void send_frame(int fd, int port, uint32_t frame, double t, int body)
 	memset(b, 0, sizeof(*b));
 	b->id = body;
 	b->quality = 1.0;
-	double a = 0.6 * sin(0.9 * t), c = cos(a), s = sin(a);
+	double c = cos(a), s = sin(a);
 	b->pos_mm[0] = 50.0 * sin(0.5 * t);
 	b->pos_mm[1] = 30.0 * cos(0.7 * t);
 	b->pos_mm[2] = 1000.0;
@@ -192,6 +193,12 @@ static void send_frame(int fd, int port, uint32_t frame, double t, int body)
 	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port)};
 	sa.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
 	(void)sendto(fd, dgram, (size_t)len, 0, (struct sockaddr *)&sa, sizeof(sa));
+}
+
+/* send_pose with a slow swing (at most 31 deg/s). */
+static void send_frame(int fd, int port, uint32_t frame, double t, int body)
+{
+	send_pose(fd, port, frame, t, body, 0.6 * sin(0.9 * t));
 }
 
 /* Reads what the daemon said on its notify socket and over LCM. */
@@ -212,6 +219,7 @@ static void collect(struct daemon *d, double t, const char *trouble_state, int w
 	handeye_status_t *s;
 	while (pub_take_status(d->lcm, &s)) {
 		d->statuses++;
+		d->last = *s;
 		d->invalid += !s->calibration_valid;
 		int stream = which == ENDED ? 0 : 1;
 		if (!strcmp(s->stream_state[stream], trouble_state)) {
@@ -258,13 +266,14 @@ START_TEST(devices_never_stop_the_watchdog)
 	setup_route();
 	snprintf(cam_long, sizeof(cam_long), "%s/cam-long", dir);
 	snprintf(cam_short, sizeof(cam_short), "%s/cam-short", dir);
-	make_frames(cam_long, RUN_S + 10);
-	make_frames(cam_short, CAM_SHORT_S);
+	make_frames(cam_long, RUN_S + 10, CAM_FPS);
+	make_frames(cam_short, CAM_SHORT_S, CAM_FPS);
 	int base = 21000 + (int)(getpid() % 500) * 8;
 	struct daemon d[N_DAEMONS];
 	memset(d, 0, sizeof(d));
 	for (int i = 0; i < N_DAEMONS; i++) {
-		start(&d[i], dir, names[i], i == ENDED ? cam_short : cam_long, base + 2 * i);
+		start(&d[i], dir, names[i], i == ENDED ? cam_short : cam_long, base + 2 * i,
+		      CAM_FPS, CAM_FPS, "");
 	}
 	int fd = socket(AF_INET, SOCK_DGRAM, 0);
 	ck_assert_int_ge(fd, 0);
@@ -337,12 +346,83 @@ START_TEST(devices_never_stop_the_watchdog)
 }
 END_TEST
 
+/*
+ * Fast motion keeps more frames: 30 fps from the camera, keep_fps 15; while
+ * the tracker turns at 120 deg/s (8 deg between frames kept at 15 fps, more
+ * than fast_step_deg = 3) the daemon keeps every frame, and says so in
+ * status_t; at 20 deg/s it keeps 15 again.
+ */
+START_TEST(fast_motion_keeps_more_frames)
+{
+	char dir[] = "/tmp/test_watchdog.XXXXXX", cam[600];
+	ck_assert_ptr_nonnull(mkdtemp(dir));
+	setup_route();
+	snprintf(cam, sizeof(cam), "%s/cam", dir);
+	make_frames(cam, 30, 30);
+	struct daemon d;
+	memset(&d, 0, sizeof(d));
+	start(&d, dir, "fast", cam, 24000 + (int)(getpid() % 500) * 4, 30, 15,
+	      "[camera]\nfast_keep_fps = 30\nfast_step_deg = 3\n");
+	int fd = socket(AF_INET, SOCK_DGRAM, 0);
+	double t0 = now_s(), next = 0, angle = 0;
+	uint32_t frame = 0;
+	double slow_rate = 0, fast_rate = 0, slow_after = 0;
+	int n_slow = 0, n_fast = 0, n_after = 0;
+	int64_t fast_kept_slow = -1;
+	while (now_s() - t0 < 22) {
+		double t = now_s() - t0;
+		int fast = t >= 8 && t < 16;
+		if (t >= next) {
+			angle += (fast ? 120.0 : 20.0) * M_PI / 180.0 / TRK_HZ;
+			send_pose(fd, d.trk_port, ++frame, t, 0, angle);
+			next += 1.0 / TRK_HZ;
+		}
+		int before = d.statuses;
+		collect(&d, t, "none", SILENT);
+		if (d.statuses > before) {
+			if (t > 4 && t < 8) {
+				slow_rate += d.last.rate_hz[0], n_slow++;
+				fast_kept_slow = d.last.frames_kept_fast;
+			} else if (t > 11 && t < 16) {
+				fast_rate += d.last.rate_hz[0], n_fast++;
+				ck_assert_msg(d.last.keep_fps_now > 29,
+				              "keeping %.1f fps at 120 deg/s", d.last.keep_fps_now);
+			} else if (t > 19) {
+				slow_after += d.last.rate_hz[0], n_after++;
+			}
+		}
+		usleep(2000);
+	}
+	ck_assert_int_gt(n_slow, 3);
+	ck_assert_int_gt(n_fast, 3);
+	ck_assert_int_gt(n_after, 1);
+	slow_rate /= n_slow, fast_rate /= n_fast, slow_after /= n_after;
+	ck_assert_msg(slow_rate > 12 && slow_rate < 18, "slow: %.1f fps kept", slow_rate);
+	ck_assert_msg(fast_rate > 25, "fast: %.1f fps kept", fast_rate);
+	ck_assert_msg(slow_after < 18, "slow again: %.1f fps kept", slow_after);
+	ck_assert_msg(fast_kept_slow < 5, "%lld frames kept fast while slow",
+	              (long long)fast_kept_slow);
+	ck_assert_msg(d.last.frames_kept_fast > 80, "%lld frames kept fast",
+	              (long long)d.last.frames_kept_fast);
+	kill(d.pid, SIGTERM);
+	int status;
+	ck_assert_int_eq(waitpid(d.pid, &status, 0), d.pid);
+	pub_close(d.lcm);
+	close(d.notify_fd);
+	close(fd);
+	char cmd[700];
+	snprintf(cmd, sizeof(cmd), "rm -rf '%s'", dir);
+	ck_assert_int_eq(system(cmd), 0);
+}
+END_TEST
+
 static Suite *watchdog_suite(void)
 {
 	Suite *s = suite_create("watchdog");
 	TCase *tc = tcase_create("watchdog");
 	tcase_set_timeout(tc, 180);
 	tcase_add_test(tc, devices_never_stop_the_watchdog);
+	tcase_add_test(tc, fast_motion_keeps_more_frames);
 	suite_add_tcase(s, tc);
 	return s;
 }
