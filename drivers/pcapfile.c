@@ -465,6 +465,33 @@ int pcapr_next_udp(pcapr *r, struct pcap_udp *ret)
 	}
 }
 
+int pcapr_link(const pcapr *r)
+{
+	return r->link;
+}
+
+int pcapr_link_supported(int link)
+{
+	switch (link) {
+	case DLT_EN10MB:
+	case DLT_LINUX_SLL:
+	case DLT_LINUX_SLL2:
+	case DLT_NULL:
+	case DLT_LOOP:
+	case DLT_RAW:
+	case DLT_IPV4:
+		return 1;
+	default:
+		return 0;
+	}
+}
+
+const char *pcapr_link_name(int link)
+{
+	const char *n = pcap_datalink_val_to_name(link);
+	return n != NULL ? n : "unknown";
+}
+
 unsigned long pcapr_skipped(const pcapr *r)
 {
 	return r->skipped;

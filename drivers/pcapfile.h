@@ -53,6 +53,17 @@ struct pcap_udp {
  */
 int pcapr_next_udp(pcapr *r, struct pcap_udp *ret);
 
+/* The capture's link type (DLT_* / LINKTYPE_* value). */
+int pcapr_link(const pcapr *r);
+
+/* 1 if packets of that link type are decoded (else every packet is skipped). */
+int pcapr_link_supported(int link);
+
+/* libpcap's name of a link type ("EN10MB"), or "unknown". */
+const char *pcapr_link_name(int link);
+
+#define PCAPR_LINKS_SUPPORTED "Ethernet, Linux cooked v1/v2, raw IPv4, BSD loopback"
+
 /* Packets skipped as not IPv4/UDP or malformed so far. */
 unsigned long pcapr_skipped(const pcapr *r);
 

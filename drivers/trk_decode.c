@@ -10,10 +10,16 @@
 
 #include <math.h>
 #include <stdlib.h>
+#include <sys/stat.h>
 
 #include "drivers/ndi.h"
 #include "drivers/pcapfile.h"
 #include "drivers/trk_private.h"
+
+/* A recording line: an escaped NDI reply (4 bytes a byte at most) plus its stamp. */
+#define TRK_NDI_MAX_LINE (4 * NDI_MAX_REPLY + 64)
+/* Lines looked at for the first entry when telling a serial recording apart. */
+#define TRK_NDI_PROBE_LINES 64
 
 /* Distinct body ids and how many frames tracked each. */
 struct body_tally {
@@ -325,11 +331,44 @@ static void ndi_entry(struct ndi_pass *p, const struct ndi_rec_entry *e, int bod
 	ndi_tx_reply(p, &tx, e->t, body);
 }
 
+/*
+ * Reads one line (without its newline) into buf (cap bytes, NUL-terminated):
+ * its length, -1 at the end of the file, -E2BIG for a line of cap - 1 bytes
+ * or more, -EILSEQ for a NUL byte (not a text file), -EIO for a read error.
+ */
+static long read_line(FILE *f, char *buf, size_t cap)
+{
+	size_t n = 0;
+
+	for (;;) {
+		int c = getc_unlocked(f);
+		if (c == EOF) {
+			if (ferror(f)) {
+				return -EIO;
+			}
+			buf[n] = '\0';
+			return n > 0 ? (long)n : -1;
+		}
+		if (c == '\n') {
+			buf[n] = '\0';
+			return (long)n;
+		}
+		if (c == '\0') {
+			return -EILSEQ;
+		}
+		if (n + 1 >= cap) {
+			return -E2BIG;
+		}
+		buf[n++] = (char)c;
+	}
+}
+
 /* One pass over the recording; -EIO with err for a malformed line. */
 static int ndi_pass_file(const char *path, int body, struct ndi_pass *p, char *err, size_t errlen)
 {
-	static char line[4 * NDI_MAX_REPLY + 64];
+	static char line[TRK_NDI_MAX_LINE];
 	FILE *f = fopen(path, "r");
+	long len;
 	int lineno = 0, r = 0;
 
 	if (f == NULL) {
@@ -337,10 +376,18 @@ static int ndi_pass_file(const char *path, int body, struct ndi_pass *p, char *e
 		return -ENOENT;
 	}
 	p->hz = TRK_DEFAULT_NDI_HZ;
-	while (fgets(line, sizeof(line), f) != NULL) {
+	while ((len = read_line(f, line, sizeof(line))) != -1) {
 		struct ndi_rec_entry e;
 		lineno++;
-		line[strcspn(line, "\n")] = '\0';
+		if (len < 0) {
+			snprintf(err, errlen, "%s:%d: %s", path, lineno,
+			         len == -E2BIG    ? "line longer than a serial recording's "
+			                            "lines can be"
+			         : len == -EILSEQ ? "NUL byte: not a serial recording"
+			                          : "read error");
+			r = -EIO;
+			break;
+		}
 		if (!strncmp(line, "# frame_hz ", 11) && atof(line + 11) > 0) {
 			p->hz = atof(line + 11);
 		}
@@ -391,14 +438,21 @@ static int decode_ndi(const char *path, int body, trk_decode_fn fn, void *ctx,
 	return 0;
 }
 
-/* 1 if the first entry line of path parses as a serial recording entry. */
+/*
+ * 1 if the first entry line of f parses as a serial recording entry; 0 if
+ * it does not, or no entry comes within the first TRK_NDI_PROBE_LINES lines
+ * (a file of NULs, of blank lines, of comments only).
+ */
 static int looks_like_ndi(FILE *f)
 {
-	char line[512];
+	static char line[TRK_NDI_MAX_LINE];
 
-	while (fgets(line, sizeof(line), f) != NULL) {
+	for (int i = 0; i < TRK_NDI_PROBE_LINES; i++) {
 		struct ndi_rec_entry e;
-		line[strcspn(line, "\n")] = '\0';
+		long len = read_line(f, line, sizeof(line));
+		if (len < 0) {
+			return 0;
+		}
 		int k = ndi_rec_parse(line, &e);
 		if (k != 0) {
 			return k > 0;
@@ -411,10 +465,26 @@ int trk_decode_each(const char *path, int body, trk_decode_fn fn, void *ctx,
                     struct trk_decode_summary *ret, char *err, size_t errlen)
 {
 	char perr[256];
-	pcapr *probe = pcapr_open(path, perr, sizeof(perr));
+	struct stat st;
 
+	/* a recording is read in two passes (the busiest body, then the poses) */
+	if (stat(path, &st) != 0) {
+		snprintf(err, errlen, "%s: %s", path, strerror(errno));
+		return -ENOENT;
+	}
+	if (!S_ISREG(st.st_mode)) {
+		snprintf(err, errlen, "%s: not a regular file (a recording is read twice)", path);
+		return -EIO;
+	}
+	pcapr *probe = pcapr_open(path, perr, sizeof(perr));
 	if (probe != NULL) {
+		int link = pcapr_link(probe);
 		pcapr_close(probe);
+		if (!pcapr_link_supported(link)) {
+			snprintf(err, errlen, "%s: capture link type %d (%s) is not supported (%s)",
+			         path, link, pcapr_link_name(link), PCAPR_LINKS_SUPPORTED);
+			return -EPROTONOSUPPORT;
+		}
 		return decode_pcap(path, body, fn, ctx, ret, err, errlen);
 	}
 	FILE *f = fopen(path, "r");

@@ -171,7 +171,12 @@ static int pc_open(const char *arg, const struct trk_config *cfg, struct trk **r
 		r = -ENOENT;
 		goto fail;
 	}
+	int link = pcapr_link(probe);
 	pcapr_close(probe);
+	if (!pcapr_link_supported(link)) {
+		r = -EPROTONOSUPPORT; /* as trk_decode refuses it: nothing would be read */
+		goto fail;
+	}
 	p->path = strdup(arg);
 	if (p->path == NULL) {
 		r = -ENOMEM;

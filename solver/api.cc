@@ -155,8 +155,9 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 		          " each): record longer";
 		return 0;
 	}
-	p->hand.assign(hand, hand + n_hand);
-	p->eye.assign(eye, eye + n_eye);
+	// streams denser than 200 Hz averaged over 10 ms bins (O(n), joint_thin.cc)
+	he::thin_stream(hand, n_hand, &p->hand);
+	he::thin_stream(eye, n_eye, &p->eye);
 	find_offset(o, p);
 	if (!p->fail.empty()) {
 		return 0;

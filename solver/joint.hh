@@ -79,6 +79,14 @@ struct JointResult {
 JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
                          const Estimate &init, const JointOptions &opt);
 
+// A stream denser than 200 Hz (median spacing < 5 ms) averaged over 10 ms
+// bins (joint_thin.cc: mean time, position and chordal mean rotation of the
+// consecutive poses in a bin; bins never span a gap), so that a 1 kHz stream
+// costs the solve pipeline what a 100 Hz one costs, with the noise of each
+// bin's mean reduced by the square root of its poses. Sparser or short
+// streams are copied as they are. true if *out was thinned.
+bool thin_stream(const he_pose *v, size_t n, std::vector<he_pose> *out);
+
 // ---- Helpers of the joint pipeline, used by its tests and the benchmark
 // (and by anyone who needs them before the shared ones exist).
 

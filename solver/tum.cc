@@ -8,6 +8,8 @@
 #include <cstring>
 #include <exception>
 #include <new>
+#include <string>
+#include <unistd.h>
 
 #include "pipeline.hh"
 
@@ -21,6 +23,23 @@ const double TUM_QUAT_NORM_TOL = 1e-3;
 // Fields of a TUM line: timestamp tx ty tz qx qy qz qw.
 const int TUM_FIELDS = 8;
 const size_t TUM_INITIAL_CAP = 1024;
+// Bounds of a trajectory file (docs/offline-tool-bounds.md). A pose line
+// needs < 200 bytes; a line past TUM_MAX_LINE (a binary file, /dev/zero, a
+// runaway comment) is refused as soon as that many bytes are read.
+const size_t TUM_MAX_LINE = 1u << 20;     // bytes a line, newline included
+const size_t TUM_MAX_BYTES = 1u << 29;    // 512 MiB a file (4 Mi poses take ~300 MiB)
+const size_t TUM_MAX_POSES = 1u << 22;    // 4,194,304 poses: 70 min at 1 kHz
+const size_t TUM_MAX_COMMENTS = 1u << 20; // comment and blank lines
+const size_t TUM_MAX_DROPPED = 1u << 22;  // lines dropped in all
+const size_t TUM_MAX_DROP_RUN = 1u << 16; // consecutive lines whose time does not increase
+// |timestamp| bound: 2^33 s (272 years) keeps a double's resolution at 2 us,
+// so that 1 kHz stamps stay distinct; nanoseconds since the epoch (1.7e18)
+// or 1e308 are refused rather than swallowing the lines after them.
+const double TUM_MAX_ABS_T = 8589934592.0;
+// A timestamp further than this behind the last pose kept is a clock jump
+// (or two files concatenated), not a repeated line: an error naming both
+// lines, instead of dropping everything until the clock catches up.
+const double TUM_MAX_BACKSTEP_S = 1.0;
 
 void set_err(char *err, size_t errlen, const char *fmt, ...)
 {
@@ -186,47 +205,123 @@ std::string check_stream(const he_pose *poses, size_t n, const char *what, doubl
 
 } // namespace he
 
+namespace
+{
+
+// Reads one line (newline kept) into buf, at most TUM_MAX_LINE bytes:
+// 1, 0 at the end of the file, -E2BIG for a longer line, -EILSEQ for a NUL
+// byte (not a text file), -EIO for a read error. *total counts the bytes.
+int read_line(FILE *f, std::string *buf, size_t *total)
+{
+	buf->clear();
+	for (;;) {
+		int c = getc_unlocked(f);
+		if (c == EOF) {
+			return ferror(f) ? -EIO : buf->empty() ? 0 : 1;
+		}
+		if (c == '\0') {
+			return -EILSEQ;
+		}
+		if (buf->size() >= TUM_MAX_LINE || ++*total > TUM_MAX_BYTES) {
+			return -E2BIG;
+		}
+		buf->push_back((char)c);
+		if (c == '\n') {
+			return 1;
+		}
+	}
+}
+
+} // namespace
+
 // Reads the lines of an open file (see he_tum_read). Returns 0 or -errno.
 static int tum_read_stream(FILE *f, const char *path, he_pose **arr, size_t *n, size_t *dropped,
                            char *err, size_t errlen)
 {
-	char *line = nullptr;
-	size_t linecap = 0, cap = 0;
-	long lineno = 0;
-	int ret = 0;
-	while (getline(&line, &linecap, f) >= 0) {
+	std::string line;
+	line.reserve(256);
+	size_t cap = 0, total = 0, lineno = 0, run = 0, last_line = 0, comments = 0;
+	int rc;
+	while ((rc = read_line(f, &line, &total)) > 0) {
 		lineno++;
-		if (blank_line(line)) {
+		if (blank_line(line.c_str())) {
+			if (++comments > TUM_MAX_COMMENTS) {
+				set_err(err, errlen, "%s:%zu: more than %zu comment or blank lines",
+				        path, lineno, TUM_MAX_COMMENTS);
+				return -EFBIG;
+			}
 			continue;
 		}
 		double v[TUM_FIELDS];
 		he_pose p;
-		const char *why = parse_line(line, v);
+		const char *why = parse_line(&line[0], v);
+		if (!*why && std::fabs(v[0]) > TUM_MAX_ABS_T) {
+			why = "timestamp beyond +-2^33 s (seconds expected)";
+		}
 		if (!*why) {
 			why = make_pose(v, &p);
 		}
 		if (*why) {
-			set_err(err, errlen, "%s:%ld: %s", path, lineno, why);
-			ret = -EINVAL;
-			goto cleanup;
+			set_err(err, errlen, "%s:%zu: %s", path, lineno, why);
+			return -EINVAL;
 		}
 		if (*n > 0 && !(p.t > (*arr)[*n - 1].t)) {
+			double back = (*arr)[*n - 1].t - p.t;
+			if (back > TUM_MAX_BACKSTEP_S) {
+				set_err(
+				    err, errlen,
+				    "%s:%zu: timestamp %.6f is %.3g s behind line %zu's (a clock "
+				    "jump?)",
+				    path, lineno, p.t, back, last_line);
+				return -EINVAL;
+			}
+			if (*dropped >= TUM_MAX_DROPPED) {
+				set_err(err, errlen, "%s:%zu: more than %zu lines dropped", path,
+				        lineno, TUM_MAX_DROPPED);
+				return -EFBIG;
+			}
+			if (++run > TUM_MAX_DROP_RUN) {
+				set_err(err, errlen,
+				        "%s:%zu: %zu lines in a row do not advance the time of "
+				        "line %zu",
+				        path, lineno, run, last_line);
+				return -EINVAL;
+			}
 			(*dropped)++;
 			continue;
 		}
-		ret = push_pose(arr, n, &cap, p);
-		if (ret < 0) {
-			set_err(err, errlen, "%s:%ld: out of memory", path, lineno);
-			goto cleanup;
+		if (*n >= TUM_MAX_POSES) {
+			set_err(err, errlen, "%s:%zu: more than %zu poses", path, lineno,
+			        TUM_MAX_POSES);
+			return -EFBIG;
 		}
+		int r = push_pose(arr, n, &cap, p);
+		if (r < 0) {
+			set_err(err, errlen, "%s:%zu: out of memory", path, lineno);
+			return r;
+		}
+		run = 0;
+		last_line = lineno;
 	}
-	if (ferror(f)) {
-		set_err(err, errlen, "%s:%ld: read error", path, lineno + 1);
-		ret = -EIO;
+	switch (rc) {
+	case 0:
+		return 0;
+	case -EILSEQ:
+		set_err(err, errlen, "%s:%zu: NUL byte: not a text file", path, lineno + 1);
+		return -EINVAL;
+	case -E2BIG:
+		if (total > TUM_MAX_BYTES) {
+			set_err(err, errlen, "%s:%zu: file longer than %zu bytes", path, lineno + 1,
+			        TUM_MAX_BYTES);
+		} else {
+			set_err(err, errlen, "%s:%zu: line longer than %zu bytes", path, lineno + 1,
+			        TUM_MAX_LINE);
+		}
+		return -EFBIG;
+	default:
+		set_err(err, errlen, "%s:%zu: read error", path, lineno + 1);
+		return -EIO;
 	}
-cleanup:
-	free(line);
-	return ret;
 }
 
 extern "C" int he_tum_read(const char *path, he_pose **ret_poses, size_t *ret_n,
@@ -274,6 +369,9 @@ cleanup:
 	return ret;
 }
 
+// Writes to PATH.tmp.PID in the same directory, flushed to disk, renamed
+// over path only when complete: a failed or interrupted write leaves an
+// existing file as it was.
 extern "C" int he_tum_write(const char *path, const he_pose *poses, size_t n, const char *comment,
                             char *err, size_t errlen)
 {
@@ -281,7 +379,12 @@ extern "C" int he_tum_write(const char *path, const he_pose *poses, size_t n, co
 		set_err(err, errlen, "he_tum_write: NULL argument");
 		return -EINVAL;
 	}
-	FILE *f = fopen(path, "w");
+	char tmp[4096];
+	if (snprintf(tmp, sizeof(tmp), "%s.tmp.%d", path, (int)getpid()) >= (int)sizeof(tmp)) {
+		set_err(err, errlen, "%s: path too long", path);
+		return -ENAMETOOLONG;
+	}
+	FILE *f = fopen(tmp, "w");
 	if (!f) {
 		int e = errno;
 		set_err(err, errlen, "%s: %s", path, strerror(e));
@@ -297,9 +400,19 @@ extern "C" int he_tum_write(const char *path, const he_pose *poses, size_t n, co
 		fprintf(f, "%.9f %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", p.t, p.p[0], p.p[1],
 		        p.p[2], sg * p.q[1], sg * p.q[2], sg * p.q[3], sg * p.q[0]);
 	}
-	if (ferror(f) | (fclose(f) != 0)) {
-		int e = errno ? errno : EIO;
+	errno = 0;
+	bool bad = fflush(f) != 0 || ferror(f) || fsync(fileno(f)) != 0;
+	int e = errno ? errno : EIO;
+	if ((fclose(f) != 0) | bad) {
+		e = errno && !bad ? errno : e;
+		unlink(tmp);
 		set_err(err, errlen, "%s: write error: %s", path, strerror(e));
+		return -e;
+	}
+	if (rename(tmp, path) != 0) {
+		e = errno;
+		unlink(tmp);
+		set_err(err, errlen, "%s: %s", path, strerror(e));
 		return -e;
 	}
 	return 0;

@@ -7,7 +7,12 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <signal.h>
 #include <string.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "handeye.h"
@@ -218,6 +223,138 @@ START_TEST(test_interpolation_shortest_path)
 }
 END_TEST
 
+/* A valid pose line at time t. */
+static void pose_line(char *buf, size_t cap, double t)
+{
+	snprintf(buf, cap, "%.6f 0.1 0.2 0.3 0 0 0 1\n", t);
+}
+
+START_TEST(test_timestamp_spike_is_an_error)
+{
+	/* 1e308 at line 6, then 55 good lines: they were dropped silently (all
+	 * behind 1e308); now line 6 is refused by name */
+	char text[8192] = "", line[96];
+	for (int i = 1; i <= 60; i++) {
+		pose_line(line, sizeof(line), i == 6 ? 1e308 : (double)i);
+		strcat(text, line);
+	}
+	he_pose *p = NULL;
+	size_t n = 0, dropped = 0;
+	char err[256] = "";
+	const char *path = write_tmp(text);
+	ck_assert_int_eq(he_tum_read(path, &p, &n, &dropped, err, sizeof(err)), -EINVAL);
+	ck_assert_msg(strstr(err, ":6: timestamp beyond") != NULL, "%s", err);
+	unlink(path);
+	/* a jump of 5000 s at line 5 inside the bound: line 6 names it */
+	text[0] = '\0';
+	for (int i = 1; i <= 60; i++) {
+		pose_line(line, sizeof(line), i == 5 ? 5000.0 : (double)i);
+		strcat(text, line);
+	}
+	path = write_tmp(text);
+	ck_assert_int_eq(he_tum_read(path, &p, &n, &dropped, err, sizeof(err)), -EINVAL);
+	ck_assert_msg(strstr(err, ":6: timestamp 6.000000 is") != NULL &&
+	                  strstr(err, "behind line 5") != NULL,
+	              "%s", err);
+	unlink(path);
+	/* a repeated line (as prime_sense has five) is still dropped and counted */
+	path = write_tmp("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 1\n3 0 0 0 0 0 0 1\n");
+	ck_assert_int_eq(he_tum_read(path, &p, &n, &dropped, err, sizeof(err)), 0);
+	ck_assert_uint_eq(n, 3);
+	ck_assert_uint_eq(dropped, 1);
+	he_free(p);
+	unlink(path);
+}
+END_TEST
+
+static double now_s(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+static long maxrss_kb(void)
+{
+	struct rusage ru;
+	getrusage(RUSAGE_SELF, &ru);
+	return ru.ru_maxrss;
+}
+
+/* Bounds of an endless input: an error within a second, little memory. */
+#define ENDLESS_MAX_S 1.0
+#define ENDLESS_MAX_KB (16 * 1024) /* the line bound is 1 MiB; 16 MiB of slack */
+
+/* he_tum_read on path must fail within the bounds with why in the message. */
+static void expect_bounded_failure(const char *path, const char *why)
+{
+	he_pose *p = NULL;
+	size_t n = 0, dropped = 0;
+	char err[256] = "";
+	long rss0 = maxrss_kb();
+	double t0 = now_s();
+	int rc = he_tum_read(path, &p, &n, &dropped, err, sizeof(err));
+	double dt = now_s() - t0;
+	long grown = maxrss_kb() - rss0;
+	ck_assert_msg(rc < 0, "%s: read %zu poses", path, n);
+	ck_assert_msg(strstr(err, why) != NULL, "%s: '%s' lacks '%s'", path, err, why);
+	ck_assert_msg(dt < ENDLESS_MAX_S, "%s: %.2f s", path, dt);
+	ck_assert_msg(grown < ENDLESS_MAX_KB, "%s: grew by %ld KiB", path, grown);
+}
+
+/* A FIFO fed by a child with chunk (len bytes) forever (until the reader goes). */
+static pid_t endless_fifo(const char *path, const char *chunk, size_t len)
+{
+	unlink(path);
+	ck_assert_int_eq(mkfifo(path, 0600), 0);
+	pid_t pid = fork();
+	ck_assert_int_ge(pid, 0);
+	if (pid == 0) {
+		FILE *f = fopen(path, "w");
+		if (f == NULL) {
+			_exit(1);
+		}
+		for (;;) {
+			if (fwrite(chunk, 1, len, f) != len) {
+				_exit(0);
+			}
+		}
+	}
+	return pid;
+}
+
+static void reap(pid_t pid, const char *path)
+{
+	kill(pid, SIGKILL);
+	waitpid(pid, NULL, 0);
+	unlink(path);
+}
+
+START_TEST(test_endless_inputs_are_bounded)
+{
+	char fifo[64], chunk[4096];
+	/* /dev/zero: NULs without a newline (getline grew to 2 GB before) */
+	expect_bounded_failure("/dev/zero", ":1: NUL byte");
+
+	snprintf(fifo, sizeof(fifo), "/tmp/test_tum_fifo.%d", (int)getpid());
+	/* a 100 MB line (here: a line that never ends) */
+	memset(chunk, 'x', sizeof(chunk));
+	pid_t pid = endless_fifo(fifo, chunk, sizeof(chunk));
+	expect_bounded_failure(fifo, ":1: line longer than 1048576 bytes");
+	reap(pid, fifo);
+
+	/* a FIFO repeating one good line forever: every later line is dropped */
+	pid = endless_fifo(fifo, "5 0 0 0 0 0 0 1\n", 16);
+	expect_bounded_failure(fifo, "lines in a row do not advance the time of line 1");
+	reap(pid, fifo);
+
+	/* a FIFO of comment lines forever */
+	pid = endless_fifo(fifo, "# just a comment\n", 17);
+	expect_bounded_failure(fifo, "more than 1048576 comment or blank lines");
+	reap(pid, fifo);
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("tum");
@@ -230,6 +367,8 @@ int main(void)
 	tcase_add_test(tc, test_write_read_round_trip);
 	tcase_add_test(tc, test_interpolation);
 	tcase_add_test(tc, test_interpolation_shortest_path);
+	tcase_add_test(tc, test_timestamp_spike_is_an_error);
+	tcase_add_test(tc, test_endless_inputs_are_bounded);
 	suite_add_tcase(s, tc);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);

@@ -121,6 +121,17 @@ static int parse_opts(int argc, char **argv, struct rec_opts *o)
 			o->session = argv[i];
 			continue;
 		} else {
+			int known = !strcmp(argv[i], "--camera") ||
+			            !strcmp(argv[i], "--tracker-port") ||
+			            !strcmp(argv[i], "--duration");
+			if (known) {
+				fprintf(stderr, "handeye record: %s needs a value\n", argv[i]);
+			} else if (argv[i][0] == '-') {
+				fprintf(stderr, "handeye record: unknown option %s\n", argv[i]);
+			} else {
+				fprintf(stderr, "handeye record: one SESSION only ('%s')\n",
+				        argv[i]);
+			}
 			return -EINVAL;
 		}
 		i++;

@@ -17,7 +17,9 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <string>
+#include <sys/mman.h>
 #include <sys/stat.h>
+#include <unistd.h>
 #include <vector>
 
 #include "drivers/tracker.h"
@@ -82,19 +84,60 @@ struct FrameRef {
 	std::string path;
 };
 
+// Bounds of rgb.txt (docs/offline-tool-bounds.md): a line of at most 1 MiB
+// without NUL bytes (a binary file or /dev/zero is refused at once), at most
+// MAX_RGB_LINES lines of any kind.
+const size_t MAX_RGB_LINE = 1u << 20;
+const int MAX_RGB_LINES = 1 << 22;
+
+// One line of f into line (without the newline): 1, 0 at the end, or -1
+// with *why set.
+int bounded_line(FILE *f, std::string &line, const char **why)
+{
+	line.clear();
+	for (;;) {
+		int c = getc_unlocked(f);
+		if (c == EOF) {
+			if (ferror(f)) {
+				*why = "read error";
+				return -1;
+			}
+			return line.empty() ? 0 : 1;
+		}
+		if (c == '\n') {
+			return 1;
+		}
+		if (c == '\0') {
+			*why = "NUL byte: not a text file";
+			return -1;
+		}
+		if (line.size() >= MAX_RGB_LINE) {
+			*why = "line longer than 1048576 bytes";
+			return -1;
+		}
+		line.push_back((char)c);
+	}
+}
+
 bool read_rgb_txt(SfmRun &r, std::vector<FrameRef> &out)
 {
 	std::string list = r.session + "/rgb.txt";
-	std::ifstream in(list);
+	FILE *in = fopen(list.c_str(), "r");
 	if (!in) {
 		r.error = list + ": cannot open";
 		return false;
 	}
 	std::string line;
-	int no = 0;
+	int no = 0, rc, at = 0;
+	const char *why = "";
 	double last = -INFINITY;
-	while (std::getline(in, line)) {
-		no++;
+	while ((rc = bounded_line(in, line, &why)) > 0) {
+		if (++no > MAX_RGB_LINES) {
+			why = "more than 4194304 lines";
+			at = no;
+			rc = -1;
+			break;
+		}
 		size_t b = line.find_first_not_of(" \t\r");
 		if (b == std::string::npos || line[b] == '#') {
 			continue;
@@ -102,8 +145,10 @@ bool read_rgb_txt(SfmRun &r, std::vector<FrameRef> &out)
 		std::istringstream ls(line);
 		FrameRef f{no, 0, ""};
 		if (!(ls >> f.t >> f.path) || !std::isfinite(f.t)) {
-			r.error = list + ":" + std::to_string(no) + ": expected 'timestamp path'";
-			return false;
+			why = "expected 'timestamp path'";
+			at = no;
+			rc = -1;
+			break;
 		}
 		if (f.t <= last) {
 			r.frames_dropped++;
@@ -111,6 +156,11 @@ bool read_rgb_txt(SfmRun &r, std::vector<FrameRef> &out)
 		}
 		last = f.t;
 		out.push_back(f);
+	}
+	fclose(in);
+	if (rc < 0) {
+		r.error = list + ":" + std::to_string(at ? at : no + 1) + ": " + why;
+		return false;
 	}
 	if (out.empty()) {
 		r.error = list + ": no frames";
@@ -161,12 +211,90 @@ int best_channel(const cv::Mat &bgr)
 	return best;
 }
 
-// One frame as 8-bit grey: a colour frame's best channel (chosen on the
-// first frame, kept for all), a grey frame as it is.
-cv::Mat frame_grey(SfmRun &r, const std::string &path)
+// What image decoders write on stderr (libpng's "libpng error: Read Error"
+// for a truncated PNG, libjpeg's "Corrupt JPEG data" warnings) is taken from
+// file descriptor 2 while a frame decodes, and becomes part of the frame's
+// error message instead of a stray line on the user's terminal.
+class StderrCapture
 {
-	cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
-	if (img.empty() || img.depth() != CV_8U) {
+      public:
+	StderrCapture()
+	{
+		fflush(stderr);
+		fd_ = memfd_create("handeye-decoder-stderr", MFD_CLOEXEC);
+		saved_ = fd_ >= 0 ? dup(STDERR_FILENO) : -1;
+		if (saved_ >= 0 && dup2(fd_, STDERR_FILENO) < 0) {
+			close(saved_);
+			saved_ = -1;
+		}
+	}
+	~StderrCapture()
+	{
+		finish();
+	}
+	// Restores stderr; what was written meanwhile (one line, trimmed).
+	std::string finish()
+	{
+		std::string text;
+		if (saved_ >= 0) {
+			fflush(stderr);
+			dup2(saved_, STDERR_FILENO);
+			close(saved_);
+			saved_ = -1;
+			char buf[512];
+			ssize_t n = pread(fd_, buf, sizeof(buf) - 1, 0);
+			if (n > 0) {
+				text.assign(buf, (size_t)n);
+			}
+		}
+		if (fd_ >= 0) {
+			close(fd_);
+			fd_ = -1;
+		}
+		for (char &c : text) {
+			c = c == '\n' || c == '\r' || c == '\t' ? ' ' : c;
+		}
+		while (!text.empty() && text.back() == ' ') {
+			text.pop_back();
+		}
+		return text;
+	}
+
+      private:
+	int fd_ = -1, saved_ = -1;
+};
+
+const off_t MAX_FRAME_FILE = 256 << 20; // bytes: a 4k 16-bit PNG is < 100 MiB
+
+// One frame as 8-bit grey: a colour frame's best channel (chosen on the
+// first frame, kept for all), a grey frame as it is. Empty with *why.
+cv::Mat frame_grey(SfmRun &r, const std::string &path, std::string *why)
+{
+	struct stat st;
+	if (stat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) {
+		*why = "not a regular file";
+		return cv::Mat();
+	}
+	if (st.st_size > MAX_FRAME_FILE) {
+		*why = "larger than 256 MiB";
+		return cv::Mat();
+	}
+	cv::Mat img;
+	{
+		StderrCapture cap;
+		try {
+			img = cv::imread(path, cv::IMREAD_UNCHANGED);
+		} catch (const cv::Exception &) {
+			img = cv::Mat();
+		}
+		std::string said = cap.finish();
+		if (img.empty()) {
+			*why = "not a decodable image" + (said.empty() ? "" : " (" + said + ")");
+			return cv::Mat();
+		}
+	}
+	if (img.depth() != CV_8U) {
+		*why = "not an 8-bit image";
 		return cv::Mat();
 	}
 	if (img.channels() == 1) {
@@ -194,9 +322,10 @@ bool feed_frames(SfmRun &r, he_sfm *s, const std::vector<FrameRef> &frames)
 			r.error = where + "missing";
 			return false;
 		}
-		cv::Mat img = frame_grey(r, path);
+		std::string why;
+		cv::Mat img = frame_grey(r, path, &why);
 		if (img.empty()) {
-			r.error = where + "not a decodable 8-bit image";
+			r.error = where + why;
 			return false;
 		}
 		he_image im = {f.t, img.cols, img.rows, (int)img.step[0], img.data};
@@ -210,6 +339,70 @@ bool feed_frames(SfmRun &r, he_sfm *s, const std::vector<FrameRef> &frames)
 	return true;
 }
 
+// Sanity of camera.yaml's distortion (docs/offline-tool-bounds.md). The
+// radial factor f(r) = (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 +
+// k6 r^6) of OpenCV's model, at undistorted normalised radii r, must map the
+// image one to one: r f(r) increasing from the centre until it reaches the
+// farthest corner's (distorted) radius, which it must do by 4x that radius
+// (f >= 1/4: a lens shrinking its corner more than 4x is not this model),
+// with 0 < f <= 2 on the way (the corner pushed out by at most its own
+// distance). |k1| = 3e5 (f ~ 1e5 at the corner) or a folding barrel
+// distortion are refused with the radius where it breaks.
+const int DIST_SAMPLES = 1024;
+const double DIST_MAX_FACTOR = 2.0;
+const double DIST_MAX_REACH = 4.0;
+
+double radial_factor(const he_camera &c, double r)
+{
+	double r2 = r * r, d[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+	std::copy(c.dist, c.dist + std::min(c.n_dist, 8), d);
+	double num = 1 + r2 * (d[0] + r2 * (d[1] + r2 * d[4]));
+	double den = 1 + r2 * (d[5] + r2 * (d[6] + r2 * d[7]));
+	return num / den;
+}
+
+bool camera_sane(const he_camera &c, std::string *why)
+{
+	double corner = 0;
+	for (int k = 0; k < 4; k++) {
+		double x = ((k & 1) ? c.width - 1 : 0) - c.cx,
+		       y = ((k & 2) ? c.height - 1 : 0) - c.cy;
+		corner = std::max(corner, std::hypot(x / c.fx, y / c.fy));
+	}
+	for (int k = 0; k < c.n_dist && k < 8; k++) {
+		if (!std::isfinite(c.dist[k])) {
+			*why = "distortion coefficient " + std::to_string(k) + " is not finite";
+			return false;
+		}
+	}
+	double step = DIST_MAX_REACH * corner / DIST_SAMPLES, last = 0;
+	char buf[256];
+	for (int i = 1; i <= DIST_SAMPLES; i++) {
+		double r = i * step, f = radial_factor(c, r), rd = r * f;
+		if (!(f > 0) || f > DIST_MAX_FACTOR || !(rd > last)) {
+			snprintf(buf, sizeof(buf),
+			         "distortion k1 %g k2 %g: radial factor %.3g at normalised radius "
+			         "%.3f (the image corner is at %.3f): not a lens (the factor must "
+			         "stay in (0, %.0f] and the radius increase up to the corner)",
+			         c.n_dist > 0 ? c.dist[0] : 0.0, c.n_dist > 1 ? c.dist[1] : 0.0, f,
+			         r, corner, DIST_MAX_FACTOR);
+			*why = buf;
+			return false;
+		}
+		if (rd >= corner) {
+			return true;
+		}
+		last = rd;
+	}
+	snprintf(buf, sizeof(buf),
+	         "distortion k1 %g k2 %g shrinks the image corner (normalised radius %.3f) more "
+	         "than %.0fx: not a lens",
+	         c.n_dist > 0 ? c.dist[0] : 0.0, c.n_dist > 1 ? c.dist[1] : 0.0, corner,
+	         DIST_MAX_REACH);
+	*why = buf;
+	return false;
+}
+
 bool load_camera(SfmRun &r)
 {
 	std::string yaml = r.session + "/camera.yaml";
@@ -219,6 +412,11 @@ bool load_camera(SfmRun &r)
 	char err[ERR_BYTES];
 	if (he_camera_read(yaml.c_str(), &r.cam, err, sizeof(err)) < 0) {
 		r.error = err;
+		return false;
+	}
+	std::string why;
+	if (!camera_sane(r.cam, &why)) {
+		r.error = yaml + ": " + why;
 		return false;
 	}
 	r.has_cam = true;
@@ -334,8 +532,26 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 		} else if (a[0] != '-' && r.session.empty()) {
 			r.session = a;
 		} else {
-			fprintf(stderr, "handeye %s: bad argument '%s'\n%s", argv[0], a.c_str(),
-			        usage);
+			if (a[0] == '-' && a.size() > 1) {
+				bool valued =
+				    a == "--features" || a == "--threads" || (a == "-o" && out);
+				if (valued && has) {
+					fprintf(stderr,
+					        "handeye %s: bad value '%s' for %s (see --help)\n",
+					        argv[0], argv[i + 1], a.c_str());
+				} else if (valued) {
+					fprintf(stderr,
+					        "handeye %s: %s needs a value (see --help)\n",
+					        argv[0], a.c_str());
+				} else {
+					fprintf(stderr,
+					        "handeye %s: unknown option %s (see --help)\n",
+					        argv[0], a.c_str());
+				}
+			} else {
+				fprintf(stderr, "handeye %s: one SESSION only ('%s')\n", argv[0],
+				        a.c_str());
+			}
 			return false;
 		}
 	}
@@ -400,6 +616,7 @@ struct Hand {
 	int body = -1;
 	unsigned long datagrams = 0, bad = 0, without_body = 0, dropped = 0;
 	std::vector<double> ts_minus_capture; // per datagram: tracker ts - capture time
+	std::string warning;                  // e.g. a capture cut inside a record
 	std::string error;
 };
 
@@ -430,8 +647,8 @@ bool read_pcap(const std::string &path, Hand &h)
 		h.error = err;
 		return false;
 	}
-	if (strcmp(s.format, "pcap") != 0 || s.truncated) {
-		h.error = path + (s.truncated ? ": broken capture file" : ": not a capture file");
+	if (strcmp(s.format, "pcap") != 0) {
+		h.error = path + ": not a capture file";
 		return false;
 	}
 	h.body = s.body;
@@ -440,8 +657,25 @@ bool read_pcap(const std::string &path, Hand &h)
 	h.without_body = s.frames_without_body;
 	h.dropped = s.duplicates + s.not_increasing;
 	h.source = "tracker.pcap";
+	if (s.truncated) {
+		// read up to the cut, as decode-tracker and the daemon's pcap backend do
+		h.warning = "tracker.pcap is cut inside a record (a killed capture): read up to "
+		            "the cut, " +
+		            std::to_string(s.datagrams) + " datagrams, " + std::to_string(s.poses) +
+		            " poses";
+	}
 	if (h.poses.empty()) {
-		h.error = path + ": no tracked poses of any body";
+		if (s.datagrams == 0) {
+			h.error =
+			    path + (s.truncated ? ": cut inside its first record: no datagrams"
+			                        : ": no UDP datagrams");
+		} else if (s.frames == 0) {
+			h.error = path + ": none of the " + std::to_string(s.datagrams) +
+			          " datagrams is a DTrack frame";
+		} else {
+			h.error = path + ": no tracked poses of any body in " +
+			          std::to_string(s.frames) + " frames";
+		}
 		return false;
 	}
 	return true;
@@ -526,8 +760,11 @@ void print_result(const he_result &res, const SfmRun &r, const Hand &h, double p
 	fwrite(js.data(), 1, close, stdout);
 	printf(", \"hand\": {\"source\": \"%s\", \"poses\": %zu, \"body\": %d, ", h.source.c_str(),
 	       h.poses.size(), h.body);
-	printf("\"datagrams\": %lu, \"bad\": %lu, \"without_body\": %lu, \"dropped\": %lu}, ",
+	printf("\"datagrams\": %lu, \"bad\": %lu, \"without_body\": %lu, \"dropped\": %lu, ",
 	       h.datagrams, h.bad, h.without_body, h.dropped);
+	printf("\"warning\": ");
+	json_str(stdout, h.warning.c_str());
+	printf("}, ");
 	printf("\"time_offset_prior_s\": %.6f, \"time_offset_prior\": \"%s\", \"sfm\": {", prior,
 	       how);
 	print_sfm_members(stdout, r);

@@ -209,9 +209,24 @@ HANDEYE_COMMAND(simulate, "write a synthetic session with ground truth (truth.js
 			o.still = true;
 			continue;
 		}
-		if (c == '?' || c == ':' || !apply(c, optarg, o)) {
-			fprintf(stderr, "handeye simulate: bad option or value '%s'\n%s",
-			        argv[optind - 1], kUsage);
+		if (c == '?' || c == ':') {
+			const char *a = argv[optind - 1];
+			bool known = false;
+			for (const option *k = kOptions; k->name; k++) {
+				size_t n = strlen(k->name);
+				known =
+				    known || (!strncmp(a, "--", 2) && !strncmp(a + 2, k->name, n) &&
+				              (a[2 + n] == '\0' || a[2 + n] == '='));
+			}
+			fprintf(stderr,
+			        known ? "handeye simulate: %s needs a value (see --help)\n"
+			              : "handeye simulate: unknown option %s (see --help)\n",
+			        a);
+			return HANDEYE_EXIT_USAGE;
+		}
+		if (!apply(c, optarg, o)) {
+			fprintf(stderr, "handeye simulate: bad value '%s' for %s\n%s", optarg,
+			        argv[optind - 2 >= 0 ? optind - 2 : 0], kUsage);
 			return HANDEYE_EXIT_USAGE;
 		}
 	}

@@ -65,6 +65,21 @@ static int known_method(const char *name)
 	return 0;
 }
 
+/* Is flag one of solve's options (all take a value)? */
+static int known_flag(const char *flag)
+{
+	static const char *const flags[] = {
+	    "--hand",   "--eye",         "--method",    "--time-offset", "--scale",
+	    "--select", "--scale-fixed", "--max-pairs", "--seed",        NULL,
+	};
+	for (const char *const *f = flags; *f; f++) {
+		if (!strcmp(*f, flag)) {
+			return 1;
+		}
+	}
+	return 0;
+}
+
 /* Applies one "--flag value" pair; 0, or -EINVAL with a message printed. */
 static int solve_flag(struct solve_args *a, const char *flag, const char *val)
 {
@@ -135,6 +150,10 @@ static int solve_parse(int argc, char **argv, struct solve_args *a)
 	for (int i = 1; i < argc; i++) {
 		if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
 			return 1;
+		}
+		if (!known_flag(argv[i])) {
+			fprintf(stderr, "handeye solve: unknown option %s (see --help)\n", argv[i]);
+			return -EINVAL;
 		}
 		if (i + 1 >= argc) {
 			fprintf(stderr, "handeye solve: %s needs a value (see --help)\n", argv[i]);

@@ -66,15 +66,70 @@ static void json_str(FILE *f, const char *s)
 	fputc('"', f);
 }
 
+/* Why a decode gave no pose (reason, ERR_BYTES), or "" if it gave some. */
+static void failure_reason(const struct trk_decode_summary *s, int asked, char *why)
+{
+	int n = 0;
+
+	why[0] = '\0';
+	if (s->poses > 0) {
+		return;
+	}
+	if (s->datagrams == 0 && s->truncated) {
+		n = snprintf(why, ERR_BYTES,
+		             "the recording ends inside its first record: nothing "
+		             "to decode");
+	} else if (s->datagrams == 0) {
+		n = snprintf(why, ERR_BYTES, "no %s in the recording",
+		             !strcmp(s->format, "pcap") ? "UDP datagrams" : "replies to TX/BX");
+	} else if (s->frames == 0) {
+		n = snprintf(why, ERR_BYTES, "none of the %llu %s decoded as a tracker frame",
+		             (unsigned long long)s->datagrams,
+		             !strcmp(s->format, "pcap") ? "datagrams" : "replies");
+	} else if (s->n_bodies == 0) {
+		n = snprintf(why, ERR_BYTES, "no body tracked in any of the %llu frames",
+		             (unsigned long long)s->frames);
+	} else if (asked >= 0 && s->frames_without_body == s->frames - s->no_ts) {
+		n = snprintf(why, ERR_BYTES,
+		             "body %d is not tracked in any frame (bodies seen:", asked);
+		for (int i = 0; i < s->n_bodies && n < ERR_BYTES - 16; i++) {
+			n += snprintf(why + n, (size_t)(ERR_BYTES - n), "%s %d", i ? "," : "",
+			              s->bodies[i]);
+		}
+		snprintf(why + n, (size_t)(ERR_BYTES - n), ")");
+	} else if (s->no_ts == s->frames) {
+		n = snprintf(why, ERR_BYTES, "no frame carries a device time (ts)");
+	} else {
+		n = snprintf(why, ERR_BYTES, "no pose of body %d with an increasing device time",
+		             s->body);
+	}
+	(void)n;
+}
+
+/* The warning of a decode that read up to a cut ("" otherwise; ERR_BYTES). */
+static void truncation_warning(const struct trk_decode_summary *s, char *warn)
+{
+	warn[0] = '\0';
+	if (s->truncated) {
+		snprintf(warn, ERR_BYTES,
+		         "the recording is cut inside a record (a killed capture): read up to the "
+		         "cut, %llu datagrams, %llu poses",
+		         (unsigned long long)s->datagrams, (unsigned long long)s->poses);
+	}
+}
+
 /* Prints the summary as one JSON object. */
 static void print_summary(FILE *f, const char *rec, const char *out,
-                          const struct trk_decode_summary *s)
+                          const struct trk_decode_summary *s, const char *why, const char *warn)
 {
-	fprintf(f, "{\"status\": \"%s\", \"reason\": \"%s\", \"recording\": ",
-	        s->poses > 0 ? "ok" : "failed", s->poses > 0 ? "" : "no poses of the body");
+	fprintf(f, "{\"status\": \"%s\", \"reason\": ", s->poses > 0 ? "ok" : "failed");
+	json_str(f, why);
+	fprintf(f, ", \"warning\": ");
+	json_str(f, warn);
+	fprintf(f, ", \"recording\": ");
 	json_str(f, rec);
 	fprintf(f, ", \"format\": \"%s\", \"output\": ", s->format);
-	json_str(f, out);
+	json_str(f, s->poses > 0 ? out : "");
 	fprintf(f, ", \"body\": %d, \"bodies\": [", s->body);
 	for (int i = 0; i < s->n_bodies; i++) {
 		fprintf(f, "%s%d", i ? ", " : "", s->bodies[i]);
@@ -108,7 +163,11 @@ static void errf(char *err, const char *fmt, ...)
 	va_end(ap);
 }
 
-/* Decodes into a temporary file next to out, renamed into place when done. */
+/*
+ * Decodes into a temporary file next to out, flushed to disk and renamed
+ * into place only when poses were decoded: a failed decode (no poses, an
+ * unreadable recording) leaves an existing out untouched.
+ */
 static int decode_to_file(const char *rec, int body, const char *out, struct trk_decode_summary *s,
                           char *err)
 {
@@ -130,15 +189,19 @@ static int decode_to_file(const char *rec, int body, const char *out, struct trk
 	        "# timestamp tx ty tz qx qy qz qw (tracker clock, s; metres)\n",
 	        rec);
 	r = trk_decode(rec, body, f, s, err, ERR_BYTES);
+	if (r == 0 && (fflush(f) != 0 || ferror(f) || fsync(fileno(f)) != 0)) {
+		errf(err, "%s: write failed: %s", out, strerror(errno));
+		r = -EIO;
+	}
 	if (fclose(f) != 0 && r == 0) {
 		errf(err, "%s: write failed", out);
 		r = -EIO;
 	}
-	if (r == 0 && rename(tmp, out) != 0) {
+	if (r == 0 && s->poses > 0 && rename(tmp, out) != 0) {
 		errf(err, "%s: %s", out, strerror(errno));
 		r = -EIO;
 	}
-	if (r < 0) {
+	if (r < 0 || s->poses == 0) {
 		unlink(tmp);
 	}
 	return r;
@@ -147,26 +210,37 @@ static int decode_to_file(const char *rec, int body, const char *out, struct trk
 HANDEYE_COMMAND(decode_tracker, "decode a tracker recording (pcap/NDI) to a TUM trajectory")
 {
 	const char *rec = NULL, *out = NULL;
-	char err[ERR_BYTES] = "", def[PATH_BYTES], dir[PATH_BYTES];
+	char err[ERR_BYTES] = "", def[PATH_BYTES], dir[PATH_BYTES], why[ERR_BYTES], warn[ERR_BYTES];
 	struct trk_decode_summary s;
 	int body = -1, r;
 
 	for (int i = 1; i < argc; i++) {
+		int has = i + 1 < argc;
 		if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
 			decode_usage(stdout);
 			return HANDEYE_EXIT_OK;
-		} else if (!strcmp(argv[i], "--body") && i + 1 < argc) {
-			if (parse_uint(argv[++i], MAX_BODY_ID, &body) < 0) {
+		} else if (!strcmp(argv[i], "--body") || !strcmp(argv[i], "-o")) {
+			if (!has) {
+				fprintf(stderr, "handeye decode-tracker: %s needs a value\n",
+				        argv[i]);
+				return HANDEYE_EXIT_USAGE;
+			}
+			if (argv[i][1] == 'o') {
+				out = argv[++i];
+			} else if (parse_uint(argv[++i], MAX_BODY_ID, &body) < 0) {
 				fprintf(stderr, "handeye decode-tracker: bad --body '%s'\n",
 				        argv[i]);
 				return HANDEYE_EXIT_USAGE;
 			}
-		} else if (!strcmp(argv[i], "-o") && i + 1 < argc) {
-			out = argv[++i];
-		} else if (argv[i][0] != '-' && rec == NULL) {
+		} else if (argv[i][0] == '-' && argv[i][1] != '\0') {
+			fprintf(stderr, "handeye decode-tracker: unknown option %s (see --help)\n",
+			        argv[i]);
+			return HANDEYE_EXIT_USAGE;
+		} else if (rec == NULL) {
 			rec = argv[i];
 		} else {
-			decode_usage(stderr);
+			fprintf(stderr, "handeye decode-tracker: one RECORDING only ('%s')\n",
+			        argv[i]);
 			return HANDEYE_EXIT_USAGE;
 		}
 	}
@@ -191,7 +265,9 @@ HANDEYE_COMMAND(decode_tracker, "decode a tracker recording (pcap/NDI) to a TUM 
 		fprintf(stderr, "handeye decode-tracker: %s\n", err);
 		return HANDEYE_EXIT_USAGE;
 	}
-	print_summary(!strcmp(out, "-") ? stderr : stdout, rec, out, &s);
+	failure_reason(&s, body, why);
+	truncation_warning(&s, warn);
+	print_summary(!strcmp(out, "-") ? stderr : stdout, rec, out, &s, why, warn);
 	return s.poses > 0 ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
 }
 
