@@ -426,92 +426,148 @@ int frame_lag(const std::vector<Obs> &obs, size_t i, size_t j, double step)
 	return j > i ? std::max(1, lag) : 0;
 }
 
-// Cross-covariances C[lag] (lag 0..max_lag frames) of the whitened
-// residuals r; *ret_hand_lag: the largest lag of two observations whose hand
-// windows overlap (they share hand samples).
-std::vector<Mat6> lag_covariances(const std::vector<Obs> &obs, const Eigen::VectorXd &r,
-                                  double step, int max_lag, int *ret_hand_lag)
+// First j > i whose lag from i is at least k (k >= 1), by bisection on the
+// stamps (the lag grows with j).
+size_t first_at_lag(const std::vector<Obs> &obs, size_t i, int k, double step)
 {
-	std::vector<Mat6> C(max_lag + 1, Mat6::Zero());
-	std::vector<int> cnt(max_lag + 1, 0);
+	size_t lo = i + 1, hi = obs.size();
+	while (lo < hi) {
+		size_t mid = lo + (hi - lo) / 2;
+		if (frame_lag(obs, i, mid, step) < k) {
+			lo = mid + 1;
+		} else {
+			hi = mid;
+		}
+	}
+	return lo;
+}
+
+// Adds the cross-covariances of lags [a, b] (1 <= a) to C (sized b + 1) from
+// the whitened residuals r: sum over the pairs i < j at those lags of
+// r_i r_j^T, divided by their count. O(n (b - a + 1)) with 6x6 fixed blocks.
+void add_lags(const std::vector<Obs> &obs, const Eigen::VectorXd &r, double step, int a, int b,
+              std::vector<Mat6> *C)
+{
+	std::vector<long> cnt(b + 1, 0);
 	size_t n = obs.size();
-	int hand_lag = 0;
 	for (size_t i = 0; i < n; i++) {
-		for (size_t j = i; j < n; j++) {
+		Vec6 ri = r.segment<6>(6 * i);
+		for (size_t j = first_at_lag(obs, i, a, step); j < n; j++) {
 			int lag = frame_lag(obs, i, j, step);
-			if (lag > max_lag) {
+			if (lag > b) {
 				break;
 			}
-			if (obs[j].h.t_lo <= obs[i].h.t_hi) {
-				hand_lag = std::max(hand_lag, lag);
-			}
-			C[lag] += r.segment<6>(6 * i) * r.segment<6>(6 * j).transpose();
+			(*C)[lag].noalias() += ri * r.segment<6>(6 * j).transpose();
 			cnt[lag]++;
 		}
 	}
-	for (int k = 0; k <= max_lag; k++) {
-		C[k] /= std::max(1, cnt[k]);
+	for (int k = a; k <= b; k++) {
+		(*C)[k] /= (double)std::max(1L, cnt[k]);
 	}
-	*ret_hand_lag = std::min(hand_lag, max_lag);
-	return C;
+}
+
+// The largest lag (frames, up to max_lag) of two observations whose hand
+// windows overlap (they share hand samples). O(n) amortised: the windows
+// and stamps both increase.
+int hand_overlap_lag(const std::vector<Obs> &obs, double step, int max_lag)
+{
+	int L = 0;
+	size_t n = obs.size(), j = 0;
+	for (size_t i = 0; i < n; i++) {
+		j = std::max(j, i);
+		while (j + 1 < n && obs[j + 1].h.t_lo <= obs[i].h.t_hi) {
+			j++;
+		}
+		if (j > i) {
+			L = std::max(L, frame_lag(obs, i, j, step));
+		}
+	}
+	return std::min(L, max_lag);
 }
 
 // How many lags enter the covariance: those sharing hand samples, then as
 // long as the residuals' autocorrelation trace(C_k)/trace(C_0) stays above
 // its noise level 2/sqrt(n) (slowly correlated eye errors, e.g. SfM drift).
-int correlated_lags(const std::vector<Mat6> &C, int hand_lag, size_t n)
+// C[0..L] are computed on the way, a block of lags at a time, only as far as
+// they are needed: O(n L).
+std::vector<Mat6> correlated_lags(const std::vector<Obs> &obs, const Eigen::VectorXd &r,
+                                  double step, int max_lag, int *ret_L)
 {
-	double noise = kCorrSignificance / std::sqrt((double)n), c0 = C[0].trace();
-	int L = hand_lag;
-	while (L + 1 < (int)C.size() && c0 > 0 && C[L + 1].trace() / c0 > noise) {
-		L++;
+	size_t n = obs.size();
+	std::vector<Mat6> C(1, Mat6::Zero());
+	for (size_t i = 0; i < n; i++) {
+		C[0].noalias() += r.segment<6>(6 * i) * r.segment<6>(6 * i).transpose();
 	}
-	return L;
+	C[0] /= (double)std::max<size_t>(1, n);
+	int L = hand_overlap_lag(obs, step, max_lag), done = 0;
+	double noise = kCorrSignificance / std::sqrt((double)n), c0 = C[0].trace();
+	for (;;) {
+		int want = std::min(max_lag, std::max(L + 1, 2 * done + 1));
+		if (want > done) {
+			C.resize(want + 1, Mat6::Zero());
+			add_lags(obs, r, step, done + 1, want, &C);
+			done = want;
+		}
+		while (L + 1 <= done && c0 > 0 && C[L + 1].trace() / c0 > noise) {
+			L++;
+		}
+		if (L < done || done >= max_lag) {
+			break;
+		}
+	}
+	*ret_L = std::min(L, done);
+	return C;
 }
 
 // Sandwich covariance of the active parameters: (J^T J)^-1 M (J^T J)^-1,
 // M = sum_i J_i^T C_0 J_i + the lagged terms of the correlated pairs.
-// Falls back to the plain part if the lagged one is not positive.
+// Falls back to the plain part if the lagged one is not positive. O(n L):
+// per observation i, S_i = sum_j C[lag(i, j)] J_j over its partners, then
+// J_i^T S_i, with the 6 x p blocks fixed-size (no allocation per pair).
 bool covariance(const std::vector<Obs> &obs, const Mat6 &W, const State &s,
                 const std::vector<int> &active, Mat14 *ret, double *ret_inflation)
 {
+	using Blk = Eigen::Matrix<double, 6, Eigen::Dynamic, 0, 6, kNumParams>;
+	using Sq = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kNumParams, kNumParams>;
 	Eigen::MatrixXd Jf;
 	Eigen::VectorXd r;
 	jacobian(obs, W, s, &Jf, &r);
 	size_t n = obs.size();
 	int p = (int)active.size();
-	Eigen::MatrixXd J(Jf.rows(), p);
-	for (int k = 0; k < p; k++) {
-		J.col(k) = Jf.col(active[k]);
+	std::vector<Blk> J(n, Blk(6, p));
+	Sq JtJ = Sq::Zero(p, p);
+	for (size_t i = 0; i < n; i++) {
+		for (int k = 0; k < p; k++) {
+			J[i].col(k) = Jf.block<6, 1>(6 * i, active[k]);
+		}
+		JtJ.noalias() += J[i].transpose() * J[i];
 	}
-	Eigen::MatrixXd inv = (J.transpose() * J).ldlt().solve(Eigen::MatrixXd::Identity(p, p));
+	Sq inv = JtJ.ldlt().solve(Sq::Identity(p, p));
 	std::vector<double> gaps;
 	for (size_t i = 1; i < n; i++) {
 		gaps.push_back(obs[i].t - obs[i - 1].t);
 	}
 	double step = median(gaps);
-	int hand_lag = 0;
+	int L = 0;
 	std::vector<Mat6> C =
-	    lag_covariances(obs, r, step, (int)std::lround(kCorrMaxSpan / step), &hand_lag);
-	int L = correlated_lags(C, hand_lag, n);
-	Eigen::MatrixXd meat0 = Eigen::MatrixXd::Zero(p, p), meat;
+	    correlated_lags(obs, r, step, (int)std::lround(kCorrMaxSpan / step), &L);
+	Sq meat0 = Sq::Zero(p, p), lagged = Sq::Zero(p, p);
+	Blk S(6, p);
 	for (size_t i = 0; i < n; i++) {
-		meat0 += J.middleRows(6 * i, 6).transpose() * C[0] * J.middleRows(6 * i, 6);
-	}
-	meat = meat0;
-	for (size_t i = 0; i < n; i++) {
+		meat0.noalias() += J[i].transpose() * (C[0] * J[i]);
+		S.setZero();
 		for (size_t j = i + 1; j < n; j++) {
 			int lag = frame_lag(obs, i, j, step);
 			if (lag > L) {
 				break;
 			}
-			Eigen::MatrixXd x =
-			    J.middleRows(6 * i, 6).transpose() * C[lag] * J.middleRows(6 * j, 6);
-			meat += x + x.transpose();
+			S.noalias() += C[lag] * J[j];
 		}
+		lagged.noalias() += J[i].transpose() * S;
 	}
+	Sq meat = meat0 + lagged + lagged.transpose();
 	double dof = 6.0 * n / std::max(1.0, 6.0 * n - p);
-	Eigen::MatrixXd plain = dof * inv * meat0 * inv, full = dof * inv * meat * inv;
+	Sq plain = dof * inv * meat0 * inv, full = dof * inv * meat * inv;
 	if (!full.allFinite() || full.diagonal().minCoeff() < 0) {
 		full = plain;
 	}
