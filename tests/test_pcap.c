@@ -335,6 +335,72 @@ static void write_stream(void)
 	ck_assert_int_eq(pcapw_close(w), 0);
 }
 
+/* Walks the records of the capture at path: the file offset of record k. */
+static long record_offset(int k)
+{
+	FILE *f = fopen(path, "rb");
+	long off = 24;
+	ck_assert_ptr_nonnull(f);
+	for (int i = 0; i < k; i++) {
+		uint8_t h[16];
+		ck_assert_int_eq(fseek(f, off, SEEK_SET), 0);
+		ck_assert_int_eq(fread(h, 1, 16, f), 16);
+		off += 16 + (long)(h[8] | h[9] << 8 | h[10] << 16 | (uint32_t)h[11] << 24);
+	}
+	fclose(f);
+	return off;
+}
+
+START_TEST(cut_recording_read_alike)
+{
+	/* one recording cut inside record CUT: the offline decoder (decode-tracker
+	 * and calibrate) and the daemon's paced sender (the pcap backend) both read
+	 * the CUT datagrams before the cut, and the decoder says it was cut */
+	enum { CUT = 150 };
+	char err[256] = "";
+	struct trk_decode_summary s;
+	write_stream();
+	ck_assert_int_eq(truncate(path, record_offset(CUT) + 16 + 7), 0);
+	ck_assert_int_eq(trk_decode_each(path, -1, NULL, NULL, &s, err, sizeof(err)), 0);
+	ck_assert_int_eq(s.truncated, 1);
+	ck_assert_uint_eq(s.datagrams, CUT);
+	ck_assert_uint_eq(s.poses, CUT);
+
+	int rx = socket(AF_INET, SOCK_DGRAM, 0), tx = socket(AF_INET, SOCK_DGRAM, 0);
+	struct sockaddr_in sa = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+	socklen_t sl = sizeof(sa);
+	int big = 1 << 20;
+	setsockopt(rx, SOL_SOCKET, SO_RCVBUF, &big, sizeof(big));
+	ck_assert_int_eq(bind(rx, (struct sockaddr *)&sa, sizeof(sa)), 0);
+	ck_assert_int_eq(getsockname(rx, (struct sockaddr *)&sa, &sl), 0);
+	ck_assert_int_eq(connect(tx, (struct sockaddr *)&sa, sizeof(sa)), 0);
+	unsigned long sent = 0;
+	/* the cut ends the sender's stream (-EIO after what it read) */
+	ck_assert_int_eq(trk_replay(path, tx, 1e6, NULL, &sent), -EIO);
+	ck_assert_uint_eq(sent, CUT);
+	close(rx);
+	close(tx);
+}
+END_TEST
+
+START_TEST(unsupported_link_type_named)
+{
+	/* 802.11 frames: every packet would be skipped; the decoder says why */
+	static const uint8_t frame[40] = {0x08, 0x02};
+	const uint8_t *pk[1] = {frame};
+	size_t len[1] = {sizeof(frame)};
+	char err[256] = "";
+	struct trk_decode_summary s;
+	write_raw(DLT_IEEE802_11, pk, len, 1);
+	ck_assert_int_eq(pcapr_link_supported(DLT_IEEE802_11), 0);
+	ck_assert_int_eq(pcapr_link_supported(DLT_EN10MB), 1);
+	ck_assert_int_eq(trk_decode_each(path, -1, NULL, NULL, &s, err, sizeof(err)),
+	                 -EPROTONOSUPPORT);
+	ck_assert_msg(strstr(err, "link type 105 (IEEE802_11) is not supported") != NULL, "%s",
+	              err);
+}
+END_TEST
+
 START_TEST(pcap_backend_recorded_timeline)
 {
 	struct trk_config cfg = {.body = 0};
@@ -480,6 +546,8 @@ int main(void)
 	tcase_add_test(tc, ethernet_mixed_traffic);
 	tcase_add_test(tc, linux_cooked_and_raw);
 	tcase_add_test(tc, broken_files);
+	tcase_add_test(tc, cut_recording_read_alike);
+	tcase_add_test(tc, unsupported_link_type_named);
 	tcase_add_test(tc, pcap_backend_recorded_timeline);
 	tcase_add_test(tc, replay_speed_and_stop);
 	tcase_add_test(tc, replay_cli_into_udp_backend);
