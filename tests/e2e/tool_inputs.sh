@@ -134,6 +134,11 @@ open("spike.tum", "w").writelines(lines)
 PY
 "$H" solve --hand spike.tum --eye eye_ok.tum >/dev/null 2>err; rc=$?
 e2e_expect "timestamp 1e308: exit 2 naming file and line" eval '[ "$rc" -eq 2 ] && said "spike.tum:11: timestamp beyond"'
+mkdir rgbspike
+cp -r "$S/rgb" "$S/camera.yaml" rgbspike/
+awk '!/^#/ && ++n == 5 {$1 = "1e308"} {print}' "$S/rgb.txt" >rgbspike/rgb.txt
+"$H" sfm rgbspike >/dev/null 2>err; rc=$?
+e2e_expect "rgb.txt timestamp 1e308: exit 2 naming the line" eval '[ "$rc" -eq 2 ] && said "rgb.txt:[0-9]*: timestamp beyond"'
 for c in solve decode-tracker sfm calibrate simulate record; do
 	"$H" $c --frobnicate x >/dev/null 2>err; rc=$?
 	e2e_expect "$c --frobnicate: exit 2, 'unknown option --frobnicate'" eval '[ "$rc" -eq 2 ] && said "unknown option --frobnicate"'

@@ -89,6 +89,10 @@ struct FrameRef {
 // MAX_RGB_LINES lines of any kind.
 const size_t MAX_RGB_LINE = 1u << 20;
 const int MAX_RGB_LINES = 1 << 22;
+// Timestamps as in TUM files (solver/tum.cc): |t| <= 2^33 s, and a frame more
+// than 1 s behind the last one kept is a clock jump, not a repeated line.
+const double MAX_ABS_T = 8589934592.0;
+const double MAX_BACKSTEP_S = 1.0;
 
 // One line of f into line (without the newline): 1, 0 at the end, or -1
 // with *why set.
@@ -128,8 +132,9 @@ bool read_rgb_txt(SfmRun &r, std::vector<FrameRef> &out)
 		return false;
 	}
 	std::string line;
-	int no = 0, rc, at = 0;
+	int no = 0, rc, at = 0, last_line = 0;
 	const char *why = "";
+	char jump[128];
 	double last = -INFINITY;
 	while ((rc = bounded_line(in, line, &why)) > 0) {
 		if (++no > MAX_RGB_LINES) {
@@ -150,11 +155,29 @@ bool read_rgb_txt(SfmRun &r, std::vector<FrameRef> &out)
 			rc = -1;
 			break;
 		}
+		if (std::fabs(f.t) > MAX_ABS_T) {
+			why = "timestamp beyond +-2^33 s (seconds expected)";
+			at = no;
+			rc = -1;
+			break;
+		}
 		if (f.t <= last) {
+			if (last - f.t > MAX_BACKSTEP_S) {
+				// a clock jump: dropping every later frame would lose them silently
+				snprintf(
+				    jump, sizeof(jump),
+				    "timestamp %.6f is %.3g s behind line %d's (a clock jump?)",
+				    f.t, last - f.t, last_line);
+				why = jump;
+				at = no;
+				rc = -1;
+				break;
+			}
 			r.frames_dropped++;
 			continue;
 		}
 		last = f.t;
+		last_line = no;
 		out.push_back(f);
 	}
 	fclose(in);
