@@ -51,7 +51,7 @@ LIB_SIM     = $(B)/lib/libhesim.a
 LIB_SOLVER  = $(B)/lib/libhesolver.a
 LIB_DRIVERS = $(B)/lib/libhedrivers.a
 LIB_DAEMON  = $(B)/lib/libhedaemon.a
-ALL_LIBS    = $(LIB_DAEMON) $(LIB_SIM) $(LIB_SOLVER) $(LIB_DRIVERS)
+ALL_LIBS    = $(LIB_DAEMON) $(B)/lib/libhereport.a $(LIB_SIM) $(LIB_SOLVER) $(LIB_DRIVERS)
 LINK_LIBS   = -Wl,--start-group $(ALL_LIBS) -Wl,--end-group
 
 BINS =

@@ -188,6 +188,93 @@ int he_solve_all(he_solver *s, const he_pose *hand, size_t n_hand, const he_pose
 int he_result_to_json(const he_result *r, const he_result *all, size_t n_all, char *buf,
                       size_t len);
 
+/* ---------------------------------------------------------- diagnostics */
+/*
+ * What the calibration report (report/report.h) draws, from the streams and a
+ * result (solver/diagnostics.cc). The eye stream may hold segments
+ * (INTERFACES.md): eye_segment, where given, holds one segment number per eye
+ * pose (non-decreasing); NULL is one segment. Nothing is related across
+ * segments. Hand poses are interpolated as he_interp_pose does (linear +
+ * SLERP, refused across gaps over max_gap_s).
+ */
+
+/* How a frame stands in he_frame_fits. */
+enum he_frame_class {
+	HE_FRAME_USED = 0,    /* agrees with the other frames of its segment */
+	HE_FRAME_OUTLIER = 1, /* beyond the 99.99 % bound of the noise the fit found */
+	HE_FRAME_NO_HAND = 2, /* no hand pose at t + d (tracker gap, outside its span) */
+	HE_FRAME_NO_FIT = 3,  /* its segment has too few frames with a hand pose to align */
+};
+
+/* One eye pose against the hand through a result's X (see he_frame_fits). */
+typedef struct he_frame_fit {
+	double t;         /* eye timestamp, camera clock */
+	int segment;      /* its eye segment */
+	int cls;          /* enum he_frame_class */
+	double p_hand[3]; /* position of T_tracker_marker(t + d) X, metres, tracker frame */
+	double p_eye[3];  /* position of S T_world_camera(t), metres, tracker frame */
+	double rot_deg;   /* angle between the two orientations, degrees */
+	double trans_mm;  /* |p_hand - p_eye|, mm */
+} he_frame_fit;
+
+/*
+ * Maps every eye pose into the tracker frame: with X, scale and d of r
+ * (status ok or rejected; a failed result has no X: -EINVAL), one similarity
+ * S per segment is fitted (rotation by the chordal mean, translation by the
+ * mean, at r's scale), the frames whose 6-vector residual is beyond the
+ * chi-square (6 dof) 99.99 % bound of the robust noise estimate are marked
+ * outliers and S refitted without them (twice). Fills ret[0..n_eye) and
+ * *ret_outliers (may be NULL). -EINVAL for bad arguments or malformed poses.
+ */
+int he_frame_fits(const he_pose *hand, size_t n_hand, const he_pose *eye, size_t n_eye,
+                  const int *eye_segment, const he_result *r, double max_gap_s, he_frame_fit *ret,
+                  size_t *ret_outliers);
+
+/*
+ * The angular-speed correlation behind the automatic time offset
+ * (timeoffset.cc's measure: speeds over eye intervals of 0.12 s, gross eye
+ * outliers left out, spikes clipped, intervals within one segment), as a
+ * curve: ret_ncc[k] is the normalised cross-correlation at the offset
+ * ret_lag_s[k] = centre_s - range_s + k step_s, for offsets up to
+ * centre_s + range_s (NAN where the hand overlaps fewer than 20 intervals or
+ * 30 % of them, the coarse search's rule).
+ * Fills up to cap points and *ret_n. -EINVAL for bad arguments, -ENODATA if
+ * the eye stream has fewer than 20 intervals.
+ */
+int he_offset_curve(const he_pose *hand, size_t n_hand, const he_pose *eye, size_t n_eye,
+                    const int *eye_segment, double centre_s, double range_s, double step_s,
+                    double max_gap_s, double *ret_lag_s, double *ret_ncc, size_t cap,
+                    size_t *ret_n);
+
+/*
+ * The speeds that he_offset_curve correlates, at offset d: for every eye
+ * interval, its start time (camera clock), the eye's angular speed and the
+ * hand's over the same interval shifted by d (NAN where the hand cannot be
+ * interpolated), degrees per second. Fills up to cap and *ret_n; -EINVAL for
+ * bad arguments, -ENODATA without intervals.
+ */
+int he_angular_speeds(const he_pose *hand, size_t n_hand, const he_pose *eye, size_t n_eye,
+                      const int *eye_segment, double d, double max_gap_s, double *ret_t,
+                      double *ret_eye_dps, double *ret_hand_dps, size_t cap, size_t *ret_n);
+
+/* One relative hand rotation (see he_motion_axes). */
+typedef struct he_motion_axis {
+	double axis[3];   /* unit rotation axis in the marker frame, z >= 0 (axis ~ -axis) */
+	double angle_deg; /* rotation angle, degrees */
+} he_motion_axis;
+
+/*
+ * The rotation axes the recording offers: relative rotations
+ * R_A = R_i^T R_j of the hand between pairs of instants drawn at random
+ * (seed), those at the eye timestamps + d of one segment when n_eye > 0, else
+ * the hand poses themselves; pairs rotating less than min_angle_deg are not
+ * drawn (their axis is noise). Fills up to cap and *ret_n (fewer if the
+ * motion offers fewer). -EINVAL for bad arguments.
+ */
+int he_motion_axes(const he_pose *hand, size_t n_hand, const he_pose *eye, size_t n_eye,
+                   const int *eye_segment, double d, double max_gap_s, double min_angle_deg,
+                   unsigned seed, he_motion_axis *ret, size_t cap, size_t *ret_n);
+
 /* ------------------------------------------------------------------ sfm */
 
 /* Pinhole camera with OpenCV's distortion model. */

@@ -13,6 +13,7 @@ PKGS=(
 	umockdev libumockdev-dev
 	python3-numpy python3-opencv
 	iproute2 tcpdump valgrind
+	chromium fonts-dejavu-core
 )
 missing=()
 for p in "${PKGS[@]}"; do

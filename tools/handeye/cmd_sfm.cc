@@ -23,6 +23,7 @@
 #include "drivers/tracker.h"
 #include "handeye.h"
 #include "tools/handeye/cmd.h"
+#include "tools/handeye/report_cli.h"
 
 namespace
 {
@@ -73,6 +74,7 @@ struct SfmRun {
 	he_sfm *keep = nullptr; // calibrate: the reconstruction, kept for he_sfm_refine
 	std::string error;      // unreadable input (exit 2)
 	std::string failure;    // reconstruction failed (exit 1)
+	std::string report;     // calibrate --report DIR ("" none)
 };
 
 // Reads rgb.txt ("timestamp path", '#' comments) into (line, t, path).
@@ -322,6 +324,8 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 			r.use_camera = false;
 		} else if (a == "--no-refine" && !out) {
 			r.refine = false;
+		} else if (a == "--report" && !out && has) {
+			r.report = argv[++i];
 		} else if (a == "--features" && has &&
 		           parse_int(argv[i + 1], 8, 5000, r.features)) {
 			i++;
@@ -510,10 +514,12 @@ double time_prior(const Hand &h, const std::vector<he_pose> &eye, const char **r
 
 const char *CAL_USAGE =
     "usage: handeye calibrate SESSION [--no-camera] [--no-refine] [--features N] [--threads N]\n"
+    "       [--report DIR]\n"
     "  tracker.pcap (else hand.tum) -> hand poses; rgb.txt frames -> SfM; he_solve with\n"
     "  the time offset searched around a prior from the recordings' stamps and the scale\n"
     "  estimated; then the tracker-aided bundle adjustment (he_sfm_refine; --no-refine:\n"
-    "  skip it). Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n";
+    "  skip it). Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n"
+    "  --report DIR  also write the calibration report DIR/index.html (figures; offline)\n";
 
 // Prints the result JSON with the pipeline's own members appended.
 void print_result(const he_result &res, const SfmRun &r, const Hand &h, double prior,
@@ -534,12 +540,53 @@ void print_result(const he_result &res, const SfmRun &r, const Hand &h, double p
 	printf("}}\n");
 }
 
+// --report DIR: the calibration report of this run (report/report.h);
+// 0 (also without --report) or -errno, the message printed.
+int cal_report(const SfmRun &r, const Hand &h, const he_result &res, const he_solve_options *o,
+               double prior, const char *how)
+{
+	if (r.report.empty()) {
+		return 0;
+	}
+	const he_sfm_summary &s = r.sum;
+	std::string details =
+	    "Hand poses: " + h.source + ", " + std::to_string(h.poses.size()) + " poses" +
+	    (h.body >= 0 ? " of body " + std::to_string(h.body) : std::string()) + "\n";
+	char line[512];
+	snprintf(line, sizeof(line),
+	         "Structure-from-motion: %d of %d frames registered, reprojection RMS %.2f px, "
+	         "intrinsics %s (f %.1f px); %s\n",
+	         s.frames_registered, s.frames_in, s.reproj_rms_px,
+	         s.intrinsics_known ? "from camera.yaml" : "estimated", s.fx_estimated, s.message);
+	details += line;
+	snprintf(line, sizeof(line), "Time offset search: around %.3f s (%s)\n", prior, how);
+	details += *how ? line : "";
+	std::vector<double> missing;
+	for (const auto &u : r.unregistered) {
+		missing.push_back(u.first);
+	}
+	he_report_input in{};
+	in.title = r.session.c_str();
+	in.source = "handeye calibrate";
+	in.hand = h.poses.data();
+	in.n_hand = h.poses.size();
+	in.eye = r.poses.data();
+	in.n_eye = r.poses.size();
+	in.eye_missing_t = missing.data();
+	in.n_eye_missing = missing.size();
+	in.result = &res;
+	in.options = o;
+	in.details = details.c_str();
+	return handeye_report_write("calibrate", r.report.c_str(), &in);
+}
+
 } // namespace
 
 HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + SfM + hand-eye")
 {
 	SfmRun r;
-	if (!parse_common(argc, argv, r, nullptr, CAL_USAGE)) {
+	if (!parse_common(argc, argv, r, nullptr, CAL_USAGE) ||
+	    (!r.report.empty() && handeye_report_check("calibrate", r.report.c_str()) < 0)) {
 		return HANDEYE_EXIT_USAGE;
 	}
 	Hand h;
@@ -559,7 +606,8 @@ HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + S
 		snprintf(res.reason, sizeof(res.reason), "structure-from-motion failed: %s",
 		         r.failure.c_str());
 		print_result(res, r, h, prior, how);
-		return HANDEYE_EXIT_REJECTED;
+		return cal_report(r, h, res, nullptr, prior, how) < 0 ? HANDEYE_EXIT_USAGE
+		                                                      : HANDEYE_EXIT_REJECTED;
 	}
 	prior = time_prior(h, r.poses, &how);
 	he_solve_options o;
@@ -585,5 +633,8 @@ HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + S
 	}
 	he_sfm_free(r.keep);
 	print_result(res, r, h, prior, how);
+	if (cal_report(r, h, res, &o, prior, how) < 0) {
+		return HANDEYE_EXIT_USAGE;
+	}
 	return res.status == HE_STATUS_OK ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
 }

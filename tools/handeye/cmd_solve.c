@@ -11,6 +11,7 @@
 
 #include "handeye.h"
 #include "tools/handeye/cmd.h"
+#include "tools/handeye/report_cli.h"
 
 #define SOLVE_JSON_BYTES (256 * 1024)
 #define SOLVE_MAX_RESULTS 32
@@ -19,7 +20,8 @@
 
 struct solve_args {
 	const char *hand, *eye;
-	int all; /* --method all */
+	int all;            /* --method all */
+	const char *report; /* --report DIR, or NULL */
 	he_solve_options opt;
 };
 
@@ -33,7 +35,7 @@ static void solve_usage(FILE *f)
 	fprintf(f,
 	        "usage: handeye solve --hand HAND.tum --eye EYE.tum [--method NAME|all]\n"
 	        "       [--time-offset auto|SECONDS] [--scale estimate|fixed] [--select vq|all]\n"
-	        "       [--scale-fixed M_PER_EYE_UNIT] [--max-pairs N] [--seed N]\n"
+	        "       [--scale-fixed M_PER_EYE_UNIT] [--max-pairs N] [--seed N] [--report DIR]\n"
 	        "methods:");
 	for (const char *const *m = he_method_names(); *m; m++) {
 		fprintf(f, " %s", *m);
@@ -73,6 +75,8 @@ static int solve_flag(struct solve_args *a, const char *flag, const char *val)
 		a->hand = val;
 	} else if (!strcmp(flag, "--eye")) {
 		a->eye = val;
+	} else if (!strcmp(flag, "--report")) {
+		a->report = val; /* the calibration report, report/report.h */
 	} else if (!strcmp(flag, "--method")) {
 		a->all = !strcmp(val, "all");
 		if (!a->all && !known_method(val)) {
@@ -224,7 +228,7 @@ HANDEYE_COMMAND(solve, "extended hand-eye calibration of two TUM trajectories")
 		solve_usage(stdout);
 		return HANDEYE_EXIT_OK;
 	}
-	if (rc < 0) {
+	if (rc < 0 || (a.report && handeye_report_check("solve", a.report) < 0)) {
 		return HANDEYE_EXIT_USAGE; /* the one-line message is printed */
 	}
 	if (solve_read(a.hand, &hand) < 0 || solve_read(a.eye, &eye) < 0) {
@@ -243,6 +247,19 @@ HANDEYE_COMMAND(solve, "extended hand-eye calibration of two TUM trajectories")
 		goto cleanup;
 	}
 	exit_code = r.status == HE_STATUS_OK ? HANDEYE_EXIT_OK : HANDEYE_EXIT_REJECTED;
+	if (a.report) {
+		he_report_input in = {.title = a.eye,
+		                      .source = "handeye solve",
+		                      .hand = hand.poses,
+		                      .n_hand = hand.n,
+		                      .eye = eye.poses,
+		                      .n_eye = eye.n,
+		                      .result = &r,
+		                      .options = &a.opt};
+		if (handeye_report_write("solve", a.report, &in) < 0) {
+			exit_code = HANDEYE_EXIT_USAGE;
+		}
+	}
 cleanup:
 	he_free(hand.poses);
 	he_free(eye.poses);
