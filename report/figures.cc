@@ -60,8 +60,8 @@ std::vector<Check> checks(const Data &D)
 {
 	const he_result &r = D.r;
 	const he_solve_options &o = D.o;
-	bool computed = r.status != HE_STATUS_FAILED;
-	bool motion = computed || r.pairs_used > 0 || r.motion_rot_deg > 0;
+	bool computed = D.has_x;
+	bool motion = r.status != HE_STATUS_FAILED; // the motion gate ran
 	std::vector<Check> c = {
 	    {"Movements used", (double)r.pairs_used, (double)o.gate_min_pairs, true, "", 0, motion},
 	    {"Median rotation of the movements", r.motion_rot_deg, o.gate_min_rot_deg, true,
@@ -508,10 +508,15 @@ std::string section_verdict(const Data &D)
 	    "No calibration could be computed from this recording. Record again as the reason "
 	    "says."};
 	int st = r.status == HE_STATUS_OK ? 0 : r.status == HE_STATUS_REJECTED ? 1 : 2;
+	const char *meaning = MEANING[st];
+	if (st == 1 && !D.has_x) {
+		meaning = "The recording cannot give a trustworthy calibration: nothing to use. "
+		          "Record again as the reason says.";
+	}
 	std::string o =
 	    fmt("<header class=\"verdict %s\" data-figure=\"verdict\">\n", status_word(r.status));
 	o += "<div class=\"status\">" + std::string(HEAD[st]) + "</div>\n";
-	o += "<div class=\"meaning\">" + std::string(MEANING[st]) + "</div>\n";
+	o += "<div class=\"meaning\">" + std::string(meaning) + "</div>\n";
 	if (r.reason[0]) {
 		o += "<div class=\"reason\">Reason: " + esc(r.reason) + "</div>\n";
 	}
@@ -548,7 +553,8 @@ std::string section_paths(const Data &D)
 {
 	std::string head = "Tracker path against the camera path mapped through X";
 	if (!D.has_x || D.fits.empty()) {
-		std::string why = !D.fits_why.empty() ? D.fits_why : "no hand-eye transform X";
+		std::string why =
+		    !D.fits_why.empty() ? D.fits_why : "no hand-eye transform X was computed";
 		if (D.in->n_hand == 0) {
 			return figure("paths", head, "", why + "; no tracker poses either", "");
 		}
@@ -591,8 +597,9 @@ std::string section_residuals(const Data &D)
 {
 	std::string head = "Per-frame residuals";
 	if (!D.has_x || D.fits.empty()) {
-		return figure("residuals", head, "",
-		              !D.fits_why.empty() ? D.fits_why : "no hand-eye transform X", "");
+		return figure(
+		    "residuals", head, "",
+		    !D.fits_why.empty() ? D.fits_why : "no hand-eye transform X was computed", "");
 	}
 	std::vector<double> ts;
 	for (const he_frame_fit &f : D.fits) {

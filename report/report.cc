@@ -65,7 +65,7 @@ void compute_fits(Data *D)
 {
 	const he_report_input &in = *D->in;
 	if (!D->has_x) {
-		D->fits_why = "no hand-eye transform X (the calibration failed)";
+		D->fits_why = "no hand-eye transform X was computed (see the reason at the top)";
 		return;
 	}
 	if (in.n_eye == 0 || in.n_hand == 0) {
@@ -408,8 +408,11 @@ int write_report(const char *dir, const he_report_input *in, Fail *f)
 		*f = {-EINVAL, "report: options.max_gap_s must be positive"};
 		return f->rc;
 	}
-	D.has_x = D.r.status != HE_STATUS_FAILED && D.r.scale_m_per_eye_unit > 0 &&
-	          std::isfinite(D.r.scale_m_per_eye_unit);
+	// A computed X always has its residual measured (api.cc finish_result); a
+	// result rejected by the motion gate after every method failed keeps the
+	// identity and no residual: it has no X to draw.
+	D.has_x = D.r.status != HE_STATUS_FAILED && D.r.residual_pairs > 0 &&
+	          D.r.scale_m_per_eye_unit > 0 && std::isfinite(D.r.scale_m_per_eye_unit);
 	D.d = D.has_x ? D.r.time_offset_s : D.o.time_offset_s;
 	D.t0 = in->n_eye ? in->eye[0].t : in->n_hand ? in->hand[0].t - D.d : 0;
 	if (compute_axes(&D) < 0) {

@@ -35,10 +35,13 @@ const int FIT_ROUNDS = 3;
 // Chi-square quantile, 6 dof, at 1 - 1e-4 (the joint method's rejection rate
 // kRejectP): P(chi2_6 > x) = exp(-x/2) (1 + x/2 + x^2/8) = 1e-4 at 27.86.
 const double FIT_CHI2_6_REJECT = 27.86;
-// Noise floors of the robust sigmas (noise-free data would divide by 0):
-// far below any tracker's or SfM's noise.
-const double FIT_ROT_FLOOR_RAD = 1e-6;
-const double FIT_POS_FLOOR_M = 1e-6;
+// Floors of the robust sigmas: half the per-axis noise of a good optical
+// tracker on an endoscope (0.05 deg, 0.1 mm; the noise model of the tests).
+// Below them a residual's spread is not noise but the hand's interpolation
+// between samples (systematic, up to 0.02 deg and 0.06 mm at 60 Hz for
+// hand-held motion), which a MAD sigma would turn into false outliers.
+const double FIT_ROT_FLOOR_RAD = 0.025 * M_PI / 180;
+const double FIT_POS_FLOOR_M = 5e-5;
 
 // ---- offset correlation: timeoffset.cc's constants, same names
 const double OFS_BASELINE_S = 0.12;
@@ -98,9 +101,10 @@ struct FitFrame {
 	bool inlier = false;
 };
 
-// Fits S (rotation, translation at scale s) of one segment's inliers
-// [b, e); false if the segment has too few of them.
-bool fit_similarity(const std::vector<FitFrame> &f, size_t b, size_t e, double s,
+// Fits S of one segment's inliers [b, e): its rotation by the chordal mean,
+// then its translation at scale *s, or (fit_scale) its scale and translation
+// by least squares; false if the segment has too few inliers.
+bool fit_similarity(const std::vector<FitFrame> &f, size_t b, size_t e, bool fit_scale, double *s,
                     Eigen::Matrix3d *RS, Eigen::Vector3d *tS)
 {
 	Eigen::Matrix3d M = Eigen::Matrix3d::Zero();
@@ -115,13 +119,28 @@ bool fit_similarity(const std::vector<FitFrame> &f, size_t b, size_t e, double s
 		return false;
 	}
 	*RS = he::nearest_rotation(M);
-	Eigen::Vector3d acc = Eigen::Vector3d::Zero();
+	Eigen::Vector3d ch = Eigen::Vector3d::Zero(), ce = Eigen::Vector3d::Zero();
 	for (size_t k = b; k < e; k++) {
 		if (f[k].inlier) {
-			acc += f[k].HX.t - s * *RS * f[k].E.t;
+			ch += f[k].HX.t / static_cast<double>(n);
+			ce += f[k].E.t / static_cast<double>(n);
 		}
 	}
-	*tS = acc / static_cast<double>(n);
+	if (fit_scale) {
+		double num = 0, den = 0;
+		for (size_t k = b; k < e; k++) {
+			if (f[k].inlier) {
+				Eigen::Vector3d q = *RS * (f[k].E.t - ce);
+				num += (f[k].HX.t - ch).dot(q);
+				den += q.squaredNorm();
+			}
+		}
+		if (!(den > 0) || !(num > 0)) {
+			return false;
+		}
+		*s = num / den;
+	}
+	*tS = ch - *s * *RS * ce;
 	return true;
 }
 
@@ -145,9 +164,10 @@ void robust_component(const std::vector<FitFrame> &f, int c, double *ret_med, do
 
 // One round: S per segment on the inliers, residuals of every frame, then
 // the inliers reclassified against the robust noise of this round.
-void fit_round(std::vector<FitFrame> &f, const int *seg, double s, he_frame_fit *out)
+void fit_round(std::vector<FitFrame> &f, const int *seg, double scale, he_frame_fit *out)
 {
 	size_t n = f.size();
+	bool several = n > 0 && seg_of(seg, 0) != seg_of(seg, n - 1);
 	for (size_t b = 0; b < n;) {
 		size_t e = b;
 		while (e < n && seg_of(seg, e) == seg_of(seg, b)) {
@@ -155,7 +175,8 @@ void fit_round(std::vector<FitFrame> &f, const int *seg, double s, he_frame_fit 
 		}
 		Eigen::Matrix3d RS;
 		Eigen::Vector3d tS;
-		bool ok = fit_similarity(f, b, e, s, &RS, &tS);
+		double s = scale;
+		bool ok = fit_similarity(f, b, e, several, &s, &RS, &tS);
 		for (size_t k = b; k < e; k++) {
 			FitFrame &x = f[k];
 			x.fitted = ok && x.has_hand;

@@ -221,7 +221,8 @@ typedef struct he_frame_fit {
  * Maps every eye pose into the tracker frame: with X, scale and d of r
  * (status ok or rejected; a failed result has no X: -EINVAL), one similarity
  * S per segment is fitted (rotation by the chordal mean, translation by the
- * mean, at r's scale), the frames whose 6-vector residual is beyond the
+ * mean at r's scale; with several segments, each reconstructed in a unit of
+ * its own, every segment's scale is fitted too), the frames whose 6-vector residual is beyond the
  * chi-square (6 dof) 99.99 % bound of the robust noise estimate are marked
  * outliers and S refitted without them (twice). Fills ret[0..n_eye) and
  * *ret_outliers (may be NULL). -EINVAL for bad arguments or malformed poses.
