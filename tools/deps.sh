@@ -14,6 +14,7 @@ PKGS=(
 	python3-numpy python3-opencv
 	iproute2 tcpdump valgrind
 	man-db groff-base
+	chromium fonts-dejavu-core
 )
 missing=()
 for p in "${PKGS[@]}"; do
