@@ -238,6 +238,12 @@ typedef struct he_sfm_summary {
 	double track_ms;                   /* feature tracking time spent in he_sfm_add_frame */
 	int init_frames[2];                /* the initial keyframe pair */
 	int observations; /* 2-D observations used by the final bundle adjustment */
+	/* extensions (real footage): motion blur and the broken chain */
+	int frames_blurred;      /* frames whose sharpness is a low outlier of the session's */
+	double sharpness_median; /* median variance of the Laplacian over the frames */
+	double blur_threshold;   /* below it a frame counts as blurred (not a keyframe) */
+	int segments;            /* reconstruction segments of the chain (1: unbroken) */
+	int segment_frames;      /* frames registered in any segment */
 } he_sfm_summary;
 
 typedef struct he_sfm he_sfm;
@@ -291,6 +297,22 @@ const char *he_sfm_frame_note(const he_sfm *s, size_t i);
  * -ENODATA if s holds no reconstruction.
  */
 int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, double max_gap_s, he_result *r);
+
+/*
+ * Hand-eye solve (he_solve with options o, NULL = defaults) on the last
+ * he_sfm_run of s. One reconstruction segment: he_solve on its poses (those
+ * he_sfm_run returned). A broken chain: every segment of at least 10 poses
+ * takes part with its own similarity (rotation, translation, scale) to the
+ * tracker, sharing X and the time offset (R_X from the movements within the
+ * segments, the similarities fitted on X, he_solve on the joined stream in
+ * the tracker frame, refitted until X settles); s then holds the joined
+ * reconstruction, so that he_sfm_refine adjusts all segments together.
+ * *ret_segments, *ret_frames (either may be NULL): segments and eye poses
+ * in the solve. Returns as he_solve (its message: he_sfm_errmsg); -ENODATA if
+ * s holds no reconstruction.
+ */
+int he_sfm_solve(he_sfm *s, const he_solve_options *o, const he_pose *hand, size_t n_hand,
+                 he_result *ret, int *ret_segments, int *ret_frames);
 
 #ifdef __cplusplus
 }

@@ -8,6 +8,7 @@
 // observations of a pose to about sigma/(f sqrt(n)). Each bound below is
 // that figure times a safety factor (named), never a value read off a run.
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <map>
@@ -771,11 +772,184 @@ START_TEST(test_reconstruct_broken_chain)
 		                  !strstr(r.why_not[k].c_str(), "segment"),
 		              "frame %d: %s", k, r.why_not[k].c_str());
 	}
+	// every segment's own reconstruction is kept for the tracker to join
+	ck_assert_int_eq((int)r.parts.size(), 2);
+	ck_assert_int_eq(r.parts[0].n_registered, NA);
+	ck_assert_int_eq(r.parts[1].n_registered, NB);
 	o.reinit = false;
 	Recon r1;
 	ck_assert(reconstruct(ts, &a.cam, o, r1));
 	ck_assert_int_eq(r1.n_registered, NA);
 	ck_assert_int_eq((int)r1.segments.size(), 1);
+}
+END_TEST
+
+// ------------------------------------------------------------ segments joined by the tracker
+
+he_pose pose_from(const Eigen::Matrix3d &R, const Eigen::Vector3d &t, double time)
+{
+	Eigen::Quaterniond q(R);
+	q.normalize();
+	if (q.w() < 0) {
+		q.coeffs() *= -1;
+	}
+	he_pose p;
+	p.t = time;
+	p.q[0] = q.w();
+	p.q[1] = q.x();
+	p.q[2] = q.y();
+	p.q[3] = q.z();
+	for (int k = 0; k < 3; k++) {
+		p.p[k] = t[k];
+	}
+	return p;
+}
+
+Eigen::Matrix3d exp_so3(const Eigen::Vector3d &w)
+{
+	double a = w.norm();
+	return a > 0 ? Eigen::AngleAxisd(a, w / a).toRotationMatrix() : Eigen::Matrix3d::Identity();
+}
+
+// Hand-held sweep: rotation about three axes, a few centimetres of motion.
+void hand_motion(double t, Eigen::Matrix3d &R, Eigen::Vector3d &p)
+{
+	R = exp_so3(
+	    Eigen::Vector3d(0.5 * sin(1.3 * t), 0.4 * sin(0.9 * t + 1), 0.6 * sin(0.7 * t + 2)));
+	p = Eigen::Vector3d(0.08 * sin(0.8 * t), 0.06 * sin(1.1 * t + 0.5),
+	                    0.05 * sin(0.6 * t + 1.5)) +
+	    Eigen::Vector3d(0.2, -0.1, 1.0);
+}
+
+// Three eye segments of one hand-held sweep, each in its own similarity
+// frame (rotation, translation and scale differ), with pose noise; gaps
+// between them. solve_segments recovers X and the time offset; the same
+// poses read as one stream (segments ignored) do not.
+START_TEST(test_solve_segments)
+{
+	const double D = -0.025, HAND_HZ = 100, EYE_HZ = 30, T_END = 12;
+	const double NOISE_RAD = 2e-4, NOISE_M = 2e-5; // per eye pose, per axis
+	Eigen::Matrix3d RX = exp_so3(Eigen::Vector3d(0.3, -1.2, 0.7));
+	Eigen::Vector3d tX(-0.03, 0.18, 0.09);
+	std::vector<he_pose> hand;
+	for (double t = 0; t <= T_END + 1; t += 1 / HAND_HZ) {
+		Eigen::Matrix3d R;
+		Eigen::Vector3d p;
+		hand_motion(t, R, p);
+		hand.push_back(pose_from(R, p, t));
+	}
+	const double seg_t[3][2] = {{0.5, 3.5}, {4.0, 7.5}, {8.2, 12.0}};
+	const double seg_s[3] = {2.5, 0.4, 7.0};
+	std::mt19937 rng(SEED);
+	std::normal_distribution<double> g(0, 1);
+	std::vector<std::vector<he_pose>> segs(3);
+	std::vector<he_pose> flat;
+	for (int k = 0; k < 3; k++) {
+		Eigen::Matrix3d RS = exp_so3(Eigen::Vector3d(0.9 * k + 0.2, -0.5 * k, 1.1 - k));
+		Eigen::Vector3d tS(0.3 * k - 0.2, 0.1 * k, -0.4 * k + 0.1);
+		for (double t = seg_t[k][0]; t <= seg_t[k][1]; t += 1 / EYE_HZ) {
+			Eigen::Matrix3d R;
+			Eigen::Vector3d p;
+			hand_motion(t + D, R, p);
+			Eigen::Matrix3d RC = R * RX;
+			Eigen::Vector3d tC = R * tX + p;
+			// C = S_k E: E = S_k^-1 C
+			Eigen::Matrix3d RE =
+			    RS.transpose() * RC *
+			    exp_so3(NOISE_RAD * Eigen::Vector3d(g(rng), g(rng), g(rng)));
+			Eigen::Vector3d tE =
+			    RS.transpose() * (tC - tS) / seg_s[k] +
+			    NOISE_M / seg_s[k] * Eigen::Vector3d(g(rng), g(rng), g(rng));
+			segs[k].push_back(pose_from(RE, tE, t));
+			flat.push_back(segs[k].back());
+		}
+	}
+	he_solve_options o;
+	he_solve_options_init(&o);
+	o.time_offset_auto = 1;
+	o.scale_estimate = 1;
+	SegmentSolve ss = solve_segments(o, hand, segs);
+	ck_assert_msg(ss.ok, "%s", ss.err.c_str());
+	ck_assert_int_eq((int)ss.used.size(), 3);
+	ck_assert_int_eq((int)ss.joined.size(), (int)flat.size());
+	Eigen::Matrix3d R;
+	Eigen::Vector3d t;
+	for (int a = 0; a < 3; a++) {
+		for (int b = 0; b < 3; b++) {
+			R(a, b) = ss.res.T_marker_camera[a][b];
+		}
+		t[a] = ss.res.T_marker_camera[a][3];
+	}
+	double e_deg = Eigen::AngleAxisd(R.transpose() * RX).angle() * 180 / M_PI;
+	double e_mm = (t - tX).norm() * 1e3;
+	double e_ms = std::fabs(ss.res.time_offset_s - D) * 1e3;
+	fprintf(stderr,
+	        "segments: X off by %.4f deg, %.3f mm, offset %.3f ms (sigma %.4f deg, %.3f mm), "
+	        "status %d %s\n",
+	        e_deg, e_mm, e_ms, ss.res.sigma_rot_deg, ss.res.sigma_trans_mm, ss.res.status,
+	        ss.res.reason);
+	// the noise-implied error (SAFETY x the solve's own sigma, which follows
+	// NOISE_RAD and NOISE_M) bounds the error
+	ck_assert_msg(e_deg < SAFETY * ss.res.sigma_rot_deg, "%.4f deg", e_deg);
+	ck_assert_msg(e_mm < SAFETY * ss.res.sigma_trans_mm, "%.3f mm", e_mm);
+	ck_assert_msg(e_ms < 1.0, "offset off by %.3f ms", e_ms);
+	for (int k = 0; k < 3; k++) {
+		ck_assert_msg(std::fabs(ss.S[k].s * seg_s[k] - 1) < 1e-2, "segment %d scale %.4f",
+		              k, ss.S[k].s * seg_s[k]);
+	}
+	// one stream: the segments' frames disagree, X cannot come out right
+	he_solver *sv = he_solver_new(&o);
+	he_result one;
+	ck_assert_int_eq(he_solve(sv, hand.data(), hand.size(), flat.data(), flat.size(), &one), 0);
+	he_solver_free(sv);
+	Eigen::Matrix3d R1;
+	for (int a = 0; a < 3; a++) {
+		for (int b = 0; b < 3; b++) {
+			R1(a, b) = one.T_marker_camera[a][b];
+		}
+	}
+	double e1 = Eigen::AngleAxisd(R1.transpose() * RX).angle() * 180 / M_PI;
+	ck_assert_msg(one.status != HE_STATUS_OK || e1 > 100 * e_deg,
+	              "as one stream: status %d, %.3f deg", one.status, e1);
+}
+END_TEST
+
+// The blur rule: the session's own sharpness distribution, a low outlier is
+// blurred; a uniformly soft session has none.
+START_TEST(test_blurred_frames)
+{
+	TrackSet ts;
+	std::mt19937 rng(SEED);
+	std::normal_distribution<double> g(0, 0.15);
+	for (int i = 0; i < 200; i++) {
+		ts.sharpness.push_back(140 * std::exp(g(rng)));
+	}
+	double thr, med;
+	std::vector<char> b = blurred_frames(ts, &thr, &med);
+	int n0 = (int)std::count(b.begin(), b.end(), 1);
+	ck_assert_msg(n0 <= 2, "%d of 200 lognormal frames called blurred", n0);
+	ts.sharpness[50] = 35; // a motion-blurred frame (the real session's lowest)
+	ts.sharpness[51] = 60;
+	b = blurred_frames(ts, &thr, &med);
+	ck_assert(b[50] && b[51]);
+	ck_assert_msg(thr > 60 && thr < med, "threshold %.1f, median %.1f", thr, med);
+	// a softer session (every frame at a quarter): the same relative rule
+	for (double &v : ts.sharpness) {
+		v *= 0.25;
+	}
+	std::vector<char> b2 = blurred_frames(ts, &thr, &med);
+	ck_assert(b2 == b);
+	// the measure: blurring an image lowers it
+	cv::Mat img(H, W, CV_8UC1);
+	cv::randu(img, 0, 255);
+	cv::GaussianBlur(img, img, cv::Size(0, 0), 1.5);
+	cv::Mat soft;
+	cv::GaussianBlur(img, soft, cv::Size(0, 0), 2.0);
+	Tracker tk{TrackerOptions()};
+	tk.add(img, 0);
+	tk.add(soft, 1.0 / 30);
+	ck_assert_msg(tk.set().sharpness[1] < 0.5 * tk.set().sharpness[0], "%.1f vs %.1f",
+	              tk.set().sharpness[1], tk.set().sharpness[0]);
 }
 END_TEST
 
@@ -883,6 +1057,8 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_reconstruct_estimated);
 	tcase_add_test(t, test_reconstruct_still);
 	tcase_add_test(t, test_reconstruct_broken_chain);
+	tcase_add_test(t, test_solve_segments);
+	tcase_add_test(t, test_blurred_frames);
 	suite_add_tcase(s, t);
 	t = tcase_create("api");
 	tcase_add_test(t, test_api_frames);

@@ -494,7 +494,8 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 			continue;
 		}
 		failed = 0;
-		if (std::abs(k - last_key) < o_.key_step && k != hi && k != lo) {
+		bool blurred = o_.no_key && k < (int)o_.no_key->size() && (*o_.no_key)[k];
+		if ((std::abs(k - last_key) < o_.key_step || blurred) && k != hi && k != lo) {
 			continue;
 		}
 		last_key = k;
@@ -766,7 +767,14 @@ void pick_segment(std::vector<Segment> &segs, const std::vector<std::string> &sk
 			why[f] = skipped[f];
 		}
 	}
+	std::vector<Recon> parts;
+	if (segs.size() > 1) {
+		for (const Segment &sg : segs) {
+			parts.push_back(sg.r);
+		}
+	}
 	ret = std::move(segs[best].r);
+	ret.parts = std::move(parts);
 	ret.why_not = why;
 	ret.segment = (int)best;
 	for (const Segment &sg : segs) {

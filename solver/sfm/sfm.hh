@@ -84,7 +84,15 @@ struct TrackSet {
 	int corners_rejected_weak = 0; // corners refused as below the noise floor
 	double noise_sigma = 0;        // estimated sensor noise of frame 0, grey levels
 	long lost_klt = 0, lost_fb = 0, lost_border = 0, lost_saturated = 0; // why tracks ended
+	std::vector<double> sharpness; // frame -> variance of the Laplacian (grey levels^2)
 };
+
+// Motion blur from the session's own sharpness statistics: a frame is blurred
+// if its log sharpness lies more than BLUR_MAD_SIGMAS robust sigmas (MAD)
+// below the median log sharpness of all frames (the session's own spread,
+// not an absolute level: texture and exposure set the scale). Fills *ret_thr
+// with the sharpness below which a frame counts (0 for fewer than 3 frames).
+std::vector<char> blurred_frames(const TrackSet &ts, double *ret_thr, double *ret_median);
 
 struct TrackerOptions {
 	int max_features = 400;
@@ -237,6 +245,9 @@ struct ReconOptions {
 	// from becomes a keyframe (triangulates its tracks, windowed adjustment),
 	// then the frame is resected once more.
 	bool bridge = true;
+	// Frames not made keyframes (motion-blurred: their corners are displaced
+	// along the blur); they are still resected. nullptr: none.
+	const std::vector<char> *no_key = nullptr;
 };
 
 // A reconstruction of a track set.
@@ -259,6 +270,10 @@ struct Recon {
 	std::vector<std::pair<int, int>> segments;
 	std::vector<int> segment_registered; // per segment: frames registered
 	int segment = -1;
+	// Every segment's own reconstruction, in time order (parts[segment] is
+	// this one's copy); empty for one segment. The tracker joins them
+	// (solve_segments), since the images could not.
+	std::vector<Recon> parts;
 };
 
 // Runs the incremental reconstruction. intr_known == nullptr: estimated.
@@ -312,6 +327,38 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
                          const std::vector<Eigen::Isometry3d> &hand,
                          const std::vector<Twist> &twist, const Eigen::Isometry3d &X0,
                          double scale0, const HandBAOptions &opt);
+
+// ------------------------------------------------------------ segments joined by the tracker
+
+// Eye world -> tracker similarity of one segment: p_tracker = s R p_eye + t.
+struct Similarity {
+	Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+	Eigen::Vector3d t = Eigen::Vector3d::Zero();
+	double s = 1;
+};
+
+struct SegmentSolve {
+	bool ok = false;                 // res holds he_solve's result on the joined stream
+	int rc = 0;                      // he_solve's return code
+	std::string err;                 // when !ok
+	he_result res{};                 // the result (X, offset, sigma, gate)
+	std::vector<int> used;           // segments that took part (indices into segs)
+	std::vector<Similarity> S;       // per used segment
+	std::vector<he_pose> joined;     // S_k E_i, metres, tracker frame, time order
+	std::vector<int> joined_segment; // per joined pose: its segment
+	int rounds = 0;                  // similarity refits
+};
+
+// Hand-eye over several eye segments, each in its own similarity frame,
+// sharing X and the time offset (see segments.cc): segments of fewer than 10
+// poses (he_solve's minimum for a stream) do not take part.
+SegmentSolve solve_segments(const he_solve_options &o, const std::vector<he_pose> &hand,
+                            const std::vector<std::vector<he_pose>> &segs);
+
+// r's segments (r.parts[used[u]]) mapped by S[u] into one reconstruction in the
+// tracker frame (metres): the input of hand_bundle over a broken chain. A
+// track seen in several segments keeps the point of the longest one.
+Recon join_parts(const Recon &r, const std::vector<int> &used, const std::vector<Similarity> &S);
 
 // Jitter of a frame clock from its stamps: the robust spread of the frame
 // intervals near the typical one (a drop makes a longer one), / sqrt 2.

@@ -374,6 +374,9 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		ro.threads = s->opt.threads;
 		ro.seed = s->opt.seed;
 		ro.verbose = getenv("HE_SFM_VERBOSE") != nullptr;
+		double blur_thr = 0, sharp_med = 0;
+		std::vector<char> blurred = he::sfm::blurred_frames(ts, &blur_thr, &sharp_med);
+		ro.no_key = &blurred;
 		he::sfm::Recon r;
 		bool ok = he::sfm::reconstruct(ts, s->has_cam ? &s->cam : nullptr, ro, r);
 		size_t nf = ts.frame_tracks.size();
@@ -397,6 +400,14 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		}
 		he_sfm_summary sum;
 		fill_summary(s, r, now_ms() - t0, sum);
+		sum.frames_blurred = (int)std::count(blurred.begin(), blurred.end(), 1);
+		sum.blur_threshold = blur_thr;
+		sum.sharpness_median = sharp_med;
+		sum.segments = std::max<int>(1, (int)r.segments.size());
+		sum.segment_frames = r.n_registered;
+		for (size_t g = 0; g < r.parts.size(); g++) {
+			sum.segment_frames += (int)g != r.segment ? r.parts[g].n_registered : 0;
+		}
 		if (ret_summary) {
 			*ret_summary = sum;
 		}
@@ -579,5 +590,90 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		r->sigma_trans_mm = sig_mm;
 		r->refined = 1;
 		return 0;
+	});
+}
+
+extern "C" int he_sfm_solve(he_sfm *s, const he_solve_options *opt, const he_pose *hand,
+                            size_t n_hand, he_result *ret, int *ret_segments, int *ret_frames)
+{
+	if (!s || !ret || (n_hand && !hand)) {
+		return -EINVAL;
+	}
+	if (!s->have_recon) {
+		s->err = "no reconstruction: he_sfm_run first";
+		return -ENODATA;
+	}
+	he_solve_options o;
+	he_solve_options_init(&o);
+	if (opt) {
+		o = *opt;
+	}
+	return he::capi_guard(s->err, "segment solve failed", [&]() {
+		const he::sfm::TrackSet &ts = s->tracker->set();
+		const he::sfm::Recon &r = s->recon;
+		auto poses_of = [&](const he::sfm::Recon &p) {
+			std::vector<he_pose> v;
+			for (size_t i = 0; i < p.cams.size() && i < ts.stamps.size(); i++) {
+				if (i < p.registered.size() && p.registered[i]) {
+					v.push_back(pose_of(p.cams[i], ts.stamps[i]));
+				}
+			}
+			return v;
+		};
+		std::vector<he_pose> hv(hand, hand + n_hand);
+		if (!r.parts.empty()) {
+			std::vector<std::vector<he_pose>> segs;
+			for (const he::sfm::Recon &p : r.parts) {
+				segs.push_back(poses_of(p));
+			}
+			he::sfm::SegmentSolve ss = he::sfm::solve_segments(o, hv, segs);
+			if (ss.rc < 0) {
+				s->err = ss.err;
+				return ss.rc;
+			}
+			if (ss.ok && ss.used.size() > 1) {
+				*ret = ss.res;
+				if (ret_segments) {
+					*ret_segments = (int)ss.used.size();
+				}
+				if (ret_frames) {
+					*ret_frames = (int)ss.joined.size();
+				}
+				// the joined reconstruction (tracker frame, metres) for
+				// he_sfm_refine
+				s->recon = he::sfm::join_parts(r, ss.used, ss.S);
+				if (getenv("HE_SFM_VERBOSE")) {
+					fprintf(stderr,
+					        "segments: %zu of %zu joined by the tracker, %d "
+					        "rounds\n",
+					        ss.used.size(), r.parts.size(), ss.rounds);
+				}
+				return 0;
+			}
+			if (getenv("HE_SFM_VERBOSE")) {
+				fprintf(
+				    stderr,
+				    "segments: not joined (%s), the returned one solved alone\n",
+				    ss.err.c_str());
+			}
+		}
+		std::vector<he_pose> eye = poses_of(r);
+		he_solver *sv = he_solver_new(&o);
+		if (!sv) {
+			s->err = "cannot make a solver (options)";
+			return -EINVAL;
+		}
+		int rc = he_solve(sv, hv.data(), hv.size(), eye.data(), eye.size(), ret);
+		if (rc < 0) {
+			s->err = he_solver_errmsg(sv);
+		}
+		he_solver_free(sv);
+		if (ret_segments) {
+			*ret_segments = 1;
+		}
+		if (ret_frames) {
+			*ret_frames = (int)eye.size();
+		}
+		return rc;
 	});
 }

@@ -70,7 +70,46 @@ void local_normalize(const cv::Mat &in, double sigma, cv::Mat &out)
 	n.convertTo(out, CV_8U, GAIN, OFFSET);
 }
 
+// Variance of the Laplacian (Pech-Pacheco et al. 2000), the usual focus and
+// motion-blur measure: blur removes the high frequencies it sums.
+double sharpness(const cv::Mat &raw)
+{
+	cv::Mat lap;
+	cv::Laplacian(raw, lap, CV_32F);
+	cv::Scalar mean, sd;
+	cv::meanStdDev(lap, mean, sd);
+	return sd[0] * sd[0];
+}
+
+const double BLUR_MAD_SIGMAS = 3; // a one-sided robust 3 sigma outlier (0.13 % of a normal)
+
 } // namespace
+
+std::vector<char> blurred_frames(const TrackSet &ts, double *ret_thr, double *ret_median)
+{
+	size_t n = ts.sharpness.size();
+	std::vector<char> out(n, 0);
+	*ret_thr = 0;
+	*ret_median = n ? he::median_of(ts.sharpness) : 0;
+	if (n < 3) {
+		return out;
+	}
+	std::vector<double> l(n), dev(n);
+	for (size_t i = 0; i < n; i++) {
+		l[i] = std::log(std::max(ts.sharpness[i], 1e-12));
+	}
+	double med = he::median_of(l);
+	for (size_t i = 0; i < n; i++) {
+		dev[i] = std::abs(l[i] - med);
+	}
+	double sigma = he::MAD_TO_SIGMA * he::median_of(dev);
+	double lim = med - BLUR_MAD_SIGMAS * sigma;
+	*ret_thr = std::exp(lim);
+	for (size_t i = 0; i < n; i++) {
+		out[i] = l[i] < lim;
+	}
+	return out;
+}
 
 Tracker::Tracker(const TrackerOptions &o) : o_(o)
 {
@@ -196,6 +235,7 @@ void Tracker::add(const cv::Mat &raw, double t)
 	}
 	int frame = (int)ts_.frame_tracks.size();
 	ts_.frame_tracks.emplace_back();
+	ts_.sharpness.push_back(sharpness(raw));
 	ts_.stamps.push_back(t);
 	if (!live_.empty()) {
 		std::vector<cv::Point2f> p0, p1, pb;

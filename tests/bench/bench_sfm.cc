@@ -17,7 +17,9 @@
 // with medians, maxima, how many meet issue 3's floor, and RMS(err/sigma).
 // Budget (DESIGN.md): SfM under 10 s for 200 frames on the 2-core machine.
 //
-//   bench_sfm [--sessions-only]
+// then the shared real session (bench_real: issue 12's floors, PASS/FAIL).
+//
+//   bench_sfm [--sessions-only | --real-only]
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -356,11 +358,179 @@ void bench_calibrate_seeds()
 	}
 }
 
+// ---------------------------------------------------------------- real footage (issue 12)
+
+// The shared real session (TUM fr1/rpy, first half; HE_REAL_SESSION
+// overrides the path): `handeye calibrate` against its truth.json, with
+// camera.yaml, without it, and on its two halves apart (written below
+// $B/bench/real/ here). Every number is measured on this run.
+const char *REAL_DEFAULT = "../shared/data/tum-fr1-rpy-first-half";
+const double REAL_FLOOR_DEG = 1.0, REAL_FLOOR_MM = 10, REAL_FLOOR_OFFSET_S = 0.010;
+const double REAL_FLOOR_FRAMES = 0.90;                    // of the frames in the solve
+const double HALVES_FLOOR_DEG = 0.5, HALVES_FLOOR_MM = 5; // the halves agree
+const double FREE_FLOOR_DEG = 2, FREE_FLOOR_MM = 20;      // without camera.yaml, if ok
+const double FREE_MAX_SIGMAS = 3;                         // never ok and wrong by more
+
+struct RealCal {
+	Cal c;
+	std::string status, reason;
+	double offset = NAN, truth_offset = NAN, frames_solved = NAN, frames_in = NAN;
+	double blurred = NAN, segments = NAN, segments_used = NAN;
+	Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
+};
+
+std::string json_str_of(const std::string &js, const char *key)
+{
+	std::string pat = std::string("\"") + key + "\": \"";
+	size_t p = js.find(pat);
+	if (p == std::string::npos) {
+		return "";
+	}
+	size_t e = js.find('"', p + pat.size());
+	return js.substr(p + pat.size(), e - p - pat.size());
+}
+
+RealCal real_calibrate(const std::string &dir, bool known)
+{
+	RealCal r;
+	std::string out, truth;
+	std::string cmd =
+	    B() + "/bin/handeye calibrate " + dir + (known ? "" : " --no-camera") + " 2>/dev/null";
+	double t0 = now_s();
+	r.c.rc = run(cmd, out);
+	r.c.wall = now_s() - t0;
+	run("cat " + dir + "/truth.json", truth);
+	Eigen::Matrix4d X;
+	r.status = json_str_of(out, "status");
+	r.reason = json_str_of(out, "reason");
+	if (!json_mat4(out, "T_marker_camera", r.T) || !json_mat4(truth, "T_marker_camera", X)) {
+		return r;
+	}
+	Eigen::Matrix3d E = r.T.block<3, 3>(0, 0).transpose() * X.block<3, 3>(0, 0);
+	r.c.rot = Eigen::AngleAxisd(E).angle() * 180 / M_PI;
+	r.c.mm = 1000 * (r.T.block<3, 1>(0, 3) - X.block<3, 1>(0, 3)).norm();
+	size_t sg = out.find("\"sigma\":");
+	r.c.sig_rot = json_num(out, "rot_deg", sg);
+	r.c.sig_mm = json_num(out, "trans_mm", sg);
+	r.c.refined = out.find("\"applied\": true") != std::string::npos;
+	r.c.have = true;
+	r.offset = json_num(out, "time_offset_s");
+	r.truth_offset = json_num(truth, "time_offset_s");
+	size_t sf = out.find("\"sfm\":");
+	r.frames_solved = json_num(out, "frames_solved", sf);
+	r.frames_in = json_num(out, "frames_in", sf);
+	r.blurred = json_num(out, "frames_blurred", sf);
+	r.segments = json_num(out, "segments", sf);
+	r.segments_used = json_num(out, "segments_used", sf);
+	return r;
+}
+
+// A session of frames [lo, hi] of src: rgb.txt's lines, the rest linked.
+bool write_half(const std::string &src, const std::string &dst, int lo, int hi)
+{
+	std::string out;
+	std::string cmd =
+	    "rm -rf " + dst + " && mkdir -p " + dst + " && cd " + dst +
+	    " && for f in rgb camera.yaml tracker.pcap truth.json; do ln -s \"$(realpath " + src +
+	    "/$f)\" $f; done && grep -v '^#' \"$(realpath " + src + "/rgb.txt)\" | sed -n '" +
+	    std::to_string(lo + 1) + "," + std::to_string(hi + 1) + "p' > rgb.txt";
+	return run(cmd, out) == 0;
+}
+
+const char *pf(bool ok)
+{
+	return ok ? "PASS" : "FAIL";
+}
+
+void print_real(const char *what, const RealCal &r)
+{
+	printf("%-22s %-8s %8.3f %7.2f %8.3f %7.2f %8.1f %5.0f/%-4.0f %4.0f %3.0f/%-3.0f %6.1f\n",
+	       what, r.status.empty() ? "exit" : r.status.c_str(), r.c.rot, r.c.mm, r.c.sig_rot,
+	       r.c.sig_mm, 1e3 * (r.offset - r.truth_offset), r.frames_solved, r.frames_in,
+	       r.blurred, r.segments_used, r.segments, r.c.wall);
+}
+
+void bench_real()
+{
+	const char *env = getenv("HE_REAL_SESSION");
+	std::string src = env && *env ? env : REAL_DEFAULT;
+	std::string probe;
+	if (run("test -f " + src + "/truth.json && test -f " + src + "/rgb.txt", probe) != 0) {
+		printf("\nreal session %s: not found, skipped\n", src.c_str());
+		return;
+	}
+	printf("\nreal footage (%s), `handeye calibrate` against truth.json:\n", src.c_str());
+	printf("%-22s %-8s %8s %7s %8s %7s %8s %10s %4s %7s %6s\n", "run", "status", "rot_deg",
+	       "mm", "sig_rot", "sig_mm", "d_ms", "solved/in", "blur", "seg", "wall_s");
+	RealCal full = real_calibrate(src, true);
+	print_real("whole, camera.yaml", full);
+	std::string h0 = B() + "/bench/real/half0", h1 = B() + "/bench/real/half1";
+	int n = (int)full.frames_in;
+	if (!(n > 1)) {
+		n = 362;
+	}
+	int mid = (n - 1) / 2;
+	RealCal a, b;
+	bool halves = write_half(src, h0, 0, mid) && write_half(src, h1, mid + 1, n - 1);
+	if (halves) {
+		a = real_calibrate(h0, true);
+		print_real("frames 0-mid", a);
+		b = real_calibrate(h1, true);
+		print_real("frames mid+1-end", b);
+	}
+	RealCal fr = real_calibrate(src, false);
+	print_real("whole, no camera.yaml", fr);
+
+	printf("\nfloors (issue 12):\n");
+	bool s_ok = full.status == "ok";
+	double share = full.frames_solved / full.frames_in;
+	double d_ms = 1e3 * std::fabs(full.offset - full.truth_offset);
+	printf("  whole: status ok                        %-10s %s\n", full.status.c_str(),
+	       pf(s_ok));
+	printf("  whole: frames in the solve >= %.0f %%      %5.1f %%    %s\n",
+	       100 * REAL_FLOOR_FRAMES, 100 * share, pf(share >= REAL_FLOOR_FRAMES));
+	printf("  whole: X within %.1f deg                 %6.3f     %s\n", REAL_FLOOR_DEG,
+	       full.c.rot, pf(full.c.rot <= REAL_FLOOR_DEG));
+	printf("  whole: X within %.0f mm                   %6.2f     %s\n", REAL_FLOOR_MM,
+	       full.c.mm, pf(full.c.mm <= REAL_FLOOR_MM));
+	printf("  whole: offset within %.0f ms              %6.2f     %s\n",
+	       1e3 * REAL_FLOOR_OFFSET_S, d_ms, pf(d_ms <= 1e3 * REAL_FLOOR_OFFSET_S));
+	if (halves && a.c.have && b.c.have) {
+		Eigen::Matrix3d E = a.T.block<3, 3>(0, 0).transpose() * b.T.block<3, 3>(0, 0);
+		double hd = Eigen::AngleAxisd(E).angle() * 180 / M_PI;
+		double hm = 1000 * (a.T.block<3, 1>(0, 3) - b.T.block<3, 1>(0, 3)).norm();
+		printf("  halves agree within %.1f deg             %6.3f     %s\n",
+		       HALVES_FLOOR_DEG, hd, pf(hd <= HALVES_FLOOR_DEG));
+		printf("  halves agree within %.0f mm               %6.2f     %s\n",
+		       HALVES_FLOOR_MM, hm, pf(hm <= HALVES_FLOOR_MM));
+	} else {
+		printf("  halves: not calibrated                           FAIL\n");
+	}
+	bool fr_ok = fr.status == "ok";
+	bool fr_pass;
+	if (fr_ok) {
+		fr_pass = fr.c.rot <= FREE_FLOOR_DEG && fr.c.mm <= FREE_FLOOR_MM;
+	} else {
+		fr_pass = fr.status == "rejected" && !fr.reason.empty();
+	}
+	bool fr_3s = !fr_ok || (fr.c.rot <= FREE_MAX_SIGMAS * fr.c.sig_rot &&
+	                        fr.c.mm <= FREE_MAX_SIGMAS * fr.c.sig_mm);
+	printf(
+	    "  no camera.yaml: ok within %.0f deg/%.0f mm, or rejected with a reason: %s (%s) %s\n",
+	    FREE_FLOOR_DEG, FREE_FLOOR_MM, fr.status.c_str(), fr.reason.c_str(), pf(fr_pass));
+	printf("  no camera.yaml: not ok and beyond %.0f sigma                          %s\n",
+	       FREE_MAX_SIGMAS, pf(fr_3s));
+}
+
 } // namespace
 
 int main(int argc, char **argv)
 {
 	bool only = argc > 1 && !strcmp(argv[1], "--sessions-only");
+	if (argc > 1 && !strcmp(argv[1], "--real-only")) {
+		bench_real();
+		return 0;
+	}
 	std::vector<std::pair<std::string, const char *>> dirs;
 	for (const SessionSpec &s : SESSIONS) {
 		std::string d;
@@ -383,5 +553,6 @@ int main(int argc, char **argv)
 		}
 	}
 	bench_calibrate_seeds();
+	bench_real();
 	return 0;
 }

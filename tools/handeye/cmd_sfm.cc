@@ -71,6 +71,8 @@ struct SfmRun {
 	int channel = -1;       // colour frames: the channel tracked (BGR index)
 	bool refine = true;     // calibrate: tracker-aided bundle adjustment (he_sfm_refine)
 	he_sfm *keep = nullptr; // calibrate: the reconstruction, kept for he_sfm_refine
+	int segments_used = 1;  // calibrate: reconstruction segments in the solve
+	int frames_solved = 0;  // calibrate: eye poses in the solve (all segments)
 	std::string error;      // unreadable input (exit 2)
 	std::string failure;    // reconstruction failed (exit 1)
 };
@@ -284,6 +286,11 @@ void print_sfm_members(FILE *f, const SfmRun &r)
 	        s.reproj_rms_px, s.intrinsics_known ? "camera.yaml" : "estimated", s.fx_estimated);
 	fprintf(f, "\"k1\": %.5f, \"k2\": %.5f, \"init_frames\": [%d, %d], ", s.k1_estimated,
 	        s.k2_estimated, s.init_frames[0], s.init_frames[1]);
+	fprintf(f, "\"segments\": %d, \"segment_frames\": %d, ", s.segments, s.segment_frames);
+	fprintf(f, "\"segments_used\": %d, \"frames_solved\": %d, ", r.segments_used,
+	        r.frames_solved);
+	fprintf(f, "\"frames_blurred\": %d, \"sharpness_median\": %.1f, \"blur_threshold\": %.1f, ",
+	        s.frames_blurred, s.sharpness_median, s.blur_threshold);
 	fprintf(f, "\"track_ms\": %.1f, \"elapsed_ms\": %.1f, \"message\": ", s.track_ms,
 	        s.elapsed_ms);
 	json_str(f, s.message);
@@ -572,11 +579,16 @@ HANDEYE_COMMAND(calibrate, "the whole offline pipeline on a session: tracker + S
 		fprintf(stderr, "handeye calibrate: cannot make a solver\n");
 		return HANDEYE_EXIT_USAGE;
 	}
-	int rc = he_solve(s, h.poses.data(), h.poses.size(), r.poses.data(), r.poses.size(), &res);
+	r.frames_solved = (int)r.poses.size();
+	int rc = r.keep ? he_sfm_solve(r.keep, &o, h.poses.data(), h.poses.size(), &res,
+	                               &r.segments_used, &r.frames_solved)
+	                : he_solve(s, h.poses.data(), h.poses.size(), r.poses.data(),
+	                           r.poses.size(), &res);
 	if (rc < 0) {
 		res = he_result{};
 		res.status = HE_STATUS_FAILED;
-		snprintf(res.reason, sizeof(res.reason), "%s", he_solver_errmsg(s));
+		snprintf(res.reason, sizeof(res.reason), "%s",
+		         r.keep ? he_sfm_errmsg(r.keep) : he_solver_errmsg(s));
 	}
 	he_solver_free(s);
 	if (r.keep && r.refine &&
