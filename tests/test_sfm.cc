@@ -894,8 +894,8 @@ START_TEST(test_solve_segments)
 	ck_assert_msg(e_mm < SAFETY * ss.res.sigma_trans_mm, "%.3f mm", e_mm);
 	ck_assert_msg(e_ms < 1.0, "offset off by %.3f ms", e_ms);
 	for (int k = 0; k < 3; k++) {
-		ck_assert_msg(std::fabs(ss.S[k].s * seg_s[k] - 1) < 1e-2, "segment %d scale %.4f",
-		              k, ss.S[k].s * seg_s[k]);
+		ck_assert_msg(std::fabs(ss.S[k].s / seg_s[k] - 1) < 1e-2, "segment %d scale %.4f",
+		              k, ss.S[k].s / seg_s[k]);
 	}
 	// one stream: the segments' frames disagree, X cannot come out right
 	he_solver *sv = he_solver_new(&o);
@@ -950,6 +950,107 @@ START_TEST(test_blurred_frames)
 	tk.add(soft, 1.0 / 30);
 	ck_assert_msg(tk.set().sharpness[1] < 0.5 * tk.set().sharpness[0], "%.1f vs %.1f",
 	              tk.set().sharpness[1], tk.set().sharpness[0]);
+}
+END_TEST
+
+// ------------------------------------------------------------ the real session
+
+// The shared real session (362 frames of TUM fr1/rpy: real frames, real
+// mocap; HE_REAL_SESSION overrides the path) through `handeye calibrate`.
+// Its chain breaks into several segments; solved over all of them (one
+// similarity each), at least REAL_MIN_SHARE of the frames are in the solve
+// and the time offset is within REAL_MAX_OFFSET_S of truth.json (issue 12's
+// floors). X: issue 12's floor (1 deg, 10 mm) is not met yet (1.6 deg, 61 mm
+// today, see docs/sfm-real-footage.md); REAL_MAX_DEG / REAL_MAX_MM only
+// guard against the failure before the segments were joined (one segment
+// solved alone: 172 deg, rotation about one axis).
+const char *REAL_DEFAULT = "../shared/data/tum-fr1-rpy-first-half";
+const double REAL_MIN_SHARE = 0.90;               // issue 12's floor on the frames in the solve
+const double REAL_MAX_OFFSET_S = 0.010;           // issue 12's floor on the time offset
+const double REAL_MAX_DEG = 5, REAL_MAX_MM = 150; // regression guard, not the floor
+
+double json_num_at(const std::string &js, const char *key, size_t from = 0)
+{
+	std::string pat = std::string("\"") + key + "\":";
+	size_t p = js.find(pat, from);
+	return p == std::string::npos ? NAN : strtod(js.c_str() + p + pat.size(), nullptr);
+}
+
+bool json_mat4_at(const std::string &js, const char *key, Eigen::Matrix4d &m)
+{
+	std::string pat = std::string("\"") + key + "\":";
+	size_t p = js.find(pat);
+	if (p == std::string::npos) {
+		return false;
+	}
+	const char *c = js.c_str() + p + pat.size();
+	for (int i = 0; i < 16; i++) {
+		while (*c && strchr(" \t\r\n[],", *c)) {
+			c++;
+		}
+		char *end;
+		m(i / 4, i % 4) = strtod(c, &end);
+		if (end == c) {
+			return false;
+		}
+		c = end;
+	}
+	return true;
+}
+
+std::string slurp(const std::string &path)
+{
+	std::string out;
+	FILE *f = fopen(path.c_str(), "r");
+	if (!f) {
+		return out;
+	}
+	char buf[65536];
+	size_t n;
+	while ((n = fread(buf, 1, sizeof(buf), f)) > 0) {
+		out.append(buf, n);
+	}
+	fclose(f);
+	return out;
+}
+
+START_TEST(test_real_session)
+{
+	const char *env = getenv("HE_REAL_SESSION");
+	const char *b = getenv("B");
+	std::string bdir = b && *b ? b : "build";
+	char *abs = realpath(env && *env ? env : REAL_DEFAULT, nullptr);
+	ck_assert_msg(abs, "the real session %s is missing (set HE_REAL_SESSION)",
+	              env && *env ? env : REAL_DEFAULT);
+	std::string src = abs;
+	free(abs);
+	std::string out_path = bdir + "/tests/real-session-result.json";
+	std::string cmd =
+	    bdir + "/bin/handeye calibrate " + src + " > " + out_path + " 2>/dev/null";
+	int rc = system(cmd.c_str());
+	(void)rc; // rejected is exit 1: the numbers are checked below
+	std::string js = slurp(out_path), truth = slurp(src + "/truth.json");
+	Eigen::Matrix4d T, X;
+	ck_assert_msg(json_mat4_at(js, "T_marker_camera", T) &&
+	                  json_mat4_at(truth, "T_marker_camera", X),
+	              "no result: %s", js.c_str());
+	size_t sf = js.find("\"sfm\":");
+	double solved = json_num_at(js, "frames_solved", sf), in = json_num_at(js, "frames_in", sf);
+	double d = json_num_at(js, "time_offset_s"), d_true = json_num_at(truth, "time_offset_s");
+	double e_deg =
+	    Eigen::AngleAxisd(T.block<3, 3>(0, 0).transpose() * X.block<3, 3>(0, 0)).angle() * 180 /
+	    M_PI;
+	double e_mm = 1e3 * (T.block<3, 1>(0, 3) - X.block<3, 1>(0, 3)).norm();
+	fprintf(stderr,
+	        "real session: %.0f of %.0f frames solved, X off by %.3f deg %.2f mm, offset "
+	        "%.2f ms\n",
+	        solved, in, e_deg, e_mm, 1e3 * (d - d_true));
+	ck_assert_msg(in > 0 && solved >= REAL_MIN_SHARE * in, "%.0f of %.0f frames in the solve",
+	              solved, in);
+	ck_assert_msg(std::fabs(d - d_true) <= REAL_MAX_OFFSET_S, "offset off by %.2f ms",
+	              1e3 * (d - d_true));
+	ck_assert_msg(e_deg <= REAL_MAX_DEG && e_mm <= REAL_MAX_MM, "X off by %.3f deg, %.2f mm",
+	              e_deg, e_mm);
 }
 END_TEST
 
@@ -1059,6 +1160,10 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_reconstruct_broken_chain);
 	tcase_add_test(t, test_solve_segments);
 	tcase_add_test(t, test_blurred_frames);
+	suite_add_tcase(s, t);
+	t = tcase_create("real");
+	tcase_set_timeout(t, 240);
+	tcase_add_test(t, test_real_session);
 	suite_add_tcase(s, t);
 	t = tcase_create("api");
 	tcase_add_test(t, test_api_frames);

@@ -15,6 +15,8 @@
 //      X and offset refit the S_k, until X stops moving.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 
 #include "pipeline.hh"
@@ -288,6 +290,30 @@ SegmentSolve solve_segments(const he_solve_options &o, const std::vector<he_pose
 		}
 	}
 	he_solver_free(solver);
+	if (getenv("HE_SFM_VERBOSE") && out.ok) {
+		// each segment against the tracker at the final X: how well it fits
+		Rigid Xf = x_of(out.res);
+		for (size_t u = 0; u < out.used.size(); u++) {
+			Assoc a =
+			    associate(hand, segs[out.used[u]], out.res.time_offset_s, o.max_gap_s);
+			Similarity sm;
+			if (!fit_similarity(a, Xf, sm)) {
+				continue;
+			}
+			std::vector<double> er, ep;
+			for (size_t i = 0; i < a.hand.size(); i++) {
+				Rigid C = rigid_compose(a.hand[i], Xf);
+				er.push_back(
+				    Eigen::AngleAxisd(C.R.transpose() * sm.R * a.eye[i].R).angle() *
+				    DEG);
+				ep.push_back((C.t - sm.s * sm.R * a.eye[i].t - sm.t).norm() * 1e3);
+			}
+			fprintf(stderr,
+			        "segment %d: %zu poses, scale %.4g m/unit, misfit median %.3f deg "
+			        "%.2f mm\n",
+			        out.used[u], a.hand.size(), sm.s, median_of(er), median_of(ep));
+		}
+	}
 	return out;
 }
 

@@ -641,12 +641,13 @@ extern "C" int he_sfm_solve(he_sfm *s, const he_solve_options *opt, const he_pos
 				}
 				// the joined reconstruction (tracker frame, metres) for
 				// he_sfm_refine
+				size_t parts = r.parts.size();
 				s->recon = he::sfm::join_parts(r, ss.used, ss.S);
 				if (getenv("HE_SFM_VERBOSE")) {
 					fprintf(stderr,
 					        "segments: %zu of %zu joined by the tracker, %d "
 					        "rounds\n",
-					        ss.used.size(), r.parts.size(), ss.rounds);
+					        ss.used.size(), parts, ss.rounds);
 				}
 				return 0;
 			}

@@ -426,9 +426,14 @@ RealCal real_calibrate(const std::string &dir, bool known)
 }
 
 // A session of frames [lo, hi] of src: rgb.txt's lines, the rest linked.
-bool write_half(const std::string &src, const std::string &dst, int lo, int hi)
+bool write_half(const std::string &src_rel, const std::string &dst, int lo, int hi)
 {
-	std::string out;
+	char *abs = realpath(src_rel.c_str(), nullptr);
+	if (!abs) {
+		return false;
+	}
+	std::string src = abs, out;
+	free(abs);
 	std::string cmd =
 	    "rm -rf " + dst + " && mkdir -p " + dst + " && cd " + dst +
 	    " && for f in rgb camera.yaml tracker.pcap truth.json; do ln -s \"$(realpath " + src +
