@@ -17,15 +17,16 @@
 #define HED_MIN_HAND_POSES 10
 #define NS_TO_S 1e-9
 
-/* Publishes a result message built from c (or none) with the given kind. */
-static void hed_publish_result(struct hed *h, const struct st_calib *c, const char *kind,
-                               const char *status, const char *reason, const char *note,
-                               int64_t seq, const char *sender)
+/* Publishes a result message built from c (or none) with the given kind and report. */
+static void hed_publish_result_report(struct hed *h, const struct st_calib *c, const char *kind,
+                                      const char *status, const char *reason, const char *note,
+                                      int64_t seq, const char *sender, const char *report)
 {
 	handeye_result_t m;
 	const struct st_calib *cur = st_current(h->st);
 	pub_fill_result(&m, c, kind, status, reason, seq, sender);
 	m.note = (char *)(note ? note : "");
+	m.report_path = (char *)report;
 	m.current = cur != NULL && c != NULL && cur->utime == c->utime;
 	m.current_utime = cur ? cur->utime : 0;
 	int rc = pub_result(h->pub, &m);
@@ -33,6 +34,14 @@ static void hed_publish_result(struct hed *h, const struct st_calib *c, const ch
 		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s",
 		             h->cfg.result_channel, strerror(-rc));
 	}
+}
+
+/* hed_publish_result_report without a report. */
+static void hed_publish_result(struct hed *h, const struct st_calib *c, const char *kind,
+                               const char *status, const char *reason, const char *note,
+                               int64_t seq, const char *sender)
+{
+	hed_publish_result_report(h, c, kind, status, reason, note, seq, sender, "");
 }
 
 /* Answers a calibrate command that will not be carried out. */
@@ -185,6 +194,7 @@ static int hed_start(struct hed *h, int64_t seq, const char *sender, double wind
 
 	struct work_job job = {.frames = h->frames, .first = first, .end = end, .base_ns = t0};
 	hed_job_options(h, &job, end - first);
+	snprintf(job.report_dir, sizeof(job.report_dir), "%s/report", h->cfg.state_dir);
 	if (ring_pin(h->frames, first) < 0 || work_submit(h->work, &job, n_hand) < 0) {
 		ring_pin(h->frames, RING_NO_PIN);
 		snprintf(reason, len, "the solver is busy");
@@ -353,8 +363,14 @@ void hed_on_work_done(struct hed *h)
 	        (long long)c.command_seq, hed_status_name(c.r.status), c.r.reason[0] ? ": " : "",
 	        c.r.reason, (double)(h->loop_ns - h->job_submit_ns) * 1e-6,
 	        (unsigned long long)drops, refine, note[0] ? "; " : "", note);
-	hed_publish_result(h, &c, "calibration", hed_status_name(c.r.status), c.r.reason, note,
-	                   c.command_seq, c.command_sender);
+	char report[sizeof(h->cfg.state_dir) + 32] = "";
+	if (o.report_written) {
+		snprintf(report, sizeof(report), "%s/report/index.html", h->cfg.state_dir);
+	} else if (o.report_err[0]) {
+		hed_log(LOG_WARNING, "calibration report not written: %s", o.report_err);
+	}
+	hed_publish_result_report(h, &c, "calibration", hed_status_name(c.r.status), c.r.reason,
+	                          note, c.command_seq, c.command_sender, report);
 	hed_publish_status(h, 0, "", "");
 	if (h->reload_pending) {
 		hed_reload(h);

@@ -316,6 +316,7 @@ void pub_fill_result(handeye_result_t *m, const struct st_calib *c, const char *
 	m->reason = (char *)(reason ? reason : "");
 	m->method = (char *)"";
 	m->note = (char *)"";
+	m->report_path = (char *)"";
 	for (int i = 0; i < 4; i++) {
 		m->T_marker_camera[i][i] = 1.0;
 	}
@@ -465,6 +466,8 @@ int pub_result_json(const handeye_result_t *m, char *buf, size_t len)
 	pub_put_string(buf, len, &off, &ovf, m->kind);
 	pub_put(buf, len, &off, &ovf, ", \"note\": ");
 	pub_put_string(buf, len, &off, &ovf, m->note);
+	pub_put(buf, len, &off, &ovf, ", \"report\": ");
+	pub_put_string(buf, len, &off, &ovf, m->report_path);
 	pub_put(buf, len, &off, &ovf, ", \"time_offset_host_s\": ");
 	pub_put_num(buf, len, &off, &ovf, m->time_offset_host_s);
 	pub_put(buf, len, &off, &ovf,

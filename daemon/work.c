@@ -16,6 +16,7 @@
 #include "daemon/pair.h"
 #include "daemon/work.h"
 #include "drivers/imgconv.h"
+#include "report/report.h"
 
 #define NS_TO_S 1e-9
 
@@ -126,6 +127,37 @@ static int work_feed(struct work *w, he_sfm *s)
 	return 0;
 }
 
+/*
+ * The report of the job's calibration (report/report.h), whatever its status,
+ * into job.report_dir; here in the worker, so that the loop never waits for
+ * the file system. A report that cannot be written costs nothing else.
+ */
+static void work_report(struct work *w, size_t n_eye)
+{
+	const struct work_job *j = &w->job;
+	struct work_out *o = &w->out;
+	if (!j->report_dir[0]) {
+		return;
+	}
+	char details[256];
+	snprintf(details, sizeof(details),
+	         "frames: %d fed to structure-from-motion, %d registered; %zu tracker poses",
+	         o->frames_fed, o->sfm.frames_registered, w->n_hand);
+	he_report_input in = {
+	    .title = "handeyed: the last calibration",
+	    .source = "handeyed",
+	    .hand = w->hand,
+	    .n_hand = w->n_hand,
+	    .eye = w->eye,
+	    .n_eye = n_eye,
+	    .result = &o->result,
+	    .options = &j->solve,
+	    .details = details,
+	};
+	o->report_written =
+	    he_report_write(j->report_dir, &in, o->report_err, sizeof(o->report_err)) == 0;
+}
+
 /* Runs one job: SfM over the frames, then the extended hand-eye solve. */
 static void work_run(struct work *w)
 {
@@ -189,6 +221,7 @@ out:
 	he_solver_free(solver);
 	he_sfm_free(sfm);
 	o->elapsed_ms = work_now_ms() - t0;
+	work_report(w, n_eye);
 }
 
 static void *work_main(void *arg)

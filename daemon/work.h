@@ -37,7 +37,8 @@ struct work_job {
 	he_sfm_options sfm;
 	he_camera camera; /* intrinsics, if have_camera */
 	int have_camera;
-	int refine; /* run he_sfm_refine after he_solve */
+	int refine;            /* run he_sfm_refine after he_solve */
+	char report_dir[4096]; /* write the calibration report there ("" : none) */
 };
 
 /* What a job produced. */
@@ -52,6 +53,8 @@ struct work_out {
 	uint32_t undecoded_seq;  /* the first of those: its camera sequence number */
 	char undecoded_why[120]; /* and the decoder's message */
 	double elapsed_ms;       /* SfM + hand-eye wall time */
+	int report_written;      /* the report is in job.report_dir */
+	char report_err[256];    /* else why not ("" if none was asked for) */
 };
 
 struct work;

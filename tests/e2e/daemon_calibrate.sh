@@ -7,6 +7,7 @@
 #    transform, scale and time offset agree with truth.json (compare.py:
 #    5 x the reported sigma plus the simulation's per-pose noise floor);
 #  - a second "calibrate now" during the solve is refused (exit 1, reason);
+#  - the result names the report of the calibration (STATE_DIR/report/index.html);
 #  - status shows the calibration valid; SIGTERM stops cleanly (exit 0);
 #  - a restart reloads and republishes the persisted calibration, also after
 #    SIGKILL; a damaged state file is refused (tests/test_persist.c kills a
@@ -55,6 +56,10 @@ cat "$WORK/result.json"
 /usr/bin/python3 "$ROOT/tests/e2e/compare.py" "$WORK/result.json" "$SESSION/truth.json"
 e2e_expect "result agrees with truth.json" [ $? -eq 0 ]
 e2e_expect "result is current" [ "$(e2e_json "$WORK/result.json" 'd["current"]')" = True ]
+e2e_expect "the result names its report, in the state directory" \
+  [ "$(e2e_json "$WORK/result.json" 'd["report"]')" = "$WORK/state/report/index.html" ]
+e2e_expect "and the report is there, with its figures" \
+  bash -c "[ \$(grep -c '<svg' '$WORK/state/report/index.html') -ge 4 ]"
 # the window spans the 10 s asked for (at least the 90 % the daemon requires recorded),
 # stamped in the camera's clock (the session's rgb.txt times start at 11499 s)
 e2e_expect "window hardware timestamps in the camera clock" \
