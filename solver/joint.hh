@@ -82,11 +82,11 @@ JointResult joint_refine(const std::vector<he_pose> &hand, const std::vector<he_
 // ---- Helpers of the joint pipeline, used by its tests and the benchmark
 // (and by anyone who needs them before the shared ones exist).
 
-// Coarse time offset d (INTERFACES.md sign) by cross-correlation of the
-// angular speeds of both streams (scale- and frame-independent), searched in
-// [centre - range, centre + range] at 5 ms and refined by a parabola. Returns
-// 0 and *ret_offset, or -ENODATA when the overlap is too short / the motion
-// too still.
+// Coarse time offset d (INTERFACES.md sign): estimate_offset of pipeline.hh
+// (the one angular-speed correlation of the solver) searched in
+// [centre - range, centre + range], in this helper's calling convention.
+// Returns 0 and *ret_offset, or -ENODATA when the overlap is too short / the
+// motion too still / the speeds do not correlate.
 int joint_offset_by_correlation(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
                                 double centre, double range, double *ret_offset);
 

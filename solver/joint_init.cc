@@ -1,7 +1,9 @@
-// joint_init.cc: helpers of the joint pipeline: coarse time offset by
-// angular-speed correlation, relative movements, a linear initialiser.
+// joint_init.cc: helpers of the joint pipeline: the coarse time offset (the
+// pipeline's own angular-speed correlation, timeoffset.cc), relative
+// movements, a linear initialiser.
 #include "joint.hh"
 #include "joint_private.hh"
+#include "pipeline.hh"
 
 #include <Eigen/QR>
 #include <Eigen/SVD>
@@ -16,89 +18,7 @@ namespace he
 namespace
 {
 
-constexpr double kSpeedBaseline = 0.08; // s, baseline of the angular speeds
-constexpr double kSearchStep = 0.005;   // s, coarse grid of the offset search
-constexpr int kMinOverlap = 20;         // speed samples needed for a correlation
-constexpr int kMovementTries = 50;      // random draws per wanted movement
-constexpr double kClipMads = 4;         // speed clipping, robust sigmas above the median
-
-// Clips values above median + kClipMads robust sigmas (outlier spikes must
-// not dominate a correlation).
-void clip_robust(std::vector<double> *v)
-{
-	if (v->empty()) {
-		return;
-	}
-	std::vector<double> s = *v;
-	std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
-	double med = s[s.size() / 2];
-	for (double &x : s) {
-		x = std::fabs(x - med);
-	}
-	std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
-	double cap = med + kClipMads * 1.4826 * s[s.size() / 2];
-	for (double &x : *v) {
-		x = std::min(x, cap);
-	}
-}
-
-// Angular speed of the eye at the midpoints of pairs (i, i+m), m frames
-// about kSpeedBaseline apart; a median of 3 removes isolated outliers.
-void eye_speeds(const std::vector<he_pose> &eye, std::vector<double> *t, std::vector<double> *w,
-                std::vector<double> *dt)
-{
-	size_t n = eye.size();
-	double span = eye.back().t - eye.front().t;
-	double rate = (n - 1) / span;
-	size_t m = std::max<size_t>(1, (size_t)std::lround(kSpeedBaseline * rate));
-	std::vector<double> raw;
-	for (size_t i = 0; i + m < n; i++) {
-		Rigid a = jointp::pose_to_rigid(eye[i]), b = jointp::pose_to_rigid(eye[i + m]);
-		double d = eye[i + m].t - eye[i].t;
-		t->push_back(0.5 * (eye[i].t + eye[i + m].t));
-		dt->push_back(d);
-		raw.push_back(jointp::so3_log(a.R.transpose() * b.R).norm() / d);
-	}
-	w->resize(raw.size());
-	for (size_t i = 0; i < raw.size(); i++) {
-		double v[3] = {raw[i > 0 ? i - 1 : i], raw[i], raw[i + 1 < raw.size() ? i + 1 : i]};
-		std::sort(v, v + 3);
-		(*w)[i] = v[1];
-	}
-	clip_robust(w);
-}
-
-// Pearson correlation of the eye speeds with the hand's over the same
-// baselines, at offset d; NaN if the overlap is too short.
-double speed_corr(const std::vector<he_pose> &hand, const std::vector<double> &te,
-                  const std::vector<double> &we, const std::vector<double> &dte, double d)
-{
-	double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
-	int n = 0;
-	for (size_t i = 0; i < te.size(); i++) {
-		Rigid a, b;
-		double h = 0.5 * dte[i];
-		if (!jointp::hand_interp(hand, te[i] + d - h, 1e9, &a) ||
-		    !jointp::hand_interp(hand, te[i] + d + h, 1e9, &b)) {
-			continue;
-		}
-		double x = jointp::so3_log(a.R.transpose() * b.R).norm() / dte[i], y = we[i];
-		sx += x;
-		sy += y;
-		sxx += x * x;
-		syy += y * y;
-		sxy += x * y;
-		n++;
-	}
-	if (n < kMinOverlap) {
-		return NAN;
-	}
-	double cxy = sxy - sx * sy / n, cxx = sxx - sx * sx / n, cyy = syy - sy * sy / n;
-	if (cxx <= 0 || cyy <= 0) {
-		return NAN;
-	}
-	return cxy / std::sqrt(cxx * cyy);
-}
+constexpr int kMovementTries = 50; // random draws per wanted movement
 
 } // namespace
 
@@ -108,30 +28,14 @@ int joint_offset_by_correlation(const std::vector<he_pose> &hand, const std::vec
 	if (hand.size() < 2 || eye.size() < 3 || !(range >= 0)) {
 		return -ENODATA;
 	}
-	std::vector<double> te, we, dte;
-	eye_speeds(eye, &te, &we, &dte);
-	int steps = (int)std::ceil(range / kSearchStep);
-	std::vector<double> c(2 * steps + 1, NAN);
-	int best = -1;
-	for (int k = -steps; k <= steps; k++) {
-		double v = speed_corr(hand, te, we, dte, centre + k * kSearchStep);
-		c[k + steps] = v;
-		if (std::isfinite(v) && (best < 0 || v > c[best])) {
-			best = k + steps;
-		}
-	}
-	if (best < 0) {
+	OffsetOptions oo;
+	oo.centre = centre;
+	oo.range = range;
+	OffsetResult r = estimate_offset(hand, eye, oo);
+	if (!r.ok) {
 		return -ENODATA;
 	}
-	double d = centre + (best - steps) * kSearchStep;
-	if (best > 0 && best < 2 * steps && std::isfinite(c[best - 1]) &&
-	    std::isfinite(c[best + 1])) {
-		double den = c[best - 1] - 2 * c[best] + c[best + 1];
-		if (den < 0) {
-			d += 0.5 * kSearchStep * (c[best - 1] - c[best + 1]) / den;
-		}
-	}
-	*ret_offset = d;
+	*ret_offset = r.d;
 	return 0;
 }
 

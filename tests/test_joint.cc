@@ -1,5 +1,5 @@
 // test_joint.cc: Check suite of the joint method (solver/joint*.cc) and the
-// pose-stream simulator (solver/sim/motion.cc).
+// pose-stream simulator (sim/motion.cc).
 //
 // Data come from he::sim: a smooth hand-held endoscope trajectory (free or
 // pivoting about a trocar), a random X with a 0.2-0.4 m lever arm, hand and

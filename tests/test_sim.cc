@@ -1,4 +1,4 @@
-// test_sim.cc: Check suite of the session simulator (solver/sim/render*,
+// test_sim.cc: Check suite of the session simulator (sim/render*,
 // session*, `handeye simulate`).
 //
 // What is checked, and against what:
@@ -41,7 +41,7 @@
 #include "handeye.h"
 #include "sim/render.hh"
 #include "sim/session.hh"
-#include "sim_fingerprint.h" // $(B)/gen, made by solver/module.mk
+#include "sim_fingerprint.h" // $(B)/gen, made by sim/module.mk
 
 #include <check.h> // last: it defines macros that clash with the C++ library
 

@@ -31,7 +31,7 @@
 #include <vector>
 
 #include "handeye.h"
-#include "sim_fingerprint.h" // $(B)/gen, made by solver/module.mk
+#include "sim_fingerprint.h" // $(B)/gen, made by sim/module.mk
 
 namespace
 {

@@ -1,5 +1,5 @@
 // cmd_simulate.cc: `handeye simulate OUT [options]`, a synthetic session with
-// ground truth (solver/sim/session.hh does the work; see the README's
+// ground truth (sim/session.hh does the work; see the README's
 // simulator section for the files and every flag).
 #include <cerrno>
 #include <cmath>
