@@ -18,7 +18,10 @@ constexpr double kDeg = M_PI / 180;
 constexpr int kWaveTerms = 4;             // sinusoids per motion component
 constexpr double kSceneSampleStep = 0.05; // s, trajectory sampling for the scene extent
 constexpr double kSceneHalfFov = 35 * kDeg;
-constexpr double kSceneMargin = 1.2; // extent safety factor
+constexpr double kSceneMargin = 1.2;     // extent safety factor
+constexpr double kSweepStep = 1.0 / 240; // s, sampling of the angular speed (sweep option)
+constexpr int kSweepPasses = 8;
+constexpr double kSweepTol = 0.01;
 
 using Rng = std::mt19937_64;
 
@@ -181,6 +184,30 @@ Motion::Motion(const MotionOptions &opt) : opt_(opt)
 	scene_.T_tracker_scene.t = focus;
 	scene_.focus = focus;
 	scene_.working_distance_m = opt.working_distance_m;
+	if (opt.sweep_deg_s > 0) {
+		// Speeds scale with the factor exactly only over an endless path;
+		// further passes correct for the part of it that [0, duration] sees
+		// (a short motion's median moves with the part), until within
+		// kSweepTol.
+		for (int pass = 0; pass < kSweepPasses; pass++) {
+			std::vector<double> w = angular_speeds(*this, kSweepStep);
+			std::nth_element(w.begin(), w.begin() + w.size() / 2, w.end());
+			double med = w[w.size() / 2];
+			if (!(med > 0)) {
+				break;
+			}
+			double k = opt.sweep_deg_s * kDeg / med;
+			if (std::fabs(k - 1) < kSweepTol) {
+				break;
+			}
+			speed_factor_ *= k;
+			for (Wave &wv : w_) {
+				for (double &f : wv.f) {
+					f *= k;
+				}
+			}
+		}
+	}
 	// Extent: the farthest a 70-degree view's corner ray meets the plane.
 	double ext = 0;
 	for (double t = 0; t <= opt.duration_s; t += kSceneSampleStep) {
@@ -238,6 +265,22 @@ void Motion::set_X(const Rigid &X)
 {
 	X_ = X;
 	X_inv_ = inverse(X);
+}
+
+std::vector<double> angular_speeds(const Motion &m, double step_s)
+{
+	std::vector<double> w;
+	double T = m.options().duration_s;
+	Eigen::Matrix3d prev = m.camera(0).R;
+	for (double t = step_s; t <= T; t += step_s) {
+		Eigen::Matrix3d R = m.camera(t).R;
+		w.push_back(Eigen::AngleAxisd(prev.transpose() * R).angle() / step_s);
+		prev = R;
+	}
+	if (w.empty()) {
+		w.push_back(0);
+	}
+	return w;
 }
 
 Rigid Motion::marker(double t) const

@@ -77,6 +77,13 @@ struct MotionOptions {
 	double trocar_insert_m = 0.08;     // mean tip depth beyond the trocar point
 	double trocar_insert_amp_m = 0.02; // amplitude of insertion/retraction
 	double oblique_deg = 0;            // scope's viewing angle (0 = along the shaft)
+	// Fast hand-held sweeps: when > 0, every component's frequencies are
+	// scaled by one factor so that the median angular speed of the camera
+	// over [0, duration_s] is this (deg/s, to 1 % when the path allows it:
+	// a median over a short motion can jump); the path keeps its amplitudes and
+	// is run through faster (real hand-held footage: median 64 deg/s, 90th
+	// percentile 105, peaks 150-180). 0: the band above as drawn.
+	double sweep_deg_s = 0;
 	unsigned seed = 1;
 };
 
@@ -121,6 +128,11 @@ class Motion
 	{
 		return scene_;
 	}
+	// The frequency factor that sweep_deg_s applied (1 without).
+	double speed_factor() const
+	{
+		return speed_factor_;
+	}
 	// The trocar point (trocar motion), else the scene focus.
 	const Eigen::Vector3d &pivot() const
 	{
@@ -140,8 +152,9 @@ class Motion
 	Scene scene_;
 	Eigen::Vector3d pivot_;
 	Eigen::Matrix3d R0_; // mean camera orientation
-	Wave w_[6];          // free: lateral x, y, depth, aim x, aim y, roll
-	                     // trocar: tilt x, tilt y, roll, insertion, -, -
+	double speed_factor_ = 1;
+	Wave w_[6]; // free: lateral x, y, depth, aim x, aim y, roll
+	            // trocar: tilt x, tilt y, roll, insertion, -, -
 };
 
 // Noise, timing and frame of the simulated streams.
@@ -190,6 +203,10 @@ struct Streams {
 // (instant - d + jitter). Eye poses whose instant has no hand pose around it
 // are kept (a real recording has them too; the solver must drop them).
 Streams make_streams(const Motion &motion, const StreamOptions &opt);
+
+// Angular speeds (rad/s) of m's camera between samples step_s apart over
+// [0, duration] (the statistics the sweep option sets; tests and truth.json).
+std::vector<double> angular_speeds(const Motion &m, double step_s);
 
 // Small helpers shared with the tests.
 Rigid compose(const Rigid &a, const Rigid &b); // a b

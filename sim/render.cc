@@ -26,6 +26,7 @@ constexpr double kUnprojectTol = 1e-13;
 constexpr double kMinGrazing = 0.15;    // footprint clamp: cos(incidence) floor
 constexpr int kLutSize = 16384;         // gamma table entries (0.3 DN steps at 1e-3)
 constexpr double kSpecularFloor = 1e-3; // specular terms below this are skipped
+constexpr int kMaxTimedSubframes = 256; // FrameTiming::subframes, at most
 
 // Distorted normalised coordinates of undistorted (x, y), with the Jacobian.
 void distort(const double *k, double x, double y, double *xd, double *yd, double J[4])
@@ -128,8 +129,10 @@ struct Renderer::Impl {
 
 	void precompute();
 	void render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, int r0, int r1) const;
+	void render_rows_timed(const std::vector<Rigid> &poses, int n_sub, bool per_row, float gain,
+	                       uint64_t seed, cv::Mat &out, int r0, int r1) const;
 	void shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
-	           Eigen::Vector3f *ret_bgr) const;
+	           Eigen::Vector3f *ret_bgr, double *t_near = nullptr) const;
 };
 
 void Renderer::Impl::precompute()
@@ -175,10 +178,15 @@ void Renderer::Impl::precompute()
 // Lambert and Blinn-Phong under the light at the lens, inverse-square
 // falloff, the pixel's beam and vignetting gain, ambient light.
 void Renderer::Impl::shade(const Eigen::Vector3d &o, const Eigen::Vector3d &d, size_t k,
-                           Eigen::Vector3f *ret_bgr) const
+                           Eigen::Vector3f *ret_bgr, double *t_near) const
 {
 	double t;
-	if (!scene->intersect(o, d, &t)) {
+	bool hit = t_near && *t_near > 0 ? scene->intersect_near(o, d, *t_near, &t)
+	                                 : scene->intersect(o, d, &t);
+	if (t_near) {
+		*t_near = hit ? t : 0;
+	}
+	if (!hit) {
 		*ret_bgr = Eigen::Vector3f::Zero(); // off the scene: dark
 		return;
 	}
@@ -227,6 +235,54 @@ void Renderer::Impl::render_rows(const Rigid &T, uint64_t seed, cv::Mat &out, in
 	}
 }
 
+// As render_rows, each pixel the mean of its row's n_sub sub-frame poses
+// (poses[j], or poses[v * n_sub + j] when per_row), then gain x (signal +
+// noise) with the same noise draws as render_rows.
+void Renderer::Impl::render_rows_timed(const std::vector<Rigid> &poses, int n_sub, bool per_row,
+                                       float gain, uint64_t seed, cv::Mat &out, int r0,
+                                       int r1) const
+{
+	const float read2 = (float)(opt.read_noise * opt.read_noise);
+	const float shot = (float)opt.shot_noise;
+	const float inv_n = 1.f / (float)n_sub;
+	for (int v = r0; v < r1; v++) {
+		cv::Vec3b *row = out.ptr<cv::Vec3b>(v);
+		const Rigid *P = poses.data() + (per_row ? (size_t)v * n_sub : 0);
+		for (int u = 0; u < K.width; u++) {
+			size_t k = (size_t)v * K.width + u;
+			Eigen::Vector3f bgr = Eigen::Vector3f::Zero();
+			if (rays[k].z() > 0) {
+				Eigen::Vector3d r = rays[k].cast<double>();
+				double t_near = 0; // the previous sub-frame's hit
+				for (int j = 0; j < n_sub; j++) {
+					Eigen::Vector3f one;
+					shade(P[j].t, P[j].R * r, k, &one, &t_near);
+					bgr += one;
+				}
+				bgr *= inv_n;
+			}
+			uint64_t hsh = hash64(seed ^ (k * 0x9e3779b97f4a7c15ULL));
+			for (int c = 0; c < 3; c++) {
+				float x = bgr[c];
+				if (opt.noise) {
+					hsh = hash64(hsh + c);
+					x += gauss4(hsh) *
+					     std::sqrt(read2 + shot * std::max(x, 0.f));
+				}
+				x = std::clamp(gain * x, 0.f, 1.f);
+				row[u][c] = lut[(int)(x * (kLutSize - 1) + 0.5f)];
+			}
+		}
+	}
+}
+
+double subframe_time(const FrameTiming &ft, int height, int v, int j)
+{
+	int n = std::max(ft.subframes, 1);
+	double row = height > 1 ? (v - 0.5 * (height - 1)) / (height - 1) : 0;
+	return row * ft.readout_s + ((j + 0.5) / n - 0.5) * ft.exposure_s;
+}
+
 Renderer::Renderer(const Intrinsics &K, const Tissue &scene, const RenderOptions &opt)
     : impl_(new Impl)
 {
@@ -255,6 +311,45 @@ void Renderer::render(const Rigid &T_scene_camera, uint64_t noise_seed, cv::Mat 
 	}
 	cv::parallel_for_(cv::Range(0, s.K.height), [&](const cv::Range &r) {
 		s.render_rows(T_scene_camera, noise_seed, img, r.start, r.end);
+	});
+}
+
+void Renderer::render_timed(const PoseAt &pose, const FrameTiming &ft, uint64_t noise_seed,
+                            cv::Mat *out, bool parallel) const
+{
+	const Impl &s = *impl_;
+	if (!(ft.exposure_s >= 0) || !(ft.readout_s >= 0) || ft.subframes < 1 ||
+	    ft.subframes > kMaxTimedSubframes || !(ft.gain > 0) || !std::isfinite(ft.exposure_s) ||
+	    !std::isfinite(ft.readout_s) || !std::isfinite(ft.gain)) {
+		throw std::invalid_argument("frame timing out of range");
+	}
+	if (ft.exposure_s == 0 && ft.readout_s == 0 && ft.gain == 1) {
+		render(pose(0), noise_seed, out, parallel); // one instant: the plain path
+		return;
+	}
+	int h = s.K.height;
+	int n = ft.exposure_s > 0 ? ft.subframes : 1;
+	bool per_row = ft.readout_s > 0;
+	FrameTiming t = ft;
+	t.subframes = n;
+	std::vector<Rigid> poses((per_row ? (size_t)h : 1) * n);
+	for (int v = 0; v < (per_row ? h : 1); v++) {
+		for (int j = 0; j < n; j++) {
+			// Without readout every row has the middle row's instants.
+			double dt = per_row ? subframe_time(t, h, v, j)
+			                    : ((j + 0.5) / n - 0.5) * t.exposure_s;
+			poses[(size_t)v * n + j] = pose(dt);
+		}
+	}
+	out->create(h, s.K.width, CV_8UC3);
+	cv::Mat &img = *out;
+	float gain = (float)ft.gain;
+	if (!parallel) {
+		s.render_rows_timed(poses, n, per_row, gain, noise_seed, img, 0, h);
+		return;
+	}
+	cv::parallel_for_(cv::Range(0, h), [&](const cv::Range &r) {
+		s.render_rows_timed(poses, n, per_row, gain, noise_seed, img, r.start, r.end);
 	});
 }
 

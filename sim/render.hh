@@ -27,6 +27,7 @@
 #include <Eigen/Core>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <opencv2/core.hpp>
 #include <vector>
@@ -102,6 +103,12 @@ class Tissue
 	// First intersection of the ray o + t d (t > 0, |d| = 1) with the surface
 	// to within 1e-7 m; false if it leaves the scene without a hit.
 	bool intersect(const Eigen::Vector3d &o, const Eigen::Vector3d &d, double *ret_t) const;
+	// The same from a nearby ray's hit t_guess (a sub-frame of motion blur):
+	// Newton from 1 mm before it, the full search when that point is not in
+	// front of the surface. A closer surface in between (an occluding bump
+	// within the blur) is not looked for.
+	bool intersect_near(const Eigen::Vector3d &o, const Eigen::Vector3d &d, double t_guess,
+	                    double *ret_t) const;
 	// Linear albedo (B, G, R in [0, 1]) at (x, y) for a footprint of
 	// footprint_m metres (selects the mip level).
 	Eigen::Vector3f albedo(double x, double y, double footprint_m) const;
@@ -134,6 +141,24 @@ struct RenderOptions {
 	bool noise = true;          // false: noiseless (tests)
 };
 
+// How one frame integrates the motion (motion blur, rolling shutter) and the
+// sensor's gain. Times are relative to the frame's instant tau, which is the
+// centre of the exposure of the middle row ((height - 1) / 2).
+struct FrameTiming {
+	double exposure_s = 0; // shutter open time of each row; 0: instantaneous
+	int subframes = 1;     // instants averaged over the exposure, >= 1
+	double readout_s = 0;  // rolling shutter: row v is exposed
+	                       //   (v - (h - 1) / 2) / (h - 1) x readout_s after tau
+	double gain = 1;       // sensor gain: scales the linear signal and its noise
+};
+
+// The instant (relative to tau) of sub-frame j of row v: the centres of n
+// equal slices of the row's exposure.
+double subframe_time(const FrameTiming &ft, int height, int v, int j);
+
+// The camera pose (T_scene_camera) at an instant relative to tau.
+using PoseAt = std::function<Rigid(double dt)>;
+
 // Per-image precomputation (ray directions, pixel footprints, vignetting) for
 // one camera; renders frames of a scene. Thread-safe: render() is const.
 class Renderer
@@ -150,6 +175,15 @@ class Renderer
 	// over cv::parallel_for_ (else this thread only).
 	void render(const Rigid &T_scene_camera, uint64_t noise_seed, cv::Mat *out,
 	            bool parallel) const;
+
+	// Renders a frame that integrates the motion: each pixel's linear
+	// radiance is the mean over timing.subframes instants of its row's
+	// exposure (a box filter in time: motion blur), each row at its own
+	// instant (rolling shutter), then gain x (signal + sensor noise). With
+	// exposure 0, readout 0, one sub-frame and gain 1 the bytes are those of
+	// render(pose(0)). Throws std::invalid_argument on bad timing.
+	void render_timed(const PoseAt &pose, const FrameTiming &timing, uint64_t noise_seed,
+	                  cv::Mat *out, bool parallel) const;
 
 	// The unit ray direction (camera frame) of pixel (u, v), as used.
 	Eigen::Vector3d ray(int u, int v) const;

@@ -22,6 +22,9 @@ constexpr double kHitEps = 1e-7;         // intersection accuracy, metres
 constexpr double kNewtonSwitch = 1.5e-3; // conservative marching until this close, metres
 constexpr double kNewtonTrust = 8;       // Newton steps beyond this x kNewtonSwitch: creep
 constexpr int kMaxMarch = 400;           // conservative steps before giving up
+// intersect_near starts this far before the neighbouring ray's hit (below
+// kNewtonSwitch: straight to Newton).
+constexpr double kNearBackoff = 1e-3;
 constexpr int kMaxNewton = 12;
 
 // Bumps of the cavity floor: width (sigma, m) and peak slope a / sigma.
@@ -412,6 +415,20 @@ bool Tissue::intersect(const Eigen::Vector3d &o, const Eigen::Vector3d &d, doubl
 		t += 2 * f / den;
 	}
 	return s.newton(o, d, t, ret_t);
+}
+
+bool Tissue::intersect_near(const Eigen::Vector3d &o, const Eigen::Vector3d &d, double t_guess,
+                            double *ret_t) const
+{
+	const Impl &s = *impl_;
+	double t = t_guess - kNearBackoff, z;
+	if (t > 0 && s.height_grad(o.x() + t * d.x(), o.y() + t * d.y(), &z, nullptr, nullptr)) {
+		double f = o.z() + t * d.z() - z;
+		if (f > 0 && f < kNewtonSwitch && s.newton(o, d, t, ret_t)) {
+			return true;
+		}
+	}
+	return intersect(o, d, ret_t);
 }
 
 // Newton on f from t (f(t) >= 0 small), keeping the last point known to be

@@ -33,7 +33,9 @@ constexpr int kMaxFrames = 20000;
 constexpr uint64_t kFrameStartSpan = 1000000; // DTrack fr of the first datagram: seeded below
 // Salts of the independent random streams (all derived from the seed).
 constexpr uint64_t kSaltTiming = 0x7131, kSaltTrack = 0x7472, kSaltNoise = 0x6e6f;
-constexpr uint64_t kSaltTissue = 0x7469, kSaltStart = 0x7374;
+constexpr uint64_t kSaltTissue = 0x7469, kSaltStart = 0x7374, kSaltGain = 0x6761;
+constexpr int kGainTerms = 2;
+constexpr double kMaxSweep = 400, kMaxExposure = 0.1, kMaxReadout = 0.1, kMaxGainStops = 3;
 
 MotionOptions motion_options(const SessionOptions &o)
 {
@@ -42,6 +44,7 @@ MotionOptions motion_options(const SessionOptions &o)
 	int n = o.frames > 0 ? o.frames : (int)std::lround(o.duration_s * o.fps);
 	m.duration_s = std::max(n - 1, 1) / o.fps + 2 * o.margin_s;
 	m.seed = (unsigned)(o.seed & 0xffffffffu);
+	m.sweep_deg_s = o.sweep_deg_s;
 	return m;
 }
 
@@ -68,6 +71,17 @@ void plan_frames(Plan &p)
 		f.stamp = p.start_s + f.tau - o.time_offset_s + jit;
 		f.kept = !(rng.uniform() < o.drop);
 		f.T_tracker_camera = plan_camera(p, f.tau);
+	}
+	for (PlanFrame &f : p.frames) { // after the draws above: those stay as they were
+		f.gain = plan_gain(p, f.tau);
+		if (o.exposure_s > 0) {
+			f.blur_px = plan_image_motion_px(p, f.tau - o.exposure_s / 2,
+			                                 f.tau + o.exposure_s / 2);
+			f.subframes = o.subframes > 0
+			                  ? o.subframes
+			                  : std::clamp((int)std::ceil(f.blur_px / kSubframePx),
+			                               kMinAutoSubframes, kMaxSubframes);
+		}
 	}
 }
 
@@ -115,6 +129,41 @@ Rigid tissue_frame(const Plan &p, const Tissue &tissue)
 	S.R = Eigen::Vector3d(1, -1, -1).asDiagonal();
 	S.t = Eigen::Vector3d(0, 0, h0);
 	return compose(p.motion.scene().T_tracker_scene, S);
+}
+
+double plan_gain(const Plan &p, double tau)
+{
+	const SessionOptions &o = p.opt;
+	if (!(o.gain_stops > 0)) {
+		return 1;
+	}
+	// Two components in [gain_hz / 4, gain_hz] sharing the amplitude, phases
+	// and frequencies from the seed: |w| <= 1.
+	Splitmix rng(hash64(o.seed ^ kSaltGain));
+	double w = 0;
+	for (int k = 0; k < kGainTerms; k++) {
+		double f = rng.uniform(0.25 * o.gain_hz, o.gain_hz), ph = rng.uniform(0, 2 * M_PI);
+		w += std::sin(2 * M_PI * f * tau + ph) / kGainTerms;
+	}
+	return std::exp2(o.gain_stops * w);
+}
+
+double plan_image_motion_px(const Plan &p, double tau0, double tau1)
+{
+	Rigid a = plan_camera(p, tau0), b = plan_camera(p, tau1);
+	double ang = Eigen::AngleAxisd(a.R.transpose() * b.R).angle();
+	double lateral = (b.t - a.t).norm() / p.motion_opt.working_distance_m;
+	return p.K.fx * (ang + lateral);
+}
+
+FrameTiming plan_timing(const Plan &p, const PlanFrame &f)
+{
+	FrameTiming ft;
+	ft.exposure_s = p.opt.exposure_s;
+	ft.subframes = f.subframes;
+	ft.readout_s = p.opt.readout_s;
+	ft.gain = f.gain;
+	return ft;
 }
 
 Rigid plan_camera(const Plan &p, double tau)
@@ -189,6 +238,21 @@ std::string check_options(const SessionOptions &o)
 	if (o.body_id < 0 || o.body_id > 9999 || o.threads < 0 || o.threads > 64) {
 		return "body id or thread count out of range";
 	}
+	if (!in(o.sweep_deg_s, 0, kMaxSweep)) {
+		return "--sweep must be in [0, 400] deg/s";
+	}
+	if (!in(o.exposure_s, 0, std::min(kMaxExposure, 1 / o.fps))) {
+		return "--exposure must be in [0, 100] ms and not beyond the frame period";
+	}
+	if (o.subframes < 0 || o.subframes > kMaxSubframes) {
+		return "--subframes must be in [1, 64] (0: automatic)";
+	}
+	if (!in(o.readout_s, 0, std::min(kMaxReadout, 1 / o.fps))) {
+		return "--rolling-shutter must be in [0, 100] ms and not beyond the frame period";
+	}
+	if (!in(o.gain_stops, 0, kMaxGainStops) || !in(o.gain_hz, 0.01, 5)) {
+		return "--gain-change must be in [0, 3] stops at [0.01, 5] Hz";
+	}
 	return "";
 }
 
@@ -206,6 +270,7 @@ int render_frames(const std::string &dir, const Plan &p, const Tissue &tissue, s
 	ro.noise = p.opt.read_noise > 0 || p.opt.shot_noise > 0;
 	Renderer renderer(p.K, tissue, ro);
 	Rigid T_tissue_tracker = inverse(p.T_tracker_tissue);
+	bool timed = p.opt.exposure_s > 0 || p.opt.readout_s > 0 || p.opt.gain_stops > 0;
 	int n = p.opt.threads > 0 ? p.opt.threads : (int)std::thread::hardware_concurrency();
 	n = std::max(1, n);
 	std::mutex mu;
@@ -228,8 +293,18 @@ int render_frames(const std::string &dir, const Plan &p, const Tissue &tissue, s
 				}
 				uint64_t seed =
 				    hash64(p.opt.seed ^ kSaltNoise ^ hash64((uint64_t)f.index));
-				renderer.render(compose(T_tissue_tracker, f.T_tracker_camera), seed,
-				                &img, false);
+				if (timed) {
+					auto pose = [&](double dt) {
+						return compose(T_tissue_tracker,
+						               plan_camera(p, f.tau + dt));
+					};
+					renderer.render_timed(pose, plan_timing(p, f), seed, &img,
+					                      false);
+				} else {
+					renderer.render(
+					    compose(T_tissue_tracker, f.T_tracker_camera), seed,
+					    &img, false);
+				}
 				std::string path = dir + "/" + frame_name(f);
 				if (!cv::imwrite(path, img, png)) {
 					fail(path + ": cannot write");

@@ -61,7 +61,21 @@ struct SessionOptions {
 	int body_id = 0;                  // DTrack id of the endoscope's target
 	double margin_s = 0.2;            // tracker data before the first / after the last frame
 	int threads = 0;                  // render threads, 0: all cores (output is the same)
+	// What real hand-held video has (all off by default: the sessions of
+	// before are unchanged to the byte).
+	double sweep_deg_s = 0; // > 0: fast sweeps, the camera's median angular speed (deg/s)
+	double exposure_s = 0;  // > 0: motion blur integrated over this shutter time
+	int subframes = 0;      // instants averaged over the exposure; 0: enough that the
+	                        //   image moves at most kSubframePx between two
+	double readout_s = 0;   // > 0: rolling shutter, first to last row readout time
+	double gain_stops = 0;  // > 0: the sensor gain wanders within +- this many stops
+	double gain_hz = 0.25;  //   with components up to this frequency (auto exposure)
 };
+
+// Sub-frame spacing of the automatic count (pixels of image motion at the
+// principal point), and its bounds.
+constexpr double kSubframePx = 1.0;
+constexpr int kMinAutoSubframes = 2, kMaxSubframes = 64;
 
 // What was written.
 struct SessionSummary {
@@ -91,6 +105,9 @@ struct PlanFrame {
 	double stamp = 0; // camera clock
 	bool kept = true; // false: dropped
 	Rigid T_tracker_camera;
+	double gain = 1;    // sensor gain of the frame
+	int subframes = 1;  // instants averaged over its exposure
+	double blur_px = 0; // image motion at the principal point over the exposure
 };
 
 // One tracker datagram.
@@ -125,6 +142,17 @@ Rigid tissue_frame(const Plan &p, const Tissue &tissue);
 // The camera pose the renderer uses at instant tau (orientation frozen at
 // tau = 0 for a still session).
 Rigid plan_camera(const Plan &p, double tau);
+
+// The sensor gain at instant tau (1 unless gain_stops > 0).
+double plan_gain(const Plan &p, double tau);
+
+// The image motion (pixels) at the principal point between instants tau0 and
+// tau1: the camera's rotation and its centre's motion over the working
+// distance, times fx (what a blurred frame smears over).
+double plan_image_motion_px(const Plan &p, double tau0, double tau1);
+
+// The frame timing a plan frame is rendered with.
+FrameTiming plan_timing(const Plan &p, const PlanFrame &f);
 
 // Writers of the individual files (session_io.cc). Each returns 0 or a
 // negative errno with *err naming the file.

@@ -1,12 +1,14 @@
 // session_json.cc: truth.json of a synthetic session (see session.hh and the
 // README's simulator section for every field).
+#include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <string>
 
 #include "sim/session.hh"
-#include "sim_fingerprint.h" // $(B)/gen, made by solver/module.mk
+#include "sim_fingerprint.h" // $(B)/gen, made by sim/module.mk
 
 namespace he
 {
@@ -168,6 +170,44 @@ void put_settings(Json &j, const Plan &p)
 	j.num("net_jitter_s", o.net_jitter_s);
 	j.num("tissue_extent_m", p.tissue_opt.extent_m);
 	j.num("max_motion_freq_hz", p.motion_opt.max_freq_hz);
+	j.num("sweep_deg_s", o.sweep_deg_s);
+	j.num("motion_speed_factor", p.motion.speed_factor());
+	j.num("exposure_ms", o.exposure_s * 1000);
+	j.integer("subframes", o.subframes);
+	j.num("rolling_shutter_ms", o.readout_s * 1000);
+	j.num("gain_change_stops", o.gain_stops);
+	j.num("gain_change_hz", o.gain_hz);
+	j.close();
+}
+
+// What the motion and the exposure did: the camera's angular speed (deg/s,
+// sampled at 240 Hz over the motion) and the blur of the written frames.
+void put_motion_stats(Json &j, const Plan &p)
+{
+	std::vector<double> w = angular_speeds(p.motion, 1.0 / 240);
+	std::sort(w.begin(), w.end());
+	std::vector<double> blur;
+	double sub = 0;
+	int kept = 0;
+	for (const PlanFrame &f : p.frames) {
+		if (f.kept) {
+			blur.push_back(f.blur_px);
+			sub += f.subframes;
+			kept++;
+		}
+	}
+	std::sort(blur.begin(), blur.end());
+	auto q = [](const std::vector<double> &v, double f) {
+		return v.empty() ? 0.0 : v[std::min(v.size() - 1, (size_t)(f * v.size()))];
+	};
+	const double deg = 180 / M_PI;
+	j.open("motion_stats");
+	j.num("angular_speed_median_deg_s", q(w, 0.5) * deg);
+	j.num("angular_speed_p90_deg_s", q(w, 0.9) * deg);
+	j.num("angular_speed_max_deg_s", w.empty() ? 0 : w.back() * deg);
+	j.num("blur_median_px", q(blur, 0.5));
+	j.num("blur_max_px", blur.empty() ? 0 : blur.back());
+	j.num("subframes_mean", kept ? sub / kept : 0);
 	j.close();
 }
 
@@ -184,6 +224,7 @@ int write_truth_json(const std::string &path, const Plan &p, const SessionSummar
 	put_truth(j, p);
 	put_camera(j, p.K);
 	put_settings(j, p);
+	put_motion_stats(j, p);
 	j.open("counts");
 	j.integer("frames_exposed", s.frames_exposed);
 	j.integer("frames_written", s.frames_written);

@@ -15,7 +15,12 @@
 //  - the clocks: frames and poses are the motion at the instants the
 //    INTERFACES.md time-offset convention says;
 //  - occlusion and drop fractions within the binomial / Markov-chain spread;
-//  - --still and --no-texture do what they say; usage errors exit 2.
+//  - --still and --no-texture do what they say; usage errors exit 2;
+//  - what real hand-held video has: --sweep sets the median angular speed
+//    (the same path run faster); motion blur lowers the variance of the
+//    Laplacian by what the sharp image's own spectrum and the smear predict;
+//    a rolling shutter shifts rows by what the pan does in their readout
+//    time; the gain scales the signal; truth.json records them.
 // Every tolerance is a stated print precision, a noise figure times a
 // named safety factor, or a derived bound; none is read off a run.
 #include <Eigen/Geometry>
@@ -26,6 +31,7 @@
 #include <cstring>
 #include <dirent.h>
 #include <fstream>
+#include <memory>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -733,6 +739,357 @@ START_TEST(cli_exit_codes)
 }
 END_TEST
 
+// ------------------------------------------------------------ hand-held video effects
+
+namespace
+{
+
+// A noiseless, linear (gamma 1) renderer without highlights over the
+// session seed's tissue without the shading micro relief (its normals are
+// not filtered to the pixel: point samples of it alias, and an aliased image
+// does not blur as its sampled spectrum says), looking straight down at it
+// from 6 cm, brighter than the default exposure (the 8-bit rounding is a
+// small part of the signal), and the pose of that camera panned about its
+// own y axis at omega (rad/s).
+struct PanRig {
+	Intrinsics K;
+	std::unique_ptr<Tissue> tissue;
+	std::unique_ptr<Renderer> r;
+	Rigid T0;
+
+	PanRig(int w, int h)
+	{
+		SessionOptions so;
+		so.seed = SEED;
+		so.frames = 2;
+		TissueOptions to = Plan(so).tissue_opt;
+		to.relief = false;
+		tissue.reset(new Tissue(to));
+		K = endoscope_intrinsics(w, h);
+		RenderOptions ro;
+		ro.noise = false;
+		ro.specular = 0;
+		ro.gamma = 1;
+		ro.exposure = 1.6;
+		r.reset(new Renderer(K, *tissue, ro));
+		double h0;
+		ck_assert(tissue->height(0, 0, &h0));
+		T0.R = Eigen::Vector3d(1, -1, -1).asDiagonal().toDenseMatrix();
+		T0.t = Eigen::Vector3d(0, 0, h0 + 0.06);
+	}
+	PoseAt pan(double omega) const
+	{
+		Rigid T = T0;
+		return [T, omega](double dt) {
+			Rigid P = T;
+			P.R = T.R * expmap(Eigen::Vector3d(0, omega * dt, 0));
+			return P;
+		};
+	}
+	// Where the content of pixel px at instant 0 shows at instant dt.
+	Eigen::Vector2d shift(const Eigen::Vector2d &px, double omega, double dt) const
+	{
+		Eigen::Vector2d xn, q;
+		ck_assert(unproject(K, px, &xn));
+		Eigen::Vector3d ray(xn.x(), xn.y(), 1);
+		ck_assert(project(K, expmap(Eigen::Vector3d(0, omega * dt, 0)) * ray, &q));
+		return q - px;
+	}
+};
+
+// Gray in float, from the 8-bit channels without a second rounding.
+cv::Mat gray32(const cv::Mat &bgr, const cv::Rect &roi)
+{
+	cv::Mat f, g;
+	bgr(roi).convertTo(f, CV_32F);
+	cv::cvtColor(f, g, cv::COLOR_BGR2GRAY);
+	return g;
+}
+
+// The 8-bit rounding of each channel, seen in gray32: white noise of this
+// variance (DN^2) per pixel (uniform rounding error 1/12 per channel).
+const double GRAY_QUANT_VAR = (0.299 * 0.299 + 0.587 * 0.587 + 0.114 * 0.114) / 12;
+// The variance the discrete Laplacian (cross kernel, weights 1 1 1 1 -4)
+// makes of white noise of unit variance.
+const double LAPLACIAN_NOISE_GAIN = 20;
+
+double laplacian_var(const cv::Mat &f)
+{
+	cv::Mat lap;
+	cv::Laplacian(f, lap, CV_32F, 1);
+	cv::Rect in(2, 2, lap.cols - 4, lap.rows - 4); // the border is extrapolated
+	cv::Scalar mean, sd;
+	cv::meanStdDev(lap(in), mean, sd);
+	return sd[0] * sd[0];
+}
+
+} // namespace
+
+// --sweep: the camera's median angular speed is the one asked for, the path
+// is the same one run through faster (camera_K(t) = camera_1(K t), X alike),
+// and the spread of speeds is a hand-held one (90th percentile well above
+// the median, the peak within the 150-200 deg/s of real sweeps at 64).
+START_TEST(sweep_sets_the_angular_speed)
+{
+	const double WANT = 64, TOL = 0.05; // two passes: the median within 5 %
+	for (MotionKind kind : {MotionKind::free, MotionKind::trocar}) {
+		MotionOptions mo;
+		mo.kind = kind;
+		mo.seed = 21;
+		mo.duration_s = 8;
+		Motion slow(mo);
+		mo.sweep_deg_s = WANT;
+		Motion fast(mo);
+		std::vector<double> w = angular_speeds(fast, 1.0 / 240);
+		std::sort(w.begin(), w.end());
+		double deg = 180 / M_PI, med = w[w.size() / 2] * deg,
+		       p90 = w[w.size() * 9 / 10] * deg;
+		ck_assert_msg(std::fabs(med / WANT - 1) < TOL, "median %.1f deg/s", med);
+		ck_assert_msg(p90 > 1.2 * med && w.back() * deg < 4 * WANT,
+		              "p90 %.1f max %.1f deg/s", p90, w.back() * deg);
+		double k = fast.speed_factor();
+		ck_assert((fast.X().t - slow.X().t).norm() < 1e-15 &&
+		          rot_angle(fast.X().R, slow.X().R) < 1e-15);
+		for (double t : {0.0, 0.7, 1.9}) {
+			Rigid a = fast.camera(t), b = slow.camera(k * t);
+			ck_assert_msg((a.t - b.t).norm() < 1e-9 && rot_angle(a.R, b.R) < 1e-9,
+			              "t %.1f: the fast path is not the slow one run faster", t);
+		}
+	}
+}
+END_TEST
+
+// --exposure: a pan smears the image along u. The renderer averages n
+// instants of the exposure, so the blurred crop is the mean of n shifted
+// copies of the sharp one: its spectrum is the sharp spectrum times
+// |(1/n) sum_j exp(i k_u s_j)|^2, and the variance of the (discrete)
+// Laplacian follows from the sharp crop's own power spectrum with the
+// Laplacian's transfer (4 sin^2(k_u/2) + 4 sin^2(k_v/2))^2. The prediction
+// needs the shift to be uniform over the crop (a 64 px centre crop of a 320 px
+// image: the distortion changes it by < 1 %) and the spectrum of a finite
+// crop (a Hann window: its leakage is the tolerance, 15 %). Both images are
+// rounded to 8 bits after the blur: that white noise (GRAY_QUANT_VAR) is taken
+// out of both spectra. The comparison is over the frequencies below half the
+// Nyquist limit (BAND_K): above it the point-sampled texture aliases (the mip
+// pyramid's trilinear filter is no ideal low-pass), and an aliased component
+// blurs as its true, higher frequency does, not as the sampled spectrum says
+// (the full-band ratio is lower than that prediction: 0.30 against 0.39).
+START_TEST(blur_lowers_laplacian_variance_as_predicted)
+{
+	const double TOL = 0.15, BAND_K = M_PI / 2;
+	PanRig rig(320, 240);
+	const int C = 64;
+	cv::Rect roi((int)std::lround(rig.K.cx) - C / 2, (int)std::lround(rig.K.cy) - C / 2, C, C);
+	FrameTiming ft;
+	ft.exposure_s = 0.01;
+	ft.subframes = 32;
+	const double blur_px = 6;
+	double omega = blur_px / rig.K.fx / ft.exposure_s;
+	cv::Mat sharp, blurred;
+	rig.r->render(rig.pan(omega)(0), 0, &sharp, false);
+	rig.r->render_timed(rig.pan(omega), ft, 0, &blurred, false);
+	cv::Mat S = gray32(sharp, roi), Bl = gray32(blurred, roi);
+	Eigen::Vector2d c(rig.K.cx, rig.K.cy);
+	std::vector<double> s;
+	for (int j = 0; j < ft.subframes; j++) {
+		s.push_back(
+		    rig.shift(c, omega, subframe_time(ft, rig.K.height, (int)c.y(), j)).x());
+	}
+	ck_assert_msg(std::fabs(s.back() - s.front() - blur_px * (1 - 1.0 / ft.subframes)) <
+	                  0.05 * blur_px,
+	              "smear %.2f px", s.back() - s.front());
+	// The sharp crop's power spectrum (mean removed, Hann window).
+	cv::Mat win, Sw = S - cv::mean(S)[0], F;
+	cv::createHanningWindow(win, S.size(), CV_32F);
+	cv::multiply(Sw, win, Sw);
+	cv::dft(Sw, F, cv::DFT_COMPLEX_OUTPUT);
+	cv::Mat Bw = Bl - cv::mean(Bl)[0], FB;
+	cv::multiply(Bw, win, Bw);
+	cv::dft(Bw, FB, cv::DFT_COMPLEX_OUTPUT);
+	double win2 = cv::sum(win.mul(win))[0], floor_bin = GRAY_QUANT_VAR * win2;
+	double num = 0, den = 0, meas = 0;
+	for (int y = 0; y < C; y++) {
+		for (int x = 0; x < C; x++) {
+			double ku = 2 * M_PI * (x <= C / 2 ? x : x - C) / C;
+			double kv = 2 * M_PI * (y <= C / 2 ? y : y - C) / C;
+			if (std::hypot(ku, kv) > BAND_K) {
+				continue;
+			}
+			cv::Vec2f z = F.at<cv::Vec2f>(y, x), zb = FB.at<cv::Vec2f>(y, x);
+			double pw = (double)z[0] * z[0] + (double)z[1] * z[1] - floor_bin;
+			double pb = (double)zb[0] * zb[0] + (double)zb[1] * zb[1] - floor_bin;
+			double l =
+			    4 * std::pow(std::sin(ku / 2), 2) + 4 * std::pow(std::sin(kv / 2), 2);
+			double re = 0, im = 0;
+			for (double sj : s) {
+				re += std::cos(ku * sj) / s.size();
+				im += std::sin(ku * sj) / s.size();
+			}
+			num += pw * l * l * (re * re + im * im);
+			den += pw * l * l;
+			meas += pb * l * l;
+		}
+	}
+	double full = laplacian_var(Bl) / laplacian_var(S);
+	ck_assert_msg(full < 0.5, "a %g px blur left %.2f of the Laplacian variance", blur_px,
+	              full);
+	double predicted = num / den, measured = meas / den;
+	ck_assert_msg(std::fabs(measured / predicted - 1) < TOL,
+	              "band-limited Laplacian variance ratio %.3f, predicted %.3f (full band %.3f)",
+	              measured, predicted, full);
+	// Without motion the timed path gives the plain render's bytes.
+	cv::Mat still;
+	rig.r->render_timed(rig.pan(0), FrameTiming(), 0, &still, false);
+	ck_assert_int_eq(cv::norm(still, sharp, cv::NORM_INF), 0);
+}
+END_TEST
+
+// --rolling-shutter: row v is exposed (v - (h-1)/2)/(h-1) x readout after
+// the frame's instant, so under a pan a band of rows is the global-shutter
+// image shifted by what the pan does in that time at that place
+// (PanRig::shift, through the distortion model): zero at the middle row,
+// opposite at the top and the bottom. Measured by phase correlation of
+// 24-row bands, to 0.25 px (a band's own shear is 0.1 px).
+START_TEST(rolling_shutter_shifts_rows)
+{
+	const double TOL_PX = 0.25;
+	PanRig rig(320, 240);
+	FrameTiming ft;
+	ft.readout_s = 0.02;
+	double omega = 8 / rig.K.fx / (0.5 * ft.readout_s); // about 8 px at the top and bottom
+	cv::Mat gs, rs;
+	rig.r->render(rig.pan(omega)(0), 0, &gs, false);
+	rig.r->render_timed(rig.pan(omega), ft, 0, &rs, false);
+	const int BAND = 24, HALF_W = 64;
+	int u0 = (int)std::lround(rig.K.cx);
+	double shifts[3];
+	int rows[3] = {40, (int)std::lround(0.5 * (rig.K.height - 1)), rig.K.height - 40};
+	for (int i = 0; i < 3; i++) {
+		cv::Rect band(u0 - HALF_W, rows[i] - BAND / 2, 2 * HALF_W, BAND);
+		cv::Mat a = gray32(gs, band), b = gray32(rs, band), win;
+		cv::createHanningWindow(win, a.size(), CV_32F);
+		cv::Point2d m = cv::phaseCorrelate(a, b, win);
+		// rs(p) = gs(p + shift): the content moves by -shift; the shift
+		// varies over the band (each row its instant, the distortion along
+		// u), so the expected one is its mean under the same window
+		Eigen::Vector2d want = Eigen::Vector2d::Zero();
+		double wsum = 0;
+		for (int y = 0; y < band.height; y++) {
+			double dt = subframe_time(ft, rig.K.height, band.y + y, 0);
+			for (int x = 0; x < band.width; x++) {
+				double w = win.at<float>(y, x);
+				want -= w * rig.shift(Eigen::Vector2d(band.x + x, band.y + y),
+				                      omega, dt);
+				wsum += w;
+			}
+		}
+		want /= wsum;
+		ck_assert_msg(std::fabs(m.x - want.x()) < TOL_PX &&
+		                  std::fabs(m.y - want.y()) < TOL_PX,
+		              "row %d: shift (%.2f, %.2f) px, expected (%.2f, %.2f)", rows[i], m.x,
+		              m.y, want.x(), want.y());
+		shifts[i] = m.x;
+	}
+	// measurable: a dozen tolerances at the top and bottom bands
+	ck_assert(std::fabs(shifts[0]) > 12 * TOL_PX && std::fabs(shifts[2]) > 12 * TOL_PX &&
+	          std::fabs(shifts[1]) < TOL_PX);
+	ck_assert(shifts[0] * shifts[2] < 0);
+}
+END_TEST
+
+// --gain-change: the gain scales the linear signal (noiseless, linear
+// render: the mean ratio within the 8-bit rounding over the image); the
+// session's gain stays within +- gain_stops, moves over most of that range
+// in 20 s, and the frames carry it.
+START_TEST(gain_scales_the_signal)
+{
+	PanRig rig(160, 120);
+	cv::Mat one, half;
+	FrameTiming ft;
+	rig.r->render(rig.T0, 0, &one, false);
+	ft.gain = 0.5;
+	rig.r->render_timed(rig.pan(0), ft, 0, &half, false);
+	cv::Rect all(0, 0, one.cols, one.rows);
+	cv::Mat g1 = gray32(one, all), gh = gray32(half, all);
+	cv::Mat m = g1 > 8; // away from black, where rounding dominates
+	double ratio = cv::mean(gh, m)[0] / cv::mean(g1, m)[0];
+	ck_assert_msg(std::fabs(ratio - 0.5) < 0.02, "gain 0.5 gave %.3f", ratio);
+	SessionOptions o;
+	o.seed = SEED;
+	o.duration_s = 20;
+	o.gain_stops = 1;
+	Plan p(o);
+	double lo = 1e9, hi = 0;
+	for (const PlanFrame &f : p.frames) {
+		ck_assert(f.gain >= 0.5 - 1e-12 && f.gain <= 2 + 1e-12);
+		ck_assert(std::fabs(f.gain - plan_gain(p, f.tau)) < 1e-15);
+		lo = std::min(lo, f.gain);
+		hi = std::max(hi, f.gain);
+	}
+	ck_assert_msg(hi / lo > std::exp2(1.0), "gain range %.2f..%.2f", lo, hi);
+	o.gain_stops = 0;
+	Plan flat(o);
+	for (const PlanFrame &f : flat.frames) {
+		ck_assert(f.gain == 1);
+	}
+}
+END_TEST
+
+// The options reach the frames and truth.json: a small session with all of
+// them on; the automatic sub-frame count follows the image motion; bad
+// values are refused.
+START_TEST(video_effects_in_a_session)
+{
+	SessionOptions o = small_options();
+	o.frames = 30;
+	o.sweep_deg_s = 100;
+	o.exposure_s = 0.012;
+	o.readout_s = 0.015;
+	o.gain_stops = 0.5;
+	Plan p(o);
+	for (const PlanFrame &f : p.frames) {
+		ck_assert(std::fabs(f.blur_px -
+		                    plan_image_motion_px(p, f.tau - 0.006, f.tau + 0.006)) < 1e-12);
+		int want = std::clamp((int)std::ceil(f.blur_px / kSubframePx), kMinAutoSubframes,
+		                      kMaxSubframes);
+		ck_assert_int_eq(f.subframes, want);
+	}
+	std::string d = tmpdir("video");
+	make(d, o);
+	std::string py = std::string(PY) +
+	                 " -c \"import json,sys\n"
+	                 "t=json.load(open(sys.argv[1]))\n"
+	                 "s=t['settings']; m=t['motion_stats']\n"
+	                 "assert s['sweep_deg_s']==100 and s['exposure_ms']==12\n"
+	                 "assert abs(s['rolling_shutter_ms']-15)<1e-9\n"
+	                 "assert s['gain_change_stops']==0.5 and s['subframes']==0\n"
+	                 "assert s['motion_speed_factor']>0\n"
+	                 "assert abs(m['angular_speed_median_deg_s']/100-1)<0.05\n"
+	                 "assert m['blur_median_px']>0 and m['subframes_mean']>=2\n"
+	                 "\" " +
+	                 d + "/truth.json";
+	ck_assert_int_eq(run(py), 0);
+	cv::Mat img = cv::imread(d + "/" + read_rgb_txt(d)[0].second);
+	ck_assert(img.cols == W && img.rows == H);
+	rmtree(d);
+	SessionOptions bad = small_options();
+	bad.exposure_s = 2.0 / bad.fps; // beyond the frame period
+	ck_assert(!check_options(bad).empty());
+	bad = small_options();
+	bad.sweep_deg_s = -1;
+	ck_assert(!check_options(bad).empty());
+	bad = small_options();
+	bad.readout_s = NAN;
+	ck_assert(!check_options(bad).empty());
+	bad = small_options();
+	bad.gain_stops = 4;
+	ck_assert(!check_options(bad).empty());
+	bad = small_options();
+	bad.subframes = 65;
+	ck_assert(!check_options(bad).empty());
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("sim");
@@ -748,11 +1105,16 @@ int main(void)
 	tcase_add_test(render, camera_model_matches_opencv);
 	tcase_add_test(render, marks_land_where_the_model_says);
 	tcase_add_test(render, still_and_no_texture);
-	tcase_set_timeout(render, 60);
+	tcase_add_test(render, blur_lowers_laplacian_variance_as_predicted);
+	tcase_add_test(render, rolling_shutter_shifts_rows);
+	tcase_add_test(render, gain_scales_the_signal);
+	tcase_set_timeout(render, 120);
 	suite_add_tcase(s, render);
 	TCase *plan = tcase_create("plan");
 	tcase_add_test(plan, fractions_and_rates);
 	tcase_add_test(plan, bad_options_refused);
+	tcase_add_test(plan, sweep_sets_the_angular_speed);
+	tcase_add_test(plan, video_effects_in_a_session);
 	tcase_set_timeout(plan, 60);
 	suite_add_tcase(s, plan);
 	SRunner *sr = srunner_create(s);

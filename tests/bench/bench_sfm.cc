@@ -17,7 +17,10 @@
 // with medians, maxima, how many meet issue 3's floor, and RMS(err/sigma).
 // Budget (DESIGN.md): SfM under 10 s for 200 frames on the 2-core machine.
 //
-//   bench_sfm [--sessions-only]
+// then the fast hand-held sessions (FAST_SESSIONS: sweeps, motion blur,
+// rolling shutter, gain changes) with issue 12's floor as PASS/FAIL.
+//
+//   bench_sfm [--sessions-only | --fast-only]
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -45,6 +48,32 @@ const SessionSpec SESSIONS[] = {
     {"free-s1", "--seed 1 --frames 200"},
     {"trocar-s2", "--seed 2 --frames 200 --motion trocar"},
 };
+// What broke the pipeline on real hand-held video (issue 12): fast sweeps
+// (real footage: median 64 deg/s, 90th percentile 105), motion blur over
+// the exposure, rolling-shutter readout and gain changes; 200 frames at
+// 30 fps each. Their floor: >= 90 % within 0.3 deg / 2 mm, none ok and
+// beyond 0.6 deg.
+const SessionSpec FAST_SESSIONS[] = {
+    {"fast-free-s101", "--seed 101 --frames 200 --sweep 64 --exposure 10"},
+    {"fast-trocar-s102", "--seed 102 --frames 200 --motion trocar --sweep 64 --exposure 10"},
+    {"fast-free-s103", "--seed 103 --frames 200 --sweep 80 --exposure 12 --rolling-shutter 25"},
+    {"fast-trocar-s104",
+     "--seed 104 --frames 200 --motion trocar --sweep 80 --exposure 12 --rolling-shutter 25"},
+    {"fast-free-s105", "--seed 105 --frames 200 --sweep 100 --exposure 8 --gain-change 1"},
+    {"fast-trocar-s106",
+     "--seed 106 --frames 200 --motion trocar --sweep 100 --exposure 8 --gain-change 1"},
+    {"fast-free-s107", "--seed 107 --frames 200 --sweep 64 --exposure 16 --rolling-shutter 30 "
+                       "--gain-change 0.7"},
+    {"fast-trocar-s108", "--seed 108 --frames 200 --motion trocar --sweep 64 --exposure 16 "
+                         "--rolling-shutter 30 --gain-change 0.7"},
+    {"fast-free-s109", "--seed 109 --frames 200 --sweep 120 --exposure 10 --rolling-shutter 20"},
+    {"fast-trocar-s110",
+     "--seed 110 --frames 200 --motion trocar --sweep 120 --exposure 10 --rolling-shutter 20"},
+    {"fast-free-s111", "--seed 111 --frames 200 --sweep 64"},
+    {"fast-trocar-s112", "--seed 112 --frames 200 --motion trocar --sweep 64"},
+};
+const double FAST_SHARE = 0.9;     // issue 12: >= 90 % within the floor above
+const double FAST_WRONG_DEG = 0.6; // and none ok beyond this
 const size_t OUT_BYTES = 1 << 20;
 const int SEED_FIRST = 3, SEED_LAST = 16; // the calibrate-only seeds
 const double FLOOR_ROT_DEG = 0.3;         // issue 3: calibrate within 0.3 deg, 2 mm
@@ -356,11 +385,56 @@ void bench_calibrate_seeds()
 	}
 }
 
+// The fast, blurred sessions: the SfM (camera.yaml) and `handeye calibrate`
+// against truth.json, with the floor printed as pass/fail.
+void bench_fast()
+{
+	printf("\nfast hand-held sessions (200 frames at 30 fps; truth.json motion_stats):\n");
+	printf("%-17s %6s %6s %6s %9s %7s %8s %8s %7s %6s %6s\n", "session", "w_med", "w_p90",
+	       "blur", "frames", "sfm_s", "ate_pct", "cal_rot", "cal_mm", "", "cal_s");
+	int n = 0, within = 0, wrong_ok = 0;
+	for (const SessionSpec &s : FAST_SESSIONS) {
+		std::string dir, truth;
+		if (!make_session(s, dir)) {
+			printf("%-17s cannot simulate\n", s.name);
+			continue;
+		}
+		run("cat " + dir + "/truth.json", truth);
+		std::string out, tum = dir + "/bench_eye.tum";
+		double t0 = now_s();
+		int rc = run(B() + "/bin/handeye sfm " + dir + " -o " + tum + " 2>/dev/null", out);
+		double wall = now_s() - t0, ate = NAN, rot = NAN, rot_o = NAN;
+		if (rc == 0) {
+			trajectory_errors(dir, tum, ate, rot, rot_o);
+		}
+		Cal c = calibrate(dir, true, true);
+		printf("%-17s %6.0f %6.0f %6.1f %4.0f/%-4.0f %7.2f %8.4f", s.name,
+		       json_num(truth, "angular_speed_median_deg_s"),
+		       json_num(truth, "angular_speed_p90_deg_s"),
+		       json_num(truth, "blur_median_px"), json_num(out, "frames_registered"),
+		       json_num(out, "frames_in"), wall, ate);
+		print_cal(c);
+		printf(" %6.1f\n", c.wall);
+		n++;
+		within += c.have && c.rc == 0 && c.rot <= FLOOR_ROT_DEG && c.mm <= FLOOR_MM;
+		wrong_ok += c.have && c.rc == 0 && c.rot > FAST_WRONG_DEG;
+	}
+	bool pass = n > 0 && within >= FAST_SHARE * n && wrong_ok == 0;
+	printf("fast sessions: %d of %d ok within %.1f deg / %.0f mm (need %.0f %%), %d ok beyond "
+	       "%.1f deg (need 0): %s\n",
+	       within, n, FLOOR_ROT_DEG, FLOOR_MM, 100 * FAST_SHARE, wrong_ok, FAST_WRONG_DEG,
+	       pass ? "PASS" : "FAIL");
+}
+
 } // namespace
 
 int main(int argc, char **argv)
 {
 	bool only = argc > 1 && !strcmp(argv[1], "--sessions-only");
+	if (argc > 1 && !strcmp(argv[1], "--fast-only")) {
+		bench_fast();
+		return 0;
+	}
 	std::vector<std::pair<std::string, const char *>> dirs;
 	for (const SessionSpec &s : SESSIONS) {
 		std::string d;
@@ -383,5 +457,6 @@ int main(int argc, char **argv)
 		}
 	}
 	bench_calibrate_seeds();
+	bench_fast();
 	return 0;
 }

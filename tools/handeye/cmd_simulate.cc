@@ -21,8 +21,23 @@ const char kUsage[] =
     "         [--tracker-rate HZ] [--occlusion FRAC] [--drop FRAC] [--no-texture] [--still]\n"
     "         [--eye-noise READ[,SHOT]] [--hand-noise MM,DEG] [--jitter S]\n"
     "         [--tracker-start S] [--threads N]\n"
+    "         [--sweep DEG_S] [--exposure MS [--subframes N]] [--rolling-shutter MS]\n"
+    "         [--gain-change STOPS[,HZ]]\n"
     "Writes a synthetic session directory OUT (created; must be empty): rgb.txt, rgb/*.png,\n"
-    "camera.yaml, tracker.pcap, hand.tum, camera_truth.tum and truth.json.\n";
+    "camera.yaml, tracker.pcap, hand.tum, camera_truth.tum and truth.json.\n"
+    "What real hand-held video has (all off by default; truth.json settings and\n"
+    "motion_stats record them):\n"
+    "  --sweep DEG_S        fast hand-held sweeps: the motion runs through its path faster,\n"
+    "                       with this median angular speed (0-400; real hand-held footage:\n"
+    "                       64, 90th percentile 105, peaks 150-180)\n"
+    "  --exposure MS        motion blur: each pixel averages the scene over this shutter time\n"
+    "                       (0-100 ms, at most the frame period)\n"
+    "  --subframes N        instants averaged over the exposure (1-64; default: enough that\n"
+    "                       the image moves at most 1 px between two, 2 to 64)\n"
+    "  --rolling-shutter MS rows read out one after the other over MS (first to last row);\n"
+    "                       a frame's stamp and camera_truth.tum are the middle row's instant\n"
+    "  --gain-change STOPS[,HZ]  the sensor gain (auto exposure) wanders within +- STOPS\n"
+    "                       (0-3) with components up to HZ (default 0.25)\n";
 
 enum {
 	OPT_SEED = 256,
@@ -44,6 +59,11 @@ enum {
 	OPT_JITTER,
 	OPT_START,
 	OPT_THREADS,
+	OPT_SWEEP,
+	OPT_EXPOSURE,
+	OPT_SUBFRAMES,
+	OPT_READOUT,
+	OPT_GAIN,
 	OPT_HELP,
 };
 
@@ -67,6 +87,11 @@ const struct option kOptions[] = {
     {"jitter", required_argument, nullptr, OPT_JITTER},
     {"tracker-start", required_argument, nullptr, OPT_START},
     {"threads", required_argument, nullptr, OPT_THREADS},
+    {"sweep", required_argument, nullptr, OPT_SWEEP},
+    {"exposure", required_argument, nullptr, OPT_EXPOSURE},
+    {"subframes", required_argument, nullptr, OPT_SUBFRAMES},
+    {"rolling-shutter", required_argument, nullptr, OPT_READOUT},
+    {"gain-change", required_argument, nullptr, OPT_GAIN},
     {"help", no_argument, nullptr, OPT_HELP},
     {nullptr, 0, nullptr, 0},
 };
@@ -184,6 +209,16 @@ bool apply(int c, const char *arg, he::sim::SessionOptions &o)
 		return number(arg, &o.tracker_start_s) && o.tracker_start_s >= 0;
 	case OPT_THREADS:
 		return integer(arg, 1, 64, &v) && ((o.threads = (int)v), true);
+	case OPT_SWEEP:
+		return number(arg, &o.sweep_deg_s);
+	case OPT_EXPOSURE:
+		return number(arg, &mm) && ((o.exposure_s = mm / 1000), true);
+	case OPT_SUBFRAMES:
+		return integer(arg, 1, 64, &v) && ((o.subframes = (int)v), true);
+	case OPT_READOUT:
+		return number(arg, &mm) && ((o.readout_s = mm / 1000), true);
+	case OPT_GAIN:
+		return pair(arg, &o.gain_stops, &o.gain_hz, false);
 	}
 	return false;
 }
