@@ -17,6 +17,7 @@
 
 #include "daemon/config.h"
 #include "drivers/camera.h"
+#include "handeye.h"
 
 enum cfg_type {
 	CFG_STRING,    /* char[size] */
@@ -101,6 +102,9 @@ static const struct cfg_key cfg_keys[] = {
     KD("calibration", "min_tracked_fraction", min_tracked_fraction, 0.0, 1.0),
     KD("calibration", "time_offset_prior_s", time_offset_prior_s, -5.0, 5.0),
     KD("calibration", "time_offset_range_s", time_offset_range_s, 0.01, 5.0),
+    KD("calibration", "gate_max_residual_rot_deg", gate_max_residual_rot_deg, 0.01, 180.0),
+    KD("calibration", "gate_max_residual_trans_rel", gate_max_residual_trans_rel, 0.001, 100.0),
+    KD("calibration", "gate_residual_noise_factor", gate_residual_noise_factor, 0.0, 100.0),
     KD("daemon", "stream_timeout_s", stream_timeout_s, 0.1, 3600.0),
     KD("daemon", "solve_margin_s", solve_margin_s, 0.0, 120.0),
 };
@@ -144,6 +148,11 @@ void cfg_defaults(struct cfg *c)
 	c->min_tracked_fraction = 0.5;
 	c->time_offset_prior_s = 0.0;
 	c->time_offset_range_s = 0.5;
+	he_solve_options so; /* the gate's defaults are the solver's */
+	he_solve_options_init(&so);
+	c->gate_max_residual_rot_deg = so.gate_max_residual_rot_deg;
+	c->gate_max_residual_trans_rel = so.gate_max_residual_trans_rel;
+	c->gate_residual_noise_factor = so.gate_residual_noise_factor;
 	c->stream_timeout_s = 5.0;
 	c->solve_margin_s = 10.0;
 }

@@ -93,6 +93,10 @@ struct cfg {
 	double min_tracked_fraction; /* frames of the window that need a pose */
 	double time_offset_prior_s;  /* centre of the offset search, host clock */
 	double time_offset_range_s;  /* half width of the offset search */
+	/* the quality gate's residual limits (he_solve_options; docs/gate.md) */
+	double gate_max_residual_rot_deg;   /* fixed part of the rotation limit */
+	double gate_max_residual_trans_rel; /* fixed part of the translation limit */
+	double gate_residual_noise_factor;  /* x what the streams' noise predicts; 0: off */
 
 	/* [daemon] */
 	double stream_timeout_s; /* no sample for this long: stream stalled */

@@ -69,6 +69,9 @@ static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_
 	job->solve.scale_estimate = 1;
 	job->solve.max_gap_s = h->cfg.max_gap_s;
 	job->solve.seed = h->cfg.seed;
+	job->solve.gate_max_residual_rot_deg = h->cfg.gate_max_residual_rot_deg;
+	job->solve.gate_max_residual_trans_rel = h->cfg.gate_max_residual_trans_rel;
+	job->solve.gate_residual_noise_factor = h->cfg.gate_residual_noise_factor;
 	he_sfm_options_init(&job->sfm);
 	job->sfm.seed = h->cfg.seed;
 	job->sfm.threads = h->cfg.sfm_threads;

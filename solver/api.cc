@@ -6,6 +6,7 @@
 // (select.cc) -> a relative-movement method (methods.hh) -> for "joint" the
 // joint refinement (joint.hh) -> the Sect. 5 residual (residual.cc) -> the
 // quality gate (gate.cc). Every extern "C" body catches every exception.
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdarg>
@@ -63,6 +64,15 @@ const double GATE_MAX_RES_ROT_DEG = 1.5;
 const double GATE_MAX_RES_TRANS_REL = 0.25;
 const double GATE_MAX_SIGMA_ROT_DEG = 0.5;
 const double GATE_MAX_SIGMA_TRANS_MM = 5.0;
+// The residual limits rise to this factor times what the streams' own noise
+// predicts (docs/gate.md: consistent streams measure 0.7-1.3 times the
+// prediction; a loose head, a wrong pairing, a broken SfM several times).
+const double GATE_RESIDUAL_NOISE_FACTOR = 2.0;
+// A fixed offset that a refused result is blamed on: the data's own offset
+// is this many of its sigmas and at least FIXED_OFFSET_MIN_S away (5 ms: at
+// 100 deg/s hand-held speed, 0.5 deg between the paired poses).
+const double FIXED_OFFSET_SIGMAS = 4;
+const double FIXED_OFFSET_MIN_S = 0.005;
 
 double now_ms()
 {
@@ -93,9 +103,10 @@ struct Prepared {
 	he::Selection sel;
 	he::MotionStats used;  // of the movements used
 	he::MotionStats probe; // of a vq selection (what the recording offers): gated
-	std::string fail;      // non-empty: no result can be computed, this is why
-	double t0_ms = 0;      // start of the preparation
-	double prep_ms = 0;    // its duration (counted in every result's elapsed_ms)
+	he::StreamNoise hand_noise, eye_noise; // the streams' own roughness
+	std::string fail;                      // non-empty: no result can be computed, this is why
+	double t0_ms = 0;                      // start of the preparation
+	double prep_ms = 0; // its duration (counted in every result's elapsed_ms)
 };
 
 void fail_result(he_result *r, const char *method, const std::string &why)
@@ -157,6 +168,8 @@ int prepare(const he_solve_options &o, const he_pose *hand, size_t n_hand, const
 	}
 	p->hand.assign(hand, hand + n_hand);
 	p->eye.assign(eye, eye + n_eye);
+	p->hand_noise = he::stream_noise(p->hand, o.max_gap_s);
+	p->eye_noise = he::stream_noise(p->eye, o.max_gap_s);
 	find_offset(o, p);
 	if (!p->fail.empty()) {
 		return 0;
@@ -285,8 +298,13 @@ void bootstrap_sigma(const he_solve_options &o, const Prepared &p, const he::Met
 void finish_result(const he_solve_options &o, const Prepared &p, const he::Assoc &as,
                    const he::Rigid &X, double scale, he_result *r)
 {
-	he::Residual res = he::paper_residual(as, X, scale, o.seed);
+	he::Residual res = he::paper_residual(as, X, scale, o.seed, &p.hand_noise, &p.eye_noise);
 	r->status = HE_STATUS_OK;
+	r->residual_pred_rot_deg = res.pred_rot_deg;
+	r->residual_pred_trans_rel = res.pred_trans_rel;
+	r->noise_hand_rot_deg = p.hand_noise.ok ? p.hand_noise.rot_sigma_deg() : 0;
+	r->noise_eye_rot_deg = p.eye_noise.ok ? p.eye_noise.rot_sigma_deg() : 0;
+	he::gate_residual_limits(o, r);
 	r->scale_m_per_eye_unit = scale;
 	r->residual_rot_deg = res.rot_deg;
 	r->residual_trans_rel = res.trans_rel;
@@ -415,6 +433,28 @@ void solve_joint(const he_solve_options &o, const Prepared &p, he_result *r)
 	r->elapsed_ms = now_ms() - t0;
 }
 
+// A refused result under a fixed offset: if the data's own offset (the
+// angular-speed correlation around the given one) differs from it by more
+// than its uncertainty, that is the cause to name: the movements of hand and
+// eye were paired at the wrong instants.
+void check_fixed_offset(const he_solve_options &o, const Prepared &p, he_result *r)
+{
+	he::OffsetOptions oo;
+	oo.centre = o.time_offset_s;
+	oo.range = o.time_offset_range_s;
+	oo.max_gap_s = o.max_gap_s;
+	he::OffsetResult orr = he::estimate_offset(p.hand, p.eye, oo);
+	if (!orr.ok || std::fabs(orr.d - o.time_offset_s) <=
+	                   std::max(FIXED_OFFSET_SIGMAS * orr.sigma, FIXED_OFFSET_MIN_S)) {
+		return;
+	}
+	snprintf(r->reason, sizeof(r->reason),
+	         "the time offset given (%.3f s) is not the data's (%.3f +- %.3f s, angular-speed "
+	         "correlation %.2f): hand and eye movements are paired at the wrong instants; "
+	         "use --time-offset auto or correct the offset",
+	         o.time_offset_s, orr.d, orr.sigma, orr.peak);
+}
+
 // One method on prepared data; elapsed_ms includes the shared preparation.
 void solve_one(const he_solve_options &o, const Prepared &p, const char *name, he_result *r)
 {
@@ -434,6 +474,9 @@ void solve_one(const he_solve_options &o, const Prepared &p, const char *name, h
 			memcpy(r->reason, m.reason, sizeof(r->reason));
 		}
 	}
+	if (r->status != HE_STATUS_OK && !o.time_offset_auto) {
+		check_fixed_offset(o, p, r);
+	}
 	r->elapsed_ms = now_ms() - t0 + p.prep_ms;
 }
 
@@ -443,7 +486,8 @@ bool options_valid(const he_solve_options &o)
 	       std::isfinite(o.max_gap_s) && std::isfinite(o.time_offset_s) &&
 	       o.time_offset_range_s >= 0 && std::isfinite(o.time_offset_range_s) &&
 	       (o.scale_estimate || (o.scale_fixed > 0 && std::isfinite(o.scale_fixed))) &&
-	       (o.select == HE_SELECT_VQ || o.select == HE_SELECT_ALL);
+	       (o.select == HE_SELECT_VQ || o.select == HE_SELECT_ALL) &&
+	       o.gate_residual_noise_factor >= 0 && std::isfinite(o.gate_residual_noise_factor);
 }
 
 } // namespace
@@ -476,6 +520,7 @@ extern "C" void he_solve_options_init(he_solve_options *o)
 	o->gate_max_residual_trans_rel = GATE_MAX_RES_TRANS_REL;
 	o->gate_max_sigma_rot_deg = GATE_MAX_SIGMA_ROT_DEG;
 	o->gate_max_sigma_trans_mm = GATE_MAX_SIGMA_TRANS_MM;
+	o->gate_residual_noise_factor = GATE_RESIDUAL_NOISE_FACTOR;
 }
 
 extern "C" const char *const *he_method_names(void)
@@ -665,7 +710,20 @@ void json_fields(JsonOut &j, const he_result &r)
 	j.num(r.residual_rot_deg);
 	j.put(", \"trans_rel\": ");
 	j.num(r.residual_trans_rel);
-	j.put(", \"pairs\": %d, \"excluded\": %d}", r.residual_pairs, r.residual_excluded);
+	j.put(", \"pairs\": %d, \"excluded\": %d", r.residual_pairs, r.residual_excluded);
+	j.put(", \"predicted_rot_deg\": ");
+	j.num(r.residual_pred_rot_deg);
+	j.put(", \"predicted_trans_rel\": ");
+	j.num(r.residual_pred_trans_rel);
+	j.put(", \"limit_rot_deg\": ");
+	j.num(r.residual_limit_rot_deg);
+	j.put(", \"limit_trans_rel\": ");
+	j.num(r.residual_limit_trans_rel);
+	j.put("}, \"noise\": {\"hand_rot_deg\": ");
+	j.num(r.noise_hand_rot_deg);
+	j.put(", \"eye_rot_deg\": ");
+	j.num(r.noise_eye_rot_deg);
+	j.put("}");
 	j.put(", \"sigma\": {\"rot_deg\": ");
 	j.num(r.sigma_rot_deg);
 	j.put(", \"trans_mm\": ");

@@ -103,6 +103,11 @@ typedef struct he_solve_options {
 	double gate_max_residual_trans_rel;
 	double gate_max_sigma_rot_deg;
 	double gate_max_sigma_trans_mm;
+	/* extension (data-derived gate): the residual limits above are raised to this
+	 * factor times what the streams' own noise (their roughness against their own
+	 * smooth motion) predicts for the same movements, where that is larger; 0:
+	 * the limits above only. Default 2 (docs/gate.md). */
+	double gate_residual_noise_factor;
 } he_solve_options;
 
 /* Fills o with the defaults documented above. */
@@ -145,6 +150,14 @@ typedef struct he_result {
 	double refine_f_px;      /* focal length after it (estimated intrinsics: refined) */
 	int refine_frames;       /* frames tied to the tracker */
 	int refine_observations; /* image observations used */
+	/* extensions (data-derived gate): the residual means the streams' own noise
+	 * predicts on the same movements, and the limits the gate applied */
+	double residual_pred_rot_deg;
+	double residual_pred_trans_rel;
+	double residual_limit_rot_deg;
+	double residual_limit_trans_rel;
+	double noise_hand_rot_deg; /* per axis, from the hand stream's roughness */
+	double noise_eye_rot_deg;  /* per axis, from the eye stream's roughness */
 } he_result;
 
 /* The method names he_solve accepts, NULL-terminated; the first is the best method. */

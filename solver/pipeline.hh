@@ -106,6 +106,25 @@ struct MotionStats {
 
 MotionStats motion_stats(const std::vector<Movement> &moves);
 
+// ------------------------------------------------------------- stream noise (gate.cc)
+
+// The noise a pose stream shows against its own smooth motion: at every pose
+// the fourth divided difference of the rotation vectors (relative to that
+// pose) and of the positions over the 5 neighbouring samples, which cancels
+// any cubic motion and leaves white noise at its own standard deviation
+// (the weights are normalised to unit norm). Per axis robust sigmas (MAD);
+// windows across a gap over max_gap_s are skipped.
+struct StreamNoise {
+	bool ok = false;
+	int windows = 0;              // 5-sample windows used
+	double rot_var = 0;           // sum of the three per-axis variances, rad^2
+	double pos_var = 0;           // the same of the positions, (stream units)^2
+	double rot_sigma_deg() const; // per axis: sqrt(rot_var / 3), degrees
+	double pos_sigma() const;     // per axis, stream units
+};
+
+StreamNoise stream_noise(const std::vector<he_pose> &poses, double max_gap_s);
+
 // ------------------------------------------------------------- residual
 
 struct Residual {
@@ -113,14 +132,28 @@ struct Residual {
 	double trans_rel = 0; // mean |t_B' - t_B| / |t_B|
 	int pairs = 0;        // random relative movements averaged
 	int excluded = 0;     // gross outlier movements left out of the means
+	// What the streams' own noise predicts for the same means (when given):
+	// the mean length of the error vector of each movement under independent
+	// per-pose noise of both streams, averaged over the same movements.
+	double pred_rot_deg = 0;
+	double pred_trans_rel = 0;
 };
 
 // The paper's Sect. 5 measure on randomly chosen relative movements of the
 // associated pairs: eye movements predicted from the hand data by X and the
-// scale, compared with the observed ones.
-Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned seed);
+// scale, compared with the observed ones. With hand and eye noise, also
+// the means their noise alone would give on those movements.
+Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned seed,
+                        const StreamNoise *hand_noise = nullptr,
+                        const StreamNoise *eye_noise = nullptr);
 
 // ------------------------------------------------------------- gate
+
+// The residual limits of the gate for a result: the configured ones
+// (gate_max_residual_*), or, where the streams' own noise predicts larger
+// means on the same movements (r->residual_pred_*), that prediction times
+// gate_residual_noise_factor. Sets r->residual_limit_*.
+void gate_residual_limits(const he_solve_options &o, he_result *r);
 
 // Applies the quality gate of the options to a computed result: sets
 // r->status to HE_STATUS_REJECTED and r->reason to what to do when a limit

@@ -28,12 +28,20 @@ const double RES_MIN_TRANS_M = 0.005;
 const double RES_GROSS_SIGMAS = 8;
 const double RES_GROSS_FLOOR_DEG = 2;
 
+// The mean length of a 3-vector of independent normal components whose
+// variances sum to var: sqrt(8 var / (3 pi)) (exact when isotropic).
+double mean_norm(double var)
+{
+	return std::sqrt(8 * var / (3 * M_PI));
+}
+
 } // namespace
 
 namespace he
 {
 
-Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned seed)
+Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned seed,
+                        const StreamNoise *hand_noise, const StreamNoise *eye_noise)
 {
 	Residual r;
 	int n = static_cast<int>(as.hand.size());
@@ -42,7 +50,8 @@ Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned 
 	}
 	std::mt19937 rng(seed ^ 0x5ec7105u);
 	std::uniform_int_distribution<int> pick(0, n - 1);
-	std::vector<double> rot, rel;
+	const bool predict = hand_noise && eye_noise && hand_noise->ok && eye_noise->ok;
+	std::vector<double> rot, rel, prot, prel;
 	for (int tries = 0; tries < RES_PAIRS * RES_TRIES_PER_PAIR && (int)rot.size() < RES_PAIRS;
 	     tries++) {
 		int i = pick(rng), j = pick(rng);
@@ -57,6 +66,20 @@ Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned 
 		Eigen::Vector3d tp = X.R.transpose() * (m.A.R * X.t + m.A.t - X.t) / scale;
 		rot.push_back(rotation_angle(Rp.transpose() * m.B.R) * 180 / M_PI);
 		rel.push_back((tp - m.B.t).norm() / m.B.t.norm());
+		if (predict) {
+			// Noise at both poses of both streams: the rotation error of
+			// B'^-1 B has variance 2 (eye + hand); the translation's comes
+			// from both streams' positions and from their rotations acting
+			// on the lever arm and on the movements' own translations
+			// (a rotation error d acting on v: variance 2/3 |v|^2 tr(d)).
+			double vr = 2 * (eye_noise->rot_var + hand_noise->rot_var);
+			double lever = (m.A.R * X.t + m.A.t).squaredNorm() + X.t.squaredNorm();
+			double vh = 2 * hand_noise->pos_var + 2.0 / 3 * hand_noise->rot_var * lever;
+			double ve = 2 * eye_noise->pos_var +
+			            2.0 / 3 * eye_noise->rot_var * m.B.t.squaredNorm();
+			prot.push_back(mean_norm(vr) * 180 / M_PI);
+			prel.push_back(mean_norm(vh / (scale * scale) + ve) / m.B.t.norm());
+		}
 	}
 	if (rot.empty()) {
 		return r;
@@ -76,11 +99,17 @@ Residual paper_residual(const Assoc &as, const Rigid &X, double scale, unsigned 
 		}
 		sr += rot[k];
 		st += rel[k];
+		if (predict) {
+			r.pred_rot_deg += prot[k];
+			r.pred_trans_rel += prel[k];
+		}
 		r.pairs++;
 	}
 	if (r.pairs > 0) {
 		r.rot_deg = sr / r.pairs;
 		r.trans_rel = st / r.pairs;
+		r.pred_rot_deg /= r.pairs;
+		r.pred_trans_rel /= r.pairs;
 	}
 	return r;
 }

@@ -12,6 +12,7 @@
 // out jackknife gives its standard deviation.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "pipeline.hh"
 #include "robust.hh"
@@ -289,14 +290,28 @@ OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector
 	clip_speeds(iv);
 	int steps = static_cast<int>(std::ceil(opt.range / OFS_GRID_STEP_S));
 	int need = std::max(OFS_MIN_INTERVALS, static_cast<int>(OFS_MIN_OVERLAP * iv.size()));
-	int best = 0;
+	int best = 0, most = 0;
 	double best_ncc = -2;
 	for (int s = -steps; s <= steps; s++) {
 		Corr c = correlate(hand, iv, opt.centre + s * OFS_GRID_STEP_S, opt.max_gap_s, -1);
+		most = std::max(most, c.n);
 		if (c.n >= need && c.ncc > best_ncc) {
 			best_ncc = c.ncc;
 			best = s;
 		}
+	}
+	if (most < need) {
+		// No offset in the range puts enough of the eye stream on the hand's:
+		// not a matter of correlation.
+		char b[256];
+		snprintf(b, sizeof(b),
+		         "the hand and eye streams do not overlap in time (eye %.3f..%.3f s, hand "
+		         "%.3f..%.3f s, offsets searched %.3f +- %.3f s): are they of the same "
+		         "recording, on the clocks they say?",
+		         eye.front().t, eye.back().t, hand.empty() ? 0.0 : hand.front().t,
+		         hand.empty() ? 0.0 : hand.back().t, opt.centre, opt.range);
+		r.why = b;
+		return r;
 	}
 	if (best_ncc < OFS_MIN_PEAK) {
 		r.why = "the angular speeds of hand and eye do not correlate (is it the same "

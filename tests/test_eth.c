@@ -5,9 +5,12 @@
  * so what is checked is what real data can show (numbers in the README):
  *
  *  - metric run (--scale fixed, 1): the Sect. 5 residual is at the level of
- *    the data (robot_arm_real passes the gate; prime_sense_1, whose eye
- *    rotations scatter ~1.8 deg, is rejected by the residual limit of the
- *    endoscope noise model, with that reason);
+ *    the data, and both pass the gate with the defaults (prime_sense_1, whose
+ *    eye rotations scatter ~1.8 deg, is over the endoscope noise model's
+ *    fixed 1.5 deg, but within what its own streams' noise predicts; with the
+ *    data-derived part off it is rejected, with that reason, as before);
+ *  - inconsistent data built from them are rejected with the defaults: the
+ *    camera head slipped mid-recording, the eye of the other recording;
  *  - scale-equivariance: the eye translations multiplied by 0.037 and the
  *    scale estimated give exactly 1/0.037 times the scale of the unscaled
  *    eye with the scale estimated, the same X, offset and residuals;
@@ -53,7 +56,8 @@ static void load(struct eth *e, const char *name)
 	              err);
 }
 
-static he_result run(const struct eth *e, int scale_estimate, double factor)
+static he_result run_opts(const struct eth *e, int scale_estimate, double factor,
+                          const he_solve_options *base)
 {
 	he_pose *eye = malloc(e->ne * sizeof(*eye));
 	ck_assert_ptr_nonnull(eye);
@@ -65,6 +69,9 @@ static he_result run(const struct eth *e, int scale_estimate, double factor)
 	}
 	he_solve_options o;
 	he_solve_options_init(&o);
+	if (base) {
+		o = *base;
+	}
 	o.scale_estimate = scale_estimate;
 	he_solver *s = he_solver_new(&o);
 	he_result r;
@@ -73,6 +80,11 @@ static he_result run(const struct eth *e, int scale_estimate, double factor)
 	he_solver_free(s);
 	free(eye);
 	return r;
+}
+
+static he_result run(const struct eth *e, int scale_estimate, double factor)
+{
+	return run_opts(e, scale_estimate, factor, NULL);
 }
 
 static double tdiff_mm(const he_result *a, const he_result *b)
@@ -95,7 +107,7 @@ static double eye_distance_m(const struct eth *e)
 	return sqrt(s / e->ne);
 }
 
-static void check_dataset(const char *name, double max_res_rot_deg, int gate_passes)
+static void check_dataset(const char *name, double max_res_rot_deg)
 {
 	struct eth e;
 	load(&e, name);
@@ -103,23 +115,28 @@ static void check_dataset(const char *name, double max_res_rot_deg, int gate_pas
 	he_result est1 = run(&e, 1, 1);
 	he_result est = run(&e, 1, EYE_FACTOR);
 	fprintf(stderr,
-	        "%s: fixed %s res %.3f deg %.3f, d %.5f; x%.3f: scale*f %.5f (sigma %.5f) "
+	        "%s: fixed %s res %.3f deg %.3f (noise predicts %.3f deg %.3f; eye %.2f hand %.2f "
+	        "deg per axis), d %.5f; x%.3f: scale*f %.5f (sigma %.5f) "
 	        "rot diff %.4f deg (sigma %.4f), t diff %.2f mm (sigma %.2f), d %.5f\n",
 	        name, fixed.method, fixed.residual_rot_deg, fixed.residual_trans_rel,
-	        fixed.time_offset_s, EYE_FACTOR, est.scale_m_per_eye_unit * EYE_FACTOR,
-	        est.sigma_scale_rel,
+	        fixed.residual_pred_rot_deg, fixed.residual_pred_trans_rel, fixed.noise_eye_rot_deg,
+	        fixed.noise_hand_rot_deg, fixed.time_offset_s, EYE_FACTOR,
+	        est.scale_m_per_eye_unit * EYE_FACTOR, est.sigma_scale_rel,
 	        synth_quat_angle_deg(fixed.q_marker_camera, est.q_marker_camera), est.sigma_rot_deg,
 	        tdiff_mm(&fixed, &est), est.sigma_trans_mm, est.time_offset_s);
 
 	/* the metric run: residual at the data's level, the gate's verdict */
 	ck_assert_double_lt(fixed.residual_rot_deg, max_res_rot_deg);
 	ck_assert_double_lt(fixed.residual_trans_rel, 0.2);
-	if (gate_passes) {
-		ck_assert_msg(fixed.status == HE_STATUS_OK, "%s", fixed.reason);
-	} else {
-		ck_assert_int_eq(fixed.status, HE_STATUS_REJECTED);
-		ck_assert_ptr_nonnull(strstr(fixed.reason, "rotations disagree"));
-	}
+	ck_assert_msg(fixed.status == HE_STATUS_OK, "%s: %s", name, fixed.reason);
+	/* the data-derived limit: the larger of the fixed one and the factor times
+	 * what the streams' noise predicts */
+	he_solve_options d;
+	he_solve_options_init(&d);
+	ck_assert_double_eq_tol(fixed.residual_limit_rot_deg,
+	                        fmax(d.gate_max_residual_rot_deg,
+	                             d.gate_residual_noise_factor * fixed.residual_pred_rot_deg),
+	                        1e-9);
 
 	/* scale-equivariance of the whole pipeline */
 	ck_assert_double_eq_tol(est.scale_m_per_eye_unit * EYE_FACTOR, est1.scale_m_per_eye_unit,
@@ -151,13 +168,68 @@ static void check_dataset(const char *name, double max_res_rot_deg, int gate_pas
 START_TEST(test_prime_sense_1)
 {
 	/* eye rotations scatter ~1.8 deg (a consumer camera on a target 0.9 m away) */
-	check_dataset("prime_sense_1", 2.5, 0);
+	check_dataset("prime_sense_1", 2.5);
+}
+END_TEST
+
+/* The eye poses from the middle on turned by deg about the camera's x axis:
+ * the camera head slipped on its mount mid-recording. */
+static void slip(struct eth *e, double deg)
+{
+	double h = 0.5 * deg * DEG, c = cos(h), sn = sin(h);
+	for (size_t k = e->ne / 2; k < e->ne; k++) {
+		double *q = e->eye[k].q, w = q[0], x = q[1], y = q[2], z = q[3];
+		q[0] = w * c - x * sn;
+		q[1] = w * sn + x * c;
+		q[2] = y * c + z * sn;
+		q[3] = z * c - y * sn;
+	}
+}
+
+/* What the data-derived limit still rejects on the real streams: prime_sense_1
+ * with the fixed limits only (as before), with its camera head slipped by
+ * SLIP_DEG (several times its 1.8 deg scatter) mid-recording, and with
+ * robot_arm_real's eye (another rig, another motion) in place of its own. */
+#define SLIP_DEG 10
+START_TEST(test_eth_inconsistent_rejected)
+{
+	struct eth e, other;
+	load(&e, "prime_sense_1");
+	he_solve_options o;
+	he_solve_options_init(&o);
+	o.gate_residual_noise_factor = 0;
+	he_result r = run_opts(&e, 0, 1, &o);
+	ck_assert_int_eq(r.status, HE_STATUS_REJECTED);
+	ck_assert_msg(strstr(r.reason, "rotations disagree") != NULL, "%s", r.reason);
+	slip(&e, SLIP_DEG);
+	r = run(&e, 0, 1);
+	fprintf(stderr, "prime_sense_1 slipped %d deg: %s res %.2f limit %.2f (pred %.2f)\n",
+	        SLIP_DEG, r.reason, r.residual_rot_deg, r.residual_limit_rot_deg,
+	        r.residual_pred_rot_deg);
+	ck_assert_int_eq(r.status, HE_STATUS_REJECTED);
+	ck_assert_msg(strstr(r.reason, "disagree") != NULL, "%s", r.reason);
+	load(&other, "robot_arm_real");
+	he_pose *own = e.eye;
+	size_t n_own = e.ne;
+	e.eye = other.eye;
+	e.ne = other.ne;
+	he_solver *s = he_solver_new(NULL);
+	ck_assert_int_eq(he_solve(s, e.hand, e.nh, e.eye, e.ne, &r), 0);
+	he_solver_free(s);
+	ck_assert_msg(r.status != HE_STATUS_OK, "another rig's eye passed: res %.2f",
+	              r.residual_rot_deg);
+	e.eye = own;
+	e.ne = n_own;
+	he_free(e.hand);
+	he_free(e.eye);
+	he_free(other.hand);
+	he_free(other.eye);
 }
 END_TEST
 
 START_TEST(test_robot_arm_real)
 {
-	check_dataset("robot_arm_real", 1.0, 1);
+	check_dataset("robot_arm_real", 1.0);
 }
 END_TEST
 
@@ -168,6 +240,7 @@ int main(void)
 	tcase_set_timeout(tc, 120);
 	tcase_add_test(tc, test_prime_sense_1);
 	tcase_add_test(tc, test_robot_arm_real);
+	tcase_add_test(tc, test_eth_inconsistent_rejected);
 	suite_add_tcase(s, tc);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);

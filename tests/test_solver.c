@@ -527,6 +527,178 @@ START_TEST(test_cli_exit_codes)
 }
 END_TEST
 
+/* ---- the data-derived gate (issue 12 item 4) and the reasons it gives
+ * (issue 11 item 12); docs/gate.md */
+
+/* The eye poses from index k0 on turned by deg about the camera's x axis (a
+ * camera head that slipped on the scope: X changes mid-recording). */
+static void slip_eye(struct streams *s, size_t k0, double deg)
+{
+	double h = 0.5 * deg * DEG, c = cos(h), sn = sin(h);
+	for (size_t k = k0; k < s->ne; k++) {
+		double *q = s->eye[k].q, w = q[0], x = q[1], y = q[2], z = q[3];
+		/* q * (c, sn, 0, 0) */
+		q[0] = w * c - x * sn;
+		q[1] = w * sn + x * c;
+		q[2] = y * c + z * sn;
+		q[3] = z * c - y * sn;
+	}
+}
+
+/* A noisier eye than the endoscope model (a consumer camera on a far target:
+ * 1.2 deg per axis), consistent otherwise: the residual (2.7 deg) is far over
+ * the fixed 1.5 deg, and what the streams' roughness predicts for it is within
+ * 20 % of it (white noise: the prediction is that of test_residual_matches_
+ * noise, with the noise measured instead of known), so it passes. */
+START_TEST(test_gate_follows_the_noise)
+{
+	struct streams s;
+	make_streams(&s, 1, 31, 0.1);
+	s.so.eye_rot_noise_deg = 1.2;
+	s.so.eye_pos_noise_m = 1e-3;
+	generate(&s);
+	he_result r = solve(&s, NULL);
+	double sig = sqrt(2 * (1.2 * 1.2 + pow(NOISE_HAND_ROT_DEG, 2)));
+	double want = 2 * sqrt(2 / M_PI) * sig;
+	ck_assert_msg(r.residual_rot_deg > 1.5 && fabs(r.residual_rot_deg / want - 1) < 0.1,
+	              "residual %.2f deg, white noise gives %.2f", r.residual_rot_deg, want);
+	ck_assert_msg(fabs(r.residual_pred_rot_deg / r.residual_rot_deg - 1) < 0.2,
+	              "predicted %.2f deg, measured %.2f", r.residual_pred_rot_deg,
+	              r.residual_rot_deg);
+	ck_assert_msg(fabs(r.noise_eye_rot_deg / 1.2 - 1) < 0.15, "eye noise %.2f deg",
+	              r.noise_eye_rot_deg);
+	ck_assert_msg(r.residual_pred_trans_rel > 0 &&
+	                  r.residual_pred_trans_rel < 2 * r.residual_trans_rel &&
+	                  r.residual_trans_rel < 2 * r.residual_pred_trans_rel,
+	              "translation: predicted %.3f, measured %.3f", r.residual_pred_trans_rel,
+	              r.residual_trans_rel);
+	fprintf(stderr,
+	        "noisy eye: res %.2f deg (white noise %.2f), pred %.2f, limit %.2f; trans %.3f "
+	        "pred %.3f\n",
+	        r.residual_rot_deg, want, r.residual_pred_rot_deg, r.residual_limit_rot_deg,
+	        r.residual_trans_rel, r.residual_pred_trans_rel);
+	ck_assert_msg(r.status == HE_STATUS_OK, "%s", r.reason);
+	/* with the data-derived part off, the fixed limit rejects it, as before */
+	he_solve_options o;
+	he_solve_options_init(&o);
+	o.gate_residual_noise_factor = 0;
+	he_result f = solve(&s, &o);
+	ck_assert_int_eq(f.status, HE_STATUS_REJECTED);
+	ck_assert_msg(strstr(f.reason, "rotations disagree") != NULL, "%s", f.reason);
+	ck_assert_double_eq_tol(f.residual_limit_rot_deg, o.gate_max_residual_rot_deg, 1e-12);
+	free_streams(&s);
+}
+END_TEST
+
+/* Inconsistent data do not pass, whatever their noise: a head that slipped
+ * mid-recording (3 deg at the endoscope noise, 15 deg at the noisy eye's),
+ * a wrong pairing (another recording's eye), a broken SfM (its scale jumps
+ * by half in the second half). */
+START_TEST(test_gate_rejects_inconsistent)
+{
+	struct streams s;
+	he_result r;
+	const double slip[2] = {3, 15}, eye_noise[2] = {NOISE_EYE_ROT_DEG, 1.2};
+	for (int k = 0; k < 2; k++) {
+		make_streams(&s, 1, 33, 0.1);
+		s.so.eye_rot_noise_deg = eye_noise[k];
+		generate(&s);
+		slip_eye(&s, s.ne / 2, slip[k]);
+		r = solve(&s, NULL);
+		fprintf(stderr,
+		        "slip %.0f deg at eye noise %.1f deg: res %.2f limit %.2f (pred %.2f)\n",
+		        slip[k], eye_noise[k], r.residual_rot_deg, r.residual_limit_rot_deg,
+		        r.residual_pred_rot_deg);
+		ck_assert_msg(r.status != HE_STATUS_OK, "slip %.0f deg passed: res %.2f limit %.2f",
+		              slip[k], r.residual_rot_deg, r.residual_limit_rot_deg);
+		ck_assert_msg(strstr(r.reason, "disagree") != NULL, "slip: %s", r.reason);
+		free_streams(&s);
+	}
+	/* the eye of another recording */
+	struct streams a, b;
+	make_streams(&a, 1, 35, 0.1);
+	generate(&a);
+	make_streams(&b, 1, 36, 0.1);
+	generate(&b);
+	he_pose *eye = a.eye;
+	size_t ne = a.ne;
+	a.eye = b.eye;
+	a.ne = b.ne;
+	r = solve(&a, NULL);
+	ck_assert_msg(r.status != HE_STATUS_OK, "wrong pairing passed");
+	a.eye = eye;
+	a.ne = ne;
+	free_streams(&a);
+	free_streams(&b);
+	/* a scale jump of the eye reconstruction */
+	make_streams(&s, 1, 37, 0.1);
+	generate(&s);
+	double *p0 = s.eye[s.ne / 2].p, c[3] = {p0[0], p0[1], p0[2]};
+	for (size_t k = s.ne / 2; k < s.ne; k++) {
+		for (int i = 0; i < 3; i++) {
+			s.eye[k].p[i] = c[i] + 1.5 * (s.eye[k].p[i] - c[i]);
+		}
+	}
+	r = solve(&s, NULL);
+	ck_assert_msg(r.status != HE_STATUS_OK, "scale jump passed");
+	ck_assert_msg(strstr(r.reason, "disagree") != NULL, "scale jump: %s", r.reason);
+	free_streams(&s);
+}
+END_TEST
+
+/* Each refusal names its real cause (issue 11 item 12): rotation about one
+ * axis says so, not "record longer"; a fixed offset 20 ms wrong says the
+ * offset; streams that do not overlap in time say that, not "do not
+ * correlate". */
+START_TEST(test_gate_reasons)
+{
+	struct streams s;
+	he_result r;
+	const double amp[3] = {10, 25, 60}, dur[2] = {8, 24};
+	for (int a = 0; a < 3; a++) {
+		for (int d = 0; d < 2; d++) {
+			make_streams(&s, 1, 41, 0.1);
+			s.so.motion = SYNTH_ONE_AXIS;
+			s.so.rot_amp_deg = amp[a];
+			s.so.duration_s = dur[d];
+			generate(&s);
+			r = solve(&s, NULL);
+			ck_assert_int_ne(r.status, HE_STATUS_OK);
+			/* the motion is what to fix: too little rotation (short or small
+			 * swings: checked first) or one axis, never "record longer"; at
+			 * 60 deg over 24 s the rotation is plenty and the axis is the cause */
+			int motion =
+			    strstr(r.reason, "one axis") || strstr(r.reason, "too little rotation");
+			ck_assert_msg(motion && !strstr(r.reason, "record longer"),
+			              "one axis, %.0f deg, %.0f s: %s", amp[a], dur[d], r.reason);
+			ck_assert_msg(amp[a] < 60 || dur[d] < 20 || strstr(r.reason, "one axis"),
+			              "one axis, %.0f deg, %.0f s: %s", amp[a], dur[d], r.reason);
+			free_streams(&s);
+		}
+	}
+	he_solve_options o;
+	he_solve_options_init(&o);
+	o.time_offset_auto = 0;
+	o.time_offset_s = 0.12; /* the truth is 0.1 */
+	make_streams(&s, 1, 43, 0.1);
+	generate(&s);
+	r = solve(&s, &o);
+	ck_assert_int_ne(r.status, HE_STATUS_OK);
+	ck_assert_msg(strstr(r.reason, "time offset given (0.120 s)") != NULL, "offset: %s",
+	              r.reason);
+	free_streams(&s);
+	make_streams(&s, 1, 43, 0.1);
+	generate(&s);
+	for (size_t k = 0; k < s.ne; k++) {
+		s.eye[k].t += 1000; /* a clock 1000 s off */
+	}
+	r = solve(&s, NULL);
+	ck_assert_int_eq(r.status, HE_STATUS_FAILED);
+	ck_assert_msg(strstr(r.reason, "do not overlap in time") != NULL, "overlap: %s", r.reason);
+	free_streams(&s);
+}
+END_TEST
+
 int main(void)
 {
 	Suite *s = suite_create("solver");
@@ -543,6 +715,9 @@ int main(void)
 	tcase_add_test(tc, test_bootstrap_sigma_honest);
 	tcase_add_test(tc, test_solve_all);
 	tcase_add_test(tc, test_cli_exit_codes);
+	tcase_add_test(tc, test_gate_follows_the_noise);
+	tcase_add_test(tc, test_gate_rejects_inconsistent);
+	tcase_add_test(tc, test_gate_reasons);
 	suite_add_tcase(s, tc);
 	SRunner *sr = srunner_create(s);
 	srunner_set_fork_status(sr, CK_FORK);

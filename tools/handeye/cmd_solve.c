@@ -30,11 +30,14 @@ struct solve_input {
 
 static void solve_usage(FILE *f)
 {
-	fprintf(f,
-	        "usage: handeye solve --hand HAND.tum --eye EYE.tum [--method NAME|all]\n"
-	        "       [--time-offset auto|SECONDS] [--scale estimate|fixed] [--select vq|all]\n"
-	        "       [--scale-fixed M_PER_EYE_UNIT] [--max-pairs N] [--seed N]\n"
-	        "methods:");
+	fprintf(
+	    f, "usage: handeye solve --hand HAND.tum --eye EYE.tum [--method NAME|all]\n"
+	       "       [--time-offset auto|SECONDS] [--scale estimate|fixed] [--select vq|all]\n"
+	       "       [--scale-fixed M_PER_EYE_UNIT] [--max-pairs N] [--seed N]\n"
+	       "       [--gate-residual ROT_DEG[,TRANS_REL]] [--gate-noise-factor K]\n"
+	       "gate: a residual over the larger of the fixed limit (default 1.5 deg, 0.25) and K\n"
+	       "(default 2; 0: off) times what the streams' own noise predicts is rejected\n"
+	       "methods:");
 	for (const char *const *m = he_method_names(); *m; m++) {
 		fprintf(f, " %s", *m);
 	}
@@ -120,6 +123,32 @@ static int solve_flag(struct solve_args *a, const char *flag, const char *val)
 			return -EINVAL;
 		}
 		a->opt.seed = (unsigned)v;
+	} else if (!strcmp(flag, "--gate-residual")) {
+		char rot[64], *comma;
+		snprintf(rot, sizeof(rot), "%s", val);
+		comma = strchr(rot, ',');
+		if (comma) {
+			*comma = '\0';
+		}
+		double t = a->opt.gate_max_residual_trans_rel;
+		if (parse_double(rot, &v) < 0 || !(v > 0) ||
+		    (comma && (parse_double(comma + 1, &t) < 0 || !(t > 0)))) {
+			fprintf(
+			    stderr,
+			    "handeye solve: --gate-residual '%s': not ROT_DEG[,TRANS_REL] > 0\n",
+			    val);
+			return -EINVAL;
+		}
+		a->opt.gate_max_residual_rot_deg = v;
+		a->opt.gate_max_residual_trans_rel = t;
+	} else if (!strcmp(flag, "--gate-noise-factor")) {
+		if (parse_double(val, &v) < 0 || v < 0) {
+			fprintf(stderr,
+			        "handeye solve: --gate-noise-factor '%s': not a number >= 0\n",
+			        val);
+			return -EINVAL;
+		}
+		a->opt.gate_residual_noise_factor = v;
 	} else {
 		fprintf(stderr, "handeye solve: unknown option '%s' (see --help)\n", flag);
 		return -EINVAL;
