@@ -934,6 +934,10 @@ START_TEST(blur_lowers_laplacian_variance_as_predicted)
 	ck_assert_msg(full < 0.5, "a %g px blur left %.2f of the Laplacian variance", blur_px,
 	              full);
 	double predicted = num / den, measured = meas / den;
+	fprintf(stderr,
+	        "blur %g px: band-limited Laplacian variance x %.3f (predicted %.3f), full band x "
+	        "%.3f\n",
+	        blur_px, measured, predicted, full);
 	ck_assert_msg(std::fabs(measured / predicted - 1) < TOL,
 	              "band-limited Laplacian variance ratio %.3f, predicted %.3f (full band %.3f)",
 	              measured, predicted, full);
@@ -988,6 +992,8 @@ START_TEST(rolling_shutter_shifts_rows)
 		                  std::fabs(m.y - want.y()) < TOL_PX,
 		              "row %d: shift (%.2f, %.2f) px, expected (%.2f, %.2f)", rows[i], m.x,
 		              m.y, want.x(), want.y());
+		fprintf(stderr, "rolling shutter, row %d: shift %.3f px (expected %.3f)\n", rows[i],
+		        m.x, want.x());
 		shifts[i] = m.x;
 	}
 	// measurable: a dozen tolerances at the top and bottom bands
