@@ -418,6 +418,7 @@ START_TEST(every_type_round_trips)
 	r.reason = (char *)"";
 	r.method = (char *)"nonlin-eq15";
 	r.note = (char *)"n";
+	r.report_path = (char *)"/var/lib/handeyed/report/index.html";
 	r.T_marker_camera[3][3] = 1.0;
 	r.poses_used = 77;
 	r.current_utime = 99;
@@ -427,6 +428,7 @@ START_TEST(every_type_round_trips)
 	ck_assert_str_eq(rd.method, "nonlin-eq15");
 	ck_assert_int_eq(rd.poses_used, 77);
 	ck_assert_int_eq(rd.current_utime, 99);
+	ck_assert_str_eq(rd.report_path, "/var/lib/handeyed/report/index.html");
 	handeye_result_t_decode_cleanup(&rd);
 	for (int k = 8; k < n; k += 7) {
 		ck_assert_int_eq(wire_decode_result(buf, (size_t)k, &rd, NULL), -EBADMSG);

@@ -57,7 +57,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 #if defined(FUZZ_COMMAND)
 	check_string(m.sender);
 #elif defined(FUZZ_RESULT)
-	const char *strs[] = {m.command_sender, m.kind, m.status, m.reason, m.method, m.note};
+	const char *strs[] = {m.command_sender, m.kind, m.status,     m.reason,
+	                      m.method,         m.note, m.report_path};
 	for (size_t i = 0; i < sizeof(strs) / sizeof(strs[0]); i++) {
 		check_string(strs[i]);
 	}

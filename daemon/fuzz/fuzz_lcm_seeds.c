@@ -75,6 +75,7 @@ int main(int argc, char **argv)
 	r.reason = (char *)"rotate the scope about its own axis";
 	r.method = (char *)"nonlin-eq15";
 	r.note = (char *)"";
+	r.report_path = (char *)"/var/lib/handeyed/report/index.html";
 	n = handeye_result_t_encode(buf, 0, sizeof(buf), &r);
 	rc |= put(d, "result_t", "valid", buf, (size_t)n);
 	memcpy(f, buf, (size_t)n);

@@ -62,9 +62,11 @@ e2e_expect "calibrate --wait exit 0" [ $? -eq 0 ]
 cat "$WORK/result.json"
 /usr/bin/python3 "$ROOT/tests/e2e/compare.py" "$WORK/result.json" "$SESSION/truth.json"
 e2e_expect "result from deferred-decoded JPEGs agrees with truth.json" [ $? -eq 0 ]
-grep -q "1 of the window's JPEG frames did not decode and were skipped (first: camera frame 23[01]:" "$WORK/daemon.log"
-e2e_expect "the cut JPEG counted, skipped and logged by the worker" [ $? -eq 0 ]
-n_dec=$(e2e_json "$WORK/result.json" 'd["window"]["frames_used"] - 1')
+# frames 230 and 231 are cut: at keep_fps one of them is kept, with fast motion
+# (fast_keep_fps) both: 1 or 2 in the window
+n_cut=$(sed -n "s/.*: \([12]\) of the window's JPEG frames did not decode and were skipped (first: camera frame 23[01]:.*/\1/p" "$WORK/daemon.log")
+e2e_expect "the cut JPEG counted, skipped and logged by the worker" [ -n "$n_cut" ]
+n_dec=$(e2e_json "$WORK/result.json" "d['window']['frames_used'] - ${n_cut:-1}")
 grep -Eq "calibration \(command [0-9]+\): $n_dec JPEG frames decoded by the worker in [0-9]+ ms" "$WORK/daemon.log"
 e2e_expect "the window's other JPEGs decoded by the worker (and timed)" [ $? -eq 0 ]
 grep "decoded by the worker in" "$WORK/daemon.log"

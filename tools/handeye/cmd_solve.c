@@ -74,8 +74,10 @@ static int known_method(const char *name)
 static int known_flag(const char *flag)
 {
 	static const char *const flags[] = {
-	    "--hand",   "--eye",         "--method",    "--time-offset", "--scale",
-	    "--select", "--scale-fixed", "--max-pairs", "--seed",        NULL,
+	    "--hand",  "--eye",    "--method",        "--time-offset",
+	    "--scale", "--select", "--scale-fixed",   "--max-pairs",
+	    "--seed",  "--report", "--gate-residual", "--gate-noise-factor",
+	    NULL,
 	};
 	for (const char *const *f = flags; *f; f++) {
 		if (!strcmp(*f, flag)) {
