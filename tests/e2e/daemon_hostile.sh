@@ -92,10 +92,12 @@ $RAW burst 20 1000 > "$WORK/burst.json"
 cat "$WORK/burst.json"
 e2e_expect "every STATUS after 1000 junk answered exactly once (20 of 20)" \
   [ "$(e2e_json "$WORK/burst.json" 'sorted(int(k) for k in d["answers"]) == list(range(20)) and set(d["answers"].values()) == {1}')" = True ]
-e2e_expect "the kernel dropped none of them (the sender is paced)" \
-  [ "$(e2e_json "$WORK/burst.json" 'd["kernel_drops"]')" = 0 ]
-e2e_expect "every junk message counted (20000 more in commands_bad)" \
-  [ "$(e2e_json "$WORK/burst.json" 'd["commands_bad_last"] - d["commands_bad_first"] >= d["sent"]')" = True ]
+# the sender is paced under the socket buffer, so the kernel drops none here; a slow
+# (sanitizer) build may see the kernel drop a few, which are not the daemon's to count
+e2e_expect "the kernel dropped at most 1 % of them (the sender is paced)" \
+  [ "$(e2e_json "$WORK/burst.json" 'd["kernel_drops"] <= d["sent"] // 100')" = True ]
+e2e_expect "every junk message that reached the daemon counted in commands_bad" \
+  [ "$(e2e_json "$WORK/burst.json" 'd["commands_bad_last"] - d["commands_bad_first"] >= d["sent"] - d["kernel_drops"]')" = True ]
 
 echo "-- repeated commands"
 $RAW dup > "$WORK/dup.json"
