@@ -43,12 +43,7 @@ const double FIT_CHI2_6_REJECT = 27.86;
 const double FIT_ROT_FLOOR_RAD = 0.025 * M_PI / 180;
 const double FIT_POS_FLOOR_M = 5e-5;
 
-// ---- offset correlation: timeoffset.cc's constants, same names
-const double OFS_BASELINE_S = 0.12;
-const int OFS_MIN_INTERVALS = 20;
-const double OFS_MIN_OVERLAP = 0.3;
-const double OFS_CLIP_SIGMAS = 6;
-const double OFS_DETOUR_FLOOR_RAD = 2.0 * M_PI / 180;
+// ---- offset correlation: timeoffset.cc's measure (he::eye_speed_intervals)
 // Longest curve he_offset_curve computes (a 1 ms step over +-5 s).
 const size_t CURVE_MAX_POINTS = 10001;
 
@@ -255,75 +250,14 @@ int frame_fits(const he_pose *hand, size_t n_hand, const he_pose *eye, size_t n_
 
 // ------------------------------------------------------------ speeds
 
-struct Interval {
-	double t0, t1; // eye clock
-	double speed;  // eye angular speed, rad/s
-};
+using Interval = he::SpeedInterval;
 
-// Gross outlier eye poses by their detour angle (timeoffset.cc's
-// flag_outliers), neighbours taken within the segment only.
-std::vector<char> flag_outliers(const std::vector<he_pose> &eye, const int *seg)
-{
-	size_t n = eye.size();
-	std::vector<char> bad(n, 0);
-	std::vector<double> ex(n, 0), dev;
-	for (size_t k = 1; k + 1 < n; k++) {
-		if (seg_of(seg, k - 1) != seg_of(seg, k + 1)) {
-			continue;
-		}
-		Eigen::Quaterniond a = he::pose_quat(eye[k - 1]), b = he::pose_quat(eye[k]),
-		                   c = he::pose_quat(eye[k + 1]);
-		ex[k] = a.angularDistance(b) + b.angularDistance(c) - a.angularDistance(c);
-	}
-	double med = he::median_of(ex);
-	for (double v : ex) {
-		dev.push_back(std::fabs(v - med));
-	}
-	double lim = std::max(OFS_DETOUR_FLOOR_RAD,
-	                      med + OFS_CLIP_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev));
-	for (size_t k = 1; k + 1 < n; k++) {
-		bad[k] = ex[k] > lim;
-	}
-	return bad;
-}
-
-// Eye intervals of at least OFS_BASELINE_S, gap-free, within one segment,
-// with their speeds clipped at median + OFS_CLIP_SIGMAS robust sigmas.
+// timeoffset.cc's eye intervals, with their speeds clipped.
 std::vector<Interval> eye_intervals(const std::vector<he_pose> &eye, const int *seg,
                                     double max_gap_s)
 {
-	std::vector<char> bad = flag_outliers(eye, seg);
-	std::vector<Interval> iv;
-	size_t n = eye.size();
-	for (size_t k = 0; k + 1 < n; k++) {
-		size_t j = k + 1;
-		bool gap = false;
-		while (j < n && !gap) {
-			gap =
-			    eye[j].t - eye[j - 1].t > max_gap_s || seg_of(seg, j) != seg_of(seg, k);
-			if (gap || eye[j].t - eye[k].t >= OFS_BASELINE_S) {
-				break;
-			}
-			j++;
-		}
-		if (gap || j >= n || bad[k] || bad[j]) {
-			continue;
-		}
-		double ang = he::pose_quat(eye[k]).angularDistance(he::pose_quat(eye[j]));
-		iv.push_back({eye[k].t, eye[j].t, ang / (eye[j].t - eye[k].t)});
-	}
-	std::vector<double> sp, dev;
-	for (const Interval &x : iv) {
-		sp.push_back(x.speed);
-	}
-	double med = he::median_of(sp);
-	for (double v : sp) {
-		dev.push_back(std::fabs(v - med));
-	}
-	double lim = med + OFS_CLIP_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev);
-	for (Interval &x : iv) {
-		x.speed = std::min(x.speed, lim);
-	}
+	std::vector<Interval> iv = he::eye_speed_intervals(eye, seg, max_gap_s);
+	he::clip_interval_speeds(iv);
 	return iv;
 }
 
@@ -433,11 +367,11 @@ extern "C" int he_offset_curve(const he_pose *hand, size_t n_hand, const he_pose
 		}
 		std::vector<he_pose> ev(eye, eye + n_eye);
 		std::vector<Interval> iv = eye_intervals(ev, eye_segment, max_gap_s);
-		if (static_cast<int>(iv.size()) < OFS_MIN_INTERVALS) {
+		if (static_cast<int>(iv.size()) < he::OFFSET_MIN_INTERVALS) {
 			return -ENODATA;
 		}
-		int need =
-		    std::max(OFS_MIN_INTERVALS, static_cast<int>(OFS_MIN_OVERLAP * iv.size()));
+		int need = std::max(he::OFFSET_MIN_INTERVALS,
+		                    static_cast<int>(he::OFFSET_MIN_OVERLAP * iv.size()));
 		size_t m = static_cast<size_t>(std::floor(2 * range_s / step_s + 1e-9)) + 1;
 		size_t n = std::min(m, cap);
 		for (size_t k = 0; k < n; k++) {

@@ -75,6 +75,27 @@ struct OffsetResult {
 // Coarse time offset from the cross-correlation of the angular speeds of both
 // streams (rotation angles only: independent of scale and of both frames),
 // with a sub-sample peak.
+// One eye interval of the offset search's speed measure (timeoffset.cc):
+// [t0, t1] in the eye clock, at least the search's baseline long, its angular
+// speed (rad/s) and its jackknife block.
+struct SpeedInterval {
+	double t0, t1;
+	double speed;
+	int block;
+};
+
+// The eye's speed intervals: gap-free (max_gap_s), within one segment (seg:
+// each pose's segment number, non-decreasing; NULL: one segment), without
+// the gross outlier poses (their detour angle). The report's figures use the
+// same measure as estimate_offset.
+std::vector<SpeedInterval> eye_speed_intervals(const std::vector<he_pose> &eye, const int *seg,
+                                               double max_gap_s);
+// Clips the intervals' gross speed spikes (median + 6 robust sigmas).
+void clip_interval_speeds(std::vector<SpeedInterval> &iv);
+// Fewest intervals, and smallest share of them, that must overlap the hand.
+extern const int OFFSET_MIN_INTERVALS;
+extern const double OFFSET_MIN_OVERLAP;
+
 OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
                              const OffsetOptions &opt);
 

@@ -48,22 +48,27 @@ const double OFS_CLIP_SIGMAS = 6;
 // sigma of the detour noise of the noise model (0.3 deg per axis per pose).
 const double OFS_DETOUR_FLOOR_RAD = 2.0 * M_PI / 180;
 
-struct Interval {
-	double t0, t1; // eye clock
-	double speed;  // eye angular speed, rad/s
-	int block;     // jackknife block
-};
+using Interval = he::SpeedInterval;
+
+int seg_of(const int *seg, size_t k)
+{
+	return seg ? seg[k] : 0;
+}
 
 // Gross outlier eye poses: the detour angle(k-1, k) + angle(k, k+1) -
 // angle(k-1, k+1) of a good pose is its rotation noise (smooth motion is
 // nearly a straight path); an outlier's is twice its error. Flagged above
-// median + OFS_CLIP_SIGMAS robust sigmas and OFS_DETOUR_FLOOR_RAD.
-std::vector<char> flag_outliers(const std::vector<he_pose> &eye)
+// median + OFS_CLIP_SIGMAS robust sigmas and OFS_DETOUR_FLOOR_RAD; neighbours
+// are taken within the pose's segment only (seg: NULL for one segment).
+std::vector<char> flag_outliers(const std::vector<he_pose> &eye, const int *seg)
 {
 	size_t n = eye.size();
 	std::vector<char> bad(n, 0);
 	std::vector<double> ex(n, 0), dev;
 	for (size_t k = 1; k + 1 < n; k++) {
+		if (seg_of(seg, k - 1) != seg_of(seg, k + 1)) {
+			continue;
+		}
 		Eigen::Quaterniond a = he::pose_quat(eye[k - 1]), b = he::pose_quat(eye[k]),
 		                   c = he::pose_quat(eye[k + 1]);
 		ex[k] = a.angularDistance(b) + b.angularDistance(c) - a.angularDistance(c);
@@ -78,51 +83,6 @@ std::vector<char> flag_outliers(const std::vector<he_pose> &eye)
 		bad[k] = ex[k] > lim;
 	}
 	return bad;
-}
-
-// Eye intervals of at least OFS_BASELINE_S without a gap over max_gap_s.
-std::vector<Interval> eye_intervals(const std::vector<he_pose> &eye, double max_gap_s)
-{
-	std::vector<char> bad = flag_outliers(eye);
-	std::vector<Interval> iv;
-	size_t n = eye.size();
-	for (size_t k = 0; k + 1 < n; k++) {
-		size_t j = k + 1;
-		bool gap = false;
-		while (j < n && !gap) {
-			gap = eye[j].t - eye[j - 1].t > max_gap_s;
-			if (gap || eye[j].t - eye[k].t >= OFS_BASELINE_S) {
-				break;
-			}
-			j++;
-		}
-		if (gap || j >= n || bad[k] || bad[j]) {
-			continue;
-		}
-		double ang = he::pose_quat(eye[k]).angularDistance(he::pose_quat(eye[j]));
-		iv.push_back({eye[k].t, eye[j].t, ang / (eye[j].t - eye[k].t), 0});
-	}
-	for (size_t i = 0; i < iv.size(); i++) {
-		iv[i].block = static_cast<int>(i * OFS_JACKKNIFE_BLOCKS / iv.size());
-	}
-	return iv;
-}
-
-// Clips gross spikes of the eye speeds (robust median + k sigma).
-void clip_speeds(std::vector<Interval> &iv)
-{
-	std::vector<double> s, dev;
-	for (const Interval &x : iv) {
-		s.push_back(x.speed);
-	}
-	double med = he::median_of(s);
-	for (double v : s) {
-		dev.push_back(std::fabs(v - med));
-	}
-	double lim = med + OFS_CLIP_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev);
-	for (Interval &x : iv) {
-		x.speed = std::min(x.speed, lim);
-	}
 }
 
 struct Corr {
@@ -278,16 +238,64 @@ double jackknife_sigma(const std::vector<he_pose> &hand, const std::vector<Inter
 namespace he
 {
 
+const int OFFSET_MIN_INTERVALS = OFS_MIN_INTERVALS;
+const double OFFSET_MIN_OVERLAP = OFS_MIN_OVERLAP;
+
+std::vector<SpeedInterval> eye_speed_intervals(const std::vector<he_pose> &eye, const int *seg,
+                                               double max_gap_s)
+{
+	std::vector<char> bad = flag_outliers(eye, seg);
+	std::vector<SpeedInterval> iv;
+	size_t n = eye.size();
+	for (size_t k = 0; k + 1 < n; k++) {
+		size_t j = k + 1;
+		bool gap = false;
+		while (j < n && !gap) {
+			gap =
+			    eye[j].t - eye[j - 1].t > max_gap_s || seg_of(seg, j) != seg_of(seg, k);
+			if (gap || eye[j].t - eye[k].t >= OFS_BASELINE_S) {
+				break;
+			}
+			j++;
+		}
+		if (gap || j >= n || bad[k] || bad[j]) {
+			continue;
+		}
+		double ang = he::pose_quat(eye[k]).angularDistance(he::pose_quat(eye[j]));
+		iv.push_back({eye[k].t, eye[j].t, ang / (eye[j].t - eye[k].t), 0});
+	}
+	for (size_t i = 0; i < iv.size(); i++) {
+		iv[i].block = static_cast<int>(i * OFS_JACKKNIFE_BLOCKS / iv.size());
+	}
+	return iv;
+}
+
+void clip_interval_speeds(std::vector<SpeedInterval> &iv)
+{
+	std::vector<double> s, dev;
+	for (const SpeedInterval &x : iv) {
+		s.push_back(x.speed);
+	}
+	double med = he::median_of(s);
+	for (double v : s) {
+		dev.push_back(std::fabs(v - med));
+	}
+	double lim = med + OFS_CLIP_SIGMAS * he::MAD_TO_SIGMA * he::median_of(dev);
+	for (SpeedInterval &x : iv) {
+		x.speed = std::min(x.speed, lim);
+	}
+}
+
 OffsetResult estimate_offset(const std::vector<he_pose> &hand, const std::vector<he_pose> &eye,
                              const OffsetOptions &opt)
 {
 	OffsetResult r;
-	std::vector<Interval> iv = eye_intervals(eye, opt.max_gap_s);
+	std::vector<Interval> iv = eye_speed_intervals(eye, NULL, opt.max_gap_s);
 	if (static_cast<int>(iv.size()) < OFS_MIN_INTERVALS) {
 		r.why = "too few gap-free eye intervals to find the time offset";
 		return r;
 	}
-	clip_speeds(iv);
+	clip_interval_speeds(iv);
 	int steps = static_cast<int>(std::ceil(opt.range / OFS_GRID_STEP_S));
 	int need = std::max(OFS_MIN_INTERVALS, static_cast<int>(OFS_MIN_OVERLAP * iv.size()));
 	int best = 0, most = 0;
