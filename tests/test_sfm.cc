@@ -20,6 +20,7 @@
 #include <random>
 #include <unistd.h>
 
+#include "tests/support/json_scan.hh"
 #include "handeye.h"
 #include "sfm/sfm.hh"
 
@@ -969,35 +970,6 @@ const double REAL_MIN_SHARE = 0.90;               // issue 12's floor on the fra
 const double REAL_MAX_OFFSET_S = 0.010;           // issue 12's floor on the time offset
 const double REAL_MAX_DEG = 5, REAL_MAX_MM = 150; // regression guard, not the floor
 
-double json_num_at(const std::string &js, const char *key, size_t from = 0)
-{
-	std::string pat = std::string("\"") + key + "\":";
-	size_t p = js.find(pat, from);
-	return p == std::string::npos ? NAN : strtod(js.c_str() + p + pat.size(), nullptr);
-}
-
-bool json_mat4_at(const std::string &js, const char *key, Eigen::Matrix4d &m)
-{
-	std::string pat = std::string("\"") + key + "\":";
-	size_t p = js.find(pat);
-	if (p == std::string::npos) {
-		return false;
-	}
-	const char *c = js.c_str() + p + pat.size();
-	for (int i = 0; i < 16; i++) {
-		while (*c && strchr(" \t\r\n[],", *c)) {
-			c++;
-		}
-		char *end;
-		m(i / 4, i % 4) = strtod(c, &end);
-		if (end == c) {
-			return false;
-		}
-		c = end;
-	}
-	return true;
-}
-
 std::string slurp(const std::string &path)
 {
 	std::string out;
@@ -1031,12 +1003,11 @@ START_TEST(test_real_session)
 	(void)rc; // rejected is exit 1: the numbers are checked below
 	std::string js = slurp(out_path), truth = slurp(src + "/truth.json");
 	Eigen::Matrix4d T, X;
-	ck_assert_msg(json_mat4_at(js, "T_marker_camera", T) &&
-	                  json_mat4_at(truth, "T_marker_camera", X),
+	ck_assert_msg(json_mat4(js, "T_marker_camera", T) && json_mat4(truth, "T_marker_camera", X),
 	              "no result: %s", js.c_str());
 	size_t sf = js.find("\"sfm\":");
-	double solved = json_num_at(js, "frames_solved", sf), in = json_num_at(js, "frames_in", sf);
-	double d = json_num_at(js, "time_offset_s"), d_true = json_num_at(truth, "time_offset_s");
+	double solved = json_num(js, "frames_solved", sf), in = json_num(js, "frames_in", sf);
+	double d = json_num(js, "time_offset_s"), d_true = json_num(truth, "time_offset_s");
 	double e_deg =
 	    Eigen::AngleAxisd(T.block<3, 3>(0, 0).transpose() * X.block<3, 3>(0, 0)).angle() * 180 /
 	    M_PI;

@@ -34,6 +34,7 @@
 #include <time.h>
 #include <vector>
 
+#include "tests/support/json_scan.hh"
 #include "handeye.h"
 #include "sim_fingerprint.h" // $(B)/gen, made by sim/module.mk
 
@@ -114,35 +115,6 @@ int run(const std::string &cmd, std::string &out)
 	out.assign(buf.data(), n);
 	int st = pclose(p);
 	return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-}
-
-double json_num(const std::string &js, const char *key, size_t from = 0)
-{
-	std::string pat = std::string("\"") + key + "\":";
-	size_t p = js.find(pat, from);
-	return p == std::string::npos ? NAN : strtod(js.c_str() + p + pat.size(), nullptr);
-}
-
-bool json_mat4(const std::string &js, const char *key, Eigen::Matrix4d &m)
-{
-	std::string pat = std::string("\"") + key + "\":";
-	size_t p = js.find(pat);
-	if (p == std::string::npos) {
-		return false;
-	}
-	const char *c = js.c_str() + p + pat.size();
-	for (int i = 0; i < 16; i++) {
-		while (*c && strchr(" \t\r\n[],", *c)) {
-			c++;
-		}
-		char *end;
-		m(i / 4, i % 4) = strtod(c, &end);
-		if (end == c) {
-			return false;
-		}
-		c = end;
-	}
-	return true;
 }
 
 std::vector<he_pose> read_tum(const std::string &path)
