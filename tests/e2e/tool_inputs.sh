@@ -29,10 +29,14 @@ PY=/usr/bin/python3
 
 # bounded RUN: a command in 400 MiB of address space, killed after 5 s;
 # sets rc, secs (wall time), and leaves stdout/stderr in out/err.
+# Under AddressSanitizer (make asan) the binary reserves terabytes of shadow
+# address space before main, so there the address-space bound is left out:
+# the plain build (make test) is the one that checks the memory.
+if ldd "$H" 2>/dev/null | grep -q libasan; then AS_LIMIT=unlimited; else AS_LIMIT=409600; fi
 bounded() {
 	local t0 t1
 	t0=$(date +%s.%N)
-	(ulimit -v 409600; exec timeout -s KILL 5 "$@") >out 2>err
+	(ulimit -v $AS_LIMIT; exec timeout -s KILL 5 "$@") >out 2>err
 	rc=$?
 	t1=$(date +%s.%N)
 	secs=$(echo "$t1 - $t0" | bc)
