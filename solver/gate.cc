@@ -71,9 +71,8 @@ bool gate_motion(const he_solve_options &o, const he::MotionStats &ms, he_result
 		return false;
 	}
 	if (ms.axis_spread_deg < o.gate_min_axis_angle_deg) {
-		double c = std::fabs(ms.dominant_axis_eye.z());
 		const char *fmt =
-		    c > std::cos(GATE_OWN_AXIS_DEG * M_PI / 180)
+		    he::gate_own_axis(ms)
 		        ? "rotation about one axis only (the scope's own axis; axes spread "
 		          "%.1f deg, need %.0f deg): also tilt the scope sideways about a "
 		          "second axis"
@@ -213,6 +212,11 @@ void gate_residual_limits(const he_solve_options &o, he_result *r)
 	    std::fmax(o.gate_max_residual_rot_deg, k > 0 ? k * r->residual_pred_rot_deg : 0);
 	r->residual_limit_trans_rel =
 	    std::fmax(o.gate_max_residual_trans_rel, k > 0 ? k * r->residual_pred_trans_rel : 0);
+}
+
+bool gate_own_axis(const MotionStats &ms)
+{
+	return std::fabs(ms.dominant_axis_eye.z()) > std::cos(GATE_OWN_AXIS_DEG * M_PI / 180);
 }
 
 bool gate_motion_ok(const he_solve_options &o, const MotionStats &ms, he_result *r)

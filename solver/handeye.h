@@ -289,6 +289,53 @@ int he_motion_axes(const he_pose *hand, size_t n_hand, const he_pose *eye, size_
                    const int *eye_segment, double d, double max_gap_s, double min_angle_deg,
                    unsigned seed, he_motion_axis *ret, size_t cap, size_t *ret_n);
 
+/* ------------------------------------------------------------- guidance */
+
+/* What the person moving the scope should do next (he_guide). */
+enum he_guide_hint {
+	HE_GUIDE_NO_POSES = 0,      /* no tracked poses in the window */
+	HE_GUIDE_KEEP_TRACKED = 1,  /* too few frames of the window have a pose */
+	HE_GUIDE_KEEP_MOVING = 2,   /* too few distinct movements yet */
+	HE_GUIDE_SECOND_AXIS = 3,   /* one rotation axis only (axis unknown: no X given) */
+	HE_GUIDE_OWN_AXIS = 4,      /* one axis only, not the scope's own: turn about it */
+	HE_GUIDE_TILT_SIDEWAYS = 5, /* one axis only, the scope's own: tilt sideways */
+	HE_GUIDE_TILT_FURTHER = 6,  /* the movements rotate too little */
+	HE_GUIDE_MOVE_SIDEWAYS = 7, /* the camera hardly translates: no parallax, no scale */
+	HE_GUIDE_ENOUGH = 8,        /* the motion meets every criterion: calibrate now */
+};
+
+/* The motion of a window against the criteria a calibration of it must meet. */
+typedef struct he_guidance {
+	int hint;          /* enum he_guide_hint: the first criterion not met, in the gate's order */
+	char text[80];     /* the hint for the console, e.g. "tilt the scope further" */
+	double progress;   /* 0..1: the least met criterion's fraction (1: every one met) */
+	int pairs;         /* movements the selection finds, need o->gate_min_pairs */
+	double median_rot_deg;  /* their median rotation, need o->gate_min_rot_deg */
+	double axis_spread_deg; /* their axes' spread, need o->gate_min_axis_angle_deg */
+	double baseline_mm;     /* the camera's largest displacement, need min_baseline_m */
+	double tracked_fraction; /* as given */
+} he_guidance;
+
+/*
+ * Guidance while collecting: runs the calibration's own data selection
+ * (he_solve's, options o: HE_SELECT_VQ, max_pairs, seed) and the motion part
+ * of its quality gate on the hand poses of a window alone, sampled at
+ * sample_hz (the rate frames are kept at) as the eye stream would be, with
+ * the eye's movements those of the camera through x (T_marker_camera, e.g. a
+ * previous calibration of the same scope; NULL: unknown, taken as identity,
+ * so the scope's own axis cannot be told and the hint says "a second axis").
+ * A window passes when: the tracked fraction reaches min_tracked_fraction
+ * (the daemon's pairing rule), the selection finds gate_min_pairs movements,
+ * their axes spread gate_min_axis_angle_deg, their median rotation reaches
+ * gate_min_rot_deg, and the camera moves by min_baseline_m between two poses
+ * (the parallax the reconstruction needs to start: see docs/guidance.md).
+ * progress is the smallest of the five ratios measured/needed, clipped to 1.
+ * Returns 0, or -EINVAL for bad arguments.
+ */
+int he_guide(const he_pose *hand, size_t n, double sample_hz, double tracked_fraction,
+             double min_tracked_fraction, double min_baseline_m, const he_pose *x,
+             const he_solve_options *o, he_guidance *ret);
+
 /* ------------------------------------------------------------------ sfm */
 
 /* Pinhole camera with OpenCV's distortion model. */

@@ -187,6 +187,11 @@ void gate_apply(const he_solve_options &o, const MotionStats &ms, he_result *r);
 // this reason is the one to act on).
 bool gate_motion_ok(const he_solve_options &o, const MotionStats &ms, he_result *r);
 
+// True if the movements turn mostly about the camera's optical axis (the
+// dominant axis within GATE_OWN_AXIS_DEG of it): for a forward-viewing scope,
+// about the scope's own axis.
+bool gate_own_axis(const MotionStats &ms);
+
 } // namespace he
 
 #endif
