@@ -103,6 +103,7 @@ static const struct cfg_key cfg_keys[] = {
     KI("calibration", "sfm_threads", sfm_threads, 1, 16),
     KI("calibration", "refine", refine, 0, 1),
     KD("calibration", "min_tracked_fraction", min_tracked_fraction, 0.0, 1.0),
+    KD("calibration", "guide_min_baseline_mm", guide_min_baseline_mm, 0.0, 1000.0),
     KD("calibration", "time_offset_prior_s", time_offset_prior_s, -5.0, 5.0),
     KD("calibration", "time_offset_range_s", time_offset_range_s, 0.01, 5.0),
     KD("calibration", "gate_max_residual_rot_deg", gate_max_residual_rot_deg, 0.01, 180.0),
@@ -153,6 +154,7 @@ void cfg_defaults(struct cfg *c)
 	c->sfm_threads = 1;
 	c->refine = 1;
 	c->min_tracked_fraction = 0.5;
+	c->guide_min_baseline_mm = 3.0;
 	c->time_offset_prior_s = 0.0;
 	c->time_offset_range_s = 0.5;
 	he_solve_options so; /* the gate's defaults are the solver's */

@@ -85,17 +85,18 @@ struct cfg {
 	double command_burst; /* bucket depth */
 
 	/* [calibration] */
-	double window_s;             /* default window of "calibrate now" */
-	double min_window_s;         /* shortest window a command may ask for */
-	double max_window_s;         /* longest; sizes the rings */
-	char method[32];             /* solver method, "" = the best */
-	char state_dir[CFG_STR_MAX]; /* where the valid calibration is persisted */
-	unsigned seed;               /* solver and SfM seed */
-	int sfm_threads;             /* bundle adjustment threads */
-	int refine;                  /* 1: tracker-aided bundle adjustment after the solve */
-	double min_tracked_fraction; /* frames of the window that need a pose */
-	double time_offset_prior_s;  /* centre of the offset search, host clock */
-	double time_offset_range_s;  /* half width of the offset search */
+	double window_s;              /* default window of "calibrate now" */
+	double min_window_s;          /* shortest window a command may ask for */
+	double max_window_s;          /* longest; sizes the rings */
+	char method[32];              /* solver method, "" = the best */
+	char state_dir[CFG_STR_MAX];  /* where the valid calibration is persisted */
+	unsigned seed;                /* solver and SfM seed */
+	int sfm_threads;              /* bundle adjustment threads */
+	int refine;                   /* 1: tracker-aided bundle adjustment after the solve */
+	double min_tracked_fraction;  /* frames of the window that need a pose */
+	double guide_min_baseline_mm; /* the hint asks to move sideways below it */
+	double time_offset_prior_s;   /* centre of the offset search, host clock */
+	double time_offset_range_s;   /* half width of the offset search */
 	/* the quality gate's residual limits (he_solve_options; docs/gate.md) */
 	double gate_max_residual_rot_deg;   /* fixed part of the rotation limit */
 	double gate_max_residual_trans_rel; /* fixed part of the translation limit */

@@ -970,6 +970,10 @@ static void hed_on_timer(struct hed *h)
 	         st_solving(h->st) >= 0 ? "solving, " : "",
 	         cur ? "calibration valid" : "no valid calibration",
 	         alive ? "" : ", solver hung: watchdog stopped");
+	if (st_solving(h->st) < 0 && h->guide_hint[0]) {
+		snprintf(msg + strlen(msg), sizeof(msg) - strlen(msg), ", motion %.0f %%: %s",
+		         100 * h->guide_progress, h->guide_hint);
+	}
 	sd_notify(0, msg);
 	if (alive) {
 		sd_notify(0, "WATCHDOG=1");

@@ -69,20 +69,26 @@ static double hed_camera_clock(const struct hed *h, uint64_t first, uint64_t end
 	return sum / (double)(end - first);
 }
 
-/* The solver's options from the configuration. */
+/* The solve's options from the configuration (the calibration's and the guidance's). */
+static void hed_solve_options(const struct hed *h, he_solve_options *o)
+{
+	he_solve_options_init(o);
+	o->method = h->cfg.method[0] ? h->cfg.method : NULL;
+	o->time_offset_auto = 1;
+	o->time_offset_s = h->cfg.time_offset_prior_s;
+	o->time_offset_range_s = h->cfg.time_offset_range_s;
+	o->scale_estimate = 1;
+	o->max_gap_s = h->cfg.max_gap_s;
+	o->seed = h->cfg.seed;
+	o->gate_max_residual_rot_deg = h->cfg.gate_max_residual_rot_deg;
+	o->gate_max_residual_trans_rel = h->cfg.gate_max_residual_trans_rel;
+	o->gate_residual_noise_factor = h->cfg.gate_residual_noise_factor;
+}
+
+/* The worker's options from the configuration. */
 static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_frames)
 {
-	he_solve_options_init(&job->solve);
-	job->solve.method = h->cfg.method[0] ? h->cfg.method : NULL;
-	job->solve.time_offset_auto = 1;
-	job->solve.time_offset_s = h->cfg.time_offset_prior_s;
-	job->solve.time_offset_range_s = h->cfg.time_offset_range_s;
-	job->solve.scale_estimate = 1;
-	job->solve.max_gap_s = h->cfg.max_gap_s;
-	job->solve.seed = h->cfg.seed;
-	job->solve.gate_max_residual_rot_deg = h->cfg.gate_max_residual_rot_deg;
-	job->solve.gate_max_residual_trans_rel = h->cfg.gate_max_residual_trans_rel;
-	job->solve.gate_residual_noise_factor = h->cfg.gate_residual_noise_factor;
+	hed_solve_options(h, &job->solve);
 	he_sfm_options_init(&job->sfm);
 	job->sfm.seed = h->cfg.seed;
 	job->sfm.threads = h->cfg.sfm_threads;
@@ -435,8 +441,46 @@ void hed_restore(struct hed *h)
 	                   "reloaded from the state directory at start", 0, "");
 }
 
+/*
+ * Guidance while collecting: the window's tracked poses against the criteria
+ * of a calibration (he_guide), sampled at the rate frames are kept at, the
+ * eye through the current calibration's X where there is one (then the
+ * scope's own axis can be named).
+ */
+static void hed_status_guide(struct hed *h, const struct st_calib *cur, size_t n,
+                             handeye_status_t *m)
+{
+	he_solve_options o;
+	he_guidance g;
+	he_pose x;
+	double rate = h->keep_rate > 0 ? h->keep_rate : h->cfg.keep_fps;
+
+	hed_solve_options(h, &o);
+	if (cur) {
+		x.t = 0;
+		memcpy(x.q, cur->r.q_marker_camera, sizeof(x.q));
+		memcpy(x.p, cur->r.t_marker_camera_m, sizeof(x.p));
+	}
+	if (he_guide(h->status_poses, n, rate, m->tracked_fraction, h->cfg.min_tracked_fraction,
+	             h->cfg.guide_min_baseline_mm * 1e-3, cur ? &x : NULL, &o, &g) != 0) {
+		/* only bad arguments fail: poses out of order cannot come from the ring */
+		snprintf(h->guide_hint, sizeof(h->guide_hint), "no guidance");
+		h->guide_progress = 0;
+		m->motion_hint = h->guide_hint;
+		return;
+	}
+	snprintf(h->guide_hint, sizeof(h->guide_hint), "%s", g.text);
+	h->guide_progress = g.progress;
+	m->motion_progress = g.progress;
+	m->motion_ready = g.hint == HE_GUIDE_ENOUGH;
+	m->motion_hint = h->guide_hint;
+	m->motion_pairs = g.pairs;
+	m->motion_median_rot_deg = g.median_rot_deg;
+	m->motion_baseline_mm = g.baseline_mm;
+}
+
 /* Motion coverage and tracked fraction of the last window, for the status. */
-static void hed_status_motion(struct hed *h, handeye_status_t *m)
+static void hed_status_motion(struct hed *h, const struct st_calib *cur, handeye_status_t *m)
 {
 	int64_t t1 = h->s[HED_TRK].last_mono_ns;
 	int64_t t0 = t1 - (int64_t)(h->cfg.window_s * NS_PER_S);
@@ -457,6 +501,7 @@ static void hed_status_motion(struct hed *h, handeye_status_t *m)
 	m->motion_axis_spread_deg = mo.axis_spread_deg;
 	m->motion_trans_mm = mo.trans_mm;
 	m->tracked_fraction = in_window ? (double)paired / (double)in_window : 0.0;
+	hed_status_guide(h, cur, n, m);
 }
 
 /* Span of a ring's contents in seconds (sort keys at byte offset 0). */
@@ -535,7 +580,7 @@ void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const ch
 	m.last_accepted_sender = (char *)accepted_sender;
 	hed_status_streams(h, &m);
 	m.commands_bad = (int64_t)(st_commands_bad(h->st) + pub_bad(h->pub) + pub_overflow(h->pub));
-	hed_status_motion(h, &m);
+	hed_status_motion(h, cur, &m);
 	m.calibration_valid = cur != NULL;
 	m.calibration_age_s = cur ? (double)(m.utime - cur->utime) * 1e-6 : -1.0;
 	m.calibration_method = (char *)(cur ? cur->r.method : "");

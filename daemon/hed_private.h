@@ -123,6 +123,8 @@ struct hed {
 	int64_t trk_hold_ns;     /* tracker fd out of the poll set until then */
 	struct trk_sample trk_buf[HED_TRK_BATCH];
 	he_pose *status_poses; /* for the status's motion coverage */
+	char guide_hint[80];   /* the status's motion_hint (he_guidance.text) */
+	double guide_progress; /* and its motion_progress, for STATUS= */
 	size_t status_cap;
 
 	/* loop */

@@ -530,6 +530,15 @@ int pub_status_json(const handeye_status_t *m, char *buf, size_t len)
 	pub_put_num(buf, len, &off, &ovf, m->motion_trans_mm);
 	pub_put(buf, len, &off, &ovf, ", \"tracked_fraction\": ");
 	pub_put_num(buf, len, &off, &ovf, m->tracked_fraction);
+	pub_put(buf, len, &off, &ovf, ", \"progress\": ");
+	pub_put_num(buf, len, &off, &ovf, m->motion_progress);
+	pub_put(buf, len, &off, &ovf,
+	        ", \"ready\": %s, \"hint\": ", m->motion_ready ? "true" : "false");
+	pub_put_string(buf, len, &off, &ovf, m->motion_hint);
+	pub_put(buf, len, &off, &ovf, ", \"pairs\": %d, \"median_rot_deg\": ", m->motion_pairs);
+	pub_put_num(buf, len, &off, &ovf, m->motion_median_rot_deg);
+	pub_put(buf, len, &off, &ovf, ", \"baseline_mm\": ");
+	pub_put_num(buf, len, &off, &ovf, m->motion_baseline_mm);
 	pub_put(buf, len, &off, &ovf, "}, \"calibration\": {\"valid\": %s, \"age_s\": ",
 	        m->calibration_valid ? "true" : "false");
 	pub_put_num(buf, len, &off, &ovf, m->calibration_age_s);

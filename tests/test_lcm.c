@@ -206,6 +206,7 @@ START_TEST(messages_are_never_fragmented)
 	s.calibration_method = c.r.method;
 	s.calibration_note = note;
 	s.stream_state[0] = s.stream_state[1] = (char *)"occluded";
+	s.motion_hint = (char *)"tilt the scope further";
 	ck_assert_int_lt(handeye_status_t_encoded_size(&s), 2048);
 }
 END_TEST
@@ -259,6 +260,7 @@ START_TEST(json_has_every_field)
 	s.calibration_note = note;
 	s.stream_state[0] = (char *)"ok";
 	s.stream_state[1] = (char *)"silent";
+	s.motion_hint = (char *)"keep moving the scope";
 	s.stream_stalled_s[1] = 12.5;
 	s.rate_hz[0] = 30;
 	ck_assert_int_gt(pub_status_json(&s, buf, sizeof(buf)), 0);
@@ -296,6 +298,9 @@ START_TEST(client_receives_answers)
 	s.calibration_method = (char *)"";
 	s.calibration_note = (char *)"no calibration yet";
 	s.stream_state[0] = s.stream_state[1] = (char *)"ok";
+	s.motion_hint = (char *)"enough motion: calibrate now";
+	s.motion_ready = 1;
+	s.motion_progress = 1;
 	ck_assert_int_eq(pub_status(d, &s), 0);
 	drain(cl);
 	ck_assert_int_eq(pub_take_result(cl, &r), 1);
@@ -308,6 +313,8 @@ START_TEST(client_receives_answers)
 	ck_assert_int_eq(pub_take_status(cl, &st), 1);
 	ck_assert_int_eq(st->command_seq, 78);
 	ck_assert_str_eq(st->calibration_note, "no calibration yet");
+	ck_assert_str_eq(st->motion_hint, "enough motion: calibrate now");
+	ck_assert(st->motion_ready && st->motion_progress == 1);
 	pub_close(cl);
 	pub_close(d);
 }
@@ -441,6 +448,7 @@ START_TEST(every_type_round_trips)
 	st.calibration_note = (char *)"";
 	st.stream_state[0] = (char *)"ok";
 	st.stream_state[1] = (char *)"occluded";
+	st.motion_hint = (char *)"";
 	st.tracker_frames_without_body = 12;
 	st.watchdog_ok = 1;
 	n = handeye_status_t_encode(buf, 0, sizeof(buf), &st);

@@ -44,6 +44,12 @@ PY
 sleep 7
 e2e_ctl status > "$WORK/status0.json"
 e2e_expect "status while capturing" [ "$(e2e_json "$WORK/status0.json" 'd["state"]')" = capturing ]
+# guidance: the session's motion calibrates (below), so the window meets the
+# criteria the hint is derived from
+e2e_expect "motion hint: enough motion" \
+	[ "$(e2e_json "$WORK/status0.json" 'd["motion"]["hint"]')" = "enough motion: calibrate now" ]
+e2e_expect "motion ready, progress 1" \
+	[ "$(e2e_json "$WORK/status0.json" 'd["motion"]["ready"] and d["motion"]["progress"] == 1')" = True ]
 
 e2e_ctl calibrate --wait --window 10 > "$WORK/result.json" &
 first=$!
