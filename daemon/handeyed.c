@@ -10,6 +10,7 @@
 
 #include "daemon/config.h"
 #include "daemon/hed.h"
+#include "handeye.h"
 
 #ifndef HANDEYED_CONF
 #define HANDEYED_CONF "/etc/handeyed/handeyed.conf"
@@ -36,6 +37,8 @@ int main(int argc, char **argv)
 	const char *conf = HANDEYED_CONF;
 	int check = 0, c;
 	char err[1024];
+
+	he_init_logging(argv[0]); /* Ceres' warnings: the solver reports them as reasons */
 
 	while ((c = getopt_long(argc, argv, "c:h", opts, NULL)) != -1) {
 		switch (c) {

@@ -300,7 +300,8 @@ static void hed_job_calib(struct hed *h, const struct work_out *o, struct st_cal
 	c->utime = pub_utime_now();
 	c->command_seq = h->job_seq;
 	snprintf(c->command_sender, sizeof(c->command_sender), "%s", h->job_sender);
-	c->frames_registered = o->sfm.frames_registered;
+	/* registered and in the solve, over every segment glued by the tracker */
+	c->frames_registered = o->frames_solved > 0 ? o->frames_solved : o->sfm.frames_registered;
 	c->head_known = h->head_known;
 	c->head_bus = h->head_bus;
 	c->head_address = h->head_address;

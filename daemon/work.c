@@ -141,8 +141,10 @@ static void work_report(struct work *w, size_t n_eye)
 	}
 	char details[256];
 	snprintf(details, sizeof(details),
-	         "frames: %d fed to structure-from-motion, %d registered; %zu tracker poses",
-	         o->frames_fed, o->sfm.frames_registered, w->n_hand);
+	         "frames: %d fed to structure-from-motion, %d registered and solved in %d "
+	         "segment(s); %zu tracker poses",
+	         o->frames_fed, o->frames_solved > 0 ? o->frames_solved : o->sfm.frames_registered,
+	         o->segments_used > 0 ? o->segments_used : 1, w->n_hand);
 	he_report_input in = {
 	    .title = "handeyed: the last calibration",
 	    .source = "handeyed",
@@ -165,7 +167,6 @@ static void work_run(struct work *w)
 	struct work_out *o = &w->out;
 	double t0 = work_now_ms();
 	he_sfm *sfm = NULL;
-	he_solver *solver = NULL;
 	size_t n_eye = 0;
 	char why[sizeof(o->result.reason)];
 
@@ -198,15 +199,13 @@ static void work_run(struct work *w)
 		work_fail(o, why);
 		goto out;
 	}
-	solver = he_solver_new(&j->solve);
-	if (!solver) {
-		work_fail(o, "bad solver options");
-		goto out;
-	}
-	rc = he_solve(solver, w->hand, w->n_hand, w->eye, n_eye, &o->result);
+	/* as handeye calibrate: a broken chain's segments each take part with a
+	   similarity of their own, glued by the tracker (he_sfm_solve) */
+	rc = he_sfm_solve(sfm, &j->solve, w->hand, w->n_hand, &o->result, &o->segments_used,
+	                  &o->frames_solved);
 	if (rc < 0) {
 		snprintf(why, sizeof(why), "hand-eye solve refused its input: %.200s",
-		         he_solver_errmsg(solver));
+		         he_sfm_errmsg(sfm));
 		work_fail(o, why);
 		goto out;
 	}
@@ -218,7 +217,6 @@ static void work_run(struct work *w)
 	}
 out:
 	ring_pin(j->frames, RING_NO_PIN);
-	he_solver_free(solver);
 	he_sfm_free(sfm);
 	o->elapsed_ms = work_now_ms() - t0;
 	work_report(w, n_eye);

@@ -53,6 +53,8 @@ struct work_out {
 	uint32_t undecoded_seq;  /* the first of those: its camera sequence number */
 	char undecoded_why[120]; /* and the decoder's message */
 	double elapsed_ms;       /* SfM + hand-eye wall time */
+	int segments_used;       /* reconstruction segments in the solve (he_sfm_solve) */
+	int frames_solved;       /* eye poses in the solve, all segments */
 	int report_written;      /* the report is in job.report_dir */
 	char report_err[256];    /* else why not ("" if none was asked for) */
 };

@@ -47,6 +47,15 @@ typedef struct he_pose {
 void he_free(void *ptr);
 
 /*
+ * Sets up the logging of the libraries under the solver (glog, as Ceres uses
+ * it): nothing below FATAL is printed and no log file is written, since the
+ * solver reports every failure as a status and a reason; the environment
+ * variable HANDEYE_GLOG=1 keeps glog's defaults (to stderr) for debugging.
+ * Call once, first thing in main().
+ */
+void he_init_logging(const char *argv0);
+
+/*
  * Reads a TUM trajectory file ("timestamp tx ty tz qx qy qz qw", '#'
  * comments). Lines whose timestamp does not increase are dropped and counted
  * in *ret_dropped. A line that does not parse, a non-finite value or a

@@ -15,7 +15,14 @@
  * 1080p window timed apart: DECODE_FRAMES 1920x1080 JPEGs decoded at the
  * daemon's downscale auto (2, 960x540) with the worker's decoder call.
  *
- * bench_daemon [replay] [mjpeg] [decode]: those parts only (default: all).
+ * And the shared real session (../shared/data/tum-fr1-rpy-first-half: real
+ * hand-held Kinect video with real motion capture, its tracker.pcap over UDP,
+ * the replay camera), calibrated now over the whole session as it ends, held
+ * to the real-footage floors: status ok, >= 90 % of the window's frames in
+ * the solve, X within 1.0 deg / 10 mm and the offset within 10 ms of its
+ * truth.json.
+ *
+ * bench_daemon [replay] [mjpeg] [decode] [real]: those parts only (default: all).
  */
 #include <errno.h>
 #include <linux/videodev2.h>
@@ -206,11 +213,21 @@ done:
 /* What one daemon run measured. */
 struct run_out {
 	int ok; /* both floors met */
+	int got;
+	handeye_result_t res; /* the result (its strings not kept: status below) */
+	char status[32];
+	int64_t frames_kept_fast; /* the status after the solve */
+};
+
+/* One run: the session, how long to capture before "calibrate now", the window. */
+struct run_in {
+	double capture_s, window_s;
+	double floor_latency_s;
 };
 
 /* Runs the daemon on the session with the [camera] lines given; prints its rows. */
 static int measure(const char *label, const char *session, const char *camera, int port, int trk,
-                   struct run_out *o)
+                   const struct run_in *in, struct run_out *o)
 {
 	char conf[300], cmd[4096], log[300], url[128], pcap[300];
 	const char *b = bdir();
@@ -244,7 +261,7 @@ static int measure(const char *label, const char *session, const char *camera, i
 		fprintf(stderr, "bench_daemon: %s\n", err);
 		return 1;
 	}
-	sleep(CAPTURE_S);
+	usleep((useconds_t)(in->capture_s * 1e6));
 	handeye_status_t *st = NULL;
 	handeye_result_t *res = NULL;
 	int64_t drops0 = -1, drops1 = -1;
@@ -257,7 +274,7 @@ static int measure(const char *label, const char *session, const char *camera, i
 	                       .seq = pub_utime_now(),
 	                       .sender = sender,
 	                       .action = HANDEYE_COMMAND_T_CALIBRATE,
-	                       .window_s = WINDOW_S};
+	                       .window_s = in->window_s};
 	double cpu0 = cpu_s(d);
 	int64_t t0 = pub_mono_ns();
 	pub_command(p, &c);
@@ -275,13 +292,17 @@ static int measure(const char *label, const char *session, const char *camera, i
 	char status[32] = "none";
 	double solve_ms = 0;
 	int frames = 0;
+	o->got = got == 1;
 	if (got == 1) {
 		snprintf(status, sizeof(status), "%s", res->status);
 		solve_ms = res->elapsed_ms;
 		frames = res->frames_used;
+		o->res = *res;
+		snprintf(o->status, sizeof(o->status), "%s", res->status);
 	}
 	if (wait_message(p, 0, "", 3.0, NULL, &st) == 2) {
 		drops1 = st->drops[0];
+		o->frames_kept_fast = st->frames_kept_fast;
 	}
 	double rss = vm_mib(d, "VmRSS"), hwm = vm_mib(d, "VmHWM");
 	kill(d, SIGTERM);
@@ -290,11 +311,12 @@ static int measure(const char *label, const char *session, const char *camera, i
 	waitpid(r, NULL, 0);
 	pub_close(p);
 
-	int ok_lat = got == 1 && latency < FLOOR_LATENCY_S;
+	int ok_lat = got == 1 && latency < in->floor_latency_s;
 	int ok_drop = drops0 >= 0 && drops1 == drops0;
 	printf("| %s: calibrate now -> HANDEYE_RESULT, %.0f s window (%d frames), status %s | "
 	       "%.2f s | < %.0f s | %s |\n",
-	       label, WINDOW_S, frames, status, latency, FLOOR_LATENCY_S, ok_lat ? "ok" : "MISSED");
+	       label, in->window_s, frames, status, latency, in->floor_latency_s,
+	       ok_lat ? "ok" : "MISSED");
 	printf("| %s: of which decoding (if deferred) + SfM + hand-eye in the worker | %.2f s | | "
 	       "|\n",
 	       label, solve_ms / 1000.0);
@@ -391,6 +413,114 @@ static int measure_decode(void)
 }
 
 /* 1 if part is asked for on the command line (or nothing is). */
+/* Reads n numbers following "key": [ in a JSON file (the truth's flat arrays). */
+static int json_array(const char *path, const char *key, double *v, int n)
+{
+	char buf[8192], pat[80];
+	FILE *f = fopen(path, "r");
+	if (!f) {
+		return -1;
+	}
+	size_t len = fread(buf, 1, sizeof(buf) - 1, f);
+	fclose(f);
+	buf[len] = '\0';
+	snprintf(pat, sizeof(pat), "\"%s\":", key);
+	char *p = strstr(buf, pat);
+	if (!p) {
+		return -1;
+	}
+	p += strlen(pat);
+	for (int i = 0; i < n; i++) {
+		p += strspn(p, " \t\r\n[,");
+		char *end;
+		v[i] = strtod(p, &end);
+		if (end == p) {
+			return -1;
+		}
+		p = end;
+	}
+	return 0;
+}
+
+/* Angle between two unit quaternions [w x y z], degrees. */
+static double quat_angle_deg(const double *a, const double *b)
+{
+	double d = fabs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]);
+	return 2 * acos(fmin(1.0, d)) * 180 / M_PI;
+}
+
+#define REAL_ROT_DEG 1.0
+#define REAL_MM 10.0
+#define REAL_OFFSET_MS 10.0
+#define REAL_FRAMES 0.9
+
+/* The shared real session through the daemon, against its truth.json. */
+static int measure_real(int port, int trk)
+{
+	const char *real = getenv("HE_REAL_SESSION"); /* as test_sfm and bench_sfm */
+	real = real ? real : "../shared/data/tum-fr1-rpy-first-half";
+	char truth[300], cam[700], line[256];
+	double q[4], t[3], d, first = 0, last = 0;
+	int frames = 0;
+	snprintf(truth, sizeof(truth), "%s/truth.json", real);
+	if (json_array(truth, "q_marker_camera", q, 4) < 0 ||
+	    json_array(truth, "t_marker_camera_m", t, 3) < 0 ||
+	    json_array(truth, "time_offset_s", &d, 1) < 0) {
+		printf("| real session: %s not readable: skipped | | | |\n", truth);
+		return 0;
+	}
+	snprintf(cam, sizeof(cam), "%s/rgb.txt", real);
+	FILE *f = fopen(cam, "r");
+	if (!f) {
+		return 1;
+	}
+	while (fgets(line, sizeof(line), f)) {
+		double ts;
+		if (line[0] != '#' && sscanf(line, "%lf", &ts) == 1) {
+			first = frames++ ? first : ts;
+			last = ts;
+		}
+	}
+	fclose(f);
+	/* calibrate now as the session ends, over all of it */
+	struct run_in in = {.capture_s = last - first + 1.0,
+	                    .window_s = last - first + 0.5,
+	                    .floor_latency_s = FLOOR_LATENCY_S};
+	struct run_out o = {0};
+	snprintf(cam, sizeof(cam), "source = replay:%s", real);
+	if (measure("real session (TUM fr1-rpy, replay)", real, cam, port, trk, &in, &o) != 0) {
+		return 1;
+	}
+	if (!o.got) {
+		printf("| real session: no result | | | MISSED |\n");
+		return 1;
+	}
+	double rot = quat_angle_deg(o.res.q_marker_camera, q);
+	double mm = 1000 * sqrt(pow(o.res.t_marker_camera_m[0] - t[0], 2) +
+	                        pow(o.res.t_marker_camera_m[1] - t[1], 2) +
+	                        pow(o.res.t_marker_camera_m[2] - t[2], 2));
+	double dms = 1000 * fabs(o.res.time_offset_s - d);
+	double frac = o.res.frames_used ? (double)o.res.frames_registered / o.res.frames_used : 0;
+	int ok_status = !strcmp(o.status, "ok");
+	printf("| real session: status | %s | ok | %s |\n", o.status, ok_status ? "ok" : "MISSED");
+	printf("| real session: frames kept of the session's %d (beyond keep_fps while fast: %lld) "
+	       "| %d | | |\n",
+	       frames, (long long)o.frames_kept_fast, o.res.frames_used);
+	printf("| real session: frames in the solve, of those kept | %.1f %% | >= %.0f %% | %s |\n",
+	       100 * frac, 100 * REAL_FRAMES, frac >= REAL_FRAMES ? "ok" : "MISSED");
+	printf("| real session: X rotation from truth.json (sigma %.3f deg) | %.3f deg | <= %.1f "
+	       "deg | %s |\n",
+	       o.res.sigma_rot_deg, rot, REAL_ROT_DEG, rot <= REAL_ROT_DEG ? "ok" : "MISSED");
+	printf("| real session: X translation from truth.json (sigma %.1f mm) | %.1f mm | <= %.0f "
+	       "mm | %s |\n",
+	       o.res.sigma_trans_mm, mm, REAL_MM, mm <= REAL_MM ? "ok" : "MISSED");
+	printf("| real session: time offset from truth.json | %.1f ms | <= %.0f ms | %s |\n", dms,
+	       REAL_OFFSET_MS, dms <= REAL_OFFSET_MS ? "ok" : "MISSED");
+	fflush(stdout);
+	return !(o.ok && ok_status && frac >= REAL_FRAMES && rot <= REAL_ROT_DEG && mm <= REAL_MM &&
+	         dms <= REAL_OFFSET_MS);
+}
+
 static int wanted(int argc, char **argv, const char *part)
 {
 	for (int a = 1; a < argc; a++) {
@@ -407,6 +537,8 @@ int main(int argc, char **argv)
 	const char *b = bdir();
 	int port = 21000 + getpid() % 1000, trk = 23000 + getpid() % 1000, rc = 0;
 	struct run_out o = {0};
+	struct run_in in = {
+	    .capture_s = CAPTURE_S, .window_s = WINDOW_S, .floor_latency_s = FLOOR_LATENCY_S};
 	snprintf(session, sizeof(session), "%s/e2e/sessions/bench24", b);
 	if (system("ip route add 224.0.0.0/4 dev lo 2>/dev/null; true") != 0) {
 		return 1;
@@ -422,7 +554,7 @@ int main(int argc, char **argv)
 	printf("| measure | value | floor | |\n|---|---|---|---|\n");
 	if (wanted(argc, argv, "replay")) {
 		snprintf(cam, sizeof(cam), "source = replay:%s", session);
-		rc |= measure("replay (PNG, gray ring)", session, cam, port, trk, &o) || !o.ok;
+		rc |= measure("replay (PNG, gray ring)", session, cam, port, trk, &in, &o) || !o.ok;
 	}
 	if (wanted(argc, argv, "mjpeg")) {
 		snprintf(rec, sizeof(rec), "%s/e2e/bench24_mjpg.rec", b);
@@ -433,11 +565,14 @@ int main(int argc, char **argv)
 		snprintf(cam, sizeof(cam),
 		         "source = v4l2-fake:%s\\nformat = MJPG\\ndecode = deferred", rec);
 		rc |= measure("MJPEG (v4l2-fake, decode deferred)", session, cam, port + 1, trk + 1,
-		              &o) ||
+		              &in, &o) ||
 		      !o.ok;
 	}
 	if (wanted(argc, argv, "decode")) {
 		rc |= measure_decode();
+	}
+	if (wanted(argc, argv, "real")) {
+		rc |= measure_real(port + 2, trk + 2);
 	}
 	return rc;
 }

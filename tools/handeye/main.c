@@ -5,8 +5,8 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "handeye.h"
 #include "tools/handeye/cmd.h"
-#include "tools/handeye/logging.h"
 
 #define X(name, help) HANDEYE_COMMAND(name, help);
 #include "handeye_commands.h"
@@ -55,7 +55,7 @@ static void usage(FILE *f)
 
 int main(int argc, char **argv)
 {
-	handeye_init_logging(argv[0]);
+	he_init_logging(argv[0]);
 	if (argc < 2) {
 		usage(stderr);
 		return HANDEYE_EXIT_USAGE;
