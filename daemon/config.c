@@ -111,6 +111,16 @@ static const struct cfg_key cfg_keys[] = {
     KD("daemon", "stream_timeout_s", stream_timeout_s, 0.1, 3600.0),
     KD("daemon", "solve_margin_s", solve_margin_s, 0.0, 120.0),
     KD("daemon", "solve_hang_s", solve_hang_s, 0.1, 3600.0),
+    /* [check]: the live consistency check (docs/check.md) */
+    KI("check", "enable", check_enable, 0, 1),
+    KD("check", "pair_dt_s", check_pair_dt_s, 0.03, 1.0),
+    KD("check", "min_rot_deg", check_min_rot_deg, 0.1, 45.0),
+    KD("check", "interval_s", check_interval_s, 0.1, 60.0),
+    KI("check", "window", check_window, 4, 64),
+    KI("check", "min_samples", check_min_samples, 2, 64),
+    KD("check", "false_alarms_per_hour", check_false_alarms_per_hour, 1e-9, 1.0),
+    KD("check", "tracker_rot_sigma_deg", check_tracker_rot_sigma_deg, 0.0, 5.0),
+    KD("check", "tracker_pos_sigma_mm", check_tracker_pos_sigma_mm, 0.0, 10.0),
 };
 
 #define CFG_NKEYS (sizeof(cfg_keys) / sizeof(cfg_keys[0]))
@@ -162,6 +172,15 @@ void cfg_defaults(struct cfg *c)
 	c->gate_residual_noise_factor = so.gate_residual_noise_factor;
 	c->stream_timeout_s = 5.0;
 	c->solve_hang_s = 60.0;
+	c->check_enable = 1;
+	c->check_pair_dt_s = 0.067;
+	c->check_min_rot_deg = 2.0;
+	c->check_interval_s = 0.5;
+	c->check_window = 24;
+	c->check_min_samples = 8;
+	c->check_false_alarms_per_hour = 1e-3;
+	c->check_tracker_rot_sigma_deg = 0.05;
+	c->check_tracker_pos_sigma_mm = 0.1;
 	c->solve_margin_s = 10.0;
 }
 

@@ -105,6 +105,18 @@ struct cfg {
 	double stream_timeout_s; /* no sample for this long: stream stalled (reported) */
 	double solve_margin_s;   /* extra ring room for capture during a solve */
 	double solve_hang_s;     /* a solve running longer is hung: the watchdog stops */
+
+	/* [check]: the live consistency check (daemon/check.h, docs/check.md) */
+	int check_enable;                   /* 1: test the current calibration on the streams */
+	double check_pair_dt_s;             /* frames this far apart make a sample */
+	double check_min_rot_deg;           /* the tracker's rotation between them, at least */
+	double check_interval_s;            /* one sample per this at most */
+	int check_window;                   /* samples tested together (the last ones) */
+	int check_min_samples;              /* no verdict from fewer */
+	double check_false_alarms_per_hour; /* the test's false-alarm rate bound */
+	double check_tracker_rot_sigma_deg; /* tracker rotation noise, per axis, when the
+	                                       calibration does not carry its own estimate */
+	double check_tracker_pos_sigma_mm;  /* tracker position noise, per axis */
 };
 
 /* Fills c with the defaults (the values of daemon/handeyed.conf). */

@@ -35,6 +35,7 @@ constexpr uint64_t kFrameStartSpan = 1000000; // DTrack fr of the first datagram
 constexpr uint64_t kSaltTiming = 0x7131, kSaltTrack = 0x7472, kSaltNoise = 0x6e6f;
 constexpr uint64_t kSaltTissue = 0x7469, kSaltStart = 0x7374, kSaltGain = 0x6761;
 constexpr int kGainTerms = 2;
+constexpr double kMaxSlipDeg = 90;
 constexpr double kMaxSweep = 400, kMaxExposure = 0.1, kMaxReadout = 0.1, kMaxGainStops = 3;
 
 MotionOptions motion_options(const SessionOptions &o)
@@ -98,7 +99,7 @@ void plan_track(Plan &p)
 	double enter = o.occlusion < 1 ? leave * o.occlusion / (1 - o.occlusion) : 1;
 	bool occluded = rng.uniform() < o.occlusion;
 	uint32_t fr0 = (uint32_t)(hash64(o.seed ^ kSaltStart) % kFrameStartSpan);
-	Rigid X_inv = inverse(p.motion.X());
+	Rigid X_inv = inverse(p.motion.X()), X_after_inv = inverse(p.X_after());
 	p.track.resize(n);
 	for (int j = 0; j < n; j++) {
 		PlanTrack &s = p.track[j];
@@ -112,7 +113,7 @@ void plan_track(Plan &p)
 			occluded = occluded ? !(rng.uniform() < leave) : rng.uniform() < enter;
 		}
 		s.visible = !occluded;
-		Rigid H = compose(plan_camera(p, s.tau), X_inv);
+		Rigid H = compose(plan_camera(p, s.tau), p.slipped(s.tau) ? X_after_inv : X_inv);
 		H.R = H.R * expmap(gauss3(rng) * (o.hand_rot_sigma_deg * kDeg));
 		H.t += gauss3(rng) * o.hand_pos_sigma_m;
 		s.T_tracker_marker = H;
@@ -192,6 +193,27 @@ Plan::Plan(const SessionOptions &o)
 	plan_track(*this);
 }
 
+double Plan::slip_tau() const
+{
+	return opt.margin_s + opt.slip_at_s;
+}
+
+bool Plan::slipped(double tau) const
+{
+	return opt.slip_deg != 0 && tau >= slip_tau();
+}
+
+Rigid Plan::X_after() const
+{
+	Rigid X = motion.X();
+	if (opt.slip_deg == 0) {
+		return X;
+	}
+	Eigen::Vector3d a(opt.slip_axis[0], opt.slip_axis[1], opt.slip_axis[2]);
+	X.R = X.R * expmap(a.normalized() * (opt.slip_deg * kDeg));
+	return X;
+}
+
 std::string check_options(const SessionOptions &o)
 {
 	auto in = [](double v, double lo, double hi) {
@@ -252,6 +274,13 @@ std::string check_options(const SessionOptions &o)
 	}
 	if (!in(o.gain_stops, 0, kMaxGainStops) || !in(o.gain_hz, 0.01, 5)) {
 		return "--gain-change must be in [0, 3] stops at [0.01, 5] Hz";
+	}
+	double axis = std::sqrt(o.slip_axis[0] * o.slip_axis[0] + o.slip_axis[1] * o.slip_axis[1] +
+	                        o.slip_axis[2] * o.slip_axis[2]);
+	if (!in(o.slip_deg, -kMaxSlipDeg, kMaxSlipDeg) || !in(o.slip_at_s, 0, kMaxDuration) ||
+	    !(axis > 1e-9) || !std::isfinite(axis)) {
+		return "--slip-deg must be in [-90, 90], --slip-at in [0, 600] s and --slip-axis "
+		       "a non-zero x,y,z";
 	}
 	return "";
 }

@@ -70,6 +70,13 @@ struct SessionOptions {
 	double readout_s = 0;   // > 0: rolling shutter, first to last row readout time
 	double gain_stops = 0;  // > 0: the sensor gain wanders within +- this many stops
 	double gain_hz = 0.25;  //   with components up to this frequency (auto exposure)
+	// A slip (handeyed's live check, docs/check.md): from slip_at_s after the
+	// first frame on, X turns by slip_deg about slip_axis (camera frame): the
+	// camera keeps its path, the marker's poses follow T_marker_camera
+	// X_after = X exp(slip_deg slip_axis). 0: none (nothing else changes).
+	double slip_deg = 0;
+	double slip_at_s = 0;
+	double slip_axis[3] = {0, 0, 1}; // the optical axis: the head turning on the scope
 };
 
 // Sub-frame spacing of the automatic count (pixels of image motion at the
@@ -132,6 +139,9 @@ struct Plan {
 	std::vector<PlanTrack> track;
 
 	explicit Plan(const SessionOptions &o);
+	bool slipped(double tau) const; // a slip is configured and tau is at or after it
+	double slip_tau() const;        // its tracker instant
+	Rigid X_after() const;          // X from the slip on (X without one)
 };
 
 // The tissue frame in the tracker's: the motion's scene frame (z into the

@@ -177,6 +177,31 @@ void put_settings(Json &j, const Plan &p)
 	j.num("rolling_shutter_ms", o.readout_s * 1000);
 	j.num("gain_change_stops", o.gain_stops);
 	j.num("gain_change_hz", o.gain_hz);
+	j.num("slip_deg", o.slip_deg);
+	j.num("slip_at_s", o.slip_at_s);
+	j.vec("slip_axis", o.slip_axis, 3);
+	j.close();
+}
+
+// The slip (if any): when, and X after it (T_marker_camera is X before).
+void put_slip(Json &j, const Plan &p)
+{
+	if (p.opt.slip_deg == 0) {
+		j.null("slip");
+		return;
+	}
+	Rigid Xa = p.X_after();
+	he_pose q = to_pose(0, Xa);
+	j.open("slip");
+	j.num("deg", p.opt.slip_deg);
+	j.vec("axis_camera", p.opt.slip_axis, 3);
+	j.num("at_s", p.opt.slip_at_s);
+	j.num("tracker_tau_s", p.slip_tau());
+	j.num("tracker_ts", p.start_s + p.slip_tau());
+	j.num("camera_ts", p.start_s + p.slip_tau() - p.opt.time_offset_s);
+	j.str("note", "T_marker_camera holds before camera_ts, T_marker_camera_after from it on");
+	j.matrix("T_marker_camera_after", Xa);
+	j.vec("q_marker_camera_after", q.q, 4);
 	j.close();
 }
 
@@ -225,6 +250,7 @@ int write_truth_json(const std::string &path, const Plan &p, const SessionSummar
 	put_camera(j, p.K);
 	put_settings(j, p);
 	put_motion_stats(j, p);
+	put_slip(j, p);
 	j.open("counts");
 	j.integer("frames_exposed", s.frames_exposed);
 	j.integer("frames_written", s.frames_written);

@@ -415,6 +415,66 @@ int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, double max_gap_
 int he_sfm_solve(he_sfm *s, const he_solve_options *o, const he_pose *hand, size_t n_hand,
                  he_result *ret, int *ret_segments, int *ret_frames);
 
+/* ------------------------------------------------------------ live check */
+/*
+ * The camera's rotation between two frames measured from the images alone
+ * (solver/check.cc), for handeyed's live consistency check (docs/check.md).
+ * Corners of frame a are tracked into frame b (pyramidal KLT, started where
+ * the prior rotation puts them, kept if the backward track returns), the
+ * essential matrix is found by RANSAC on the undistorted points, and
+ * (R, t) refined by Gauss-Newton on the Sampson distances; its covariance is
+ * the inverse information scaled by the residuals' own variance (n - 5
+ * degrees of freedom), with a Gaussian prior on the translation's direction
+ * (from the tracker) so that a motion with little translation stays
+ * defined. The rotation is never pulled towards the prior rotation: that
+ * only starts the feature tracking.
+ */
+
+/* Options of he_check_rotation. Initialise with he_check_options_init(). */
+typedef struct he_check_options {
+	int max_features;        /* corners detected in frame a; default 200 */
+	double min_distance_px;  /* between corners; default 12 */
+	int min_inliers;         /* fewer: -ENODATA; default 30 */
+	double ransac_px;        /* RANSAC threshold on the epipolar distance; default 1.0 */
+	double fb_max_px;        /* forward-backward KLT disagreement kept; default 0.5 */
+} he_check_options;
+
+void he_check_options_init(he_check_options *o);
+
+/* What he_check_rotation measured. */
+typedef struct he_check_measure {
+	double R_ba[3][3];   /* x_b = R_ba x_a + t (camera a to camera b), row-major */
+	double t_ba[3];      /* unit translation direction, camera b frame */
+	double cov[3][3];    /* covariance of w in R_ba = exp([w]x) R_est, rad^2 */
+	int features;        /* corners tracked both ways */
+	int inliers;         /* used in the refinement */
+	double rms_px;       /* RMS Sampson distance of the inliers, pixels */
+	double sigma_px;     /* their noise estimate (n - 5 degrees of freedom), pixels */
+	double elapsed_ms;   /* wall time */
+} he_check_measure;
+
+typedef struct he_check he_check;
+
+/* A checker for images of camera cam (copied); NULL on ENOMEM or a bad camera. */
+he_check *he_check_new(const he_camera *cam, const he_check_options *o);
+
+/* Frees (NULL is fine). */
+void he_check_free(he_check *c);
+
+/* The message of the last failure ("" if none). */
+const char *he_check_errmsg(const he_check *c);
+
+/*
+ * Measures the rotation from frame a to frame b (both of the camera's size).
+ * R_prior (row-major R_ba, or NULL) starts the tracking; t_prior (the
+ * expected translation direction in camera b, or NULL) with t_sigma_rad
+ * (its standard deviation as an angle; <= 0 or NULL prior: none) is the
+ * prior of the refinement. -EINVAL bad input, -ENODATA too few features or
+ * inliers (message says which), 0 and *ret otherwise.
+ */
+int he_check_rotation(he_check *c, const he_image *a, const he_image *b, const double *R_prior,
+                      const double *t_prior, double t_sigma_rad, he_check_measure *ret);
+
 #ifdef __cplusplus
 }
 #endif

@@ -22,7 +22,7 @@ const char kUsage[] =
     "         [--eye-noise READ[,SHOT]] [--hand-noise MM,DEG] [--jitter S]\n"
     "         [--tracker-start S] [--threads N]\n"
     "         [--sweep DEG_S] [--exposure MS [--subframes N]] [--rolling-shutter MS]\n"
-    "         [--gain-change STOPS[,HZ]]\n"
+    "         [--gain-change STOPS[,HZ]] [--slip-deg D --slip-at T [--slip-axis X,Y,Z]]\n"
     "Writes a synthetic session directory OUT (created; must be empty): rgb.txt, rgb/*.png,\n"
     "camera.yaml, tracker.pcap, hand.tum, camera_truth.tum and truth.json.\n"
     "What real hand-held video has (all off by default; truth.json settings and\n"
@@ -37,7 +37,12 @@ const char kUsage[] =
     "  --rolling-shutter MS rows read out one after the other over MS (first to last row);\n"
     "                       a frame's stamp and camera_truth.tum are the middle row's instant\n"
     "  --gain-change STOPS[,HZ]  the sensor gain (auto exposure) wanders within +- STOPS\n"
-    "                       (0-3) with components up to HZ (default 0.25)\n";
+    "                       (0-3) with components up to HZ (default 0.25)\n"
+    "A slip, for handeyed's live check (truth.json \"slip\" says X before and after):\n"
+    "  --slip-deg D         X turns by D degrees (-90..90) at --slip-at T seconds after the\n"
+    "                       first frame: the marker's poses follow the turned X from then on\n"
+    "  --slip-axis X,Y,Z    its axis in the camera frame (default 0,0,1: the optical axis,\n"
+    "                       the camera head turning on the scope)\n";
 
 enum {
 	OPT_SEED = 256,
@@ -64,6 +69,9 @@ enum {
 	OPT_SUBFRAMES,
 	OPT_READOUT,
 	OPT_GAIN,
+	OPT_SLIP_DEG,
+	OPT_SLIP_AT,
+	OPT_SLIP_AXIS,
 	OPT_HELP,
 };
 
@@ -92,6 +100,9 @@ const struct option kOptions[] = {
     {"subframes", required_argument, nullptr, OPT_SUBFRAMES},
     {"rolling-shutter", required_argument, nullptr, OPT_READOUT},
     {"gain-change", required_argument, nullptr, OPT_GAIN},
+    {"slip-deg", required_argument, nullptr, OPT_SLIP_DEG},
+    {"slip-at", required_argument, nullptr, OPT_SLIP_AT},
+    {"slip-axis", required_argument, nullptr, OPT_SLIP_AXIS},
     {"help", no_argument, nullptr, OPT_HELP},
     {nullptr, 0, nullptr, 0},
 };
@@ -130,6 +141,16 @@ bool pair(const char *s, double *a, double *b, bool b_required)
 		return !b_required && number(t.c_str(), a);
 	}
 	return number(t.substr(0, comma).c_str(), a) && number(t.substr(comma + 1).c_str(), b);
+}
+
+// "X,Y,Z": three numbers.
+bool triple(const char *s, double *v)
+{
+	std::string t(s);
+	size_t a = t.find(','), b = a == std::string::npos ? a : t.find(',', a + 1);
+	return b != std::string::npos && number(t.substr(0, a).c_str(), &v[0]) &&
+	       number(t.substr(a + 1, b - a - 1).c_str(), &v[1]) &&
+	       number(t.substr(b + 1).c_str(), &v[2]);
 }
 
 // What the user can fix (a bad OUT or option): exit 2; anything else failed.
@@ -219,6 +240,12 @@ bool apply(int c, const char *arg, he::sim::SessionOptions &o)
 		return number(arg, &mm) && ((o.readout_s = mm / 1000), true);
 	case OPT_GAIN:
 		return pair(arg, &o.gain_stops, &o.gain_hz, false);
+	case OPT_SLIP_DEG:
+		return number(arg, &o.slip_deg);
+	case OPT_SLIP_AT:
+		return number(arg, &o.slip_at_s);
+	case OPT_SLIP_AXIS:
+		return triple(arg, o.slip_axis);
 	}
 	return false;
 }
