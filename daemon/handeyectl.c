@@ -11,6 +11,7 @@
  * in time (a JSON object saying so is still printed); 2 for bad usage or an
  * unreadable configuration (one line on stderr).
  */
+#include <errno.h>
 #include <getopt.h>
 #include <math.h>
 #include <stdio.h>
@@ -148,11 +149,43 @@ static int ctl_print_result(const handeye_result_t *m)
 	return !strcmp(m->status, "ok") ? EXIT_OK : EXIT_FAILED;
 }
 
+/*
+ * Appends the live check's object ("check": {...}) to a status JSON object
+ * in buf (its closing brace replaced); -ENOSPC if it does not fit.
+ */
+static int ctl_status_check_json(const handeye_status_t *m, char *buf, size_t len)
+{
+	size_t n = strlen(buf);
+	if (n == 0 || buf[n - 1] != '}') {
+		return -EINVAL;
+	}
+	const char *st = m->check_state ? m->check_state : "";
+	char state[32];
+	size_t k = 0;
+	for (; st[k] && k < sizeof(state) - 1; k++) { /* a daemon's word: letters only */
+		state[k] = (st[k] >= 'a' && st[k] <= 'z') ? st[k] : '?';
+	}
+	state[k] = '\0';
+	int w = snprintf(buf + n - 1, len - (n - 1),
+	                 ", \"check\": {\"state\": \"%s\", \"disagreement_deg\": %.4f, "
+	                 "\"sigma_deg\": %.4f, \"statistic\": %.3f, \"threshold\": %.3f, "
+	                 "\"samples\": %d, \"samples_total\": %lld, \"since_utime\": %lld, "
+	                 "\"cpu_share\": %.4f}}",
+	                 state, isfinite(m->check_disagreement_deg) ? m->check_disagreement_deg : 0,
+	                 isfinite(m->check_sigma_deg) ? m->check_sigma_deg : 0,
+	                 isfinite(m->check_statistic) ? m->check_statistic : 0,
+	                 isfinite(m->check_threshold) ? m->check_threshold : 0, m->check_samples,
+	                 (long long)m->check_samples_total, (long long)m->check_since_utime,
+	                 isfinite(m->check_cpu_share) ? m->check_cpu_share : 0);
+	return w < 0 || (size_t)w >= len - (n - 1) ? -ENOSPC : 0;
+}
+
 /* Prints a status message; exit code from its outcome. */
 static int ctl_print_status(const handeye_status_t *m)
 {
 	char buf[CTL_JSON_MAX];
-	if (pub_status_json(m, buf, sizeof(buf)) < 0) {
+	if (pub_status_json(m, buf, sizeof(buf)) < 0 ||
+	    ctl_status_check_json(m, buf, sizeof(buf)) < 0) {
 		fprintf(stderr, "handeyectl: status too large to print\n");
 		return EXIT_FAILED;
 	}

@@ -311,6 +311,7 @@ static int hed_alloc_rings(struct hed *h)
 /* Frees the rings and the worker (after it stopped). */
 static void hed_free_rings(struct hed *h)
 {
+	hed_check_fini(h); /* its frame buffers have the ring's slot size */
 	work_free(h->work);
 	h->work = NULL;
 	ring_free(h->frames);
@@ -535,6 +536,7 @@ int hed_new(const char *config_path, struct hed **ret, char *err, size_t errlen)
 		snprintf(err, errlen, "timerfd: %s", strerror(-rc));
 		goto fail;
 	}
+	hed_check_init(h);
 	hed_restore(h);
 	*ret = h;
 	return 0;
@@ -668,6 +670,7 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	h->keep_rate = hed_keep_rate(h);
 	h->next_keep_ns = f->mono_ns + (int64_t)(HED_KEEP_SLACK * NS_PER_S / h->keep_rate);
 	cam_skip_until(h->cam, h->next_keep_ns); /* the driver need not decode the rest */
+	hed_check_frame(h);
 }
 
 /* Marks a stream's driver failed; it is reopened from the status timer. */
@@ -960,6 +963,7 @@ static void hed_on_timer(struct hed *h)
 	hed_reopen_due(h);
 	hed_on_usb(h);
 	int alive = hed_alive(h);
+	hed_check_timer(h);
 	hed_publish_status(h, 0, "", "");
 	char msg[320] = "STATUS=";
 	const struct st_calib *cur = st_current(h->st);

@@ -540,6 +540,7 @@ void hed_publish_status(struct hed *h, int64_t seq, const char *sender, const ch
 	m.calibration_age_s = cur ? (double)(m.utime - cur->utime) * 1e-6 : -1.0;
 	m.calibration_method = (char *)(cur ? cur->r.method : "");
 	m.calibration_note = (char *)st_note(h->st);
+	hed_check_status(h, &m); /* the live check's fields (hed_check.c) */
 	int rc = pub_status(h->pub, &m);
 	if (rc < 0) {
 		hed_log_once(h, HED_ONCE_PUBLISH, "publishing on %s failed: %s",

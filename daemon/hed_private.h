@@ -8,6 +8,7 @@
 #include <stdint.h>
 
 #include "daemon/config.h"
+#include "daemon/hed_check.h"
 #include "daemon/hed.h"
 #include "daemon/pair.h"
 #include "daemon/pub.h"
@@ -152,6 +153,9 @@ struct hed {
 
 	/* last status message strings */
 	char status_outcome[ST_NOTE_MAX + 16];
+
+	/* the live consistency check (hed_check.c) */
+	struct hed_chk chk;
 };
 
 /* Logging: "<prio>handeyed: message" for journald, plain text otherwise. */

@@ -1,0 +1,135 @@
+/*
+ * check.h: the live consistency check of the current calibration (prefix
+ * chk_; docs/check.md has the design and the derivation).
+ *
+ * Each sample compares the camera's rotation between two frames a fraction
+ * of a second apart, measured from the images (he_check_rotation), with the
+ * tracker's rotation over the same interval mapped through the calibration's
+ * X: C_pred = R_X^T R_HA^T R_HB R_X. A turn of X by delta (camera frame)
+ * since the calibration makes the residual r = log(C_pred^T C_meas) =
+ * (I - C_pred^T) delta + noise. The window of the last samples estimates
+ * delta by weighted least squares and tests delta = 0 with an F statistic
+ * (the noise scale estimated from the window itself, so a misjudged
+ * per-sample sigma changes the power, not the false-alarm rate) that also
+ * allows for the calibration's own error (its sigma). The threshold is the
+ * F quantile at alpha = false alarms per hour / tests per hour (a union
+ * bound over every test of the hour).
+ *
+ * Threads: the image measurement runs in a thread of its own at nice
+ * CHK_NICE; the main thread submits a pair of frames (copied) when the
+ * thread is idle and collects the sample without blocking. The statistics
+ * (chk_window_*) are plain functions, used by the main thread only.
+ *
+ * Conventions: 0 or a negative errno; ret_* untouched on failure.
+ */
+#ifndef HE_DAEMON_CHECK_H
+#define HE_DAEMON_CHECK_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "daemon/pair.h"
+#include "solver/handeye.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define CHK_NICE 19
+#define CHK_WINDOW_MAX 64 /* samples a window can hold */
+
+/* One sample: the residual, its Jacobian and its covariance (radians). */
+struct chk_sample {
+	double r[3];    /* log(C_pred^T C_meas) */
+	double J[3][3]; /* I - C_pred^T: d r / d delta */
+	double S[3][3]; /* covariance of r: image + tracker + time offset */
+	double t_s;     /* when (the second frame's CLOCK_MONOTONIC, s) */
+	double rot_deg; /* the predicted rotation between the frames */
+	int inliers;
+	double elapsed_ms;
+};
+
+/* The window's test. */
+struct chk_verdict {
+	int samples;      /* in the window */
+	int dof;          /* directions of delta the window's motion observes (0-3) */
+	double delta[3];  /* the estimated turn of X (camera frame), rad */
+	double delta_deg; /* its norm, degrees */
+	double sigma_deg; /* sqrt(trace) of its covariance (observed directions), degrees */
+	double scale;     /* the noise scale the window finds (1: as predicted) */
+	double statistic; /* delta^T (s^2 F^-1 + Sigma_cal)^-1 delta over observed directions */
+	double threshold; /* dof * F^-1(1 - alpha; dof, 3n - dof) */
+	int inconsistent; /* statistic > threshold */
+};
+
+/* A window of the last n samples (a ring). */
+struct chk_window {
+	struct chk_sample s[CHK_WINDOW_MAX];
+	int cap, n, next;
+};
+
+/* Empties w and sets its capacity (clamped to [4, CHK_WINDOW_MAX]). */
+void chk_window_init(struct chk_window *w, int cap);
+
+/* Adds a sample (the oldest leaves a full window). */
+void chk_window_add(struct chk_window *w, const struct chk_sample *s);
+
+/*
+ * Tests the window: the calibration's rotation sigma sigma_cal_deg (as
+ * published: sqrt of the trace, spread evenly over three axes), per-test
+ * false-alarm probability alpha. A window of fewer than min_samples, or
+ * whose motion observes no direction, gives dof 0 and consistent.
+ */
+void chk_window_test(const struct chk_window *w, double sigma_cal_deg, double alpha,
+                     int min_samples, struct chk_verdict *ret);
+
+/* The upper quantile of the F distribution: x with P(F(d1, d2) > x) = alpha. */
+double chk_f_quantile(double alpha, int d1, int d2);
+
+/* P(F(d1, d2) > x). */
+double chk_f_sf(double x, int d1, int d2);
+
+/*
+ * What the main thread hands over: the two frames (copied at submission),
+ * the prediction through X and the tracker's noise.
+ */
+struct chk_job {
+	const struct pair_frame *a, *b; /* ring records (header + payload) */
+	double C_pred[3][3];            /* camera b in camera a, through X */
+	double t_pred[3];               /* predicted translation direction, camera b */
+	double t_sigma_rad;             /* its uncertainty as an angle */
+	double S_trk[3][3];             /* covariance of r from the tracker and the offset */
+	double t_s, rot_deg;
+};
+
+struct chk;
+
+/*
+ * Starts the check thread for camera cam with room for frames of max_bytes
+ * payload each. NULL on ENOMEM, a bad camera or a thread that cannot start.
+ */
+struct chk *chk_new(const he_camera *cam, size_t max_bytes);
+
+/* Stops and frees (NULL is fine). */
+void chk_free(struct chk *c);
+
+/* 1 if no measurement is pending or uncollected. */
+int chk_idle(struct chk *c);
+
+/* Copies the job's frames and starts the measurement; -EBUSY if not idle, -EINVAL too big. */
+int chk_submit(struct chk *c, const struct chk_job *job);
+
+/*
+ * A finished measurement: 1 with *ret (the sample), 0 if none is finished,
+ * -ENODATA if it failed (its reason in why), after which the checker is idle.
+ */
+int chk_collect(struct chk *c, struct chk_sample *ret, char *why, size_t why_len);
+
+/* CPU seconds the check thread has used so far. */
+double chk_cpu_s(struct chk *c);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif
