@@ -1,7 +1,7 @@
 /*
  * hed_check.h: handeyed's side of the live consistency check (hed_check.c):
  * picks the frame pairs, predicts through the current calibration, collects
- * the samples of the check thread (daemon/check.h), tests the window and
+ * the samples of the check thread (daemon/livecheck.h), tests the window and
  * invalidates a calibration found inconsistent. Main thread only.
  */
 #ifndef HE_DAEMON_HED_CHECK_H
@@ -9,7 +9,7 @@
 
 #include <stdint.h>
 
-#include "daemon/check.h"
+#include "daemon/livecheck.h"
 #include "solver/handeye.h"
 
 #define HED_CHK_POSES 4096 /* tracker poses around a pair: 1.5 s at 2000 Hz and more */

@@ -1,5 +1,5 @@
 /*
- * check.h: the live consistency check of the current calibration (prefix
+ * livecheck.h: the live consistency check of the current calibration (prefix
  * chk_; docs/check.md has the design and the derivation).
  *
  * Each sample compares the camera's rotation between two frames a fraction
@@ -22,8 +22,8 @@
  *
  * Conventions: 0 or a negative errno; ret_* untouched on failure.
  */
-#ifndef HE_DAEMON_CHECK_H
-#define HE_DAEMON_CHECK_H
+#ifndef HE_DAEMON_LIVECHECK_H
+#define HE_DAEMON_LIVECHECK_H
 
 #include <stddef.h>
 #include <stdint.h>

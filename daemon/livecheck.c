@@ -1,5 +1,5 @@
 /*
- * check.c: the live consistency check (check.h): the window's F test and
+ * livecheck.c: the live consistency check (livecheck.h): the window's F test and
  * the low-priority measurement thread.
  */
 #include <errno.h>
@@ -14,7 +14,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "daemon/check.h"
+#include "daemon/livecheck.h"
 #include "drivers/imgconv.h"
 
 #define CHK_DEG (180.0 / M_PI)
