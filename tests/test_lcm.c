@@ -206,6 +206,7 @@ START_TEST(messages_are_never_fragmented)
 	s.calibration_method = c.r.method;
 	s.calibration_note = note;
 	s.stream_state[0] = s.stream_state[1] = (char *)"occluded";
+	s.check_state = (char *)"consistent";
 	ck_assert_int_lt(handeye_status_t_encoded_size(&s), 2048);
 }
 END_TEST
@@ -259,6 +260,7 @@ START_TEST(json_has_every_field)
 	s.calibration_note = note;
 	s.stream_state[0] = (char *)"ok";
 	s.stream_state[1] = (char *)"silent";
+	s.check_state = (char *)"consistent";
 	s.stream_stalled_s[1] = 12.5;
 	s.rate_hz[0] = 30;
 	ck_assert_int_gt(pub_status_json(&s, buf, sizeof(buf)), 0);
@@ -296,6 +298,7 @@ START_TEST(client_receives_answers)
 	s.calibration_method = (char *)"";
 	s.calibration_note = (char *)"no calibration yet";
 	s.stream_state[0] = s.stream_state[1] = (char *)"ok";
+	s.check_state = (char *)"consistent";
 	ck_assert_int_eq(pub_status(d, &s), 0);
 	drain(cl);
 	ck_assert_int_eq(pub_take_result(cl, &r), 1);
@@ -441,6 +444,7 @@ START_TEST(every_type_round_trips)
 	st.calibration_note = (char *)"";
 	st.stream_state[0] = (char *)"ok";
 	st.stream_state[1] = (char *)"occluded";
+	st.check_state = (char *)"consistent";
 	st.tracker_frames_without_body = 12;
 	st.watchdog_ok = 1;
 	n = handeye_status_t_encode(buf, 0, sizeof(buf), &st);
@@ -449,6 +453,7 @@ START_TEST(every_type_round_trips)
 	ck_assert_str_eq(sd.stream_state[1], "occluded");
 	ck_assert_int_eq(sd.tracker_frames_without_body, 12);
 	ck_assert_int_eq(sd.watchdog_ok, 1);
+	ck_assert_str_eq(sd.check_state, "consistent");
 	handeye_status_t_decode_cleanup(&sd);
 	static char big[WIRE_STRING_MAX + 2];
 	memset(big, 'x', sizeof(big) - 1);

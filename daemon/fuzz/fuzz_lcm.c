@@ -65,7 +65,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 #else
 	const char *strs[] = {m.command_sender,       m.command_outcome,    m.state,
 	                      m.last_accepted_sender, m.calibration_method, m.calibration_note,
-	                      m.stream_state[0],      m.stream_state[1]};
+	                      m.stream_state[0],      m.stream_state[1],    m.check_state};
 	for (size_t i = 0; i < sizeof(strs) / sizeof(strs[0]); i++) {
 		check_string(strs[i]);
 	}

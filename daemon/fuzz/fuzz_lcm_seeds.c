@@ -90,6 +90,7 @@ int main(int argc, char **argv)
 	s.calibration_note = (char *)"";
 	s.stream_state[0] = (char *)"ok";
 	s.stream_state[1] = (char *)"occluded";
+	s.check_state = (char *)"consistent";
 	n = handeye_status_t_encode(buf, 0, sizeof(buf), &s);
 	rc |= put(d, "status_t", "valid", buf, (size_t)n);
 	memcpy(f, buf, (size_t)n);

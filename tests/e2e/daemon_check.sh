@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# End to end: the live consistency check (docs/check.md) of the unmodified
+# handeyed on a simulated 75 s session whose X turns by 5 deg about the
+# camera's x axis 58 s after the first frame (`handeye simulate --slip-deg 5
+# --slip-at 58 --slip-axis 1,0,0`; truth.json "slip"). Camera replay backend, the
+# tracker.pcap over real UDP, LCM on loopback. Checks:
+#  - `calibrate --wait --window 10` at about 12 s gives a valid calibration;
+#  - until the slip the check never reports "inconsistent" and the
+#    calibration stays valid (the consistent part);
+#  - within the window's span (window x interval_s = 12 s with the defaults)
+#    plus 2 s of the slip (the session moves throughout) the status says
+#    "inconsistent", the calibration is no longer valid, its note names the
+#    live check, and the daemon log says it was invalidated;
+#    (issue 13's floor, a 1 deg slip within 10 s, is bench_check's: not met
+#    today, docs/check.md);
+#  - the status carries the check's fields (samples, disagreement, sigma,
+#    threshold, CPU share below 5 % of a core).
+set -u
+. "$(dirname "$0")/lib.bash"
+e2e_ports
+e2e_route || exit 1
+WORK=$ROOT/$B/e2e/work/check.$$
+rm -rf "$WORK"; mkdir -p "$WORK"
+trap 'e2e_cleanup; [ "${E2E_KEEP:-0}" = 1 ] || rm -rf "$WORK"' EXIT
+
+SLIP_AT=58
+e2e_session slip --seed 7 --duration 75 --fps 15 --slip-deg 5 --slip-at $SLIP_AT --slip-axis 1,0,0 || exit 1
+CAMERA_SOURCE="replay:$SESSION"
+e2e_conf "$WORK/handeyed.conf" "$SESSION"
+
+echo "session $SESSION, LCM $LCM_URL, tracker port $TRK_PORT"
+e2e_start "$WORK/handeyed.conf" "$WORK/daemon.log"
+e2e_replay "$SESSION/tracker.pcap"
+T0=$(date +%s.%N)
+e2e_wait_ready || { cat "$WORK/daemon.log"; exit 1; }
+sleep 11
+e2e_ctl --timeout 60 calibrate --wait --window 10 > "$WORK/result.json"
+e2e_expect "calibration ok" [ "$(e2e_json "$WORK/result.json" 'd["status"]')" = ok ]
+
+# poll the status once a second until the replay is over; note the time of each
+elapsed() { /usr/bin/python3 -c "import sys,time; print('%.1f' % (time.time() - float(sys.argv[1])))" "$T0"; }
+: > "$WORK/states.txt"
+for i in $(seq 1 80); do
+	t=$(elapsed)
+	e2e_ctl status > "$WORK/st.json" 2>/dev/null || continue
+	st=$(e2e_json "$WORK/st.json" 'd["check"]["state"]')
+	valid=$(e2e_json "$WORK/st.json" 'd["calibration"]["valid"]')
+	echo "$t $st $valid $(e2e_json "$WORK/st.json" '"%d %.3f %.3f %.1f %.1f %.4f" % (d["check"]["samples"], d["check"]["disagreement_deg"], d["check"]["sigma_deg"], d["check"]["statistic"], d["check"]["threshold"], d["check"]["cpu_share"])')" >> "$WORK/states.txt"
+	cp "$WORK/st.json" "$WORK/last.json"
+	[ "$st" = inconsistent ] && break
+	awk -v t="$t" 'BEGIN { exit !(t > 80) }' && break
+	sleep 1
+done
+cat "$WORK/states.txt"
+# the replay started with the daemon (within a second): session time ~ elapsed time
+e2e_expect "no inconsistency before the slip (${SLIP_AT} s)" \
+	awk -v s=$SLIP_AT '$1 < s && $2 == "inconsistent" { bad = 1 } END { exit bad }' "$WORK/states.txt"
+e2e_expect "the check reported consistent before the slip" \
+	awk -v s=$SLIP_AT '$1 < s && $2 == "consistent" { ok = 1 } END { exit !ok }' "$WORK/states.txt"
+first=$(awk '$2 == "inconsistent" { print $1; exit }' "$WORK/states.txt")
+echo "slip at ${SLIP_AT} s, first inconsistent status at ${first:-never} s"
+e2e_expect "inconsistent within 14 s of the slip" \
+	awk -v f="${first:-1e9}" -v s=$SLIP_AT 'BEGIN { exit !(f >= s && f <= s + 14) }'
+e2e_expect "calibration no longer valid" [ "$(e2e_json "$WORK/last.json" 'd["calibration"]["valid"]')" = False ]
+e2e_expect "its note names the live check" \
+	bash -c "grep -q 'live check' <<<\"\$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))[\"calibration\"][\"note\"])' '$WORK/last.json')\""
+grep -q "live check: the camera turned by .*; the calibration is now invalid" "$WORK/daemon.log"
+e2e_expect "the invalidation is logged" [ $? -eq 0 ]
+e2e_expect "check CPU share below 5 % of a core" \
+	awk '{ if ($9 + 0 > m) m = $9 + 0 } END { exit !(m < 0.05) }' "$WORK/states.txt"
+[ "$E2E_FAILED" -eq 0 ] || { echo "--- daemon log"; cat "$WORK/daemon.log"; }
+exit $((E2E_FAILED > 0))
