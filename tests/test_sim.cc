@@ -609,6 +609,51 @@ START_TEST(fractions_and_rates)
 }
 END_TEST
 
+// ------------------------------------------------------------ --slip-deg
+
+// The slip turns X by slip_deg about its axis at slip_at_s: the marker's poses
+// follow C X_after^-1 from then on (C X^-1 before, to the tracker's noise), X_after
+// is X exp(deg axis), the camera's path is unchanged, and bad values are refused.
+START_TEST(slip_turns_x)
+{
+	SessionOptions o;
+	o.seed = SEED;
+	o.duration_s = 6;
+	o.hand_rot_sigma_deg = 0;
+	o.hand_pos_sigma_m = 0;
+	Plan ref(o);
+	o.slip_deg = 2;
+	o.slip_at_s = 3;
+	o.slip_axis[0] = 1;
+	o.slip_axis[2] = 0;
+	Plan p(o);
+	Eigen::Matrix3d turn = Eigen::AngleAxisd(2 * M_PI / 180, Eigen::Vector3d::UnitX()).matrix();
+	ck_assert(((p.X_after().R - p.motion.X().R * turn).norm() < 1e-12));
+	int before = 0, after = 0;
+	for (size_t j = 0; j < p.track.size(); j++) {
+		const Rigid &H = p.track[j].T_tracker_marker;
+		Rigid C = plan_camera(p, p.track[j].tau);
+		const Rigid &X =
+		    p.track[j].tau >= o.margin_s + o.slip_at_s ? p.X_after() : p.motion.X();
+		Rigid want = compose(C, inverse(X));
+		ck_assert_msg((H.R - want.R).norm() < 1e-9 && (H.t - want.t).norm() < 1e-9,
+		              "datagram %zu", j);
+		(p.track[j].tau >= o.margin_s + o.slip_at_s ? after : before)++;
+	}
+	ck_assert(before > 0 && after > 0);
+	for (size_t k = 0; k < p.frames.size(); k++) {
+		ck_assert(
+		    (p.frames[k].T_tracker_camera.R - ref.frames[k].T_tracker_camera.R).norm() ==
+		    0);
+	}
+	o.slip_axis[0] = 0;
+	ck_assert(!check_options(o).empty());
+	o.slip_axis[0] = 1;
+	o.slip_deg = 91;
+	ck_assert(!check_options(o).empty());
+}
+END_TEST
+
 // ------------------------------------------------------------ --still, --no-texture
 
 START_TEST(still_and_no_texture)
@@ -1118,6 +1163,7 @@ int main(void)
 	suite_add_tcase(s, render);
 	TCase *plan = tcase_create("plan");
 	tcase_add_test(plan, fractions_and_rates);
+	tcase_add_test(plan, slip_turns_x);
 	tcase_add_test(plan, bad_options_refused);
 	tcase_add_test(plan, sweep_sets_the_angular_speed);
 	tcase_add_test(plan, video_effects_in_a_session);
