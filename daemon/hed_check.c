@@ -15,6 +15,7 @@
 #define HED_CHK_MARGIN_S 0.1    /* poses collected around a pair */
 #define HED_CHK_OMEGA_DT_S 0.02 /* angular velocity over +- this */
 #define HED_CHK_BACK 12         /* frames looked back for a pair at most */
+#define HED_CHK_CPU_SPAN_S 5.0  /* the CPU share is taken over spans this long at least */
 
 /* ------------------------------------------------------------ 3x3 helpers */
 
@@ -167,8 +168,8 @@ static void hed_chk_collect(struct hed *h)
 	}
 	chk_window_add(&k->win, &s);
 	k->total++;
-	chk_window_test(&k->win, cur->r.sigma_rot_deg, hed_chk_alpha(&h->cfg),
-	                h->cfg.check_min_samples, &k->v);
+	int min = h->cfg.check_min_samples < k->win.cap ? h->cfg.check_min_samples : k->win.cap;
+	chk_window_test(&k->win, cur->r.sigma_rot_deg, hed_chk_alpha(&h->cfg), min, &k->v);
 	if (k->v.dof == 0) {
 		hed_chk_set_state(h, "collecting");
 		return;
@@ -399,7 +400,7 @@ void hed_check_timer(struct hed *h)
 	hed_chk_current(h);
 	double cpu = chk_cpu_s(k->c);
 	double wall = (double)(h->loop_ns - k->cpu_prev_ns) / NS_PER_S;
-	if (wall > 0) {
+	if (wall >= HED_CHK_CPU_SPAN_S) {
 		k->cpu_share = (cpu - k->cpu_prev_s) / wall;
 		k->cpu_prev_s = cpu;
 		k->cpu_prev_ns = h->loop_ns;

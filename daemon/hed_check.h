@@ -28,7 +28,7 @@ struct hed_chk {
 	int64_t failed;        /* pairs the image measurement refused */
 	double cpu_prev_s;     /* check thread CPU at the last status */
 	int64_t cpu_prev_ns;   /* and when */
-	double cpu_share;      /* over the last status period */
+	double cpu_share;      /* over the last HED_CHK_CPU_SPAN_S (5 s) or more */
 	he_pose poses[HED_CHK_POSES];
 };
 
