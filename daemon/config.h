@@ -106,7 +106,7 @@ struct cfg {
 	double solve_margin_s;   /* extra ring room for capture during a solve */
 	double solve_hang_s;     /* a solve running longer is hung: the watchdog stops */
 
-	/* [check]: the live consistency check (daemon/check.h, docs/check.md) */
+	/* [check]: the live consistency check (daemon/livecheck.h, docs/check.md) */
 	int check_enable;                   /* 1: test the current calibration on the streams */
 	double check_pair_dt_s;             /* frames this far apart make a sample */
 	double check_min_rot_deg;           /* the tracker's rotation between them, at least */
