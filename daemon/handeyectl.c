@@ -11,6 +11,7 @@
  * in time (a JSON object saying so is still printed); 2 for bad usage or an
  * unreadable configuration (one line on stderr).
  */
+#include <errno.h>
 #include <getopt.h>
 #include <math.h>
 #include <stdio.h>

@@ -569,6 +569,24 @@ int pub_status_json(const handeye_status_t *m, char *buf, size_t len)
 	        ", \"frames_kept_fast\": %lld, \"tracker_angular_speed_dps\": ",
 	        (long long)m->frames_kept_fast);
 	pub_put_num(buf, len, &off, &ovf, m->tracker_angular_speed_dps);
-	pub_put(buf, len, &off, &ovf, ", \"watchdog_ok\": %s}", m->watchdog_ok ? "true" : "false");
+	pub_put(buf, len, &off, &ovf, ", \"watchdog_ok\": %s", m->watchdog_ok ? "true" : "false");
+	/* the live consistency check (docs/check.md) */
+	pub_put(buf, len, &off, &ovf, ", \"check\": {\"state\": ");
+	pub_put_string(buf, len, &off, &ovf, m->check_state);
+	pub_put(buf, len, &off, &ovf, ", \"disagreement_deg\": ");
+	pub_put_num(buf, len, &off, &ovf, m->check_disagreement_deg);
+	pub_put(buf, len, &off, &ovf, ", \"sigma_deg\": ");
+	pub_put_num(buf, len, &off, &ovf, m->check_sigma_deg);
+	pub_put(buf, len, &off, &ovf, ", \"statistic\": ");
+	pub_put_num(buf, len, &off, &ovf, m->check_statistic);
+	pub_put(buf, len, &off, &ovf, ", \"threshold\": ");
+	pub_put_num(buf, len, &off, &ovf, m->check_threshold);
+	pub_put(buf, len, &off, &ovf,
+	        ", \"samples\": %d, \"samples_total\": %lld, \"since_utime\": %lld, "
+	        "\"cpu_share\": ",
+	        m->check_samples, (long long)m->check_samples_total,
+	        (long long)m->check_since_utime);
+	pub_put_num(buf, len, &off, &ovf, m->check_cpu_share);
+	pub_put(buf, len, &off, &ovf, "}}");
 	return ovf ? -ENOSPC : (int)off;
 }
