@@ -115,8 +115,51 @@ Scene make_scene(int n_frames, int n_points, bool distorted, unsigned seed, bool
 
 // Tracks of the scene's points, noisy, broken at random (a track dies with
 // probability p_die a frame and its point is picked up again later).
-TrackSet make_tracks(const Scene &s, double sigma, double p_die, unsigned seed)
+// Angular velocity (camera frame, rad/s) of each of s's cameras at 30 fps,
+// from central differences of the true poses.
+std::vector<Eigen::Vector3d> scene_rates(const Scene &s)
 {
+	const double DT = 1 / 30.0;
+	int n = (int)s.cams.size();
+	std::vector<Eigen::Vector3d> w(n, Eigen::Vector3d::Zero());
+	for (int k = 0; k < n; k++) {
+		int a = std::max(0, k - 1), b = std::min(n - 1, k + 1);
+		Eigen::Matrix3d Ra = cam_R(s.cams[a]).transpose(),
+		                Rb = cam_R(s.cams[b]).transpose(),
+		                Rk = cam_R(s.cams[k]).transpose();
+		Eigen::AngleAxisd d(Ra.transpose() * Rb);
+		w[k] = Rk.transpose() * Ra * (d.angle() * d.axis()) / ((b - a) * DT);
+	}
+	return w;
+}
+
+// Pixel of X in frame k of a rolling-shutter camera: row y is exposed
+// readout * (y - cy) / H after the middle row, the camera turning at w[k]
+// about its centre meanwhile (fixed point over the row the point lands in).
+bool pixel_rs(const Scene &s, int k, const Eigen::Vector3d &X, double readout,
+              const std::vector<Eigen::Vector3d> &w, cv::Point2f &ret)
+{
+	if (!pixel(s.cam, s.cams[k], X, ret)) {
+		return false;
+	}
+	Eigen::Matrix3d R = cam_R(s.cams[k]);
+	Eigen::Vector3d t(s.cams[k].t[0], s.cams[k].t[1], s.cams[k].t[2]);
+	for (int it = 0; it < 4; it++) {
+		Eigen::Vector3d v = -w[k] * readout * (ret.y - s.cam.cy) / H;
+		Eigen::Matrix3d D =
+		    Eigen::AngleAxisd(v.norm(),
+		                      v.norm() > 0 ? v.normalized() : Eigen::Vector3d::UnitX())
+		        .toRotationMatrix();
+		if (!pixel(s.cam, cam_from_Rt(D * R, D * t), X, ret)) {
+			return false;
+		}
+	}
+	return true;
+}
+
+TrackSet make_tracks(const Scene &s, double sigma, double p_die, unsigned seed, double readout = 0)
+{
+	std::vector<Eigen::Vector3d> w = scene_rates(s);
 	std::mt19937 rng(seed);
 	std::normal_distribution<double> g(0, sigma);
 	std::uniform_real_distribution<double> u(0, 1);
@@ -132,7 +175,8 @@ TrackSet make_tracks(const Scene &s, double sigma, double p_die, unsigned seed)
 		int cur = -1;
 		for (int k = 0; k < nf; k++) {
 			cv::Point2f p;
-			bool vis = pixel(s.cam, s.cams[k], X, p);
+			bool vis = readout != 0 ? pixel_rs(s, k, X, readout, w, p)
+			                        : pixel(s.cam, s.cams[k], X, p);
 			if (!vis || (cur >= 0 && u(rng) < p_die)) {
 				cur = -1;
 				continue;
@@ -576,6 +620,68 @@ START_TEST(test_reconstruct_known)
 	ck_assert_msg(ate < 0.005, "ATE %.4f %% of the path", 100 * ate);
 	ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg", rot);
 	ck_assert_msg(r.rms_px < 1.5 * SIGMA_PX * std::sqrt(2.0), "rms %.3f px", r.rms_px);
+}
+END_TEST
+
+// Rolling shutter (rshutter.cc): tracks of a camera whose rows are read out
+// over READOUT_S while it turns (the sweep of make_scene, up to ~0.4 rad/s).
+// The readout estimated from the global-shutter reconstruction lies within
+// SAFETY x its noise-implied error of the truth and is applied; after the
+// correction the rotations are as good as a global shutter's (test_reconstruct_known's
+// bound). The same scene taken with a global shutter: not applied. The
+// noise-implied error: each observation moves by f |w_xy| row per second of
+// readout, so sigma_readout = sigma_px / (f sqrt(sum (|w_xy| row)^2)) over the
+// observations the estimate used.
+START_TEST(test_rolling_shutter)
+{
+	const double READOUT_S = 0.03;
+	Scene s = make_scene(120, 1500, true, SEED);
+	std::vector<Eigen::Vector3d> w_true = scene_rates(s);
+	for (int shutter = 1; shutter >= 0; shutter--) {
+		double readout = shutter ? READOUT_S : 0;
+		TrackSet ts = make_tracks(s, SIGMA_PX, 0.02, SEED, readout);
+		ReconOptions o;
+		Recon r;
+		ck_assert_msg(reconstruct(ts, &s.cam, o, r), "%s", r.message.c_str());
+		std::vector<Eigen::Vector3d> w = frame_rates(ts, r);
+		Readout rd = estimate_readout(ts, r, w, SIGMA_PX, 2);
+		double ss = 0;
+		long n = 0;
+		for (size_t k = 0; k < ts.frame_tracks.size(); k++) {
+			for (int tr : ts.frame_tracks[k]) {
+				double row =
+				    (ts.tracks[tr].px[k - ts.tracks[tr].first].y - s.cam.cy) / H;
+				ss += std::pow(w_true[k].head<2>().norm() * row, 2);
+				n++;
+			}
+		}
+		double sigma_s =
+		    SIGMA_PX / (s.cam.fx * std::sqrt(ss / n * std::max(rd.observations, 1)));
+		double ate0, rot0;
+		int n0;
+		align_errors(s, r, ate0, rot0, n0);
+		fprintf(stderr, "rolling shutter %.0f ms: %s; sigma %.2f ms; rot %.4f deg\n",
+		        readout * 1e3, rd.why.c_str(), sigma_s * 1e3, rot0);
+		ck_assert_msg(std::fabs(rd.readout_s - readout) < SAFETY * sigma_s,
+		              "readout %.2f ms, truth %.2f ms (sigma %.3f ms)", rd.readout_s * 1e3,
+		              readout * 1e3, sigma_s * 1e3);
+		ck_assert_msg(rd.applied == (shutter == 1), "%s", rd.why.c_str());
+		if (!shutter) {
+			continue;
+		}
+		TrackSet cts = rs_corrected(ts, r.intr, w, rd.readout_s);
+		Recon r2;
+		ck_assert_msg(reconstruct(cts, &s.cam, o, r2), "%s", r2.message.c_str());
+		double ate, rot;
+		int nr;
+		align_errors(s, r2, ate, rot, nr);
+		fprintf(stderr, "corrected: %d frames, rot %.4f deg (uncorrected %.4f)\n", nr, rot,
+		        rot0);
+		ck_assert_int_eq(nr, 120);
+		ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg after the correction", rot);
+		ck_assert_msg(rot < rot0, "the correction made rotations worse: %.4f > %.4f deg",
+		              rot, rot0);
+	}
 }
 END_TEST
 
@@ -1131,6 +1237,7 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_reconstruct_broken_chain);
 	tcase_add_test(t, test_solve_segments);
 	tcase_add_test(t, test_blurred_frames);
+	tcase_add_test(t, test_rolling_shutter);
 	suite_add_tcase(s, t);
 	t = tcase_create("real");
 	tcase_set_timeout(t, 240);

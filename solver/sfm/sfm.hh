@@ -281,6 +281,37 @@ struct Recon {
 bool reconstruct(const TrackSet &ts, const he_camera *intr_known, const ReconOptions &o,
                  Recon &ret);
 
+// ------------------------------------------------------------ rolling shutter (rshutter.cc)
+
+// Angular velocity of every frame's camera (camera frame, rad/s) from the
+// registered neighbours in r (each of r.parts, or r itself); a frame no segment
+// registered takes its nearest neighbours' (time-weighted), zero if none is
+// within a quarter second.
+std::vector<Eigen::Vector3d> frame_rates(const TrackSet &ts, const Recon &r);
+
+// Rolling-shutter readout (middle row to middle row of the frame's first and
+// last: row y is exposed readout * (y - cy) / height after the middle row),
+// estimated by a bundle adjustment of r's segments (an even subset of at most
+// 60 frames each) with the cameras turning at w during the readout.
+struct Readout {
+	bool applied = false;    // significant, plausible and visible: worth correcting
+	double readout_s = 0;    // estimated
+	double chi2_drop = 0;    // cost drop against the global shutter, in noise units
+	double shift_rms_px = 0; // RMS move of the observations the correction makes
+	int frames = 0, observations = 0;
+	std::string why; // the numbers, and why it was not applied
+};
+Readout estimate_readout(const TrackSet &ts, const Recon &r, const std::vector<Eigen::Vector3d> &w,
+                         double sigma_px, int threads);
+
+// ts with every observation moved to where a global shutter at the frame's
+// middle row would have seen it (the camera centre held during the readout).
+TrackSet rs_corrected(const TrackSet &ts, const Intrinsics &in,
+                      const std::vector<Eigen::Vector3d> &w, double readout_s);
+
+// The typical frame interval (median of the positive intervals), seconds; 0 if none.
+double stamp_interval(const std::vector<double> &t);
+
 // ------------------------------------------------------------ tracker-aided adjustment
 
 // A hand pose's body velocity: d/dt of H^-1 H(t) as [rotation; translation] (rad/s, m/s),

@@ -149,7 +149,23 @@ struct he_sfm {
 	double track_ms = 0;
 	he::sfm::Recon recon; // of the last he_sfm_run (for he_sfm_refine)
 	bool have_recon = false;
+	// the tracks corrected for the rolling shutter, when the last he_sfm_run
+	// found one (recon was made from them)
+	he::sfm::TrackSet rs_tracks;
+	bool rs_applied = false;
+	double readout_s = 0;
 };
+
+namespace
+{
+
+// The tracks the last reconstruction was made from.
+const he::sfm::TrackSet &tracks_of(const he_sfm *s)
+{
+	return s->rs_applied ? s->rs_tracks : s->tracker->set();
+}
+
+} // namespace
 
 extern "C" void he_sfm_options_init(he_sfm_options *o)
 {
@@ -378,7 +394,37 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		std::vector<char> blurred = he::sfm::blurred_frames(ts, &blur_thr, &sharp_med);
 		ro.no_key = &blurred;
 		he::sfm::Recon r;
-		bool ok = he::sfm::reconstruct(ts, s->has_cam ? &s->cam : nullptr, ro, r);
+		const he_camera *cam = s->has_cam ? &s->cam : nullptr;
+		bool ok = he::sfm::reconstruct(ts, cam, ro, r);
+		s->rs_applied = false;
+		s->readout_s = 0;
+		std::string rs_note;
+		if (ok) {
+			// rolling shutter: the readout from this reconstruction; if it
+			// matters, once more from the corrected tracks
+			std::vector<Eigen::Vector3d> w = he::sfm::frame_rates(ts, r);
+			he::sfm::Readout rd = he::sfm::estimate_readout(
+			    ts, r, w, r.rms_px / std::sqrt(2.0), s->opt.threads);
+			if (ro.verbose) {
+				fprintf(stderr, "rolling shutter: %s\n", rd.why.c_str());
+			}
+			if (rd.applied) {
+				he::sfm::TrackSet cts =
+				    he::sfm::rs_corrected(ts, r.intr, w, rd.readout_s);
+				he::sfm::Recon r2;
+				if (he::sfm::reconstruct(cts, cam, ro, r2)) {
+					r = std::move(r2);
+					s->rs_tracks = std::move(cts);
+					s->rs_applied = true;
+					s->readout_s = rd.readout_s;
+					char b[64];
+					snprintf(b, sizeof(b),
+					         "rolling shutter corrected (readout %.1f ms)",
+					         rd.readout_s * 1e3);
+					rs_note = b;
+				}
+			}
+		}
 		size_t nf = ts.frame_tracks.size();
 		s->notes.assign(nf, "");
 		r.registered.resize(nf, 0);
@@ -397,6 +443,9 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 			// reconstruct's message: the segments, if the chain broke
 			r.message = (r.message.empty() ? "" : r.message + "; ") +
 			            note_summary(s->notes, r.registered, other);
+			if (!rs_note.empty()) {
+				r.message = rs_note + "; " + r.message;
+			}
 		}
 		he_sfm_summary sum;
 		fill_summary(s, r, now_ms() - t0, sum);
@@ -502,7 +551,7 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		return 0;
 	}
 	return he::capi_guard(s->err, "tracker-aided adjustment failed", [&]() {
-		const he::sfm::TrackSet &ts = s->tracker->set();
+		const he::sfm::TrackSet &ts = tracks_of(s);
 		size_t nf = s->recon.cams.size();
 		std::vector<char> has(nf, 0);
 		std::vector<Eigen::Isometry3d> H(nf, Eigen::Isometry3d::Identity());
