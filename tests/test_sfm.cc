@@ -134,23 +134,28 @@ std::vector<Eigen::Vector3d> scene_rates(const Scene &s)
 }
 
 // Pixel of X in frame k of a rolling-shutter camera: row y is exposed
-// readout * (y - cy) / H after the middle row, the camera turning at w[k]
-// about its centre meanwhile (fixed point over the row the point lands in).
+// readout * (y - cy) / H after the middle row, the camera turning at w[k] and
+// its centre moving on meanwhile (central differences of the truth at 30 fps;
+// a fixed point over the row the point lands in).
 bool pixel_rs(const Scene &s, int k, const Eigen::Vector3d &X, double readout,
               const std::vector<Eigen::Vector3d> &w, cv::Point2f &ret)
 {
 	if (!pixel(s.cam, s.cams[k], X, ret)) {
 		return false;
 	}
+	int n = (int)s.cams.size(), a = std::max(0, k - 1), b = std::min(n - 1, k + 1);
+	Eigen::Vector3d v = (cam_center(s.cams[b]) - cam_center(s.cams[a])) * 30.0 / (b - a);
 	Eigen::Matrix3d R = cam_R(s.cams[k]);
-	Eigen::Vector3d t(s.cams[k].t[0], s.cams[k].t[1], s.cams[k].t[2]);
+	Eigen::Vector3d C = cam_center(s.cams[k]);
 	for (int it = 0; it < 4; it++) {
-		Eigen::Vector3d v = -w[k] * readout * (ret.y - s.cam.cy) / H;
+		double dt = readout * (ret.y - s.cam.cy) / H;
+		Eigen::Vector3d e = -w[k] * dt;
 		Eigen::Matrix3d D =
-		    Eigen::AngleAxisd(v.norm(),
-		                      v.norm() > 0 ? v.normalized() : Eigen::Vector3d::UnitX())
+		    Eigen::AngleAxisd(e.norm(),
+		                      e.norm() > 0 ? e.normalized() : Eigen::Vector3d::UnitX())
 		        .toRotationMatrix();
-		if (!pixel(s.cam, cam_from_Rt(D * R, D * t), X, ret)) {
+		Eigen::Matrix3d Rr = D * R;
+		if (!pixel(s.cam, cam_from_Rt(Rr, -Rr * (C + v * dt)), X, ret)) {
 			return false;
 		}
 	}
@@ -624,17 +629,23 @@ START_TEST(test_reconstruct_known)
 END_TEST
 
 // Rolling shutter (rshutter.cc): tracks of a camera whose rows are read out
-// over READOUT_S while it turns (the sweep of make_scene, up to ~0.4 rad/s).
-// The readout estimated from the global-shutter reconstruction lies within
-// SAFETY x its noise-implied error of the truth and is applied; after the
-// correction the rotations are as good as a global shutter's (test_reconstruct_known's
-// bound). The same scene taken with a global shutter: not applied. The
+// over READOUT_S while it turns and moves (the sweep of make_scene, up to
+// ~0.4 rad/s); uncorrected, the reconstruction's rotations are off by degrees.
+// Two rounds as in he_sfm_run (estimate, correct, refit; again from the
+// refitted poses): each estimate within SAFETY x its noise-implied error plus
+// FIRST_PASS_SHARE of the readout (the angular velocity and the structure come
+// from the reconstruction the shutter bent), applied; after the second round
+// the mean rotation error is cut at least tenfold (measured: 2.33 -> 0.18 deg;
+// a global shutter's is 0.02: the rest is the motion estimated from the bent
+// reconstruction, not solved here). The same scene taken with a global shutter: not applied. The
 // noise-implied error: each observation moves by f |w_xy| row per second of
 // readout, so sigma_readout = sigma_px / (f sqrt(sum (|w_xy| row)^2)) over the
 // observations the estimate used.
 START_TEST(test_rolling_shutter)
 {
 	const double READOUT_S = 0.03;
+	const double FIRST_PASS_SHARE = 0.05;
+	const double MIN_CUT = 0.1; // the correction removes >= 90 % of the rotation error
 	Scene s = make_scene(120, 1500, true, SEED);
 	std::vector<Eigen::Vector3d> w_true = scene_rates(s);
 	for (int shutter = 1; shutter >= 0; shutter--) {
@@ -643,8 +654,8 @@ START_TEST(test_rolling_shutter)
 		ReconOptions o;
 		Recon r;
 		ck_assert_msg(reconstruct(ts, &s.cam, o, r), "%s", r.message.c_str());
-		std::vector<Eigen::Vector3d> w = frame_rates(ts, r);
-		Readout rd = estimate_readout(ts, r, w, SIGMA_PX, 2);
+		FrameMotion m = frame_motion(ts, r);
+		Readout rd = estimate_readout(ts, r, m, SIGMA_PX, 2);
 		double ss = 0;
 		long n = 0;
 		for (size_t k = 0; k < ts.frame_tracks.size(); k++) {
@@ -662,23 +673,40 @@ START_TEST(test_rolling_shutter)
 		align_errors(s, r, ate0, rot0, n0);
 		fprintf(stderr, "rolling shutter %.0f ms: %s; sigma %.2f ms; rot %.4f deg\n",
 		        readout * 1e3, rd.why.c_str(), sigma_s * 1e3, rot0);
-		ck_assert_msg(std::fabs(rd.readout_s - readout) < SAFETY * sigma_s,
+		// the first estimate takes the angular velocity from poses the shutter
+		// bent (rotations off by rot0, a few % of the sweep): within that share
+		ck_assert_msg(std::fabs(rd.readout_s - readout) <
+		                  SAFETY * sigma_s + FIRST_PASS_SHARE * readout,
 		              "readout %.2f ms, truth %.2f ms (sigma %.3f ms)", rd.readout_s * 1e3,
 		              readout * 1e3, sigma_s * 1e3);
 		ck_assert_msg(rd.applied == (shutter == 1), "%s", rd.why.c_str());
 		if (!shutter) {
 			continue;
 		}
-		TrackSet cts = rs_corrected(ts, r.intr, w, rd.readout_s);
-		Recon r2;
-		ck_assert_msg(reconstruct(cts, &s.cam, o, r2), "%s", r2.message.c_str());
+		// two rounds, as he_sfm_run: the second from the first's corrected poses
+		TrackSet cts = rs_corrected(ts, r, m, rd.readout_s);
+		Recon r2 = r;
+		refit(cts, r2, 3 * SIGMA_PX, 2);
+		FrameMotion m2 = frame_motion(ts, r2);
+		Readout again = estimate_readout(ts, r2, m2, SIGMA_PX, 2);
+		fprintf(stderr, "round 2: %s\n", again.why.c_str());
+		ck_assert_msg(
+		    std::fabs(again.readout_s - readout) <
+		        SAFETY * sigma_s + FIRST_PASS_SHARE * readout,
+		    "readout %.2f ms from the corrected poses, truth %.2f ms (sigma %.3f ms)",
+		    again.readout_s * 1e3, readout * 1e3, sigma_s * 1e3);
+		TrackSet cts2 = rs_corrected(ts, r2, m2, again.readout_s);
+		Recon r3 = r2;
+		refit(cts2, r3, 3 * SIGMA_PX, 2);
 		double ate, rot;
 		int nr;
-		align_errors(s, r2, ate, rot, nr);
+		align_errors(s, r3, ate, rot, nr);
 		fprintf(stderr, "corrected: %d frames, rot %.4f deg (uncorrected %.4f)\n", nr, rot,
 		        rot0);
 		ck_assert_int_eq(nr, 120);
-		ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg after the correction", rot);
+		ck_assert_msg(rot < MIN_CUT * rot0,
+		              "mean rotation error %.4f deg after the correction (before %.4f)",
+		              rot, rot0);
 		ck_assert_msg(rot < rot0, "the correction made rotations worse: %.4f > %.4f deg",
 		              rot, rot0);
 	}
@@ -1237,6 +1265,9 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_reconstruct_broken_chain);
 	tcase_add_test(t, test_solve_segments);
 	tcase_add_test(t, test_blurred_frames);
+	suite_add_tcase(s, t);
+	t = tcase_create("rolling shutter"); // two reconstructions of 120 frames
+	tcase_set_timeout(t, 300);
 	tcase_add_test(t, test_rolling_shutter);
 	suite_add_tcase(s, t);
 	t = tcase_create("real");

@@ -26,8 +26,10 @@ namespace sfm
 namespace
 {
 
-const double MAX_RATE_GAP_S = 0.25;    // neighbours farther apart give no angular velocity
-const int READOUT_MAX_FRAMES = 60;     // frames per segment in the readout adjustment
+const double MAX_RATE_GAP_S = 0.25; // neighbours farther apart give no angular velocity
+const int READOUT_MAX_FRAMES = 60;  // frames per segment in the refit
+const int READOUT_EST_FRAMES =
+    30; // frames per segment in the readout estimate (its cost, when nothing is applied)
 const int READOUT_MIN_FRAMES = 10;     // a segment shorter than this is not used
 const int READOUT_BA_ITERS = 25;       // from a converged start
 const int MIN_POINT_VIEWS = 3;         // in the subset: a point fixed by its views
@@ -46,8 +48,9 @@ const double MAX_READOUT_FRAMES = 1.0;
 // Normalised reprojection residual (scaled to pixels by f) of a point seen in
 // a row dt_unit * readout after the frame's middle row, the camera turning at w.
 struct RsResidual {
-	RsResidual(const Eigen::Vector2d &n, const Eigen::Vector3d &w, double row, double f)
-	    : n_(n), w_(w), row_(row), f_(f)
+	RsResidual(const Eigen::Vector2d &n, const Eigen::Vector3d &w, const Eigen::Vector3d &u,
+	           double row, double f)
+	    : n_(n), w_(w), u_(u), row_(row), f_(f)
 	{
 	}
 	template <typename T>
@@ -60,13 +63,16 @@ struct RsResidual {
 		p[2] += t[2];
 		T dt = readout[0] * T(row_);
 		T r[3] = {-T(w_[0]) * dt, -T(w_[1]) * dt, -T(w_[2]) * dt};
+		p[0] -= T(u_[0]) * dt; // the centre moves on during the readout
+		p[1] -= T(u_[1]) * dt;
+		p[2] -= T(u_[2]) * dt;
 		ceres::AngleAxisRotatePoint(r, p, q);
 		res[0] = T(f_) * (q[0] / q[2] - T(n_[0]));
 		res[1] = T(f_) * (q[1] / q[2] - T(n_[1]));
 		return true;
 	}
 	Eigen::Vector2d n_;
-	Eigen::Vector3d w_;
+	Eigen::Vector3d w_, u_;
 	double row_, f_;
 };
 
@@ -81,10 +87,9 @@ Eigen::Vector3d log_R(const Eigen::Matrix3d &R)
 	return a.angle() * a.axis();
 }
 
-// Per frame: the angular velocity (camera frame) from the registered
-// neighbours within one reconstruction.
-void rates_of(const TrackSet &ts, const Recon &p, std::vector<Eigen::Vector3d> &w,
-              std::vector<char> &have)
+// Per frame: the angular and linear velocity (camera frame) from the
+// registered neighbours within one reconstruction (its index part).
+void rates_of(const TrackSet &ts, const Recon &p, int part, FrameMotion &m, std::vector<char> &have)
 {
 	int nf = std::min(p.cams.size(), ts.stamps.size());
 	std::vector<int> reg;
@@ -102,7 +107,9 @@ void rates_of(const TrackSet &ts, const Recon &p, std::vector<Eigen::Vector3d> &
 		}
 		Eigen::Matrix3d Ra = rot_wc(p.cams[a]), Rb = rot_wc(p.cams[b]),
 		                Ri = rot_wc(p.cams[i]);
-		w[i] = Ri.transpose() * Ra * log_R(Ra.transpose() * Rb) / dt;
+		m.w[i] = Ri.transpose() * Ra * log_R(Ra.transpose() * Rb) / dt;
+		m.u[i] = Ri.transpose() * (cam_center(p.cams[b]) - cam_center(p.cams[a])) / dt;
+		m.part[i] = part;
 		have[i] = 1;
 	}
 }
@@ -114,7 +121,7 @@ struct Part {
 	std::vector<Eigen::Vector3d> points;
 };
 
-void add_part(const TrackSet &ts, const Recon &p, const std::vector<Eigen::Vector3d> &w,
+void add_part(const TrackSet &ts, const Recon &p, const FrameMotion &m,
               const std::vector<char> &have, double huber_px, double *readout, Part &pt,
               ceres::Problem &prob, int &ret_frames, int &ret_obs)
 {
@@ -129,7 +136,7 @@ void add_part(const TrackSet &ts, const Recon &p, const std::vector<Eigen::Vecto
 	if ((int)reg.size() < READOUT_MIN_FRAMES) {
 		return;
 	}
-	int step = std::max<int>(1, (int)std::ceil(reg.size() / (double)READOUT_MAX_FRAMES));
+	int step = std::max<int>(1, (int)std::ceil(reg.size() / (double)READOUT_EST_FRAMES));
 	double f = p.intr.focal(), cy = p.intr.known ? p.intr.cam.cy : p.intr.cy;
 	struct Ob {
 		int frame, point;
@@ -164,7 +171,7 @@ void add_part(const TrackSet &ts, const Recon &p, const std::vector<Eigen::Vecto
 			continue;
 		}
 		auto *cost = new ceres::AutoDiffCostFunction<RsResidual, 2, 3, 3, 3, 1>(
-		    new RsResidual(o.n, w[o.frame], o.row, f));
+		    new RsResidual(o.n, m.w[o.frame], m.u[o.frame], o.row, f));
 		prob.AddResidualBlock(cost, new ceres::HuberLoss(huber_px), pt.cams[o.frame].aa,
 		                      pt.cams[o.frame].t, pt.points[o.point].data(), readout);
 		ret_obs++;
@@ -208,18 +215,22 @@ double stamp_interval(const std::vector<double> &t)
 	return d[d.size() / 2];
 }
 
-std::vector<Eigen::Vector3d> frame_rates(const TrackSet &ts, const Recon &r)
+FrameMotion frame_motion(const TrackSet &ts, const Recon &r)
 {
 	size_t nf = ts.frame_tracks.size();
-	std::vector<Eigen::Vector3d> w(nf, Eigen::Vector3d::Zero());
+	FrameMotion m;
+	m.w.assign(nf, Eigen::Vector3d::Zero());
+	m.u.assign(nf, Eigen::Vector3d::Zero());
+	m.part.assign(nf, -1);
 	std::vector<char> have(nf, 0);
 	if (r.parts.empty()) {
-		rates_of(ts, r, w, have);
+		rates_of(ts, r, 0, m, have);
 	}
-	for (const Recon &p : r.parts) {
-		rates_of(ts, p, w, have);
+	for (size_t k = 0; k < r.parts.size(); k++) {
+		rates_of(ts, r.parts[k], (int)k, m, have);
 	}
-	// frames no segment registered: the nearest rates on either side, by time
+	// frames no segment registered: the nearest rotation rates on either side,
+	// by time (their centres' motion is in no segment's units: none)
 	std::vector<int> known;
 	for (size_t i = 0; i < nf; i++) {
 		if (have[i]) {
@@ -235,26 +246,27 @@ std::vector<Eigen::Vector3d> frame_rates(const TrackSet &ts, const Recon &r)
 		double ta = a >= 0 ? ts.stamps[i] - ts.stamps[a] : INFINITY;
 		double tb = b >= 0 ? ts.stamps[b] - ts.stamps[i] : INFINITY;
 		if (ta <= MAX_RATE_GAP_S && tb <= MAX_RATE_GAP_S) {
-			w[i] = (tb * w[a] + ta * w[b]) / (ta + tb);
+			m.w[i] = (tb * m.w[a] + ta * m.w[b]) / (ta + tb);
 		} else if (std::min(ta, tb) <= MAX_RATE_GAP_S) {
-			w[i] = ta < tb ? w[a] : w[b];
+			m.w[i] = ta < tb ? m.w[a] : m.w[b];
 		}
 	}
-	return w;
+	return m;
 }
 
-Readout estimate_readout(const TrackSet &ts, const Recon &r, const std::vector<Eigen::Vector3d> &w,
-                         double sigma_px, int threads)
+Readout estimate_readout(const TrackSet &ts, const Recon &r, const FrameMotion &m, double sigma_px,
+                         int threads)
 {
 	Readout out;
 	size_t nf = ts.frame_tracks.size();
-	if (w.size() != nf || ts.height <= 0 || nf < 3) {
+	const std::vector<Eigen::Vector3d> &w = m.w;
+	if (w.size() != nf || m.u.size() != nf || ts.height <= 0 || nf < 3) {
 		out.why = "too few frames";
 		return out;
 	}
 	std::vector<char> have(nf, 0);
 	for (size_t i = 0; i < nf; i++) {
-		have[i] = w[i].allFinite() && w[i].norm() > 0;
+		have[i] = w[i].allFinite() && m.u[i].allFinite() && m.part[i] >= 0;
 	}
 	std::vector<const Recon *> parts;
 	if (r.parts.empty()) {
@@ -268,7 +280,7 @@ Readout estimate_readout(const TrackSet &ts, const Recon &r, const std::vector<E
 	ceres::Problem prob;
 	std::vector<Part> pts(parts.size());
 	for (size_t k = 0; k < parts.size(); k++) {
-		add_part(ts, *parts[k], w, have, HUBER_GATES * sigma, &readout, pts[k], prob,
+		add_part(ts, *parts[k], m, have, HUBER_GATES * sigma, &readout, pts[k], prob,
 		         out.frames, out.observations);
 	}
 	if (out.observations == 0) {
@@ -319,47 +331,211 @@ Readout estimate_readout(const TrackSet &ts, const Recon &r, const std::vector<E
 	return out;
 }
 
-TrackSet rs_corrected(const TrackSet &ts, const Intrinsics &in,
-                      const std::vector<Eigen::Vector3d> &w, double readout)
+namespace
+{
+
+// Normalised, undistorted (x, y) -> pixels with in's model.
+cv::Point2f to_pixel(const Intrinsics &in, double x, double y)
+{
+	if (!in.known) {
+		double r2 = x * x + y * y, rad = 1 + in.k1 * r2 + in.k2 * r2 * r2;
+		return cv::Point2f((float)(in.f * x * rad + in.cx),
+		                   (float)(in.f * y * rad + in.cy));
+	}
+	const double *d = in.cam.dist;
+	int nd = in.cam.n_dist;
+	double r2 = x * x + y * y, k3 = nd >= 5 ? d[4] : 0;
+	double rad = 1 + d[0] * r2 + d[1] * r2 * r2 + k3 * r2 * r2 * r2;
+	if (nd >= 8) {
+		rad /= 1 + d[5] * r2 + d[6] * r2 * r2 + d[7] * r2 * r2 * r2;
+	}
+	double p1 = nd >= 4 ? d[2] : 0, p2 = nd >= 4 ? d[3] : 0;
+	double xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x);
+	double yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y;
+	return cv::Point2f((float)(in.cam.fx * xd + in.cam.cx),
+	                   (float)(in.cam.fy * yd + in.cam.cy));
+}
+
+Eigen::Matrix3d exp_R(const Eigen::Vector3d &v)
+{
+	double a = v.norm();
+	return a > 0 ? Eigen::AngleAxisd(a, v / a).toRotationMatrix() : Eigen::Matrix3d::Identity();
+}
+
+} // namespace
+
+TrackSet rs_corrected(const TrackSet &ts, const Recon &r, const FrameMotion &m, double readout)
 {
 	TrackSet out = ts;
+	const Intrinsics &in = r.intr;
 	double cy = in.known ? in.cam.cy : in.cy;
-	cv::Matx33d K(in.cam.fx, 0, in.known ? in.cam.cx : in.cx, 0, in.cam.fy, cy, 0, 0, 1);
-	for (Track &t : out.tracks) {
+	for (size_t id = 0; id < out.tracks.size(); id++) {
+		Track &t = out.tracks[id];
 		std::vector<cv::Point2d> n;
 		in.normalize(t.px, n);
 		for (size_t k = 0; k < t.px.size(); k++) {
 			int f = t.first + (int)k;
 			double dt = readout * (t.px[k].y - cy) / ts.height;
-			Eigen::Vector3d r(n[k].x, n[k].y, 1), v = w[f] * dt;
-			double a = v.norm();
-			Eigen::Vector3d q = a > 0 ? Eigen::AngleAxisd(a, v / a) * r : r;
-			double x = q.x() / q.z(), y = q.y() / q.z();
-			// back to pixels with the same model
-			double xd, yd;
-			if (in.known) {
-				const double *d = in.cam.dist;
-				double r2 = x * x + y * y, k3 = in.cam.n_dist >= 5 ? d[4] : 0;
-				double num = 1 + d[0] * r2 + d[1] * r2 * r2 + k3 * r2 * r2 * r2;
-				double den = 1;
-				if (in.cam.n_dist >= 8) {
-					den = 1 + d[5] * r2 + d[6] * r2 * r2 + d[7] * r2 * r2 * r2;
+			const Recon *p = m.part[f] < 0                     ? nullptr
+			                 : r.parts.empty()                 ? &r
+			                 : m.part[f] < (int)r.parts.size() ? &r.parts[m.part[f]]
+			                                                   : nullptr;
+			int pt = p && id < p->track_point.size() ? p->track_point[id] : -1;
+			double x, y;
+			if (pt >= 0) {
+				// the point is known: moved by the difference of its global-
+				// and rolling-shutter projections (rotation and centre motion)
+				const Cam &c = p->cams[f];
+				Eigen::Vector3d q = cam_R(c) * p->points[pt] +
+				                    Eigen::Vector3d(c.t[0], c.t[1], c.t[2]);
+				Eigen::Vector3d qr = exp_R(-m.w[f] * dt) * (q - m.u[f] * dt);
+				if (!(q.z() > 0) || !(qr.z() > 0)) {
+					continue;
 				}
-				double rad = num / den;
-				double p1 = in.cam.n_dist >= 4 ? d[2] : 0,
-				       p2 = in.cam.n_dist >= 4 ? d[3] : 0;
-				xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x);
-				yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y;
-				t.px[k] = cv::Point2f((float)(in.cam.fx * xd + K(0, 2)),
-				                      (float)(in.cam.fy * yd + K(1, 2)));
+				x = n[k].x + q.x() / q.z() - qr.x() / qr.z();
+				y = n[k].y + q.y() / q.z() - qr.y() / qr.z();
 			} else {
-				double r2 = x * x + y * y, rad = 1 + in.k1 * r2 + in.k2 * r2 * r2;
-				t.px[k] = cv::Point2f((float)(in.f * x * rad + in.cx),
-				                      (float)(in.f * y * rad + in.cy));
+				// its depth unknown: the rotation alone (the centre's motion
+				// over a readout is small against the scene's distance)
+				Eigen::Vector3d q =
+				    exp_R(m.w[f] * dt) * Eigen::Vector3d(n[k].x, n[k].y, 1);
+				x = q.x() / q.z();
+				y = q.y() / q.z();
 			}
+			t.px[k] = to_pixel(in, x, y);
 		}
 	}
 	return out;
+}
+
+} // namespace sfm
+} // namespace he
+
+namespace he
+{
+namespace sfm
+{
+
+namespace
+{
+
+// One reconstruction adjusted on the observations of ts: an even subset of
+// its registered frames (at most READOUT_MAX_FRAMES; every point seen at least
+// twice there) by bundle adjustment, its first camera held; then every other
+// registered frame resected on the adjusted points from its own pose.
+void refit_one(const TrackSet &ts, Recon &p, double huber_px, int threads)
+{
+	const int MIN_VIEWS = 2;
+	const int REFIT_ITERS = 30;
+	const int MIN_RESECT_POINTS = 15;
+	size_t nf = std::min(p.cams.size(), ts.frame_tracks.size());
+	std::vector<int> reg;
+	for (size_t i = 0; i < nf; i++) {
+		if (p.registered[i]) {
+			reg.push_back((int)i);
+		}
+	}
+	if (reg.empty()) {
+		return;
+	}
+	int step = std::max<int>(1, (int)std::ceil(reg.size() / (double)READOUT_MAX_FRAMES));
+	std::vector<char> sub(nf, 0);
+	for (size_t k = 0; k < reg.size(); k += step) {
+		sub[reg[k]] = 1;
+	}
+	sub[reg.back()] = 1;
+	std::vector<int> views(p.points.size(), 0);
+	for (int i : reg) {
+		for (int tr : ts.frame_tracks[i]) {
+			if (sub[i] && tr < (int)p.track_point.size() && p.track_point[tr] >= 0) {
+				views[p.track_point[tr]]++;
+			}
+		}
+	}
+	double cx = p.intr.known ? p.intr.cam.cx : p.intr.cx;
+	double cy = p.intr.known ? p.intr.cam.cy : p.intr.cy;
+	BAProblem b;
+	b.cams = &p.cams;
+	b.points = &p.points;
+	b.intr = &p.intr;
+	b.cam_used.assign(p.cams.size(), 0);
+	b.cam_fixed.assign(p.cams.size(), 0);
+	std::vector<std::vector<cv::Point2d>> nrm(nf);
+	std::vector<std::vector<int>> pts_of(nf);
+	for (int i : reg) {
+		std::vector<cv::Point2f> px;
+		for (int tr : ts.frame_tracks[i]) {
+			int pt = tr < (int)p.track_point.size() ? p.track_point[tr] : -1;
+			if (pt >= 0) {
+				px.push_back(ts.tracks[tr].px[i - ts.tracks[tr].first]);
+				pts_of[i].push_back(pt);
+			}
+		}
+		p.intr.normalize(px, nrm[i]);
+		if (!sub[i]) {
+			continue;
+		}
+		for (size_t j = 0; j < pts_of[i].size(); j++) {
+			if (views[pts_of[i][j]] < MIN_VIEWS) {
+				continue;
+			}
+			BAObs o{i,
+			        pts_of[i][j],
+			        {nrm[i][j].x, nrm[i][j].y},
+			        {px[j].x - cx, px[j].y - cy}};
+			b.obs.push_back(o);
+			b.cam_used[i] = 1;
+			if (b.gauge_cam < 0) {
+				b.gauge_cam = i;
+			}
+		}
+	}
+	if (b.obs.empty()) {
+		return;
+	}
+	b.huber_px = huber_px;
+	b.max_iterations = REFIT_ITERS;
+	b.threads = threads;
+	BAStats st = bundle_adjust(b);
+	p.rms_px = st.rms_px;
+	p.observations = (int)b.obs.size();
+	double thresh_n = huber_px / p.intr.focal();
+	for (int i : reg) {
+		if (sub[i]) {
+			continue;
+		}
+		std::vector<Eigen::Vector3d> X;
+		std::vector<Eigen::Vector2d> x;
+		for (size_t j = 0; j < pts_of[i].size(); j++) {
+			X.push_back(p.points[pts_of[i][j]]);
+			x.push_back(Eigen::Vector2d(nrm[i][j].x, nrm[i][j].y));
+		}
+		Resect rs = resect(X, x, p.cams[i], thresh_n, MIN_RESECT_POINTS, (unsigned)i);
+		if (rs.ok) {
+			p.cams[i] = rs.cam;
+		}
+	}
+}
+
+} // namespace
+
+void refit(const TrackSet &ts, Recon &r, double huber_px, int threads)
+{
+	if (r.parts.empty()) {
+		refit_one(ts, r, huber_px, threads);
+		return;
+	}
+	for (Recon &p : r.parts) {
+		refit_one(ts, p, huber_px, threads);
+	}
+	// r is its returned segment's copy
+	if (r.segment >= 0 && r.segment < (int)r.parts.size()) {
+		const Recon &p = r.parts[r.segment];
+		r.cams = p.cams;
+		r.points = p.points;
+		r.rms_px = p.rms_px;
+		r.observations = p.observations;
+	}
 }
 
 } // namespace sfm

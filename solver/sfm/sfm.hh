@@ -283,16 +283,23 @@ bool reconstruct(const TrackSet &ts, const he_camera *intr_known, const ReconOpt
 
 // ------------------------------------------------------------ rolling shutter (rshutter.cc)
 
-// Angular velocity of every frame's camera (camera frame, rad/s) from the
-// registered neighbours in r (each of r.parts, or r itself); a frame no segment
-// registered takes its nearest neighbours' (time-weighted), zero if none is
-// within a quarter second.
-std::vector<Eigen::Vector3d> frame_rates(const TrackSet &ts, const Recon &r);
+// Every frame's motion from the registered neighbours in r (each of r.parts,
+// or r itself): angular velocity w (camera frame, rad/s), the centre's
+// velocity u (camera frame, the segment's units per second) and the segment
+// (index into r.parts, 0 for r alone; -1: none registered it). A frame no
+// segment registered takes its nearest neighbours' w (time-weighted), zero if
+// none is within a quarter second, and u zero.
+struct FrameMotion {
+	std::vector<Eigen::Vector3d> w, u;
+	std::vector<int> part;
+};
+FrameMotion frame_motion(const TrackSet &ts, const Recon &r);
 
 // Rolling-shutter readout (middle row to middle row of the frame's first and
 // last: row y is exposed readout * (y - cy) / height after the middle row),
 // estimated by a bundle adjustment of r's segments (an even subset of at most
-// 60 frames each) with the cameras turning at w during the readout.
+// 30 frames each) with the cameras turning at w (and moving at u) during the
+// readout.
 struct Readout {
 	bool applied = false;    // significant, plausible and visible: worth correcting
 	double readout_s = 0;    // estimated
@@ -301,13 +308,21 @@ struct Readout {
 	int frames = 0, observations = 0;
 	std::string why; // the numbers, and why it was not applied
 };
-Readout estimate_readout(const TrackSet &ts, const Recon &r, const std::vector<Eigen::Vector3d> &w,
-                         double sigma_px, int threads);
+Readout estimate_readout(const TrackSet &ts, const Recon &r, const FrameMotion &m, double sigma_px,
+                         int threads);
 
 // ts with every observation moved to where a global shutter at the frame's
-// middle row would have seen it (the camera centre held during the readout).
-TrackSet rs_corrected(const TrackSet &ts, const Intrinsics &in,
-                      const std::vector<Eigen::Vector3d> &w, double readout_s);
+// middle row would have seen it: by the difference of the point's two
+// projections where r's segment of the frame has its point, by the rotation
+// alone elsewhere.
+TrackSet rs_corrected(const TrackSet &ts, const Recon &r, const FrameMotion &m, double readout_s);
+
+// r's reconstructions (each of r.parts and r's copy of its own, or r) adjusted
+// on ts's observations, the registrations kept: an even subset of at most 60
+// registered frames a segment by bundle adjustment (one camera held), the
+// other frames resected on the adjusted points. After rs_corrected: the same
+// segments in the rolling-shutter corrected geometry.
+void refit(const TrackSet &ts, Recon &r, double huber_px, int threads);
 
 // The typical frame interval (median of the positive intervals), seconds; 0 if none.
 double stamp_interval(const std::vector<double> &t);

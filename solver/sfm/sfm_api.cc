@@ -29,6 +29,8 @@ const int SFM_MAX_SIDE = 8192; // pixels: larger is not a camera frame
 const int SFM_MAX_FEATURES = 5000;
 const int SFM_MAX_FRAMES = 100000;
 const int SFM_MAX_THREADS = 64;
+const int RS_ROUNDS = 2;          // rolling-shutter estimate and refit
+const double RS_HUBER_SIGMAS = 3; // robust loss of the rolling-shutter refit, in noise sigmas
 
 double now_ms()
 {
@@ -401,28 +403,35 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		std::string rs_note;
 		if (ok) {
 			// rolling shutter: the readout from this reconstruction; if it
-			// matters, once more from the corrected tracks
-			std::vector<Eigen::Vector3d> w = he::sfm::frame_rates(ts, r);
-			he::sfm::Readout rd = he::sfm::estimate_readout(
-			    ts, r, w, r.rms_px / std::sqrt(2.0), s->opt.threads);
-			if (ro.verbose) {
-				fprintf(stderr, "rolling shutter: %s\n", rd.why.c_str());
-			}
-			if (rd.applied) {
-				he::sfm::TrackSet cts =
-				    he::sfm::rs_corrected(ts, r.intr, w, rd.readout_s);
-				he::sfm::Recon r2;
-				if (he::sfm::reconstruct(cts, cam, ro, r2)) {
-					r = std::move(r2);
-					s->rs_tracks = std::move(cts);
-					s->rs_applied = true;
-					s->readout_s = rd.readout_s;
-					char b[64];
-					snprintf(b, sizeof(b),
-					         "rolling shutter corrected (readout %.1f ms)",
-					         rd.readout_s * 1e3);
-					rs_note = b;
+			// matters, the reconstruction adjusted on the corrected tracks
+			double t_rs = now_ms();
+			// round 2 takes the motion from round 1's corrected poses (round
+			// 1's come from poses the shutter itself bent)
+			for (int round = 0; round < RS_ROUNDS; round++) {
+				he::sfm::FrameMotion m = he::sfm::frame_motion(ts, r);
+				he::sfm::Readout rd = he::sfm::estimate_readout(
+				    ts, r, m, r.rms_px / std::sqrt(2.0), s->opt.threads);
+				if (ro.verbose) {
+					fprintf(stderr, "rolling shutter, round %d: %s (%.0f ms)\n",
+					        round + 1, rd.why.c_str(), now_ms() - t_rs);
 				}
+				if (!rd.applied) {
+					break;
+				}
+				// the same segments and registrations, adjusted on the
+				// corrected observations (a second reconstruction from them
+				// broke the chain elsewhere and lost frames)
+				s->rs_tracks = he::sfm::rs_corrected(ts, r, m, rd.readout_s);
+				he::sfm::refit(s->rs_tracks, r,
+				               RS_HUBER_SIGMAS * r.rms_px / std::sqrt(2.0),
+				               s->opt.threads);
+				s->rs_applied = true;
+				s->readout_s = rd.readout_s;
+				char b[64];
+				snprintf(b, sizeof(b),
+				         "rolling shutter corrected (readout %.1f ms)",
+				         rd.readout_s * 1e3);
+				rs_note = b;
 			}
 		}
 		size_t nf = ts.frame_tracks.size();
