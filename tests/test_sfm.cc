@@ -631,15 +631,14 @@ END_TEST
 // Rolling shutter (rshutter.cc): tracks of a camera whose rows are read out
 // over READOUT_S while it turns and moves (the sweep of make_scene, up to
 // ~0.4 rad/s); uncorrected, the reconstruction's rotations are off by degrees.
-// Two rounds as in he_sfm_run (estimate, correct, refit; again from the
-// refitted poses): each estimate within SAFETY x its noise-implied error plus
-// FIRST_PASS_SHARE of the readout (the angular velocity and the structure come
-// from the reconstruction the shutter bent), applied; after the second round
-// the mean rotation error is cut at least tenfold (measured: 2.33 -> 0.18 deg;
-// a global shutter's is 0.02: the rest is the motion estimated from the bent
-// reconstruction, not solved here). The same scene taken with a global shutter: not applied. The
-// noise-implied error: each observation moves by f |w_xy| row per second of
-// readout, so sigma_readout = sigma_px / (f sqrt(sum (|w_xy| row)^2)) over the
+// Two rounds (estimate, correct, refit; again from the refitted poses; he_sfm_run
+// does the first only, see docs/sfm-real-footage.md): each estimate within SAFETY x its
+// noise-implied error plus FIRST_PASS_SHARE of the readout (the angular velocity and the structure
+// come from the reconstruction the shutter bent), applied; after the second round the mean rotation
+// error is cut at least tenfold (measured: 2.33 -> 0.18 deg; a global shutter's is 0.02: the rest
+// is the motion estimated from the bent reconstruction, not solved here). The same scene taken with
+// a global shutter: not applied. The noise-implied error: each observation moves by f |w_xy| row
+// per second of readout, so sigma_readout = sigma_px / (f sqrt(sum (|w_xy| row)^2)) over the
 // observations the estimate used.
 START_TEST(test_rolling_shutter)
 {
@@ -683,7 +682,7 @@ START_TEST(test_rolling_shutter)
 		if (!shutter) {
 			continue;
 		}
-		// two rounds, as he_sfm_run: the second from the first's corrected poses
+		// two rounds: the second from the first's corrected poses
 		TrackSet cts = rs_corrected(ts, r, m, rd.readout_s);
 		Recon r2 = r;
 		refit(cts, r2, 3 * SIGMA_PX, 2);

@@ -29,7 +29,11 @@ const int SFM_MAX_SIDE = 8192; // pixels: larger is not a camera frame
 const int SFM_MAX_FEATURES = 5000;
 const int SFM_MAX_FRAMES = 100000;
 const int SFM_MAX_THREADS = 64;
-const int RS_ROUNDS = 2;          // rolling-shutter estimate and refit
+// Rolling-shutter estimate and refit rounds. A second round (the motion from the
+// first's corrected poses) brought the synthetic readout from 29.2 to 29.4 ms of
+// 30, but on the real TUM session the tracker then joined 1 of 6 segments
+// (82 of 362 frames, X 172 deg off) where one round joins all 6: one round.
+const int RS_ROUNDS = 1;
 const double RS_HUBER_SIGMAS = 3; // robust loss of the rolling-shutter refit, in noise sigmas
 
 double now_ms()
@@ -405,8 +409,8 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 			// rolling shutter: the readout from this reconstruction; if it
 			// matters, the reconstruction adjusted on the corrected tracks
 			double t_rs = now_ms();
-			// round 2 takes the motion from round 1's corrected poses (round
-			// 1's come from poses the shutter itself bent)
+			// a further round takes the motion from the previous one's
+			// corrected poses (the first's come from poses the shutter bent)
 			for (int round = 0; round < RS_ROUNDS; round++) {
 				he::sfm::FrameMotion m = he::sfm::frame_motion(ts, r);
 				he::sfm::Readout rd = he::sfm::estimate_readout(
