@@ -29,6 +29,12 @@ const int SFM_MAX_SIDE = 8192; // pixels: larger is not a camera frame
 const int SFM_MAX_FEATURES = 5000;
 const int SFM_MAX_FRAMES = 100000;
 const int SFM_MAX_THREADS = 64;
+// Rolling-shutter estimate and refit rounds. A second round (the motion from the
+// first's corrected poses) brought the synthetic readout from 29.2 to 29.4 ms of
+// 30, but on the real TUM session the tracker then joined 1 of 6 segments
+// (82 of 362 frames, X 172 deg off) where one round joins all 6: one round.
+const int RS_ROUNDS = 1;
+const double RS_HUBER_SIGMAS = 3; // robust loss of the rolling-shutter refit, in noise sigmas
 
 double now_ms()
 {
@@ -149,7 +155,23 @@ struct he_sfm {
 	double track_ms = 0;
 	he::sfm::Recon recon; // of the last he_sfm_run (for he_sfm_refine)
 	bool have_recon = false;
+	// the tracks corrected for the rolling shutter, when the last he_sfm_run
+	// found one (recon was made from them)
+	he::sfm::TrackSet rs_tracks;
+	bool rs_applied = false;
+	double readout_s = 0;
 };
+
+namespace
+{
+
+// The tracks the last reconstruction was made from.
+const he::sfm::TrackSet &tracks_of(const he_sfm *s)
+{
+	return s->rs_applied ? s->rs_tracks : s->tracker->set();
+}
+
+} // namespace
 
 extern "C" void he_sfm_options_init(he_sfm_options *o)
 {
@@ -378,7 +400,44 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		std::vector<char> blurred = he::sfm::blurred_frames(ts, &blur_thr, &sharp_med);
 		ro.no_key = &blurred;
 		he::sfm::Recon r;
-		bool ok = he::sfm::reconstruct(ts, s->has_cam ? &s->cam : nullptr, ro, r);
+		const he_camera *cam = s->has_cam ? &s->cam : nullptr;
+		bool ok = he::sfm::reconstruct(ts, cam, ro, r);
+		s->rs_applied = false;
+		s->readout_s = 0;
+		std::string rs_note;
+		if (ok) {
+			// rolling shutter: the readout from this reconstruction; if it
+			// matters, the reconstruction adjusted on the corrected tracks
+			double t_rs = now_ms();
+			// a further round takes the motion from the previous one's
+			// corrected poses (the first's come from poses the shutter bent)
+			for (int round = 0; round < RS_ROUNDS; round++) {
+				he::sfm::FrameMotion m = he::sfm::frame_motion(ts, r);
+				he::sfm::Readout rd = he::sfm::estimate_readout(
+				    ts, r, m, r.rms_px / std::sqrt(2.0), s->opt.threads);
+				if (ro.verbose) {
+					fprintf(stderr, "rolling shutter, round %d: %s (%.0f ms)\n",
+					        round + 1, rd.why.c_str(), now_ms() - t_rs);
+				}
+				if (!rd.applied) {
+					break;
+				}
+				// the same segments and registrations, adjusted on the
+				// corrected observations (a second reconstruction from them
+				// broke the chain elsewhere and lost frames)
+				s->rs_tracks = he::sfm::rs_corrected(ts, r, m, rd.readout_s);
+				he::sfm::refit(s->rs_tracks, r,
+				               RS_HUBER_SIGMAS * r.rms_px / std::sqrt(2.0),
+				               s->opt.threads);
+				s->rs_applied = true;
+				s->readout_s = rd.readout_s;
+				char b[64];
+				snprintf(b, sizeof(b),
+				         "rolling shutter corrected (readout %.1f ms)",
+				         rd.readout_s * 1e3);
+				rs_note = b;
+			}
+		}
 		size_t nf = ts.frame_tracks.size();
 		s->notes.assign(nf, "");
 		r.registered.resize(nf, 0);
@@ -397,6 +456,9 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 			// reconstruct's message: the segments, if the chain broke
 			r.message = (r.message.empty() ? "" : r.message + "; ") +
 			            note_summary(s->notes, r.registered, other);
+			if (!rs_note.empty()) {
+				r.message = rs_note + "; " + r.message;
+			}
 		}
 		he_sfm_summary sum;
 		fill_summary(s, r, now_ms() - t0, sum);
@@ -502,7 +564,7 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		return 0;
 	}
 	return he::capi_guard(s->err, "tracker-aided adjustment failed", [&]() {
-		const he::sfm::TrackSet &ts = s->tracker->set();
+		const he::sfm::TrackSet &ts = tracks_of(s);
 		size_t nf = s->recon.cams.size();
 		std::vector<char> has(nf, 0);
 		std::vector<Eigen::Isometry3d> H(nf, Eigen::Isometry3d::Identity());
