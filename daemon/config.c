@@ -64,6 +64,7 @@ struct cfg_key {
 static const struct cfg_key cfg_keys[] = {
     KS("camera", "source", camera_source),
     KS("camera", "intrinsics", camera_yaml),
+    KD("camera", "principal_point_tolerance_px", pp_tolerance_px, 0.0, HE_PP_TOLERANCE_MAX_PX),
     {"camera", "format", CFG_FORMAT, offsetof(struct cfg, camera_format), 8, 0, 0},
     KI("camera", "width", camera_width, 16, CFG_MAX_SIDE),
     KI("camera", "height", camera_height, 16, CFG_MAX_SIDE),
@@ -125,6 +126,7 @@ void cfg_defaults(struct cfg *c)
 	c->camera_downscale = CFG_DOWNSCALE_AUTO;
 	c->camera_decode = CFG_DECODE_DEFERRED;
 	c->camera_fps = 30.0;
+	c->pp_tolerance_px = HE_PP_TOLERANCE_PX;
 	c->keep_fps = 15.0;
 	c->fast_keep_fps = 30.0;
 	c->fast_step_deg = 3.0;

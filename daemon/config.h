@@ -46,8 +46,10 @@ struct cfg {
 	/* [camera] */
 	char camera_source[CFG_STR_MAX]; /* cam_open() spec: v4l2:/dev/video0, replay:DIR */
 	char camera_yaml[CFG_STR_MAX];   /* intrinsics (OpenCV FileStorage), "" = estimate */
-	char camera_format[8];           /* "auto", "GREY", "YUYV", "MJPG" */
-	int camera_width;                /* wanted and largest accepted frame size */
+	double
+	    pp_tolerance_px;   /* without intrinsics: principal point's sigma per axis, device px */
+	char camera_format[8]; /* "auto", "GREY", "YUYV", "MJPG" */
+	int camera_width;      /* wanted and largest accepted frame size */
 	int camera_height;
 	int camera_downscale; /* 1, 2, 4, 8, or CFG_DOWNSCALE_AUTO */
 	int camera_decode;    /* enum cfg_decode */

@@ -86,6 +86,9 @@ static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_
 	he_sfm_options_init(&job->sfm);
 	job->sfm.seed = h->cfg.seed;
 	job->sfm.threads = h->cfg.sfm_threads;
+	/* the tolerance is in the device's pixels; the SfM sees the delivered ones */
+	job->sfm.pp_tolerance_px =
+	    h->cfg.pp_tolerance_px / (h->cam_geom.scale > 1 ? h->cam_geom.scale : 1);
 	if ((size_t)job->sfm.max_frames < n_frames) {
 		job->sfm.max_frames = (int)n_frames;
 	}

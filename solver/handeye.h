@@ -319,7 +319,17 @@ typedef struct he_sfm_options {
 	int max_frames;   /* capacity of frames added; default 1200 */
 	unsigned seed;
 	int threads; /* worker threads for bundle adjustment; default 2 */
+	/* extension: without camera.yaml the principal point is taken at the
+	 * image centre; its standard deviation per axis (pixels, the camera
+	 * head's mounting tolerance) enters he_sfm_refine's sigma (docs/sigma.md).
+	 * Default HE_PP_TOLERANCE_PX; 0 leaves it out. Unused with a camera. */
+	double pp_tolerance_px;
 } he_sfm_options;
+
+/* Default of he_sfm_options.pp_tolerance_px (docs/sigma.md). */
+#define HE_PP_TOLERANCE_PX 5.0
+/* Upper bound accepted by he_sfm_new. */
+#define HE_PP_TOLERANCE_MAX_PX 100.0
 
 void he_sfm_options_init(he_sfm_options *o);
 

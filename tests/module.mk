@@ -21,7 +21,7 @@ $(B)/bench/%: $(B)/obj/tests/bench/%.o $(SUPPORT_OBJS) $(ALL_LIBS)
 
 # bench_sfm compares its cached sessions' simulator with today's; test_sim
 # checks that truth.json carries it
-$(B)/obj/tests/bench/bench_sfm.o $(B)/obj/tests/test_sim.o: $(SIM_FINGERPRINT)
+$(B)/obj/tests/bench/bench_sfm.o $(B)/obj/tests/bench/bench_sigma.o $(B)/obj/tests/test_sim.o: $(SIM_FINGERPRINT)
 
 # TESTS=pattern restricts the run to matching suites (e.g. make test TESTS=solver).
 test: all $(TEST_BINS)

@@ -87,11 +87,30 @@ Eigen::Isometry3d hand_at(double t)
 	return piv * pose(Eigen::Vector3d::Zero(), Eigen::Vector3d(0, 0, -0.25));
 }
 
-Scene make_scene(unsigned seed, double hand_noise_deg)
+// An error the observations share beyond one track and one frame: every
+// observation of the frames of time block b (of `blocks` equal blocks) shifted
+// by the same d_b ~ N(0, block_px^2) per axis (drawn apart from the scene's
+// own draws, so a scene is the same with and without it); shift: added to
+// every observation (a principal point off by -shift).
+struct Inject {
+	double block_px = 0;
+	int blocks = 6;
+	Eigen::Vector2d shift = Eigen::Vector2d::Zero();
+};
+
+Scene make_scene(unsigned seed, double hand_noise_deg, const Inject &inj = Inject())
 {
 	std::mt19937 rng(seed);
 	std::normal_distribution<double> g(0, 1);
 	std::uniform_real_distribution<double> u(0, 1);
+	std::mt19937 rng_b(seed + 1000);
+	std::vector<Eigen::Vector2d> d_block(inj.blocks);
+	for (Eigen::Vector2d &d : d_block) {
+		d = inj.block_px * Eigen::Vector2d(g(rng_b), g(rng_b));
+	}
+	auto offset = [&](int f) -> Eigen::Vector2d {
+		return d_block[f * inj.blocks / FRAMES] + inj.shift;
+	};
 	Scene s;
 	s.X = pose(Eigen::Vector3d(2.9, 0.3, -0.2), Eigen::Vector3d(0.03, -0.02, -0.2));
 	std::vector<Eigen::Isometry3d> C(FRAMES);
@@ -132,7 +151,9 @@ Scene make_scene(unsigned seed, double hand_noise_deg)
 				if (q.z() <= 0 || x < 0 || y < 0 || x > W - 1 || y > H - 1) {
 					break;
 				}
-				tr.px.push_back(cv::Point2f((float)x, (float)y));
+				Eigen::Vector2d d = offset(f);
+				tr.px.push_back(
+				    cv::Point2f((float)(x + d.x()), (float)(y + d.y())));
 			}
 			if (tr.px.size() < 3) {
 				continue;
@@ -173,9 +194,11 @@ Scene make_scene(unsigned seed, double hand_noise_deg)
 	return s;
 }
 
-HandBAResult run(const Scene &s, const Eigen::Isometry3d &X0, double hand_noise_deg)
+HandBAResult run(const Scene &s, const Eigen::Isometry3d &X0, double hand_noise_deg,
+                 double pp_sigma_px = 0)
 {
 	HandBAOptions o;
+	o.pp_sigma_px = pp_sigma_px;
 	o.hand_sigma_rot_rad = std::max(hand_noise_deg, 1e-3) * M_PI / 180;
 	o.hand_sigma_pos_m = 1e-6;
 	o.frame_sigma_s = 1e-5;
@@ -216,6 +239,125 @@ START_TEST(test_hand_bundle_recovers_X)
 			              "noise %.3f px", b.sigma_px);
 		}
 	}
+}
+END_TEST
+
+// err / sigma of X's rotation (deg) and translation (mm) against cov.
+void z_of(const HandBAResult &b, const Scene &s, const Eigen::Matrix<double, 6, 6> &cov, double &zr,
+          double &zt)
+{
+	double er = rot_deg(b.X.linear(), s.X.linear());
+	double et = (b.X.translation() - s.X.translation()).norm() * 1e3;
+	zr = er / (std::sqrt(cov.topLeftCorner<3, 3>().trace()) * 180 / M_PI);
+	zt = et / (std::sqrt(cov.bottomRightCorner<3, 3>().trace()) * 1e3);
+}
+
+const int SIGMA_SEEDS = 10;
+
+// An error shared by all observations of a time block (a second of frames,
+// across all tracks: what the SfM shares across tracks and neighbouring
+// frames): the covariance clustered by track and frame misses it, the one
+// clustered by time block covers it (docs/sigma.md). An honest sigma has
+// E[(err/sigma)^2] = 1; over 2 x SIGMA_SEEDS values of about 3 degrees of
+// freedom each (var of err^2/sigma^2 about 2/3, plus the block estimate's own
+// spread with blocks - 1 = 5 dof: about 2/5) the RMS lies within [0.6, 1.5]
+// at 3 standard errors; the frame-clustered one is off by about the square
+// root of the frames tied per block (10), so beyond 2.
+START_TEST(test_sigma_covers_block_correlated_error)
+{
+	double zz_new = 0, zz_old = 0;
+	int n = 0;
+	for (unsigned seed = 1; seed <= SIGMA_SEEDS; seed++) {
+		Inject inj;
+		inj.block_px = 2 * NOISE_PX;
+		Scene s = make_scene(seed, 0.0, inj);
+		HandBAResult b = run(s, s.X, 0.0);
+		ck_assert_msg(b.ok, "seed %u: %s", seed, b.why.c_str());
+		double zr, zt, or_, ot;
+		z_of(b, s, b.cov_X, zr, zt);
+		z_of(b, s, b.cov_X_frames, or_, ot);
+		fprintf(
+		    stderr,
+		    "block error seed %u: %d blocks, err/sigma %.2f %.2f (by frame %.2f %.2f)\n",
+		    seed, b.time_blocks, zr, zt, or_, ot);
+		zz_new += zr * zr + zt * zt;
+		zz_old += or_ * or_ + ot * ot;
+		n += 2;
+	}
+	double rms_new = std::sqrt(zz_new / n), rms_old = std::sqrt(zz_old / n);
+	fprintf(stderr, "block error: RMS(err/sigma) %.2f, by track and frame %.2f\n", rms_new,
+	        rms_old);
+	ck_assert_msg(rms_new > 0.6 && rms_new < 1.5, "RMS(err/sigma) %.2f", rms_new);
+	ck_assert_msg(rms_old > 2, "the frame-clustered sigma covered it (%.2f): no test", rms_old);
+}
+END_TEST
+
+// Without a shared error the block term adds only its sampling noise: the
+// published sigma stays near the track x frame one (its variance is the frame
+// one plus the positive part of a chi^2_(K-1)/(K-1) - 1 spread, mean about
+// 0.3 for K = 4: sigma ratio about 1.15; at most 1.4 on average over the
+// seeds) and honest.
+START_TEST(test_sigma_without_shared_error)
+{
+	double ratio = 0, zz = 0;
+	int n = 0;
+	for (unsigned seed = 1; seed <= SIGMA_SEEDS; seed++) {
+		Scene s = make_scene(seed, 0.05);
+		HandBAResult b = run(s, s.X, 0.05);
+		ck_assert_msg(b.ok, "seed %u: %s", seed, b.why.c_str());
+		double r = std::sqrt(b.cov_X.topLeftCorner<3, 3>().trace() /
+		                     b.cov_X_frames.topLeftCorner<3, 3>().trace());
+		ck_assert_msg(r >= 1 - 1e-9, "below the frame-clustered sigma: %.3f", r);
+		ratio += r;
+		double zr, zt;
+		z_of(b, s, b.cov_X, zr, zt);
+		zz += zr * zr + zt * zt;
+		n += 2;
+	}
+	ratio /= SIGMA_SEEDS;
+	double rms = std::sqrt(zz / n);
+	fprintf(stderr, "no shared error: sigma / by-frame sigma %.3f, RMS(err/sigma) %.2f\n",
+	        ratio, rms);
+	ck_assert_msg(ratio < 1.4, "sigma %.2f x the frame-clustered one", ratio);
+	ck_assert_msg(rms > 0.5 && rms < 1.5, "RMS(err/sigma) %.2f", rms);
+}
+END_TEST
+
+// The principal point's term is X's sensitivity to it: against re-solves with
+// every observation shifted by +-D px in x and in y (central differences), the
+// variance it adds agrees within 15 %.
+START_TEST(test_principal_point_sensitivity)
+{
+	const double D = 2, TOL = 3;
+	Scene s0 = make_scene(2, 0.05);
+	HandBAResult b = run(s0, s0.X, 0.05, TOL);
+	ck_assert_msg(b.ok, "%s", b.why.c_str());
+	double vr = 0, vt = 0;
+	for (int ax = 0; ax < 2; ax++) {
+		Eigen::Vector3d dr[2], dt[2];
+		for (int sg = 0; sg < 2; sg++) {
+			Inject inj;
+			inj.shift[ax] = sg ? D : -D;
+			Scene s = make_scene(2, 0.05, inj);
+			HandBAResult c = run(s, s0.X, 0.05);
+			ck_assert_msg(c.ok, "%s", c.why.c_str());
+			Eigen::AngleAxisd a(b.X.linear().transpose() * c.X.linear());
+			dr[sg] = a.angle() * a.axis();
+			dt[sg] = c.X.translation() - b.X.translation();
+		}
+		// per pixel of principal point, times its sigma
+		vr += ((dr[1] - dr[0]) / (2 * D) * TOL).squaredNorm();
+		vt += ((dt[1] - dt[0]) / (2 * D) * TOL).squaredNorm();
+	}
+	double pr = b.cov_X_pp.topLeftCorner<3, 3>().trace(),
+	       pt = b.cov_X_pp.bottomRightCorner<3, 3>().trace();
+	fprintf(stderr, "principal point: %.4f deg %.3f mm (re-solves %.4f deg %.3f mm)\n",
+	        std::sqrt(pr) * 180 / M_PI, std::sqrt(pt) * 1e3, std::sqrt(vr) * 180 / M_PI,
+	        std::sqrt(vt) * 1e3);
+	ck_assert_msg(std::fabs(std::sqrt(pr / vr) - 1) < 0.15, "rotation %.4g vs %.4g", pr, vr);
+	ck_assert_msg(std::fabs(std::sqrt(pt / vt) - 1) < 0.15, "translation %.4g vs %.4g", pt, vt);
+	// and it is in cov_X
+	ck_assert((b.cov_X - b.cov_X_pp - b.cov_X_frames).diagonal().minCoeff() > -1e-15);
 }
 END_TEST
 
@@ -384,6 +526,9 @@ static Suite *handba_suite(void)
 	tcase_set_timeout(t, 120);
 	tcase_add_test(t, test_hand_bundle_recovers_X);
 	tcase_add_test(t, test_hand_bundle_refuses_without_hand);
+	tcase_add_test(t, test_sigma_covers_block_correlated_error);
+	tcase_add_test(t, test_sigma_without_shared_error);
+	tcase_add_test(t, test_principal_point_sensitivity);
 	tcase_add_test(t, test_pose_stream_noise);
 	tcase_add_test(t, test_stamp_jitter);
 	tcase_add_test(t, test_refine_api);

@@ -22,6 +22,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 
 #include "sfm/sfm.hh"
 
@@ -43,6 +44,9 @@ const int MAX_ITERATIONS = 50;                     // the first round, from the 
 const int REFINE_ITERATIONS = 15;                  // later rounds start converged
 const double FUNCTION_TOL = 1e-7;
 const double OFFSET_PRIOR_S = 0.01; // weak prior of the common offset correction
+const int TIME_BLOCKS_MIN = 4;      // the block covariance has blocks - 1 degrees of freedom
+const int TIME_BLOCKS_MAX = 12;
+const int JACKKNIFE_ITERATIONS = 10; // each re-solve starts converged
 
 // Reprojection of point P (tracker frame) in frame i's camera, whitened by
 // the observation noise. Known intrinsics: normalised observations scaled
@@ -92,22 +96,25 @@ struct TiedResidual {
 		return true;
 	}
 
+	// pp: a shift of the principal point (pixels) from the one the
+	// observations were centred on; held at 0, its Jacobian gives the
+	// sensitivity of X to the principal point (see cluster_covariance)
 	template <typename T>
 	bool operator()(const T *xaa, const T *xt, const T *e, const T *dd, const T *P, const T *k,
-	                T *res) const
+	                const T *pp, T *res) const
 	{
 		T pc[3];
 		camera_point(xaa, xt, e, dd, P, pc);
 		T x = pc[0] / pc[2], y = pc[1] / pc[2];
 		if (known) {
-			res[0] = T(fx * inv_sigma) * (x - T(obs[0]));
-			res[1] = T(fy * inv_sigma) * (y - T(obs[1]));
+			res[0] = T(fx * inv_sigma) * (x - T(obs[0])) + T(inv_sigma) * pp[0];
+			res[1] = T(fy * inv_sigma) * (y - T(obs[1])) + T(inv_sigma) * pp[1];
 			return true;
 		}
 		T r2 = x * x + y * y;
 		T s = k[0] * (T(1) + k[1] * r2 + k[2] * r2 * r2);
-		res[0] = T(inv_sigma) * (s * x - T(obs[0]));
-		res[1] = T(inv_sigma) * (s * y - T(obs[1]));
+		res[0] = T(inv_sigma) * (s * x - T(obs[0]) + pp[0]);
+		res[1] = T(inv_sigma) * (s * y - T(obs[1]) + pp[1]);
 		return true;
 	}
 
@@ -265,6 +272,7 @@ struct Clusters {
 	std::vector<ceres::ResidualBlockId> ids;
 	std::vector<int> of;  // track (observations) or a unique negative id (priors)
 	std::vector<int> of2; // frame (observations) or the same unique id
+	std::vector<int> of3; // time block of the frame (observations and the frame's prior)
 	std::vector<int> rows;
 };
 
@@ -333,15 +341,57 @@ bool x_columns_of_inverse(const Eigen::SparseMatrix<double> &H, size_t n_points,
 	return ret_Z.allFinite();
 }
 
+typedef Eigen::Matrix<double, 6, 6> M6;
+typedef Eigen::Matrix<double, 6, 1> V6;
+
+// Sum of g g^T over the clusters of a map, times G/(G-1) for G clusters (the
+// small-sample factor of the cluster-robust covariance, Cameron, Gelbach &
+// Miller 2011: the scores sum to zero at the optimum, which takes one of G
+// degrees of freedom).
+template <class K> M6 cluster_sum(const std::map<K, V6> &g, bool small_sample)
+{
+	M6 s = M6::Zero();
+	for (const auto &kv : g) {
+		s += kv.second * kv.second.transpose();
+	}
+	double G = (double)g.size();
+	return small_sample && G > 1 ? s * (G / (G - 1)) : s;
+}
+
+// Two-way clustered covariance (Cameron, Gelbach & Miller 2011): V_a + V_b -
+// V_ab; the sum need not be positive semi-definite, then V_a alone.
+M6 two_way(const M6 &a, const M6 &b, const M6 &ab)
+{
+	M6 v = a + b - ab;
+	Eigen::SelfAdjointEigenSolver<M6> es(v);
+	return es.eigenvalues().minCoeff() < 0 ? a : v;
+}
+
+// Covariances of X (the first 6 parameters of blocks: angle-axis and
+// translation) from the adjustment; see cluster_covariance.
+struct CovParts {
+	M6 track_frame = M6::Zero(); // clustered two-way by track and by frame
+	M6 track_block = M6::Zero(); // by track and by time block of frames
+	Eigen::Matrix<double, 6, 2> d_pp = Eigen::Matrix<double, 6, 2>::Zero(); // dX / d(cx, cy)
+	int n_blocks = 0;
+};
+
 // Cluster-robust (sandwich) covariance of the first 6 parameters of blocks
 // (X's angle-axis and translation): H^-1 (sum_c g_c g_c^T) H^-1 with H = J^T J
 // and g_c = J_c^T r_c summed over the residuals of cluster c. Observations of
 // one track share its KLT drift, and observations of one frame share what
 // the frame got wrong (its exposure, the glare of that instant), so neither
-// are independent; clustering two-way by track and by frame keeps sigma
-// honest. False if H cannot be factored.
+// are independent; clustering two-way by track and by frame is track_frame.
+// What the SfM shares across tracks and neighbouring frames (overlapping
+// KLT windows, pyramid levels, the glare moving over several frames) is in
+// neither: track_block clusters by track and by time block of frames
+// instead, which takes in any correlation within a block (docs/sigma.md);
+// it is the linearised delete-a-block jackknife of X. d_pp is the
+// sensitivity of X to a shift of the principal point (pp, a constant
+// parameter block of the observations): -B^T J_pp. False if H cannot be
+// factored.
 bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &blocks, size_t n_points,
-                        const Clusters &cl, Eigen::Matrix<double, 6, 6> &ret)
+                        const Clusters &cl, double *pp, CovParts &ret)
 {
 	ceres::Problem::EvaluateOptions eo;
 	eo.parameter_blocks = blocks;
@@ -369,11 +419,9 @@ bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &block
 		return false;
 	}
 	Eigen::MatrixXd B = J * Z; // rows: d X / d residual
-	// two-way clustering (Cameron, Gelbach & Miller 2011): by track, plus by
-	// frame, minus each observation once (counted in both)
-	typedef Eigen::Matrix<double, 6, 1> V6;
-	std::map<int, V6> g_track, g_frame;
-	Eigen::Matrix<double, 6, 6> single = Eigen::Matrix<double, 6, 6>::Zero();
+	std::map<int, V6> g_track, g_frame, g_block;
+	std::map<std::pair<int, int>, V6> g_track_block;
+	M6 single = M6::Zero();
 	size_t row = 0;
 	for (size_t b = 0; b < cl.ids.size(); b++) {
 		V6 u = V6::Zero();
@@ -382,26 +430,198 @@ bool cluster_covariance(ceres::Problem &prob, const std::vector<double *> &block
 		}
 		g_track.try_emplace(cl.of[b], V6::Zero()).first->second += u;
 		g_frame.try_emplace(cl.of2[b], V6::Zero()).first->second += u;
+		g_block.try_emplace(cl.of3[b], V6::Zero()).first->second += u;
+		g_track_block.try_emplace({cl.of[b], cl.of3[b]}, V6::Zero()).first->second += u;
 		single += u * u.transpose();
 	}
-	ret = -single;
-	for (const auto &kv : g_track) {
-		ret += kv.second * kv.second.transpose();
+	M6 v_track = cluster_sum(g_track, false);
+	ret.track_frame = two_way(v_track, cluster_sum(g_frame, false), single);
+	// the blocks are few: their small-sample factor matters (G/(G-1)); the
+	// other terms have hundreds of clusters
+	ret.track_block =
+	    two_way(v_track, cluster_sum(g_block, true), cluster_sum(g_track_block, false));
+	ret.n_blocks = 0;
+	for (const auto &kv : g_block) {
+		ret.n_blocks += kv.first >= 0;
 	}
-	for (const auto &kv : g_frame) {
-		ret += kv.second * kv.second.transpose();
+	// the principal point's Jacobian (the loss function's weights applied as
+	// in J)
+	ret.d_pp.setZero();
+	if (pp) {
+		prob.SetParameterBlockVariable(pp);
+		ceres::Problem::EvaluateOptions ep;
+		ep.parameter_blocks = {pp};
+		ep.residual_blocks = cl.ids;
+		ceres::CRSMatrix jp;
+		bool ok = prob.Evaluate(ep, &cost, nullptr, nullptr, &jp);
+		prob.SetParameterBlockConstant(pp);
+		if (!ok || jp.num_rows != (int)B.rows()) {
+			return false;
+		}
+		for (int r = 0; r < jp.num_rows; r++) {
+			for (int q = jp.rows[r]; q < jp.rows[r + 1]; q++) {
+				ret.d_pp.col(jp.cols[q]) -= B.row(r).transpose() * jp.values[q];
+			}
+		}
 	}
-	// the two-way sum need not be positive definite: clip at the
-	// track-clustered one's eigenvalues from below
-	Eigen::Matrix<double, 6, 6> one_way = Eigen::Matrix<double, 6, 6>::Zero();
-	for (const auto &kv : g_track) {
-		one_way += kv.second * kv.second.transpose();
+	return ret.track_frame.allFinite() && ret.track_block.allFinite() && ret.d_pp.allFinite();
+}
+
+// Time block of every frame (-1: not tied): the tied frames in time order cut
+// into n contiguous blocks of (nearly) equal counts.
+std::vector<int> time_blocks(const std::vector<char> &tied, int n)
+{
+	std::vector<int> b(tied.size(), -1);
+	int n_tied = 0;
+	for (char c : tied) {
+		n_tied += c != 0;
 	}
-	Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> es(ret);
-	if (es.eigenvalues().minCoeff() < 0) {
-		ret = one_way;
+	n = std::max(1, std::min(n, n_tied));
+	for (size_t i = 0, u = 0; i < tied.size(); i++) {
+		if (tied[i]) {
+			b[i] = (int)(u * n / n_tied);
+			u++;
+		}
 	}
-	return ret.allFinite();
+	return b;
+}
+
+// How many time blocks (docs/sigma.md): as many as the tied span holds blocks
+// of the median track's life (so that most tracks, and what the SfM shares
+// across neighbouring frames, stay within one or two blocks), clamped to
+// [TIME_BLOCKS_MIN, TIME_BLOCKS_MAX]; a fixed count if opt_n > 0.
+int time_block_count(const std::vector<char> &tied, const TrackSet &ts, const Recon &r, int opt_n)
+{
+	if (opt_n > 0) {
+		return opt_n;
+	}
+	int lo = INT_MAX, hi = -1;
+	for (size_t i = 0; i < tied.size(); i++) {
+		if (tied[i]) {
+			lo = std::min(lo, (int)i);
+			hi = std::max(hi, (int)i);
+		}
+	}
+	std::vector<int> life;
+	for (size_t t = 0; t < ts.tracks.size() && t < r.track_point.size(); t++) {
+		if (r.track_point[t] >= 0 && ts.tracks[t].last() >= lo &&
+		    ts.tracks[t].first <= hi) {
+			life.push_back((int)ts.tracks[t].px.size());
+		}
+	}
+	if (life.empty() || hi < lo) {
+		return TIME_BLOCKS_MIN;
+	}
+	std::nth_element(life.begin(), life.begin() + life.size() / 2, life.end());
+	int L = std::max(1, life[life.size() / 2]);
+	return std::clamp((hi - lo + 1) / L, TIME_BLOCKS_MIN, TIME_BLOCKS_MAX);
+}
+
+// The covariance published (docs/sigma.md): the block-clustered one holds the
+// frame-clustered one in expectation, but with few blocks it is the noisier;
+// where it comes out below, that is its sampling noise, so the frame one is
+// the floor: frames + the positive part of (blocks - frames).
+M6 honest_covariance(const M6 &frames, const M6 &blocks)
+{
+	Eigen::SelfAdjointEigenSolver<M6> es(blocks - frames);
+	M6 extra = es.eigenvectors() * es.eigenvalues().cwiseMax(0).asDiagonal() *
+	           es.eigenvectors().transpose();
+	return frames + extra;
+}
+
+// Delete-a-block jackknife of X (docs/sigma.md): the final adjustment solved
+// again without the observations and priors of each time block's frames (a
+// point keeps only its views elsewhere, and only if MIN_VIEWS remain), from
+// the converged values; the spread of the K estimates, times (K - 1) / K.
+// Unlike the block-clustered sandwich it lets the shared points follow the
+// block left out, which is where an error common to a block's tracks goes.
+// In the parameters of the adjustment (angle-axis, translation). ret_n: the
+// re-solves that converged (the covariance is zero below 3).
+M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
+                   const std::vector<Eigen::Isometry3d> &hand, const std::vector<Twist> &twist,
+                   const Intrinsics &in, double sigma_px, const HandBAOptions &opt,
+                   const std::vector<int> &block, int K, const double *xaa, const double *xt,
+                   const std::vector<std::array<double, 7>> &e, const double *dd,
+                   const std::vector<Eigen::Vector3d> &P, const double *k, bool k_free, int &ret_n)
+{
+	std::vector<V6> est;
+	for (int b = 0; b < K; b++) {
+		double xa[3] = {xaa[0], xaa[1], xaa[2]}, xtt[3] = {xt[0], xt[1], xt[2]};
+		double d1[1] = {dd[0]}, kk[3] = {k[0], k[1], k[2]}, pp[2] = {0, 0};
+		std::vector<std::array<double, 7>> ee = e;
+		std::vector<Eigen::Vector3d> PP = P;
+		std::vector<int> v2(P.size(), 0);
+		for (const Tied &o : obs) {
+			v2[o.o.point] +=
+			    o.in && views[o.o.point] >= MIN_VIEWS && block[o.o.cam] != b;
+		}
+		ceres::Problem prob;
+		std::vector<char> cam_in(e.size(), 0);
+		for (const Tied &o : obs) {
+			if (!o.in || views[o.o.point] < MIN_VIEWS || block[o.o.cam] == b ||
+			    v2[o.o.point] < MIN_VIEWS) {
+				continue;
+			}
+			prob.AddResidualBlock(
+			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 1, 3, 3, 2>(
+			        new TiedResidual(hand[o.o.cam].linear(),
+			                         hand[o.o.cam].translation(), twist[o.o.cam], o.o,
+			                         in, sigma_px)),
+			    new ceres::HuberLoss(HUBER_WHITENED), xa, xtt, ee[o.o.cam].data(), d1,
+			    PP[o.o.point].data(), kk, pp);
+			cam_in[o.o.cam] = 1;
+		}
+		int n_cams = 0;
+		for (size_t i = 0; i < e.size(); i++) {
+			if (cam_in[i]) {
+				prob.AddResidualBlock(
+				    new ceres::AutoDiffCostFunction<HandPrior, 7, 7>(
+				        new HandPrior(opt.hand_sigma_rot_rad, opt.hand_sigma_pos_m,
+				                      opt.frame_sigma_s)),
+				    nullptr, ee[i].data());
+				n_cams++;
+			}
+		}
+		if (n_cams < MIN_FRAMES) {
+			continue;
+		}
+		prob.AddResidualBlock(
+		    new ceres::AutoDiffCostFunction<OffsetPrior, 1, 1>(new OffsetPrior), nullptr,
+		    d1);
+		if (!k_free) {
+			prob.SetParameterBlockConstant(kk);
+		}
+		prob.SetParameterBlockConstant(pp);
+		ceres::Solver::Options so;
+		so.linear_solver_type = ceres::SPARSE_SCHUR;
+		so.max_num_iterations = JACKKNIFE_ITERATIONS;
+		so.num_threads = opt.threads;
+		so.function_tolerance = FUNCTION_TOL;
+		ceres::Solver::Summary sum;
+		ceres::Solve(so, &prob, &sum);
+		if (!sum.IsSolutionUsable()) {
+			continue;
+		}
+		V6 v;
+		v << xa[0] - xaa[0], xa[1] - xaa[1], xa[2] - xaa[2], xtt[0] - xt[0], xtt[1] - xt[1],
+		    xtt[2] - xt[2];
+		est.push_back(v);
+	}
+	ret_n = (int)est.size();
+	M6 c = M6::Zero();
+	if (est.size() < 3) {
+		return c;
+	}
+	V6 m = V6::Zero();
+	for (const V6 &v : est) {
+		m += v;
+	}
+	m /= (double)est.size();
+	for (const V6 &v : est) {
+		c += (v - m) * (v - m).transpose();
+	}
+	double n = (double)est.size();
+	return c * ((n - 1) / n);
 }
 
 } // namespace
@@ -501,6 +721,8 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		out.why = "too few registered frames with a hand pose";
 		return out;
 	}
+	// the time blocks of the tied frames (docs/sigma.md)
+	std::vector<int> block = time_blocks(tied, time_block_count(tied, ts, r, opt.time_blocks));
 	// cameras predicted by the tracker and X0; SfM world -> tracker
 	std::vector<Eigen::Isometry3d> C(nf, Eigen::Isometry3d::Identity());
 	for (size_t i = 0; i < nf; i++) {
@@ -556,6 +778,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 	std::vector<std::array<double, 7>> e(nf, std::array<double, 7>{0, 0, 0, 0, 0, 0, 0});
 	double dd[1] = {0};
 	double k[3] = {in.f, in.k1, in.k2};
+	double pp[2] = {0, 0}; // principal point shift: constant, for its sensitivity
 
 	// the observation noise: from the residuals at the start
 	auto residual_px = [&](const Tied &o, double sigma) -> double {
@@ -566,7 +789,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		if (!(pc[2] > 0)) {
 			return INFINITY;
 		}
-		f(xaa, xt, e[o.o.cam].data(), dd, P[o.o.point].data(), k, res);
+		f(xaa, xt, e[o.o.cam].data(), dd, P[o.o.point].data(), k, pp, res);
 		return sigma * std::hypot(res[0], res[1]);
 	};
 	std::vector<double> err;
@@ -607,15 +830,16 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 				continue;
 			}
 			auto *cost =
-			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 1, 3, 3>(
+			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 1, 3, 3, 2>(
 			        new TiedResidual(hand[o.o.cam].linear(),
 			                         hand[o.o.cam].translation(), twist[o.o.cam], o.o,
 			                         in, sigma_px));
 			cl.ids.push_back(prob.AddResidualBlock(
 			    cost, new ceres::HuberLoss(HUBER_WHITENED), xaa, xt, e[o.o.cam].data(),
-			    dd, P[o.o.point].data(), k));
+			    dd, P[o.o.point].data(), k, pp));
 			cl.of.push_back(o.track);
 			cl.of2.push_back(o.o.cam);
+			cl.of3.push_back(block[o.o.cam]);
 			cl.rows.push_back(2);
 			cam_in[o.o.cam] = 1;
 			pt_in[o.o.point] = 1;
@@ -631,6 +855,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 				    nullptr, e[i].data()));
 				cl.of.push_back(-1 - (int)i);
 				cl.of2.push_back(-1 - (int)i);
+				cl.of3.push_back(block[i]);
 				cl.rows.push_back(7);
 				n_cams++;
 			}
@@ -644,10 +869,12 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		    dd));
 		cl.of.push_back(INT32_MIN);
 		cl.of2.push_back(INT32_MIN);
+		cl.of3.push_back(INT32_MIN);
 		cl.rows.push_back(1);
 		if (in.known || !opt.refine_intrinsics) {
 			prob.SetParameterBlockConstant(k);
 		}
+		prob.SetParameterBlockConstant(pp);
 		ceres::Solver::Options so;
 		so.linear_solver_type = ceres::SPARSE_SCHUR;
 		so.max_num_iterations = round == 0 ? MAX_ITERATIONS : REFINE_ITERATIONS;
@@ -685,10 +912,45 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 				n_pts++;
 			}
 		}
-		if (!cluster_covariance(prob, blocks, n_pts, cl, out.cov_X)) {
+		CovParts cp;
+		if (!cluster_covariance(prob, blocks, n_pts, cl, pp, cp)) {
 			out.why =
 			    "the calibration is not determined by the observations (covariance)";
 			return out;
+		}
+		out.cov_X_frames = cp.track_frame;
+		int n_jack = 0;
+		struct timespec j0, j1;
+		clock_gettime(CLOCK_MONOTONIC, &j0);
+		int K = 1 + *std::max_element(block.begin(), block.end());
+		M6 jack =
+		    block_jackknife(obs, views, hand, twist, in, sigma_px, opt, block, K, xaa, xt,
+		                    e, dd, P, k, !in.known && opt.refine_intrinsics, n_jack);
+		clock_gettime(CLOCK_MONOTONIC, &j1);
+		double jack_ms = 1e3 * (j1.tv_sec - j0.tv_sec) + 1e-6 * (j1.tv_nsec - j0.tv_nsec);
+		out.cov_X_sandwich_blocks = cp.track_block;
+		out.cov_X_blocks = jack;
+		out.time_blocks = n_jack;
+		out.cov_X = honest_covariance(cp.track_frame, jack);
+		if (getenv("HE_SFM_VERBOSE")) {
+			fprintf(
+			    stderr,
+			    "hand-ba sigma: by track and frame %.4f deg %.3f mm; jackknife over %d "
+			    "time blocks %.4f deg %.3f mm (%.0f ms); principal point %.3f deg %.3f "
+			    "mm; block sandwich %.4f deg %.3f mm\n",
+			    std::sqrt(cp.track_frame.topLeftCorner<3, 3>().trace()) * 180 / M_PI,
+			    std::sqrt(cp.track_frame.bottomRightCorner<3, 3>().trace()) * 1e3,
+			    n_jack, std::sqrt(jack.topLeftCorner<3, 3>().trace()) * 180 / M_PI,
+			    std::sqrt(jack.bottomRightCorner<3, 3>().trace()) * 1e3, jack_ms,
+			    opt.pp_sigma_px * cp.d_pp.topRows<3>().norm() * 180 / M_PI,
+			    opt.pp_sigma_px * cp.d_pp.bottomRows<3>().norm() * 1e3,
+			    std::sqrt(cp.track_block.topLeftCorner<3, 3>().trace()) * 180 / M_PI,
+			    std::sqrt(cp.track_block.bottomRightCorner<3, 3>().trace()) * 1e3);
+		}
+		if (opt.pp_sigma_px > 0) {
+			out.cov_X_pp =
+			    cp.d_pp * (opt.pp_sigma_px * opt.pp_sigma_px) * cp.d_pp.transpose();
+			out.cov_X += out.cov_X_pp;
 		}
 		out.observations = n_res;
 		out.frames = n_cams;
@@ -715,6 +977,10 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 	Eigen::Matrix<double, 6, 6> J = Eigen::Matrix<double, 6, 6>::Identity();
 	J.topLeftCorner<3, 3>() = Jr;
 	out.cov_X = J * out.cov_X * J.transpose();
+	out.cov_X_frames = J * out.cov_X_frames * J.transpose();
+	out.cov_X_blocks = J * out.cov_X_blocks * J.transpose();
+	out.cov_X_sandwich_blocks = J * out.cov_X_sandwich_blocks * J.transpose();
+	out.cov_X_pp = J * out.cov_X_pp * J.transpose();
 
 	std::vector<Eigen::Isometry3d> Cn(nf, Eigen::Isometry3d::Identity());
 	Eigen::Vector3d mC = Eigen::Vector3d::Zero(), mE = Eigen::Vector3d::Zero();

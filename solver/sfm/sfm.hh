@@ -294,6 +294,9 @@ struct HandBAOptions {
 	bool refine_intrinsics = true;    // estimated model: f, k1, k2 free
 	int max_frames = 60;              // frames tied (an even subset of the registered ones)
 	int threads = 2;
+	int time_blocks =
+	    0; // time blocks of the correlated-error estimate, 0: from the tracks (docs/sigma.md)
+	double pp_sigma_px = 0; // principal point's standard deviation (estimated intrinsics)
 };
 
 struct HandBAResult {
@@ -302,11 +305,18 @@ struct HandBAResult {
 	Eigen::Isometry3d X = Eigen::Isometry3d::Identity(); // T_marker_camera, metres
 	Eigen::Matrix<double, 6, 6> cov_X =
 	    Eigen::Matrix<double, 6, 6>::Zero(); // [rotation error vector (rad), t (m)]
-	double scale = 0;                        // metres per SfM unit, refitted
-	double offset_correction_s = 0;          // to add to the time offset
-	double sigma_px = 0;                     // observation noise found
-	double rms_px = 0;                       // of the inlier observations
-	double f = 0, k1 = 0, k2 = 0;            // estimated intrinsics after the solve
+	// its parts (docs/sigma.md): clustered by track and frame, by track and
+	// time block, and the principal point's term (in cov_X)
+	Eigen::Matrix<double, 6, 6> cov_X_frames = Eigen::Matrix<double, 6, 6>::Zero();
+	Eigen::Matrix<double, 6, 6> cov_X_blocks = Eigen::Matrix<double, 6, 6>::Zero();
+	Eigen::Matrix<double, 6, 6> cov_X_pp = Eigen::Matrix<double, 6, 6>::Zero();
+	Eigen::Matrix<double, 6, 6> cov_X_sandwich_blocks = Eigen::Matrix<double, 6, 6>::Zero();
+	int time_blocks = 0;
+	double scale = 0;               // metres per SfM unit, refitted
+	double offset_correction_s = 0; // to add to the time offset
+	double sigma_px = 0;            // observation noise found
+	double rms_px = 0;              // of the inlier observations
+	double f = 0, k1 = 0, k2 = 0;   // estimated intrinsics after the solve
 	int frames = 0, observations = 0, iterations = 0;
 };
 

@@ -161,6 +161,7 @@ extern "C" void he_sfm_options_init(he_sfm_options *o)
 	o->max_frames = SFM_DEFAULT_FRAMES;
 	o->seed = 1;
 	o->threads = SFM_DEFAULT_THREADS;
+	o->pp_tolerance_px = HE_PP_TOLERANCE_PX;
 }
 
 extern "C" he_sfm *he_sfm_new(const he_sfm_options *opt, const he_camera *cam)
@@ -172,7 +173,8 @@ extern "C" he_sfm *he_sfm_new(const he_sfm_options *opt, const he_camera *cam)
 	}
 	bool sane = o.max_features >= 8 && o.max_features <= SFM_MAX_FEATURES &&
 	            o.max_frames >= 2 && o.max_frames <= SFM_MAX_FRAMES && o.threads >= 1 &&
-	            o.threads <= SFM_MAX_THREADS;
+	            o.threads <= SFM_MAX_THREADS && o.pp_tolerance_px >= 0 &&
+	            o.pp_tolerance_px <= HE_PP_TOLERANCE_MAX_PX;
 	if (!sane) {
 		return nullptr;
 	}
@@ -534,6 +536,7 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		o.hand_sigma_pos_m = std::max(sp, HAND_MIN_SIGMA_M);
 		o.frame_sigma_s = std::max(he::sfm::stamp_jitter(ts.stamps), FRAME_MIN_SIGMA_S);
 		o.threads = s->opt.threads;
+		o.pp_sigma_px = s->recon.intr.known ? 0 : s->opt.pp_tolerance_px;
 		if (getenv("HE_SFM_VERBOSE")) {
 			fprintf(
 			    stderr,

@@ -64,6 +64,8 @@ struct SfmRun {
 	bool use_camera = true; // read camera.yaml if present
 	int features = 0;       // 0: default
 	int threads = 0;        // 0: default
+	double pp_tolerance_px =
+	    HE_PP_TOLERANCE_PX; // calibrate without camera.yaml (docs/sigma.md)
 	he_camera cam{};
 	bool has_cam = false;
 	std::vector<he_pose> poses;
@@ -467,6 +469,7 @@ bool run_sfm(SfmRun &r, bool keep = false)
 	if (r.threads > 0) {
 		o.threads = r.threads;
 	}
+	o.pp_tolerance_px = r.pp_tolerance_px;
 	he_sfm *s = he_sfm_new(&o, r.has_cam ? &r.cam : nullptr);
 	if (!s) {
 		r.error = r.session + ": cannot set up the reconstruction (options or camera.yaml)";
@@ -539,6 +542,19 @@ bool parse_int(const char *s, int lo, int hi, int &ret)
 	return true;
 }
 
+// Parses a number in [lo, hi].
+bool parse_double(const char *s, double lo, double hi, double &ret)
+{
+	char *end = nullptr;
+	errno = 0;
+	double v = strtod(s, &end);
+	if (end == s || *end || errno || !(v >= lo && v <= hi)) {
+		return false;
+	}
+	ret = v;
+	return true;
+}
+
 // Common options of sfm and calibrate; returns the index of the first
 // positional argument's value in *session, or false on bad usage.
 bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char *usage)
@@ -560,6 +576,10 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 		} else if (a == "--threads" && has &&
 		           parse_int(argv[i + 1], 1, MAX_THREADS, r.threads)) {
 			i++;
+		} else if (a == "--pp-tolerance" && !out && has &&
+		           parse_double(argv[i + 1], 0, HE_PP_TOLERANCE_MAX_PX,
+		                        r.pp_tolerance_px)) {
+			i++;
 		} else if (a == "-h" || a == "--help") {
 			fputs(usage, stdout);
 			exit(HANDEYE_EXIT_OK);
@@ -567,8 +587,8 @@ bool parse_common(int argc, char **argv, SfmRun &r, std::string *out, const char
 			r.session = a;
 		} else {
 			if (a[0] == '-' && a.size() > 1) {
-				bool valued =
-				    a == "--features" || a == "--threads" || (a == "-o" && out);
+				bool valued = a == "--features" || a == "--threads" ||
+				              (a == "-o" && out) || (a == "--pp-tolerance" && !out);
 				if (valued && has) {
 					fprintf(stderr,
 					        "handeye %s: bad value '%s' for %s (see --help)\n",
@@ -778,12 +798,15 @@ double time_prior(const Hand &h, const std::vector<he_pose> &eye, const char **r
 
 const char *CAL_USAGE =
     "usage: handeye calibrate SESSION [--no-camera] [--no-refine] [--features N] [--threads N]\n"
-    "       [--report DIR]\n"
+    "       [--report DIR] [--pp-tolerance PX]\n"
     "  tracker.pcap (else hand.tum) -> hand poses; rgb.txt frames -> SfM; he_solve with\n"
     "  the time offset searched around a prior from the recordings' stamps and the scale\n"
     "  estimated; then the tracker-aided bundle adjustment (he_sfm_refine; --no-refine:\n"
     "  skip it). Prints the result JSON of INTERFACES.md (plus \"sfm\" and \"hand\").\n"
-    "  --report DIR  also write the calibration report DIR/index.html (figures; offline)\n";
+    "  --report DIR  also write the calibration report DIR/index.html (figures; offline)\n"
+    "  --pp-tolerance PX  without camera.yaml: standard deviation per axis of the\n"
+    "                principal point about the image centre (the mounting tolerance),\n"
+    "                in sigma; default 5, 0 leaves it out (docs/sigma.md)\n";
 
 // Prints the result JSON with the pipeline's own members appended.
 void print_result(const he_result &res, const SfmRun &r, const Hand &h, double prior,
