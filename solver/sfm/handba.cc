@@ -18,6 +18,7 @@
 #include <Eigen/SparseCore>
 #include <climits>
 #include <map>
+#include <thread>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -46,7 +47,8 @@ const double FUNCTION_TOL = 1e-7;
 const double OFFSET_PRIOR_S = 0.01; // weak prior of the common offset correction
 const int TIME_BLOCKS_MIN = 4;      // the block covariance has blocks - 1 degrees of freedom
 const int TIME_BLOCKS_MAX = 12;
-const int JACKKNIFE_ITERATIONS = 10; // each re-solve starts converged
+const int JACKKNIFE_ITERATIONS =
+    10; // each re-solve starts converged (6 left it short: test_handba)
 
 // Reprojection of point P (tracker frame) in frame i's camera, whitened by
 // the observation noise. Known intrinsics: normalised observations scaled
@@ -544,8 +546,10 @@ M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
                    const std::vector<std::array<double, 7>> &e, const double *dd,
                    const std::vector<Eigen::Vector3d> &P, const double *k, bool k_free, int &ret_n)
 {
-	std::vector<V6> est;
-	for (int b = 0; b < K; b++) {
+	// the K re-solves, on opt.threads threads (one Ceres thread each)
+	std::vector<V6> one(K, V6::Zero());
+	std::vector<char> done(K, 0);
+	auto solve_without = [&](int b) {
 		double xa[3] = {xaa[0], xaa[1], xaa[2]}, xtt[3] = {xt[0], xt[1], xt[2]};
 		double d1[1] = {dd[0]}, kk[3] = {k[0], k[1], k[2]}, pp[2] = {0, 0};
 		std::vector<std::array<double, 7>> ee = e;
@@ -583,7 +587,7 @@ M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
 			}
 		}
 		if (n_cams < MIN_FRAMES) {
-			continue;
+			return;
 		}
 		prob.AddResidualBlock(
 		    new ceres::AutoDiffCostFunction<OffsetPrior, 1, 1>(new OffsetPrior), nullptr,
@@ -595,17 +599,36 @@ M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
 		ceres::Solver::Options so;
 		so.linear_solver_type = ceres::SPARSE_SCHUR;
 		so.max_num_iterations = JACKKNIFE_ITERATIONS;
-		so.num_threads = opt.threads;
+		so.num_threads = 1;
 		so.function_tolerance = FUNCTION_TOL;
 		ceres::Solver::Summary sum;
 		ceres::Solve(so, &prob, &sum);
 		if (!sum.IsSolutionUsable()) {
-			continue;
+			return;
 		}
 		V6 v;
 		v << xa[0] - xaa[0], xa[1] - xaa[1], xa[2] - xaa[2], xtt[0] - xt[0], xtt[1] - xt[1],
 		    xtt[2] - xt[2];
-		est.push_back(v);
+		one[b] = v;
+		done[b] = 1;
+	};
+	int nt = std::max(1, std::min(opt.threads, K));
+	std::vector<std::thread> pool;
+	for (int t = 0; t < nt; t++) {
+		pool.emplace_back([&, t]() {
+			for (int b = t; b < K; b += nt) {
+				solve_without(b);
+			}
+		});
+	}
+	for (std::thread &th : pool) {
+		th.join();
+	}
+	std::vector<V6> est;
+	for (int b = 0; b < K; b++) {
+		if (done[b]) {
+			est.push_back(one[b]);
+		}
 	}
 	ret_n = (int)est.size();
 	M6 c = M6::Zero();

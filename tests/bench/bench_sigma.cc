@@ -160,6 +160,7 @@ bool judge(const char *what, double v, bool ok)
 
 int main(int argc, char **argv)
 {
+	setvbuf(stdout, nullptr, _IOLBF, 0); // a row as soon as its session is done
 	bool nc_only = argc > 1 && !strcmp(argv[1], "--no-camera-only");
 	bool ok = true;
 	std::vector<std::pair<std::string, std::string>> sessions =
