@@ -64,7 +64,8 @@ struct cfg_key {
 static const struct cfg_key cfg_keys[] = {
     KS("camera", "source", camera_source),
     KS("camera", "intrinsics", camera_yaml),
-    KD("camera", "principal_point_tolerance_px", pp_tolerance_px, 0.0, HE_PP_TOLERANCE_MAX_PX),
+    KD("camera", "principal_point_tolerance_px", pp_tolerance_px, 0.0,
+       100.0), /* HE_PP_TOLERANCE_MAX_PX */
     {"camera", "format", CFG_FORMAT, offsetof(struct cfg, camera_format), 8, 0, 0},
     KI("camera", "width", camera_width, 16, CFG_MAX_SIDE),
     KI("camera", "height", camera_height, 16, CFG_MAX_SIDE),

@@ -526,7 +526,7 @@ static Suite *handba_suite(void)
 {
 	Suite *s = suite_create("handba");
 	TCase *t = tcase_create("handba");
-	tcase_set_timeout(t, 120);
+	tcase_set_timeout(t, 600); // the sigma cases re-solve 10 seeds with the jackknife
 	tcase_add_test(t, test_hand_bundle_recovers_X);
 	tcase_add_test(t, test_hand_bundle_refuses_without_hand);
 	tcase_add_test(t, test_sigma_covers_block_correlated_error);
