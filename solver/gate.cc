@@ -120,19 +120,7 @@ void gate_fit(const he_solve_options &o, he_result *r)
 		       r->residual_pred_trans_rel);
 		return;
 	}
-	if (r->sigma_rot_deg > o.gate_max_sigma_rot_deg) {
-		reject(r,
-		       "rotation too uncertain (sigma %.2f deg > %.2f deg): record longer, tilting "
-		       "the scope more about two axes",
-		       r->sigma_rot_deg, o.gate_max_sigma_rot_deg);
-		return;
-	}
-	if (r->sigma_trans_mm > o.gate_max_sigma_trans_mm) {
-		reject(r,
-		       "translation too uncertain (sigma %.1f mm > %.1f mm): record longer, with "
-		       "larger tilts about two axes",
-		       r->sigma_trans_mm, o.gate_max_sigma_trans_mm);
-	}
+	he::gate_sigma(o, r);
 }
 
 } // namespace
@@ -212,6 +200,23 @@ void gate_residual_limits(const he_solve_options &o, he_result *r)
 	    std::fmax(o.gate_max_residual_rot_deg, k > 0 ? k * r->residual_pred_rot_deg : 0);
 	r->residual_limit_trans_rel =
 	    std::fmax(o.gate_max_residual_trans_rel, k > 0 ? k * r->residual_pred_trans_rel : 0);
+}
+
+void gate_sigma(const he_solve_options &o, he_result *r)
+{
+	if (r->sigma_rot_deg > o.gate_max_sigma_rot_deg) {
+		reject(r,
+		       "rotation too uncertain (sigma %.2f deg > %.2f deg): record longer, tilting "
+		       "the scope more about two axes",
+		       r->sigma_rot_deg, o.gate_max_sigma_rot_deg);
+		return;
+	}
+	if (r->sigma_trans_mm > o.gate_max_sigma_trans_mm) {
+		reject(r,
+		       "translation too uncertain (sigma %.1f mm > %.1f mm): record longer, with "
+		       "larger tilts about two axes",
+		       r->sigma_trans_mm, o.gate_max_sigma_trans_mm);
+	}
 }
 
 bool gate_own_axis(const MotionStats &ms)

@@ -460,8 +460,10 @@ const char *he_sfm_frame_note(const he_sfm *s, size_t i);
  * why; if the adjusted X disagrees with r's beyond 5 combined sigmas, r keeps
  * its values, the note says so, and an ok result becomes rejected with the
  * reason (two estimates from the same data that disagree: neither is
- * trusted). Returns 0 (refined or noted), -EINVAL for bad arguments,
- * -ENODATA if s holds no reconstruction.
+ * trusted). The adjusted sigma is held to the gate's sigma limits (those of
+ * the last he_sfm_solve on s, else the defaults): an ok result above them
+ * becomes rejected with the gate's reason. Returns 0 (refined or noted),
+ * -EINVAL for bad arguments, -ENODATA if s holds no reconstruction.
  */
 int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, double max_gap_s, he_result *r);
 

@@ -192,6 +192,11 @@ bool gate_motion_ok(const he_solve_options &o, const MotionStats &ms, he_result 
 // about the scope's own axis.
 bool gate_own_axis(const MotionStats &ms);
 
+// The uncertainty part of the gate alone: r rejected with the reason if its
+// sigma exceeds o's limits (also for a sigma a later stage replaced, such as
+// the tracker-aided adjustment's).
+void gate_sigma(const he_solve_options &o, he_result *r);
+
 } // namespace he
 
 #endif

@@ -160,6 +160,10 @@ struct he_sfm {
 	he::sfm::TrackSet rs_tracks;
 	bool rs_applied = false;
 	double readout_s = 0;
+	// the gate's limits of the last he_sfm_solve (defaults before one), for
+	// the sigma that he_sfm_refine replaces
+	he_solve_options gate{};
+	bool have_gate = false;
 };
 
 namespace
@@ -654,6 +658,13 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		r->sigma_rot_deg = sig_rot;
 		r->sigma_trans_mm = sig_mm;
 		r->refined = 1;
+		// the adjustment's sigma is the published one: held to the gate's
+		// limits as the solve's was (an ok result above them is rejected)
+		if (r->status == HE_STATUS_OK) {
+			he_solve_options g;
+			he_solve_options_init(&g);
+			he::gate_sigma(s->have_gate ? s->gate : g, r);
+		}
 		return 0;
 	});
 }
@@ -673,6 +684,9 @@ extern "C" int he_sfm_solve(he_sfm *s, const he_solve_options *opt, const he_pos
 	if (opt) {
 		o = *opt;
 	}
+	s->gate = o;
+	s->gate.method = nullptr; // not kept: the caller's string
+	s->have_gate = true;
 	return he::capi_guard(s->err, "segment solve failed", [&]() {
 		const he::sfm::TrackSet &ts = s->tracker->set();
 		const he::sfm::Recon &r = s->recon;
