@@ -24,6 +24,16 @@ rm -rf "$WORK"; mkdir -p "$WORK"
 trap 'e2e_cleanup; [ "${E2E_KEEP:-0}" = 1 ] || rm -rf "$WORK"' EXIT
 
 SLIP_AT=58
+# Under AddressSanitizer (make asan) the solve and the check run several times
+# slower: the calibration may come too late to judge the timing before the
+# slip, and the check's CPU share is the sanitizer's. There the daemon still
+# runs the whole session with the check (memory errors abort it), but the
+# timing and CPU expectations are judged only where they can be; the plain
+# build (make test) judges them all.
+ASAN=0
+ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && ASAN=1
+CAL_TIMEOUT=60
+[ $ASAN = 1 ] && CAL_TIMEOUT=300
 e2e_session slip --seed 7 --duration 75 --fps 15 --slip-deg 5 --slip-at $SLIP_AT --slip-axis 1,0,0 || exit 1
 CAMERA_SOURCE="replay:$SESSION"
 e2e_conf "$WORK/handeyed.conf" "$SESSION"
@@ -34,7 +44,7 @@ e2e_replay "$SESSION/tracker.pcap"
 T0=$(date +%s.%N)
 e2e_wait_ready || { cat "$WORK/daemon.log"; exit 1; }
 sleep 11
-e2e_ctl --timeout 60 calibrate --wait --window 10 > "$WORK/result.json"
+e2e_ctl --timeout $CAL_TIMEOUT calibrate --wait --window 10 > "$WORK/result.json"
 e2e_expect "calibration ok" [ "$(e2e_json "$WORK/result.json" 'd["status"]')" = ok ]
 
 # poll the status once a second until the replay is over; note the time of each
@@ -52,6 +62,13 @@ for i in $(seq 1 80); do
 	sleep 1
 done
 cat "$WORK/states.txt"
+t_cal=$(awk '$3 == "True" { print $1; exit }' "$WORK/states.txt")
+if [ $ASAN = 1 ] && ! awk -v t="${t_cal:-1e9}" -v s=$SLIP_AT 'BEGIN { exit !(t < s - 20) }'; then
+	echo "sanitizer build: the calibration was valid only at ${t_cal:-never} s, too late to judge"
+	echo "the check before and after the slip at ${SLIP_AT} s (make test judges it)"
+	e2e_expect "the daemon ran the session with the check" kill -0 "$DAEMON_PID"
+	exit $((E2E_FAILED > 0))
+fi
 # the replay started with the daemon (within a second): session time ~ elapsed time
 e2e_expect "no inconsistency before the slip (${SLIP_AT} s)" \
 	awk -v s=$SLIP_AT '$1 < s && $2 == "inconsistent" { bad = 1 } END { exit bad }' "$WORK/states.txt"
@@ -66,7 +83,7 @@ e2e_expect "its note names the live check" \
 	bash -c "grep -q 'live check' <<<\"\$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))[\"calibration\"][\"note\"])' '$WORK/last.json')\""
 grep -q "live check: the camera turned by .*; the calibration is now invalid" "$WORK/daemon.log"
 e2e_expect "the invalidation is logged" [ $? -eq 0 ]
-e2e_expect "check CPU share below 5 % of a core" \
+[ $ASAN = 1 ] || e2e_expect "check CPU share below 5 % of a core" \
 	awk '{ if ($9 + 0 > m) m = $9 + 0 } END { exit !(m < 0.05) }' "$WORK/states.txt"
 [ "$E2E_FAILED" -eq 0 ] || { echo "--- daemon log"; cat "$WORK/daemon.log"; }
 exit $((E2E_FAILED > 0))
