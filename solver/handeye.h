@@ -315,13 +315,13 @@ enum he_guide_hint {
 
 /* The motion of a window against the criteria a calibration of it must meet. */
 typedef struct he_guidance {
-	int hint;          /* enum he_guide_hint: the first criterion not met, in the gate's order */
-	char text[80];     /* the hint for the console, e.g. "tilt the scope further" */
-	double progress;   /* 0..1: the least met criterion's fraction (1: every one met) */
-	int pairs;         /* movements the selection finds, need o->gate_min_pairs */
-	double median_rot_deg;  /* their median rotation, need o->gate_min_rot_deg */
-	double axis_spread_deg; /* their axes' spread, need o->gate_min_axis_angle_deg */
-	double baseline_mm;     /* the camera's largest displacement, need min_baseline_m */
+	int hint;        /* enum he_guide_hint: the first criterion not met, in the gate's order */
+	char text[80];   /* the hint for the console, e.g. "tilt the scope further" */
+	double progress; /* 0..1: the least met criterion's fraction (1: every one met) */
+	int pairs;       /* movements the selection finds, need o->gate_min_pairs */
+	double median_rot_deg;   /* their median rotation, need o->gate_min_rot_deg */
+	double axis_spread_deg;  /* their axes' spread, need o->gate_min_axis_angle_deg */
+	double baseline_mm;      /* the camera's largest displacement, need min_baseline_m */
 	double tracked_fraction; /* as given */
 } he_guidance;
 
@@ -500,25 +500,25 @@ int he_sfm_solve(he_sfm *s, const he_solve_options *o, const he_pose *hand, size
 
 /* Options of he_check_rotation. Initialise with he_check_options_init(). */
 typedef struct he_check_options {
-	int max_features;        /* corners detected in frame a; default 200 */
-	double min_distance_px;  /* between corners; default 12 */
-	int min_inliers;         /* fewer: -ENODATA; default 30 */
-	double ransac_px;        /* RANSAC threshold on the epipolar distance; default 1.0 */
-	double fb_max_px;        /* forward-backward KLT disagreement kept; default 0.5 */
+	int max_features;       /* corners detected in frame a; default 200 */
+	double min_distance_px; /* between corners; default 12 */
+	int min_inliers;        /* fewer: -ENODATA; default 30 */
+	double ransac_px;       /* RANSAC threshold on the epipolar distance; default 1.0 */
+	double fb_max_px;       /* forward-backward KLT disagreement kept; default 0.5 */
 } he_check_options;
 
 void he_check_options_init(he_check_options *o);
 
 /* What he_check_rotation measured. */
 typedef struct he_check_measure {
-	double R_ba[3][3];   /* x_b = R_ba x_a + t (camera a to camera b), row-major */
-	double t_ba[3];      /* unit translation direction, camera b frame */
-	double cov[3][3];    /* covariance of w in R_ba = exp([w]x) R_est, rad^2 */
-	int features;        /* corners tracked both ways */
-	int inliers;         /* used in the refinement */
-	double rms_px;       /* RMS Sampson distance of the inliers, pixels */
-	double sigma_px;     /* their noise estimate (n - 5 degrees of freedom), pixels */
-	double elapsed_ms;   /* wall time */
+	double R_ba[3][3]; /* x_b = R_ba x_a + t (camera a to camera b), row-major */
+	double t_ba[3];    /* unit translation direction, camera b frame */
+	double cov[3][3];  /* covariance of w in R_ba = exp([w]x) R_est, rad^2 */
+	int features;      /* corners tracked both ways */
+	int inliers;       /* used in the refinement */
+	double rms_px;     /* RMS Sampson distance of the inliers, pixels */
+	double sigma_px;   /* their noise estimate (n - 5 degrees of freedom), pixels */
+	double elapsed_ms; /* wall time */
 } he_check_measure;
 
 typedef struct he_check he_check;

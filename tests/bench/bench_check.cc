@@ -47,8 +47,8 @@ constexpr double kSigmaCalDeg = 0.1;      // a calibration's published rotation 
 constexpr double kFalseAlarmMinutes = 30; // floor: no false alarm over this
 constexpr double kDetectFloorS = 10;      // floor: a 1 deg slip within this
 constexpr double kCpuFloor = 0.05;        // floor: of one core
-double kSlipDeg = 1; // BENCH_CHECK_SLIP_DEG overrides (exploration)
-constexpr double kWarmupS = 6; // slips start after the window has samples
+double kSlipDeg = 1;                      // BENCH_CHECK_SLIP_DEG overrides (exploration)
+constexpr double kWarmupS = 6;            // slips start after the window has samples
 
 struct Frame {
 	double t;
