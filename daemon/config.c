@@ -104,6 +104,9 @@ static const struct cfg_key cfg_keys[] = {
     KI("calibration", "seed", seed, 0, 2147483647),
     KI("calibration", "sfm_threads", sfm_threads, 1, 16),
     KI("calibration", "refine", refine, 0, 1),
+    KI("calibration", "pipeline", pipeline, 0, 1),
+    KD("calibration", "pipeline_still_deg", pipeline_still_deg, 0.0, 10.0),
+    KD("calibration", "pipeline_still_mm", pipeline_still_mm, 0.0, 100.0),
     KD("calibration", "min_tracked_fraction", min_tracked_fraction, 0.0, 1.0),
     KD("calibration", "guide_min_baseline_mm", guide_min_baseline_mm, 0.0, 1000.0),
     KD("calibration", "time_offset_prior_s", time_offset_prior_s, -5.0, 5.0),
@@ -166,6 +169,9 @@ void cfg_defaults(struct cfg *c)
 	c->seed = 1;
 	c->sfm_threads = 1;
 	c->refine = 1;
+	c->pipeline = 1;
+	c->pipeline_still_deg = 0.5;
+	c->pipeline_still_mm = 1.0;
 	c->min_tracked_fraction = 0.5;
 	c->guide_min_baseline_mm = 3.0;
 	c->time_offset_prior_s = 0.0;

@@ -95,6 +95,9 @@ struct cfg {
 	unsigned seed;                /* solver and SfM seed */
 	int sfm_threads;              /* bundle adjustment threads */
 	int refine;                   /* 1: tracker-aided bundle adjustment after the solve */
+	int pipeline;                 /* 1: frames tracked as they come (bgtrack.h) */
+	double pipeline_still_deg;    /* ... except those the marker turned less than this */
+	double pipeline_still_mm;     /* ... and moved less than this for */
 	double min_tracked_fraction;  /* frames of the window that need a pose */
 	double guide_min_baseline_mm; /* the hint asks to move sideways below it */
 	double time_offset_prior_s;   /* centre of the offset search, host clock */

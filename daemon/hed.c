@@ -300,6 +300,12 @@ static int hed_alloc_rings(struct hed *h)
 	if (!h->frames || !h->poses || !h->work || !h->status_poses) {
 		return -ENOMEM;
 	}
+	if (h->cfg.pipeline) {
+		h->bgt = bgt_new(h->frames, px);
+		if (!h->bgt) {
+			return -ENOMEM;
+		}
+	}
 	int s = cfg_downscale_for(&h->cfg, h->cfg.camera_width, h->cfg.camera_height);
 	hed_log(LOG_INFO, "frame ring: %zu frames of %dx%d (%dx%d / %d), %.0f MiB",
 	        cfg_frame_capacity(&h->cfg), h->cfg.camera_width / s, h->cfg.camera_height / s,
@@ -314,6 +320,18 @@ static void hed_free_rings(struct hed *h)
 	hed_check_fini(h); /* its frame buffers have the ring's slot size */
 	work_free(h->work);
 	h->work = NULL;
+	if (h->bgt) {
+		struct bgt_totals t;
+		bgt_totals(h->bgt, &t);
+		hed_log(LOG_INFO,
+		        "pipelined tracking: %llu frames tracked, %llu skipped while the scope was "
+		        "still, %llu lost, %llu undecoded, %llu restarts",
+		        (unsigned long long)t.tracked, (unsigned long long)t.still,
+		        (unsigned long long)t.lost, (unsigned long long)t.undecoded,
+		        (unsigned long long)t.resets);
+	}
+	bgt_free(h->bgt); /* it reads the frame ring too */
+	h->bgt = NULL;
 	ring_free(h->frames);
 	h->frames = NULL;
 	ring_free(h->poses);
@@ -623,6 +641,35 @@ static double hed_keep_rate(const struct hed *h)
 	return want < fast ? want : fast;
 }
 
+/* The tracker's newest pose into a frame record (pipelined tracking skips still frames). */
+static void hed_frame_pose(const struct hed *h, struct pair_frame *rec)
+{
+	uint64_t head = ring_head(h->poses);
+	const struct pair_pose *p = head ? ring_get(h->poses, head - 1) : NULL;
+	int64_t gap = (int64_t)(h->cfg.max_gap_s * NS_PER_S);
+	rec->trk_known = p && llabs(p->mono_ns - rec->mono_ns) <= gap;
+	if (rec->trk_known) {
+		memcpy(rec->trk_p, p->p, sizeof(rec->trk_p));
+		memcpy(rec->trk_q, p->q, sizeof(rec->trk_q));
+	}
+}
+
+/* Hands the pipelined tracker the options of now and wakes it (bgtrack.h). */
+static void hed_pipeline_kick(struct hed *h)
+{
+	if (!h->bgt) {
+		return;
+	}
+	struct bgt_config c;
+	memset(&c, 0, sizeof(c));
+	hed_sfm_config(h, &c.sfm, &c.camera, &c.have_camera);
+	c.keep_s = h->cfg.max_window_s + h->cfg.solve_margin_s;
+	c.still_deg = h->cfg.pipeline_still_deg;
+	c.still_mm = h->cfg.pipeline_still_mm;
+	bgt_configure(h->bgt, &c);
+	bgt_kick(h->bgt);
+}
+
 /* Copies one frame (gray, or its JPEG: decoded by the worker) into the frame ring. */
 static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 {
@@ -660,7 +707,9 @@ static void hed_keep_frame(struct hed *h, const struct cam_frame *f)
 	rec->width = f->width;
 	rec->height = f->height;
 	hed_frame_payload(rec, f);
+	hed_frame_pose(h, rec);
 	ring_commit(h->frames);
+	hed_pipeline_kick(h);
 	s->samples++;
 	s->reopens = 0;
 	s->last_mono_ns = f->mono_ns;
@@ -1007,7 +1056,8 @@ void hed_reload(struct hed *h)
 	             cfg_pose_capacity(&nc) != cfg_pose_capacity(&h->cfg) ||
 	             nc.camera_width != h->cfg.camera_width ||
 	             nc.camera_height != h->cfg.camera_height ||
-	             cfg_frame_pixels(&nc) != cfg_frame_pixels(&h->cfg);
+	             cfg_frame_pixels(&nc) != cfg_frame_pixels(&h->cfg) ||
+	             nc.pipeline != h->cfg.pipeline; /* the tracker thread reads the ring */
 	hed_close_io(h);
 	h->cfg = nc;
 	if (resize) {

@@ -86,20 +86,26 @@ static void hed_solve_options(const struct hed *h, he_solve_options *o)
 }
 
 /* The worker's options from the configuration. */
+void hed_sfm_config(const struct hed *h, he_sfm_options *o, he_camera *cam, int *have_cam)
+{
+	he_sfm_options_init(o);
+	o->seed = h->cfg.seed;
+	o->threads = h->cfg.sfm_threads;
+	/* the tolerance is in the device's pixels; the SfM sees the delivered ones */
+	o->pp_tolerance_px =
+	    h->cfg.pp_tolerance_px / (h->cam_geom.scale > 1 ? h->cam_geom.scale : 1);
+	*cam = h->intrinsics;
+	*have_cam = h->have_intrinsics;
+}
+
 static void hed_job_options(const struct hed *h, struct work_job *job, size_t n_frames)
 {
 	hed_solve_options(h, &job->solve);
-	he_sfm_options_init(&job->sfm);
-	job->sfm.seed = h->cfg.seed;
-	job->sfm.threads = h->cfg.sfm_threads;
-	/* the tolerance is in the device's pixels; the SfM sees the delivered ones */
-	job->sfm.pp_tolerance_px =
-	    h->cfg.pp_tolerance_px / (h->cam_geom.scale > 1 ? h->cam_geom.scale : 1);
+	hed_sfm_config(h, &job->sfm, &job->camera, &job->have_camera);
 	if ((size_t)job->sfm.max_frames < n_frames) {
 		job->sfm.max_frames = (int)n_frames;
 	}
-	job->camera = h->intrinsics;
-	job->have_camera = h->have_intrinsics;
+	job->bgt = h->bgt;
 	job->refine = h->cfg.refine;
 	job->min_frames = HED_MIN_FRAMES; /* the same floor as hed_start's pairing */
 }
@@ -345,6 +351,23 @@ void hed_on_work_done(struct hed *h)
 	}
 	if (oc == ST_NOT_VALID && st_current(h->st)) {
 		snprintf(note, sizeof(note), "the current calibration stays in use");
+	}
+	if (o.pipelined) {
+		hed_log(
+		    LOG_INFO,
+		    "calibration (command %lld): pipelined: %d of the window's frames tracked as "
+		    "they came, %d after the command (%.0f ms), %d skipped while the scope was "
+		    "still, %d lost; %.0f ms of tracking in all",
+		    (long long)h->job_seq, o.bgt.frames_tracked - o.bgt.frames_caught_up,
+		    o.bgt.frames_caught_up, o.bgt.caught_up_ms, o.bgt.frames_still,
+		    o.bgt.frames_lost, o.bgt.track_ms);
+	} else if (h->bgt) {
+		hed_log(
+		    LOG_INFO,
+		    "calibration (command %lld): the pipelined tracking did not cover the window "
+		    "(restarted inside it, or other options): its frames were tracked after the "
+		    "command",
+		    (long long)h->job_seq);
 	}
 	if (o.frames_decoded > 0) {
 		hed_log(

@@ -7,6 +7,7 @@
 
 #include <stdint.h>
 
+#include "daemon/bgtrack.h"
 #include "daemon/config.h"
 #include "daemon/hed_check.h"
 #include "daemon/hed.h"
@@ -104,6 +105,7 @@ struct hed {
 	struct con_hotplug *hotplug;
 	struct pub *pub;
 	struct work *work;
+	struct bgt *bgt; /* pipelined tracking (NULL: [calibration] pipeline = 0) */
 	struct st *st;
 	he_camera intrinsics;      /* for the solver: at the delivered frame size */
 	he_camera intrinsics_file; /* as read from [camera] intrinsics */
@@ -197,5 +199,8 @@ void hed_reload(struct hed *h);
 
 /* hed.c: builds the st_config of the current configuration. */
 void hed_st_config(const struct cfg *c, struct st_config *ret);
+
+/* The structure-from-motion options and intrinsics of a job now (hed_calib.c). */
+void hed_sfm_config(const struct hed *h, he_sfm_options *o, he_camera *cam, int *have_cam);
 
 #endif

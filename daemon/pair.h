@@ -53,6 +53,10 @@ struct pair_frame {
 	enum pair_format format;
 	int scale;            /* PAIR_JPEG: the JPEG's downscale factor, else 1 */
 	uint32_t payload_len; /* bytes after the header: width*height for PAIR_GRAY */
+	/* the tracker's newest pose when the frame was kept (pipelined tracking
+	   skips frames the marker did not move for, bgtrack.h) */
+	int trk_known; /* 0: no pose within max_gap_s of the frame */
+	double trk_p[3], trk_q[4];
 };
 
 /* Payload of a ring frame record (gray pixels or the JPEG). */

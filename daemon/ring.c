@@ -1,5 +1,5 @@
 /*
- * ring.c: preallocated single-producer rings with a reader pin (ring.h).
+ * ring.c: preallocated single-producer rings with reader pins (ring.h).
  */
 #include <errno.h>
 #include <stdatomic.h>
@@ -12,7 +12,8 @@ struct ring {
 	size_t elem_size;
 	size_t capacity;
 	_Atomic uint64_t head; /* release-stored by the producer at commit */
-	_Atomic uint64_t pin;  /* RING_NO_PIN or the oldest index the reader needs */
+	/* per reader: RING_NO_PIN or the oldest index it needs */
+	_Atomic uint64_t pin[RING_READERS];
 	_Atomic uint64_t dropped;
 	unsigned char *data; /* capacity * elem_size bytes */
 };
@@ -39,7 +40,9 @@ struct ring *ring_new(size_t elem_size, size_t capacity)
 	r->elem_size = elem_size;
 	r->capacity = capacity;
 	atomic_init(&r->head, 0);
-	atomic_init(&r->pin, RING_NO_PIN);
+	for (int k = 0; k < RING_READERS; k++) {
+		atomic_init(&r->pin[k], RING_NO_PIN);
+	}
 	atomic_init(&r->dropped, 0);
 	/* Zeroed, all allocated now. Not resident yet: GCC turns malloc +
 	 * memset into calloc, whose fresh pages fault in at their first write,
@@ -84,11 +87,12 @@ uint64_t ring_tail(const struct ring *r)
 void *ring_reserve(struct ring *r)
 {
 	uint64_t h = atomic_load_explicit(&r->head, memory_order_relaxed);
-	uint64_t pin = atomic_load_explicit(&r->pin, memory_order_acquire);
-
-	if (pin != RING_NO_PIN && h >= pin + r->capacity) {
-		atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);
-		return NULL;
+	for (int k = 0; k < RING_READERS; k++) {
+		uint64_t pin = atomic_load_explicit(&r->pin[k], memory_order_acquire);
+		if (pin != RING_NO_PIN && h >= pin + r->capacity) {
+			atomic_fetch_add_explicit(&r->dropped, 1, memory_order_relaxed);
+			return NULL;
+		}
 	}
 	return r->data + (size_t)(h % r->capacity) * r->elem_size;
 }
@@ -112,16 +116,25 @@ void *ring_get(const struct ring *r, uint64_t i)
 
 int ring_pin(struct ring *r, uint64_t i)
 {
+	return ring_pin_reader(r, 0, i);
+}
+
+int ring_pin_reader(struct ring *r, int reader, uint64_t i)
+{
+	if (reader < 0 || reader >= RING_READERS) {
+		return -EINVAL;
+	}
+	_Atomic uint64_t *pin = &r->pin[reader];
 	if (i == RING_NO_PIN) {
-		atomic_store_explicit(&r->pin, RING_NO_PIN, memory_order_release);
+		atomic_store_explicit(pin, RING_NO_PIN, memory_order_release);
 		return 0;
 	}
 	/* The producer may be writing record head (slot head % capacity)
 	 * right now: pin first, then verify that i is above that slot's
 	 * previous record, and undo if it was too late. */
-	uint64_t old = atomic_exchange_explicit(&r->pin, i, memory_order_acq_rel);
+	uint64_t old = atomic_exchange_explicit(pin, i, memory_order_acq_rel);
 	if (i + r->capacity <= ring_head(r) && (old == RING_NO_PIN || old > i)) {
-		atomic_store_explicit(&r->pin, old, memory_order_release);
+		atomic_store_explicit(pin, old, memory_order_release);
 		return -ERANGE;
 	}
 	return 0;
@@ -129,7 +142,7 @@ int ring_pin(struct ring *r, uint64_t i)
 
 uint64_t ring_pinned(const struct ring *r)
 {
-	return atomic_load_explicit(&r->pin, memory_order_acquire);
+	return atomic_load_explicit(&r->pin[0], memory_order_acquire);
 }
 
 uint64_t ring_dropped(const struct ring *r)

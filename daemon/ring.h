@@ -1,9 +1,10 @@
 /*
  * ring.h: preallocated single-producer rings of fixed-size records.
  *
- * The capture path (main thread) appends; a reader may pin the oldest index
- * it still needs (the worker thread feeding frames to SfM), and the producer
- * then refuses to overwrite it: ring_reserve() returns NULL and the record is
+ * The capture path (main thread) appends; each of RING_READERS readers may
+ * pin the oldest index it still needs (reader 0: the worker thread feeding a
+ * window's frames to SfM; reader 1: the pipelined tracker, bgtrack.h), and
+ * the producer then refuses to overwrite it: ring_reserve() returns NULL and the record is
  * counted as dropped, so capture never waits. Indices count records since
  * the ring was made (uint64_t, never wrap in practice); record i lives in
  * slot i % capacity while head - capacity <= i < head.
@@ -25,6 +26,7 @@ extern "C" {
 struct ring;
 
 #define RING_NO_PIN UINT64_MAX
+#define RING_READERS 2
 
 /* Makes a ring of capacity records of elem_size bytes, all allocated now (NULL: ENOMEM/EINVAL). */
 struct ring *ring_new(size_t elem_size, size_t capacity);
@@ -62,7 +64,10 @@ void *ring_get(const struct ring *r, uint64_t i);
  */
 int ring_pin(struct ring *r, uint64_t i);
 
-/* Current pin, RING_NO_PIN if none. */
+/* The same for reader 0 <= reader < RING_READERS (ring_pin is reader 0); -EINVAL for another. */
+int ring_pin_reader(struct ring *r, int reader, uint64_t i);
+
+/* Reader 0's pin, RING_NO_PIN if none. */
 uint64_t ring_pinned(const struct ring *r);
 
 /* Records refused by ring_reserve() because of a pin. */

@@ -171,16 +171,40 @@ static void work_run(struct work *w)
 	char why[sizeof(o->result.reason)];
 
 	memset(o, 0, sizeof(*o));
-	sfm = he_sfm_new(&j->sfm, j->have_camera ? &j->camera : NULL);
-	if (!sfm) {
-		work_fail(o, "out of memory for structure-from-motion");
-		goto out;
+	if (j->bgt) {
+		/* the tracks of the frames as they came (bgtrack.h); NULL: track them here */
+		sfm = bgt_window(j->bgt, j->first, j->end, j->base_ns, &j->sfm,
+		                 j->have_camera ? &j->camera : NULL, &o->bgt);
 	}
-	if (work_feed(w, sfm) < 0) {
-		work_fail(o, "cancelled: handeyed is stopping");
-		goto out;
+	if (sfm) {
+		o->pipelined = 1;
+		o->frames_fed = o->bgt.frames_tracked;
+		o->frames_decoded = o->bgt.frames_decoded;
+		o->frames_undecoded = o->bgt.frames_undecoded;
+		o->decode_ms = o->bgt.decode_ms;
+		o->undecoded_seq = o->bgt.undecoded_seq;
+		snprintf(o->undecoded_why, sizeof(o->undecoded_why), "%s", o->bgt.undecoded_why);
+	} else {
+		sfm = he_sfm_new(&j->sfm, j->have_camera ? &j->camera : NULL);
+		if (!sfm) {
+			work_fail(o, "out of memory for structure-from-motion");
+			goto out;
+		}
+		if (work_feed(w, sfm) < 0) {
+			work_fail(o, "cancelled: handeyed is stopping");
+			goto out;
+		}
 	}
 	ring_pin(j->frames, RING_NO_PIN);
+	if (o->frames_fed < j->min_frames && o->bgt.frames_still > o->frames_undecoded) {
+		snprintf(
+		    why, sizeof(why),
+		    "the scope was still for %d of the window's %d frames (%d moved), at least "
+		    "%d needed: move the scope while it looks at the scene",
+		    o->bgt.frames_still, (int)(j->end - j->first), o->frames_fed, j->min_frames);
+		work_fail(o, why);
+		goto out;
+	}
 	if (o->frames_fed < j->min_frames) {
 		snprintf(why, sizeof(why),
 		         "only %d of %d frames decoded and usable (%d did not decode: %.80s), "

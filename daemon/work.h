@@ -18,6 +18,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "daemon/bgtrack.h"
 #include "daemon/ring.h"
 #include "solver/handeye.h"
 
@@ -37,6 +38,7 @@ struct work_job {
 	he_sfm_options sfm;
 	he_camera camera; /* intrinsics, if have_camera */
 	int have_camera;
+	struct bgt *bgt;       /* pipelined tracking to take the window's tracks from (or NULL) */
 	int refine;            /* run he_sfm_refine after he_solve */
 	char report_dir[4096]; /* write the calibration report there ("" : none) */
 };
@@ -53,6 +55,8 @@ struct work_out {
 	uint32_t undecoded_seq;  /* the first of those: its camera sequence number */
 	char undecoded_why[120]; /* and the decoder's message */
 	double elapsed_ms;       /* SfM + hand-eye wall time */
+	int pipelined;           /* the window's tracks came from the pipelined tracker */
+	struct bgt_stats bgt;    /* what it did for the window (bgt_window) */
 	int segments_used;       /* reconstruction segments in the solve (he_sfm_solve) */
 	int frames_solved;       /* eye poses in the solve, all segments */
 	int report_written;      /* the report is in job.report_dir */

@@ -428,6 +428,24 @@ const char *he_sfm_errmsg(const he_sfm *s);
 int he_sfm_add_frame(he_sfm *s, const he_image *img);
 
 /*
+ * Pipelined tracking (docs/pipeline.md): a live caller adds frames as they
+ * come and keeps s bounded by dropping those before time t; the features
+ * alive go on being tracked. Returns the number of frames dropped, or
+ * -EINVAL. A reconstruction held by s is dropped with them.
+ */
+int he_sfm_forget_before(he_sfm *s, double t);
+
+/*
+ * A new handle over the frames of s with time in [t0, t1], their times
+ * moved by -t_shift, and s's options and camera: their tracks are clipped
+ * to them, as if tracking had started at the first with the features then
+ * alive. Ready for he_sfm_run, he_sfm_solve and he_sfm_refine; s is not
+ * changed and goes on. *ret_n (may be NULL): frames taken. NULL on bad
+ * arguments or ENOMEM. Free with he_sfm_free.
+ */
+he_sfm *he_sfm_window(const he_sfm *s, double t0, double t1, double t_shift, size_t *ret_n);
+
+/*
  * Reconstructs the camera trajectory from the frames added so far. Fills up
  * to cap poses T_world_camera (one per registered frame, in time order),
  * *ret_n, and *ret_summary (may be NULL). -ENODATA if nothing could be

@@ -84,7 +84,8 @@ struct SpeedInterval {
 	int block;
 };
 
-// The eye's speed intervals: gap-free (max_gap_s), within one segment (seg:
+// The eye's speed intervals: gap-free (no spacing over max_gap_s and 2.5 times
+// the median spacing), within one segment (seg:
 // each pose's segment number, non-decreasing; NULL: one segment), without
 // the gross outlier poses (their detour angle). The report's figures use the
 // same measure as estimate_offset.

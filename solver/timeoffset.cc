@@ -47,6 +47,13 @@ const double OFS_CLIP_SIGMAS = 6;
 // Smallest detour that flags an eye pose as a gross outlier: 2 deg is over 4
 // sigma of the detour noise of the noise model (0.3 deg per axis per pose).
 const double OFS_DETOUR_FLOOR_RAD = 2.0 * M_PI / 180;
+// A gap in the eye stream is an interval over this many times its median
+// spacing (or over max_gap_s, the hand's interpolation limit, if that is
+// longer): a camera kept at a lower rate (the daemon's keep rate on a loaded
+// machine, a 10 fps camera) has frames 0.1 s apart and more without any break
+// in the chain, while a frame the SfM dropped or a lost chain leaves an
+// interval of at least two spacings.
+const double OFS_GAP_SPACINGS = 2.5;
 
 using Interval = he::SpeedInterval;
 
@@ -247,12 +254,19 @@ std::vector<SpeedInterval> eye_speed_intervals(const std::vector<he_pose> &eye, 
 	std::vector<char> bad = flag_outliers(eye, seg);
 	std::vector<SpeedInterval> iv;
 	size_t n = eye.size();
+	std::vector<double> dt;
+	for (size_t k = 0; k + 1 < n; k++) {
+		if (eye[k + 1].t > eye[k].t) {
+			dt.push_back(eye[k + 1].t - eye[k].t);
+		}
+	}
+	double gap_s =
+	    dt.empty() ? max_gap_s : std::max(max_gap_s, OFS_GAP_SPACINGS * median_of(dt));
 	for (size_t k = 0; k + 1 < n; k++) {
 		size_t j = k + 1;
 		bool gap = false;
 		while (j < n && !gap) {
-			gap =
-			    eye[j].t - eye[j - 1].t > max_gap_s || seg_of(seg, j) != seg_of(seg, k);
+			gap = eye[j].t - eye[j - 1].t > gap_s || seg_of(seg, j) != seg_of(seg, k);
 			if (gap || eye[j].t - eye[k].t >= OFS_BASELINE_S) {
 				break;
 			}

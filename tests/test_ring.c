@@ -5,7 +5,8 @@
  * frame/pose pairing across gaps and low quality, and motion coverage; ring
  * records holding JPEG payloads (deferred decoding): pairing reads only
  * their headers, and the worker (daemon/work.h) decodes them, skipping and
- * counting one that does not decode.
+ * counting one that does not decode; the pipelined tracker
+ * (daemon/bgtrack.h) gives the worker the same tracks, and skips a still scope.
  */
 #include <check.h>
 #include <errno.h>
@@ -16,6 +17,7 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "daemon/pair.h"
 #include "daemon/ring.h"
@@ -410,8 +412,12 @@ static void wk_rings(struct ring **ret_jpeg, struct ring **ret_gray, int64_t t0)
 	*ret_gray = rg;
 }
 
-/* Runs one job over all of frames with min_frames; hand poses translate along x. */
-static void wk_run(struct ring *frames, int64_t t0, int min_frames, struct work_out *o)
+/*
+ * Runs one job over the frames [first, head) with min_frames, their tracks
+ * from bg if not NULL; hand poses translate along x.
+ */
+static void wk_run_from(struct ring *frames, struct bgt *bg, uint64_t first, int64_t t0,
+                        int min_frames, struct work_out *o)
 {
 	size_t px = (size_t)(WK_SW / WK_SCALE) * (WK_SH / WK_SCALE);
 	size_t nh = (size_t)(WK_N / WK_HZ * WK_HAND_HZ) + WK_HAND_HZ;
@@ -427,15 +433,16 @@ static void wk_run(struct ring *frames, int64_t t0, int min_frames, struct work_
 		hand[i].q[0] = 1;
 	}
 	struct work_job job = {.frames = frames,
-	                       .first = 0,
+	                       .first = first,
 	                       .end = ring_head(frames),
 	                       .base_ns = t0,
-	                       .min_frames = min_frames};
+	                       .min_frames = min_frames,
+	                       .bgt = bg};
 	he_solve_options_init(&job.solve);
 	he_sfm_options_init(&job.sfm);
 	job.sfm.threads = 1;
 	job.sfm.seed = 1;
-	ck_assert_int_eq(ring_pin(frames, 0), 0);
+	ck_assert_int_eq(ring_pin(frames, first), 0);
 	ck_assert_int_eq(work_submit(w, &job, nh), 0);
 	struct pollfd p = {.fd = work_fd(w), .events = POLLIN};
 	int got = 0;
@@ -446,6 +453,11 @@ static void wk_run(struct ring *frames, int64_t t0, int min_frames, struct work_
 	ck_assert_int_eq(got, 1);
 	ck_assert_uint_eq(ring_pinned(frames), RING_NO_PIN);
 	work_free(w);
+}
+
+static void wk_run(struct ring *frames, int64_t t0, int min_frames, struct work_out *o)
+{
+	wk_run_from(frames, NULL, 0, t0, min_frames, o);
 }
 
 /*
@@ -491,6 +503,142 @@ START_TEST(worker_decodes_jpeg)
 	ck_assert_int_eq(of.sfm.frames_in, 0); /* no SfM ran */
 	ring_free(rj);
 	ring_free(rg);
+}
+END_TEST
+
+/*
+ * A ring fed record by record from src (the frames captured one by one) while
+ * a pipelined tracker follows it; the tracker's pose of frame k is at
+ * k * step_mm along x (0: the scope still). Returns when the tracker has
+ * looked at every frame.
+ */
+static struct ring *wk_pipeline(const struct ring *src, double step_mm, struct bgt **ret_bg)
+{
+	size_t px = (size_t)(WK_SW / WK_SCALE) * (WK_SH / WK_SCALE);
+	size_t cap = (size_t)WK_SW * WK_SH * 4 + 4096;
+	struct ring *r = ring_new(sizeof(struct pair_frame) + cap, WK_N + 1);
+	struct bgt *bg = bgt_new(r, px);
+	ck_assert_ptr_nonnull(bg);
+	struct bgt_config c;
+	memset(&c, 0, sizeof(c));
+	he_sfm_options_init(&c.sfm);
+	c.sfm.threads = 1;
+	c.sfm.seed = 1;
+	c.keep_s = 100;
+	c.still_deg = 0.5;
+	c.still_mm = 1.0;
+	for (uint64_t k = 0; k < ring_head(src); k++) {
+		const struct pair_frame *f = ring_get(src, k);
+		struct pair_frame *d = ring_reserve(r);
+		ck_assert_ptr_nonnull(d);
+		memcpy(d, f, sizeof(*f) + f->payload_len);
+		d->trk_known = 1;
+		d->trk_q[0] = 1;
+		d->trk_q[1] = d->trk_q[2] = d->trk_q[3] = 0;
+		d->trk_p[0] = 1e-3 * step_mm * (double)k;
+		d->trk_p[1] = d->trk_p[2] = 0;
+		ring_commit(r);
+		bgt_configure(bg, &c);
+		bgt_kick(bg);
+		/* capture at a pace the tracker keeps (the ring is only WK_N + 1 long) */
+		struct bgt_totals t = {0};
+		for (int i = 0; i < 400; i++) {
+			bgt_totals(bg, &t);
+			if (t.tracked + t.still + t.undecoded + t.lost > k) {
+				break;
+			}
+			usleep(5000);
+		}
+	}
+	struct bgt_totals t = {0};
+	bgt_totals(bg, &t);
+	ck_assert_uint_eq(t.tracked + t.still + t.undecoded + t.lost, ring_head(src));
+	ck_assert_uint_eq(t.lost, 0);
+	*ret_bg = bg;
+	return r;
+}
+
+/*
+ * Pipelined tracking: the frames tracked as they came give the job the very
+ * tracks it would have made itself (the same SfM input, so the same
+ * deterministic outcome), with nothing left to track after the command; a
+ * window that starts in the middle is served from the same state (20
+ * frames); a still scope is not tracked (its frames skipped and counted) and
+ * the job says why it cannot calibrate.
+ */
+START_TEST(worker_pipelined)
+{
+	int64_t t0 = 1000 * NS;
+	struct ring *rj = NULL, *rg = NULL;
+	wk_rings(&rj, &rg, t0);
+	struct work_out oj, op, om, os;
+	wk_run(rj, t0, 20, &oj);
+	struct bgt *bg = NULL;
+	struct ring *rp = wk_pipeline(rj, 2.0, &bg);
+	wk_run_from(rp, bg, 0, t0, 20, &op);
+	ck_assert_int_eq(op.pipelined, 1);
+	ck_assert_int_eq(op.bgt.frames_caught_up, 0);
+	ck_assert_int_eq(op.bgt.frames_still, 0);
+	ck_assert_int_eq(op.frames_undecoded, 1);
+	ck_assert_uint_eq(op.undecoded_seq, WK_BAD);
+	ck_assert_int_eq(op.frames_decoded, WK_N - 1);
+	ck_assert_int_eq(op.frames_fed, oj.frames_fed);
+	ck_assert_int_eq(op.sfm.frames_in, oj.sfm.frames_in);
+	ck_assert_int_eq(op.sfm.frames_registered, oj.sfm.frames_registered);
+	ck_assert_int_eq(op.sfm.tracks, oj.sfm.tracks);
+	ck_assert_int_eq(op.sfm.points, oj.sfm.points);
+	ck_assert_int_eq(op.sfm.observations, oj.sfm.observations);
+	ck_assert_int_eq(op.result.status, oj.result.status);
+	ck_assert_str_eq(op.result.reason, oj.result.reason);
+	wk_run_from(rp, bg, 10, t0, 10, &om);
+	ck_assert_int_eq(om.pipelined, 1);
+	ck_assert_int_eq(om.frames_fed, WK_N - 10);
+	ck_assert_int_eq(om.sfm.frames_in, WK_N - 10);
+	ck_assert_int_eq(om.frames_undecoded, 0); /* WK_BAD is before the window */
+	bgt_free(bg);
+	ring_free(rp);
+
+	rp = wk_pipeline(rj, 0.0, &bg);
+	wk_run_from(rp, bg, 0, t0, 20, &os);
+	ck_assert_int_eq(os.pipelined, 1);
+	ck_assert_int_eq(os.bgt.frames_tracked, 1);
+	ck_assert_int_eq(os.bgt.frames_still, WK_N - 1);
+	ck_assert_int_eq(os.result.status, HE_STATUS_FAILED);
+	ck_assert_msg(strstr(os.result.reason, "the scope was still for 29 of the window's 30"),
+	              "%s", os.result.reason);
+	bgt_free(bg);
+	ring_free(rp);
+	ring_free(rj);
+	ring_free(rg);
+}
+END_TEST
+
+/* A second reader's pin holds the ring as the first one's does. */
+START_TEST(pin_two_readers)
+{
+	struct ring *r = ring_new(sizeof(uint64_t), 4);
+	for (uint64_t i = 0; i < 3; i++) {
+		*(uint64_t *)ring_reserve(r) = i;
+		ring_commit(r);
+	}
+	ck_assert_int_eq(ring_pin_reader(r, 2, 1), -EINVAL);
+	ck_assert_int_eq(ring_pin_reader(r, -1, 1), -EINVAL);
+	ck_assert_int_eq(ring_pin_reader(r, 1, 1), 0);
+	ck_assert_uint_eq(ring_pinned(r), RING_NO_PIN); /* reader 0's */
+	ck_assert_int_eq(ring_pin(r, 2), 0);
+	for (uint64_t i = 3; i < 5; i++) {
+		ck_assert_ptr_nonnull(ring_reserve(r));
+		ring_commit(r);
+	}
+	ck_assert_ptr_null(ring_reserve(r)); /* would overwrite 1, reader 1's */
+	ck_assert_int_eq(ring_pin_reader(r, 1, RING_NO_PIN), 0);
+	ck_assert_ptr_nonnull(ring_reserve(r)); /* overwrites 1; 2 is reader 0's */
+	ring_commit(r);
+	ck_assert_ptr_null(ring_reserve(r));
+	ck_assert_int_eq(ring_pin(r, RING_NO_PIN), 0);
+	ck_assert_ptr_nonnull(ring_reserve(r));
+	ck_assert_uint_eq(ring_dropped(r), 2);
+	ring_free(r);
 }
 END_TEST
 
@@ -544,6 +692,7 @@ static Suite *ring_suite(void)
 	tcase_set_timeout(tc, 30);
 	tcase_add_test(tc, push_get_wrap);
 	tcase_add_test(tc, pin_refuses_overwrite);
+	tcase_add_test(tc, pin_two_readers);
 	tcase_add_test(tc, lower_bound);
 	tcase_add_test(tc, producer_consumer_race);
 	tcase_add_test(tc, collect_window);
@@ -554,6 +703,7 @@ static Suite *ring_suite(void)
 	TCase *tw = tcase_create("worker");
 	tcase_set_timeout(tw, 60);
 	tcase_add_test(tw, worker_decodes_jpeg);
+	tcase_add_test(tw, worker_pipelined);
 	suite_add_tcase(s, tw);
 	return s;
 }

@@ -365,6 +365,80 @@ START_TEST(test_track_fast_with_drops)
 }
 END_TEST
 
+// Pipelined tracking: a tracker that forgets the frames before 20 after frame
+// 29 and goes on holds exactly what the window [20, 40) of a tracker that
+// forgot nothing holds (track_window): forgetting changes no later tracking.
+// Through the C API, he_sfm_forget_before / he_sfm_window count the frames
+// they drop and take, and refuse bad arguments.
+START_TEST(test_track_window_and_forget)
+{
+	cv::Mat tex = make_texture(W + 400, H, SEED + 2);
+	TrackerOptions to;
+	Tracker all(to), fg(to);
+	const int N = 40, CUT = 20, AT = 29;
+	std::vector<cv::Mat> frames;
+	cv::RNG rng(SEED);
+	for (int k = 0; k < N; k++) {
+		frames.push_back(
+		    shifted(tex, 7.0 * k, 2.0 * k, 1, 2.0, rng)(cv::Rect(0, 0, W, H)).clone());
+	}
+	for (int k = 0; k < N; k++) {
+		all.add(frames[k], k / 30.0);
+		fg.add(frames[k], k / 30.0);
+		if (k == AT) {
+			fg.forget_before(CUT);
+			ck_assert_int_eq((int)fg.set().frame_tracks.size(), AT + 1 - CUT);
+		}
+	}
+	TrackSet w = track_window(all.set(), CUT, N, nullptr);
+	const TrackSet &f = fg.set();
+	ck_assert_int_eq((int)f.frame_tracks.size(), N - CUT);
+	ck_assert_int_eq((int)w.tracks.size(), (int)f.tracks.size());
+	ck_assert(w.stamps == f.stamps);
+	long obs = 0;
+	for (size_t i = 0; i < w.tracks.size(); i++) {
+		ck_assert_int_eq(w.tracks[i].first, f.tracks[i].first);
+		ck_assert_int_eq((int)w.tracks[i].px.size(), (int)f.tracks[i].px.size());
+		for (size_t k = 0; k < w.tracks[i].px.size(); k++) {
+			ck_assert(w.tracks[i].px[k] == f.tracks[i].px[k]);
+		}
+		obs += (long)w.tracks[i].px.size();
+	}
+	for (int k = 0; k < N - CUT; k++) {
+		ck_assert(w.frame_tracks[k] == f.frame_tracks[k]);
+		for (int id : w.frame_tracks[k]) {
+			ck_assert(w.tracks[id].in(k));
+		}
+	}
+	ck_assert_int_gt((int)obs, 100 * (N - CUT)); // the window holds real tracks
+	// the C API
+	he_sfm *s = he_sfm_new(nullptr, nullptr);
+	ck_assert_ptr_nonnull(s);
+	for (int k = 0; k < N; k++) {
+		he_image im = {k / 30.0, W, H, (int)frames[k].step, frames[k].data};
+		ck_assert_int_eq(he_sfm_add_frame(s, &im), 0);
+	}
+	size_t n = 0;
+	he_sfm *win = he_sfm_window(s, 10 / 30.0, 29 / 30.0, 1.0, &n);
+	ck_assert_ptr_nonnull(win);
+	ck_assert_int_eq((int)n, 20);
+	ck_assert_ptr_null(he_sfm_window(s, 1.0, 0.5, 0, nullptr));
+	ck_assert_ptr_null(he_sfm_window(nullptr, 0, 1, 0, nullptr));
+	ck_assert_int_eq(he_sfm_forget_before(s, 10 / 30.0), 10);
+	ck_assert_int_eq(he_sfm_forget_before(s, 10 / 30.0), 0);
+	ck_assert_int_eq(he_sfm_forget_before(s, NAN), -EINVAL);
+	he_image next = {N / 30.0, W, H, (int)frames[0].step, frames[0].data};
+	ck_assert_int_eq(he_sfm_add_frame(s, &next), 0); // tracking goes on
+	// the window's last frame is at 29/30 - 1 s: before it refused, after it taken
+	he_image early = {-0.5, W, H, (int)frames[0].step, frames[0].data};
+	ck_assert_int_eq(he_sfm_add_frame(win, &early), -EINVAL);
+	early.t = 0;
+	ck_assert_int_eq(he_sfm_add_frame(win, &early), 0);
+	he_sfm_free(win);
+	he_sfm_free(s);
+}
+END_TEST
+
 // A saturated specular blob: no feature may sit on or next to it.
 START_TEST(test_track_specular_masked)
 {
@@ -1246,6 +1320,7 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_track_specular_masked);
 	tcase_add_test(t, test_track_fast_with_drops);
 	tcase_add_test(t, test_track_no_texture);
+	tcase_add_test(t, test_track_window_and_forget);
 	suite_add_tcase(s, t);
 	t = tcase_create("geometry");
 	tcase_set_timeout(t, 60);

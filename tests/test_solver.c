@@ -214,6 +214,32 @@ START_TEST(test_time_offset_recovered)
 }
 END_TEST
 
+/*
+ * An eye stream at 8 Hz (frames 0.125 s apart, more than max_gap_s = 0.1 s,
+ * the hand's interpolation limit: a camera kept at a low rate, as handeyed's
+ * frames on a loaded machine) is one gap-free stream: the offset is found
+ * (the eye's gaps are judged by its own spacing).
+ */
+START_TEST(test_time_offset_slow_eye)
+{
+	struct streams s;
+	make_streams(&s, 1, 17, 0.137);
+	s.so.eye_hz = 8;
+	generate(&s);
+	he_solve_options o;
+	he_solve_options_init(&o);
+	o.method = "dq-scale-sep";
+	he_result r = solve(&s, &o);
+	ck_assert_msg(r.status != HE_STATUS_FAILED, "failed: %s", r.reason);
+	double err = r.time_offset_s - 0.137;
+	ck_assert_msg(r.sigma_time_offset_s > 0 && r.sigma_time_offset_s < 0.01, "sigma %g",
+	              r.sigma_time_offset_s);
+	ck_assert_msg(fabs(err) < 4 * r.sigma_time_offset_s, "estimate %g (sigma %g)",
+	              r.time_offset_s, r.sigma_time_offset_s);
+	free_streams(&s);
+}
+END_TEST
+
 /* The same with 5 % gross outlier eye poses (10-30 deg): they are flagged by
  * their detour angle before the correlation, so the offset stays within its
  * sigma and under 5 ms. */
@@ -709,6 +735,7 @@ int main(void)
 	tcase_add_test(tc, test_noise_free_exact);
 	tcase_add_test(tc, test_time_offset_recovered);
 	tcase_add_test(tc, test_time_offset_outliers);
+	tcase_add_test(tc, test_time_offset_slow_eye);
 	tcase_add_test(tc, test_residual_matches_noise);
 	tcase_add_test(tc, test_vq_beats_all);
 	tcase_add_test(tc, test_gate);

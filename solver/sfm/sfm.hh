@@ -94,6 +94,12 @@ struct TrackSet {
 // with the sharpness below which a frame counts (0 for fewer than 3 frames).
 std::vector<char> blurred_frames(const TrackSet &ts, double *ret_thr, double *ret_median);
 
+// The frames [a, b) of ts renumbered from 0, every track clipped to them (a
+// track with no observation left is dropped), as if tracking had started at
+// frame a with the features then alive. Counters and the noise estimate are
+// ts's. ret_map (may be NULL): each old track id's new id, or -1.
+TrackSet track_window(const TrackSet &ts, int a, int b, std::vector<int> *ret_map);
+
 struct TrackerOptions {
 	int max_features = 400;
 	int min_distance_px = 10;    // between corners
@@ -115,6 +121,8 @@ class Tracker
 	explicit Tracker(const TrackerOptions &o);
 	// Tracks the features of the previous frame into img, re-detects.
 	void add(const cv::Mat &gray, double t);
+	// Drops the frames before frame n (track_window): the live tracks go on.
+	void forget_before(int n);
 	const TrackSet &set() const
 	{
 		return ts_;

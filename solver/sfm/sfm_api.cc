@@ -153,7 +153,8 @@ struct he_sfm {
 	int width = 0, height = 0;
 	double last_t = -INFINITY;
 	double track_ms = 0;
-	he::sfm::Recon recon; // of the last he_sfm_run (for he_sfm_refine)
+	std::vector<double> frame_ms; // tracking time of each frame held
+	he::sfm::Recon recon;         // of the last he_sfm_run (for he_sfm_refine)
 	bool have_recon = false;
 	// the tracks corrected for the rolling shutter, when the last he_sfm_run
 	// found one (recon was made from them)
@@ -298,9 +299,66 @@ extern "C" int he_sfm_add_frame(he_sfm *s, const he_image *img)
 		s->width = img->width;
 		s->height = img->height;
 		s->last_t = img->t;
-		s->track_ms += now_ms() - t0;
+		double ms = now_ms() - t0;
+		s->track_ms += ms;
+		s->frame_ms.push_back(ms);
 		return 0;
 	});
+}
+
+extern "C" int he_sfm_forget_before(he_sfm *s, double t)
+{
+	if (!s || std::isnan(t)) {
+		return -EINVAL;
+	}
+	return he::capi_guard(s->err, "forgetting frames failed", [&]() {
+		const std::vector<double> &st = s->tracker->set().stamps;
+		int n = (int)(std::lower_bound(st.begin(), st.end(), t) - st.begin());
+		if (n > 0) {
+			s->tracker->forget_before(n);
+			s->frame_ms.erase(s->frame_ms.begin(), s->frame_ms.begin() + n);
+			s->have_recon = false; // a reconstruction's frame numbers are gone
+			s->rs_applied = false;
+		}
+		return n;
+	});
+}
+
+extern "C" he_sfm *he_sfm_window(const he_sfm *s, double t0, double t1, double t_shift,
+                                 size_t *ret_n)
+{
+	if (!s || !(t0 <= t1) || !std::isfinite(t_shift)) {
+		return nullptr;
+	}
+	he_sfm *w = he_sfm_new(&s->opt, s->has_cam ? &s->cam : nullptr);
+	if (!w) {
+		return nullptr;
+	}
+	try {
+		const he::sfm::TrackSet &ts = s->tracker->set();
+		const std::vector<double> &st = ts.stamps;
+		int a = (int)(std::lower_bound(st.begin(), st.end(), t0) - st.begin());
+		int b = (int)(std::upper_bound(st.begin(), st.end(), t1) - st.begin());
+		he::sfm::TrackSet &ws = w->tracker->set();
+		ws = he::sfm::track_window(ts, a, b, nullptr);
+		for (double &x : ws.stamps) {
+			x -= t_shift;
+		}
+		w->width = s->width;
+		w->height = s->height;
+		w->last_t = ws.stamps.empty() ? -INFINITY : ws.stamps.back();
+		w->frame_ms.assign(s->frame_ms.begin() + a, s->frame_ms.begin() + b);
+		for (double ms : w->frame_ms) {
+			w->track_ms += ms;
+		}
+		if (ret_n) {
+			*ret_n = (size_t)(b - a);
+		}
+		return w;
+	} catch (...) {
+		he_sfm_free(w);
+		return nullptr;
+	}
 }
 
 namespace

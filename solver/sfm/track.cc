@@ -286,5 +286,72 @@ void Tracker::add(const cv::Mat &raw, double t)
 	prev_pyr_ = pyr;
 }
 
+void Tracker::forget_before(int n)
+{
+	int frames = (int)ts_.frame_tracks.size();
+	if (n <= 0 || frames == 0) {
+		return;
+	}
+	std::vector<int> map;
+	ts_ = track_window(ts_, std::min(n, frames), frames, &map);
+	std::vector<int> live;
+	for (int id : live_) {
+		if (map[id] >= 0) {
+			live.push_back(map[id]);
+		}
+	}
+	live_.swap(live);
+	if (ts_.frame_tracks.empty()) {
+		prev_pyr_.clear(); // everything forgotten: the next frame starts afresh
+		live_.clear();
+	}
+}
+
+TrackSet track_window(const TrackSet &ts, int a, int b, std::vector<int> *ret_map)
+{
+	int frames = (int)ts.frame_tracks.size();
+	a = std::max(0, std::min(a, frames));
+	b = std::max(a, std::min(b, frames));
+	TrackSet w;
+	w.width = ts.width;
+	w.height = ts.height;
+	w.corners_rejected_weak = ts.corners_rejected_weak;
+	w.noise_sigma = ts.noise_sigma;
+	w.lost_klt = ts.lost_klt;
+	w.lost_fb = ts.lost_fb;
+	w.lost_border = ts.lost_border;
+	w.lost_saturated = ts.lost_saturated;
+	w.stamps.assign(ts.stamps.begin() + a, ts.stamps.begin() + b);
+	if ((int)ts.sharpness.size() >= b) {
+		w.sharpness.assign(ts.sharpness.begin() + a, ts.sharpness.begin() + b);
+	}
+	w.frame_tracks.resize(b - a);
+	std::vector<int> map(ts.tracks.size(), -1);
+	for (size_t id = 0; id < ts.tracks.size(); id++) {
+		const Track &tr = ts.tracks[id];
+		int lo = std::max(tr.first, a), hi = std::min(tr.last(), b - 1);
+		if (lo > hi) {
+			continue;
+		}
+		Track c;
+		c.first = lo - a;
+		c.px.assign(tr.px.begin() + (lo - tr.first), tr.px.begin() + (hi - tr.first) + 1);
+		map[id] = (int)w.tracks.size();
+		w.tracks.push_back(std::move(c));
+	}
+	// per frame in the original order of its track ids (ids only grow)
+	for (int f = a; f < b; f++) {
+		for (int id : ts.frame_tracks[f]) {
+			if (map[id] >= 0) {
+				w.frame_tracks[f - a].push_back(map[id]);
+			}
+		}
+	}
+	if (ret_map) {
+		ret_map->swap(map);
+	}
+	return w;
+}
+
 } // namespace sfm
 } // namespace he
