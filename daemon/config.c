@@ -167,7 +167,7 @@ void cfg_defaults(struct cfg *c)
 	c->max_window_s = 25.0;
 	snprintf(c->state_dir, sizeof(c->state_dir), "/var/lib/handeyed");
 	c->seed = 1;
-	c->sfm_threads = 1;
+	c->sfm_threads = 2;
 	c->refine = 1;
 	c->pipeline = 1;
 	c->pipeline_still_deg = 0.5;

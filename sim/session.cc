@@ -169,7 +169,7 @@ FrameTiming plan_timing(const Plan &p, const PlanFrame &f)
 
 Rigid plan_camera(const Plan &p, double tau)
 {
-	Rigid C = p.motion.camera(tau);
+	Rigid C = p.motion.camera(p.opt.hold ? 0 : tau);
 	if (p.opt.still) {
 		C.R = p.motion.camera(0).R;
 	}

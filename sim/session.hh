@@ -44,14 +44,15 @@ struct SessionOptions {
 	MotionKind motion = MotionKind::free;
 	double time_offset_s = 0.03; // d, INTERFACES.md sign
 	double tracker_rate_hz = 60;
-	double occlusion = 0;             // fraction of tracker frames without the body
-	double occlusion_burst_s = 0.25;  // mean length of an occlusion
-	double drop = 0;                  // fraction of camera frames dropped
-	bool texture = true;              // false: flat albedo
-	bool still = false;               // true: the orientation of tau = 0 throughout
-	double read_noise = 0.004;        // sensor read noise, linear (1 = white)
-	double shot_noise = 0.0008;       // sensor shot noise variance per unit signal
-	double hand_pos_sigma_m = 1e-4;   // tracker position noise, per axis
+	double occlusion = 0;            // fraction of tracker frames without the body
+	double occlusion_burst_s = 0.25; // mean length of an occlusion
+	double drop = 0;                 // fraction of camera frames dropped
+	bool texture = true;             // false: flat albedo
+	bool still = false;              // true: the orientation of tau = 0 throughout
+	bool hold = false;              // true: the pose of tau = 0 throughout (a scope held still)
+	double read_noise = 0.004;      // sensor read noise, linear (1 = white)
+	double shot_noise = 0.0008;     // sensor shot noise variance per unit signal
+	double hand_pos_sigma_m = 1e-4; // tracker position noise, per axis
 	double hand_rot_sigma_deg = 0.05; // tracker rotation noise, per axis
 	double camera_jitter_s = 0.5e-3;  // std of the camera stamps' jitter
 	double net_latency_s = 2e-3;      // tracker -> capture latency (mean of a

@@ -161,6 +161,7 @@ void put_settings(Json &j, const Plan &p)
 	j.num("drop", o.drop);
 	j.boolean("texture", o.texture);
 	j.boolean("still", o.still);
+	j.boolean("hold", o.hold);
 	j.num("eye_read_noise", o.read_noise);
 	j.num("eye_shot_noise", o.shot_noise);
 	j.num("hand_pos_sigma_m", o.hand_pos_sigma_m);

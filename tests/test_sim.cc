@@ -15,7 +15,7 @@
 //  - the clocks: frames and poses are the motion at the instants the
 //    INTERFACES.md time-offset convention says;
 //  - occlusion and drop fractions within the binomial / Markov-chain spread;
-//  - --still and --no-texture do what they say; usage errors exit 2;
+//  - --still, --hold and --no-texture do what they say; usage errors exit 2;
 //  - what real hand-held video has: --sweep sets the median angular speed
 //    (the same path run faster); motion blur lowers the variance of the
 //    Laplacian by what the sharp image's own spectrum and the smear predict;
@@ -675,6 +675,20 @@ START_TEST(still_and_no_texture)
 	// but it moves: a translation-only session, not a frozen one.
 	ck_assert((p.frames.back().T_tracker_camera.t - p.frames[0].T_tracker_camera.t).norm() >
 	          1e-3);
+	// --hold: frozen, position and orientation (the marker by the tracker noise only)
+	SessionOptions oh = o;
+	oh.still = false;
+	oh.hold = true;
+	Plan ph(oh);
+	for (const PlanFrame &f : ph.frames) {
+		ck_assert(rot_angle(f.T_tracker_camera.R, ph.frames[0].T_tracker_camera.R) < 1e-12);
+		ck_assert((f.T_tracker_camera.t - ph.frames[0].T_tracker_camera.t).norm() < 1e-12);
+	}
+	double tbound = SIGMA_BOUND * 2 * std::sqrt(3.0) * oh.hand_pos_sigma_m;
+	for (const PlanTrack &t : ph.track) {
+		ck_assert(rot_angle(t.T_tracker_marker.R, ph.track[0].T_tracker_marker.R) < bound);
+		ck_assert((t.T_tracker_marker.t - ph.track[0].T_tracker_marker.t).norm() < tbound);
+	}
 	// --no-texture: the image's fine detail is a small fraction of the
 	// textured one (noiseless renders of the same view without the specular
 	// highlights, which move with the view and are no texture to track; what

@@ -75,7 +75,8 @@ class Builder
 	bool bridge(int k, int nb);
 	void triangulate_frame(int k, double min_angle_deg);
 	void add_keyframe(int k, bool refine_intr);
-	void collect(const std::vector<char> &cam_used, BAProblem &p);
+	void collect(const std::vector<char> &cam_used, const std::vector<char> &point_used,
+	             BAProblem &p);
 	void adjust(const std::vector<int> &free_cams, int iters, bool refine_intr);
 	void filter_outliers(const BAProblem &p);
 	void reresect_others();
@@ -280,13 +281,15 @@ void Builder::triangulate_frame(int k, double min_angle_deg)
 }
 
 // Every good observation of every point in the cameras marked used.
-void Builder::collect(const std::vector<char> &cam_used, BAProblem &p)
+// The observations of the points point_used in the cameras cam_used.
+void Builder::collect(const std::vector<char> &cam_used, const std::vector<char> &point_used,
+                      BAProblem &p)
 {
 	double cx = r_.intr.known ? r_.intr.cam.cx : r_.intr.cx;
 	double cy = r_.intr.known ? r_.intr.cam.cy : r_.intr.cy;
 	for (size_t tr = 0; tr < ts_.tracks.size(); tr++) {
 		int pt = r_.track_point[tr];
-		if (pt < 0) {
+		if (pt < 0 || !point_used[pt]) {
 			continue;
 		}
 		const Track &t = ts_.tracks[tr];
@@ -352,8 +355,12 @@ void Builder::filter_outliers(const BAProblem &p)
 	}
 }
 
-// Bundle adjustment with free_cams free and every other registered camera
-// that sees their points held; then outliers are marked.
+// Bundle adjustment of free_cams and the points they see, every other
+// registered camera that sees those points held; then outliers are marked.
+// A point no free camera sees is left out: all its cameras are held, so
+// nothing in this adjustment depends on it (a local adjustment used to carry
+// every point of the reconstruction, 15 000 observations for 8 free
+// cameras, and cost 0.5 s each).
 void Builder::adjust(const std::vector<int> &free_cams, int iters, bool refine_intr)
 {
 	std::vector<char> is_free(r_.cams.size(), 0), used(r_.cams.size(), 0);
@@ -390,7 +397,7 @@ void Builder::adjust(const std::vector<int> &free_cams, int iters, bool refine_i
 	p.huber_px = thresh_px();
 	p.max_iterations = iters;
 	p.threads = o_.threads;
-	collect(used, p);
+	collect(used, point_seen, p);
 	BAStats st = bundle_adjust(p);
 	r_.rms_px = st.rms_px;
 	r_.observations = (int)p.obs.size();

@@ -4,7 +4,7 @@
  * backend, the tracker.pcap sent over UDP by `handeye replay`, LCM on
  * loopback), sends "calibrate now" for a 20 s window at t = 21 s and
  * measures: latency from the command to the published result (floor
- * < 15 s), camera frames dropped by the daemon during the solve (floor 0),
+ * below), camera frames dropped by the daemon during the solve (floor 0),
  * and the daemon's resident memory (VmRSS now, VmHWM peak). Prints a table.
  *
  * Two cameras over the same session: the replay backend (PNG, gray in the
@@ -22,8 +22,17 @@
  * the solve, X within 1.0 deg / 10 mm and the offset within 10 ms of its
  * truth.json.
  *
- * bench_daemon [replay] [mjpeg] [decode] [real]: those parts only (default: all).
+ * Pipelining (docs/pipeline.md): calibrate now -> result is held to 5 s
+ * (issue 16; 8 s with another process keeping one core busy: part busy),
+ * the pipelined tracker thread ("hed-track") to <= 60 % of a core from
+ * t = 5 s to the command while the scope moves and to <= 2 % on a still
+ * session (part still); part peer runs the same with pipeline = 0 (the
+ * window tracked after the command) for comparison.
+ *
+ * bench_daemon [replay] [busy] [peer] [still] [mjpeg] [decode] [real]: those
+ * parts only (default: all).
  */
+#include <dirent.h>
 #include <errno.h>
 #include <linux/videodev2.h>
 #include <math.h>
@@ -46,7 +55,9 @@
 
 #define WINDOW_S 20.0
 #define SESSION_S 24
-#define FLOOR_LATENCY_S 15.0
+#define FLOOR_LATENCY_S 5.0      /* issue 16: calibrate now -> result, load <= 1 */
+#define FLOOR_LATENCY_BUSY_S 8.0 /* with another process keeping one core busy */
+#define STILL_S 16               /* the still session */
 #define CAPTURE_S 21
 #define RESULT_TIMEOUT_S 180.0
 #define MJPEG_QUALITY 85 /* as bench_capture's 1080p camera */
@@ -119,6 +130,45 @@ static double cpu_s(pid_t pid)
 		return -1;
 	}
 	return (double)(ut + st) / (double)sysconf(_SC_CLK_TCK);
+}
+
+static double mono_s(void);
+
+/* User + system CPU seconds so far of pid's thread named comm (the first), -1 if none. */
+static double task_cpu_s(pid_t pid, const char *comm)
+{
+	char path[400], buf[1024];
+	snprintf(path, sizeof(path), "/proc/%d/task", (int)pid);
+	DIR *d = opendir(path);
+	if (!d) {
+		return -1;
+	}
+	double out = -1;
+	struct dirent *e;
+	while (out < 0 && (e = readdir(d)) != NULL) {
+		if (e->d_name[0] == '.') {
+			continue;
+		}
+		snprintf(path, sizeof(path), "/proc/%d/task/%s/stat", (int)pid, e->d_name);
+		FILE *f = fopen(path, "r");
+		if (!f) {
+			continue;
+		}
+		size_t n = fread(buf, 1, sizeof(buf) - 1, f);
+		fclose(f);
+		buf[n] = '\0';
+		const char *l = strchr(buf, '('), *r = strrchr(buf, ')');
+		unsigned long ut = 0, st = 0;
+		if (!l || !r || (size_t)(r - l - 1) != strlen(comm) ||
+		    strncmp(l + 1, comm, strlen(comm)) ||
+		    sscanf(r + 2, "%*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %lu %lu", &ut,
+		           &st) != 2) {
+			continue;
+		}
+		out = (double)(ut + st) / (double)sysconf(_SC_CLK_TCK);
+	}
+	closedir(d);
+	return out;
 }
 
 /* Waits for a status or result; returns the message kind received (0: none). */
@@ -222,12 +272,25 @@ struct run_out {
 /* One run: the session, how long to capture before "calibrate now", the window. */
 struct run_in {
 	double capture_s, window_s;
-	double floor_latency_s;
+	double floor_latency_s;  /* 0: no floor (a peer, for comparison) */
+	const char *calibration; /* more [calibration] lines ("" : none) */
+	int busy_core;           /* another process keeps one core busy meanwhile */
+	int track_floor;         /* judge the pipelined tracker's share while the scope moves */
 };
 
-/* Runs the daemon on the session with the [camera] lines given; prints its rows. */
-static int measure(const char *label, const char *session, const char *camera, int port, int trk,
-                   const struct run_in *in, struct run_out *o)
+#define FLOOR_TRACK_MOVING 0.60 /* the pipelined tracker, share of one core */
+#define FLOOR_TRACK_STILL 0.02
+#define TRACK_FROM_S 5.0 /* its share is measured from here to the command */
+#define TRACK_THREAD "hed-track"
+
+/*
+ * Writes the daemon's configuration (the [camera] lines camera, more
+ * [calibration] lines calibration), starts the daemon (its log named by
+ * label) and the session's tracker.pcap replay over UDP. 0, or 1 if the
+ * configuration cannot be written.
+ */
+static int start_daemon(const char *label, const char *session, const char *camera,
+                        const char *calibration, int port, int trk, pid_t *ret_d, pid_t *ret_r)
 {
 	char conf[300], cmd[4096], log[300], url[128], pcap[300];
 	const char *b = bdir();
@@ -238,8 +301,8 @@ static int measure(const char *label, const char *session, const char *camera, i
 	    "rm -rf %s/e2e/bench_state && mkdir -p %s/e2e/bench_state && printf '[camera]\\n%s\\n"
 	    "intrinsics = %s/camera.yaml\\n[tracker]\\nport = %d\\nbind = 127.0.0.1\\n"
 	    "[lcm]\\nurl = %s\\n[calibration]\\nstate_dir = %s/e2e/bench_state\\n"
-	    "time_offset_range_s = 1.0\\nsfm_threads = 2\\n' > %s",
-	    b, b, camera, session, trk, url, b, conf);
+	    "time_offset_range_s = 1.0\\n%s' > %s",
+	    b, b, camera, session, trk, url, b, calibration ? calibration : "", conf);
 	if (system(cmd) != 0) {
 		return 1;
 	}
@@ -251,8 +314,26 @@ static int measure(const char *label, const char *session, const char *camera, i
 	snprintf(log, sizeof(log), "%s/e2e/bench_daemon.%s.log", b, label);
 	char *dargv[] = {daemon, "-c", conf, NULL};
 	char *rargv[] = {tool, "replay", pcap, "--to", to, NULL};
-	pid_t d = spawn(dargv, log);
-	pid_t r = spawn(rargv, "/dev/null");
+	*ret_d = spawn(dargv, log);
+	*ret_r = spawn(rargv, "/dev/null");
+	return 0;
+}
+
+/* Runs the daemon on the session with the [camera] lines given; prints its rows. */
+static int measure(const char *label, const char *session, const char *camera, int port, int trk,
+                   const struct run_in *in, struct run_out *o)
+{
+	char url[128];
+	snprintf(url, sizeof(url), "udpm://239.255.76.67:%d?ttl=0", port);
+	pid_t d, r;
+	if (start_daemon(label, session, camera, in->calibration, port, trk, &d, &r)) {
+		return 1;
+	}
+	pid_t busy = -1;
+	if (in->busy_core) {
+		char *bargv[] = {"/bin/sh", "-c", "while :; do :; done", NULL};
+		busy = spawn(bargv, "/dev/null");
+	}
 
 	struct pub *p;
 	char err[256];
@@ -261,7 +342,10 @@ static int measure(const char *label, const char *session, const char *camera, i
 		fprintf(stderr, "bench_daemon: %s\n", err);
 		return 1;
 	}
-	usleep((useconds_t)(in->capture_s * 1e6));
+	usleep((useconds_t)(TRACK_FROM_S * 1e6));
+	double trk0 = task_cpu_s(d, TRACK_THREAD), trk_t0 = mono_s();
+	usleep((useconds_t)((in->capture_s - TRACK_FROM_S) * 1e6));
+	double trk_share = (task_cpu_s(d, TRACK_THREAD) - trk0) / (mono_s() - trk_t0);
 	handeye_status_t *st = NULL;
 	handeye_result_t *res = NULL;
 	int64_t drops0 = -1, drops1 = -1;
@@ -309,14 +393,31 @@ static int measure(const char *label, const char *session, const char *camera, i
 	kill(r, SIGTERM);
 	waitpid(d, NULL, 0);
 	waitpid(r, NULL, 0);
+	if (busy > 0) {
+		kill(busy, SIGKILL);
+		waitpid(busy, NULL, 0);
+	}
 	pub_close(p);
 
-	int ok_lat = got == 1 && latency < in->floor_latency_s;
+	int ok_lat = got == 1 && (in->floor_latency_s <= 0 || latency < in->floor_latency_s);
+	int ok_trk = !in->track_floor || (trk0 >= 0 && trk_share <= FLOOR_TRACK_MOVING);
 	int ok_drop = drops0 >= 0 && drops1 == drops0;
+	char floor[32] = "";
+	if (in->floor_latency_s > 0) {
+		snprintf(floor, sizeof(floor), "< %.0f s", in->floor_latency_s);
+	}
 	printf("| %s: calibrate now -> HANDEYE_RESULT, %.0f s window (%d frames), status %s | "
-	       "%.2f s | < %.0f s | %s |\n",
-	       label, in->window_s, frames, status, latency, in->floor_latency_s,
-	       ok_lat ? "ok" : "MISSED");
+	       "%.2f s | %s | %s |\n",
+	       label, in->window_s, frames, status, latency, floor,
+	       ok_lat ? (floor[0] ? "ok" : "peer") : "MISSED");
+	if (trk0 >= 0) {
+		printf("| %s: pipelined tracker thread while the scope moves (t = %.0f-%.0f s) | "
+		       "%.0f %% "
+		       "of a core | %s | %s |\n",
+		       label, TRACK_FROM_S, in->capture_s, 100 * trk_share,
+		       in->track_floor ? "<= 60 %" : "",
+		       in->track_floor ? (ok_trk ? "ok" : "MISSED") : "");
+	}
 	printf("| %s: of which decoding (if deferred) + SfM + hand-eye in the worker | %.2f s | | "
 	       "|\n",
 	       label, solve_ms / 1000.0);
@@ -329,8 +430,37 @@ static int measure(const char *label, const char *session, const char *camera, i
 	       label, rss_before, rss);
 	printf("| %s: peak resident memory (VmHWM) | %.0f MiB | | |\n", label, hwm);
 	fflush(stdout);
-	o->ok = ok_lat && ok_drop;
+	o->ok = ok_lat && ok_drop && ok_trk;
 	return 0;
+}
+
+/*
+ * The pipelined tracker's share of a core while the scope is still: the
+ * daemon on a still session (`handeye simulate --hold`), from TRACK_FROM_S
+ * to the session's end less 2 s. No calibration.
+ */
+static int measure_still(const char *session, double session_s, int port, int trk)
+{
+	char cam[400];
+	snprintf(cam, sizeof(cam), "source = replay:%s", session);
+	pid_t d, r;
+	if (start_daemon("still", session, cam, "", port, trk, &d, &r)) {
+		return 1;
+	}
+	usleep((useconds_t)(TRACK_FROM_S * 1e6));
+	double c0 = task_cpu_s(d, TRACK_THREAD), t0 = mono_s();
+	usleep((useconds_t)((session_s - 2 - TRACK_FROM_S) * 1e6));
+	double share = (task_cpu_s(d, TRACK_THREAD) - c0) / (mono_s() - t0);
+	kill(d, SIGTERM);
+	kill(r, SIGTERM);
+	waitpid(d, NULL, 0);
+	waitpid(r, NULL, 0);
+	int ok = c0 >= 0 && share <= FLOOR_TRACK_STILL;
+	printf("| still scope (`simulate --hold`): pipelined tracker thread (t = %.0f-%.0f s) | "
+	       "%.1f %% of a core | <= 2 %% | %s |\n",
+	       TRACK_FROM_S, session_s - 2, 100 * share, ok ? "ok" : "MISSED");
+	fflush(stdout);
+	return !ok;
 }
 
 static double thread_cpu_s(void)
@@ -410,6 +540,23 @@ static int measure_decode(void)
 	free(rgb);
 	free(gray);
 	return bad ? 1 : 0;
+}
+
+/* Simulates a session of duration_s at 30 fps into dir with the options given, unless it is there.
+ */
+static int simulate(const char *dir, const char *opts, int duration_s)
+{
+	char cmd[1024];
+	const char *b = bdir();
+	snprintf(cmd, sizeof(cmd),
+	         "test -f %s/truth.json || { rm -rf %s; mkdir -p %s/e2e/sessions && "
+	         "%s/bin/handeye simulate %s %s --duration %d --fps 30 > /dev/null; }",
+	         dir, dir, b, b, dir, opts, duration_s);
+	if (system(cmd) != 0) {
+		fprintf(stderr, "bench_daemon: cannot simulate %s\n", dir);
+		return -1;
+	}
+	return 0;
 }
 
 /* 1 if part is asked for on the command line (or nothing is). */
@@ -533,28 +680,56 @@ static int wanted(int argc, char **argv, const char *part)
 
 int main(int argc, char **argv)
 {
-	char session[256], cmd[4096], rec[300], cam[700];
+	char session[256], rec[300], cam[700];
 	const char *b = bdir();
 	int port = 21000 + getpid() % 1000, trk = 23000 + getpid() % 1000, rc = 0;
 	struct run_out o = {0};
-	struct run_in in = {
-	    .capture_s = CAPTURE_S, .window_s = WINDOW_S, .floor_latency_s = FLOOR_LATENCY_S};
+	struct run_in in = {.capture_s = CAPTURE_S,
+	                    .window_s = WINDOW_S,
+	                    .floor_latency_s = FLOOR_LATENCY_S,
+	                    .calibration = "",
+	                    .track_floor = 1};
 	snprintf(session, sizeof(session), "%s/e2e/sessions/bench24", b);
 	if (system("ip route add 224.0.0.0/4 dev lo 2>/dev/null; true") != 0) {
 		return 1;
 	}
-	snprintf(cmd, sizeof(cmd),
-	         "test -f %s/truth.json || { rm -rf %s; mkdir -p %s/e2e/sessions && "
-	         "%s/bin/handeye simulate %s --seed 3 --duration %d --fps 30 > /dev/null; }",
-	         session, session, b, b, session, SESSION_S);
-	if (system(cmd) != 0) {
-		fprintf(stderr, "bench_daemon: cannot simulate %s\n", session);
+	if (simulate(session, "--seed 3", SESSION_S) < 0) {
 		return 1;
 	}
 	printf("| measure | value | floor | |\n|---|---|---|---|\n");
 	if (wanted(argc, argv, "replay")) {
 		snprintf(cam, sizeof(cam), "source = replay:%s", session);
 		rc |= measure("replay (PNG, gray ring)", session, cam, port, trk, &in, &o) || !o.ok;
+	}
+	if (wanted(argc, argv, "busy")) {
+		/* the same with another process keeping one core busy */
+		struct run_in bi = in;
+		bi.busy_core = 1;
+		bi.floor_latency_s = FLOOR_LATENCY_BUSY_S;
+		bi.track_floor = 0;
+		snprintf(cam, sizeof(cam), "source = replay:%s", session);
+		rc |= measure("replay, one core kept busy", session, cam, port + 3, trk + 3, &bi,
+		              &o) ||
+		      !o.ok;
+	}
+	if (wanted(argc, argv, "peer")) {
+		/* the peer: the same without pipelining (the window tracked after the command) */
+		struct run_in pi = in;
+		pi.calibration = "pipeline = 0\\n";
+		pi.floor_latency_s = 0;
+		pi.track_floor = 0;
+		snprintf(cam, sizeof(cam), "source = replay:%s", session);
+		rc |= measure("peer: replay, pipeline = 0", session, cam, port + 4, trk + 4, &pi,
+		              &o) ||
+		      !o.ok;
+	}
+	if (wanted(argc, argv, "still")) {
+		char still[256];
+		snprintf(still, sizeof(still), "%s/e2e/sessions/bench_still", b);
+		if (simulate(still, "--seed 4 --hold", STILL_S) < 0) {
+			return 1;
+		}
+		rc |= measure_still(still, STILL_S, port + 5, trk + 5);
 	}
 	if (wanted(argc, argv, "mjpeg")) {
 		snprintf(rec, sizeof(rec), "%s/e2e/bench24_mjpg.rec", b);

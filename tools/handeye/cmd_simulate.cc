@@ -18,7 +18,8 @@ namespace
 const char kUsage[] =
     "usage: handeye simulate OUT [--seed N] [--frames N | --duration S] [--fps F]\n"
     "         [--width W --height H] [--fov DEG] [--motion free|trocar] [--time-offset S]\n"
-    "         [--tracker-rate HZ] [--occlusion FRAC] [--drop FRAC] [--no-texture] [--still]\n"
+    "         [--tracker-rate HZ] [--occlusion FRAC] [--drop FRAC] [--no-texture] [--still] "
+    "[--hold]\n"
     "         [--eye-noise READ[,SHOT]] [--hand-noise MM,DEG] [--jitter S]\n"
     "         [--tracker-start S] [--threads N]\n"
     "         [--sweep DEG_S] [--exposure MS [--subframes N]] [--rolling-shutter MS]\n"
@@ -59,6 +60,7 @@ enum {
 	OPT_DROP,
 	OPT_NO_TEXTURE,
 	OPT_STILL,
+	OPT_HOLD,
 	OPT_EYE_NOISE,
 	OPT_HAND_NOISE,
 	OPT_JITTER,
@@ -90,6 +92,7 @@ const struct option kOptions[] = {
     {"drop", required_argument, nullptr, OPT_DROP},
     {"no-texture", no_argument, nullptr, OPT_NO_TEXTURE},
     {"still", no_argument, nullptr, OPT_STILL},
+    {"hold", no_argument, nullptr, OPT_HOLD},
     {"eye-noise", required_argument, nullptr, OPT_EYE_NOISE},
     {"hand-noise", required_argument, nullptr, OPT_HAND_NOISE},
     {"jitter", required_argument, nullptr, OPT_JITTER},
@@ -269,6 +272,10 @@ HANDEYE_COMMAND(simulate, "write a synthetic session with ground truth (truth.js
 		}
 		if (c == OPT_STILL) {
 			o.still = true;
+			continue;
+		}
+		if (c == OPT_HOLD) {
+			o.hold = true;
 			continue;
 		}
 		if (c == '?' || c == ':') {
