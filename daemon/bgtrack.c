@@ -45,6 +45,7 @@ struct bgt_undec {
 struct bgt {
 	struct ring *frames;
 	size_t cap;
+	pthread_mutex_t *turns; /* held while decoding and tracking a frame (or NULL) */
 	pthread_t thread;
 	int started;
 	atomic_int stop;
@@ -210,6 +211,8 @@ static int bgt_open(struct bgt *b, uint64_t i, const struct pair_frame *f)
 	return 0;
 }
 
+static void bgt_track(struct bgt *b, uint64_t i, const struct pair_frame *f);
+
 /* Looks at ring frame i: tracks it, or marks why not. Under lock. */
 static void bgt_process(struct bgt *b, uint64_t i)
 {
@@ -233,11 +236,25 @@ static void bgt_process(struct bgt *b, uint64_t i)
 		atomic_fetch_add(&b->tot_still, 1);
 		goto out;
 	}
+	if (b->turns) {
+		pthread_mutex_lock(b->turns);
+	}
+	bgt_track(b, i, f);
+	if (b->turns) {
+		pthread_mutex_unlock(b->turns);
+	}
+out:
+	ring_pin_reader(b->frames, BGT_READER, RING_NO_PIN);
+}
+
+/* Decodes and tracks frame f (index i), marks what became of it. */
+static void bgt_track(struct bgt *b, uint64_t i, const struct pair_frame *f)
+{
 	double dec_ms;
 	const uint8_t *px = bgt_pixels(b, i, f, &dec_ms);
 	if (!px) {
 		bgt_mark(b, i, BGT_UNDECODED, dec_ms, 0);
-		goto out;
+		return;
 	}
 	he_image img = {
 	    .t = (double)(f->mono_ns - b->base_ns) * NS_TO_S,
@@ -259,7 +276,7 @@ static void bgt_process(struct bgt *b, uint64_t i)
 	double trk_ms = bgt_now_ms() - t0;
 	if (rc < 0) {
 		bgt_mark(b, i, BGT_REFUSED, dec_ms, trk_ms);
-		goto out;
+		return;
 	}
 	bgt_mark(b, i, BGT_TRACKED, dec_ms, trk_ms);
 	atomic_fetch_add(&b->tot_tracked, 1);
@@ -270,8 +287,6 @@ static void bgt_process(struct bgt *b, uint64_t i)
 		he_sfm_forget_before(b->sfm, img.t - b->cfg.keep_s);
 		b->forgot_t = img.t;
 	}
-out:
-	ring_pin_reader(b->frames, BGT_READER, RING_NO_PIN);
 }
 
 /* Moves b->next past what the ring no longer holds (or holds too close to its end). */
@@ -318,7 +333,7 @@ static void *bgt_main(void *arg)
 	return NULL;
 }
 
-struct bgt *bgt_new(struct ring *frames, size_t max_pixels)
+struct bgt *bgt_new(struct ring *frames, size_t max_pixels, pthread_mutex_t *turns)
 {
 	struct bgt *b = calloc(1, sizeof(*b));
 	if (!b) {
@@ -326,6 +341,7 @@ struct bgt *bgt_new(struct ring *frames, size_t max_pixels)
 	}
 	b->efd = -1;
 	b->frames = frames;
+	b->turns = turns;
 	b->cap = ring_capacity(frames);
 	pthread_mutex_init(&b->lock, NULL);
 	pthread_mutex_init(&b->cfg_lock, NULL);

@@ -375,6 +375,7 @@ static void hed_chk_start(struct hed *h)
 		                     "the calibration is not checked");
 		return;
 	}
+	chk_set_turns(k->c, &h->bg_turns); /* with the pipelined tracker (bgtrack.h) */
 	k->cpu_prev_s = 0;
 	k->cpu_prev_ns = h->loop_ns;
 	k->cal_utime = 0; /* the window restarts */

@@ -25,6 +25,7 @@
 #ifndef HE_DAEMON_LIVECHECK_H
 #define HE_DAEMON_LIVECHECK_H
 
+#include <pthread.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -112,6 +113,12 @@ struct chk *chk_new(const he_camera *cam, size_t max_bytes);
 
 /* Stops and frees (NULL is fine). */
 void chk_free(struct chk *c);
+
+/*
+ * A mutex the thread holds while it measures (NULL: none), shared with the
+ * pipelined tracker (bgtrack.h): the two take turns. Before the first chk_submit.
+ */
+void chk_set_turns(struct chk *c, pthread_mutex_t *turns);
 
 /* 1 if no measurement is pending or uncollected. */
 int chk_idle(struct chk *c);

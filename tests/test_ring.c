@@ -517,7 +517,7 @@ static struct ring *wk_pipeline(const struct ring *src, double step_mm, struct b
 	size_t px = (size_t)(WK_SW / WK_SCALE) * (WK_SH / WK_SCALE);
 	size_t cap = (size_t)WK_SW * WK_SH * 4 + 4096;
 	struct ring *r = ring_new(sizeof(struct pair_frame) + cap, WK_N + 1);
-	struct bgt *bg = bgt_new(r, px);
+	struct bgt *bg = bgt_new(r, px, NULL);
 	ck_assert_ptr_nonnull(bg);
 	struct bgt_config c;
 	memset(&c, 0, sizeof(c));
