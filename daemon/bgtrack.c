@@ -472,7 +472,8 @@ static void bgt_window_stats(const struct bgt *b, uint64_t first, uint64_t end,
 }
 
 he_sfm *bgt_window(struct bgt *b, uint64_t first, uint64_t end, int64_t base_ns,
-                   const he_sfm_options *o, const he_camera *cam, struct bgt_stats *st)
+                   const he_sfm_options *o, const he_camera *cam, const atomic_int *cancel,
+                   struct bgt_stats *st)
 {
 	he_sfm *w = NULL;
 	memset(st, 0, sizeof(*st));
@@ -491,7 +492,7 @@ he_sfm *bgt_window(struct bgt *b, uint64_t first, uint64_t end, int64_t base_ns,
 		b->next = first;
 	}
 	b->catching_from = b->next;
-	while (b->next < end && !atomic_load(&b->stop)) {
+	while (b->next < end && !atomic_load(&b->stop) && !(cancel && atomic_load(cancel))) {
 		bgt_process(b, b->next++);
 	}
 	bgt_window_stats(b, first, end, st);

@@ -31,6 +31,7 @@
 #define HE_DAEMON_BGTRACK_H
 
 #include <pthread.h>
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -104,10 +105,12 @@ void bgt_kick(struct bgt *b);
  * the thread's; the frames of the window the thread has not reached yet are
  * tracked here first. NULL if the thread's state does not cover the window
  * (other options, restarted inside the window, nothing tracked): the caller
- * then tracks the window itself. *st is filled either way.
+ * then tracks the window itself. *cancel (may be NULL) set stops the
+ * catching up between frames (NULL returned). *st is filled either way.
  */
 he_sfm *bgt_window(struct bgt *b, uint64_t first, uint64_t end, int64_t base_ns,
-                   const he_sfm_options *o, const he_camera *cam, struct bgt_stats *st);
+                   const he_sfm_options *o, const he_camera *cam, const atomic_int *cancel,
+                   struct bgt_stats *st);
 
 /* Totals since bgt_new. */
 void bgt_totals(struct bgt *b, struct bgt_totals *ret);

@@ -174,7 +174,12 @@ static void work_run(struct work *w)
 	if (j->bgt) {
 		/* the tracks of the frames as they came (bgtrack.h); NULL: track them here */
 		sfm = bgt_window(j->bgt, j->first, j->end, j->base_ns, &j->sfm,
-		                 j->have_camera ? &j->camera : NULL, &o->bgt);
+		                 j->have_camera ? &j->camera : NULL, &w->stop, &o->bgt);
+		if (atomic_load(&w->stop)) {
+			he_sfm_free(sfm);
+			work_fail(o, "cancelled: handeyed is stopping");
+			goto out;
+		}
 	}
 	if (sfm) {
 		o->pipelined = 1;
