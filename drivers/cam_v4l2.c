@@ -28,6 +28,7 @@
 
 #include "drivers/cam_private.h"
 #include "drivers/imgconv.h"
+#include "drivers/timemap.h"
 #include "drivers/v4l2.h"
 #include "drivers/v4l2_fake.h"
 
@@ -66,6 +67,7 @@ struct v4l2_cam {
 	struct imgconv_jpeg *jpeg;
 	int have_seq;
 	uint32_t last_seq;
+	struct tmap *tmap; /* device clock -> CLOCK_MONOTONIC, for a non-monotonic one */
 };
 
 static const uint32_t preferred[] = {V4L2_PIX_FMT_GREY, V4L2_PIX_FMT_YUYV, V4L2_PIX_FMT_MJPEG, 0};
@@ -470,15 +472,28 @@ static int decode(struct v4l2_cam *v, const struct v4l2_buffer *b, struct cam_fr
 
 /*
  * The frame's CLOCK_MONOTONIC time: the buffer's timestamp if the device
- * says it is monotonic, else now (taken once, before any decoding, so that
- * the skip decision and the frame see the same time).
+ * says it is monotonic. Else the device's own stamp mapped onto the host
+ * clock by the lower envelope of (stamp, read time) pairs (timemap.h, as the
+ * tracker's clock): a read delayed by scheduling, a loaded machine or a
+ * burst then moves no frame in time. The read time itself (taken once,
+ * before any decoding, so that the skip decision and the frame see the same
+ * time) if the map has nothing yet.
  */
-static int64_t frame_mono_ns(const struct v4l2_buffer *b)
+static int64_t frame_mono_ns(struct v4l2_cam *v, const struct v4l2_buffer *b)
 {
 	int64_t t =
 	    (int64_t)b->timestamp.tv_sec * NS_PER_S + (int64_t)b->timestamp.tv_usec * NS_PER_US;
 	int mono = (b->flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
-	return mono ? t : cam_now_ns();
+	if (mono) {
+		return t;
+	}
+	int64_t now = cam_now_ns(), mapped;
+	double dev_s = (double)b->timestamp.tv_sec + (double)b->timestamp.tv_usec * 1e-6;
+	if (!v->tmap || tmap_add(v->tmap, dev_s, now) < 0 ||
+	    tmap_map(v->tmap, dev_s, &mapped) < 0 || mapped > now) {
+		return now;
+	}
+	return mapped;
 }
 
 /* Fills the frame's timestamps from the buffer and its frame_mono_ns(). */
@@ -519,7 +534,7 @@ static int dequeue_one(struct v4l2_cam *v, struct cam_frame *ret, int *again)
 		v->base.stats.bad++;
 		return queue(v, b.index);
 	}
-	int64_t mono_ns = frame_mono_ns(&b);
+	int64_t mono_ns = frame_mono_ns(v, &b);
 	if (cam_skip(&v->base, mono_ns)) {
 		return queue(v, b.index); /* before the consumer's next keep: not decoded */
 	}
@@ -602,6 +617,7 @@ static void v4l2_close(struct cam *c)
 		close(v->base.fd);
 	}
 	imgconv_jpeg_free(v->jpeg);
+	tmap_free(v->tmap);
 	free(v->gray);
 	v4l2_fake_free(v->fake);
 	free(v);
@@ -617,6 +633,7 @@ static int v4l2_new(const char *path, const struct cam_config *cfg, const struct
 	}
 	v->base.ops = &cam_v4l2_ops;
 	v->sys = sys;
+	v->tmap = tmap_new(NULL); /* NULL (ENOMEM): read times, as before */
 	v->dev = -1;
 	v->held = -1;
 	v->cfg = cfg ? *cfg : (struct cam_config){0};

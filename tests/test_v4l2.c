@@ -600,7 +600,8 @@ static void small_recording(char *path, const char *extra)
 	fclose(f);
 }
 
-/* Buffers whose clock is not CLOCK_MONOTONIC: mono_ns is the read time,
+/* Buffers whose clock is not CLOCK_MONOTONIC: mono_ns is the device's stamp
+ * mapped by the lower envelope of the read times (never after the read),
  * cam_ts the device's own; a device without streaming I/O is refused. */
 START_TEST(copied_timestamps_and_no_streaming)
 {
@@ -622,6 +623,22 @@ START_TEST(copied_timestamps_and_no_streaming)
 	int64_t now = (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
 	ck_assert(f.mono_ns <= now && now - f.mono_ns < 1000000000LL);
 	ck_assert(fabs(f.cam_ts - 5.0) < 1e-9); /* the recorded 5 000 000 us */
+	/* the next three (10 ms apart on the device) read 50 ms late, at once: their
+	   times keep the device's spacing, not the reads' (the lower envelope) */
+	int64_t first = f.mono_ns;
+	usleep(50000);
+	for (int k = 1; k <= 3; k++) {
+		rc = 0;
+		for (int64_t end = now_ms() + WAIT_MS; rc == 0 && now_ms() < end;) {
+			struct pollfd p = {.fd = cam_fd(c), .events = POLLIN};
+			poll(&p, 1, 100);
+			rc = cam_read(c, &f);
+		}
+		ck_assert_int_eq(rc, 1);
+		double got_ms = (double)(f.mono_ns - first) * 1e-6;
+		ck_assert_msg(fabs(got_ms - 10.0 * k) < 2.0, "frame %d at %.1f ms, device %d ms", k,
+		              got_ms, 10 * k);
+	}
 	cam_close(c);
 	v4l2_fake_free(fk);
 	unlink(path);

@@ -6,7 +6,8 @@
 # The recording's buffers carry the session's rgb.txt times ("timestamp copy",
 # as a device whose stamps are not CLOCK_MONOTONIC): the camera clock is then
 # the session's, so truth.json's time offset applies as in daemon_calibrate.sh
-# (the driver places each frame at its read time on the host clock).
+# (the driver maps the device's stamps onto the host clock by the lower
+# envelope of their read times, as the tracker's).
 # Two frames are damaged on purpose: one without the SOI marker (the driver
 # counts it bad), and two consecutive ones cut to 300 bytes inside their headers
 # (SOI intact: of two neighbours keep_fps 15 of 30 keeps one, as JPEG in the
@@ -66,7 +67,9 @@ e2e_expect "result from deferred-decoded JPEGs agrees with truth.json" [ $? -eq 
 # (fast_keep_fps) both: 1 or 2 in the window
 n_cut=$(sed -n "s/.*: \([12]\) of the window's JPEG frames did not decode and were skipped (first: camera frame 23[01]:.*/\1/p" "$WORK/daemon.log")
 e2e_expect "the cut JPEG counted, skipped and logged by the worker" [ -n "$n_cut" ]
-n_dec=$(e2e_json "$WORK/result.json" "d['window']['frames_used'] - ${n_cut:-1}")
+# frames of the window the pipelined tracker skipped as still are not decoded
+n_still=$(sed -n "s/.*pipelined: .* \([0-9]*\) skipped while the scope was still.*/\1/p" "$WORK/daemon.log")
+n_dec=$(e2e_json "$WORK/result.json" "d['window']['frames_used'] - ${n_cut:-1} - ${n_still:-0}")
 grep -Eq "calibration \(command [0-9]+\): $n_dec JPEG frames decoded by the worker in [0-9]+ ms" "$WORK/daemon.log"
 e2e_expect "the window's other JPEGs decoded by the worker (and timed)" [ $? -eq 0 ]
 grep "decoded by the worker in" "$WORK/daemon.log"
