@@ -45,7 +45,7 @@ struct bgt_undec {
 struct bgt {
 	struct ring *frames;
 	size_t cap;
-	pthread_mutex_t *turns; /* held while decoding and tracking a frame (or NULL) */
+	struct turns *turns; /* taken while decoding and tracking a frame (or NULL) */
 	pthread_t thread;
 	int started;
 	atomic_int stop;
@@ -237,11 +237,11 @@ static void bgt_process(struct bgt *b, uint64_t i)
 		goto out;
 	}
 	if (b->turns) {
-		pthread_mutex_lock(b->turns);
+		turns_take(b->turns);
 	}
 	bgt_track(b, i, f);
 	if (b->turns) {
-		pthread_mutex_unlock(b->turns);
+		turns_give(b->turns);
 	}
 out:
 	ring_pin_reader(b->frames, BGT_READER, RING_NO_PIN);
@@ -333,7 +333,7 @@ static void *bgt_main(void *arg)
 	return NULL;
 }
 
-struct bgt *bgt_new(struct ring *frames, size_t max_pixels, pthread_mutex_t *turns)
+struct bgt *bgt_new(struct ring *frames, size_t max_pixels, struct turns *turns)
 {
 	struct bgt *b = calloc(1, sizeof(*b));
 	if (!b) {

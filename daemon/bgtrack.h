@@ -36,6 +36,7 @@
 #include <stdint.h>
 
 #include "daemon/ring.h"
+#include "daemon/turns.h"
 #include "solver/handeye.h"
 
 #ifdef __cplusplus
@@ -80,13 +81,13 @@ struct bgt;
 /*
  * Starts the thread over the frame ring frames (its records: struct
  * pair_frame + payload of at most max_pixels gray bytes). It tracks nothing
- * until bgt_configure. turns (may be NULL): a mutex it holds while it
- * decodes and tracks a frame, shared with the live check (livecheck.h), so
- * that the two background computations take turns rather than run on both
- * cores at once, where they slow each other down (docs/pipeline.md). NULL on
+ * until bgt_configure. turns (may be NULL, turns.h): taken while it decodes
+ * and tracks a frame, shared with the live check (livecheck.h), so that the
+ * two background computations take turns rather than run on both cores at
+ * once, where they slow each other down (docs/pipeline.md). NULL on
  * ENOMEM or if the thread cannot start.
  */
-struct bgt *bgt_new(struct ring *frames, size_t max_pixels, pthread_mutex_t *turns);
+struct bgt *bgt_new(struct ring *frames, size_t max_pixels, struct turns *turns);
 
 /* Stops the thread and frees; NULL is fine. Before the ring is freed. */
 void bgt_free(struct bgt *b);

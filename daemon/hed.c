@@ -518,7 +518,7 @@ int hed_new(const char *config_path, struct hed **ret, char *err, size_t errlen)
 		snprintf(err, errlen, "out of memory");
 		return rc;
 	}
-	pthread_mutex_init(&h->bg_turns, NULL);
+	turns_init(&h->bg_turns);
 	h->sfd = h->tfd = h->lock_fd = -1;
 	h->watchdog_ok = 1;
 	snprintf(h->config_path, sizeof(h->config_path), "%s", config_path);
@@ -582,7 +582,7 @@ void hed_free(struct hed *h)
 		close(
 		    h->lock_fd); /* releases the lock; the file stays (flock, not its existence) */
 	}
-	pthread_mutex_destroy(&h->bg_turns);
+	turns_destroy(&h->bg_turns);
 	free(h);
 }
 

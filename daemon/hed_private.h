@@ -105,8 +105,8 @@ struct hed {
 	struct con_hotplug *hotplug;
 	struct pub *pub;
 	struct work *work;
-	struct bgt *bgt;          /* pipelined tracking (NULL: [calibration] pipeline = 0) */
-	pthread_mutex_t bg_turns; /* the tracker and the live check take turns on it */
+	struct bgt *bgt;       /* pipelined tracking (NULL: [calibration] pipeline = 0) */
+	struct turns bg_turns; /* the tracker and the live check take turns (turns.h) */
 	struct st *st;
 	he_camera intrinsics;      /* for the solver: at the delivered frame size */
 	he_camera intrinsics_file; /* as read from [camera] intrinsics */

@@ -314,7 +314,7 @@ struct chk {
 	pthread_t thread;
 	int started;
 	pthread_mutex_t lock;
-	pthread_mutex_t *turns; /* held while measuring (chk_set_turns), or NULL */
+	struct turns *turns; /* taken first while measuring (chk_set_turns), or NULL */
 	pthread_cond_t cond;
 	int pending, running, done, failed;
 	atomic_int stop;
@@ -419,14 +419,14 @@ static void *chk_main(void *arg)
 		}
 		c->pending = 0;
 		c->running = 1;
-		pthread_mutex_t *turns = c->turns;
+		struct turns *turns = c->turns;
 		pthread_mutex_unlock(&c->lock);
 		if (turns) {
-			pthread_mutex_lock(turns);
+			turns_take_first(turns);
 		}
 		int rc = chk_run(c);
 		if (turns) {
-			pthread_mutex_unlock(turns);
+			turns_give(turns);
 		}
 		atomic_store(&c->cpu_ns, (long long)(chk_thread_cpu_s() * 1e9));
 		pthread_mutex_lock(&c->lock);
@@ -465,7 +465,7 @@ struct chk *chk_new(const he_camera *cam, size_t max_bytes)
 	return c;
 }
 
-void chk_set_turns(struct chk *c, pthread_mutex_t *turns)
+void chk_set_turns(struct chk *c, struct turns *turns)
 {
 	pthread_mutex_lock(&c->lock);
 	c->turns = turns;

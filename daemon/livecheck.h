@@ -30,6 +30,7 @@
 #include <stdint.h>
 
 #include "daemon/pair.h"
+#include "daemon/turns.h"
 #include "solver/handeye.h"
 
 #ifdef __cplusplus
@@ -115,10 +116,10 @@ struct chk *chk_new(const he_camera *cam, size_t max_bytes);
 void chk_free(struct chk *c);
 
 /*
- * A mutex the thread holds while it measures (NULL: none), shared with the
- * pipelined tracker (bgtrack.h): the two take turns. Before the first chk_submit.
+ * Turns (turns.h) the thread takes, first, while it measures (NULL: none),
+ * shared with the pipelined tracker (bgtrack.h). Before the first chk_submit.
  */
-void chk_set_turns(struct chk *c, pthread_mutex_t *turns);
+void chk_set_turns(struct chk *c, struct turns *turns);
 
 /* 1 if no measurement is pending or uncollected. */
 int chk_idle(struct chk *c);
