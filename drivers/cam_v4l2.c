@@ -633,7 +633,6 @@ static int v4l2_new(const char *path, const struct cam_config *cfg, const struct
 	}
 	v->base.ops = &cam_v4l2_ops;
 	v->sys = sys;
-	v->tmap = tmap_new(NULL); /* NULL (ENOMEM): read times, as before */
 	v->dev = -1;
 	v->held = -1;
 	v->cfg = cfg ? *cfg : (struct cam_config){0};
@@ -652,6 +651,7 @@ static int v4l2_new(const char *path, const struct cam_config *cfg, const struct
 		return -EINVAL;
 	}
 	snprintf(v->path, sizeof(v->path), "%s", path);
+	v->tmap = tmap_new(NULL); /* NULL (ENOMEM): read times, as before */
 	v->base.fd = epoll_create1(EPOLL_CLOEXEC);
 	v->retry_fd = timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC);
 	struct epoll_event ev = {.events = EPOLLIN, .data.fd = v->retry_fd};

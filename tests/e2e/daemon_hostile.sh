@@ -23,7 +23,10 @@ RAW="/usr/bin/python3 $ROOT/tests/e2e/lcm_raw.py $ROOT/$B $LCM_PORT"
 
 e2e_session good --seed 3 --duration 12 --fps 30 || exit 1
 CAMERA_SOURCE="replay:$SESSION"
-e2e_conf "$WORK/handeyed.conf" "$SESSION" "solve_hang_s = 1"
+# pipeline = 0: this test is the command path's; under AddressSanitizer the
+# pipelined tracker keeps a core busy for the whole session, and the answers
+# it times (0.8 s) came late (daemon_calibrate and daemon_mjpeg run it)
+e2e_conf "$WORK/handeyed.conf" "$SESSION" "solve_hang_s = 1" "[calibration]" "pipeline = 0"
 
 # the watchdog's notifications, stamped, into notify.log
 /usr/bin/python3 - "$WORK/notify" "$WORK/notify.log" <<'PY' &
