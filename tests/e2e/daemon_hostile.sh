@@ -27,13 +27,17 @@ CAMERA_SOURCE="replay:$SESSION"
 # pipelined tracker keeps a core busy for the whole session, and the answers
 # it times (0.8 s) came late (daemon_calibrate and daemon_mjpeg run it)
 e2e_conf "$WORK/handeyed.conf" "$SESSION" "solve_hang_s = 1" "[calibration]" "pipeline = 0"
+# under AddressSanitizer (make asan) the solve runs several times slower: the
+# waits for it are longer there
+CAL_TIMEOUT=120
+ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && CAL_TIMEOUT=400
 
 # the watchdog's notifications, stamped, into notify.log
-/usr/bin/python3 - "$WORK/notify" "$WORK/notify.log" <<'PY' &
+/usr/bin/python3 - "$WORK/notify" "$WORK/notify.log" "$CAL_TIMEOUT" <<'PY' &
 import socket, sys, time
 s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
 s.bind(sys.argv[1])
-s.settimeout(120)
+s.settimeout(float(sys.argv[3]))
 with open(sys.argv[2], "w", buffering=1) as f:
     while True:
         try:
@@ -51,7 +55,7 @@ sleep 9 # 9 s of the 12 s session recorded: a window of 8 s, while the streams s
 
 echo "-- a solve past solve_hang_s (1 s)"
 t0=$(/usr/bin/python3 -c 'import time; print(time.monotonic())')
-e2e_ctl calibrate --wait --window 8 > "$WORK/result.json"
+e2e_ctl --timeout $CAL_TIMEOUT calibrate --wait --window 8 > "$WORK/result.json"
 cat "$WORK/result.json"
 t1=$(/usr/bin/python3 -c 'import time; print(time.monotonic())')
 sleep 2
