@@ -30,7 +30,10 @@ e2e_conf "$WORK/handeyed.conf" "$SESSION" "solve_hang_s = 1" "[calibration]" "pi
 # under AddressSanitizer (make asan) the solve runs several times slower: the
 # waits for it are longer there
 CAL_TIMEOUT=120
-ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && CAL_TIMEOUT=400
+if ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan; then
+	CAL_TIMEOUT=400
+	export E2E_WAIT_SCALE=4 # lcm_raw.py listens 4 times as long for answers
+fi
 
 # the watchdog's notifications, stamped, into notify.log
 /usr/bin/python3 - "$WORK/notify" "$WORK/notify.log" "$CAL_TIMEOUT" <<'PY' &

@@ -92,7 +92,10 @@ class Lcm:
         self.tx.sendto(pkt, (GROUP, self.port))
 
     def recv(self, timeout):
-        """(channel, payload) messages received within timeout seconds."""
+        """(channel, payload) messages received within timeout seconds (times
+        E2E_WAIT_SCALE: a sanitizer build answers later; listening longer lets
+        no wrong answer through)."""
+        timeout *= float(os.environ.get("E2E_WAIT_SCALE", "1"))
         out, end = [], time.monotonic() + timeout
         while time.monotonic() < end:
             try:
