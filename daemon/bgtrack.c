@@ -175,24 +175,12 @@ static void bgt_undecoded(struct bgt *b, uint64_t i, const struct pair_frame *f,
 static const uint8_t *bgt_pixels(struct bgt *b, uint64_t i, const struct pair_frame *f,
                                  double *ret_ms)
 {
-	*ret_ms = 0;
-	if (f->format == PAIR_GRAY) {
-		return pair_frame_pixels(f);
+	const char *why = "";
+	const uint8_t *px = pair_frame_gray(f, b->jpeg, b->gray, b->gray_cap, &why, ret_ms);
+	if (!px) {
+		bgt_undecoded(b, i, f, why);
 	}
-	if (f->format != PAIR_JPEG || f->scale < 1 ||
-	    (size_t)f->width * (size_t)f->height > b->gray_cap) {
-		bgt_undecoded(b, i, f, "not a frame this worker can hold");
-		return NULL;
-	}
-	double t0 = bgt_now_ms();
-	int rc = imgconv_jpeg_gray(b->jpeg, pair_frame_pixels(f), f->payload_len, b->gray,
-	                           f->width * f->scale, f->height * f->scale, f->width, f->scale);
-	*ret_ms = bgt_now_ms() - t0;
-	if (rc < 0) {
-		bgt_undecoded(b, i, f, imgconv_jpeg_error(b->jpeg));
-		return NULL;
-	}
-	return b->gray;
+	return px;
 }
 
 /* Opens the tracking state at frame f (index i). 0 or -ENOMEM. */

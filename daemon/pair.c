@@ -5,8 +5,10 @@
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
+#include <time.h>
 
 #include "daemon/pair.h"
+#include "drivers/imgconv.h"
 
 #define NS_TO_S 1e-9
 #define RAD_TO_DEG (180.0 / M_PI)
@@ -164,4 +166,28 @@ void pair_motion(const he_pose *poses, size_t n, double step_s, struct pair_moti
 		}
 	}
 	*ret = m;
+}
+
+const uint8_t *pair_frame_gray(const struct pair_frame *f, struct imgconv_jpeg *j, uint8_t *buf,
+                               size_t cap, const char **ret_why, double *ret_ms)
+{
+	*ret_ms = 0;
+	if (f->format == PAIR_GRAY) {
+		return pair_frame_pixels(f);
+	}
+	if (f->format != PAIR_JPEG || f->scale < 1 || (size_t)f->width * (size_t)f->height > cap) {
+		*ret_why = "not a frame this worker can hold";
+		return NULL;
+	}
+	struct timespec t0, t1;
+	clock_gettime(CLOCK_MONOTONIC, &t0);
+	int rc = imgconv_jpeg_gray(j, pair_frame_pixels(f), f->payload_len, buf,
+	                           f->width * f->scale, f->height * f->scale, f->width, f->scale);
+	clock_gettime(CLOCK_MONOTONIC, &t1);
+	*ret_ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 + (double)(t1.tv_nsec - t0.tv_nsec) * 1e-6;
+	if (rc < 0) {
+		*ret_why = imgconv_jpeg_error(j);
+		return NULL;
+	}
+	return buf;
 }

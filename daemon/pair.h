@@ -65,6 +65,16 @@ static inline const uint8_t *pair_frame_pixels(const struct pair_frame *f)
 	return (const uint8_t *)(f + 1);
 }
 
+struct imgconv_jpeg;
+
+/*
+ * The gray pixels of ring frame f: its payload (PAIR_GRAY), or its JPEG
+ * decoded with j into buf (cap bytes; deferred decoding). NULL if it does
+ * not decode, with the reason in *ret_why. *ret_ms: the decoding's wall time.
+ */
+const uint8_t *pair_frame_gray(const struct pair_frame *f, struct imgconv_jpeg *j, uint8_t *buf,
+                               size_t cap, const char **ret_why, double *ret_ms);
+
 /*
  * Copies the poses of the pose ring with mono_ns in [t0_ns, t1_ns] and
  * quality >= min_quality into out (cap entries) as he_pose with

@@ -72,24 +72,16 @@ static void work_undecoded(struct work *w, const struct pair_frame *f, const cha
  */
 static const uint8_t *work_pixels(struct work *w, const struct pair_frame *f)
 {
-	if (f->format == PAIR_GRAY) {
-		return pair_frame_pixels(f);
-	}
-	if (f->format != PAIR_JPEG || f->scale < 1 ||
-	    (size_t)f->width * (size_t)f->height > w->gray_cap) {
-		work_undecoded(w, f, "not a frame this worker can hold");
+	const char *why = "";
+	double ms = 0;
+	const uint8_t *px = pair_frame_gray(f, w->jpeg, w->gray, w->gray_cap, &why, &ms);
+	w->out.decode_ms += ms;
+	if (!px) {
+		work_undecoded(w, f, why);
 		return NULL;
 	}
-	double t0 = work_now_ms();
-	int rc = imgconv_jpeg_gray(w->jpeg, pair_frame_pixels(f), f->payload_len, w->gray,
-	                           f->width * f->scale, f->height * f->scale, f->width, f->scale);
-	w->out.decode_ms += work_now_ms() - t0;
-	if (rc < 0) {
-		work_undecoded(w, f, imgconv_jpeg_error(w->jpeg));
-		return NULL;
-	}
-	w->out.frames_decoded++;
-	return w->gray;
+	w->out.frames_decoded += f->format == PAIR_JPEG;
+	return px;
 }
 
 /* Feeds the job's frames to s, releasing each from the pin. 0 or -ECANCELED. */
