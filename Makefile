@@ -114,8 +114,10 @@ fuzz: $(foreach t,$(FUZZ_TARGETS),$(FUZZ_DIR)/fuzz_$(t) $(FUZZ_DIR)/seeds_$(t)/.
 deps:
 	bash tools/deps.sh
 
+# Check's per-test timeouts are for the plain build: under the sanitizers the
+# same work runs several times slower, so they are stretched (CK_TIMEOUT_MULTIPLIER).
 asan:
-	$(MAKE) B=build/asan SAN=1 OPT=-O1 test
+	CK_TIMEOUT_MULTIPLIER=$${CK_TIMEOUT_MULTIPLIER:-4} $(MAKE) B=build/asan SAN=1 OPT=-O1 test
 
 format:
 	clang-format -i $(shell git ls-files '*.c' '*.h' '*.cc' '*.hh')

@@ -7,8 +7,9 @@
 #  - `calibrate --wait --window 10` at about 12 s gives a valid calibration;
 #  - until the slip the check never reports "inconsistent" and the
 #    calibration stays valid (the consistent part);
-#  - within the window's span (window x interval_s = 12 s with the defaults)
-#    plus 2 s of the slip (the session moves throughout) the status says
+#  - within the window's span (window x the samples' spacing, measured from
+#    the window's filling: 12 s with the defaults on an idle machine) plus
+#    2 s of the slip (the session moves throughout) the status says
 #    "inconsistent", the calibration is no longer valid, its note names the
 #    live check, and the daemon log says it was invalidated;
 #    (issue 13's floor, a 1 deg slip within 10 s, is bench_check's: not met
@@ -85,8 +86,16 @@ e2e_expect "the check reported consistent before the slip" \
 	awk -v s=$SLIP_AT '$1 < s && $2 == "consistent" { ok = 1 } END { exit !ok }' "$WORK/states.txt"
 first=$(awk '$2 == "inconsistent" { print $1; exit }' "$WORK/states.txt")
 echo "slip at ${SLIP_AT} s, first inconsistent status at ${first:-never} s"
-e2e_expect "inconsistent within 14 s of the slip" \
-	awk -v f="${first:-1e9}" -v s=$SLIP_AT 'BEGIN { exit !(f >= s && f <= s + 14) }'
+# The check's window spans its number of samples times their spacing: 0.5 s
+# at most often (interval_s), longer on a machine too busy to sample at that
+# rate. The spacing is measured here from the window's filling after the
+# calibration (samples against time), so the limit follows the check's own
+# sampling: a full window of samples after the slip, plus 2 s.
+span=$(awk '$4 + 0 > 0 && !t0 { t0 = $1; s0 = $4 } $4 + 0 > m { m = $4 + 0; tm = $1 }
+	END { dt = (m > s0) ? (tm - t0) / (m - s0) : 0.5; if (dt < 0.5) dt = 0.5; printf "%.1f", m * dt }' "$WORK/states.txt")
+echo "the check's window spans ${span} s of samples here"
+e2e_expect "inconsistent within the window's span + 2 s of the slip" \
+	awk -v f="${first:-1e9}" -v s=$SLIP_AT -v w="$span" 'BEGIN { exit !(f >= s && f <= s + w + 2) }'
 e2e_expect "calibration no longer valid" [ "$(e2e_json "$WORK/last.json" 'd["calibration"]["valid"]')" = False ]
 e2e_expect "its note names the live check" \
 	bash -c "grep -q 'live check' <<<\"\$(/usr/bin/python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))[\"calibration\"][\"note\"])' '$WORK/last.json')\""
