@@ -169,9 +169,11 @@ std::string refine_text(const he_result &r)
 {
 	if (r.refined) {
 		return esc(fmt("applied: X moved %.3f\u00b0 and %.2f mm; reprojection RMS %.2f px; "
-		               "focal length %.1f px; %d frames, %d observations",
+		               "focal length %.1f px; rolling-shutter readout %.1f ms; %d frames, "
+		               "%d observations",
 		               r.refine_shift_deg, r.refine_shift_mm, r.refine_rms_px,
-		               r.refine_f_px, r.refine_frames, r.refine_observations));
+		               r.refine_f_px, r.refine_readout_s * 1e3, r.refine_frames,
+		               r.refine_observations));
 	}
 	return r.refine_note[0] ? esc(std::string("not applied: ") + r.refine_note)
 	                        : std::string("not run");

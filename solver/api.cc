@@ -760,6 +760,8 @@ void json_fields(JsonOut &j, const he_result &r)
 		j.num(r.refine_rms_px);
 		j.put(", \"f_px\": ");
 		j.num(r.refine_f_px);
+		j.put(", \"readout_ms\": ");
+		j.num(r.refine_readout_s * 1e3);
 		j.put(", \"frames\": %d, \"observations\": %d}", r.refine_frames,
 		      r.refine_observations);
 	}

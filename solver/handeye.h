@@ -167,6 +167,9 @@ typedef struct he_result {
 	double residual_limit_trans_rel;
 	double noise_hand_rot_deg; /* per axis, from the hand stream's roughness */
 	double noise_eye_rot_deg;  /* per axis, from the eye stream's roughness */
+	/* extension (he_sfm_refine): the rolling-shutter readout the adjustment
+	 * found (first to last row, s; about 0 for a global shutter) */
+	double refine_readout_s;
 } he_result;
 
 /* The method names he_solve accepts, NULL-terminated; the first is the best method. */

@@ -96,6 +96,7 @@ struct Inject {
 	double block_px = 0;
 	int blocks = 6;
 	Eigen::Vector2d shift = Eigen::Vector2d::Zero();
+	double readout_s = 0; // rolling shutter: row y seen readout (y - H/2) / H after the frame
 };
 
 Scene make_scene(unsigned seed, double hand_noise_deg, const Inject &inj = Inject())
@@ -146,6 +147,14 @@ Scene make_scene(unsigned seed, double hand_noise_deg, const Inject &inj = Injec
 			tr.first = f0;
 			for (int f = f0; f < FRAMES; f++) {
 				Eigen::Vector3d q = C[f].inverse() * Pw;
+				// a rolling shutter: the camera at the time of the row the
+				// point lands on (fixed point of row and pose, 3 rounds)
+				for (int it = 0; it < 3 && inj.readout_s != 0 && q.z() > 0; it++) {
+					double row = (F * q.y() / q.z()) / H;
+					q = (hand_at(f / FPS + inj.readout_s * row) * s.X)
+					        .inverse() *
+					    Pw;
+				}
 				double x = F * q.x() / q.z() + W / 2.0 + NOISE_PX * g(rng);
 				double y = F * q.y() / q.z() + H / 2.0 + NOISE_PX * g(rng);
 				if (q.z() <= 0 || x < 0 || y < 0 || x > W - 1 || y > H - 1) {
@@ -195,10 +204,11 @@ Scene make_scene(unsigned seed, double hand_noise_deg, const Inject &inj = Injec
 }
 
 HandBAResult run(const Scene &s, const Eigen::Isometry3d &X0, double hand_noise_deg,
-                 double pp_sigma_px = 0)
+                 double pp_sigma_px = 0, double readout_sigma_s = 0)
 {
 	HandBAOptions o;
 	o.pp_sigma_px = pp_sigma_px;
+	o.readout_sigma_s = readout_sigma_s;
 	o.hand_sigma_rot_rad = std::max(hand_noise_deg, 1e-3) * M_PI / 180;
 	o.hand_sigma_pos_m = 1e-6;
 	o.frame_sigma_s = 1e-5;
@@ -239,6 +249,55 @@ START_TEST(test_hand_bundle_recovers_X)
 			              "noise %.3f px", b.sigma_px);
 		}
 	}
+}
+END_TEST
+
+void z_of(const HandBAResult &b, const Scene &s, const Eigen::Matrix<double, 6, 6> &cov, double &zr,
+          double &zt);
+
+// A rolling shutter of READOUT_S (the scene turns by up to ~35 deg/s, 1 deg
+// during a readout): with the readout free (a prior of half a frame, from 0)
+// the readout is found within 3 ms and X within K_SIGMA of its sigma; held
+// at 0, X is off by more than twice as many sigmas on average (the honest
+// sigma widens with the misfit, so the held one is wrong but not absurd:
+// 1.3-3.1 sigma measured, against 0.4-1.0 free). The global-shutter scene with
+// the readout free finds it within 3 ms of 0 and X within K_SIGMA.
+START_TEST(test_hand_bundle_rolling_shutter)
+{
+	const double READOUT_S = 0.03, PRIOR_S = 0.5 / FPS, TOL_S = 0.003;
+	double z_held = 0, z_free = 0;
+	for (unsigned seed = 1; seed <= 3; seed++) {
+		Inject inj;
+		inj.readout_s = READOUT_S;
+		Scene s = make_scene(seed, 0.0, inj);
+		HandBAResult held = run(s, s.X, 0.0);
+		HandBAResult b = run(s, s.X, 0.0, 0, PRIOR_S);
+		ck_assert_msg(held.ok && b.ok, "seed %u: %s %s", seed, held.why.c_str(),
+		              b.why.c_str());
+		double zr, zt, hr, ht;
+		z_of(b, s, b.cov_X, zr, zt);
+		z_of(held, s, held.cov_X, hr, ht);
+		fprintf(stderr,
+		        "rolling shutter seed %u: readout %.2f ms (truth %.0f), err/sigma %.2f "
+		        "%.2f; readout held at 0: %.2f %.2f, %.2f px\n",
+		        seed, b.readout_s * 1e3, READOUT_S * 1e3, zr, zt, hr, ht, held.sigma_px);
+		ck_assert_msg(std::fabs(b.readout_s - READOUT_S) < TOL_S, "readout %.2f ms",
+		              b.readout_s * 1e3);
+		ck_assert_msg(zr < K_SIGMA && zt < K_SIGMA, "err/sigma %.2f %.2f", zr, zt);
+		z_held += hr + ht;
+		z_free += zr + zt;
+		Scene g = make_scene(seed, 0.0);
+		HandBAResult bg = run(g, g.X, 0.0, 0, PRIOR_S);
+		ck_assert_msg(bg.ok, "seed %u: %s", seed, bg.why.c_str());
+		z_of(bg, g, bg.cov_X, zr, zt);
+		fprintf(stderr, "global shutter seed %u: readout %.2f ms, err/sigma %.2f %.2f\n",
+		        seed, bg.readout_s * 1e3, zr, zt);
+		ck_assert_msg(std::fabs(bg.readout_s) < TOL_S, "readout %.2f ms",
+		              bg.readout_s * 1e3);
+		ck_assert_msg(zr < K_SIGMA && zt < K_SIGMA, "err/sigma %.2f %.2f", zr, zt);
+	}
+	ck_assert_msg(z_held > 2 * z_free, "held readout: err/sigma %.2f, free %.2f (sums)", z_held,
+	              z_free);
 }
 END_TEST
 
@@ -536,6 +595,10 @@ static Suite *handba_suite(void)
 	tcase_add_test(t, test_stamp_jitter);
 	tcase_add_test(t, test_refine_api);
 	suite_add_tcase(s, t);
+	TCase *rs = tcase_create("rolling_shutter");
+	tcase_set_timeout(rs, 120);
+	tcase_add_test(rs, test_hand_bundle_rolling_shutter);
+	suite_add_tcase(s, rs);
 	return s;
 }
 

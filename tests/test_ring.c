@@ -446,7 +446,9 @@ static void wk_run_from(struct ring *frames, struct bgt *bg, uint64_t first, int
 	ck_assert_int_eq(work_submit(w, &job, nh), 0);
 	struct pollfd p = {.fd = work_fd(w), .events = POLLIN};
 	int got = 0;
-	for (int i = 0; i < 600 && !got; i++) {
+	/* up to 10 min: the case's timeout (stretched under the sanitizers by
+	 * CK_TIMEOUT_MULTIPLIER) is the bound that applies */
+	for (int i = 0; i < 6000 && !got; i++) {
 		poll(&p, 1, 100);
 		got = work_collect(w, o);
 	}
@@ -540,9 +542,10 @@ static struct ring *wk_pipeline(const struct ring *src, double step_mm, struct b
 		ring_commit(r);
 		bgt_configure(bg, &c);
 		bgt_kick(bg);
-		/* capture at a pace the tracker keeps (the ring is only WK_N + 1 long) */
+		/* capture at a pace the tracker keeps (the ring is only WK_N + 1 long;
+		 * up to a minute a frame: the case's timeout is the bound) */
 		struct bgt_totals t = {0};
-		for (int i = 0; i < 400; i++) {
+		for (int i = 0; i < 12000; i++) {
 			bgt_totals(bg, &t);
 			if (t.tracked + t.still + t.undecoded + t.lost > k) {
 				break;

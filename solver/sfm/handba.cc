@@ -55,8 +55,8 @@ const int JACKKNIFE_ITERATIONS =
 // to pixels by fx, fy; estimated: pixels from the centre with [f, k1, k2].
 struct TiedResidual {
 	TiedResidual(const Eigen::Matrix3d &RH, const Eigen::Vector3d &pH, const Twist &xi,
-	             const BAObs &o, const Intrinsics &in, double sigma_px)
-	    : pH(pH), xi(xi), known(in.known), fx(in.known ? in.cam.fx : 1),
+	             const BAObs &o, double row, const Intrinsics &in, double sigma_px)
+	    : pH(pH), xi(xi), row(row), known(in.known), fx(in.known ? in.cam.fx : 1),
 	      fy(in.known ? in.cam.fy : 1), inv_sigma(1 / sigma_px)
 	{
 		Eigen::Matrix3d RHt = RH.transpose();
@@ -70,16 +70,18 @@ struct TiedResidual {
 	}
 
 	// p_cam = R_X^T (R_e^T (R_H^T (P - p_H) - t_e) - t_X), with the hand
-	// pose's error e = e_pose + (tau_frame + dd) xi (its own error, and the
-	// frame's time error and the common offset correction along the hand's
-	// body velocity xi, to first order)
+	// pose's error e = e_pose + (tau_frame + dd[0] + dd[1] row) xi (its own
+	// error, the frame's time error, the common offset correction, and the
+	// rolling shutter's time of the observation's row, readout dd[1] times
+	// row = (y - cy) / height, along the hand's body velocity xi, to first
+	// order: the camera moves with the hand while the rows are read)
 	template <typename T>
 	bool camera_point(const T *xaa, const T *xt, const T *ep, const T *dd, const T *P,
 	                  T *pc) const
 	{
 		T e[6];
 		for (int j = 0; j < 6; j++) {
-			e[j] = ep[j] + (ep[6] + dd[0]) * T(xi[j]);
+			e[j] = ep[j] + (ep[6] + dd[0] + dd[1] * T(row)) * T(xi[j]);
 		}
 		T d[3] = {P[0] - T(pH[0]), P[1] - T(pH[1]), P[2] - T(pH[2])};
 		T d1[3];
@@ -122,6 +124,7 @@ struct TiedResidual {
 
 	Eigen::Vector3d pH;
 	Twist xi;
+	double row; // (y - cy) / height of the observation
 	double RHt_[9];
 	bool known;
 	double fx, fy, inv_sigma;
@@ -145,13 +148,20 @@ struct HandPrior {
 	double ir, ip, it;
 };
 
-// A weak prior holding the common offset correction where the motion does not.
+// Weak priors holding the common offset correction and the readout where
+// the motion does not: dd = [offset correction, readout].
 struct OffsetPrior {
+	OffsetPrior(double readout0_s, double readout_sigma_s)
+	    : ro0(readout0_s), iro(1 / readout_sigma_s)
+	{
+	}
 	template <typename T> bool operator()(const T *dd, T *res) const
 	{
 		res[0] = dd[0] / T(OFFSET_PRIOR_S);
+		res[1] = (dd[1] - T(ro0)) * T(iro);
 		return true;
 	}
+	double ro0, iro;
 };
 
 Eigen::Matrix3d project_so3(const Eigen::Matrix3d &M)
@@ -164,9 +174,19 @@ Eigen::Matrix3d project_so3(const Eigen::Matrix3d &M)
 	return U * V.transpose();
 }
 
+// The readout's prior standard deviation; a held readout is a tight prior
+// (the parameter block stays the same size either way).
+double readout_sigma(const HandBAOptions &opt)
+{
+	const double HELD_S =
+	    1e-5; // 10 us: nothing at any motion, and a weight the covariance can factor
+	return opt.readout_sigma_s > 0 ? opt.readout_sigma_s : HELD_S;
+}
+
 // One tied observation: which frame, point and track observation.
 struct Tied {
 	BAObs o;
+	double row = 0; // (y - cy) / height: the rolling shutter's time of the row
 	int track = 0;
 	bool in = true; // not (yet) an outlier
 };
@@ -551,7 +571,7 @@ M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
 	std::vector<char> done(K, 0);
 	auto solve_without = [&](int b) {
 		double xa[3] = {xaa[0], xaa[1], xaa[2]}, xtt[3] = {xt[0], xt[1], xt[2]};
-		double d1[1] = {dd[0]}, kk[3] = {k[0], k[1], k[2]}, pp[2] = {0, 0};
+		double d1[2] = {dd[0], dd[1]}, kk[3] = {k[0], k[1], k[2]}, pp[2] = {0, 0};
 		std::vector<std::array<double, 7>> ee = e;
 		std::vector<Eigen::Vector3d> PP = P;
 		std::vector<int> v2(P.size(), 0);
@@ -567,10 +587,10 @@ M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
 				continue;
 			}
 			prob.AddResidualBlock(
-			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 1, 3, 3, 2>(
+			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 2, 3, 3, 2>(
 			        new TiedResidual(hand[o.o.cam].linear(),
 			                         hand[o.o.cam].translation(), twist[o.o.cam], o.o,
-			                         in, sigma_px)),
+			                         o.row, in, sigma_px)),
 			    new ceres::HuberLoss(HUBER_WHITENED), xa, xtt, ee[o.o.cam].data(), d1,
 			    PP[o.o.point].data(), kk, pp);
 			cam_in[o.o.cam] = 1;
@@ -589,9 +609,9 @@ M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
 		if (n_cams < MIN_FRAMES) {
 			return;
 		}
-		prob.AddResidualBlock(
-		    new ceres::AutoDiffCostFunction<OffsetPrior, 1, 1>(new OffsetPrior), nullptr,
-		    d1);
+		prob.AddResidualBlock(new ceres::AutoDiffCostFunction<OffsetPrior, 2, 2>(
+		                          new OffsetPrior(opt.readout0_s, readout_sigma(opt))),
+		                      nullptr, d1);
 		if (!k_free) {
 			prob.SetParameterBlockConstant(kk);
 		}
@@ -786,6 +806,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 			o.o.n[1] = nrm[f - t.first].y;
 			o.o.px[0] = t.px[f - t.first].x - cx;
 			o.o.px[1] = t.px[f - t.first].y - cy;
+			o.row = ts.height > 0 ? o.o.px[1] / ts.height : 0;
 			obs.push_back(o);
 			views[pt]++;
 		}
@@ -799,14 +820,14 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		xt[i] = X0.translation()[i];
 	}
 	std::vector<std::array<double, 7>> e(nf, std::array<double, 7>{0, 0, 0, 0, 0, 0, 0});
-	double dd[1] = {0};
+	double dd[2] = {0, opt.readout0_s}; // offset correction, readout
 	double k[3] = {in.f, in.k1, in.k2};
 	double pp[2] = {0, 0}; // principal point shift: constant, for its sensitivity
 
 	// the observation noise: from the residuals at the start
 	auto residual_px = [&](const Tied &o, double sigma) -> double {
 		TiedResidual f(hand[o.o.cam].linear(), hand[o.o.cam].translation(), twist[o.o.cam],
-		               o.o, in, sigma);
+		               o.o, o.row, in, sigma);
 		double res[2], pc[3];
 		f.camera_point(xaa, xt, e[o.o.cam].data(), dd, P[o.o.point].data(), pc);
 		if (!(pc[2] > 0)) {
@@ -853,10 +874,10 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 				continue;
 			}
 			auto *cost =
-			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 1, 3, 3, 2>(
+			    new ceres::AutoDiffCostFunction<TiedResidual, 2, 3, 3, 7, 2, 3, 3, 2>(
 			        new TiedResidual(hand[o.o.cam].linear(),
 			                         hand[o.o.cam].translation(), twist[o.o.cam], o.o,
-			                         in, sigma_px));
+			                         o.row, in, sigma_px));
 			cl.ids.push_back(prob.AddResidualBlock(
 			    cost, new ceres::HuberLoss(HUBER_WHITENED), xaa, xt, e[o.o.cam].data(),
 			    dd, P[o.o.point].data(), k, pp));
@@ -887,13 +908,14 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 			out.why = "too few tied frames observe the reconstructed points";
 			return out;
 		}
-		cl.ids.push_back(prob.AddResidualBlock(
-		    new ceres::AutoDiffCostFunction<OffsetPrior, 1, 1>(new OffsetPrior), nullptr,
-		    dd));
+		cl.ids.push_back(
+		    prob.AddResidualBlock(new ceres::AutoDiffCostFunction<OffsetPrior, 2, 2>(
+		                              new OffsetPrior(opt.readout0_s, readout_sigma(opt))),
+		                          nullptr, dd));
 		cl.of.push_back(INT32_MIN);
 		cl.of2.push_back(INT32_MIN);
 		cl.of3.push_back(INT32_MIN);
-		cl.rows.push_back(1);
+		cl.rows.push_back(2);
 		if (in.known || !opt.refine_intrinsics) {
 			prob.SetParameterBlockConstant(k);
 		}
@@ -1042,6 +1064,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 	}
 	out.scale = den > 0 && num > 0 ? num / den : scale0;
 	out.offset_correction_s = dd[0];
+	out.readout_s = dd[1];
 	out.sigma_px = sigma_px;
 	err.clear();
 	for (const Tied &o : obs) {

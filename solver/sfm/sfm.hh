@@ -351,6 +351,11 @@ struct HandBAOptions {
 	int time_blocks =
 	    0; // time blocks of the correlated-error estimate, 0: from the tracks (docs/sigma.md)
 	double pp_sigma_px = 0; // principal point's standard deviation (estimated intrinsics)
+	// rolling shutter: row y is seen readout * (y - cy) / height after the
+	// frame's time, the camera moving with the hand meanwhile; the readout is
+	// adjusted from readout0_s with a prior of readout_sigma_s (0: held)
+	double readout0_s = 0;
+	double readout_sigma_s = 0;
 };
 
 struct HandBAResult {
@@ -368,6 +373,7 @@ struct HandBAResult {
 	int time_blocks = 0;
 	double scale = 0;               // metres per SfM unit, refitted
 	double offset_correction_s = 0; // to add to the time offset
+	double readout_s = 0;           // rolling-shutter readout after the adjustment
 	double sigma_px = 0;            // observation noise found
 	double rms_px = 0;              // of the inlier observations
 	double f = 0, k1 = 0, k2 = 0;   // estimated intrinsics after the solve

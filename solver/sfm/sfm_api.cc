@@ -167,17 +167,6 @@ struct he_sfm {
 	bool have_gate = false;
 };
 
-namespace
-{
-
-// The tracks the last reconstruction was made from.
-const he::sfm::TrackSet &tracks_of(const he_sfm *s)
-{
-	return s->rs_applied ? s->rs_tracks : s->tracker->set();
-}
-
-} // namespace
-
 extern "C" void he_sfm_options_init(he_sfm_options *o)
 {
 	if (!o) {
@@ -569,11 +558,12 @@ extern "C" const char *he_sfm_frame_note(const he_sfm *s, size_t i)
 namespace
 {
 
-const double REFINE_MAX_SIGMAS = 5;     // refined X this far from he_solve's: not applied
-const double HAND_MIN_SIGMA_RAD = 1e-5; // floors of the tracker noise prior (a noise-free
-const double HAND_MIN_SIGMA_M = 1e-6;   // stream would otherwise pin the poses exactly)
-const double FRAME_MIN_SIGMA_S = 1e-5;  // floor of the frame stamp jitter prior
-const double TWIST_H_S = 0.005;         // half step of the hand velocity's central difference
+const double REFINE_MAX_SIGMAS = 5;      // refined X this far from he_solve's: not applied
+const double HAND_MIN_SIGMA_RAD = 1e-5;  // floors of the tracker noise prior (a noise-free
+const double HAND_MIN_SIGMA_M = 1e-6;    // stream would otherwise pin the poses exactly)
+const double FRAME_MIN_SIGMA_S = 1e-5;   // floor of the frame stamp jitter prior
+const double TWIST_H_S = 0.005;          // half step of the hand velocity's central difference
+const double READOUT_PRIOR_FRAMES = 0.5; // prior sigma of the readout, in frame intervals
 
 void note(he_result *r, const std::string &why)
 {
@@ -622,13 +612,20 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		return -ENODATA;
 	}
 	r->refined = 0;
+	r->refine_readout_s = 0;
 	r->refine_note[0] = '\0';
 	if (r->status == HE_STATUS_FAILED) {
 		note(r, "not run: the hand-eye solve failed");
 		return 0;
 	}
 	return he::capi_guard(s->err, "tracker-aided adjustment failed", [&]() {
-		const he::sfm::TrackSet &ts = tracks_of(s);
+		// the tracks the reconstruction was made from (corrected for the
+		// rolling shutter where he_sfm_run applied a readout); the adjustment
+		// models what readout is left itself, with the tracker's motion, from
+		// 0 (docs/sfm.md: on the observations as recorded, with the readout
+		// from he_sfm_run's, it did worse on the simulated fast sessions: the
+		// hand's velocity is noisier than the reconstruction's smooth one)
+		const he::sfm::TrackSet &ts = s->rs_applied ? s->rs_tracks : s->tracker->set();
 		size_t nf = s->recon.cams.size();
 		std::vector<char> has(nf, 0);
 		std::vector<Eigen::Isometry3d> H(nf, Eigen::Isometry3d::Identity());
@@ -661,6 +658,7 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		o.frame_sigma_s = std::max(he::sfm::stamp_jitter(ts.stamps), FRAME_MIN_SIGMA_S);
 		o.threads = s->opt.threads;
 		o.pp_sigma_px = s->recon.intr.known ? 0 : s->opt.pp_tolerance_px;
+		o.readout_sigma_s = READOUT_PRIOR_FRAMES * he::sfm::stamp_interval(ts.stamps);
 		if (getenv("HE_SFM_VERBOSE")) {
 			fprintf(
 			    stderr,
@@ -674,6 +672,15 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 			note(r, b.why);
 			return 0;
 		}
+		if (getenv("HE_SFM_VERBOSE")) {
+			Eigen::Quaterniond q(b.X.linear());
+			fprintf(stderr,
+			        "refine: X t %.4f %.4f %.4f m, q %.5f %.5f %.5f %.5f (x y z w), "
+			        "offset correction %.2f ms, readout left %.1f ms\n",
+			        b.X.translation().x(), b.X.translation().y(), b.X.translation().z(),
+			        q.x(), q.y(), q.z(), q.w(), b.offset_correction_s * 1e3,
+			        b.readout_s * 1e3);
+		}
 		Eigen::AngleAxisd dR(b.X.linear() * X0.linear().transpose());
 		double shift_deg = dR.angle() * 180 / M_PI;
 		double shift_mm = (b.X.translation() - X0.translation()).norm() * 1e3;
@@ -684,6 +691,7 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		r->refine_rms_px = b.rms_px;
 		r->refine_f_px = s->recon.intr.known ? s->recon.intr.cam.fx : b.f;
 		r->refine_frames = b.frames;
+		r->refine_readout_s = (s->rs_applied ? s->readout_s : 0) + b.readout_s;
 		r->refine_observations = b.observations;
 		double lim_deg = REFINE_MAX_SIGMAS * std::hypot(sig_rot, r->sigma_rot_deg);
 		double lim_mm = REFINE_MAX_SIGMAS * std::hypot(sig_mm, r->sigma_trans_mm);

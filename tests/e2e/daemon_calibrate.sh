@@ -51,7 +51,7 @@ e2e_expect "motion hint: enough motion" \
 e2e_expect "motion ready, progress 1" \
 	[ "$(e2e_json "$WORK/status0.json" 'd["motion"]["ready"] and d["motion"]["progress"] == 1')" = True ]
 
-e2e_ctl calibrate --wait --window 10 > "$WORK/result.json" &
+e2e_ctl --timeout $E2E_CAL_TIMEOUT calibrate --wait --window 10 > "$WORK/result.json" &
 first=$!
 sleep 1.5
 # a second "calibrate now" while the first one solves

@@ -42,7 +42,7 @@ sleep 10
 e2e_ctl status > "$WORK/cut_status.json"
 e2e_expect "tracker stalled: not capturing" \
 	[ "$(e2e_json "$WORK/cut_status.json" 'd["state"]')" = waiting ]
-e2e_ctl calibrate --wait --window 10 > "$WORK/cut.json"; rc=$?
+e2e_ctl --timeout $E2E_CAL_TIMEOUT calibrate --wait --window 10 > "$WORK/cut.json"; rc=$?
 e2e_expect "calibrate refused (exit 1)" [ "$rc" -eq 1 ]
 e2e_expect "reason names the tracker" \
 	[ "$(e2e_json "$WORK/cut.json" '"tracker" in d["reason"]')" = True ]
@@ -58,7 +58,7 @@ e2e_start "$WORK/still.conf" "$WORK/still.log"
 e2e_replay "$STILL/tracker.pcap"
 e2e_wait_ready || { cat "$WORK/still.log"; exit 1; }
 sleep 5
-e2e_ctl calibrate --wait --window 4 > "$WORK/still.json"; rc=$?
+e2e_ctl --timeout $E2E_CAL_TIMEOUT calibrate --wait --window 4 > "$WORK/still.json"; rc=$?
 e2e_expect "still motion: exit 1" [ "$rc" -eq 1 ]
 e2e_expect "still motion: rejected or failed with a reason" \
 	[ "$(e2e_json "$WORK/still.json" 'd["status"] in ("rejected", "failed") and len(d["reason"]) > 10')" = True ]
@@ -101,7 +101,7 @@ echo "  frames kept (keep_fps 15 of 30) across the unplug: $n of 90"
 # the unplug is after frame 90 (45 kept): more than 45 + 10 kept means the
 # driver re-opened and frames resumed
 e2e_expect "frames resumed after the re-open" [ "$n" -gt 55 ]
-e2e_ctl calibrate --wait --window 4 > "$WORK/unplug.json"; rc=$?
+e2e_ctl --timeout $E2E_CAL_TIMEOUT calibrate --wait --window 4 > "$WORK/unplug.json"; rc=$?
 e2e_expect "calibrate after the unplug is answered" [ "$rc" -le 1 ]
 kill -TERM "$DAEMON_PID"; wait "$DAEMON_PID"
 e2e_expect "clean stop after the unplug" [ $? -eq 0 ]

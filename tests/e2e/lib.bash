@@ -83,6 +83,12 @@ e2e_ctl() {
 	"$BIN/handeyectl" --url "$LCM_URL" "$@"
 }
 
+# How long a `calibrate --wait` may take: handeyectl's default (120 s), or
+# 400 s under AddressSanitizer (make asan), where a solve has taken over
+# 120 s on a slow spell of the machine.
+E2E_CAL_TIMEOUT=120
+ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && E2E_CAL_TIMEOUT=400
+
 # e2e_wait_ready: until the daemon answers a status command (10 s at most).
 e2e_wait_ready() {
 	local i
