@@ -151,17 +151,16 @@ struct HandPrior {
 // Weak priors holding the common offset correction and the readout where
 // the motion does not: dd = [offset correction, readout].
 struct OffsetPrior {
-	OffsetPrior(double readout0_s, double readout_sigma_s)
-	    : ro0(readout0_s), iro(1 / readout_sigma_s)
+	explicit OffsetPrior(double readout_sigma_s) : iro(1 / readout_sigma_s)
 	{
 	}
 	template <typename T> bool operator()(const T *dd, T *res) const
 	{
 		res[0] = dd[0] / T(OFFSET_PRIOR_S);
-		res[1] = (dd[1] - T(ro0)) * T(iro);
+		res[1] = dd[1] * T(iro);
 		return true;
 	}
-	double ro0, iro;
+	double iro;
 };
 
 Eigen::Matrix3d project_so3(const Eigen::Matrix3d &M)
@@ -610,7 +609,7 @@ M6 block_jackknife(const std::vector<Tied> &obs, const std::vector<int> &views,
 			return;
 		}
 		prob.AddResidualBlock(new ceres::AutoDiffCostFunction<OffsetPrior, 2, 2>(
-		                          new OffsetPrior(opt.readout0_s, readout_sigma(opt))),
+		                          new OffsetPrior(readout_sigma(opt))),
 		                      nullptr, d1);
 		if (!k_free) {
 			prob.SetParameterBlockConstant(kk);
@@ -820,7 +819,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		xt[i] = X0.translation()[i];
 	}
 	std::vector<std::array<double, 7>> e(nf, std::array<double, 7>{0, 0, 0, 0, 0, 0, 0});
-	double dd[2] = {0, opt.readout0_s}; // offset correction, readout
+	double dd[2] = {0, 0}; // offset correction, readout
 	double k[3] = {in.f, in.k1, in.k2};
 	double pp[2] = {0, 0}; // principal point shift: constant, for its sensitivity
 
@@ -910,7 +909,7 @@ HandBAResult hand_bundle(const TrackSet &ts, const Recon &r, const std::vector<c
 		}
 		cl.ids.push_back(
 		    prob.AddResidualBlock(new ceres::AutoDiffCostFunction<OffsetPrior, 2, 2>(
-		                              new OffsetPrior(opt.readout0_s, readout_sigma(opt))),
+		                              new OffsetPrior(readout_sigma(opt))),
 		                          nullptr, dd));
 		cl.of.push_back(INT32_MIN);
 		cl.of2.push_back(INT32_MIN);

@@ -353,8 +353,7 @@ struct HandBAOptions {
 	double pp_sigma_px = 0; // principal point's standard deviation (estimated intrinsics)
 	// rolling shutter: row y is seen readout * (y - cy) / height after the
 	// frame's time, the camera moving with the hand meanwhile; the readout is
-	// adjusted from readout0_s with a prior of readout_sigma_s (0: held)
-	double readout0_s = 0;
+	// adjusted from 0 with a prior of readout_sigma_s (0: held at 0)
 	double readout_sigma_s = 0;
 };
 

@@ -691,7 +691,7 @@ extern "C" int he_sfm_refine(he_sfm *s, const he_pose *hand, size_t n_hand, doub
 		r->refine_rms_px = b.rms_px;
 		r->refine_f_px = s->recon.intr.known ? s->recon.intr.cam.fx : b.f;
 		r->refine_frames = b.frames;
-		r->refine_readout_s = (s->rs_applied ? s->readout_s : 0) + b.readout_s;
+		r->refine_readout_s = s->readout_s + b.readout_s; // s->readout_s: 0 unless applied
 		r->refine_observations = b.observations;
 		double lim_deg = REFINE_MAX_SIGMAS * std::hypot(sig_rot, r->sigma_rot_deg);
 		double lim_mm = REFINE_MAX_SIGMAS * std::hypot(sig_mm, r->sigma_trans_mm);

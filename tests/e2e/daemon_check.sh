@@ -35,8 +35,7 @@ SLIP_AT=58
 # runs the whole session with the check (memory errors abort it), but the
 # timing and CPU expectations are judged only where they can be; the plain
 # build (make test) judges them all.
-ASAN=0
-ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && ASAN=1
+ASAN=$E2E_ASAN
 CAL_TIMEOUT=60
 [ $ASAN = 1 ] && CAL_TIMEOUT=300
 e2e_session slip --seed 7 --duration 75 --fps 15 --slip-deg 5 --slip-at $SLIP_AT --slip-axis 1,0,0 || exit 1

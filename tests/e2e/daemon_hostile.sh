@@ -29,9 +29,9 @@ CAMERA_SOURCE="replay:$SESSION"
 e2e_conf "$WORK/handeyed.conf" "$SESSION" "solve_hang_s = 1" "[calibration]" "pipeline = 0"
 # under AddressSanitizer (make asan) the solve runs several times slower: the
 # waits for it are longer there
-CAL_TIMEOUT=120
-if ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan; then
-	CAL_TIMEOUT=400
+# (E2E_CAL_TIMEOUT, lib.bash)
+CAL_TIMEOUT=$E2E_CAL_TIMEOUT
+if [ $E2E_ASAN = 1 ]; then
 	export E2E_WAIT_SCALE=4 # lcm_raw.py listens 4 times as long for answers
 fi
 

@@ -58,10 +58,8 @@ e2e_start "$WORK/handeyed.conf" "$WORK/daemon.log"
 e2e_replay "$SESSION/tracker.pcap"
 e2e_wait_ready || { cat "$WORK/daemon.log"; exit 1; }
 sleep 9
-# under AddressSanitizer (make asan) the solve runs several times slower
-CAL_TIMEOUT=120
-ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && CAL_TIMEOUT=400
-e2e_ctl --timeout $CAL_TIMEOUT calibrate --wait --window 10 > "$WORK/result.json"
+# under AddressSanitizer (make asan) the solve runs several times slower (lib.bash)
+e2e_ctl --timeout $E2E_CAL_TIMEOUT calibrate --wait --window 10 > "$WORK/result.json"
 e2e_expect "calibrate --wait exit 0" [ $? -eq 0 ]
 cat "$WORK/result.json"
 /usr/bin/python3 "$ROOT/tests/e2e/compare.py" "$WORK/result.json" "$SESSION/truth.json"

@@ -83,11 +83,14 @@ e2e_ctl() {
 	"$BIN/handeyectl" --url "$LCM_URL" "$@"
 }
 
+# E2E_ASAN: 1 if the binaries are the AddressSanitizer build (make asan).
 # How long a `calibrate --wait` may take: handeyectl's default (120 s), or
-# 400 s under AddressSanitizer (make asan), where a solve has taken over
-# 120 s on a slow spell of the machine.
+# 400 s under AddressSanitizer, where a solve has taken over 120 s on a slow
+# spell of the machine.
+E2E_ASAN=0
+ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && E2E_ASAN=1
 E2E_CAL_TIMEOUT=120
-ldd "$BIN/handeyed" 2>/dev/null | grep -q libasan && E2E_CAL_TIMEOUT=400
+[ $E2E_ASAN = 1 ] && E2E_CAL_TIMEOUT=400
 
 # e2e_wait_ready: until the daemon answers a status command (10 s at most).
 e2e_wait_ready() {
