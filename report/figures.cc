@@ -168,12 +168,13 @@ std::string matrix_text(const he_result &r)
 std::string refine_text(const he_result &r)
 {
 	if (r.refined) {
+		double ro_ms = r.refine_readout_s * 1e3;
+		ro_ms = std::fabs(ro_ms) < 0.05 ? 0 : ro_ms; // not "-0.0" for a global shutter
 		return esc(fmt("applied: X moved %.3f\u00b0 and %.2f mm; reprojection RMS %.2f px; "
 		               "focal length %.1f px; rolling-shutter readout %.1f ms; %d frames, "
 		               "%d observations",
 		               r.refine_shift_deg, r.refine_shift_mm, r.refine_rms_px,
-		               r.refine_f_px, r.refine_readout_s * 1e3, r.refine_frames,
-		               r.refine_observations));
+		               r.refine_f_px, ro_ms, r.refine_frames, r.refine_observations));
 	}
 	return r.refine_note[0] ? esc(std::string("not applied: ") + r.refine_note)
 	                        : std::string("not run");
