@@ -414,6 +414,10 @@ typedef struct he_sfm_summary {
 	double blur_threshold;   /* below it a frame counts as blurred (not a keyframe) */
 	int segments;            /* reconstruction segments of the chain (1: unbroken) */
 	int segment_frames;      /* frames registered in any segment */
+	/* extensions (real footage): features re-found by descriptor */
+	int tracks_relinked; /* new tracks that continue a track KLT lost (ORB match) */
+	int relinked_shared; /* of them, sharing that track's point in the returned reconstruction
+	                      */
 } he_sfm_summary;
 
 typedef struct he_sfm he_sfm;

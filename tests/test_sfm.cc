@@ -365,6 +365,84 @@ START_TEST(test_track_fast_with_drops)
 }
 END_TEST
 
+// Re-finding lost features (Tracker::relink): the texture moves DX px a
+// frame; one frame is a flat grey (the scope swung, everything blurred):
+// KLT loses every track and the chain of image motion breaks there. The
+// corners found in the next frame are matched by ORB descriptor against the
+// tracks lost within relink_s (no position gate across the break): a link is
+// right if the new corner is where the shift carried the lost track (within
+// the corner detector's block). Most corners
+// that reappear are re-found, hardly any wrongly; with relink_s = 0, none.
+START_TEST(test_track_relinks_lost)
+{
+	cv::Mat tex = make_texture(W, H, SEED + 3);
+	const double FPS = 30, DX = 6.0, DY = 2.0, NOISE = 2.0;
+	const int FLAT = 6, N = 12;
+	// the same corner found again lies within the detector's 5 px block of
+	// where KLT last had it (measured: up to 2.3 px); another corner is at
+	// least min_distance_px (10) away
+	const double RIGHT_PX = 3;
+	const double MIN_FOUND = 0.5;  // of the new corners that saw a lost track's point
+	const double MAX_WRONG = 0.02; // of the links made
+	for (double relink_s : {1.0, 0.0}) {
+		cv::RNG rng(SEED);
+		TrackerOptions to;
+		to.relink_s = relink_s;
+		Tracker tk(to);
+		for (int k = 0; k < N; k++) {
+			cv::Mat img = k == FLAT ? cv::Mat(H, W, CV_8U, cv::Scalar(128))
+			                        : shifted(tex, DX * k, DY * k, 1, NOISE, rng);
+			tk.add(img, k / FPS);
+		}
+		const TrackSet &ts = tk.set();
+		ck_assert_int_eq((int)ts.link.size(), (int)ts.tracks.size());
+		ck_assert_msg(ts.frame_tracks[FLAT].empty(), "%zu tracks through the flat frame",
+		              ts.frame_tracks[FLAT].size());
+		// the tracks alive just before the flat frame, by position
+		int candidates = 0, right = 0, wrong = 0;
+		for (int id : ts.frame_tracks[FLAT + 1]) {
+			const Track &b = ts.tracks[id];
+			if (b.first != FLAT + 1) {
+				continue;
+			}
+			// a lost track whose point is at b's corner now
+			int truth = -1;
+			for (int a : ts.frame_tracks[FLAT - 1]) {
+				const Track &ta = ts.tracks[a];
+				cv::Point2f q =
+				    ta.px.back() + cv::Point2f((float)(2 * DX), (float)(2 * DY));
+				if (ta.last() == FLAT - 1 && cv::norm(q - b.px[0]) < RIGHT_PX) {
+					truth = a;
+				}
+			}
+			candidates += truth >= 0;
+			int l = ts.link[id];
+			if (l < 0) {
+				continue;
+			}
+			const Track &ta = ts.tracks[l];
+			cv::Point2f q =
+			    ta.px.back() + cv::Point2f((float)(DX * (FLAT + 1 - ta.last())),
+			                               (float)(DY * (FLAT + 1 - ta.last())));
+			(cv::norm(q - b.px[0]) < RIGHT_PX ? right : wrong)++;
+		}
+		fprintf(
+		    stderr,
+		    "relink %.0f s: %d of %d reappearing corners re-found, %d wrong, %ld links\n",
+		    relink_s, right, candidates, wrong, ts.relinked);
+		if (relink_s > 0) {
+			ck_assert_msg(candidates > 100 && right >= MIN_FOUND * candidates,
+			              "%d of %d re-found", right, candidates);
+			ck_assert_msg(wrong <= MAX_WRONG * (right + wrong), "%d wrong of %d", wrong,
+			              right + wrong);
+		} else {
+			ck_assert_int_eq(right + wrong, 0);
+			ck_assert_int_eq((int)ts.relinked, 0);
+		}
+	}
+}
+END_TEST
+
 // Pipelined tracking: a tracker that forgets the frames before 20 after frame
 // 29 and goes on holds exactly what the window [20, 40) of a tracker that
 // forgot nothing holds (track_window): forgetting changes no later tracking.
@@ -992,6 +1070,87 @@ START_TEST(test_reconstruct_broken_chain)
 }
 END_TEST
 
+// The reconstruction over a frame where every track was lost: tracks cut at
+// frame CUT (CUT .. CUT+GAP-1 observe nothing), the rest of each a new track.
+// Without links the new tracks have no points and the chain breaks. With
+// TrackSet::link set for LINKED of them (the descriptor matches, with WRONG
+// of them pointing at a random other lost track), the frames after the gap
+// are resected on the points the linked tracks bring: one segment, every
+// observed frame registered, and the wrong links rejected (poses as accurate
+// as an unbroken run's).
+START_TEST(test_reconstruct_relinked)
+{
+	const int NF = 120, CUT = 60, GAP = 3;
+	const double LINKED = 0.5, WRONG = 0.1;
+	Scene s = make_scene(NF, 1500, true, SEED);
+	TrackSet full = make_tracks(s, SIGMA_PX, 0.02, SEED);
+	for (int pass = 0; pass < 2; pass++) {
+		std::mt19937 rng(SEED + 5);
+		std::uniform_real_distribution<double> u(0, 1);
+		TrackSet ts;
+		ts.width = full.width;
+		ts.height = full.height;
+		ts.stamps = full.stamps;
+		ts.frame_tracks.resize(NF);
+		std::vector<int> lost; // tracks cut at CUT
+		for (const Track &t : full.tracks) {
+			Track a, b;
+			a.first = t.first;
+			b.first = std::max(t.first, CUT + GAP);
+			for (int k = t.first; k <= t.last(); k++) {
+				if (k < CUT) {
+					a.px.push_back(t.px[k - t.first]);
+				} else if (k >= CUT + GAP) {
+					b.px.push_back(t.px[k - t.first]);
+				}
+			}
+			int ia = -1;
+			for (Track *p : {&a, &b}) {
+				if (p->px.empty()) {
+					continue;
+				}
+				int id = (int)ts.tracks.size();
+				ts.tracks.push_back(*p);
+				ts.link.push_back(-1);
+				for (int k = p->first; k <= p->last(); k++) {
+					ts.frame_tracks[k].push_back(id);
+				}
+				if (p == &a && a.last() == CUT - 1) {
+					ia = id;
+					lost.push_back(id);
+				} else if (p == &b && ia >= 0 && pass == 1 && u(rng) < LINKED) {
+					ts.link[id] = ia;
+				}
+			}
+		}
+		int wrong = 0;
+		for (size_t id = 0; id < ts.link.size(); id++) {
+			if (ts.link[id] >= 0 && u(rng) < WRONG) {
+				ts.link[id] = lost[(size_t)(u(rng) * lost.size()) % lost.size()];
+				wrong++;
+			}
+		}
+		ReconOptions o;
+		Recon r;
+		ck_assert_msg(reconstruct(ts, &s.cam, o, r), "%s", r.message.c_str());
+		fprintf(stderr, "relinked pass %d: %zu segments, %d registered (%d wrong links)\n",
+		        pass, r.segments.size(), r.n_registered, wrong);
+		if (pass == 0) {
+			ck_assert_msg(r.segments.size() >= 2, "unlinked: %zu segments",
+			              r.segments.size());
+			continue;
+		}
+		ck_assert_msg(r.segments.size() <= 1, "%s", r.message.c_str());
+		ck_assert_int_eq(r.n_registered, NF - GAP);
+		double ate, rot;
+		int n;
+		align_errors(s, r, ate, rot, n);
+		ck_assert_msg(ate < 0.005, "ATE %.4f %% of the path", 100 * ate);
+		ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg", rot);
+	}
+}
+END_TEST
+
 // ------------------------------------------------------------ segments joined by the tracker
 
 he_pose pose_from(const Eigen::Matrix3d &R, const Eigen::Vector3d &t, double time)
@@ -1168,8 +1327,8 @@ END_TEST
 // Its chain breaks into several segments; solved over all of them (one
 // similarity each), at least REAL_MIN_SHARE of the frames are in the solve
 // and the time offset is within REAL_MAX_OFFSET_S of truth.json (issue 12's
-// floors). X: issue 12's floor (1 deg, 10 mm) is not met yet (1.6 deg, 61 mm
-// today, see docs/sfm-real-footage.md); REAL_MAX_DEG / REAL_MAX_MM only
+// floors). X: issue 12's floor (1 deg, 10 mm) is not met yet (1.4-1.5 deg,
+// 60-65 mm on 24 Dec, see docs/sfm-real-footage.md); REAL_MAX_DEG / REAL_MAX_MM only
 // guard against the failure before the segments were joined (one segment
 // solved alone: 172 deg, rotation about one axis).
 const char *REAL_DEFAULT = "../shared/data/tum-fr1-rpy-first-half";
@@ -1321,6 +1480,7 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_track_fast_with_drops);
 	tcase_add_test(t, test_track_no_texture);
 	tcase_add_test(t, test_track_window_and_forget);
+	tcase_add_test(t, test_track_relinks_lost);
 	suite_add_tcase(s, t);
 	t = tcase_create("geometry");
 	tcase_set_timeout(t, 60);
@@ -1337,6 +1497,7 @@ static Suite *sfm_suite(void)
 	tcase_add_test(t, test_reconstruct_estimated);
 	tcase_add_test(t, test_reconstruct_still);
 	tcase_add_test(t, test_reconstruct_broken_chain);
+	tcase_add_test(t, test_reconstruct_relinked);
 	tcase_add_test(t, test_solve_segments);
 	tcase_add_test(t, test_blurred_frames);
 	suite_add_tcase(s, t);

@@ -59,6 +59,10 @@ class Builder
 	{
 		return bridged_;
 	}
+	int adopted() const
+	{
+		return adopted_;
+	}
 	void finish(bool refine_intr);
 
       private:
@@ -103,6 +107,7 @@ class Builder
 	double sigma_px_;
 	int gauge_ = -1;
 	int bridged_ = 0; // frames registered only after bridging
+	int adopted_ = 0; // re-found tracks given the point of the track they continue
 };
 
 void Builder::normalize_all()
@@ -202,9 +207,21 @@ bool Builder::register_frame(int k, int nb)
 {
 	std::vector<Eigen::Vector3d> X;
 	std::vector<Eigen::Vector2d> x;
+	// a track re-found by descriptor (TrackSet::link) brings the point of the
+	// track it continues; adopted below if the pose agrees with it
+	std::vector<std::pair<int, int>> adopt; // (track, point)
 	for (int tr : ts_.frame_tracks[k]) {
 		int p = r_.track_point[tr];
-		if (p < 0 || bad_[tr][k - ts_.tracks[tr].first]) {
+		if (bad_[tr][k - ts_.tracks[tr].first]) {
+			continue;
+		}
+		if (p < 0 && !retired_[tr]) {
+			p = linked_point(ts_, r_.track_point, tr);
+			if (p >= 0) {
+				adopt.push_back({tr, p});
+			}
+		}
+		if (p < 0) {
 			continue;
 		}
 		X.push_back(r_.points[p]);
@@ -214,6 +231,13 @@ bool Builder::register_frame(int k, int nb)
 	if (!rs.ok) {
 		r_.why_not[k] = rs.why;
 		return false;
+	}
+	for (auto [tr, p] : adopt) {
+		Eigen::Vector2d q;
+		if (project(rs.cam, r_.points[p], q) && (q - n_of(tr, k)).norm() <= thresh_n()) {
+			r_.track_point[tr] = p;
+			adopted_++;
+		}
 	}
 	r_.cams[k] = rs.cam;
 	r_.registered[k] = 1;
@@ -339,16 +363,27 @@ void Builder::filter_outliers(const BAProblem &p)
 			bad_[tr][p.obs[i].cam - ts_.tracks[tr].first] = 1;
 		}
 	}
+	// views are counted per point: tracks that share one (a revisit, a
+	// feature re-found by descriptor) support it together; a track none of
+	// whose several views agree with its point leaves it
+	std::vector<int> good(r_.track_point.size(), 0), seen(r_.track_point.size(), 0);
+	std::vector<int> point_good(r_.points.size(), 0);
 	for (size_t tr = 0; tr < r_.track_point.size(); tr++) {
 		if (r_.track_point[tr] < 0) {
 			continue;
 		}
 		const Track &t = ts_.tracks[tr];
-		int good = 0;
 		for (int f = t.first; f <= t.last(); f++) {
-			good += r_.registered[f] && key_[f] && !bad_[tr][f - t.first];
+			bool view = r_.registered[f] && key_[f];
+			seen[tr] += view;
+			good[tr] += view && !bad_[tr][f - t.first];
 		}
-		if (good < MIN_TRACK_VIEWS) {
+		point_good[r_.track_point[tr]] += good[tr];
+	}
+	for (size_t tr = 0; tr < r_.track_point.size(); tr++) {
+		int pt = r_.track_point[tr];
+		if (pt >= 0 && (point_good[pt] < MIN_TRACK_VIEWS ||
+		                (good[tr] == 0 && seen[tr] >= MIN_TRACK_VIEWS))) {
 			r_.track_point[tr] = -1;
 			retired_[tr] = 1;
 		}
@@ -717,8 +752,9 @@ void build_segment(const TrackSet &ts, const ReconOptions &o, Intrinsics &in, bo
 		}
 	}
 	if (o.verbose) {
-		fprintf(stderr, "segment %d-%d: %d registered, %d by bridging\n", ret.first,
-		        ret.last, ret.r.n_registered, bl.bridged());
+		fprintf(stderr,
+		        "segment %d-%d: %d registered, %d by bridging, %d re-found tracks joined\n",
+		        ret.first, ret.last, ret.r.n_registered, bl.bridged(), bl.adopted());
 	}
 }
 

@@ -85,7 +85,17 @@ struct TrackSet {
 	double noise_sigma = 0;        // estimated sensor noise of frame 0, grey levels
 	long lost_klt = 0, lost_fb = 0, lost_border = 0, lost_saturated = 0; // why tracks ended
 	std::vector<double> sharpness; // frame -> variance of the Laplacian (grey levels^2)
+	// track -> an earlier track of the same surface feature, re-found by its
+	// ORB descriptor after KLT lost it (fast motion, blur, a short occlusion);
+	// -1: none. Disjoint in time from it; the reconstruction gives both one
+	// point (relinked: how many links were made).
+	std::vector<int> link;
+	long relinked = 0;
 };
+
+// The earliest track of tr's chain of links that has a point in
+// track_point (-1: none has); bounded by the chain's length.
+int linked_point(const TrackSet &ts, const std::vector<int> &track_point, int tr);
 
 // Motion blur from the session's own sharpness statistics: a frame is blurred
 // if its log sharpness lies more than BLUR_MAD_SIGMAS robust sigmas (MAD)
@@ -112,6 +122,15 @@ struct TrackerOptions {
 	double blur_sigma = 0;       // Gaussian pre-filter against sensor noise, pixels (0: none)
 	double norm_sigma = 8.0;     // local brightness/contrast normalisation scale, pixels
 	double noise_floor_margin = 1.25; // corners must beat the best pure-noise corner so
+	// Re-finding lost features: a new corner takes up a track KLT lost at most
+	// relink_s seconds before (0: never) if their ORB descriptors are each
+	// other's best match within relink_max_bits of 256, clearly better than
+	// the runner-up, and the corner lies near where the frame-to-frame image
+	// motion (a similarity fitted to the surviving tracks) carried the lost one.
+	double relink_s = 1.0;
+	int relink_max_bits = 64;
+	double relink_radius_frac =
+	    0.08; // of the image diagonal, plus a tenth of the predicted shift
 };
 
 // Incremental KLT tracker: add frames one by one.
@@ -136,11 +155,26 @@ class Tracker
 	void detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mask);
 	void predict(double t, std::vector<cv::Point2f> &ret) const;
 	double corner_floor(const cv::Mat &raw);
+	void image_motion(const std::vector<cv::Point2f> &a, const std::vector<cv::Point2f> &b);
+	void describe(const cv::Mat &raw, const std::vector<int> &ids,
+	              const std::vector<cv::Point2f> &px, double angle_deg, cv::Mat &ret_desc,
+	              std::vector<int> &ret_ids) const;
+	void relink(const cv::Mat &raw, int first_new);
+	void compact_lost(const std::vector<char> &keep);
 	TrackerOptions o_;
 	TrackSet ts_;
 	std::vector<cv::Mat> prev_pyr_;
+	cv::Mat prev_raw_;
 	std::vector<int> live_; // tracks alive in the previous frame
 	double eig_floor_ = -1; // min-eigenvalue floor from the noise model
+	// per frame: the image motion from frame 0's pixels (similarity, 3x3),
+	// its rotation (degrees) and whether the chain of fits held up to it
+	std::vector<cv::Matx33d> motion_;
+	std::vector<double> roll_deg_;
+	std::vector<int> motion_epoch_;
+	// tracks KLT lost lately: id, last frame, descriptor (one row each)
+	std::vector<int> lost_id_, lost_frame_;
+	cv::Mat lost_desc_;
 };
 
 // ------------------------------------------------------------ geometry

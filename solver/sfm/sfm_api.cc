@@ -418,6 +418,12 @@ void fill_summary(const he_sfm *s, const he::sfm::Recon &r, double ms, he_sfm_su
 		tracks += t.px.size() >= 2;
 	}
 	sum.tracks = tracks;
+	sum.tracks_relinked = (int)ts.relinked;
+	for (size_t tr = 0; tr < ts.link.size() && tr < r.track_point.size(); tr++) {
+		int p = r.track_point[tr];
+		sum.relinked_shared += ts.link[tr] >= 0 && p >= 0 &&
+		                       he::sfm::linked_point(ts, r.track_point, ts.link[tr]) == p;
+	}
 	for (int p : r.track_point) {
 		sum.points += p >= 0;
 	}
@@ -449,6 +455,11 @@ extern "C" int he_sfm_run(he_sfm *s, he_pose *ret_poses, size_t cap, size_t *ret
 		ro.threads = s->opt.threads;
 		ro.seed = s->opt.seed;
 		ro.verbose = getenv("HE_SFM_VERBOSE") != nullptr;
+		if (ro.verbose) {
+			fprintf(stderr,
+			        "tracks: %zu, %ld re-found by descriptor after KLT lost them\n",
+			        ts.tracks.size(), ts.relinked);
+		}
 		double blur_thr = 0, sharp_med = 0;
 		std::vector<char> blurred = he::sfm::blurred_frames(ts, &blur_thr, &sharp_med);
 		ro.no_key = &blurred;

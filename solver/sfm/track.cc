@@ -1,6 +1,9 @@
 // track.cc: incremental Shi-Tomasi/KLT feature tracking (see sfm.hh).
 #include <algorithm>
 #include <cmath>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/hal/hal.hpp>
+#include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
@@ -83,7 +86,26 @@ double sharpness(const cv::Mat &raw)
 
 const double BLUR_MAD_SIGMAS = 3; // a one-sided robust 3 sigma outlier (0.13 % of a normal)
 
+// Re-finding lost features (Tracker::relink)
+const int ORB_PATCH = 31;             // ORB's patch and border, pixels (its default)
+const double RELINK_RATIO = 0.8;      // best match this much closer than the runner-up (Lowe)
+const double MOTION_RANSAC_PX = 3;    // similarity fit of the frame-to-frame motion
+const int MOTION_MIN_INLIERS = 12;    // fewer: the fit breaks the chain of image motion
+const double RELINK_SHIFT_FRAC = 0.1; // search radius grows with the predicted shift
+
 } // namespace
+
+int linked_point(const TrackSet &ts, const std::vector<int> &track_point, int tr)
+{
+	int found = -1;
+	for (size_t hops = 0; tr >= 0 && hops <= ts.tracks.size(); hops++) {
+		if (tr < (int)track_point.size() && track_point[tr] >= 0) {
+			found = track_point[tr];
+		}
+		tr = tr < (int)ts.link.size() ? ts.link[tr] : -1;
+	}
+	return found;
+}
 
 std::vector<char> blurred_frames(const TrackSet &ts, double *ret_thr, double *ret_median)
 {
@@ -166,6 +188,7 @@ void Tracker::detect(const cv::Mat &raw, const cv::Mat &norm, const cv::Mat &mas
 		tr.px.push_back(c);
 		ts_.tracks.push_back(tr);
 		int id = (int)ts_.tracks.size() - 1;
+		ts_.link.push_back(-1);
 		live_.push_back(id);
 		ts_.frame_tracks[frame].push_back(id);
 	}
@@ -252,38 +275,232 @@ void Tracker::add(const cv::Mat &raw, double t)
 		pb = p0;
 		cv::calcOpticalFlowPyrLK(pyr, prev_pyr_, p1, pb, st2, e2, win, o_.levels, tc,
 		                         cv::OPTFLOW_USE_INITIAL_FLOW);
-		std::vector<int> keep;
+		std::vector<int> keep, lost;
+		std::vector<cv::Point2f> kept0, kept1, lost_px;
 		for (size_t i = 0; i < p0.size(); i++) {
 			const cv::Point2f &q = p1[i];
 			bool inside = q.x >= BORDER_PX && q.y >= BORDER_PX &&
 			              q.x < raw.cols - 1 - BORDER_PX &&
 			              q.y < raw.rows - 1 - BORDER_PX;
+			bool ok = false;
 			if (!st1[i] || !st2[i]) {
 				ts_.lost_klt++;
-				continue;
-			}
-			if (!inside) {
+			} else if (!inside) {
 				ts_.lost_border++;
-				continue;
-			}
-			if (cv::norm(pb[i] - p0[i]) > o_.fb_max_px) {
+			} else if (cv::norm(pb[i] - p0[i]) > o_.fb_max_px) {
 				ts_.lost_fb++;
-				continue;
-			}
-			if (!mask.at<uchar>(cvRound(q.y), cvRound(q.x))) {
+			} else if (!mask.at<uchar>(cvRound(q.y), cvRound(q.x))) {
 				ts_.lost_saturated++;
+			} else {
+				ok = true;
+			}
+			if (!ok) {
+				lost.push_back(live_[i]);
+				lost_px.push_back(p0[i]);
 				continue;
 			}
 			ts_.tracks[live_[i]].px.push_back(q);
 			ts_.frame_tracks[frame].push_back(live_[i]);
 			keep.push_back(live_[i]);
+			kept0.push_back(p0[i]);
+			kept1.push_back(q);
 		}
 		live_.swap(keep);
+		image_motion(kept0, kept1);
+		if (o_.relink_s > 0 && !lost.empty()) {
+			cv::Mat d;
+			std::vector<int> ids;
+			describe(prev_raw_, lost, lost_px, roll_deg_[frame - 1], d, ids);
+			for (int id : ids) {
+				lost_id_.push_back(id);
+				lost_frame_.push_back(frame - 1);
+			}
+			lost_desc_.push_back(d);
+		}
+	} else {
+		image_motion({}, {});
 	}
+	int first_new = (int)ts_.tracks.size();
 	if (live_.size() < o_.redetect_frac * o_.max_features) {
 		detect(raw, norm, mask);
 	}
+	if (o_.relink_s > 0) {
+		relink(raw, first_new);
+		prev_raw_ = raw.clone();
+	}
 	prev_pyr_ = pyr;
+}
+
+// The image motion from the previous frame to this one: a similarity
+// (rotation, scale, shift) fitted by RANSAC to the tracks that survived,
+// chained onto the previous frames'. Too few survivors: the chain breaks
+// (a new epoch; predictions across it are not made).
+void Tracker::image_motion(const std::vector<cv::Point2f> &a, const std::vector<cv::Point2f> &b)
+{
+	int frame = (int)ts_.frame_tracks.size() - 1;
+	if (frame == 0 || motion_.empty()) {
+		motion_.assign(1, cv::Matx33d::eye());
+		roll_deg_.assign(1, 0.0);
+		motion_epoch_.assign(1, 0);
+		return;
+	}
+	cv::Matx33d prev = motion_.back();
+	double roll = roll_deg_.back();
+	int epoch = motion_epoch_.back();
+	cv::Mat inl;
+	cv::Mat M;
+	if ((int)a.size() >= MOTION_MIN_INLIERS) {
+		M = cv::estimateAffinePartial2D(a, b, inl, cv::RANSAC, MOTION_RANSAC_PX);
+	}
+	if (!M.empty() && cv::countNonZero(inl) >= MOTION_MIN_INLIERS) {
+		cv::Matx33d m(M.at<double>(0, 0), M.at<double>(0, 1), M.at<double>(0, 2),
+		              M.at<double>(1, 0), M.at<double>(1, 1), M.at<double>(1, 2), 0, 0, 1);
+		motion_.push_back(m * prev);
+		roll_deg_.push_back(roll + std::atan2(m(1, 0), m(0, 0)) * 180 / M_PI);
+		motion_epoch_.push_back(epoch);
+	} else {
+		motion_.push_back(prev);
+		roll_deg_.push_back(roll);
+		motion_epoch_.push_back(epoch + 1);
+	}
+}
+
+// ORB descriptors of the tracks ids at px on raw, the pattern turned by
+// angle_deg (the image's accumulated roll, so that a feature seen again
+// after the scope turned about its axis compares upright); the tracks too
+// near the border for a patch are left out (ret_ids: those described).
+void Tracker::describe(const cv::Mat &raw, const std::vector<int> &ids,
+                       const std::vector<cv::Point2f> &px, double angle_deg, cv::Mat &ret_desc,
+                       std::vector<int> &ret_ids) const
+{
+	ret_ids.clear();
+	ret_desc.release();
+	if (ids.empty() || raw.empty()) {
+		return;
+	}
+	double a = std::fmod(angle_deg, 360.0);
+	a = a < 0 ? a + 360 : a;
+	std::vector<cv::KeyPoint> kp;
+	for (size_t i = 0; i < ids.size(); i++) {
+		kp.emplace_back(px[i], (float)ORB_PATCH, (float)a, 0.f, 0, (int)i);
+	}
+	cv::Ptr<cv::ORB> orb =
+	    cv::ORB::create(1, 1.2f, 1, ORB_PATCH, 0, 2, cv::ORB::HARRIS_SCORE, ORB_PATCH);
+	cv::Mat d;
+	orb->compute(raw, kp, d);
+	for (size_t k = 0; k < kp.size(); k++) {
+		ret_ids.push_back(ids[kp[k].class_id]);
+	}
+	ret_desc = d;
+}
+
+// The corners new in this frame (tracks first_new on) against the tracks
+// lost within relink_s: mutual best ORB match within relink_max_bits, the
+// runner-up RELINK_RATIO farther, and (where the chain of image motion
+// holds since the loss) within the search radius of where the motion
+// carried the lost feature. A match links the new track to the lost one.
+void Tracker::relink(const cv::Mat &raw, int first_new)
+{
+	int frame = (int)ts_.frame_tracks.size() - 1;
+	double t = ts_.stamps[frame];
+	std::vector<char> recent(lost_id_.size());
+	for (size_t j = 0; j < lost_id_.size(); j++) {
+		recent[j] = ts_.stamps[lost_frame_[j]] >= t - o_.relink_s;
+	}
+	compact_lost(recent);
+	size_t keep = lost_id_.size();
+	int n_new = (int)ts_.tracks.size() - first_new;
+	if (keep == 0 || n_new <= 0) {
+		return;
+	}
+	std::vector<int> ids;
+	std::vector<cv::Point2f> px;
+	for (int id = first_new; id < (int)ts_.tracks.size(); id++) {
+		ids.push_back(id);
+		px.push_back(ts_.tracks[id].px[0]);
+	}
+	cv::Mat dn;
+	std::vector<int> nid;
+	describe(raw, ids, px, roll_deg_[frame], dn, nid);
+	if (nid.empty()) {
+		return;
+	}
+	// where each lost feature should be now (no gate across a broken chain)
+	double diag = std::hypot(ts_.width, ts_.height);
+	std::vector<cv::Point2f> pred(keep);
+	std::vector<double> radius(keep, INFINITY);
+	for (size_t j = 0; j < keep; j++) {
+		int d = lost_frame_[j];
+		const cv::Point2f &p = ts_.tracks[lost_id_[j]].px.back();
+		if (motion_epoch_[d] != motion_epoch_[frame]) {
+			continue;
+		}
+		cv::Matx33d m = motion_[frame] * motion_[d].inv();
+		cv::Vec3d q = m * cv::Vec3d(p.x, p.y, 1);
+		pred[j] = cv::Point2f((float)q[0], (float)q[1]);
+		radius[j] =
+		    o_.relink_radius_frac * diag + RELINK_SHIFT_FRAC * cv::norm(pred[j] - p);
+	}
+	const int BIG = 1 << 20;
+	std::vector<int> best_n(nid.size(), -1), d1(nid.size(), BIG), d2(nid.size(), BIG);
+	std::vector<int> best_l(keep, -1), l1(keep, BIG), l2(keep, BIG);
+	for (size_t i = 0; i < nid.size(); i++) {
+		const cv::Point2f &q = ts_.tracks[nid[i]].px[0];
+		for (size_t j = 0; j < keep; j++) {
+			if (std::isfinite(radius[j]) && cv::norm(q - pred[j]) > radius[j]) {
+				continue;
+			}
+			int h = cv::hal::normHamming(dn.ptr<uchar>((int)i),
+			                             lost_desc_.ptr<uchar>((int)j), dn.cols);
+			if (h < d1[i]) {
+				d2[i] = d1[i];
+				d1[i] = h;
+				best_n[i] = (int)j;
+			} else if (h < d2[i]) {
+				d2[i] = h;
+			}
+			if (h < l1[j]) {
+				l2[j] = l1[j];
+				l1[j] = h;
+				best_l[j] = (int)i;
+			} else if (h < l2[j]) {
+				l2[j] = h;
+			}
+		}
+	}
+	std::vector<char> unused(keep, 1);
+	for (size_t i = 0; i < nid.size(); i++) {
+		int j = best_n[i];
+		if (j < 0 || best_l[j] != (int)i || d1[i] > o_.relink_max_bits ||
+		    d1[i] >= RELINK_RATIO * d2[i] || l1[j] >= RELINK_RATIO * l2[j]) {
+			continue;
+		}
+		ts_.link[nid[i]] = lost_id_[j];
+		ts_.relinked++;
+		unused[j] = 0;
+	}
+	compact_lost(unused);
+}
+
+// Keeps the lost tracks j with keep[j] (ids, frames and descriptor rows
+// together, in order).
+void Tracker::compact_lost(const std::vector<char> &keep)
+{
+	size_t k = 0;
+	for (size_t j = 0; j < lost_id_.size(); j++) {
+		if (!keep[j]) {
+			continue;
+		}
+		lost_id_[k] = lost_id_[j];
+		lost_frame_[k] = lost_frame_[j];
+		if (k != j) {
+			lost_desc_.row((int)j).copyTo(lost_desc_.row((int)k));
+		}
+		k++;
+	}
+	lost_id_.resize(k);
+	lost_frame_.resize(k);
+	lost_desc_ = k ? lost_desc_.rowRange(0, (int)k).clone() : cv::Mat();
 }
 
 void Tracker::forget_before(int n)
@@ -301,7 +518,23 @@ void Tracker::forget_before(int n)
 		}
 	}
 	live_.swap(live);
+	int drop = std::min(n, frames);
+	if ((int)motion_.size() >= drop) {
+		motion_.erase(motion_.begin(), motion_.begin() + drop);
+		roll_deg_.erase(roll_deg_.begin(), roll_deg_.begin() + drop);
+		motion_epoch_.erase(motion_epoch_.begin(), motion_epoch_.begin() + drop);
+	}
+	std::vector<char> inside(lost_id_.size());
+	for (size_t j = 0; j < lost_id_.size(); j++) {
+		lost_id_[j] = map[lost_id_[j]];
+		lost_frame_[j] -= drop;
+		inside[j] = lost_id_[j] >= 0 && lost_frame_[j] >= 0;
+	}
+	compact_lost(inside);
 	if (ts_.frame_tracks.empty()) {
+		motion_.clear();
+		roll_deg_.clear();
+		motion_epoch_.clear();
 		prev_pyr_.clear(); // everything forgotten: the next frame starts afresh
 		live_.clear();
 	}
@@ -338,6 +571,18 @@ TrackSet track_window(const TrackSet &ts, int a, int b, std::vector<int> *ret_ma
 		c.px.assign(tr.px.begin() + (lo - tr.first), tr.px.begin() + (hi - tr.first) + 1);
 		map[id] = (int)w.tracks.size();
 		w.tracks.push_back(std::move(c));
+	}
+	w.relinked = ts.relinked;
+	w.link.assign(w.tracks.size(), -1);
+	for (size_t id = 0; id < ts.tracks.size() && id < ts.link.size(); id++) {
+		int to = ts.link[id];
+		// a link to a track outside the window goes on through its chain
+		while (to >= 0 && map[to] < 0) {
+			to = to < (int)ts.link.size() ? ts.link[to] : -1;
+		}
+		if (map[id] >= 0 && to >= 0) {
+			w.link[map[id]] = map[to];
+		}
 	}
 	// per frame in the original order of its track ids (ids only grow)
 	for (int f = a; f < b; f++) {

@@ -513,6 +513,8 @@ void print_sfm_members(FILE *f, const SfmRun &r)
 	fprintf(f, "\"k1\": %.5f, \"k2\": %.5f, \"init_frames\": [%d, %d], ", s.k1_estimated,
 	        s.k2_estimated, s.init_frames[0], s.init_frames[1]);
 	fprintf(f, "\"segments\": %d, \"segment_frames\": %d, ", s.segments, s.segment_frames);
+	fprintf(f, "\"tracks_relinked\": %d, \"relinked_shared\": %d, ", s.tracks_relinked,
+	        s.relinked_shared);
 	fprintf(f, "\"segments_used\": %d, \"frames_solved\": %d, ", r.segments_used,
 	        r.frames_solved);
 	fprintf(f, "\"frames_blurred\": %d, \"sharpness_median\": %.1f, \"blur_threshold\": %.1f, ",
