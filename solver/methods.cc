@@ -112,7 +112,7 @@ double rotation_noise(const Prepared &p)
 // Refuses rotations about (nearly) one axis. The information of the hand
 // rotation vectors a_k about a direction u is sum w (|a|^2 - (a.u)^2); for
 // single-axis motion its minimum is only the noise, 2 sigma^2 sum w.
-bool check_axes(const Prepared &p, std::string *why)
+bool check_axes(const Prepared &p, std::string *why, double axis_snr)
 {
 	Eigen::Matrix3d M = Eigen::Matrix3d::Zero();
 	double wsum = 0;
@@ -128,7 +128,7 @@ bool check_axes(const Prepared &p, std::string *why)
 		return false;
 	}
 	double sigma = rotation_noise(p);
-	double floor = AXIS_SNR * AXIS_SNR * 2.0 * sigma * sigma * wsum;
+	double floor = axis_snr * axis_snr * 2.0 * sigma * sigma * wsum;
 	if (mu(0) > MIN_RECIPROCAL_CONDITION * mu(2) && mu(0) > floor) {
 		return true;
 	}
@@ -216,7 +216,7 @@ bool solve_normal(const Eigen::Matrix<double, K, K> &N, const Eigen::Matrix<doub
 } // namespace
 
 bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor, Prepared *ret,
-             std::string *why)
+             std::string *why, double axis_snr)
 {
 	if (m.size() < 2) {
 		*why = fmt("need at least 2 relative movements, got %.0f", (double)m.size());
@@ -247,7 +247,8 @@ bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor
 		p.qb[k] = quat_from_rotation(p.Rb[k]);
 		p.w[k] = m[k].weight;
 	}
-	if (!normalise(m, common_unit, eye_factor, &p, why) || !check_axes(p, why)) {
+	if (!normalise(m, common_unit, eye_factor, &p, why) ||
+	    !check_axes(p, why, axis_snr < 0 ? AXIS_SNR : axis_snr)) {
 		return false;
 	}
 	*ret = std::move(p);

@@ -94,8 +94,10 @@ struct Prepared {
 // noise seen in the data) and fills *ret. common_unit: standard methods (eye
 // translations times eye_factor, one unit for both); otherwise the extended
 // methods' separate units (eye_factor ignored). false with *why on refusal.
+// axis_snr: the second axis's rotation over the noise floor of single-axis
+// motion, in amplitude (< 0: the default, 10, i.e. 20 dB).
 bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor, Prepared *ret,
-             std::string *why);
+             std::string *why, double axis_snr = -1);
 
 // Rotation R_X from (4) by the closed-form quaternion method (Horaud-Dornaika
 // 1995 Sect. 4 / OpenCV CALIB_HAND_EYE_HORAUD): smallest eigenvector of

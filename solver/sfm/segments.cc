@@ -120,6 +120,13 @@ bool fit_similarity(const Assoc &as, const Rigid &X, Similarity &ret)
 
 // Initial X from the movements within the segments: R_X by the quaternion
 // method on all of them, t_X and the per-segment scales by least squares.
+// It is only the start of the solve on the joined stream, which applies the
+// gate's axis test (20 dB) to all its movements, across the segments too: a
+// second axis 10 dB over the noise of the movements within the segments is
+// enough to start from (with 20 dB the real session's join failed in one of
+// three runs, on 12 deg about the second axis at 1.1 deg of SfM noise).
+const double INITIAL_AXIS_SNR = 3.16;
+
 bool initial_x(const std::vector<std::vector<Movement>> &mv, Rigid &ret, std::string &why)
 {
 	std::vector<Movement> all;
@@ -127,7 +134,7 @@ bool initial_x(const std::vector<std::vector<Movement>> &mv, Rigid &ret, std::st
 		all.insert(all.end(), m.begin(), m.end());
 	}
 	detail::Prepared p;
-	if (!detail::prepare(all, false, 1.0, &p, &why) ||
+	if (!detail::prepare(all, false, 1.0, &p, &why, INITIAL_AXIS_SNR) ||
 	    !detail::rotation_quaternion(p, &ret.R, &why)) {
 		return false;
 	}
