@@ -504,10 +504,14 @@ void bench_real()
 		Eigen::Matrix3d E = a.T.block<3, 3>(0, 0).transpose() * b.T.block<3, 3>(0, 0);
 		double hd = Eigen::AngleAxisd(E).angle() * 180 / M_PI;
 		double hm = 1000 * (a.T.block<3, 1>(0, 3) - b.T.block<3, 1>(0, 3)).norm();
-		printf("  halves agree within %.1f deg             %6.3f     %s\n",
-		       HALVES_FLOOR_DEG, hd, pf(hd <= HALVES_FLOOR_DEG));
+		// two rejected halves may carry the same degenerate X: agreement
+		// counts only between calibrations that were accepted
+		bool both_ok = a.status == "ok" && b.status == "ok";
+		printf("  halves agree within %.1f deg             %6.3f     %s%s\n",
+		       HALVES_FLOOR_DEG, hd, pf(both_ok && hd <= HALVES_FLOOR_DEG),
+		       both_ok ? "" : " (a half was rejected)");
 		printf("  halves agree within %.0f mm               %6.2f     %s\n",
-		       HALVES_FLOOR_MM, hm, pf(hm <= HALVES_FLOOR_MM));
+		       HALVES_FLOOR_MM, hm, pf(both_ok && hm <= HALVES_FLOOR_MM));
 	} else {
 		printf("  halves: not calibrated                           FAIL\n");
 	}
