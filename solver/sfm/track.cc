@@ -93,6 +93,19 @@ const double MOTION_RANSAC_PX = 3;    // similarity fit of the frame-to-frame mo
 const int MOTION_MIN_INLIERS = 12;    // fewer: the fit breaks the chain of image motion
 const double RELINK_SHIFT_FRAC = 0.1; // search radius grows with the predicted shift
 
+// Keeps the best and the runner-up distance of a candidate list, one offer
+// at a time (the two sides of the mutual-best ratio test).
+void offer_match(int h, int idx, int *best, int *d1, int *d2)
+{
+	if (h < *d1) {
+		*d2 = *d1;
+		*d1 = h;
+		*best = idx;
+	} else if (h < *d2) {
+		*d2 = h;
+	}
+}
+
 } // namespace
 
 int linked_point(const TrackSet &ts, const std::vector<int> &track_point, int tr)
@@ -452,20 +465,8 @@ void Tracker::relink(const cv::Mat &raw, int first_new)
 			}
 			int h = cv::hal::normHamming(dn.ptr<uchar>((int)i),
 			                             lost_desc_.ptr<uchar>((int)j), dn.cols);
-			if (h < d1[i]) {
-				d2[i] = d1[i];
-				d1[i] = h;
-				best_n[i] = (int)j;
-			} else if (h < d2[i]) {
-				d2[i] = h;
-			}
-			if (h < l1[j]) {
-				l2[j] = l1[j];
-				l1[j] = h;
-				best_l[j] = (int)i;
-			} else if (h < l2[j]) {
-				l2[j] = h;
-			}
+			offer_match(h, (int)j, &best_n[i], &d1[i], &d2[i]);
+			offer_match(h, (int)i, &best_l[j], &l1[j], &l2[j]);
 		}
 	}
 	std::vector<char> unused(keep, 1);
