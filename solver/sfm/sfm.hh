@@ -168,10 +168,14 @@ class Tracker
 	std::vector<int> live_; // tracks alive in the previous frame
 	double eig_floor_ = -1; // min-eigenvalue floor from the noise model
 	// per frame: the image motion from frame 0's pixels (similarity, 3x3),
-	// its rotation (degrees) and whether the chain of fits held up to it
-	std::vector<cv::Matx33d> motion_;
-	std::vector<double> roll_deg_;
-	std::vector<int> motion_epoch_;
+	// its rotation (degrees) and the epoch of the chain of fits (a new one
+	// where the chain broke)
+	struct FrameMotion {
+		cv::Matx33d m;
+		double roll_deg;
+		int epoch;
+	};
+	std::vector<FrameMotion> motion_;
 	// tracks KLT lost lately: id, last frame, descriptor (one row each)
 	std::vector<int> lost_id_, lost_frame_;
 	cv::Mat lost_desc_;

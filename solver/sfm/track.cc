@@ -323,7 +323,7 @@ void Tracker::add(const cv::Mat &raw, double t)
 		if (o_.relink_s > 0 && !lost.empty()) {
 			cv::Mat d;
 			std::vector<int> ids;
-			describe(prev_raw_, lost, lost_px, roll_deg_[frame - 1], d, ids);
+			describe(prev_raw_, lost, lost_px, motion_[frame - 1].roll_deg, d, ids);
 			for (int id : ids) {
 				lost_id_.push_back(id);
 				lost_frame_.push_back(frame - 1);
@@ -352,14 +352,10 @@ void Tracker::image_motion(const std::vector<cv::Point2f> &a, const std::vector<
 {
 	int frame = (int)ts_.frame_tracks.size() - 1;
 	if (frame == 0 || motion_.empty()) {
-		motion_.assign(1, cv::Matx33d::eye());
-		roll_deg_.assign(1, 0.0);
-		motion_epoch_.assign(1, 0);
+		motion_.assign(1, {cv::Matx33d::eye(), 0.0, 0});
 		return;
 	}
-	cv::Matx33d prev = motion_.back();
-	double roll = roll_deg_.back();
-	int epoch = motion_epoch_.back();
+	FrameMotion prev = motion_.back();
 	cv::Mat inl;
 	cv::Mat M;
 	if ((int)a.size() >= MOTION_MIN_INLIERS) {
@@ -368,13 +364,11 @@ void Tracker::image_motion(const std::vector<cv::Point2f> &a, const std::vector<
 	if (!M.empty() && cv::countNonZero(inl) >= MOTION_MIN_INLIERS) {
 		cv::Matx33d m(M.at<double>(0, 0), M.at<double>(0, 1), M.at<double>(0, 2),
 		              M.at<double>(1, 0), M.at<double>(1, 1), M.at<double>(1, 2), 0, 0, 1);
-		motion_.push_back(m * prev);
-		roll_deg_.push_back(roll + std::atan2(m(1, 0), m(0, 0)) * 180 / M_PI);
-		motion_epoch_.push_back(epoch);
+		motion_.push_back({m * prev.m,
+		                   prev.roll_deg + std::atan2(m(1, 0), m(0, 0)) * 180 / M_PI,
+		                   prev.epoch});
 	} else {
-		motion_.push_back(prev);
-		roll_deg_.push_back(roll);
-		motion_epoch_.push_back(epoch + 1);
+		motion_.push_back({prev.m, prev.roll_deg, prev.epoch + 1});
 	}
 }
 
@@ -434,7 +428,7 @@ void Tracker::relink(const cv::Mat &raw, int first_new)
 	}
 	cv::Mat dn;
 	std::vector<int> nid;
-	describe(raw, ids, px, roll_deg_[frame], dn, nid);
+	describe(raw, ids, px, motion_[frame].roll_deg, dn, nid);
 	if (nid.empty()) {
 		return;
 	}
@@ -445,10 +439,10 @@ void Tracker::relink(const cv::Mat &raw, int first_new)
 	for (size_t j = 0; j < keep; j++) {
 		int d = lost_frame_[j];
 		const cv::Point2f &p = ts_.tracks[lost_id_[j]].px.back();
-		if (motion_epoch_[d] != motion_epoch_[frame]) {
+		if (motion_[d].epoch != motion_[frame].epoch) {
 			continue;
 		}
-		cv::Matx33d m = motion_[frame] * motion_[d].inv();
+		cv::Matx33d m = motion_[frame].m * motion_[d].m.inv();
 		cv::Vec3d q = m * cv::Vec3d(p.x, p.y, 1);
 		pred[j] = cv::Point2f((float)q[0], (float)q[1]);
 		radius[j] =
@@ -488,20 +482,19 @@ void Tracker::relink(const cv::Mat &raw, int first_new)
 void Tracker::compact_lost(const std::vector<char> &keep)
 {
 	size_t k = 0;
+	cv::Mat desc;
 	for (size_t j = 0; j < lost_id_.size(); j++) {
 		if (!keep[j]) {
 			continue;
 		}
 		lost_id_[k] = lost_id_[j];
 		lost_frame_[k] = lost_frame_[j];
-		if (k != j) {
-			lost_desc_.row((int)j).copyTo(lost_desc_.row((int)k));
-		}
+		desc.push_back(lost_desc_.row((int)j));
 		k++;
 	}
 	lost_id_.resize(k);
 	lost_frame_.resize(k);
-	lost_desc_ = k ? lost_desc_.rowRange(0, (int)k).clone() : cv::Mat();
+	lost_desc_ = desc;
 }
 
 void Tracker::forget_before(int n)
@@ -510,8 +503,9 @@ void Tracker::forget_before(int n)
 	if (n <= 0 || frames == 0) {
 		return;
 	}
+	int drop = std::min(n, frames);
 	std::vector<int> map;
-	ts_ = track_window(ts_, std::min(n, frames), frames, &map);
+	ts_ = track_window(ts_, drop, frames, &map);
 	std::vector<int> live;
 	for (int id : live_) {
 		if (map[id] >= 0) {
@@ -519,11 +513,8 @@ void Tracker::forget_before(int n)
 		}
 	}
 	live_.swap(live);
-	int drop = std::min(n, frames);
 	if ((int)motion_.size() >= drop) {
 		motion_.erase(motion_.begin(), motion_.begin() + drop);
-		roll_deg_.erase(roll_deg_.begin(), roll_deg_.begin() + drop);
-		motion_epoch_.erase(motion_epoch_.begin(), motion_epoch_.begin() + drop);
 	}
 	std::vector<char> inside(lost_id_.size());
 	for (size_t j = 0; j < lost_id_.size(); j++) {
@@ -534,8 +525,6 @@ void Tracker::forget_before(int n)
 	compact_lost(inside);
 	if (ts_.frame_tracks.empty()) {
 		motion_.clear();
-		roll_deg_.clear();
-		motion_epoch_.clear();
 		prev_pyr_.clear(); // everything forgotten: the next frame starts afresh
 		live_.clear();
 	}
