@@ -56,7 +56,7 @@ LINK_LIBS   = -Wl,--start-group $(ALL_LIBS) -Wl,--end-group
 
 BINS =
 
-.PHONY: all deps test bench bench-peers asan fuzz demo install clean format check-format
+.PHONY: all deps test bench benches bench-peers asan fuzz demo install clean format check-format
 # Objects made through pattern chains are kept (no intermediate-file deletion).
 # (-Wno-maybe-uninitialized above: GCC 12 false positives inside Eigen's fixed-size solvers.)
 .SECONDARY:

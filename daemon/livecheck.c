@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include "daemon/livecheck.h"
+#include "daemon/turns.h"
 #include "drivers/imgconv.h"
 
 #define CHK_DEG (180.0 / M_PI)

@@ -30,12 +30,14 @@
 #include <stdint.h>
 
 #include "daemon/pair.h"
-#include "daemon/turns.h"
 #include "solver/handeye.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
+
+/* turns.h (not included: its C atomics are not C++, and bench_check includes this) */
+struct turns;
 
 #define CHK_NICE 19
 #define CHK_WINDOW_MAX 64 /* samples a window can hold */

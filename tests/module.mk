@@ -30,3 +30,7 @@ test: all $(TEST_BINS)
 
 bench: all $(BENCH_BINS)
 	B=$(B) bash tests/bench/run.sh $(BENCHES)
+
+# The benches built but not run (CI: a bench that no longer compiles is caught
+# at once, not at the next `make bench`).
+benches: $(BENCH_BINS)
