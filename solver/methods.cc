@@ -37,12 +37,6 @@ namespace
 // converted to matrices stay below 1e-6.
 constexpr double MAX_ROTATION_DEFECT = 1e-6;
 
-// The perpendicular rotation (spread about the weakest axis) must exceed the
-// noise floor of single-axis motion by this factor in amplitude (20 dB):
-// below it the second axis is mostly noise and the weak-axis rotation of X is
-// determined by noise, not by the motion.
-constexpr double AXIS_SNR = 10.0;
-
 // Only for the wording of a refusal: when the angle noise exceeds this
 // fraction of the rotations themselves, the streams disagree rather than
 // the motion being single-axis.
@@ -247,8 +241,7 @@ bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor
 		p.qb[k] = quat_from_rotation(p.Rb[k]);
 		p.w[k] = m[k].weight;
 	}
-	if (!normalise(m, common_unit, eye_factor, &p, why) ||
-	    !check_axes(p, why, axis_snr < 0 ? AXIS_SNR : axis_snr)) {
+	if (!normalise(m, common_unit, eye_factor, &p, why) || !check_axes(p, why, axis_snr)) {
 		return false;
 	}
 	*ret = std::move(p);

@@ -71,6 +71,12 @@ const MethodInfo *find_method(const char *name);
 namespace detail
 {
 
+// The perpendicular rotation (spread about the weakest axis) must exceed the
+// noise floor of single-axis motion by this factor in amplitude (20 dB):
+// below it the second axis is mostly noise and the weak-axis rotation of X is
+// determined by noise, not by the motion.
+constexpr double AXIS_SNR = 10.0;
+
 // Movements validated and expressed in normalised length units, so that no
 // method depends on the magnitudes of the translations: ta = t_A / len_a and
 // tb = f t_B / len_b (f = scale_fixed for the standard methods, where
@@ -95,9 +101,9 @@ struct Prepared {
 // translations times eye_factor, one unit for both); otherwise the extended
 // methods' separate units (eye_factor ignored). false with *why on refusal.
 // axis_snr: the second axis's rotation over the noise floor of single-axis
-// motion, in amplitude (< 0: the default, 10, i.e. 20 dB).
+// motion, in amplitude.
 bool prepare(const std::vector<Movement> &m, bool common_unit, double eye_factor, Prepared *ret,
-             std::string *why, double axis_snr = -1);
+             std::string *why, double axis_snr = AXIS_SNR);
 
 // Rotation R_X from (4) by the closed-form quaternion method (Horaud-Dornaika
 // 1995 Sect. 4 / OpenCV CALIB_HAND_EYE_HORAUD): smallest eigenvector of

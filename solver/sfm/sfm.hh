@@ -23,6 +23,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <opencv2/core.hpp>
+#include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 #include <string>
@@ -165,6 +166,7 @@ class Tracker
 	TrackSet ts_;
 	std::vector<cv::Mat> prev_pyr_;
 	cv::Mat prev_raw_;
+	cv::Ptr<cv::ORB> orb_;  // describes lost and new corners (relink_s > 0)
 	std::vector<int> live_; // tracks alive in the previous frame
 	double eig_floor_ = -1; // min-eigenvalue floor from the noise model
 	// per frame: the image motion from frame 0's pixels (similarity, 3x3),

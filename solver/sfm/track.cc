@@ -148,6 +148,9 @@ std::vector<char> blurred_frames(const TrackSet &ts, double *ret_thr, double *re
 
 Tracker::Tracker(const TrackerOptions &o) : o_(o)
 {
+	// one keypoint level, patch and edge ORB_PATCH: describe() hands the
+	// keypoints over, orientation included
+	orb_ = cv::ORB::create(1, 1.2f, 1, ORB_PATCH, 0, 2, cv::ORB::HARRIS_SCORE, ORB_PATCH);
 }
 
 // The Shi-Tomasi score that corners must exceed: noise_floor_margin times
@@ -391,10 +394,8 @@ void Tracker::describe(const cv::Mat &raw, const std::vector<int> &ids,
 	for (size_t i = 0; i < ids.size(); i++) {
 		kp.emplace_back(px[i], (float)ORB_PATCH, (float)a, 0.f, 0, (int)i);
 	}
-	cv::Ptr<cv::ORB> orb =
-	    cv::ORB::create(1, 1.2f, 1, ORB_PATCH, 0, 2, cv::ORB::HARRIS_SCORE, ORB_PATCH);
 	cv::Mat d;
-	orb->compute(raw, kp, d);
+	orb_->compute(raw, kp, d);
 	for (size_t k = 0; k < kp.size(); k++) {
 		ret_ids.push_back(ids[kp[k].class_id]);
 	}
