@@ -116,8 +116,11 @@ deps:
 
 # Check's per-test timeouts are for the plain build: under the sanitizers the
 # same work runs several times slower, so they are stretched (CK_TIMEOUT_MULTIPLIER).
+# Line tables only (-g1): the sanitizers' reports keep file and line, and the
+# template-heavy C++ compiles a quarter faster (CI's time budget).
 asan:
-	CK_TIMEOUT_MULTIPLIER=$${CK_TIMEOUT_MULTIPLIER:-4} $(MAKE) B=build/asan SAN=1 OPT=-O1 test
+	CK_TIMEOUT_MULTIPLIER=$${CK_TIMEOUT_MULTIPLIER:-4} $(MAKE) B=build/asan SAN=1 OPT=-O1 \
+	  DEBUG="-g1 -gz" test
 
 format:
 	clang-format -i $(shell git ls-files '*.c' '*.h' '*.cc' '*.hh')

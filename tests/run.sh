@@ -8,7 +8,7 @@ B=${B:-build}
 export B
 export CK_FORK=yes CK_VERBOSITY=${CK_VERBOSITY:-normal}
 cd "$(dirname "$0")/.." || exit 2
-passed=0 failed=0 broken=()
+passed=0 failed=0 broken=() why=()
 want() {
 	[ $# -eq 1 ] && return 0
 	local name=$1; shift
@@ -21,19 +21,25 @@ for t in "$B"/tests/test_*; do
 	name=$(basename "$t")
 	want "$name" "$@" || continue
 	echo "== $name"
+	t0=$SECONDS
 	"$t" >"$log" 2>&1; rc=$?
 	cat "$log"
+	echo "$name: $((SECONDS - t0)) s"
 	line=$(grep -E '^[0-9]+%: Checks: [0-9]+' "$log" | tail -n 1)
 	if [ -n "$line" ]; then
 		n=$(sed -E 's/.*Checks: ([0-9]+).*/\1/' <<<"$line")
 		f=$(sed -E 's/.*Failures: ([0-9]+).*/\1/' <<<"$line")
 		e=$(sed -E 's/.*Errors: ([0-9]+).*/\1/' <<<"$line")
 		passed=$((passed + n - f - e)); failed=$((failed + f + e))
-		[ $((f + e)) -gt 0 ] && broken+=("$name")
+		if [ $((f + e)) -gt 0 ]; then
+			broken+=("$name")
+			mapfile -t -O "${#why[@]}" why < <(grep -E ':[FE]:' "$log" | head -n 5)
+		fi
 	fi
 	if [ -z "$line" ] || { [ $rc -ne 0 ] && [ -n "$line" ] && [ $((f + e)) -eq 0 ]; }; then
 		echo "$name: exit status $rc without a Check summary"
 		failed=$((failed + 1)); broken+=("$name")
+		mapfile -t -O "${#why[@]}" why < <(tail -n 5 "$log" | sed "s|^|$name: |")
 	fi
 done
 for t in tests/e2e/*.sh; do
@@ -41,12 +47,20 @@ for t in tests/e2e/*.sh; do
 	name=$(basename "$t" .sh)
 	want "$name" "$@" || continue
 	echo "== e2e $name"
-	if B="$B" bash "$t"; then
+	t0=$SECONDS
+	B="$B" bash "$t" >"$log" 2>&1; rc=$?
+	cat "$log"
+	echo "e2e $name: $((SECONDS - t0)) s"
+	if [ $rc -eq 0 ]; then
 		echo "e2e $name: passed"; passed=$((passed + 1))
 	else
 		echo "e2e $name: FAILED"; failed=$((failed + 1)); broken+=("e2e:$name")
+		mapfile -t -O "${#why[@]}" why < <(grep -E 'FAILED:' "$log" | head -n 5 | sed "s|^ *|$name: |")
+		why+=("$name: exit status $rc")
 	fi
 done
+# Repeated at the end, where a log cut to its tail (CI) still shows them.
+[ ${#why[@]} -gt 0 ] && printf 'failed: %s\n' "${why[@]}"
 [ ${#broken[@]} -gt 0 ] && echo "failing: ${broken[*]}"
 echo "$passed passed, $failed failed"
 [ "$failed" -eq 0 ] && [ "$passed" -gt 0 ]

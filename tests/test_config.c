@@ -556,9 +556,17 @@ END_TEST
 
 struct sender {
 	int port, n, sent;
+	int64_t before[TRK_N], after[TRK_N]; /* CLOCK_MONOTONIC around each sendto */
 };
 
-/* Sends n DTrack frames (body 0) at TRK_HZ to 127.0.0.1:port, then SIGTERM. */
+static int64_t mono_ns(void)
+{
+	struct timespec t;
+	clock_gettime(CLOCK_MONOTONIC, &t);
+	return (int64_t)t.tv_sec * 1000000000LL + t.tv_nsec;
+}
+
+/* Sends n DTrack frames (body 0) at about TRK_HZ to 127.0.0.1:port, then SIGTERM. */
 static void *send_then_stop(void *arg)
 {
 	struct sender *s = arg;
@@ -572,31 +580,16 @@ static void *send_then_stop(void *arg)
 	fr.n_cal = fr.n_bodies = 1;
 	fr.bodies[0] = (struct dtrack_body){
 	    .id = 0, .quality = 0.9, .pos_mm = {100, 200, 1500}, .R = {1, 0, 0, 0, 1, 0, 0, 0, 1}};
-	struct timespec next;
-	clock_gettime(CLOCK_MONOTONIC, &next);
 	for (int i = 0; i < s->n; i++) {
 		char buf[1024];
 		fr.frame = (uint32_t)i + 1;
 		fr.ts = 40000.0 + i / TRK_HZ;
 		int len = dtrack_format(&fr, buf, sizeof(buf));
+		s->before[i] = mono_ns();
 		s->sent += len > 0 &&
 		           sendto(fd, buf, (size_t)len, 0, (struct sockaddr *)&a, sizeof(a)) == len;
-		next.tv_nsec += (long)(1e9 / TRK_HZ);
-		if (next.tv_nsec >= 1000000000L) {
-			next.tv_nsec -= 1000000000L;
-			next.tv_sec++;
-		}
-		/*
-		 * Woken late (a loaded machine): go on from now rather than catch
-		 * up in a burst, which would itself make the short gaps the test
-		 * counts against the daemon.
-		 */
-		struct timespec now;
-		clock_gettime(CLOCK_MONOTONIC, &now);
-		if ((now.tv_sec - next.tv_sec) * 1000000000L + (now.tv_nsec - next.tv_nsec) > 0) {
-			next = now;
-		}
-		clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
+		s->after[i] = mono_ns();
+		usleep((useconds_t)(1e6 / TRK_HZ));
 	}
 	close(fd);
 	usleep(100000); /* the last hold is 10 ms */
@@ -604,20 +597,17 @@ static void *send_then_stop(void *arg)
 	return NULL;
 }
 
-static int cmp_i64(const void *a, const void *b)
-{
-	int64_t x = *(const int64_t *)a, y = *(const int64_t *)b;
-	return (x > y) - (x < y);
-}
-
 /*
  * The loop reads a 300 Hz DTrack stream at most every HED_TRK_COALESCE_S,
- * yet every datagram arrives and keeps its kernel receive stamp: had the
- * read time been taken, ~3 datagrams would share each read and >= 2/3 of
- * the gaps between receive times would be ~0; with the stamps only bursts
- * of the sender's wake-ups make such gaps. So: all received, the median gap
- * within [T/2, 2T] (T = 1/300 s), fewer than 1/3 of the gaps under T/6.
+ * yet every datagram arrives and keeps its kernel receive stamp. On loopback
+ * the kernel stamps a datagram inside the sender's sendto, so each pose's
+ * receive time lies between the sender's clock readings around its sendto;
+ * had the read time been taken instead, it would lie up to 10 ms after
+ * (5 ms on average). The sender's own pace does not matter (a loaded machine
+ * wakes it late), only each datagram's window: at least 90 % of the stamps
+ * within it (+-TRK_STAMP_TOL_NS for the realtime-to-monotonic conversion).
  */
+#define TRK_STAMP_TOL_NS 300000
 START_TEST(daemon_tracker_coalesced_keeps_stamps)
 {
 	char dir[] = "/tmp/test_config.XXXXXX", yaml[128], conf[256], log[160], err[ERRLEN] = "";
@@ -626,27 +616,32 @@ START_TEST(daemon_tracker_coalesced_keeps_stamps)
 	struct hed *h = NULL;
 	ck_assert_msg(hed_new(conf, &h, err, sizeof(err)) == 0, "%s", err);
 	ck_assert_int_eq(h->trk_coalesce_ns, (int64_t)(HED_TRK_COALESCE_S * NS_PER_S));
-	struct sender snd = {.port = h->cfg.tracker_port, .n = TRK_N};
+	static struct sender snd;
+	memset(&snd, 0, sizeof(snd));
+	snd.port = h->cfg.tracker_port;
+	snd.n = TRK_N;
 	pthread_t th;
 	ck_assert_int_eq(pthread_create(&th, NULL, send_then_stop, &snd), 0);
 	ck_assert_int_eq(hed_run(h), 0);
 	pthread_join(th, NULL);
 	ck_assert_int_eq(snd.sent, TRK_N);
 	ck_assert_uint_eq(h->s[HED_TRK].samples, (uint64_t)TRK_N);
-	static int64_t gap[TRK_N];
-	int n = 0, small = 0;
 	uint64_t i0 = ring_tail(h->poses), i1 = ring_head(h->poses);
-	for (uint64_t i = i0 + 1; i < i1; i++) {
-		const struct pair_pose *a = ring_get(h->poses, i - 1), *b = ring_get(h->poses, i);
-		gap[n] = b->rx_mono_ns - a->rx_mono_ns;
-		small += gap[n] < (int64_t)(NS_PER_S / TRK_HZ / 6);
-		n++;
+	ck_assert_uint_eq(i1 - i0, (uint64_t)TRK_N);
+	int inside = 0;
+	int64_t worst = 0;
+	for (uint64_t i = i0; i < i1; i++) {
+		int j = (int)(i - i0);
+		int64_t rx = ((const struct pair_pose *)ring_get(h->poses, i))->rx_mono_ns;
+		int64_t off = rx < snd.before[j]  ? snd.before[j] - rx
+		              : rx > snd.after[j] ? rx - snd.after[j]
+		                                  : 0;
+		inside += off <= TRK_STAMP_TOL_NS;
+		worst = off > worst ? off : worst;
 	}
-	ck_assert_int_eq(n, TRK_N - 1);
-	qsort(gap, (size_t)n, sizeof(gap[0]), cmp_i64);
-	double med = (double)gap[n / 2] / NS_PER_S, period = 1.0 / TRK_HZ;
-	ck_assert_msg(med > period / 2 && med < 2 * period, "median gap %g s", med);
-	ck_assert_msg(small < n / 3, "%d of %d gaps under T/6", small, n);
+	ck_assert_msg(inside >= TRK_N * 9 / 10,
+	              "%d of %d receive stamps within their sendto (worst %.2f ms outside)", inside,
+	              TRK_N, (double)worst / 1e6);
 	hed_free(h);
 	char cmd[200];
 	snprintf(cmd, sizeof(cmd), "rm -rf '%s'", dir);
@@ -677,9 +672,19 @@ END_TEST
 
 enum { DJ_W = 640, DJ_H = 480, DJ_N = 6, DJ_BAD = 1, DJ_CAP = 4 * DJ_W * DJ_H + 4096 };
 
-static void *stop_soon(void *arg)
+/*
+ * Stops the daemon (arg) once it has kept 2 frames and then 0.4 s more have
+ * passed (the recording is 0.2 s long), or after 20 s: however late a loaded
+ * machine starts its loop, the whole recording has been read.
+ */
+static void *stop_after_recording(void *arg)
 {
-	usleep(600000); /* the recording is 0.2 s */
+	const struct hed *h = arg;
+	for (int i = 0; i < 2000 && __atomic_load_n(&h->s[HED_CAM].samples, __ATOMIC_RELAXED) < 2;
+	     i++) {
+		usleep(10000);
+	}
+	usleep(400000);
 	kill(getpid(), SIGTERM);
 	return NULL;
 }
@@ -736,7 +741,7 @@ static void run_decode_mode(const char *dir, const char *rec, const char *mode, 
 	struct hed *h = NULL;
 	ck_assert_msg(hed_new(conf, &h, err, sizeof(err)) == 0, "%s", err);
 	pthread_t th;
-	ck_assert_int_eq(pthread_create(&th, NULL, stop_soon, NULL), 0);
+	ck_assert_int_eq(pthread_create(&th, NULL, stop_after_recording, h), 0);
 	ck_assert_int_eq(hed_run(h), 0);
 	pthread_join(th, NULL);
 	/*
