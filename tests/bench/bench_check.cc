@@ -16,6 +16,12 @@
 // default [check] settings. 30 minutes of consistent data are passes over
 // the session with fresh tracker noise and calibration errors (the images'
 // own errors repeat from pass to pass: said in the table).
+//
+// Studies of other settings (docs/check.md), not floors: the environment
+// overrides [check] pair_dt_s (BENCH_CHECK_PAIR_DT), interval_s
+// (BENCH_CHECK_INTERVAL), window (BENCH_CHECK_WINDOW, at most 64) and
+// false_alarms_per_hour (BENCH_CHECK_FA_PER_H), and the slip
+// (BENCH_CHECK_SLIP_DEG).
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -182,6 +188,15 @@ int main()
 	}
 	if (getenv("BENCH_CHECK_PAIR_DT")) {
 		cfg.check_pair_dt_s = atof(getenv("BENCH_CHECK_PAIR_DT"));
+	}
+	if (getenv("BENCH_CHECK_INTERVAL")) {
+		cfg.check_interval_s = atof(getenv("BENCH_CHECK_INTERVAL"));
+	}
+	if (getenv("BENCH_CHECK_WINDOW")) {
+		cfg.check_window = atoi(getenv("BENCH_CHECK_WINDOW"));
+	}
+	if (getenv("BENCH_CHECK_FA_PER_H")) {
+		cfg.check_false_alarms_per_hour = atof(getenv("BENCH_CHECK_FA_PER_H"));
 	}
 	std::vector<Frame> fr = load_frames(dir);
 	he_check *hc = he_check_new(&cam, nullptr);
