@@ -311,7 +311,17 @@ void z_of(const HandBAResult &b, const Scene &s, const Eigen::Matrix<double, 6, 
 	zt = et / (std::sqrt(cov.bottomRightCorner<3, 3>().trace()) * 1e3);
 }
 
+// Under ASan+UBSan (make asan, __SANITIZE_ADDRESS__) the re-solves run about
+// 10x slower (the whole suite 892 s against 91 s, 25 Dec): the sigma cases
+// run 3 seeds there and check each seed's result, and their statistics over
+// the 10 seeds (the RMS bounds below) are the plain build's to check.
+#if defined(__SANITIZE_ADDRESS__)
+const int SIGMA_SEEDS = 3;
+const bool SIGMA_STATISTICS = false;
+#else
 const int SIGMA_SEEDS = 10;
+const bool SIGMA_STATISTICS = true;
+#endif
 
 // An error shared by all observations of a time block (a second of frames,
 // across all tracks: what the SfM shares across tracks and neighbouring
@@ -346,8 +356,11 @@ START_TEST(test_sigma_covers_block_correlated_error)
 	double rms_new = std::sqrt(zz_new / n), rms_old = std::sqrt(zz_old / n);
 	fprintf(stderr, "block error: RMS(err/sigma) %.2f, by track and frame %.2f\n", rms_new,
 	        rms_old);
-	ck_assert_msg(rms_new > 0.6 && rms_new < 1.5, "RMS(err/sigma) %.2f", rms_new);
-	ck_assert_msg(rms_old > 2, "the frame-clustered sigma covered it (%.2f): no test", rms_old);
+	if (SIGMA_STATISTICS) {
+		ck_assert_msg(rms_new > 0.6 && rms_new < 1.5, "RMS(err/sigma) %.2f", rms_new);
+		ck_assert_msg(rms_old > 2, "the frame-clustered sigma covered it (%.2f): no test",
+		              rms_old);
+	}
 }
 END_TEST
 
@@ -380,8 +393,10 @@ START_TEST(test_sigma_without_shared_error)
 	double rms = std::sqrt(zz / n);
 	fprintf(stderr, "no shared error: sigma / by-frame sigma %.3f, RMS(err/sigma) %.2f\n",
 	        ratio, rms);
-	ck_assert_msg(ratio < 2, "sigma %.2f x the frame-clustered one", ratio);
-	ck_assert_msg(rms > 0.4 && rms < 1.5, "RMS(err/sigma) %.2f", rms);
+	if (SIGMA_STATISTICS) {
+		ck_assert_msg(ratio < 2, "sigma %.2f x the frame-clustered one", ratio);
+		ck_assert_msg(rms > 0.4 && rms < 1.5, "RMS(err/sigma) %.2f", rms);
+	}
 }
 END_TEST
 
@@ -585,7 +600,7 @@ static Suite *handba_suite(void)
 {
 	Suite *s = suite_create("handba");
 	TCase *t = tcase_create("handba");
-	tcase_set_timeout(t, 600); // the sigma cases re-solve 10 seeds with the jackknife
+	tcase_set_timeout(t, 600); // the sigma cases re-solve SIGMA_SEEDS seeds with the jackknife
 	tcase_add_test(t, test_hand_bundle_recovers_X);
 	tcase_add_test(t, test_hand_bundle_refuses_without_hand);
 	tcase_add_test(t, test_sigma_covers_block_correlated_error);
