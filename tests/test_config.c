@@ -559,13 +559,6 @@ struct sender {
 	int64_t before[TRK_N], after[TRK_N]; /* CLOCK_MONOTONIC around each sendto */
 };
 
-static int64_t mono_ns(void)
-{
-	struct timespec t;
-	clock_gettime(CLOCK_MONOTONIC, &t);
-	return (int64_t)t.tv_sec * 1000000000LL + t.tv_nsec;
-}
-
 /* Sends n DTrack frames (body 0) at about TRK_HZ to 127.0.0.1:port, then SIGTERM. */
 static void *send_then_stop(void *arg)
 {
@@ -585,10 +578,10 @@ static void *send_then_stop(void *arg)
 		fr.frame = (uint32_t)i + 1;
 		fr.ts = 40000.0 + i / TRK_HZ;
 		int len = dtrack_format(&fr, buf, sizeof(buf));
-		s->before[i] = mono_ns();
+		s->before[i] = pub_mono_ns();
 		s->sent += len > 0 &&
 		           sendto(fd, buf, (size_t)len, 0, (struct sockaddr *)&a, sizeof(a)) == len;
-		s->after[i] = mono_ns();
+		s->after[i] = pub_mono_ns();
 		usleep((useconds_t)(1e6 / TRK_HZ));
 	}
 	close(fd);
@@ -616,10 +609,7 @@ START_TEST(daemon_tracker_coalesced_keeps_stamps)
 	struct hed *h = NULL;
 	ck_assert_msg(hed_new(conf, &h, err, sizeof(err)) == 0, "%s", err);
 	ck_assert_int_eq(h->trk_coalesce_ns, (int64_t)(HED_TRK_COALESCE_S * NS_PER_S));
-	static struct sender snd;
-	memset(&snd, 0, sizeof(snd));
-	snd.port = h->cfg.tracker_port;
-	snd.n = TRK_N;
+	struct sender snd = {.port = h->cfg.tracker_port, .n = TRK_N};
 	pthread_t th;
 	ck_assert_int_eq(pthread_create(&th, NULL, send_then_stop, &snd), 0);
 	ck_assert_int_eq(hed_run(h), 0);
