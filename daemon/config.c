@@ -127,6 +127,7 @@ static const struct cfg_key cfg_keys[] = {
     KD("check", "false_alarms_per_hour", check_false_alarms_per_hour, 1e-9, 1.0),
     KD("check", "tracker_rot_sigma_deg", check_tracker_rot_sigma_deg, 0.0, 5.0),
     KD("check", "tracker_pos_sigma_mm", check_tracker_pos_sigma_mm, 0.0, 10.0),
+    KI("check", "translation", check_translation, 0, 1),
 };
 
 #define CFG_NKEYS (sizeof(cfg_keys) / sizeof(cfg_keys[0]))
@@ -192,6 +193,7 @@ void cfg_defaults(struct cfg *c)
 	c->check_false_alarms_per_hour = 1e-3;
 	c->check_tracker_rot_sigma_deg = 0.05;
 	c->check_tracker_pos_sigma_mm = 0.1;
+	c->check_translation = 1;
 	c->solve_margin_s = 10.0;
 }
 

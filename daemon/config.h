@@ -123,6 +123,8 @@ struct cfg {
 	double check_tracker_rot_sigma_deg; /* tracker rotation noise, per axis, when the
 	                                       calibration does not carry its own estimate */
 	double check_tracker_pos_sigma_mm;  /* tracker position noise, per axis */
+	int check_translation;              /* 1: the images' translation direction is tested
+	                                       too, not only taken as a prior */
 };
 
 /* Fills c with the defaults (the values of daemon/handeyed.conf). */

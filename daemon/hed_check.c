@@ -214,6 +214,44 @@ static int hed_chk_omega(const struct hed_chk *k, size_t n, double t, double max
 }
 
 /*
+ * The camera's translation from frame a to b through X (x_b = R_ba x_a + t,
+ * in camera b) for the hand poses at ta + d, tb + d: its direction in t and
+ * its length; 0 or -1.
+ */
+static int hed_chk_trans(const struct hed_chk *k, const struct st_calib *cur, size_t n, double ta,
+                         double tb, double gap, double t[3], double *len)
+{
+	double RA[3][3], RB[3][3], pA[3], pB[3], RX[3][3], tX[3], A[3][3], T1[3][3], C[3][3];
+	if (hed_chk_hand(k, n, ta, gap, RA, pA) < 0 || hed_chk_hand(k, n, tb, gap, RB, pB) < 0) {
+		return -1;
+	}
+	for (int i = 0; i < 3; i++) {
+		for (int j = 0; j < 3; j++) {
+			RX[i][j] = cur->r.T_marker_camera[i][j];
+		}
+		tX[i] = cur->r.T_marker_camera[i][3];
+	}
+	mm(RA, 1, RB, 0, A);
+	mm(RX, 1, A, 0, T1);
+	mm(T1, 0, RX, 0, C);
+	/* camera b in camera a: X^-1 H_A^-1 H_B X; its translation u; t_ba = -C^T u */
+	double dp[3] = {pB[0] - pA[0], pB[1] - pA[1], pB[2] - pA[2]}, m1[3], m2[3], u[3], tba[3];
+	mv(RA, 1, dp, m1); /* marker b's origin in marker a */
+	mv(A, 0, tX, m2);  /* + A tX */
+	for (int i = 0; i < 3; i++) {
+		m2[i] += m1[i] - tX[i];
+	}
+	mv(RX, 1, m2, u);
+	mv(C, 1, u, tba);
+	double tn = norm3(tba);
+	for (int i = 0; i < 3; i++) {
+		t[i] = tn > 0 ? -tba[i] / tn : 0;
+	}
+	*len = tn;
+	return 0;
+}
+
+/*
  * The prediction through X for frames at ta, tb (seconds from the poses'
  * base, camera time on the host clock; d the host offset): C_pred, the
  * translation direction and its sigma, the tracker's and the offset's
@@ -244,23 +282,13 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	double aw[3];
 	R_log(A, aw);
 	job->rot_deg = norm3(aw) / HED_CHK_DEG;
-	/* camera b in camera a: X^-1 H_A^-1 H_B X; its translation u; t_ba = -C^T u */
-	double dp[3] = {pB[0] - pA[0], pB[1] - pA[1], pB[2] - pA[2]}, m1[3], m2[3], u[3];
-	mv(RA, 1, dp, m1); /* marker b's origin in marker a */
-	mv(A, 0, tX, m2);  /* + A tX */
-	for (int i = 0; i < 3; i++) {
-		m2[i] += m1[i] - tX[i];
+	double tn;
+	if (hed_chk_trans(k, cur, n, ta + d, tb + d, gap, job->t_pred, &tn) < 0) {
+		return -1;
 	}
-	mv(RX, 1, m2, u);
-	double tba[3];
-	mv(job->C_pred, 1, u, tba);
-	double tn = norm3(tba);
 	double sp = c->check_tracker_pos_sigma_mm * 1e-3;
 	double sx = cur->r.sigma_trans_mm * 1e-3 * norm3(aw);
 	double ts = tn > 0 ? sqrt(2 * sp * sp + sx * sx) / tn : 1.0;
-	for (int i = 0; i < 3; i++) {
-		job->t_pred[i] = tn > 0 ? -tba[i] / tn : 0;
-	}
 	job->t_sigma_rad = tn > 0 ? (ts < 1.0 ? ts : 1.0) : 0;
 	/* tracker: 2 sigma_h^2 I (both ends' noise); offset: sigma_d^2 v v^T,
 	   v = R_X^T (w_B - A^T w_A), the change of the relative rotation per second */
@@ -276,6 +304,31 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	for (int i = 0; i < 3; i++) {
 		for (int j = 0; j < 3; j++) {
 			job->S_trk[i][j] = (i == j) * 2 * sh * sh + sd * sd * v[i] * v[j];
+		}
+	}
+	/* the translation direction as a measurement to test (docs/check.md): its
+	   tracker noise per tangent axis (both ends' positions, the rotation noise
+	   through the lever arm |tX| and of camera b's frame, the calibration's
+	   translation error over the turn) and the offset's, v_t = d t_pred / d d */
+	job->t_measured = c->check_translation && tn > 0;
+	if (job->t_measured) {
+		double tp[3], tm[3], lp, lm, vt[3], lx = norm3(tX);
+		if (hed_chk_trans(k, cur, n, ta + d + HED_CHK_OMEGA_DT_S,
+		                  tb + d + HED_CHK_OMEGA_DT_S, gap, tp, &lp) < 0 ||
+		    hed_chk_trans(k, cur, n, ta + d - HED_CHK_OMEGA_DT_S,
+		                  tb + d - HED_CHK_OMEGA_DT_S, gap, tm, &lm) < 0) {
+			job->t_measured = 0;
+			return 0;
+		}
+		for (int i = 0; i < 3; i++) {
+			vt[i] = (tp[i] - tm[i]) / (2 * HED_CHK_OMEGA_DT_S);
+		}
+		double st = (2 * sp * sp + 2 * sh * sh * lx * lx + sx * sx) / (tn * tn) + sh * sh;
+		for (int i = 0; i < 3; i++) {
+			for (int j = 0; j < 3; j++) {
+				job->S_t[i][j] = (i == j) * st + sd * sd * vt[i] * vt[j];
+				job->S_rt[i][j] = sd * sd * v[i] * vt[j];
+			}
 		}
 	}
 	return 0;

@@ -188,51 +188,78 @@ double chk_f_quantile(double alpha, int d1, int d2)
 	return 0.5 * (lo + hi);
 }
 
-/* y = A x (3x3). */
-static void chk_mv(const double A[3][3], const double x[3], double y[3])
+/* The sample's rows (rows 0: 3). */
+static int chk_rows(const struct chk_sample *s)
 {
-	for (int i = 0; i < 3; i++) {
-		y[i] = A[i][0] * x[0] + A[i][1] * x[1] + A[i][2] * x[2];
-	}
+	return s->rows == 5 ? 5 : 3;
 }
 
-/* Adds J^T W J to F and J^T W r to g for one sample (W = S^-1); 0 or -1 (S singular). */
+/*
+ * The whitened sample: L^-1 r and L^-1 J with S = L L^T (Cholesky); its
+ * rows, or -1 if S is not positive definite.
+ */
+static int chk_whiten(const struct chk_sample *s, double rw[CHK_ROWS], double Jw[CHK_ROWS][3])
+{
+	int n = chk_rows(s);
+	double L[CHK_ROWS][CHK_ROWS] = {{0}};
+	for (int i = 0; i < n; i++) {
+		for (int j = 0; j <= i; j++) {
+			double v = 0.5 * (s->S[i][j] + s->S[j][i]);
+			for (int k = 0; k < j; k++) {
+				v -= L[i][k] * L[j][k];
+			}
+			if (i == j) {
+				if (!(v > 1e-300) || !isfinite(v)) {
+					return -1;
+				}
+				L[i][i] = sqrt(v);
+			} else {
+				L[i][j] = v / L[j][j];
+			}
+		}
+	}
+	for (int i = 0; i < n; i++) { /* forward substitution, r and J's columns */
+		double v = s->r[i], a[3] = {s->J[i][0], s->J[i][1], s->J[i][2]};
+		for (int k = 0; k < i; k++) {
+			v -= L[i][k] * rw[k];
+			for (int c = 0; c < 3; c++) {
+				a[c] -= L[i][k] * Jw[k][c];
+			}
+		}
+		rw[i] = v / L[i][i];
+		for (int c = 0; c < 3; c++) {
+			Jw[i][c] = a[c] / L[i][i];
+		}
+	}
+	return n;
+}
+
+/* Adds J^T W J to F and J^T W r to g for one sample (W = S^-1); its rows or -1. */
 static int chk_accumulate(const struct chk_sample *s, double F[3][3], double g[3])
 {
-	double W[3][3], WJ[3][3], Wr[3];
-	if (chk_inv3(s->S, W) < 0) {
-		return -1;
-	}
-	for (int i = 0; i < 3; i++) {
-		for (int j = 0; j < 3; j++) {
-			WJ[i][j] =
-			    W[i][0] * s->J[0][j] + W[i][1] * s->J[1][j] + W[i][2] * s->J[2][j];
+	double rw[CHK_ROWS], Jw[CHK_ROWS][3];
+	int n = chk_whiten(s, rw, Jw);
+	for (int k = 0; k < n; k++) {
+		for (int i = 0; i < 3; i++) {
+			for (int j = 0; j < 3; j++) {
+				F[i][j] += Jw[k][i] * Jw[k][j];
+			}
+			g[i] += Jw[k][i] * rw[k];
 		}
 	}
-	chk_mv(W, s->r, Wr);
-	for (int i = 0; i < 3; i++) {
-		for (int j = 0; j < 3; j++) {
-			F[i][j] +=
-			    s->J[0][i] * WJ[0][j] + s->J[1][i] * WJ[1][j] + s->J[2][i] * WJ[2][j];
-		}
-		g[i] += s->J[0][i] * Wr[0] + s->J[1][i] * Wr[1] + s->J[2][i] * Wr[2];
-	}
-	return 0;
+	return n;
 }
 
 /* Whitened squared residual of a sample at delta. */
 static double chk_rss1(const struct chk_sample *s, const double delta[3])
 {
-	double Jd[3], e[3], W[3][3], We[3];
-	if (chk_inv3(s->S, W) < 0) {
-		return 0;
+	double rw[CHK_ROWS], Jw[CHK_ROWS][3], ss = 0;
+	int n = chk_whiten(s, rw, Jw);
+	for (int k = 0; k < n; k++) {
+		double e = rw[k] - Jw[k][0] * delta[0] - Jw[k][1] * delta[1] - Jw[k][2] * delta[2];
+		ss += e * e;
 	}
-	chk_mv(s->J, delta, Jd);
-	for (int i = 0; i < 3; i++) {
-		e[i] = s->r[i] - Jd[i];
-	}
-	chk_mv(W, e, We);
-	return e[0] * We[0] + e[1] * We[1] + e[2] * We[2];
+	return ss;
 }
 
 void chk_window_test(const struct chk_window *w, double sigma_cal_deg, double alpha,
@@ -243,9 +270,13 @@ void chk_window_test(const struct chk_window *w, double sigma_cal_deg, double al
 	memset(&v, 0, sizeof(v));
 	v.samples = w->n;
 	v.scale = 1;
+	int rows = 0;
 	for (int i = 0; i < w->n; i++) {
-		if (chk_accumulate(&w->s[i], F, g) < 0) {
+		int n = chk_accumulate(&w->s[i], F, g);
+		if (n < 0) {
 			v.samples--;
+		} else {
+			rows += n;
 		}
 	}
 	if (v.samples < min_samples || v.samples < 2) {
@@ -279,7 +310,7 @@ void chk_window_test(const struct chk_window *w, double sigma_cal_deg, double al
 	for (int i = 0; i < w->n; i++) {
 		rss += chk_rss1(&w->s[i], v.delta);
 	}
-	int nu = 3 * v.samples - k;
+	int nu = rows - k;
 	double s2 = rss / nu;
 	v.scale = sqrt(s2);
 	/* covariance of y: s^2 diag(1/lam) + Vo^T Sigma_cal Vo, Sigma_cal = (sigma^2/3) I */
@@ -365,6 +396,66 @@ static void chk_log_residual(const double Cp[3][3], const double Rba[3][3], doub
 	r[2] = f * (M[1][0] - M[0][1]);
 }
 
+int chk_fill_sample(const struct chk_job *job, const he_check_measure *m, struct chk_sample *s)
+{
+	memset(s, 0, sizeof(*s));
+	s->rows = 3;
+	chk_log_residual(job->C_pred, m->R_ba, s->r);
+	for (int i = 0; i < 3; i++) {
+		for (int j = 0; j < 3; j++) {
+			s->J[i][j] = (i == j) - job->C_pred[j][i];
+			s->S[i][j] = m->cov5[i][j] + job->S_trk[i][j];
+		}
+	}
+	s->t_s = job->t_s;
+	s->rot_deg = job->rot_deg;
+	s->inliers = m->inliers;
+	s->elapsed_ms = m->elapsed_ms;
+	if (!job->t_measured) {
+		return 0;
+	}
+	/* rows 3-4: B^T (t_meas - t_pred), B the measurement's tangent basis */
+	const double *t = job->t_pred, *tm = m->t_ba;
+	double dot = t[0] * tm[0] + t[1] * tm[1] + t[2] * tm[2];
+	double var_t = m->cov5[3][3] + m->cov5[4][4];
+	if (!(dot > cos(CHK_T_GROSS_RAD))) {
+		return 1; /* the free fit found another motion: measure again with the prior */
+	}
+	if (!(var_t < CHK_T_MAX_SIGMA_RAD * CHK_T_MAX_SIGMA_RAD)) {
+		return 0; /* undetermined (little translation): rotation only */
+	}
+	double tx[3][3] = {{0, -t[2], t[1]}, {t[2], 0, -t[0]}, {-t[1], t[0], 0}};
+	for (int a = 0; a < 2; a++) {
+		const double *b = m->t_basis[a];
+		s->r[3 + a] = b[0] * (tm[0] - t[0]) + b[1] * (tm[1] - t[1]) + b[2] * (tm[2] - t[2]);
+		for (int j = 0; j < 3; j++) {
+			s->J[3 + a][j] = b[0] * tx[0][j] + b[1] * tx[1][j] + b[2] * tx[2][j];
+		}
+		/* cross-covariance with the rotation rows: the rotation rows move by -w,
+		   these by +u (the measurement's own cov(w, u)), and both by the offset
+		   (S_rt = sigma_d^2 v v_t^T, each row by minus its derivative) */
+		for (int i = 0; i < 3; i++) {
+			double x = -m->cov5[i][3 + a];
+			for (int k = 0; k < 3; k++) {
+				x += job->S_rt[i][k] * b[k];
+			}
+			s->S[i][3 + a] = s->S[3 + a][i] = x;
+		}
+		for (int a2 = 0; a2 < 2; a2++) {
+			const double *b2 = m->t_basis[a2];
+			double x = m->cov5[3 + a][3 + a2];
+			for (int i = 0; i < 3; i++) {
+				for (int k = 0; k < 3; k++) {
+					x += b[i] * job->S_t[i][k] * b2[k];
+				}
+			}
+			s->S[3 + a][3 + a2] = x;
+		}
+	}
+	s->rows = 5;
+	return 0;
+}
+
 /* Measures the job's pair; fills c->out or c->why. 0 or -1. */
 static int chk_run(struct chk *c)
 {
@@ -380,24 +471,25 @@ static int chk_run(struct chk *c)
 	he_image ib = {
 	    .t = 0, .width = fb->width, .height = fb->height, .stride = fb->width, .data = pb};
 	he_check_measure m;
-	int rc = he_check_rotation(c->hc, &ia, &ib, NULL, c->job.t_pred, c->job.t_sigma_rad, &m);
+	/* a translation direction to test is measured free; else it is a prior */
+	int rc = c->job.t_measured ? he_check_rotation(c->hc, &ia, &ib, NULL, NULL, 0, &m)
+	                           : he_check_rotation(c->hc, &ia, &ib, NULL, c->job.t_pred,
+	                                               c->job.t_sigma_rad, &m);
 	if (rc < 0) {
 		snprintf(c->why, sizeof(c->why), "%s", he_check_errmsg(c->hc));
 		return -1;
 	}
-	struct chk_sample *s = &c->out;
-	memset(s, 0, sizeof(*s));
-	chk_log_residual(c->job.C_pred, m.R_ba, s->r);
-	for (int i = 0; i < 3; i++) {
-		for (int j = 0; j < 3; j++) {
-			s->J[i][j] = (i == j) - c->job.C_pred[j][i];
-			s->S[i][j] = m.cov[i][j] + c->job.S_trk[i][j];
+	if (chk_fill_sample(&c->job, &m, &c->out) == 1) {
+		/* a wrong decomposition of the free fit (its rotation is off too) */
+		if (he_check_rotation(c->hc, &ia, &ib, NULL, c->job.t_pred, c->job.t_sigma_rad,
+		                      &m) < 0) {
+			snprintf(c->why, sizeof(c->why), "%s", he_check_errmsg(c->hc));
+			return -1;
 		}
+		struct chk_job j = c->job;
+		j.t_measured = 0;
+		chk_fill_sample(&j, &m, &c->out);
 	}
-	s->t_s = c->job.t_s;
-	s->rot_deg = c->job.rot_deg;
-	s->inliers = m.inliers;
-	s->elapsed_ms = m.elapsed_ms;
 	return 0;
 }
 

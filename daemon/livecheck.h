@@ -42,13 +42,25 @@ struct turns;
 #define CHK_NICE 19
 #define CHK_WINDOW_MAX 64 /* samples a window can hold */
 
-/* One sample: the residual, its Jacobian and its covariance (radians). */
+#define CHK_T_MAX_SIGMA_RAD (20.0 * 3.14159265358979 / 180) /* direction undetermined */
+#define CHK_T_GROSS_RAD (30.0 * 3.14159265358979 / 180)     /* a failed measurement */
+#define CHK_ROWS 5 /* rotation (3) + translation direction (2) */
+
+/*
+ * One sample: the residual, its Jacobian and its covariance (radians). Rows
+ * 0-2: r = log(C_pred^T C_meas), J = I - C_pred^T. Rows 3-4 (rows = 5: the
+ * translation direction was measured, not only a prior): the measured
+ * direction minus the predicted one in the measurement's tangent basis,
+ * J = B^T [t_pred]x (a turn delta of X turns the camera's translation
+ * direction by -delta). rows 0 means 3 (samples filled before rows existed).
+ */
 struct chk_sample {
-	double r[3];    /* log(C_pred^T C_meas) */
-	double J[3][3]; /* I - C_pred^T: d r / d delta */
-	double S[3][3]; /* covariance of r: image + tracker + time offset */
-	double t_s;     /* when (the second frame's CLOCK_MONOTONIC, s) */
-	double rot_deg; /* the predicted rotation between the frames */
+	int rows;
+	double r[CHK_ROWS];
+	double J[CHK_ROWS][3];        /* d r / d delta */
+	double S[CHK_ROWS][CHK_ROWS]; /* covariance of r: image + tracker + time offset */
+	double t_s;                   /* when (the second frame's CLOCK_MONOTONIC, s) */
+	double rot_deg;               /* the predicted rotation between the frames */
 	int inliers;
 	double elapsed_ms;
 };
@@ -103,8 +115,22 @@ struct chk_job {
 	double t_pred[3];               /* predicted translation direction, camera b */
 	double t_sigma_rad;             /* its uncertainty as an angle */
 	double S_trk[3][3];             /* covariance of r from the tracker and the offset */
+	int t_measured;                 /* 1: t_pred is a prediction to test, not a prior */
+	double S_t[3][3];               /* covariance of t_pred (unit vector), tracker + offset */
+	double S_rt[3][3];              /* cross-covariance of the rotation rows and t_pred */
 	double t_s, rot_deg;
 };
+
+/*
+ * The sample of a measurement m of the job's pair: the rotation rows, and
+ * the translation direction's when job->t_measured (m measured without a
+ * prior) and m determines it (sigma below CHK_T_MAX_SIGMA_RAD; else rows
+ * 3). 0, or 1 if m's direction is more than CHK_T_GROSS_RAD from the
+ * prediction: a free fit that chose another decomposition (its rotation is
+ * off too); the pair is then measured again with the prior and filled with
+ * t_measured 0.
+ */
+int chk_fill_sample(const struct chk_job *job, const he_check_measure *m, struct chk_sample *s);
 
 struct chk;
 

@@ -368,6 +368,13 @@ int measure(he_check *c, const he_image *a, const he_image *b, const double *R_p
 			out.cov[i][j] = cov(i, j);
 		}
 		out.t_ba[i] = m.t0(i);
+		out.t_basis[0][i] = m.b1(i);
+		out.t_basis[1][i] = m.b2(i);
+	}
+	for (int i = 0; i < kParams; i++) {
+		for (int j = 0; j < kParams; j++) {
+			out.cov5[i][j] = covp(i, j);
+		}
 	}
 	out.features = (int)ka.size();
 	out.inliers = (int)in.size();

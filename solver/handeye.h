@@ -544,6 +544,13 @@ typedef struct he_check_measure {
 	double rms_px;     /* RMS Sampson distance of the inliers, pixels */
 	double sigma_px;   /* their noise estimate (n - 5 degrees of freedom), pixels */
 	double elapsed_ms; /* wall time */
+	/* the joint covariance of (w, u): R_ba = exp([w]x) R_est and t_ba the
+	   normalised t_est + u[0] b1 + u[1] b2, b1 = t_basis[0], b2 = t_basis[1]
+	   (unit, orthogonal to t_ba); rad^2. cov is its top-left 3x3 block. Without
+	   a translation prior the translation direction is the images' own (a
+	   measurement to compare with a prediction); with one it is pulled to it. */
+	double cov5[5][5];
+	double t_basis[2][3];
 } he_check_measure;
 
 typedef struct he_check he_check;

@@ -6,7 +6,10 @@
  * its false-alarm rate stays within the alpha it is given (a binomial bound),
  * also when the per-sample noise is twice what the samples say (the window
  * estimates the scale); a 1 deg turn of X is found; motion about one axis
- * only leaves that direction unobserved (2 dof).
+ * only leaves that direction unobserved (2 dof). With the translation
+ * direction's rows (chk_fill_sample): r = J delta for a slipped measurement,
+ * the false-alarm rate within alpha, and the direction about the motion's
+ * axis observed through the translation.
  */
 #include <check.h>
 #include <math.h>
@@ -183,6 +186,209 @@ START_TEST(one_axis_leaves_it_unobserved)
 }
 END_TEST
 
+/* R v (3x3). */
+static void rv(const double R[3][3], const double v[3], double out[3])
+{
+	for (int i = 0; i < 3; i++) {
+		out[i] = R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2];
+	}
+}
+
+/* Two unit vectors orthogonal to unit t and to each other (rows of b). */
+static void basis(const double t[3], double b[2][3])
+{
+	double any[3] = {fabs(t[0]) < 0.9, fabs(t[0]) < 0.9 ? 0 : 1, 0};
+	double c[3] = {t[1] * any[2] - t[2] * any[1], t[2] * any[0] - t[0] * any[2],
+	               t[0] * any[1] - t[1] * any[0]};
+	double n = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+	for (int i = 0; i < 3; i++) {
+		b[0][i] = c[i] / n;
+	}
+	b[1][0] = t[1] * b[0][2] - t[2] * b[0][1];
+	b[1][1] = t[2] * b[0][0] - t[0] * b[0][2];
+	b[1][2] = t[0] * b[0][1] - t[1] * b[0][0];
+}
+
+/*
+ * A measurement of the pair the job predicts, X turned by delta since: the
+ * camera's rotation exp(-delta) C_pred exp(delta) and its translation
+ * direction exp(-delta) t_pred (docs/check.md), each with sigma per axis
+ * (rotation: rs, direction: ts) of noise added and claimed.
+ */
+static void measure_slipped(const struct chk_job *job, const double delta[3], double rs, double ts,
+                            he_check_measure *m)
+{
+	double nd[3] = {-delta[0], -delta[1], -delta[2]}, D[3][3], Dm[3][3], T[3][3], C[3][3];
+	expmap(delta, D);
+	expmap(nd, Dm);
+	for (int i = 0; i < 3; i++) {
+		for (int j = 0; j < 3; j++) {
+			T[i][j] = job->C_pred[i][0] * D[0][j] + job->C_pred[i][1] * D[1][j] +
+			          job->C_pred[i][2] * D[2][j];
+		}
+	}
+	for (int i = 0; i < 3; i++) {
+		for (int j = 0; j < 3; j++) {
+			C[i][j] = Dm[i][0] * T[0][j] + Dm[i][1] * T[1][j] + Dm[i][2] * T[2][j];
+		}
+	}
+	double w[3] = {rs * gauss(), rs * gauss(), rs * gauss()}, E[3][3];
+	expmap(w, E);
+	memset(m, 0, sizeof(*m));
+	for (int i = 0; i < 3; i++) { /* R_ba = exp(w) C^T */
+		for (int j = 0; j < 3; j++) {
+			m->R_ba[i][j] = E[i][0] * C[j][0] + E[i][1] * C[j][1] + E[i][2] * C[j][2];
+		}
+	}
+	double t[3], b[2][3];
+	rv(Dm, job->t_pred, t);
+	basis(t, b);
+	double u0 = ts * gauss(), u1 = ts * gauss(), n = 0;
+	for (int i = 0; i < 3; i++) {
+		m->t_ba[i] = t[i] + u0 * b[0][i] + u1 * b[1][i];
+		n += m->t_ba[i] * m->t_ba[i];
+	}
+	for (int i = 0; i < 3; i++) {
+		m->t_ba[i] /= sqrt(n);
+	}
+	basis(m->t_ba, m->t_basis);
+	for (int i = 0; i < 5; i++) {
+		m->cov5[i][i] = i < 3 ? rs * rs : ts * ts;
+		if (i < 3) {
+			m->cov[i][i] = rs * rs;
+		}
+	}
+}
+
+/* A job: the camera turning by rot_deg about axis (or a random one), moving along dir (or random).
+ */
+static void make_job(double rot_deg, const double *axis, const double *dir, struct chk_job *job)
+{
+	double a[3], d[3];
+	for (int i = 0; i < 3; i++) {
+		a[i] = axis ? axis[i] : gauss();
+		d[i] = dir ? dir[i] : gauss();
+	}
+	double na = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+	double nd = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+	double w[3] = {a[0] / na * rot_deg * DEG, a[1] / na * rot_deg * DEG,
+	               a[2] / na * rot_deg * DEG};
+	memset(job, 0, sizeof(*job));
+	expmap(w, job->C_pred);
+	for (int i = 0; i < 3; i++) {
+		job->t_pred[i] = d[i] / nd;
+	}
+	job->t_measured = 1;
+}
+
+START_TEST(translation_rows)
+{
+	rng_state = 14;
+	/* the rows' Jacobian: a noiseless slipped measurement gives r = J delta (to 2nd order) */
+	for (int k = 0; k < 50; k++) {
+		struct chk_job job;
+		make_job(3 + 10 * uniform(), NULL, NULL, &job);
+		double delta[3] = {gauss() * DEG, gauss() * DEG, gauss() * DEG};
+		double dn = sqrt(delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2]);
+		he_check_measure m;
+		measure_slipped(&job, delta, 0, 0, &m);
+		for (int i = 0; i < 5; i++) {
+			m.cov5[i][i] = 1e-6;
+		}
+		struct chk_sample s;
+		ck_assert_int_eq(chk_fill_sample(&job, &m, &s), 0);
+		ck_assert_int_eq(s.rows, 5);
+		for (int i = 0; i < 5; i++) {
+			double Jd =
+			    s.J[i][0] * delta[0] + s.J[i][1] * delta[1] + s.J[i][2] * delta[2];
+			ck_assert_msg(fabs(s.r[i] - Jd) < 0.05 * dn, "row %d: r %.3g, J delta %.3g",
+			              i, s.r[i], Jd);
+		}
+	}
+	/* a direction 40 deg from the prediction: another decomposition, measure again */
+	struct chk_job job;
+	double ax[3] = {0, 0, 1}, dir[3] = {1, 0, 0}, zero[3] = {0, 0, 0};
+	make_job(5, ax, dir, &job);
+	he_check_measure m;
+	measure_slipped(&job, zero, 0.001, 0.001, &m);
+	struct chk_sample s;
+	double c40 = cos(40 * DEG), s40 = sin(40 * DEG);
+	double tb[3] = {c40, s40, 0};
+	memcpy(m.t_ba, tb, sizeof(tb));
+	ck_assert_int_eq(chk_fill_sample(&job, &m, &s), 1);
+	/* a direction the images leave undetermined: rotation rows only */
+	measure_slipped(&job, zero, 0.001, 1.0, &m);
+	memcpy(m.t_ba, job.t_pred, sizeof(m.t_ba));
+	ck_assert_int_eq(chk_fill_sample(&job, &m, &s), 0);
+	ck_assert_int_eq(s.rows, 3);
+	/* not to be tested: rows 3 */
+	measure_slipped(&job, zero, 0.001, 0.001, &m);
+	job.t_measured = 0;
+	ck_assert_int_eq(chk_fill_sample(&job, &m, &s), 0);
+	ck_assert_int_eq(s.rows, 3);
+}
+END_TEST
+
+/* Windows of 16 samples with translation rows; alarms at alpha over TRIALS. */
+static int false_alarms_5(double alpha, double f)
+{
+	int alarms = 0;
+	for (int t = 0; t < TRIALS; t++) {
+		struct chk_window w;
+		chk_window_init(&w, 16);
+		for (int k = 0; k < 16; k++) {
+			struct chk_job job;
+			make_job(4 + 4 * uniform(), NULL, NULL, &job);
+			double zero[3] = {0, 0, 0};
+			he_check_measure m;
+			measure_slipped(&job, zero, 0.1 * DEG * f, 1.0 * DEG * f, &m);
+			for (int i = 0; i < 5; i++) { /* the claim */
+				m.cov5[i][i] = pow(i < 3 ? 0.1 * DEG : 1.0 * DEG, 2);
+			}
+			struct chk_sample s;
+			ck_assert_int_eq(chk_fill_sample(&job, &m, &s), 0);
+			chk_window_add(&w, &s);
+		}
+		struct chk_verdict v;
+		chk_window_test(&w, 0.0, alpha, 8, &v);
+		alarms += v.inconsistent;
+	}
+	return alarms;
+}
+
+START_TEST(translation_rows_window)
+{
+	rng_state = 15;
+	/* false alarms within alpha, also with the noise twice the claim (as above) */
+	int a = false_alarms_5(0.01, 1.0), b = false_alarms_5(0.01, 2.0);
+	ck_assert_msg(a <= 60 && b <= 60, "%d, %d false alarms in %d at alpha 0.01", a, b, TRIALS);
+	/* motion about z only: the rotation rows leave z unobserved, the direction (x) not */
+	double ax[3] = {0, 0, 1}, dir[3] = {1, 0, 0}, slip[3] = {0, 0, 1.0 * DEG};
+	struct chk_window w3, w5;
+	chk_window_init(&w3, 16);
+	chk_window_init(&w5, 16);
+	for (int k = 0; k < 16; k++) {
+		struct chk_job job;
+		make_job(6, ax, dir, &job);
+		he_check_measure m;
+		measure_slipped(&job, slip, 0.05 * DEG, 0.3 * DEG, &m);
+		struct chk_sample s;
+		ck_assert_int_eq(chk_fill_sample(&job, &m, &s), 0);
+		chk_window_add(&w5, &s);
+		s.rows = 3;
+		chk_window_add(&w3, &s);
+	}
+	struct chk_verdict v3, v5;
+	chk_window_test(&w3, 0.1, 1e-7, 8, &v3);
+	chk_window_test(&w5, 0.1, 1e-7, 8, &v5);
+	ck_assert_int_eq(v3.dof, 2);
+	ck_assert(!v3.inconsistent);
+	ck_assert_int_eq(v5.dof, 3);
+	ck_assert_msg(v5.inconsistent, "statistic %.1f threshold %.1f", v5.statistic, v5.threshold);
+	ck_assert_double_eq_tol(v5.delta_deg, 1.0, 5 * v5.sigma_deg);
+}
+END_TEST
+
 static Suite *check_suite(void)
 {
 	Suite *s = suite_create("check");
@@ -192,6 +398,8 @@ static Suite *check_suite(void)
 	tcase_add_test(tc, false_alarm_rate_within_alpha);
 	tcase_add_test(tc, slip_is_found);
 	tcase_add_test(tc, one_axis_leaves_it_unobserved);
+	tcase_add_test(tc, translation_rows);
+	tcase_add_test(tc, translation_rows_window);
 	suite_add_tcase(s, tc);
 	return s;
 }

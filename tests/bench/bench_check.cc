@@ -17,11 +17,20 @@
 // the session with fresh tracker noise and calibration errors (the images'
 // own errors repeat from pass to pass: said in the table).
 //
+// With [check] translation = 1 (the default) each pair is measured without
+// the translation prior and its direction is tested too (docs/check.md); the
+// tracker side of the direction (the marker's positions with the session's
+// noise, the calibration's translation error) is drawn per pass like the
+// rotation's; a pair whose free fit chose another decomposition is measured
+// again with the prior, as the daemon does.
+//
 // Studies of other settings (docs/check.md), not floors: the environment
 // overrides [check] pair_dt_s (BENCH_CHECK_PAIR_DT), interval_s
-// (BENCH_CHECK_INTERVAL), window (BENCH_CHECK_WINDOW, at most 64) and
-// false_alarms_per_hour (BENCH_CHECK_FA_PER_H), and the slip
-// (BENCH_CHECK_SLIP_DEG).
+// (BENCH_CHECK_INTERVAL), window (BENCH_CHECK_WINDOW, at most 64),
+// false_alarms_per_hour (BENCH_CHECK_FA_PER_H) and translation
+// (BENCH_CHECK_TRANSLATION), and the slip (BENCH_CHECK_SLIP_DEG);
+// BENCH_CHECK_DIAG=1 prints each pair's direction and rotation errors
+// against the truth on stderr.
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -50,6 +59,7 @@ constexpr double kDeg = M_PI / 180;
 constexpr uint64_t kSeed = 7;
 constexpr double kDuration = 40, kFps = 15;
 constexpr double kSigmaCalDeg = 0.1;      // a calibration's published rotation sigma (README)
+constexpr double kSigmaCalMm = 0.5;       // and its translation sigma
 constexpr double kFalseAlarmMinutes = 30; // floor: no false alarm over this
 constexpr double kDetectFloorS = 10;      // floor: a 1 deg slip within this
 constexpr double kCpuFloor = 0.05;        // floor: of one core
@@ -66,6 +76,7 @@ struct Frame {
 struct Measured {
 	int a, b;
 	Eigen::Matrix3d R_ba, cov;
+	he_check_measure m, m_prior; // free (when t_measured) and with the prior
 	double cpu_ms;
 };
 
@@ -175,6 +186,8 @@ int main()
 	}
 	Eigen::Matrix3d RX = X4.topLeftCorner<3, 3>();
 	double hand_sigma = json_num(truth, "hand_rot_sigma_deg") * kDeg;
+	double hand_pos_sigma = json_num(truth, "hand_pos_sigma_m");
+	Eigen::Vector3d tX = X4.topRightCorner<3, 1>();
 	he_camera cam;
 	char err[256];
 	if (he_camera_read((dir + "/camera.yaml").c_str(), &cam, err, sizeof(err)) < 0) {
@@ -183,6 +196,10 @@ int main()
 	}
 	struct cfg cfg;
 	cfg_defaults(&cfg);
+	int t_measured = cfg.check_translation;
+	if (getenv("BENCH_CHECK_TRANSLATION")) {
+		t_measured = atoi(getenv("BENCH_CHECK_TRANSLATION"));
+	}
 	if (getenv("BENCH_CHECK_SLIP_DEG")) {
 		kSlipDeg = atof(getenv("BENCH_CHECK_SLIP_DEG"));
 	}
@@ -228,8 +245,17 @@ int main()
 		double ts = std::min(1.0, std::sqrt(2.0) * 1e-4 / std::max(tba.norm(), 1e-9));
 		he_check_measure m;
 		double c0 = thread_cpu_ms();
-		int rc = he_check_rotation(hc, &ha, &hb, nullptr, tp, ts, &m);
+		int rc = t_measured ? he_check_rotation(hc, &ha, &hb, nullptr, nullptr, 0, &m)
+		                    : he_check_rotation(hc, &ha, &hb, nullptr, tp, ts, &m);
 		double cpu = thread_cpu_ms() - c0;
+		he_check_measure mp = m;
+		if (t_measured && rc == 0) { // the daemon's fallback (its time not counted)
+			Eigen::Vector3d tm(m.t_ba[0], m.t_ba[1], m.t_ba[2]);
+			if (tm.dot(tba.normalized()) < std::cos(CHK_T_GROSS_RAD) &&
+			    he_check_rotation(hc, &ha, &hb, nullptr, tp, ts, &mp) == 0) {
+				cpu = thread_cpu_ms() - c0;
+			}
+		}
 		next_t = B.t + cfg.check_interval_s;
 		if (rc < 0) {
 			refused++;
@@ -240,6 +266,8 @@ int main()
 		x.a = (int)i - gap;
 		x.b = (int)i;
 		x.cpu_ms = cpu;
+		x.m = m;
+		x.m_prior = mp;
 		for (int r = 0; r < 3; r++) {
 			for (int k = 0; k < 3; k++) {
 				x.R_ba(r, k) = m.R_ba[r][k];
@@ -260,6 +288,27 @@ int main()
 		Eigen::Vector3d e = logmap(Rt * x.R_ba.transpose());
 		err_over_sigma.push_back(std::sqrt(e.dot(x.cov.inverse() * e) / 3));
 	}
+	if (getenv("BENCH_CHECK_DIAG")) {
+		for (const Measured &x : ms) {
+			Eigen::Vector3d tt = fr[x.b].R.transpose() * (fr[x.a].p - fr[x.b].p);
+			Eigen::Vector3d tm(x.m.t_ba[0], x.m.t_ba[1], x.m.t_ba[2]);
+			Eigen::Vector3d b1(x.m.t_basis[0][0], x.m.t_basis[0][1], x.m.t_basis[0][2]);
+			Eigen::Vector3d b2(x.m.t_basis[1][0], x.m.t_basis[1][1], x.m.t_basis[1][2]);
+			Eigen::Vector3d d = tm - tt.normalized();
+			Eigen::Vector2d e(b1.dot(d), b2.dot(d));
+			Eigen::Matrix2d Ct;
+			Ct << x.m.cov5[3][3], x.m.cov5[3][4], x.m.cov5[4][3], x.m.cov5[4][4];
+			Eigen::Matrix3d Rt = fr[x.b].R.transpose() * fr[x.a].R;
+			Eigen::Vector3d er = logmap(Rt * x.R_ba.transpose());
+			fprintf(
+			    stderr,
+			    "pair %3d-%3d |t| %.2f mm rot %.2f deg: t err %.3f deg sigma %.3f %.3f "
+			    "(chi2 %.1f), rot err %.3f deg\n",
+			    x.a, x.b, tt.norm() * 1e3, logmap(Rt).norm() / kDeg, e.norm() / kDeg,
+			    std::sqrt(Ct(0, 0)) / kDeg, std::sqrt(Ct(1, 1)) / kDeg,
+			    e.dot(Ct.inverse() * e), er.norm() / kDeg);
+		}
+	}
 	std::sort(err_over_sigma.begin(), err_over_sigma.end());
 	double ms_per = cpu_sum / (ms.size() + refused);
 	double session_s = fr.back().t - fr.front().t;
@@ -271,32 +320,55 @@ int main()
 	auto g3 = [&]() { return Eigen::Vector3d(N(rng), N(rng), N(rng)); };
 	double alpha = cfg.check_false_alarms_per_hour * cfg.check_interval_s / 3600;
 	// one pass over the session: returns the session time of the first alarm (or -1)
+	long rows5 = 0, rows_all = 0;
 	auto pass = [&](double slip_t, const Eigen::Vector3d &slip_axis, int *ret_tests) {
 		Eigen::Matrix3d Xc = RX * expmap(g3() * (kSigmaCalDeg / std::sqrt(3.0) * kDeg));
 		Eigen::Matrix3d Xa = RX * expmap(slip_axis.normalized() * (kSlipDeg * kDeg));
+		Eigen::Vector3d tXc = tX + g3() * (kSigmaCalMm * 1e-3 / std::sqrt(3.0));
 		chk_window w;
 		chk_window_init(&w, cfg.check_window);
 		int tests = 0;
 		for (const Measured &x : ms) {
 			const Frame &A = fr[x.a], &B = fr[x.b];
-			auto hand = [&](const Frame &f) {
+			// the marker's pose from the camera's (X slipped after slip_t), with the
+			// tracker's noise; the prediction through the calibration (Xc, tXc)
+			Eigen::Vector3d pm[2];
+			Eigen::Matrix3d Hm[2];
+			for (int e = 0; e < 2; e++) {
+				const Frame &f = e ? B : A;
 				const Eigen::Matrix3d &Xt = slip_t >= 0 && f.t >= slip_t ? Xa : RX;
-				return Eigen::Matrix3d(f.R * Xt.transpose() *
-				                       expmap(g3() * hand_sigma));
-			};
-			Eigen::Matrix3d HA = hand(A), HB = hand(B);
-			Eigen::Matrix3d Cp = Xc.transpose() * HA.transpose() * HB * Xc;
-			Eigen::Vector3d r = logmap(Cp.transpose() * x.R_ba.transpose());
-			chk_sample s{};
-			for (int i = 0; i < 3; i++) {
-				s.r[i] = r(i);
-				for (int j = 0; j < 3; j++) {
-					s.J[i][j] = (i == j) - Cp(j, i);
-					s.S[i][j] =
-					    x.cov(i, j) + (i == j) * 2 * hand_sigma * hand_sigma;
-				}
+				Eigen::Matrix3d Rm = f.R * Xt.transpose();
+				pm[e] = f.p - Rm * tX + g3() * hand_pos_sigma;
+				Hm[e] = Rm * expmap(g3() * hand_sigma);
 			}
-			s.t_s = B.t;
+			Eigen::Matrix3d Cp = Xc.transpose() * Hm[0].transpose() * Hm[1] * Xc;
+			Eigen::Vector3d ca = pm[0] + Hm[0] * tXc, cb = pm[1] + Hm[1] * tXc;
+			Eigen::Vector3d tpred = (Hm[1] * Xc).transpose() * (ca - cb);
+			double tn = tpred.norm();
+			chk_job job{};
+			for (int i = 0; i < 3; i++) {
+				for (int j = 0; j < 3; j++) {
+					job.C_pred[i][j] = Cp(i, j);
+					job.S_trk[i][j] = (i == j) * 2 * hand_sigma * hand_sigma;
+					double st =
+					    (2 * hand_pos_sigma * hand_pos_sigma +
+					     2 * std::pow(hand_sigma * tX.norm(), 2) +
+					     std::pow(logmap(Cp).norm() * kSigmaCalMm * 1e-3, 2)) /
+					        (tn * tn) +
+					    hand_sigma * hand_sigma;
+					job.S_t[i][j] = (i == j) * st;
+				}
+				job.t_pred[i] = tpred(i) / tn;
+			}
+			job.t_measured = t_measured;
+			job.t_s = B.t;
+			chk_sample s;
+			if (chk_fill_sample(&job, &x.m, &s) == 1) {
+				job.t_measured = 0;
+				chk_fill_sample(&job, &x.m_prior, &s);
+			}
+			rows5 += s.rows == 5;
+			rows_all++;
 			chk_window_add(&w, &s);
 			chk_verdict v;
 			chk_window_test(&w, kSigmaCalDeg, alpha, cfg.check_min_samples, &v);
@@ -355,6 +427,8 @@ int main()
 	       err_over_sigma[err_over_sigma.size() / 2],
 	       err_over_sigma[err_over_sigma.size() * 9 / 10]);
 	printf("| CPU per measurement | %.1f ms | | |\n", ms_per);
+	printf("| samples with the translation direction tested | %.0f %% | | |\n",
+	       rows_all ? 100.0 * rows5 / rows_all : 0.0);
 	printf("| CPU share while the scope moves | %.2f %% of a core | < %.0f %% | %s |\n",
 	       100 * share, 100 * kCpuFloor, share < kCpuFloor ? "PASS" : "FAIL");
 	printf("| false alarms, %d passes = %.0f min, %d tests (images repeat per pass) | %d | 0 "
