@@ -1147,6 +1147,27 @@ START_TEST(test_reconstruct_relinked)
 		align_errors(s, r, ate, rot, n);
 		ck_assert_msg(ate < 0.005, "ATE %.4f %% of the path", 100 * ate);
 		ck_assert_msg(rot < 0.1, "mean rotation error %.4f deg", rot);
+		// the frames between keyframes are resected on o.threads threads
+		// (Builder::reresect_others), with linked points adopted on the way:
+		// the same poses, bit for bit, as one after the other (-1)
+		// (the adjustments on one thread: Ceres' threads change the last bits)
+		ReconOptions o1 = o, o2 = o;
+		o1.threads = o2.threads = 1;
+		o1.reresect_threads = -1;
+		o2.reresect_threads = 2;
+		Recon r1, r2;
+		ck_assert(reconstruct(ts, &s.cam, o1, r1));
+		ck_assert(reconstruct(ts, &s.cam, o2, r2));
+		ck_assert_int_eq(r1.n_registered, r2.n_registered);
+		int differ = 0;
+		for (size_t k = 0; k < r1.cams.size(); k++) {
+			differ += r2.registered[k] != r1.registered[k] ||
+			          (r2.registered[k] &&
+			           (memcmp(r2.cams[k].aa, r1.cams[k].aa, sizeof(r2.cams[k].aa)) ||
+			            memcmp(r2.cams[k].t, r1.cams[k].t, sizeof(r2.cams[k].t))));
+		}
+		ck_assert_msg(differ == 0,
+		              "%d frames differ between 2 threads and one after the other", differ);
 	}
 }
 END_TEST

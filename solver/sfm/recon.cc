@@ -3,7 +3,9 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <atomic>
 #include <numeric>
+#include <thread>
 
 #include "sfm/sfm.hh"
 
@@ -75,6 +77,20 @@ class Builder
 	{
 		return thresh_px() / r_.intr.focal();
 	}
+	// What frame k's resection reads: the points it sees, its observations,
+	// and the re-found tracks that would adopt a linked point.
+	struct Seen {
+		std::vector<Eigen::Vector3d> X;
+		std::vector<Eigen::Vector2d> x;
+		std::vector<std::pair<int, int>> adopt; // (track, point)
+	};
+	void gather(int k, Seen &s) const;
+	Resect resect_seen(int k, int nb, const Seen &s) const
+	{
+		return resect(s.X, s.x, r_.cams[nb], thresh_n(), o_.min_resect_inliers,
+		              o_.seed + k);
+	}
+	bool apply(int k, const Seen &s, const Resect &rs);
 	bool register_frame(int k, int nb);
 	bool bridge(int k, int nb);
 	void triangulate_frame(int k, double min_angle_deg);
@@ -202,14 +218,13 @@ bool Builder::start(int a, int b)
 	return true;
 }
 
-// Resects frame k from the points it sees, starting at frame nb's pose.
-bool Builder::register_frame(int k, int nb)
+void Builder::gather(int k, Seen &s) const
 {
-	std::vector<Eigen::Vector3d> X;
-	std::vector<Eigen::Vector2d> x;
+	s.X.clear();
+	s.x.clear();
+	s.adopt.clear();
 	// a track re-found by descriptor (TrackSet::link) brings the point of the
-	// track it continues; adopted below if the pose agrees with it
-	std::vector<std::pair<int, int>> adopt; // (track, point)
+	// track it continues; adopted in apply() if the pose agrees with it
 	for (int tr : ts_.frame_tracks[k]) {
 		int p = r_.track_point[tr];
 		if (bad_[tr][k - ts_.tracks[tr].first]) {
@@ -218,21 +233,34 @@ bool Builder::register_frame(int k, int nb)
 		if (p < 0 && !retired_[tr]) {
 			p = linked_point(ts_, r_.track_point, tr);
 			if (p >= 0) {
-				adopt.push_back({tr, p});
+				s.adopt.push_back({tr, p});
 			}
 		}
 		if (p < 0) {
 			continue;
 		}
-		X.push_back(r_.points[p]);
-		x.push_back(n_of(tr, k));
+		s.X.push_back(r_.points[p]);
+		s.x.push_back(n_of(tr, k));
 	}
-	Resect rs = resect(X, x, r_.cams[nb], thresh_n(), o_.min_resect_inliers, o_.seed + k);
+}
+
+// Resects frame k from the points it sees, starting at frame nb's pose.
+bool Builder::register_frame(int k, int nb)
+{
+	Seen s;
+	gather(k, s);
+	return apply(k, s, resect_seen(k, nb, s));
+}
+
+// Frame k's resection rs from what it saw, s: adopted points, its pose, its
+// observations that disagree with it marked.
+bool Builder::apply(int k, const Seen &s, const Resect &rs)
+{
 	if (!rs.ok) {
 		r_.why_not[k] = rs.why;
 		return false;
 	}
-	for (auto [tr, p] : adopt) {
+	for (auto [tr, p] : s.adopt) {
 		Eigen::Vector2d q;
 		if (project(rs.cam, r_.points[p], q) && (q - n_of(tr, k)).norm() <= thresh_n()) {
 			r_.track_point[tr] = p;
@@ -545,7 +573,6 @@ void Builder::extend(int lo, int hi, bool refine_intr)
 	}
 }
 
-// The frames between keyframes, resected again on the final points.
 // RMS reprojection error (pixels) of point X over track tr's good
 // observations in registered keyframes; INFINITY if it has none.
 double Builder::track_rms_px(int tr, const Eigen::Vector3d &X) const
@@ -677,8 +704,17 @@ int Builder::merge_revisits()
 	return merged;
 }
 
+// The frames between keyframes, resected again on the final points, each
+// from its own pose. The result is the same as resecting them one after the
+// other (test_sfm): a frame's resection reads the points and its own
+// observations only, except that one frame's adoption of a linked point
+// (apply()) changes what a later frame sees. So the resections run on
+// o_.threads threads from the state before any of them, and are applied in
+// frame order; once a point was adopted, a frame whose inputs changed since
+// is resected again (gather() is cheap; the resection is not).
 void Builder::reresect_others()
 {
+	std::vector<int> todo;
 	for (size_t k = 0; k < r_.cams.size(); k++) {
 		if (!r_.registered[k] || key_[k]) {
 			continue;
@@ -686,9 +722,50 @@ void Builder::reresect_others()
 		for (int tr : ts_.frame_tracks[k]) {
 			bad_[tr][k - ts_.tracks[tr].first] = 0;
 		}
+		todo.push_back((int)k);
+	}
+	if (o_.reresect_threads < 0) { // the reference: one after the other
+		for (int k : todo) {
+			r_.registered[k] = 0;
+			n_registered_--;
+			register_frame(k, k);
+		}
+		return;
+	}
+	std::vector<Seen> seen(todo.size());
+	std::vector<Resect> res(todo.size());
+	std::atomic<size_t> next{0};
+	auto work = [&]() {
+		for (size_t i; (i = next.fetch_add(1)) < todo.size();) {
+			gather(todo[i], seen[i]);
+			res[i] = resect_seen(todo[i], todo[i], seen[i]);
+		}
+	};
+	int nt = o_.reresect_threads > 0 ? o_.reresect_threads : o_.threads;
+	nt = std::max(1, std::min(nt, (int)todo.size()));
+	std::vector<std::thread> pool;
+	for (int t = 1; t < nt; t++) {
+		pool.emplace_back(work);
+	}
+	work();
+	for (std::thread &t : pool) {
+		t.join();
+	}
+	int adopted_before = adopted_;
+	for (size_t i = 0; i < todo.size(); i++) {
+		int k = todo[i];
 		r_.registered[k] = 0;
 		n_registered_--;
-		register_frame((int)k, (int)k);
+		if (adopted_ != adopted_before) {
+			Seen now;
+			gather(k, now);
+			if (now.X != seen[i].X || now.x != seen[i].x ||
+			    now.adopt != seen[i].adopt) {
+				seen[i] = now;
+				res[i] = resect_seen(k, k, now);
+			}
+		}
+		apply(k, seen[i], res[i]);
 	}
 }
 

@@ -282,6 +282,10 @@ struct ReconOptions {
 	int local_every = 4;        // windowed adjustment every so many new frames
 	double global_growth = 1.5; // global adjustment when registered frames grow so
 	int threads = 2;
+	// threads of the final re-resection of the frames between keyframes (0: as
+	// threads; -1: one frame after the other, the reference); the result does
+	// not depend on it (test_sfm)
+	int reresect_threads = 0;
 	unsigned seed = 1;
 	bool verbose = false;
 	// Re-initialisation (see reconstruct): the chain of registrations counts as

@@ -18,7 +18,7 @@
 // Budget (DESIGN.md): SfM under 10 s for 200 frames on the 2-core machine.
 //
 // then the shared real session (bench_real: issue 12's floors, PASS/FAIL),
-// then the fast hand-held sessions (FAST_SESSIONS: sweeps, motion blur,
+// then the fast hand-held sessions (bench::fast_sessions(): sweeps, motion blur,
 // rolling shutter, gain changes) with issue 12's floor as PASS/FAIL.
 //
 //   bench_sfm [--sessions-only | --real-only | --fast-only]
@@ -34,6 +34,7 @@
 #include <time.h>
 #include <vector>
 
+#include "tests/support/bench_sessions.hh"
 #include "tests/support/json_scan.hh"
 #include "handeye.h"
 #include "sim_fingerprint.h" // $(B)/gen, made by sim/module.mk
@@ -49,30 +50,6 @@ struct SessionSpec {
 const SessionSpec SESSIONS[] = {
     {"free-s1", "--seed 1 --frames 200"},
     {"trocar-s2", "--seed 2 --frames 200 --motion trocar"},
-};
-// What broke the pipeline on real hand-held video (issue 12): fast sweeps
-// (real footage: median 64 deg/s, 90th percentile 105), motion blur over
-// the exposure, rolling-shutter readout and gain changes; 200 frames at
-// 30 fps each. Their floor: >= 90 % within 0.3 deg / 2 mm, none ok and
-// beyond 0.6 deg.
-const SessionSpec FAST_SESSIONS[] = {
-    {"fast-free-s101", "--seed 101 --frames 200 --sweep 64 --exposure 10"},
-    {"fast-trocar-s102", "--seed 102 --frames 200 --motion trocar --sweep 64 --exposure 10"},
-    {"fast-free-s103", "--seed 103 --frames 200 --sweep 80 --exposure 12 --rolling-shutter 25"},
-    {"fast-trocar-s104",
-     "--seed 104 --frames 200 --motion trocar --sweep 80 --exposure 12 --rolling-shutter 25"},
-    {"fast-free-s105", "--seed 105 --frames 200 --sweep 100 --exposure 8 --gain-change 1"},
-    {"fast-trocar-s106",
-     "--seed 106 --frames 200 --motion trocar --sweep 100 --exposure 8 --gain-change 1"},
-    {"fast-free-s107", "--seed 107 --frames 200 --sweep 64 --exposure 16 --rolling-shutter 30 "
-                       "--gain-change 0.7"},
-    {"fast-trocar-s108", "--seed 108 --frames 200 --motion trocar --sweep 64 --exposure 16 "
-                         "--rolling-shutter 30 --gain-change 0.7"},
-    {"fast-free-s109", "--seed 109 --frames 200 --sweep 120 --exposure 10 --rolling-shutter 20"},
-    {"fast-trocar-s110",
-     "--seed 110 --frames 200 --motion trocar --sweep 120 --exposure 10 --rolling-shutter 20"},
-    {"fast-free-s111", "--seed 111 --frames 200 --sweep 64"},
-    {"fast-trocar-s112", "--seed 112 --frames 200 --motion trocar --sweep 64"},
 };
 const double FAST_SHARE = 0.9;     // issue 12: >= 90 % within the floor above
 const double FAST_WRONG_DEG = 0.6; // and none ok beyond this
@@ -539,7 +516,8 @@ void bench_fast()
 	printf("%-17s %6s %6s %6s %9s %7s %8s %8s %7s %6s %6s\n", "session", "w_med", "w_p90",
 	       "blur", "frames", "sfm_s", "ate_pct", "cal_rot", "cal_mm", "", "cal_s");
 	int n = 0, within = 0, wrong_ok = 0;
-	for (const SessionSpec &s : FAST_SESSIONS) {
+	for (const auto &fs : bench::fast_sessions()) {
+		SessionSpec s = {fs.first.c_str(), fs.second.c_str()};
 		std::string dir, truth;
 		if (!make_session(s, dir)) {
 			printf("%-17s cannot simulate\n", s.name);

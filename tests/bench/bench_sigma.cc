@@ -11,12 +11,16 @@
 // then RMS(err/sigma) per motion and over all, the largest, and the floors of
 // issue 13: RMS within [0.8, 1.25] for rotation and for translation, no
 // session beyond 3.5 sigma (PASS/FAIL; exit status 1 on a FAIL).
+// The fast hand-held sessions of issue 12 (bench::fast_sessions(): sweeps
+// up to 120 deg/s, motion blur, rolling shutter, gain changes; 200 frames at
+// 30 fps) are calibrated too and count towards the floors (issue 13: "today's
+// plus the fast/blurred ones"); HE_BENCH_SIGMA_NO_FAST=1 leaves them out.
 // Then the same without camera.yaml on the free seeds (the principal point's
 // term; reported, no floor: the simulator's principal point is the same
 // offset in every session, so these are one draw of it).
 // HE_BENCH_CACHED_ONLY=1 skips the sessions not made yet (tests/support/bench_sessions.hh).
 //
-//   bench_sigma [--no-camera-only]
+//   bench_sigma [--no-camera-only | --fast-only]
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -124,7 +128,7 @@ double vmax(const std::vector<double> &v)
 
 void print_header()
 {
-	printf("%-11s %7s %7s %7s %6s %6s | %6s %6s %6s %6s %6s | %7s %6s %s\n", "session",
+	printf("%-16s %7s %7s %7s %6s %6s | %6s %6s %6s %6s %6s | %7s %6s %s\n", "session",
 	       "rot_deg", "sig", "sig_fr", "z", "z_fr", "mm", "sig", "sig_fr", "z", "z_fr",
 	       "jack_ms", "wall_s", "");
 }
@@ -132,10 +136,10 @@ void print_header()
 void print_row(const char *name, const Cal &c)
 {
 	if (!c.have) {
-		printf("%-11s no result (exit %d)\n", name, c.rc);
+		printf("%-16s no result (exit %d)\n", name, c.rc);
 		return;
 	}
-	printf("%-11s %7.3f %7.3f %7.3f %6.2f %6.2f | %6.2f %6.2f %6.2f %6.2f %6.2f | %7.0f %6.1f "
+	printf("%-16s %7.3f %7.3f %7.3f %6.2f %6.2f | %6.2f %6.2f %6.2f %6.2f %6.2f | %7.0f %6.1f "
 	       "%s\n",
 	       name, c.rot, c.sig_rot, c.f_rot, c.rot / c.sig_rot, c.rot / c.f_rot, c.mm, c.sig_mm,
 	       c.f_mm, c.mm / c.sig_mm, c.mm / c.f_mm, c.jack_ms, c.wall,
@@ -162,16 +166,26 @@ int main(int argc, char **argv)
 {
 	setvbuf(stdout, nullptr, _IOLBF, 0); // a row as soon as its session is done
 	bool nc_only = argc > 1 && !strcmp(argv[1], "--no-camera-only");
+	bool fast_only = argc > 1 && !strcmp(argv[1], "--fast-only"); // a study: no floors
 	bool ok = true;
 	std::vector<std::pair<std::string, std::string>> sessions =
 	    bench::seed_sessions(SEED_FIRST, SEED_LAST);
+	std::vector<std::pair<std::string, std::string>> all_sessions;
+	if (!fast_only) {
+		all_sessions = sessions;
+	}
+	if (!getenv("HE_BENCH_SIGMA_NO_FAST")) {
+		for (const auto &f : bench::fast_sessions()) {
+			all_sessions.push_back(f);
+		}
+	}
 	if (!nc_only) {
 		printf("`handeye calibrate` with camera.yaml, error against sigma (200 frames "
 		       "each):\n");
 		print_header();
-		Stats all, by[2];
+		Stats all, by[3];
 		std::vector<double> jack, wall;
-		for (const auto &s : sessions) {
+		for (const auto &s : all_sessions) {
 			std::string dir;
 			if (!bench::make_session(s.first.c_str(), s.second, HE_SIM_FINGERPRINT,
 			                         dir)) {
@@ -186,7 +200,8 @@ int main(int argc, char **argv)
 				continue;
 			}
 			all.add(c);
-			by[s.first.rfind("trocar", 0) == 0].add(c);
+			by[s.first.rfind("fast", 0) == 0 ? 2 : s.first.rfind("trocar", 0) == 0].add(
+			    c);
 			if (std::isfinite(c.jack_ms)) {
 				jack.push_back(c.jack_ms);
 			}
@@ -194,6 +209,7 @@ int main(int argc, char **argv)
 		}
 		print_stats("free", by[0]);
 		print_stats("trocar", by[1]);
+		print_stats("fast", by[2]);
 		print_stats("all", all);
 		std::sort(jack.begin(), jack.end());
 		std::sort(wall.begin(), wall.end());
@@ -203,6 +219,9 @@ int main(int argc, char **argv)
 			       "max %.1f s\n",
 			       jack[jack.size() / 2], jack.back(), wall[wall.size() / 2],
 			       wall.back());
+		}
+		if (fast_only) {
+			return ok ? 0 : 1;
 		}
 		ok &= judge("sessions (need >= 30)", (double)all.zr.size(), all.zr.size() >= 30);
 		double r = rms(all.zr), t = rms(all.zt);

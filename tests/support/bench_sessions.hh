@@ -118,6 +118,37 @@ inline std::vector<std::pair<std::string, std::string>> seed_sessions(int first,
 	return v;
 }
 
+// What broke the pipeline on real hand-held video (issue 12): fast sweeps
+// (real footage: median 64 deg/s, 90th percentile 105), motion blur over
+// the exposure, rolling-shutter readout and gain changes; 200 frames at 30
+// fps each, as (name, flags). bench_sfm's floor on them: >= 90 % within 0.3
+// deg / 2 mm, none ok and beyond 0.6 deg; bench_sigma's: their sigma.
+inline std::vector<std::pair<std::string, std::string>> fast_sessions()
+{
+	return {
+	    {"fast-free-s101", "--seed 101 --frames 200 --sweep 64 --exposure 10"},
+	    {"fast-trocar-s102",
+	     "--seed 102 --frames 200 --motion trocar --sweep 64 --exposure 10"},
+	    {"fast-free-s103",
+	     "--seed 103 --frames 200 --sweep 80 --exposure 12 --rolling-shutter 25"},
+	    {"fast-trocar-s104", "--seed 104 --frames 200 --motion trocar --sweep 80 --exposure 12 "
+	                         "--rolling-shutter 25"},
+	    {"fast-free-s105", "--seed 105 --frames 200 --sweep 100 --exposure 8 --gain-change 1"},
+	    {"fast-trocar-s106",
+	     "--seed 106 --frames 200 --motion trocar --sweep 100 --exposure 8 --gain-change 1"},
+	    {"fast-free-s107", "--seed 107 --frames 200 --sweep 64 --exposure 16 --rolling-shutter "
+	                       "30 --gain-change 0.7"},
+	    {"fast-trocar-s108", "--seed 108 --frames 200 --motion trocar --sweep 64 --exposure 16 "
+	                         "--rolling-shutter 30 --gain-change 0.7"},
+	    {"fast-free-s109",
+	     "--seed 109 --frames 200 --sweep 120 --exposure 10 --rolling-shutter 20"},
+	    {"fast-trocar-s110", "--seed 110 --frames 200 --motion trocar --sweep 120 --exposure "
+	                         "10 --rolling-shutter 20"},
+	    {"fast-free-s111", "--seed 111 --frames 200 --sweep 64"},
+	    {"fast-trocar-s112", "--seed 112 --frames 200 --motion trocar --sweep 64"},
+	};
+}
+
 } // namespace bench
 
 #endif
