@@ -213,24 +213,32 @@ static int hed_chk_omega(const struct hed_chk *k, size_t n, double t, double max
 	return 0;
 }
 
-/*
- * The camera's translation from frame a to b through X (x_b = R_ba x_a + t,
- * in camera b) for the hand poses at ta + d, tb + d: its direction in t and
- * its length; 0 or -1.
- */
-static int hed_chk_trans(const struct hed_chk *k, const struct st_calib *cur, size_t n, double ta,
-                         double tb, double gap, double t[3], double *len)
+/* X's rotation and translation (T_marker_camera). */
+static void hed_chk_X(const struct st_calib *cur, double RX[3][3], double tX[3])
 {
-	double RA[3][3], RB[3][3], pA[3], pB[3], RX[3][3], tX[3], A[3][3], T1[3][3], C[3][3];
-	if (hed_chk_hand(k, n, ta, gap, RA, pA) < 0 || hed_chk_hand(k, n, tb, gap, RB, pB) < 0) {
-		return -1;
-	}
 	for (int i = 0; i < 3; i++) {
 		for (int j = 0; j < 3; j++) {
 			RX[i][j] = cur->r.T_marker_camera[i][j];
 		}
 		tX[i] = cur->r.T_marker_camera[i][3];
 	}
+}
+
+/*
+ * The motion from frame a to b through X for the hand poses at ta, tb: the
+ * marker's rotation A (b in a), the camera's C = X^-1 A X (camera b in camera
+ * a), and the camera's translation (x_b = R_ba x_a + t, in camera b): its
+ * direction in t and its length. 0, or -1 if the poses do not cover them.
+ */
+static int hed_chk_motion(const struct hed_chk *k, const struct st_calib *cur, size_t n, double ta,
+                          double tb, double gap, double A[3][3], double C[3][3], double t[3],
+                          double *len)
+{
+	double RA[3][3], RB[3][3], pA[3], pB[3], RX[3][3], tX[3], T1[3][3];
+	if (hed_chk_hand(k, n, ta, gap, RA, pA) < 0 || hed_chk_hand(k, n, tb, gap, RB, pB) < 0) {
+		return -1;
+	}
+	hed_chk_X(cur, RX, tX);
 	mm(RA, 1, RB, 0, A);
 	mm(RX, 1, A, 0, T1);
 	mm(T1, 0, RX, 0, C);
@@ -263,29 +271,15 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	struct hed_chk *k = &h->chk;
 	const struct cfg *c = &h->cfg;
 	double d = cur->time_offset_host_s, gap = c->max_gap_s;
-	double RA[3][3], RB[3][3], pA[3], pB[3], wA[3], wB[3], RX[3][3], tX[3];
-	if (hed_chk_hand(k, n, ta + d, gap, RA, pA) < 0 ||
-	    hed_chk_hand(k, n, tb + d, gap, RB, pB) < 0 ||
+	double A[3][3], wA[3], wB[3], RX[3][3], tX[3], tn;
+	if (hed_chk_motion(k, cur, n, ta + d, tb + d, gap, A, job->C_pred, job->t_pred, &tn) < 0 ||
 	    hed_chk_omega(k, n, ta + d, gap, wA) < 0 || hed_chk_omega(k, n, tb + d, gap, wB) < 0) {
 		return -1;
 	}
-	for (int i = 0; i < 3; i++) {
-		for (int j = 0; j < 3; j++) {
-			RX[i][j] = cur->r.T_marker_camera[i][j];
-		}
-		tX[i] = cur->r.T_marker_camera[i][3];
-	}
-	double A[3][3], T1[3][3];
-	mm(RA, 1, RB, 0, A); /* marker b in marker a */
-	mm(RX, 1, A, 0, T1);
-	mm(T1, 0, RX, 0, job->C_pred); /* camera b in camera a */
+	hed_chk_X(cur, RX, tX);
 	double aw[3];
 	R_log(A, aw);
 	job->rot_deg = norm3(aw) / HED_CHK_DEG;
-	double tn;
-	if (hed_chk_trans(k, cur, n, ta + d, tb + d, gap, job->t_pred, &tn) < 0) {
-		return -1;
-	}
 	double sp = c->check_tracker_pos_sigma_mm * 1e-3;
 	double sx = cur->r.sigma_trans_mm * 1e-3 * norm3(aw);
 	double ts = tn > 0 ? sqrt(2 * sp * sp + sx * sx) / tn : 1.0;
@@ -312,11 +306,10 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	   translation error over the turn) and the offset's, v_t = d t_pred / d d */
 	job->t_measured = c->check_translation && tn > 0;
 	if (job->t_measured) {
-		double tp[3], tm[3], lp, lm, vt[3], lx = norm3(tX);
-		if (hed_chk_trans(k, cur, n, ta + d + HED_CHK_OMEGA_DT_S,
-		                  tb + d + HED_CHK_OMEGA_DT_S, gap, tp, &lp) < 0 ||
-		    hed_chk_trans(k, cur, n, ta + d - HED_CHK_OMEGA_DT_S,
-		                  tb + d - HED_CHK_OMEGA_DT_S, gap, tm, &lm) < 0) {
+		double tp[3], tm[3], lp, lm, vt[3], As[3][3], Cs[3][3], lx = norm3(tX);
+		double e = HED_CHK_OMEGA_DT_S;
+		if (hed_chk_motion(k, cur, n, ta + d + e, tb + d + e, gap, As, Cs, tp, &lp) < 0 ||
+		    hed_chk_motion(k, cur, n, ta + d - e, tb + d - e, gap, As, Cs, tm, &lm) < 0) {
 			job->t_measured = 0;
 			return 0;
 		}

@@ -470,27 +470,22 @@ static int chk_run(struct chk *c)
 	    .t = 0, .width = fa->width, .height = fa->height, .stride = fa->width, .data = pa};
 	he_image ib = {
 	    .t = 0, .width = fb->width, .height = fb->height, .stride = fb->width, .data = pb};
+	/* a translation direction to test is measured free, else with the prior;
+	   a free fit that chose a wrong decomposition (its rotation is off too) is
+	   measured again with the prior */
+	struct chk_job job = c->job;
 	he_check_measure m;
-	/* a translation direction to test is measured free; else it is a prior */
-	int rc = c->job.t_measured ? he_check_rotation(c->hc, &ia, &ib, NULL, NULL, 0, &m)
-	                           : he_check_rotation(c->hc, &ia, &ib, NULL, c->job.t_pred,
-	                                               c->job.t_sigma_rad, &m);
-	if (rc < 0) {
-		snprintf(c->why, sizeof(c->why), "%s", he_check_errmsg(c->hc));
-		return -1;
-	}
-	if (chk_fill_sample(&c->job, &m, &c->out) == 1) {
-		/* a wrong decomposition of the free fit (its rotation is off too) */
-		if (he_check_rotation(c->hc, &ia, &ib, NULL, c->job.t_pred, c->job.t_sigma_rad,
-		                      &m) < 0) {
+	for (;;) {
+		if (he_check_rotation(c->hc, &ia, &ib, NULL, job.t_measured ? NULL : job.t_pred,
+		                      job.t_measured ? 0 : job.t_sigma_rad, &m) < 0) {
 			snprintf(c->why, sizeof(c->why), "%s", he_check_errmsg(c->hc));
 			return -1;
 		}
-		struct chk_job j = c->job;
-		j.t_measured = 0;
-		chk_fill_sample(&j, &m, &c->out);
+		if (chk_fill_sample(&job, &m, &c->out) == 0) {
+			return 0;
+		}
+		job.t_measured = 0; /* chk_fill_sample returns 0 then */
 	}
-	return 0;
 }
 
 static double chk_thread_cpu_s(void)
