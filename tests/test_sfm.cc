@@ -797,6 +797,8 @@ START_TEST(test_rolling_shutter)
 	const double READOUT_S = 0.03;
 	const double FIRST_PASS_SHARE = 0.05;
 	const double MIN_CUT = 0.1; // the correction removes >= 90 % of the rotation error
+	const double SHEAR_PX = 3;  // per-frame shear at the top and bottom rows (std)
+	const unsigned SHEAR_DRAWS = 4;
 	Scene s = make_scene(120, 1500, true, SEED);
 	std::vector<Eigen::Vector3d> w_true = scene_rates(s);
 	for (int shutter = 1; shutter >= 0; shutter--) {
@@ -832,6 +834,35 @@ START_TEST(test_rolling_shutter)
 		              readout * 1e3, sigma_s * 1e3);
 		ck_assert_msg(rd.applied == (shutter == 1), "%s", rd.why.c_str());
 		if (!shutter) {
+			// A global shutter with an error common to each frame's observations
+			// (a shear: x moved in proportion to the row, the form a readout takes,
+			// by a random amount per frame): the cost-drop test takes it for a
+			// readout in some frames' draws; over time blocks it is not one.
+			int chi2_alone = 0;
+			for (unsigned k = 1; k <= SHEAR_DRAWS; k++) {
+				TrackSet sh = ts;
+				std::mt19937 rng(SEED + k);
+				std::normal_distribution<double> g(0, SHEAR_PX);
+				for (size_t f = 0; f < sh.frame_tracks.size(); f++) {
+					double a = g(rng);
+					for (int tr : sh.frame_tracks[f]) {
+						cv::Point2f &p =
+						    sh.tracks[tr].px[f - sh.tracks[tr].first];
+						p.x += (float)(2 * a * (p.y - s.cam.cy) / H);
+					}
+				}
+				Recon rr = r; // the reconstruction of these observations
+				refit(sh, rr, 3 * SIGMA_PX, 2);
+				FrameMotion mm = frame_motion(sh, rr);
+				Readout rs = estimate_readout(sh, rr, mm, SIGMA_PX, 2);
+				fprintf(stderr, "frame shear %.1f px, draw %u: %s\n", SHEAR_PX, k,
+				        rs.why.c_str());
+				chi2_alone += rs.chi2_drop > 10.83 && rs.readout_s > 0 &&
+				              rs.shift_rms_px > 0.1 * SIGMA_PX;
+				ck_assert_msg(!rs.applied, "draw %u: %s", k, rs.why.c_str());
+			}
+			// the scenario is one the cost drop alone gets wrong
+			ck_assert_msg(chi2_alone > 0, "no draw fooled the cost-drop test");
 			continue;
 		}
 		// two rounds: the second from the first's corrected poses
@@ -861,6 +892,25 @@ START_TEST(test_rolling_shutter)
 		ck_assert_msg(rot < rot0, "the correction made rotations worse: %.4f > %.4f deg",
 		              rot, rot0);
 	}
+}
+END_TEST
+
+// Student's t quantiles (the rolling-shutter test's limit) against tables.
+START_TEST(test_student_t_quantile)
+{
+	struct {
+		double alpha;
+		int df;
+		double q;
+	} tab[] = {{1e-3, 9, 4.297},   {1e-3, 4, 7.173}, {1e-3, 2, 22.327},
+	           {0.025, 30, 2.042}, {0.05, 2, 2.920}, {0.005, 15, 2.947}};
+	for (const auto &t : tab) {
+		double q = student_t_quantile(t.alpha, t.df);
+		ck_assert_msg(std::fabs(q - t.q) < 2e-3 * t.q, "t(%g, %d) = %.4f, table %.3f",
+		              t.alpha, t.df, q, t.q);
+	}
+	ck_assert(std::isnan(student_t_quantile(0.6, 5)));
+	ck_assert(std::isnan(student_t_quantile(0.01, 0)));
 }
 END_TEST
 
@@ -1525,6 +1575,7 @@ static Suite *sfm_suite(void)
 	t = tcase_create("rolling shutter"); // two reconstructions of 120 frames
 	tcase_set_timeout(t, 300);
 	tcase_add_test(t, test_rolling_shutter);
+	tcase_add_test(t, test_student_t_quantile);
 	suite_add_tcase(s, t);
 	t = tcase_create("real");
 	tcase_set_timeout(t, 240);

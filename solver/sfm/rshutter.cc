@@ -40,6 +40,16 @@ const double SIGMA_MIN_PX = 0.1;
 // 99.9 %: 10.83) and it moves observations by a visible amount (a correction of
 // less than a tenth of the observation noise changes no pose).
 const double CHI2_1DOF_999 = 10.83;
+// The chi-square test takes the observations' errors as independent; the
+// reconstruction's are not (docs/sigma.md: an error common to the tracks of a
+// stretch of frames), and such an error can pass for a readout. So the drop
+// must also hold across time: the subset's frames in READOUT_BLOCKS blocks of
+// consecutive frames, the readout's standard error from the blocks' scores
+// (cluster-robust, block_t), and a one-sided t test (df blocks - 1) at
+// READOUT_BLOCK_ALPHA. A shutter improves every stretch of the motion; an error
+// that merely correlates with the motion does so in some blocks and not others.
+const int READOUT_BLOCKS = 10;
+const double READOUT_BLOCK_ALPHA = 1e-3;
 const double MIN_SHIFT_SIGMAS = 0.1;
 // The readout is at most a frame interval (a longer one would overlap the next
 // frame's exposure); estimates beyond it are a misfit, not a shutter.
@@ -121,9 +131,15 @@ struct Part {
 	std::vector<Eigen::Vector3d> points;
 };
 
+// The residual blocks added and their frames (blocks.frame), for the time-block test.
+struct Blocks {
+	std::vector<ceres::ResidualBlockId> ids;
+	std::vector<int> frame;
+};
+
 void add_part(const TrackSet &ts, const Recon &p, const FrameMotion &m,
               const std::vector<char> &have, double huber_px, double *readout, Part &pt,
-              ceres::Problem &prob, int &ret_frames, int &ret_obs)
+              ceres::Problem &prob, int &ret_frames, int &ret_obs, Blocks &blocks)
 {
 	pt.cams = p.cams;
 	pt.points = p.points;
@@ -172,8 +188,10 @@ void add_part(const TrackSet &ts, const Recon &p, const FrameMotion &m,
 		}
 		auto *cost = new ceres::AutoDiffCostFunction<RsResidual, 2, 3, 3, 3, 1>(
 		    new RsResidual(o.n, m.w[o.frame], m.u[o.frame], o.row, f));
-		prob.AddResidualBlock(cost, new ceres::HuberLoss(huber_px), pt.cams[o.frame].aa,
-		                      pt.cams[o.frame].t, pt.points[o.point].data(), readout);
+		blocks.ids.push_back(prob.AddResidualBlock(cost, new ceres::HuberLoss(huber_px),
+		                                           pt.cams[o.frame].aa, pt.cams[o.frame].t,
+		                                           pt.points[o.point].data(), readout));
+		blocks.frame.push_back(o.frame);
 		ret_obs++;
 		if (!held[o.frame]) {
 			held[o.frame] = 1;
@@ -198,7 +216,91 @@ double solve(ceres::Problem &prob, int threads)
 	return sum.final_cost;
 }
 
+// The (robustified) residuals of the blocks at the problem's current state.
+std::vector<double> residuals_of(ceres::Problem &prob, const Blocks &b, int threads)
+{
+	ceres::Problem::EvaluateOptions eo;
+	eo.residual_blocks = b.ids;
+	eo.apply_loss_function = true;
+	eo.num_threads = threads;
+	std::vector<double> r;
+	prob.Evaluate(eo, nullptr, &r, nullptr, nullptr);
+	return r;
+}
+
+// The readout's t statistic over time blocks (above): r0 the residuals of the
+// global-shutter fit, r1 the free fit's (2 per residual block, in b's order);
+// the estimate over its cluster-robust standard error, unsigned (the sign is
+// the readout's). nblocks gets the number of blocks (0: too few frames).
+double block_t(const Blocks &b, const std::vector<double> &r0, const std::vector<double> &r1,
+               const std::vector<double> &stamps, int &nblocks)
+{
+	auto by_time = [&](int x, int y) {
+		return stamps[x] < stamps[y] || (stamps[x] == stamps[y] && x < y);
+	};
+	std::vector<int> frames(b.frame);
+	std::sort(frames.begin(), frames.end(), by_time);
+	frames.erase(std::unique(frames.begin(), frames.end()), frames.end());
+	nblocks = std::min<int>(READOUT_BLOCKS, (int)frames.size() / 2);
+	if (nblocks < 3 || r0.size() != 2 * b.ids.size() || r1.size() != r0.size()) {
+		nblocks = 0;
+		return 0;
+	}
+	// e = r1 - r0 is the fit's path (the readout times a fixed direction in the
+	// linear model), so |e|^2 is the cost drop and a block's e . r1 its share of
+	// the free fit's noise along that direction: their spread over the blocks
+	// is the drop's standard error, whatever the errors' correlation within a
+	// block (the cluster-robust variance; C / (C - 1) for few blocks)
+	double drop = 0;
+	std::vector<double> noise(nblocks, 0);
+	for (size_t i = 0; i < b.ids.size(); i++) {
+		size_t rank = std::lower_bound(frames.begin(), frames.end(), b.frame[i], by_time) -
+		              frames.begin();
+		int k = (int)(rank * nblocks / frames.size());
+		for (int c = 0; c < 2; c++) {
+			double e = r1[2 * i + c] - r0[2 * i + c];
+			drop += e * e;
+			noise[k] += e * r1[2 * i + c];
+		}
+	}
+	double ss = 0;
+	for (double x : noise) {
+		ss += x * x;
+	}
+	ss *= nblocks / (nblocks - 1.0);
+	return ss > 0 ? drop / std::sqrt(ss) : (drop > 0 ? INFINITY : 0);
+}
+
 } // namespace
+
+double student_t_quantile(double alpha, int df)
+{
+	if (!(alpha > 0 && alpha < 0.5) || df < 1) {
+		return NAN;
+	}
+	// upper tail by Simpson's rule on the density over [0, x] (smooth, and
+	// the quantiles used here are below 25 for df >= 2), then bisection
+	double nu = df;
+	double c = std::exp(std::lgamma((nu + 1) / 2) - std::lgamma(nu / 2)) / std::sqrt(nu * M_PI);
+	auto tail = [&](double x) {
+		const int n = 2000;
+		double h = x / n, s = 0;
+		for (int i = 0; i <= n; i++) {
+			double y = c * std::pow(1 + (i * h) * (i * h) / nu, -(nu + 1) / 2);
+			s += (i == 0 || i == n ? 1 : i % 2 ? 4 : 2) * y;
+		}
+		return 0.5 - s * h / 3;
+	};
+	double lo = 0, hi = 1;
+	while (tail(hi) > alpha && hi < 1e4) {
+		hi *= 2;
+	}
+	for (int it = 0; it < 60; it++) {
+		double mid = 0.5 * (lo + hi);
+		(tail(mid) > alpha ? lo : hi) = mid;
+	}
+	return 0.5 * (lo + hi);
+}
 
 double stamp_interval(const std::vector<double> &t)
 {
@@ -279,9 +381,10 @@ Readout estimate_readout(const TrackSet &ts, const Recon &r, const FrameMotion &
 	double readout = 0;
 	ceres::Problem prob;
 	std::vector<Part> pts(parts.size());
+	Blocks blocks;
 	for (size_t k = 0; k < parts.size(); k++) {
 		add_part(ts, *parts[k], m, have, HUBER_GATES * sigma, &readout, pts[k], prob,
-		         out.frames, out.observations);
+		         out.frames, out.observations, blocks);
 	}
 	if (out.observations == 0) {
 		out.why = "no segment long enough";
@@ -290,9 +393,15 @@ Readout estimate_readout(const TrackSet &ts, const Recon &r, const FrameMotion &
 	// first held at zero (the global-shutter fit on this subset), then free
 	prob.SetParameterBlockConstant(&readout);
 	double c0 = solve(prob, threads);
+	std::vector<double> r0 = residuals_of(prob, blocks, threads);
 	prob.SetParameterBlockVariable(&readout);
 	double c1 = solve(prob, threads);
+	std::vector<double> r1 = residuals_of(prob, blocks, threads);
 	out.readout_s = readout;
+	out.block_t = block_t(blocks, r0, r1, ts.stamps, out.blocks);
+	out.block_t_limit =
+	    out.blocks ? student_t_quantile(READOUT_BLOCK_ALPHA, out.blocks - 1) : 0;
+	bool consistent = out.blocks > 0 && out.block_t > out.block_t_limit;
 	// ceres' cost is half the sum of (robustified) squares, in pixels^2
 	out.chi2_drop = 2 * (c0 - c1) / (sigma * sigma);
 	// RMS shift of the observations the correction makes
@@ -318,15 +427,20 @@ Readout estimate_readout(const TrackSet &ts, const Recon &r, const FrameMotion &
 	out.shift_rms_px = n ? std::sqrt(ss / n) : 0;
 	double frame_dt = stamp_interval(ts.stamps);
 	bool plausible = std::abs(readout) <= MAX_READOUT_FRAMES * frame_dt;
-	out.applied = out.chi2_drop > CHI2_1DOF_999 &&
-	              out.shift_rms_px > MIN_SHIFT_SIGMAS * sigma && plausible && readout > 0;
-	char b[160];
+	bool significant =
+	    out.chi2_drop > CHI2_1DOF_999 && out.shift_rms_px > MIN_SHIFT_SIGMAS * sigma;
+	out.applied = significant && consistent && plausible && readout > 0;
+	char b[224];
 	snprintf(b, sizeof(b),
-	         "readout %.1f ms (cost drop %.0f chi2, shift %.2f px rms, noise %.2f px)%s",
-	         readout * 1e3, out.chi2_drop, out.shift_rms_px, sigma,
-	         out.applied ? ""
-	         : plausible ? ": not significant"
-	                     : ": longer than a frame, not a shutter");
+	         "readout %.1f ms (cost drop %.0f chi2, over %d time blocks t %.1f (limit %.1f), "
+	         "shift %.2f px rms, noise %.2f px)%s",
+	         readout * 1e3, out.chi2_drop, out.blocks, out.block_t, out.block_t_limit,
+	         out.shift_rms_px, sigma,
+	         out.applied    ? ""
+	         : !plausible   ? ": longer than a frame, not a shutter"
+	         : !significant ? ": not significant"
+	         : readout <= 0 ? ": negative, not a shutter"
+	                        : ": not consistent across time (an error of the reconstruction)");
 	out.why = b;
 	return out;
 }

@@ -353,10 +353,13 @@ FrameMotion frame_motion(const TrackSet &ts, const Recon &r);
 // 30 frames each) with the cameras turning at w (and moving at u) during the
 // readout.
 struct Readout {
-	bool applied = false;    // significant, plausible and visible: worth correcting
-	double readout_s = 0;    // estimated
-	double chi2_drop = 0;    // cost drop against the global shutter, in noise units
-	double shift_rms_px = 0; // RMS move of the observations the correction makes
+	bool applied = false;     // significant, plausible and visible: worth correcting
+	double readout_s = 0;     // estimated
+	double chi2_drop = 0;     // cost drop against the global shutter, in noise units
+	double shift_rms_px = 0;  // RMS move of the observations the correction makes
+	int blocks = 0;           // time blocks of the consistency test (0: too few frames)
+	double block_t = 0;       // its t statistic (the blocks' cost drops: mean / standard error)
+	double block_t_limit = 0; // and its one-sided limit (99.9 %, blocks - 1 dof)
 	int frames = 0, observations = 0;
 	std::string why; // the numbers, and why it was not applied
 };
@@ -375,6 +378,10 @@ TrackSet rs_corrected(const TrackSet &ts, const Recon &r, const FrameMotion &m, 
 // other frames resected on the adjusted points. After rs_corrected: the same
 // segments in the rolling-shutter corrected geometry.
 void refit(const TrackSet &ts, Recon &r, double huber_px, int threads);
+
+// Upper alpha quantile of Student's t with df degrees of freedom (alpha in
+// (0, 0.5), df >= 1; NaN otherwise).
+double student_t_quantile(double alpha, int df);
 
 // The typical frame interval (median of the positive intervals), seconds; 0 if none.
 double stamp_interval(const std::vector<double> &t);
