@@ -316,7 +316,7 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 		for (int i = 0; i < 3; i++) {
 			vt[i] = (tp[i] - tm[i]) / (2 * HED_CHK_OMEGA_DT_S);
 		}
-		double st = (2 * sp * sp + 2 * sh * sh * lx * lx + sx * sx) / (tn * tn) + sh * sh;
+		double st = chk_t_var(sp, sh, lx, sx, tn);
 		for (int i = 0; i < 3; i++) {
 			for (int j = 0; j < 3; j++) {
 				job->S_t[i][j] = (i == j) * st + sd * sd * vt[i] * vt[j];

@@ -194,12 +194,16 @@ static int chk_rows(const struct chk_sample *s)
 	return s->rows == 5 ? 5 : 3;
 }
 
-/*
- * The whitened sample: L^-1 r and L^-1 J with S = L L^T (Cholesky); its
- * rows, or -1 if S is not positive definite.
- */
-static int chk_whiten(const struct chk_sample *s, double rw[CHK_ROWS], double Jw[CHK_ROWS][3])
+/* A sample whitened: L^-1 r and L^-1 J with S = L L^T; n its rows (-1: S singular). */
+struct chk_white {
+	int n;
+	double r[CHK_ROWS], J[CHK_ROWS][3];
+};
+
+/* Whitens s by the Cholesky factor of its covariance into *o; o->n. */
+static int chk_whiten(const struct chk_sample *s, struct chk_white *o)
 {
+	double(*Jw)[3] = o->J, *rw = o->r;
 	int n = chk_rows(s);
 	double L[CHK_ROWS][CHK_ROWS] = {{0}};
 	for (int i = 0; i < n; i++) {
@@ -210,7 +214,7 @@ static int chk_whiten(const struct chk_sample *s, double rw[CHK_ROWS], double Jw
 			}
 			if (i == j) {
 				if (!(v > 1e-300) || !isfinite(v)) {
-					return -1;
+					return o->n = -1;
 				}
 				L[i][i] = sqrt(v);
 			} else {
@@ -231,32 +235,29 @@ static int chk_whiten(const struct chk_sample *s, double rw[CHK_ROWS], double Jw
 			Jw[i][c] = a[c] / L[i][i];
 		}
 	}
-	return n;
+	return o->n = n;
 }
 
-/* Adds J^T W J to F and J^T W r to g for one sample (W = S^-1); its rows or -1. */
-static int chk_accumulate(const struct chk_sample *s, double F[3][3], double g[3])
+/* Adds J^T W J to F and J^T W r to g for one whitened sample. */
+static void chk_accumulate(const struct chk_white *s, double F[3][3], double g[3])
 {
-	double rw[CHK_ROWS], Jw[CHK_ROWS][3];
-	int n = chk_whiten(s, rw, Jw);
-	for (int k = 0; k < n; k++) {
+	for (int k = 0; k < s->n; k++) {
 		for (int i = 0; i < 3; i++) {
 			for (int j = 0; j < 3; j++) {
-				F[i][j] += Jw[k][i] * Jw[k][j];
+				F[i][j] += s->J[k][i] * s->J[k][j];
 			}
-			g[i] += Jw[k][i] * rw[k];
+			g[i] += s->J[k][i] * s->r[k];
 		}
 	}
-	return n;
 }
 
-/* Whitened squared residual of a sample at delta. */
-static double chk_rss1(const struct chk_sample *s, const double delta[3])
+/* Whitened squared residual of a whitened sample at delta (0 if S was singular). */
+static double chk_rss1(const struct chk_white *s, const double delta[3])
 {
-	double rw[CHK_ROWS], Jw[CHK_ROWS][3], ss = 0;
-	int n = chk_whiten(s, rw, Jw);
-	for (int k = 0; k < n; k++) {
-		double e = rw[k] - Jw[k][0] * delta[0] - Jw[k][1] * delta[1] - Jw[k][2] * delta[2];
+	double ss = 0;
+	for (int k = 0; k < s->n; k++) {
+		double e =
+		    s->r[k] - s->J[k][0] * delta[0] - s->J[k][1] * delta[1] - s->J[k][2] * delta[2];
 		ss += e * e;
 	}
 	return ss;
@@ -271,12 +272,13 @@ void chk_window_test(const struct chk_window *w, double sigma_cal_deg, double al
 	v.samples = w->n;
 	v.scale = 1;
 	int rows = 0;
+	struct chk_white wh[CHK_WINDOW_MAX]; /* once, for the estimate and its residuals */
 	for (int i = 0; i < w->n; i++) {
-		int n = chk_accumulate(&w->s[i], F, g);
-		if (n < 0) {
+		if (chk_whiten(&w->s[i], &wh[i]) < 0) {
 			v.samples--;
 		} else {
-			rows += n;
+			rows += wh[i].n;
+			chk_accumulate(&wh[i], F, g);
 		}
 	}
 	if (v.samples < min_samples || v.samples < 2) {
@@ -308,7 +310,7 @@ void chk_window_test(const struct chk_window *w, double sigma_cal_deg, double al
 	}
 	double rss = 0;
 	for (int i = 0; i < w->n; i++) {
-		rss += chk_rss1(&w->s[i], v.delta);
+		rss += chk_rss1(&wh[i], v.delta);
 	}
 	int nu = rows - k;
 	double s2 = rss / nu;
@@ -394,6 +396,12 @@ static void chk_log_residual(const double Cp[3][3], const double Rba[3][3], doub
 	r[0] = f * (M[2][1] - M[1][2]);
 	r[1] = f * (M[0][2] - M[2][0]);
 	r[2] = f * (M[1][0] - M[0][1]);
+}
+
+double chk_t_var(double pos_sigma, double rot_sigma, double lever, double cal, double len)
+{
+	double p = pos_sigma, h = rot_sigma;
+	return (2 * p * p + 2 * h * h * lever * lever + cal * cal) / (len * len) + h * h;
 }
 
 int chk_fill_sample(const struct chk_job *job, const he_check_measure *m, struct chk_sample *s)

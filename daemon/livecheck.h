@@ -132,6 +132,15 @@ struct chk_job {
  */
 int chk_fill_sample(const struct chk_job *job, const he_check_measure *m, struct chk_sample *s);
 
+/*
+ * The variance, per tangent axis, of a predicted translation direction over a
+ * motion of length len (docs/check.md): the marker's positions at both ends
+ * (pos_sigma), the tracker's rotation noise through the lever arm and in
+ * camera b's frame (rot_sigma, radians; lever = |t_X|), the calibration's
+ * translation error over the turn (cal, the same units as len).
+ */
+double chk_t_var(double pos_sigma, double rot_sigma, double lever, double cal, double len);
+
 struct chk;
 
 /*

@@ -15,6 +15,7 @@
 #include <ceres/rotation.h>
 #include <cmath>
 #include <cstdio>
+#include <map>
 
 #include "sfm/sfm.hh"
 
@@ -235,16 +236,19 @@ std::vector<double> residuals_of(ceres::Problem &prob, const Blocks &b, int thre
 double block_t(const Blocks &b, const std::vector<double> &r0, const std::vector<double> &r1,
                const std::vector<double> &stamps, int &nblocks)
 {
-	auto by_time = [&](int x, int y) {
-		return stamps[x] < stamps[y] || (stamps[x] == stamps[y] && x < y);
-	};
 	std::vector<int> frames(b.frame);
-	std::sort(frames.begin(), frames.end(), by_time);
+	std::sort(frames.begin(), frames.end());
 	frames.erase(std::unique(frames.begin(), frames.end()), frames.end());
+	std::stable_sort(frames.begin(), frames.end(),
+	                 [&](int x, int y) { return stamps[x] < stamps[y]; });
 	nblocks = std::min<int>(READOUT_BLOCKS, (int)frames.size() / 2);
 	if (nblocks < 3 || r0.size() != 2 * b.ids.size() || r1.size() != r0.size()) {
 		nblocks = 0;
 		return 0;
+	}
+	std::map<int, int> block_of; // frame -> its block, by its rank in time
+	for (size_t i = 0; i < frames.size(); i++) {
+		block_of[frames[i]] = (int)(i * nblocks / frames.size());
 	}
 	// e = r1 - r0 is the fit's path (the readout times a fixed direction in the
 	// linear model), so |e|^2 is the cost drop and a block's e . r1 its share of
@@ -254,9 +258,7 @@ double block_t(const Blocks &b, const std::vector<double> &r0, const std::vector
 	double drop = 0;
 	std::vector<double> noise(nblocks, 0);
 	for (size_t i = 0; i < b.ids.size(); i++) {
-		size_t rank = std::lower_bound(frames.begin(), frames.end(), b.frame[i], by_time) -
-		              frames.begin();
-		int k = (int)(rank * nblocks / frames.size());
+		int k = block_of[b.frame[i]];
 		for (int c = 0; c < 2; c++) {
 			double e = r1[2 * i + c] - r0[2 * i + c];
 			drop += e * e;

@@ -353,12 +353,12 @@ FrameMotion frame_motion(const TrackSet &ts, const Recon &r);
 // 30 frames each) with the cameras turning at w (and moving at u) during the
 // readout.
 struct Readout {
-	bool applied = false;     // significant, plausible and visible: worth correcting
-	double readout_s = 0;     // estimated
-	double chi2_drop = 0;     // cost drop against the global shutter, in noise units
-	double shift_rms_px = 0;  // RMS move of the observations the correction makes
-	int blocks = 0;           // time blocks of the consistency test (0: too few frames)
-	double block_t = 0;       // its t statistic (the blocks' cost drops: mean / standard error)
+	bool applied = false;    // significant, plausible and visible: worth correcting
+	double readout_s = 0;    // estimated
+	double chi2_drop = 0;    // cost drop against the global shutter, in noise units
+	double shift_rms_px = 0; // RMS move of the observations the correction makes
+	int blocks = 0;          // time blocks of the consistency test (0: too few frames)
+	double block_t = 0; // its t statistic (the drop over its cluster-robust standard error)
 	double block_t_limit = 0; // and its one-sided limit (99.9 %, blocks - 1 dof)
 	int frames = 0, observations = 0;
 	std::string why; // the numbers, and why it was not applied

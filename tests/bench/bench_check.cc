@@ -345,17 +345,13 @@ int main()
 			Eigen::Vector3d ca = pm[0] + Hm[0] * tXc, cb = pm[1] + Hm[1] * tXc;
 			Eigen::Vector3d tpred = (Hm[1] * Xc).transpose() * (ca - cb);
 			double tn = tpred.norm();
+			double st = chk_t_var(hand_pos_sigma, hand_sigma, tX.norm(),
+			                      logmap(Cp).norm() * kSigmaCalMm * 1e-3, tn);
 			chk_job job{};
 			for (int i = 0; i < 3; i++) {
 				for (int j = 0; j < 3; j++) {
 					job.C_pred[i][j] = Cp(i, j);
 					job.S_trk[i][j] = (i == j) * 2 * hand_sigma * hand_sigma;
-					double st =
-					    (2 * hand_pos_sigma * hand_pos_sigma +
-					     2 * std::pow(hand_sigma * tX.norm(), 2) +
-					     std::pow(logmap(Cp).norm() * kSigmaCalMm * 1e-3, 2)) /
-					        (tn * tn) +
-					    hand_sigma * hand_sigma;
 					job.S_t[i][j] = (i == j) * st;
 				}
 				job.t_pred[i] = tpred(i) / tn;
