@@ -350,7 +350,7 @@ const double FREE_MAX_SIGMAS = 3;                         // never ok and wrong 
 
 struct RealCal {
 	Cal c;
-	std::string status, reason;
+	std::string status, reason, json;
 	double offset = NAN, truth_offset = NAN, frames_solved = NAN, frames_in = NAN;
 	double blurred = NAN, segments = NAN, segments_used = NAN;
 	Eigen::Matrix4d T = Eigen::Matrix4d::Identity();
@@ -378,6 +378,7 @@ RealCal real_calibrate(const std::string &dir, bool known)
 	r.c.wall = now_s() - t0;
 	run("cat " + dir + "/truth.json", truth);
 	Eigen::Matrix4d X;
+	r.json = out;
 	r.status = json_str_of(out, "status");
 	r.reason = json_str_of(out, "reason");
 	if (!json_mat4(out, "T_marker_camera", r.T) || !json_mat4(truth, "T_marker_camera", X)) {
@@ -430,6 +431,42 @@ void print_real(const char *what, const RealCal &r)
 	       what, r.status.empty() ? "exit" : r.status.c_str(), r.c.rot, r.c.mm, r.c.sig_rot,
 	       r.c.sig_mm, 1e3 * (r.offset - r.truth_offset), r.frames_solved, r.frames_in,
 	       r.blurred, r.segments_used, r.segments, r.c.wall);
+}
+
+// The rotation of X from OpenCV's two-view geometry and the tracker alone
+// (rotation_second_opinion.py: no SfM of ours), against truth.json and the
+// product's X: where both lie far from truth.json and close to each other,
+// the difference is in the data (intrinsics, the recording's own camera-to-
+// mocap calibration), not in the SfM (docs/sfm-real-footage.md).
+void second_opinion(const std::string &src, const RealCal &full)
+{
+	std::string d = B() + "/bench/real", out;
+	std::string xj = d + "/whole.json", hand = d + "/hand.tum";
+	run("mkdir -p " + d, out);
+	FILE *f = fopen(xj.c_str(), "w");
+	if (f) {
+		fputs(full.json.c_str(), f);
+		fclose(f);
+	}
+	if (!f || run(B() + "/bin/handeye decode-tracker " + src + "/tracker.pcap -o " + hand +
+	                  " 2>/dev/null",
+	              out) != 0) {
+		printf("  second opinion: cannot decode the tracker, skipped\n");
+		return;
+	}
+	std::string cmd = "/usr/bin/python3 tests/bench/rotation_second_opinion.py " + src + " " +
+	                  hand + (full.c.have ? " --x " + xj : "") + " 2>&1";
+	if (run(cmd, out) != 0) {
+		printf("  second opinion: %s", out.c_str());
+		return;
+	}
+	printf("\nsecond opinion on the rotation (OpenCV two-view + tracker, no SfM of ours):\n");
+	printf("  %.0f pairs %.0f frames apart, offset %.1f ms, median residual %.2f deg\n",
+	       json_num(out, "pairs"), json_num(out, "gap_frames"),
+	       1e3 * json_num(out, "time_offset_s"), json_num(out, "median_residual_deg"));
+	printf("  its R_X to truth.json %.3f deg; to the product's X %.3f deg (product to truth "
+	       "%.3f deg)\n",
+	       json_num(out, "to_truth_deg"), json_num(out, "to_product_deg"), full.c.rot);
 }
 
 void bench_real()
@@ -506,6 +543,7 @@ void bench_real()
 	    FREE_FLOOR_DEG, FREE_FLOOR_MM, fr.status.c_str(), fr.reason.c_str(), pf(fr_pass));
 	printf("  no camera.yaml: not ok and beyond %.0f sigma                          %s\n",
 	       FREE_MAX_SIGMAS, pf(fr_3s));
+	second_opinion(src, full);
 }
 
 // The fast, blurred sessions: the SfM (camera.yaml) and `handeye calibrate`
