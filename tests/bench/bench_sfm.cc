@@ -464,9 +464,10 @@ void second_opinion(const std::string &src, const RealCal &full)
 	printf("  %.0f pairs %.0f frames apart, offset %.1f ms, median residual %.2f deg\n",
 	       json_num(out, "pairs"), json_num(out, "gap_frames"),
 	       1e3 * json_num(out, "time_offset_s"), json_num(out, "median_residual_deg"));
-	printf("  its R_X to truth.json %.3f deg; to the product's X %.3f deg (product to truth "
-	       "%.3f deg)\n",
-	       json_num(out, "to_truth_deg"), json_num(out, "to_product_deg"), full.c.rot);
+	printf("  its R_X to truth.json %.3f deg (jackknife sigma %.3f deg); to the product's X "
+	       "%.3f deg (product to truth %.3f deg)\n",
+	       json_num(out, "to_truth_deg"), json_num(out, "sigma_jackknife_deg"),
+	       json_num(out, "to_product_deg"), full.c.rot);
 }
 
 void bench_real()

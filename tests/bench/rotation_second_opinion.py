@@ -14,7 +14,8 @@ on the rotation residuals (L1-like weights). The offset with the smallest
 median residual is kept. Nothing of the product is used but the decoded hand
 stream; nothing is taken from truth.json (it is only compared with).
 
-Prints one JSON line: the estimate, its median residual, the offset, and its
+Prints one JSON line: the estimate, its median residual, the offset, its
+block-jackknife sigma (10 time blocks of the pairs), and its
 angle to truth.json's rotation and to --x's T_marker_camera where given.
 """
 import json
@@ -173,11 +174,23 @@ def main(argv):
             continue
         Rx, med = solve(A, B)
         if best is None or med < best[1]:
-            best = (Rx, med, float(d), len(A))
+            best = (Rx, med, float(d), len(A), A, B)
     if best is None:
         sys.exit("rotation_second_opinion: fewer than 10 usable pairs")
-    Rx, med, d, n = best
+    Rx, med, d, n, A, B = best
+    # delete-a-block jackknife over BLOCKS time blocks of the pairs: the
+    # spread of R_X (sqrt of the covariance's trace, deg), errors shared
+    # within a block included
+    BLOCKS = 10
+    dev = []
+    for b in range(BLOCKS):
+        keep = [i for i in range(len(A)) if i * BLOCKS // len(A) != b]
+        Rb, _ = solve([A[i] for i in keep], [B[i] for i in keep])
+        dev.append(log(Rx.T @ Rb))
+    dev = np.array(dev)
+    cov = (BLOCKS - 1) / BLOCKS * (dev - dev.mean(0)).T @ (dev - dev.mean(0))
     out = {"pairs": n, "gap_frames": gap, "time_offset_s": d, "median_residual_deg": med,
+           "sigma_jackknife_deg": float(np.degrees(np.sqrt(np.trace(cov)))),
            "R_marker_camera": Rx.tolist()}
     tp = os.path.join(session, "truth.json")
     if os.path.exists(tp):
