@@ -11,7 +11,7 @@
 #include "daemon/hed_private.h"
 
 #define HED_CHK_DEG (M_PI / 180.0)
-#define HED_CHK_LAG_S 0.03      /* tracker poses this far past a frame's time are needed */
+#define HED_CHK_LAG_S 0.1       /* tracker poses this far past a frame's time are needed */
 #define HED_CHK_MARGIN_S 0.1    /* poses collected around a pair */
 #define HED_CHK_OMEGA_DT_S 0.02 /* angular velocity over +- this */
 #define HED_CHK_BACK 12         /* frames looked back for a pair at most */
@@ -228,15 +228,30 @@ static void hed_chk_X(const struct st_calib *cur, double RX[3][3], double tX[3])
  * The motion from frame a to b through X for the hand poses at ta, tb: the
  * marker's rotation A (b in a), the camera's C = X^-1 A X (camera b in camera
  * a), and the camera's translation (x_b = R_ba x_a + t, in camera b): its
- * direction in t and its length. 0, or -1 if the poses do not cover them.
+ * direction in t and its length; the tracker noise's variance factors of
+ * the relative motion and of the pose at tb (chk_smooth_pair). 0, or -1 if
+ * the poses do not cover them.
  */
 static int hed_chk_motion(const struct hed_chk *k, const struct st_calib *cur, size_t n, double ta,
                           double tb, double gap, double A[3][3], double C[3][3], double t[3],
-                          double *len)
+                          double *len, double *vf_rel, double *vf_end)
 {
 	double RA[3][3], RB[3][3], pA[3], pB[3], RX[3][3], tX[3], T1[3][3];
-	if (hed_chk_hand(k, n, ta, gap, RA, pA) < 0 || hed_chk_hand(k, n, tb, gap, RB, pB) < 0) {
+	he_pose sa, sb;
+	/* the poses from a local fit over the pair's span on either side; where
+	   the samples do not allow it, interpolated (two samples' noise) */
+	if (chk_smooth_pair(k->poses, n, ta, tb, CHK_SMOOTH_SPANS * (tb - ta), gap, &sa, &sb,
+	                    vf_rel, vf_end) == 0) {
+		q_to_R(sa.q, RA);
+		q_to_R(sb.q, RB);
+		memcpy(pA, sa.p, sizeof(pA));
+		memcpy(pB, sb.p, sizeof(pB));
+	} else if (hed_chk_hand(k, n, ta, gap, RA, pA) < 0 ||
+	           hed_chk_hand(k, n, tb, gap, RB, pB) < 0) {
 		return -1;
+	} else {
+		*vf_rel = 2;
+		*vf_end = 1;
 	}
 	hed_chk_X(cur, RX, tX);
 	mm(RA, 1, RB, 0, A);
@@ -271,8 +286,9 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	struct hed_chk *k = &h->chk;
 	const struct cfg *c = &h->cfg;
 	double d = cur->time_offset_host_s, gap = c->max_gap_s;
-	double A[3][3], wA[3], wB[3], RX[3][3], tX[3], tn;
-	if (hed_chk_motion(k, cur, n, ta + d, tb + d, gap, A, job->C_pred, job->t_pred, &tn) < 0 ||
+	double A[3][3], wA[3], wB[3], RX[3][3], tX[3], tn, vr, ve;
+	if (hed_chk_motion(k, cur, n, ta + d, tb + d, gap, A, job->C_pred, job->t_pred, &tn, &vr,
+	                   &ve) < 0 ||
 	    hed_chk_omega(k, n, ta + d, gap, wA) < 0 || hed_chk_omega(k, n, tb + d, gap, wB) < 0) {
 		return -1;
 	}
@@ -282,9 +298,10 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	job->rot_deg = norm3(aw) / HED_CHK_DEG;
 	double sp = c->check_tracker_pos_sigma_mm * 1e-3;
 	double sx = cur->r.sigma_trans_mm * 1e-3 * norm3(aw);
-	double ts = tn > 0 ? sqrt(2 * sp * sp + sx * sx) / tn : 1.0;
+	double ts = tn > 0 ? sqrt(vr * sp * sp + sx * sx) / tn : 1.0;
 	job->t_sigma_rad = tn > 0 ? (ts < 1.0 ? ts : 1.0) : 0;
-	/* tracker: 2 sigma_h^2 I (both ends' noise); offset: sigma_d^2 v v^T,
+	/* tracker: vr sigma_h^2 I (both ends' noise: 2 interpolated, less
+	   fitted over the span); offset: sigma_d^2 v v^T,
 	   v = R_X^T (w_B - A^T w_A), the change of the relative rotation per second */
 	double sh = (cur->r.noise_hand_rot_deg > 0 ? cur->r.noise_hand_rot_deg
 	                                           : c->check_tracker_rot_sigma_deg) *
@@ -297,7 +314,7 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	mv(RX, 1, dw, v);
 	for (int i = 0; i < 3; i++) {
 		for (int j = 0; j < 3; j++) {
-			job->S_trk[i][j] = (i == j) * 2 * sh * sh + sd * sd * v[i] * v[j];
+			job->S_trk[i][j] = (i == j) * vr * sh * sh + sd * sd * v[i] * v[j];
 		}
 	}
 	/* the translation direction as a measurement to test (docs/check.md): its
@@ -306,17 +323,19 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	   translation error over the turn) and the offset's, v_t = d t_pred / d d */
 	job->t_measured = c->check_translation && tn > 0;
 	if (job->t_measured) {
-		double tp[3], tm[3], lp, lm, vt[3], As[3][3], Cs[3][3], lx = norm3(tX);
+		double tp[3], tm[3], lp, lm, vt[3], As[3][3], Cs[3][3], lx = norm3(tX), v1, v2;
 		double e = HED_CHK_OMEGA_DT_S;
-		if (hed_chk_motion(k, cur, n, ta + d + e, tb + d + e, gap, As, Cs, tp, &lp) < 0 ||
-		    hed_chk_motion(k, cur, n, ta + d - e, tb + d - e, gap, As, Cs, tm, &lm) < 0) {
+		if (hed_chk_motion(k, cur, n, ta + d + e, tb + d + e, gap, As, Cs, tp, &lp, &v1,
+		                   &v2) < 0 ||
+		    hed_chk_motion(k, cur, n, ta + d - e, tb + d - e, gap, As, Cs, tm, &lm, &v1,
+		                   &v2) < 0) {
 			job->t_measured = 0;
 			return 0;
 		}
 		for (int i = 0; i < 3; i++) {
 			vt[i] = (tp[i] - tm[i]) / (2 * HED_CHK_OMEGA_DT_S);
 		}
-		double st = chk_t_var(sp, sh, lx, sx, tn);
+		double st = chk_t_var(sp, sh, lx, sx, tn, vr, ve);
 		for (int i = 0; i < 3; i++) {
 			for (int j = 0; j < 3; j++) {
 				job->S_t[i][j] = (i == j) * st + sd * sd * vt[i] * vt[j];

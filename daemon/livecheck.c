@@ -398,10 +398,123 @@ static void chk_log_residual(const double Cp[3][3], const double Rba[3][3], doub
 	r[2] = f * (M[1][0] - M[0][1]);
 }
 
-double chk_t_var(double pos_sigma, double rot_sigma, double lever, double cal, double len)
+double chk_t_var(double pos_sigma, double rot_sigma, double lever, double cal, double len,
+                 double vf_rel, double vf_end)
 {
 	double p = pos_sigma, h = rot_sigma;
-	return (2 * p * p + 2 * h * h * lever * lever + cal * cal) / (len * len) + h * h;
+	return (vf_rel * (p * p + h * h * lever * lever) + cal * cal) / (len * len) +
+	       vf_end * h * h;
+}
+
+/* ------------------------------------------------------------ pose smoothing */
+
+/* a b (Hamilton, [w x y z]); conj: a^-1 b when ca. */
+static void chk_qmul(const double a[4], int ca, const double b[4], double r[4])
+{
+	double s = ca ? -1 : 1;
+	double aw = a[0], ax = s * a[1], ay = s * a[2], az = s * a[3];
+	r[0] = aw * b[0] - ax * b[1] - ay * b[2] - az * b[3];
+	r[1] = aw * b[1] + ax * b[0] + ay * b[3] - az * b[2];
+	r[2] = aw * b[2] - ax * b[3] + ay * b[0] + az * b[1];
+	r[3] = aw * b[3] + ax * b[2] - ay * b[1] + az * b[0];
+}
+
+/* The rotation vector of unit quaternion q (the shorter way). */
+static void chk_qlog(const double q_in[4], double v[3])
+{
+	double q[4];
+	double sg = q_in[0] < 0 ? -1 : 1;
+	for (int i = 0; i < 4; i++) {
+		q[i] = sg * q_in[i];
+	}
+	double s = sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+	double f = s < 1e-12 ? 2.0 : 2 * atan2(s, q[0]) / s;
+	for (int i = 0; i < 3; i++) {
+		v[i] = f * q[i + 1];
+	}
+}
+
+static void chk_qexp(const double v[3], double q[4])
+{
+	double a = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+	double f = a < 1e-12 ? 0.5 : sin(0.5 * a) / a;
+	q[0] = cos(0.5 * a);
+	for (int i = 0; i < 3; i++) {
+		q[i + 1] = f * v[i];
+	}
+}
+
+int chk_smooth_pair(const he_pose *p, size_t n, double ta, double tb, double h, double max_gap_s,
+                    he_pose *ret_a, he_pose *ret_b, double *vf_rel, double *vf_end)
+{
+	double lo = ta - h, hi = tb + h, tm = 0.5 * (ta + tb);
+	size_t i0 = 0, i1;
+	while (i0 < n && p[i0].t < lo) {
+		i0++;
+	}
+	for (i1 = i0; i1 < n && p[i1].t <= hi; i1++) {
+		if (i1 > i0 && p[i1].t - p[i1 - 1].t > max_gap_s) {
+			return -1;
+		}
+	}
+	/* [i0, i1): the span's samples */
+	if (i1 - i0 < CHK_SMOOTH_MIN || !(p[i0].t <= ta) || !(p[i1 - 1].t >= tb)) {
+		return -1;
+	}
+	size_t ref = i0;
+	for (size_t i = i0; i < i1; i++) {
+		if (fabs(p[i].t - tm) < fabs(p[ref].t - tm)) {
+			ref = i;
+		}
+	}
+	/* normal matrix of (1, u, u^2), u = (t - tm) / h for its conditioning */
+	double M[3][3] = {{0}}, Mi[3][3];
+	for (size_t i = i0; i < i1; i++) {
+		double u = (p[i].t - tm) / h, f[3] = {1, u, u * u};
+		for (int r = 0; r < 3; r++) {
+			for (int c = 0; c < 3; c++) {
+				M[r][c] += f[r] * f[c];
+			}
+		}
+	}
+	if (chk_inv3(M, Mi) < 0) {
+		return -1;
+	}
+	double ua = (ta - tm) / h, ub = (tb - tm) / h;
+	double fa[3] = {1, ua, ua * ua}, fb[3] = {1, ub, ub * ub}, ga[3], gb[3];
+	for (int r = 0; r < 3; r++) {
+		ga[r] = Mi[r][0] * fa[0] + Mi[r][1] * fa[1] + Mi[r][2] * fa[2];
+		gb[r] = Mi[r][0] * fb[0] + Mi[r][1] * fb[1] + Mi[r][2] * fb[2];
+	}
+	double va[3] = {0}, vb[3] = {0}, pa[3] = {0}, pb[3] = {0}, srel = 0, send = 0;
+	for (size_t i = i0; i < i1; i++) {
+		double u = (p[i].t - tm) / h, f[3] = {1, u, u * u};
+		double wa = ga[0] * f[0] + ga[1] * f[1] + ga[2] * f[2];
+		double wb = gb[0] * f[0] + gb[1] * f[1] + gb[2] * f[2];
+		double d[4], v[3];
+		chk_qmul(p[ref].q, 1, p[i].q, d);
+		chk_qlog(d, v);
+		for (int k = 0; k < 3; k++) {
+			va[k] += wa * v[k];
+			vb[k] += wb * v[k];
+			pa[k] += wa * p[i].p[k];
+			pb[k] += wb * p[i].p[k];
+		}
+		srel += (wb - wa) * (wb - wa);
+		send += wb * wb;
+	}
+	double qa[4], qb[4];
+	chk_qexp(va, qa);
+	chk_qexp(vb, qb);
+	ret_a->t = ta;
+	ret_b->t = tb;
+	chk_qmul(p[ref].q, 0, qa, ret_a->q);
+	chk_qmul(p[ref].q, 0, qb, ret_b->q);
+	memcpy(ret_a->p, pa, sizeof(pa));
+	memcpy(ret_b->p, pb, sizeof(pb));
+	*vf_rel = srel;
+	*vf_end = send;
+	return 0;
 }
 
 int chk_fill_sample(const struct chk_job *job, const he_check_measure *m, struct chk_sample *s)

@@ -137,9 +137,30 @@ int chk_fill_sample(const struct chk_job *job, const he_check_measure *m, struct
  * motion of length len (docs/check.md): the marker's positions at both ends
  * (pos_sigma), the tracker's rotation noise through the lever arm and in
  * camera b's frame (rot_sigma, radians; lever = |t_X|), the calibration's
- * translation error over the turn (cal, the same units as len).
+ * translation error over the turn (cal, the same units as len). vf_rel,
+ * vf_end: the tracker terms' variance factors of chk_smooth_pair (2 and 1 for
+ * two interpolated poses).
  */
-double chk_t_var(double pos_sigma, double rot_sigma, double lever, double cal, double len);
+double chk_t_var(double pos_sigma, double rot_sigma, double lever, double cal, double len,
+                 double vf_rel, double vf_end);
+
+/*
+ * The marker's poses at ta and tb (ta < tb) from a local quadratic fit in time
+ * to the stream's samples within [ta - h, tb + h] (each sample's rotation as the
+ * rotation vector from the sample nearest the middle, positions as they are;
+ * docs/check.md): the tracker's white noise averaged over the samples instead
+ * of taken at two instants. *vf_rel: the variance of the fitted difference
+ * between the two ends per unit variance of one sample (sum (w_b - w_a)^2 of
+ * the fit's weights; two samples, interpolation: 2 at most), *vf_end: that of
+ * the fit at tb alone (sum w_b^2). 0, or -1 (then interpolate) with fewer than
+ * CHK_SMOOTH_MIN samples in the span, a gap above max_gap_s in it, or no sample
+ * at or before ta or at or after tb.
+ */
+#define CHK_SMOOTH_MIN 6
+/* the fit's reach on either side of a pair, in multiples of the pair's span */
+#define CHK_SMOOTH_SPANS 1.0
+int chk_smooth_pair(const he_pose *p, size_t n, double ta, double tb, double h, double max_gap_s,
+                    he_pose *ret_a, he_pose *ret_b, double *vf_rel, double *vf_end);
 
 struct chk;
 

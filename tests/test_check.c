@@ -9,7 +9,8 @@
  * only leaves that direction unobserved (2 dof). With the translation
  * direction's rows (chk_fill_sample): r = J delta for a slipped measurement,
  * the false-alarm rate within alpha, and the direction about the motion's
- * axis observed through the translation.
+ * axis observed through the translation. The tracker poses' local fit
+ * (chk_smooth_pair): exact on quadratic motion, its variance factors.
  */
 #include <check.h>
 #include <math.h>
@@ -389,6 +390,84 @@ START_TEST(translation_rows_window)
 }
 END_TEST
 
+/*
+ * chk_smooth_pair: a pose stream at 60 Hz turning about a fixed axis with
+ * constant angular acceleration and moving with constant acceleration is
+ * quadratic in its fit's coordinates, so the fit returns it exactly; with
+ * white noise on every sample the fitted difference's and end's variances
+ * are the sample variance times the factors it reports, and those are far
+ * below two interpolated poses' 2; too few samples, a gap or a span the
+ * samples do not cover give -1.
+ */
+#define SM_HZ 60.0
+#define SM_N 40
+static void sm_stream(he_pose *p, double phase, double sig_rot, double sig_pos)
+{
+	const double ax[3] = {0.36, -0.48, 0.8}; /* unit */
+	for (int i = 0; i < SM_N; i++) {
+		double t = (i + phase) / SM_HZ;
+		double th = 1.1 * t + 0.9 * t * t; /* rad */
+		double h = 0.5 * th;
+		double q[4] = {cos(h), sin(h) * ax[0], sin(h) * ax[1], sin(h) * ax[2]};
+		double e[3] = {gauss() * sig_rot, gauss() * sig_rot, gauss() * sig_rot};
+		double en = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+		double f = en > 0 ? sin(0.5 * en) / en : 0.5;
+		double n[4] = {cos(0.5 * en), f * e[0], f * e[1], f * e[2]};
+		/* q n (noise in the body frame) */
+		p[i].q[0] = q[0] * n[0] - q[1] * n[1] - q[2] * n[2] - q[3] * n[3];
+		p[i].q[1] = q[0] * n[1] + q[1] * n[0] + q[2] * n[3] - q[3] * n[2];
+		p[i].q[2] = q[0] * n[2] - q[1] * n[3] + q[2] * n[0] + q[3] * n[1];
+		p[i].q[3] = q[0] * n[3] + q[1] * n[2] - q[2] * n[1] + q[3] * n[0];
+		p[i].t = t;
+		p[i].p[0] = 0.1 + 0.02 * t + 0.3 * t * t + gauss() * sig_pos;
+		p[i].p[1] = -0.05 * t + gauss() * sig_pos;
+		p[i].p[2] = 1.2 - 0.1 * t * t + gauss() * sig_pos;
+	}
+}
+
+START_TEST(smooth_pair)
+{
+	he_pose p[SM_N], a, b;
+	double vr, ve, ta = 0.3, tb = 0.3 + 1 / 15.0, h = tb - ta;
+	rng_state = 11;
+	sm_stream(p, 0.37, 0, 0);
+	ck_assert_int_eq(chk_smooth_pair(p, SM_N, ta, tb, h, 0.1, &a, &b, &vr, &ve), 0);
+	double tht = 1.1 * tb + 0.9 * tb * tb;
+	ck_assert_double_eq_tol(b.q[0] < 0 ? -b.q[0] : b.q[0], cos(0.5 * tht), 1e-9);
+	ck_assert_double_eq_tol(b.p[0], 0.1 + 0.02 * tb + 0.3 * tb * tb, 1e-12);
+	ck_assert_double_eq_tol(a.p[2], 1.2 - 0.1 * ta * ta, 1e-12);
+	ck_assert_msg(vr > 0.05 && vr < 0.3 && ve > 0.05 && ve < 0.5, "factors %.3f %.3f", vr, ve);
+
+	/* noise: the empirical variances against the factors */
+	const double sp = 1e-4;
+	double s_rel = 0, s_end = 0, vr_sum = 0, ve_sum = 0;
+	const int trials = 3000;
+	for (int k = 0; k < trials; k++) {
+		sm_stream(p, uniform(), 0.001, sp);
+		ck_assert_int_eq(chk_smooth_pair(p, SM_N, ta, tb, h, 0.1, &a, &b, &vr, &ve), 0);
+		double d = (b.p[1] - a.p[1]) - (-0.05 * (tb - ta));
+		double e = b.p[1] - (-0.05 * tb);
+		s_rel += d * d;
+		s_end += e * e;
+		vr_sum += vr;
+		ve_sum += ve;
+	}
+	double r1 = s_rel / (sp * sp * vr_sum), r2 = s_end / (sp * sp * ve_sum);
+	ck_assert_msg(fabs(r1 - 1) < 0.1 && fabs(r2 - 1) < 0.1, "variance ratios %.3f %.3f", r1,
+	              r2);
+
+	/* refusals (the same span over CHK_SMOOTH_MIN samples is fitted) */
+	sm_stream(p, 0.5, 0, 0);
+	ck_assert_int_eq(
+	    chk_smooth_pair(p, CHK_SMOOTH_MIN, 0.01, 0.06, 0.04, 0.1, &a, &b, &vr, &ve), 0);
+	ck_assert_int_eq(
+	    chk_smooth_pair(p, CHK_SMOOTH_MIN - 1, 0.01, 0.06, 0.04, 0.1, &a, &b, &vr, &ve), -1);
+	ck_assert_int_eq(chk_smooth_pair(p, SM_N, 0.0, h, h, 0.1, &a, &b, &vr, &ve), -1);
+	ck_assert_int_eq(chk_smooth_pair(p, SM_N, ta, tb, h, 0.01, &a, &b, &vr, &ve), -1);
+	ck_assert_int_eq(chk_smooth_pair(p, SM_N, 0.55, 0.7, h, 0.1, &a, &b, &vr, &ve), -1);
+}
+END_TEST
+
 static Suite *check_suite(void)
 {
 	Suite *s = suite_create("check");
@@ -400,6 +479,7 @@ static Suite *check_suite(void)
 	tcase_add_test(tc, one_axis_leaves_it_unobserved);
 	tcase_add_test(tc, translation_rows);
 	tcase_add_test(tc, translation_rows_window);
+	tcase_add_test(tc, smooth_pair);
 	suite_add_tcase(s, tc);
 	return s;
 }

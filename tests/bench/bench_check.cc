@@ -9,8 +9,11 @@
 // `handeye simulate --slip-deg`), so every pair of frames the daemon would
 // measure (frames 1/15 s apart, every interval_s, while the camera turns by
 // min_rot_deg) is measured once with he_check_rotation, timed (thread CPU),
-// and the scenarios then draw the tracker's side afresh: hand rotations
-// C(t) X^T with the session's tracker noise at both ends, a calibration X_cal
+// and the scenarios then draw the tracker's side afresh: a stream at the
+// session's tracker rate around each pair (random phase), the marker's poses
+// C(t) X^T along the true camera path (Catmull-Rom through the frames) with
+// the session's tracker noise per sample, fitted over the pair's span as the
+// daemon does (chk_smooth_pair; docs/check.md), a calibration X_cal
 // = X exp(delta0), delta0 from the calibration sigma, and for a slip X
 // turned by 1 deg at T. The window test is daemon/livecheck.c's, with the
 // default [check] settings. 30 minutes of consistent data are passes over
@@ -29,6 +32,8 @@
 // (BENCH_CHECK_INTERVAL), window (BENCH_CHECK_WINDOW, at most 64),
 // false_alarms_per_hour (BENCH_CHECK_FA_PER_H) and translation
 // (BENCH_CHECK_TRANSLATION), and the slip (BENCH_CHECK_SLIP_DEG);
+// BENCH_CHECK_NO_FIT=1 interpolates the tracker's poses at the pair's ends
+// instead of fitting them over its span (the daemon before 25 Dec);
 // BENCH_CHECK_DIAG=1 prints each pair's direction and rotation errors
 // against the truth on stderr.
 #include <Eigen/Dense>
@@ -317,7 +322,37 @@ int main()
 	// scenarios: samples from the measured pairs, the tracker's side drawn afresh
 	std::mt19937_64 rng(kSeed);
 	std::normal_distribution<double> N(0, 1);
+	std::uniform_real_distribution<double> U(0, 1);
 	auto g3 = [&]() { return Eigen::Vector3d(N(rng), N(rng), N(rng)); };
+	double trk_hz = json_num(truth, "tracker_rate_hz");
+	if (!(trk_hz > 0)) {
+		trk_hz = 60;
+	}
+	long n_interp = 0;
+	bool no_fit = getenv("BENCH_CHECK_NO_FIT") != nullptr; // the poses interpolated, as before
+	double vr_sum = 0;
+	// the camera's true pose at any t: Catmull-Rom through the frames' poses
+	// (rotations in the tangent space at the frame before t)
+	auto truth_at = [&](double t, Eigen::Matrix3d &Rc, Eigen::Vector3d &pc) {
+		size_t k = 0;
+		while (k + 2 < fr.size() && fr[k + 1].t <= t) {
+			k++;
+		}
+		size_t km = k > 0 ? k - 1 : 0, k1 = std::min(k + 1, fr.size() - 1),
+		       k2 = std::min(k + 2, fr.size() - 1);
+		double u = (t - fr[k].t) / (fr[k1].t - fr[k].t);
+		auto cr = [&](const Eigen::Vector3d &a, const Eigen::Vector3d &b,
+		              const Eigen::Vector3d &c, const Eigen::Vector3d &d) {
+			return 0.5 * (2 * b + (c - a) * u + (2 * a - 5 * b + 4 * c - d) * u * u +
+			              (-a + 3 * b - 3 * c + d) * u * u * u);
+		};
+		const Eigen::Matrix3d &R0 = fr[k].R;
+		Eigen::Vector3d w =
+		    cr(logmap(R0.transpose() * fr[km].R), Eigen::Vector3d::Zero(),
+		       logmap(R0.transpose() * fr[k1].R), logmap(R0.transpose() * fr[k2].R));
+		Rc = R0 * expmap(w);
+		pc = cr(fr[km].p, fr[k].p, fr[k1].p, fr[k2].p);
+	};
 	double alpha = cfg.check_false_alarms_per_hour * cfg.check_interval_s / 3600;
 	// one pass over the session: returns the session time of the first alarm (or -1)
 	long rows5 = 0, rows_all = 0;
@@ -330,28 +365,65 @@ int main()
 		int tests = 0;
 		for (const Measured &x : ms) {
 			const Frame &A = fr[x.a], &B = fr[x.b];
-			// the marker's pose from the camera's (X slipped after slip_t), with the
-			// tracker's noise; the prediction through the calibration (Xc, tXc)
-			Eigen::Vector3d pm[2];
-			Eigen::Matrix3d Hm[2];
-			for (int e = 0; e < 2; e++) {
-				const Frame &f = e ? B : A;
-				const Eigen::Matrix3d &Xt = slip_t >= 0 && f.t >= slip_t ? Xa : RX;
-				Eigen::Matrix3d Rm = f.R * Xt.transpose();
-				pm[e] = f.p - Rm * tX + g3() * hand_pos_sigma;
-				Hm[e] = Rm * expmap(g3() * hand_sigma);
+			// the tracker's stream around the pair (its rate, a random phase): the
+			// marker's pose from the camera's (X slipped after slip_t) with the
+			// tracker's noise per sample; the daemon's fit over the span (or its
+			// interpolation); the prediction through the calibration (Xc, tXc)
+			double span = B.t - A.t, reach = CHK_SMOOTH_SPANS * span;
+			double t0 = A.t - reach - 1.5 / trk_hz;
+			double ph = U(rng);
+			std::vector<he_pose> stream;
+			for (int j = 0;; j++) {
+				double ts = t0 + (j + ph) / trk_hz;
+				if (ts > B.t + reach + 1.5 / trk_hz) {
+					break;
+				}
+				Eigen::Matrix3d Rc;
+				Eigen::Vector3d pc;
+				truth_at(ts, Rc, pc);
+				const Eigen::Matrix3d &Xt = slip_t >= 0 && ts >= slip_t ? Xa : RX;
+				Eigen::Matrix3d Rm =
+				    Rc * Xt.transpose() * expmap(g3() * hand_sigma);
+				Eigen::Vector3d pmk =
+				    pc - Rc * Xt.transpose() * tX + g3() * hand_pos_sigma;
+				Eigen::Quaterniond q(Rm);
+				stream.push_back({ts,
+				                  {pmk.x(), pmk.y(), pmk.z()},
+				                  {q.w(), q.x(), q.y(), q.z()}});
 			}
+			he_pose sa, sb;
+			double vr = 2, ve = 1;
+			if ((no_fit ||
+			     chk_smooth_pair(stream.data(), stream.size(), A.t, B.t, reach,
+			                     cfg.max_gap_s, &sa, &sb, &vr, &ve) < 0) &&
+			    (he_interp_pose(stream.data(), stream.size(), A.t, cfg.max_gap_s,
+			                    &sa) != 0 ||
+			     he_interp_pose(stream.data(), stream.size(), B.t, cfg.max_gap_s,
+			                    &sb) != 0)) {
+				continue;
+			}
+			if (vr == 2) {
+				n_interp++;
+			}
+			vr_sum += vr;
+			Eigen::Vector3d pm[2] = {Eigen::Vector3d(sa.p[0], sa.p[1], sa.p[2]),
+			                         Eigen::Vector3d(sb.p[0], sb.p[1], sb.p[2])};
+			Eigen::Matrix3d Hm[2] = {
+			    Eigen::Quaterniond(sa.q[0], sa.q[1], sa.q[2], sa.q[3])
+			        .toRotationMatrix(),
+			    Eigen::Quaterniond(sb.q[0], sb.q[1], sb.q[2], sb.q[3])
+			        .toRotationMatrix()};
 			Eigen::Matrix3d Cp = Xc.transpose() * Hm[0].transpose() * Hm[1] * Xc;
 			Eigen::Vector3d ca = pm[0] + Hm[0] * tXc, cb = pm[1] + Hm[1] * tXc;
 			Eigen::Vector3d tpred = (Hm[1] * Xc).transpose() * (ca - cb);
 			double tn = tpred.norm();
 			double st = chk_t_var(hand_pos_sigma, hand_sigma, tX.norm(),
-			                      logmap(Cp).norm() * kSigmaCalMm * 1e-3, tn);
+			                      logmap(Cp).norm() * kSigmaCalMm * 1e-3, tn, vr, ve);
 			chk_job job{};
 			for (int i = 0; i < 3; i++) {
 				for (int j = 0; j < 3; j++) {
 					job.C_pred[i][j] = Cp(i, j);
-					job.S_trk[i][j] = (i == j) * 2 * hand_sigma * hand_sigma;
+					job.S_trk[i][j] = (i == j) * vr * hand_sigma * hand_sigma;
 					job.S_t[i][j] = (i == j) * st;
 				}
 				job.t_pred[i] = tpred(i) / tn;
@@ -425,15 +497,20 @@ int main()
 	printf("| CPU per measurement | %.1f ms | | |\n", ms_per);
 	printf("| samples with the translation direction tested | %.0f %% | | |\n",
 	       rows_all ? 100.0 * rows5 / rows_all : 0.0);
+	printf("| tracker poses of a pair fitted over its span (%.0f Hz): pairs interpolated "
+	       "instead; mean variance factor of the relative motion (2: two interpolated "
+	       "poses) | %.1f %%; %.3f | | |\n",
+	       trk_hz, rows_all ? 100.0 * n_interp / rows_all : 0.0,
+	       rows_all ? vr_sum / rows_all : 0.0);
 	printf("| CPU share while the scope moves | %.2f %% of a core | < %.0f %% | %s |\n",
 	       100 * share, 100 * kCpuFloor, share < kCpuFloor ? "PASS" : "FAIL");
 	printf("| false alarms, %d passes = %.0f min, %d tests (images repeat per pass) | %d | 0 "
 	       "| %s |\n",
 	       passes, passes * session_s / 60, tests_total, alarms, alarms == 0 ? "PASS" : "FAIL");
-	printf("| 1 deg slip: detected | %zu of %zu | all | %s |\n", det.size(),
+	printf("| %g deg slip: detected | %zu of %zu | all | %s |\n", kSlipDeg, det.size(),
 	       det.size() + missed, missed == 0 ? "PASS" : "FAIL");
-	printf("| 1 deg slip: detection time, max | %.1f s | <= %.0f s | %s |\n", det_max,
-	       kDetectFloorS, missed == 0 && det_max <= kDetectFloorS ? "PASS" : "FAIL");
+	printf("| %g deg slip: detection time, max | %.1f s | <= %.0f s | %s |\n", kSlipDeg,
+	       det_max, kDetectFloorS, missed == 0 && det_max <= kDetectFloorS ? "PASS" : "FAIL");
 	he_check_free(hc);
 	return 0;
 }
