@@ -298,14 +298,16 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	job->rot_deg = norm3(aw) / HED_CHK_DEG;
 	double sp = c->check_tracker_pos_sigma_mm * 1e-3;
 	double sx = cur->r.sigma_trans_mm * 1e-3 * norm3(aw);
-	double ts = tn > 0 ? sqrt(vr * sp * sp + sx * sx) / tn : 1.0;
+	double sh = (cur->r.noise_hand_rot_deg > 0 ? cur->r.noise_hand_rot_deg
+	                                           : c->check_tracker_rot_sigma_deg) *
+	            HED_CHK_DEG;
+	/* the prior's sigma: the predicted direction's noise (chk_t_var), the
+	   rotation noise through the lever arm included */
+	double ts = tn > 0 ? sqrt(chk_t_var(sp, sh, norm3(tX), sx, tn, vr, ve)) : 1.0;
 	job->t_sigma_rad = tn > 0 ? (ts < 1.0 ? ts : 1.0) : 0;
 	/* tracker: vr sigma_h^2 I (both ends' noise: 2 interpolated, less
 	   fitted over the span); offset: sigma_d^2 v v^T,
 	   v = R_X^T (w_B - A^T w_A), the change of the relative rotation per second */
-	double sh = (cur->r.noise_hand_rot_deg > 0 ? cur->r.noise_hand_rot_deg
-	                                           : c->check_tracker_rot_sigma_deg) *
-	            HED_CHK_DEG;
 	double Aw[3], dw[3], v[3], sd = cur->r.sigma_time_offset_s;
 	mv(A, 1, wA, Aw);
 	for (int i = 0; i < 3; i++) {
@@ -323,7 +325,7 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	   translation error over the turn) and the offset's, v_t = d t_pred / d d */
 	job->t_measured = c->check_translation && tn > 0;
 	if (job->t_measured) {
-		double tp[3], tm[3], lp, lm, vt[3], As[3][3], Cs[3][3], lx = norm3(tX), v1, v2;
+		double tp[3], tm[3], lp, lm, vt[3], As[3][3], Cs[3][3], v1, v2;
 		double e = HED_CHK_OMEGA_DT_S;
 		if (hed_chk_motion(k, cur, n, ta + d + e, tb + d + e, gap, As, Cs, tp, &lp, &v1,
 		                   &v2) < 0 ||
@@ -335,7 +337,7 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 		for (int i = 0; i < 3; i++) {
 			vt[i] = (tp[i] - tm[i]) / (2 * HED_CHK_OMEGA_DT_S);
 		}
-		double st = chk_t_var(sp, sh, lx, sx, tn, vr, ve);
+		double st = ts * ts;
 		for (int i = 0; i < 3; i++) {
 			for (int j = 0; j < 3; j++) {
 				job->S_t[i][j] = (i == j) * st + sd * sd * vt[i] * vt[j];

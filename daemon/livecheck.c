@@ -447,6 +447,9 @@ static void chk_qexp(const double v[3], double q[4])
 int chk_smooth_pair(const he_pose *p, size_t n, double ta, double tb, double h, double max_gap_s,
                     he_pose *ret_a, he_pose *ret_b, double *vf_rel, double *vf_end)
 {
+	if (!p || !(h > 0) || !(tb > ta)) {
+		return -1;
+	}
 	double lo = ta - h, hi = tb + h, tm = 0.5 * (ta + tb);
 	size_t i0 = 0, i1;
 	while (i0 < n && p[i0].t < lo) {

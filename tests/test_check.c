@@ -465,6 +465,8 @@ START_TEST(smooth_pair)
 	ck_assert_int_eq(chk_smooth_pair(p, SM_N, 0.0, h, h, 0.1, &a, &b, &vr, &ve), -1);
 	ck_assert_int_eq(chk_smooth_pair(p, SM_N, ta, tb, h, 0.01, &a, &b, &vr, &ve), -1);
 	ck_assert_int_eq(chk_smooth_pair(p, SM_N, 0.55, 0.7, h, 0.1, &a, &b, &vr, &ve), -1);
+	ck_assert_int_eq(chk_smooth_pair(p, SM_N, ta, tb, 0, 0.1, &a, &b, &vr, &ve), -1);
+	ck_assert_int_eq(chk_smooth_pair(p, SM_N, tb, ta, h, 0.1, &a, &b, &vr, &ve), -1);
 }
 END_TEST
 
