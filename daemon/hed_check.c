@@ -240,19 +240,13 @@ static int hed_chk_motion(const struct hed_chk *k, const struct st_calib *cur, s
 	he_pose sa, sb;
 	/* the poses from a local fit over the pair's span on either side; where
 	   the samples do not allow it, interpolated (two samples' noise) */
-	if (chk_smooth_pair(k->poses, n, ta, tb, CHK_SMOOTH_SPANS * (tb - ta), gap, &sa, &sb,
-	                    vf_rel, vf_end) == 0) {
-		q_to_R(sa.q, RA);
-		q_to_R(sb.q, RB);
-		memcpy(pA, sa.p, sizeof(pA));
-		memcpy(pB, sb.p, sizeof(pB));
-	} else if (hed_chk_hand(k, n, ta, gap, RA, pA) < 0 ||
-	           hed_chk_hand(k, n, tb, gap, RB, pB) < 0) {
+	if (chk_pair_poses(k->poses, n, ta, tb, gap, 1, &sa, &sb, vf_rel, vf_end) < 0) {
 		return -1;
-	} else {
-		*vf_rel = 2;
-		*vf_end = 1;
 	}
+	q_to_R(sa.q, RA);
+	q_to_R(sb.q, RB);
+	memcpy(pA, sa.p, sizeof(pA));
+	memcpy(pB, sb.p, sizeof(pB));
 	hed_chk_X(cur, RX, tX);
 	mm(RA, 1, RB, 0, A);
 	mm(RX, 1, A, 0, T1);
@@ -303,7 +297,8 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 	            HED_CHK_DEG;
 	/* the prior's sigma: the predicted direction's noise (chk_t_var), the
 	   rotation noise through the lever arm included */
-	double ts = tn > 0 ? sqrt(chk_t_var(sp, sh, norm3(tX), sx, tn, vr, ve)) : 1.0;
+	double st = tn > 0 ? chk_t_var(sp, sh, norm3(tX), sx, tn, vr, ve) : 1.0;
+	double ts = sqrt(st);
 	job->t_sigma_rad = tn > 0 ? (ts < 1.0 ? ts : 1.0) : 0;
 	/* tracker: vr sigma_h^2 I (both ends' noise: 2 interpolated, less
 	   fitted over the span); offset: sigma_d^2 v v^T,
@@ -337,7 +332,6 @@ static int hed_chk_predict(struct hed *h, const struct st_calib *cur, size_t n, 
 		for (int i = 0; i < 3; i++) {
 			vt[i] = (tp[i] - tm[i]) / (2 * HED_CHK_OMEGA_DT_S);
 		}
-		double st = ts * ts;
 		for (int i = 0; i < 3; i++) {
 			for (int j = 0; j < 3; j++) {
 				job->S_t[i][j] = (i == j) * st + sd * sd * vt[i] * vt[j];

@@ -520,6 +520,22 @@ int chk_smooth_pair(const he_pose *p, size_t n, double ta, double tb, double h, 
 	return 0;
 }
 
+int chk_pair_poses(const he_pose *p, size_t n, double ta, double tb, double max_gap_s, int fit,
+                   he_pose *ret_a, he_pose *ret_b, double *vf_rel, double *vf_end)
+{
+	if (fit && chk_smooth_pair(p, n, ta, tb, CHK_SMOOTH_SPANS * (tb - ta), max_gap_s, ret_a,
+	                           ret_b, vf_rel, vf_end) == 0) {
+		return 1;
+	}
+	if (he_interp_pose(p, n, ta, max_gap_s, ret_a) != 0 ||
+	    he_interp_pose(p, n, tb, max_gap_s, ret_b) != 0) {
+		return -1;
+	}
+	*vf_rel = 2;
+	*vf_end = 1;
+	return 0;
+}
+
 int chk_fill_sample(const struct chk_job *job, const he_check_measure *m, struct chk_sample *s)
 {
 	memset(s, 0, sizeof(*s));

@@ -162,6 +162,15 @@ double chk_t_var(double pos_sigma, double rot_sigma, double lever, double cal, d
 int chk_smooth_pair(const he_pose *p, size_t n, double ta, double tb, double h, double max_gap_s,
                     he_pose *ret_a, he_pose *ret_b, double *vf_rel, double *vf_end);
 
+/*
+ * The poses of a check pair at ta and tb: chk_smooth_pair over a reach of
+ * CHK_SMOOTH_SPANS spans when fit, else (or where it refuses) interpolated
+ * (he_interp_pose) with the factors 2 and 1. 1 fitted, 0 interpolated, -1 if
+ * the stream does not cover ta and tb.
+ */
+int chk_pair_poses(const he_pose *p, size_t n, double ta, double tb, double max_gap_s, int fit,
+                   he_pose *ret_a, he_pose *ret_b, double *vf_rel, double *vf_end);
+
 struct chk;
 
 /*

@@ -334,10 +334,10 @@ int main()
 	// the camera's true pose at any t: Catmull-Rom through the frames' poses
 	// (rotations in the tangent space at the frame before t)
 	auto truth_at = [&](double t, Eigen::Matrix3d &Rc, Eigen::Vector3d &pc) {
-		size_t k = 0;
-		while (k + 2 < fr.size() && fr[k + 1].t <= t) {
-			k++;
-		}
+		auto it = std::upper_bound(fr.begin(), fr.end(), t,
+		                           [](double v, const Frame &f) { return v < f.t; });
+		size_t k = it == fr.begin() ? 0 : (size_t)(it - fr.begin()) - 1;
+		k = std::min(k, fr.size() - 2);
 		size_t km = k > 0 ? k - 1 : 0, k1 = std::min(k + 1, fr.size() - 1),
 		       k2 = std::min(k + 2, fr.size() - 1);
 		double u = (t - fr[k].t) / (fr[k1].t - fr[k].t);
@@ -382,29 +382,22 @@ int main()
 				Eigen::Vector3d pc;
 				truth_at(ts, Rc, pc);
 				const Eigen::Matrix3d &Xt = slip_t >= 0 && ts >= slip_t ? Xa : RX;
-				Eigen::Matrix3d Rm =
-				    Rc * Xt.transpose() * expmap(g3() * hand_sigma);
-				Eigen::Vector3d pmk =
-				    pc - Rc * Xt.transpose() * tX + g3() * hand_pos_sigma;
-				Eigen::Quaterniond q(Rm);
+				Eigen::Matrix3d Rm = Rc * Xt.transpose();
+				Eigen::Matrix3d noise = expmap(g3() * hand_sigma); // drawn first
+				Eigen::Vector3d pmk = pc - Rm * tX + g3() * hand_pos_sigma;
+				Eigen::Quaterniond q(Rm * noise);
 				stream.push_back({ts,
 				                  {pmk.x(), pmk.y(), pmk.z()},
 				                  {q.w(), q.x(), q.y(), q.z()}});
 			}
 			he_pose sa, sb;
-			double vr = 2, ve = 1;
-			if ((no_fit ||
-			     chk_smooth_pair(stream.data(), stream.size(), A.t, B.t, reach,
-			                     cfg.max_gap_s, &sa, &sb, &vr, &ve) < 0) &&
-			    (he_interp_pose(stream.data(), stream.size(), A.t, cfg.max_gap_s,
-			                    &sa) != 0 ||
-			     he_interp_pose(stream.data(), stream.size(), B.t, cfg.max_gap_s,
-			                    &sb) != 0)) {
+			double vr, ve;
+			int fitted = chk_pair_poses(stream.data(), stream.size(), A.t, B.t,
+			                            cfg.max_gap_s, !no_fit, &sa, &sb, &vr, &ve);
+			if (fitted < 0) {
 				continue;
 			}
-			if (vr == 2) {
-				n_interp++;
-			}
+			n_interp += fitted == 0;
 			vr_sum += vr;
 			Eigen::Vector3d pm[2] = {Eigen::Vector3d(sa.p[0], sa.p[1], sa.p[2]),
 			                         Eigen::Vector3d(sb.p[0], sb.p[1], sb.p[2])};
